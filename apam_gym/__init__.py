@@ -1,3 +1,25 @@
-"""apam_gym: Gymnasium environments for compliant truss robots built from APAMs."""
+"""apam_gym: Gymnasium environments for compliant truss robots built from APAMs.
+
+Importing the package registers the environments with Gymnasium::
+
+    import gymnasium as gym
+    env = gym.make("apam_gym:apam_gym/Triangle-v0")   # imports apam_gym for you
+"""
+
+from gymnasium.envs.registration import register, registry
 
 __version__ = "0.1.0"
+
+# id name -> (scene, max_episode_steps); one table, one registration loop.
+ENVIRONMENTS = {
+    "Single": ("single", 200),
+    "Triangle": ("triangle", 200),
+    "Tripod": ("tripod", 200),
+    "Tower": ("tower", 200),
+}
+
+for _name, (_scene, _steps) in ENVIRONMENTS.items():
+    _id = f"apam_gym/{_name}-v0"
+    if _id not in registry:  # importing twice (or reloading) must not register twice
+        register(id=_id, entry_point="apam_gym.env:make_env", kwargs={"scene": _scene},
+                 max_episode_steps=_steps)

@@ -93,12 +93,19 @@ _D = (0.16666666666666666, -0.008333333333333333, 0.0001984126984126984,
       -1.9572941063391263e-20, 3.868170170630684e-23, -6.446950284384474e-26)
 
 
-def _poly(coefficients: tuple[float, ...], x: np.ndarray) -> np.ndarray:
-    """Horner evaluation of sum(coefficients[k] * x**k)."""
-    result = np.full_like(x, coefficients[-1])
-    for a in coefficients[-2::-1]:
-        result = result * x + a
-    return result
+_SERIES_TERMS = 15
+# Columns of the series matrix, one per function (Q and D padded with zeros).
+_COLUMNS = {"F": 0, "G": 1, "B": 2, "B2": 3, "Q": 4, "D": 5}
+_SERIES = np.array([
+    np.pad(np.array(c), (0, _SERIES_TERMS - len(c))) for c in (_F, _G, _B, _B2, _Q, _D)
+]).T
+_EXPONENTS = np.arange(_SERIES_TERMS)
+
+
+def _series(theta_squared: np.ndarray, *names: str) -> np.ndarray:
+    """Taylor polynomials in theta^2 of the named functions, stacked on the last axis."""
+    powers = theta_squared[..., None] ** _EXPONENTS
+    return powers @ _SERIES[:, [_COLUMNS[n] for n in names]]
 
 
 def _arc_functions(theta: np.ndarray) -> dict[str, np.ndarray]:
@@ -106,7 +113,8 @@ def _arc_functions(theta: np.ndarray) -> dict[str, np.ndarray]:
     s, c = np.sin(theta), np.cos(theta)
     t2 = theta * theta
     series = theta < _SERIES_BELOW
-    # Closed forms are only evaluated where they are well conditioned (theta >= 1).
+    F, G, B, B2, Q = np.moveaxis(_series(np.where(series, t2, 0.0), "F", "G", "B", "B2", "Q"), -1, 0)
+    # Closed forms are only used where they are well conditioned (theta >= 1).
     tc = np.where(series, 1.0, theta)
     sc, cc = np.sin(tc), np.cos(tc)
     w = tc * cc - sc  # dl/dtheta * theta^2 / L0, < 0
@@ -114,41 +122,41 @@ def _arc_functions(theta: np.ndarray) -> dict[str, np.ndarray]:
     dn = -(tc**2) * cc - tc * sc**3 + 2 * tc * sc * cc**2 + tc * sc - 2 * sc**2 * cc
     b_closed = 2 * n / (tc**2 * w)
     db_closed = 2 * (dn * tc**2 * w - n * (2 * tc * w - tc**3 * sc)) / (tc**4 * w**2)
-    q = np.where(series, _poly(_Q, t2), -w / tc**3)
+    q = np.where(series, Q, -w / tc**3)
     return {
-        "f": np.where(series, theta * _poly(_F, t2), (tc - sc * cc) / tc**2),
-        "g": np.where(series, t2 * _poly(_G, t2), (6 * tc * cc - 6 * sc + 2 * sc**3) / (3 * tc**3)),
+        "f": np.where(series, theta * F, (tc - sc * cc) / tc**2),
+        "g": np.where(series, t2 * G, (6 * tc * cc - 6 * sc + 2 * sc**3) / (3 * tc**3)),
         "A": -2 * c / theta,
-        "B": np.where(series, _poly(_B, t2), b_closed),
+        "B": np.where(series, B, b_closed),
         "A2": -2 * (theta * s + c) / (theta**3 * q),
-        "B2": np.where(series, _poly(_B2, t2), db_closed * tc**2 / w),
+        "B2": np.where(series, B2, db_closed * tc**2 / w),
     }
 
 
-def _shortfall(theta: np.ndarray) -> np.ndarray:
-    """1 - sin(theta) / theta, accurate to rounding for every theta > 0."""
+def _shortfall_and_slope(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """1 - sin(theta)/theta and its derivative (s - theta c)/theta^2, accurate to rounding."""
+    t2 = theta * theta
+    series = theta < _SERIES_BELOW
+    Q, D = np.moveaxis(_series(np.where(series, t2, 0.0), "Q", "D"), -1, 0)
     tc = np.maximum(theta, _SERIES_BELOW)
-    return np.where(
-        theta < _SERIES_BELOW, theta * theta * _poly(_D, theta * theta), 1 - np.sin(tc) / tc
-    )
+    s, c = np.sin(tc), np.cos(tc)
+    shortfall = np.where(series, t2 * D, 1 - s / tc)
+    slope = np.where(series, theta * Q, (s - tc * c) / tc**2)
+    return shortfall, slope
 
 
 # Initial guesses for the inversion of 1 - sin(theta)/theta: theta is nearly linear in
 # sqrt(shortfall), so a table in that variable plus three Newton steps reaches rounding.
 _THETA_TABLE = np.linspace(0.0, np.pi / 2, 257)
-_ROOT_SHORTFALL_TABLE = np.sqrt(_shortfall(np.maximum(_THETA_TABLE, 1e-300)))
+_ROOT_SHORTFALL_TABLE = np.sqrt(_shortfall_and_slope(_THETA_TABLE)[0])
 
 
 def _arc_half_angle(shortfall: np.ndarray) -> np.ndarray:
     """Solve 1 - sin(theta)/theta = shortfall for theta in (0, pi/2]."""
     theta = np.interp(np.sqrt(shortfall), _ROOT_SHORTFALL_TABLE, _THETA_TABLE)
     for _ in range(3):
-        q = _poly(_Q, theta * theta)
-        q = np.where(theta < _SERIES_BELOW, q, (np.sin(theta) - theta * np.cos(theta))
-                     / np.maximum(theta, _SERIES_BELOW) ** 3)
-        # d(shortfall)/dtheta = (s - theta c) / theta^2 = theta q
-        theta = theta - (_shortfall(theta) - shortfall) / (theta * q)
-        theta = np.clip(theta, 1e-300, np.pi / 2)
+        value, slope = _shortfall_and_slope(theta)
+        theta = np.clip(theta - (value - shortfall) / slope, 1e-300, np.pi / 2)
     return theta
 
 
@@ -284,6 +292,16 @@ class Apam:
         p_in, p_out = self._pressures(p_in, p_out)
         _, _, curvature = self._cell_terms(length, 2)
         return _scalar_or_array(np.minimum(p_in - p_out, 0.0) * curvature / self.cells)
+
+    def tension_and_stiffness(
+        self, length: ArrayLike, p_in: ArrayLike, p_out: ArrayLike
+    ) -> tuple[np.ndarray | float, np.ndarray | float]:
+        """``(tension(L, p_in, p_out), stiffness(L, p_in, p_out))`` from one evaluation."""
+        p_in, p_out = self._pressures(p_in, p_out)
+        _, slope, curvature = self._cell_terms(length, 2)
+        gap = np.minimum(p_in - p_out, 0.0)
+        return (_scalar_or_array(-p_in * self.area + gap * slope),
+                _scalar_or_array(gap * curvature / self.cells))
 
     def rest_length(self, p_in: ArrayLike, p_out: ArrayLike) -> np.ndarray | float:
         """Length L (m) where the tension is zero.

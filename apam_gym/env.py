@@ -1,0 +1,393 @@
+"""The Gymnasium environment: a World (the robot) and a Task, glued together."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from types import ModuleType
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from apam_gym import statics
+from apam_gym.actuator import Apam
+from apam_gym.pneumatics import Pneumatics
+from apam_gym.scene import ActuatorSpec, Scene, load_scene
+from apam_gym.task import Task, TaskConfig
+from apam_gym.world import MemberModel, World
+
+__all__ = ["ApamEnv", "ApamGoalEnv", "EnvModel", "make_env"]
+
+# Observation scales: every entry of the observation is of order one.
+POSITION_SCALE = 0.05  # m
+VELOCITY_SCALE = 0.5  # m/s
+LOAD_SCALE = 10.0  # N
+STIFFNESS_SCALE = 300.0  # N/m
+
+_SCENE_OPTIONS = {"gravity", "time_step", "substeps", "max_substeps", "apex_mass"} | {
+    f.name for f in dataclasses.fields(ActuatorSpec)
+}
+_TASK_OPTIONS = {f.name for f in dataclasses.fields(TaskConfig)}
+
+
+@dataclass(frozen=True)
+class EnvModel:
+    """What a model-based controller may know about an env (``env.unwrapped.model``)."""
+
+    scene: Scene
+    apams: tuple[Apam, ...]
+    pneumatics: Pneumatics
+    members: tuple[MemberModel, ...]
+    statics: ModuleType = statics
+
+
+class ApamEnv(gym.Env):
+    """
+    ## Description
+
+    A planar truss robot whose members are Antagonistic Pneumatic Artificial Muscles
+    (APAMs, Hu and Alspach's model: an inner and an outer chamber whose pressures set each
+    member's length and stiffness independently). The agent commands the two chamber
+    pressures of every APAM; the chambers follow first-order dynamics toward the commands
+    within their material limits, and the truss (pymunk point masses, APAM members driven
+    by the analytic pressure-to-force model, hard length limits) moves under gravity and
+    the task's loads. The goal is to hold the apex on a target and, when the task has a
+    stiffness goal, to give the apex that stiffness along the load direction.
+
+    Scenes (`scene=`): `single` (one vertical APAM carrying a mass on a guide),
+    `triangle` (an apex on two APAMs), `tripod` (an apex on three APAMs: over-actuated),
+    `tower` (two bays of APAMs and a rigid member), or a path to a scene YAML file.
+
+    ## Action Space
+
+    `Box(-1, 1, (2 n,), float32)` for n APAMs, ordered `[p_in_0, p_out_0, p_in_1, ...]`:
+    each entry maps linearly onto its chamber's command range (-1: the inner vacuum floor
+    or 0 Pa outer, +1: the chamber's maximum; LDPE: -101.3 to 20 kPa inner, 0 to 20 kPa
+    outer). Out-of-range actions are clipped (Box semantics); a NaN or inf action raises
+    ValueError.
+
+    ## Observation Space
+
+    `Box(-inf, inf, (d,), float64)`, every entry scaled to order one:
+
+    | entries   | observation                                               | scale            |
+    |-----------|-----------------------------------------------------------|------------------|
+    | 2         | apex position minus its start position                    | / 0.05 m         |
+    | 2         | apex velocity                                             | / 0.5 m/s        |
+    | 2         | target minus apex position                                | / 0.05 m         |
+    | 2 n       | chamber pressures, mapped like the action onto [-1, 1]    | chamber limits   |
+    | n         | member lengths, min length -> -1, max length -> +1        | length limits    |
+    | 2         | apex load (only when the task has loads)                  | / 10 N           |
+    | 2         | ln(k_goal / 300 N/m), ln(k_apex / k_goal) (only with a goal) | log ratios    |
+
+    so d = 6 + 3 n (+2 with loads, +2 with a stiffness goal). With
+    `observation_mode="goal"` the observation is a Dict (for HER): `observation` (the rows
+    above without the target row), `achieved_goal` (apex / 0.05 m, and ln(k_apex / 300 N/m)
+    with a goal) and `desired_goal` (target / 0.05 m, and ln(k_goal / 300 N/m)).
+
+    ## Rewards
+
+    The sum of named terms, each in `info["reward_terms"]`:
+    `position = -position_weight * |apex - target| / position_scale`,
+    `stiffness = -stiffness_weight * min(|ln(k_apex / k_goal)|, ln 1000)` (with a goal),
+    `smoothness = -smoothness_weight * mean((a_t - a_{t-1})^2)`. The reward is <= 0; with
+    the defaults a 1 cm error costs 1 per step and the stiffness term at most 3.45.
+
+    ## Starting State
+
+    Nodes at the scene's positions, at rest; every inner chamber at 0 Pa and every outer
+    chamber at the midpoint of its range (so each member's rest length is the model's
+    L_crit). With `reset_noise > 0` each chamber starts uniformly within that fraction of
+    its range around those pressures. The target and stiffness goal are drawn then.
+
+    ## Episode End
+
+    There is no terminal state. The episode is truncated by the registered
+    `max_episode_steps` (200 steps of 0.02 s: 4 s), or at once when the simulator meets a
+    state it cannot integrate: then `info["numerical_failure"]` is True and
+    `info["failure_reason"]` says why.
+
+    ## Arguments
+
+    `gym.make("apam_gym/Triangle-v0", **kwargs)`; every TaskConfig field (`target`,
+    `target_offset`, `target_radius`, `target_period`, `load`, `load_force`,
+    `load_step_time`, `load_random_scale`, `load_hold`, `stiffness_direction`,
+    `stiffness_goal`, `stiffness_goal_value`, `stiffness_goal_range`, the reward weights and
+    success thresholds) and these:
+
+    | kwarg              | meaning                                                   | default       |
+    |--------------------|-----------------------------------------------------------|---------------|
+    | `scene`            | scene name or YAML path                                   | per id        |
+    | `render_mode`      | None, `"rgb_array"` or `"human"`                          | None          |
+    | `observation_mode` | `"flat"` or `"goal"` (a Dict for HER)                     | `"flat"`      |
+    | `reset_noise`      | starting pressure spread, fraction of each chamber range  | 0.0           |
+    | `gravity`          | gravity vector (m/s^2) or None                            | scene's       |
+    | `time_step`        | env step (s)                                              | 0.02          |
+    | `substeps`         | pymunk steps per env step, 0 = adaptive                   | 0             |
+    | `max_substeps`     | ceiling of the adaptive substeps                          | 2000          |
+    | `apex_mass`        | apex node mass (kg)                                       | 0.2           |
+    | actuator fields    | `radius`, `membrane_length`, `cells`, `min_cell_length`,  | scene's       |
+    |                    | `material`, `inner_min`, `inner_max`, `outer_max`,        |               |
+    |                    | `tau_inner`, `tau_outer`, `damping` (every APAM)          |               |
+
+    An unknown kwarg raises ValueError listing the allowed ones.
+
+    ## Version History
+
+    * v0: initial release.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
+
+    def __init__(
+        self,
+        scene: str | Scene = "triangle",
+        render_mode: str | None = None,
+        observation_mode: str = "flat",
+        reset_noise: float = 0.0,
+        **options: Any,
+    ) -> None:
+        unknown = set(options) - _SCENE_OPTIONS - _TASK_OPTIONS
+        if unknown:
+            raise ValueError(
+                f"unknown option(s) {sorted(unknown)}; allowed: scene, render_mode, "
+                f"observation_mode, reset_noise, {sorted(_SCENE_OPTIONS | _TASK_OPTIONS)}"
+            )
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                f"got {render_mode!r}"
+            )
+        if observation_mode not in ("flat", "goal"):
+            raise ValueError(f"observation_mode must be 'flat' or 'goal', got {observation_mode!r}")
+        if not (isinstance(reset_noise, (int, float)) and 0.0 <= reset_noise <= 1.0):
+            raise ValueError(f"reset_noise must be in [0, 1], got {reset_noise!r}")
+        base = scene if isinstance(scene, Scene) else load_scene(scene)
+        scene_changes = {k: v for k, v in options.items() if k in _SCENE_OPTIONS}
+        self.scene = base.with_overrides(**scene_changes) if scene_changes else base
+        self.task_config = TaskConfig().replace(
+            {k: v for k, v in options.items() if k in _TASK_OPTIONS}
+        )
+        self.render_mode = render_mode
+        self.observation_mode = observation_mode
+        self.reset_noise = float(reset_noise)
+
+        specs = [member.actuator for member in self.scene.apams]
+        self.pneumatics = Pneumatics.from_limits(
+            [s.limits for s in specs], [s.tau_inner for s in specs], [s.tau_outer for s in specs]
+        )
+        self.world = World(self.scene)
+        self.model = EnvModel(self.scene, self.scene.apam_models, self.pneumatics,
+                              self.world.member_models)
+        self.task = Task(self.task_config, self.scene.time_step)
+        n = len(self.scene.apams)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2 * n,), dtype=np.float32)
+        self.observation_space = self._make_observation_space(n)
+        self._renderer = None
+        self._step = 0
+        self._previous_action = np.zeros(2 * n)
+        self._load = np.zeros(2)
+
+    # -- spaces ------------------------------------------------------------------------
+    def _make_observation_space(self, n: int) -> spaces.Space:
+        def box(size: int) -> spaces.Box:
+            return spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float64)
+
+        extra = 2 * self.task_config.has_load + 2 * self.task_config.has_stiffness_goal
+        if self.observation_mode == "flat":
+            return box(6 + 3 * n + extra)
+        goal = 2 + self.task_config.has_stiffness_goal
+        return spaces.Dict({
+            "observation": box(4 + 3 * n + extra),
+            "achieved_goal": box(goal),
+            "desired_goal": box(goal),
+        })
+
+    # -- gymnasium API -----------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.world = World(self.scene)  # a fresh space: pymunk keeps solver warm starts
+        pressures = np.column_stack([
+            np.zeros(self.pneumatics.n),
+            0.5 * (self.pneumatics.lower[:, 1] + self.pneumatics.upper[:, 1]),
+        ])
+        if self.reset_noise > 0:
+            spread = self.reset_noise * (self.pneumatics.upper - self.pneumatics.lower) / 2
+            pressures = self.pneumatics.clip(
+                pressures + self.np_random.uniform(-1.0, 1.0, size=pressures.shape) * spread
+            )
+        positions = np.array([node.position for node in self.scene.nodes])
+        self.world.set_state(positions, np.zeros_like(positions), pressures)
+        self._command = pressures.copy()
+        self.task.reset(self.np_random, positions[self.scene.apex])
+        self._step = 0
+        self._previous_action = self.pneumatics.action_from_command(pressures)
+        self._load = self.task.load(0)
+        self.world.external_force = self._load
+        observation, info = self._observe(substeps=0)
+        if self.render_mode == "human":
+            self.render()
+        return observation, info
+
+    def step(self, action):
+        action = np.asarray(action, dtype=float)
+        command = self.pneumatics.command_from_action(action)  # raises on NaN
+        clipped = np.clip(action, -1.0, 1.0)
+        self._load = self.task.load(self._step)
+        self.world.external_force = self._load
+        last_good = (self.world.positions(), self.world.velocities(), self.world.pressures)
+        report = self.world.step(command, self.pneumatics)
+        if report.failure is not None:
+            self.world.set_state(*last_good)
+        self._step += 1
+        observation, info = self._observe(report.substeps)
+        terms = self._reward_terms(observation, info, clipped)
+        self._previous_action = clipped
+        info["reward_terms"] = terms
+        info["numerical_failure"] = report.failure is not None
+        if report.failure is not None:
+            info["failure_reason"] = report.failure
+        if self.render_mode == "human":
+            self.render()
+        return observation, float(sum(terms.values())), False, report.failure is not None, info
+
+    def _reward_terms(self, observation: Any, info: dict[str, Any],
+                      action: np.ndarray) -> dict[str, float]:
+        return self.task.reward_terms(info["apex_position"], info["target"],
+                                      info["apex_stiffness"], action, self._previous_action)
+
+    def _observe(self, substeps: int) -> tuple[Any, dict[str, Any]]:
+        world, task, scene = self.world, self.task, self.scene
+        positions = world.positions()
+        apex = positions[scene.apex]
+        target = task.target(self._step)
+        lengths = world.lengths()
+        tensions, _ = world.tensions_and_stiffnesses(lengths)
+        direction = task.stiffness_direction(self._load)
+        k_apex = world.apex_stiffness(direction)
+        info: dict[str, Any] = {
+            "apex_position": apex.copy(),
+            "target": target.copy(),
+            "apex_error": float(np.hypot(*(apex - target))),
+            "apex_stiffness": float(k_apex),
+            "pressures": world.pressures.copy(),
+            "lengths": lengths.copy(),
+            "tensions": tensions.copy(),
+            "load": self._load.copy(),
+            "substeps": int(substeps),
+            "reward_terms": {},
+            "numerical_failure": False,
+        }
+        if task.stiffness_goal is not None:
+            info["stiffness_goal"] = float(task.stiffness_goal)
+        info["is_success"] = task.is_success(apex, target, k_apex)
+
+        pressure_obs = self.pneumatics.action_from_command(world.pressures)
+        span = world.max_lengths - world.min_lengths
+        length_obs = 2 * (lengths - world.min_lengths) / span - 1
+        rows = [(apex - task.start) / POSITION_SCALE,
+                world.velocities()[scene.apex] / VELOCITY_SCALE]
+        target_row = (target - apex) / POSITION_SCALE
+        tail = [pressure_obs, length_obs]
+        if self.task_config.has_load:
+            tail.append(self._load / LOAD_SCALE)
+        if task.stiffness_goal is not None:
+            log_ratio = math.log(max(k_apex, 1e-3) / task.stiffness_goal)
+            tail.append(np.array([math.log(task.stiffness_goal / STIFFNESS_SCALE), log_ratio]))
+        if self.observation_mode == "flat":
+            observation = np.concatenate([*rows, target_row, *tail])
+        else:
+            achieved = [apex / POSITION_SCALE]
+            desired = [target / POSITION_SCALE]
+            if task.stiffness_goal is not None:
+                achieved.append([math.log(max(k_apex, 1e-3) / STIFFNESS_SCALE)])
+                desired.append([math.log(task.stiffness_goal / STIFFNESS_SCALE)])
+            observation = {
+                "observation": np.concatenate([*rows, *tail]),
+                "achieved_goal": np.concatenate(achieved),
+                "desired_goal": np.concatenate(desired),
+            }
+        return observation, info
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode to make")
+            return None
+        if self._renderer is None:
+            from apam_gym.render import TrussRenderer  # imported only when asked for
+
+            self._renderer = TrussRenderer(self.scene, self.render_mode,
+                                           self.metadata["render_fps"])
+        return self._renderer.draw(self.world, self.task.target(self._step), self._load,
+                                   self.pneumatics)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+class ApamGoalEnv(ApamEnv):
+    """ApamEnv with a goal-style Dict observation and ``compute_reward`` (for HER).
+
+    Made by ``gym.make(id, observation_mode="goal")``; see ApamEnv for everything else.
+    """
+
+    def __init__(self, scene: str | Scene = "triangle", **kwargs: Any) -> None:
+        kwargs.setdefault("observation_mode", "goal")
+        if kwargs["observation_mode"] != "goal":
+            raise ValueError("ApamGoalEnv needs observation_mode='goal'")
+        super().__init__(scene, **kwargs)
+
+    def _goal_terms(self, achieved_goal: Any, desired_goal: Any) -> dict[str, np.ndarray]:
+        """Position (and stiffness) reward terms from the goals alone, vectorised."""
+        achieved = np.asarray(achieved_goal, dtype=float)
+        desired = np.asarray(desired_goal, dtype=float)
+        config = self.task_config
+        error = np.linalg.norm(achieved[..., :2] - desired[..., :2], axis=-1) * POSITION_SCALE
+        terms = {"position": -config.position_weight * error / config.position_scale}
+        if config.has_stiffness_goal:
+            log_error = np.minimum(np.abs(achieved[..., 2] - desired[..., 2]), math.log(1000.0))
+            terms["stiffness"] = -config.stiffness_weight * log_error
+        return terms
+
+    def _reward_terms(self, observation: Any, info: dict[str, Any],
+                      action: np.ndarray) -> dict[str, float]:
+        terms = {name: float(value) for name, value in self._goal_terms(
+            observation["achieved_goal"], observation["desired_goal"]).items()}
+        terms["smoothness"] = self.task.reward_terms(
+            info["apex_position"], info["target"], info["apex_stiffness"], action,
+            self._previous_action)["smoothness"]
+        return terms
+
+    def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray | float:
+        """The step reward for any goals (HER relabelling); vectorised over batches.
+
+        The smoothness term does not depend on the goal and is read from
+        ``info["reward_terms"]`` (a dict, or an array of dicts for a batch).
+        """
+        terms = self._goal_terms(achieved_goal, desired_goal)
+        if isinstance(info, dict):
+            smoothness = info["reward_terms"]["smoothness"]
+        else:
+            smoothness = np.array([i["reward_terms"]["smoothness"] for i in np.ravel(info)])
+            smoothness = smoothness.reshape(np.shape(terms["position"]))
+        reward = terms["position"]
+        if "stiffness" in terms:
+            reward = reward + terms["stiffness"]
+        return reward + smoothness
+
+
+def make_env(scene: str | Scene = "triangle", observation_mode: str = "flat",
+             **kwargs: Any) -> ApamEnv:
+    """The registered entry point: an ApamEnv, or an ApamGoalEnv for ``"goal"`` mode.
+
+    (A flat env must not define ``compute_reward``: stable-baselines3 would take it for a
+    goal env.)
+    """
+    if observation_mode == "goal":
+        return ApamGoalEnv(scene, observation_mode="goal", **kwargs)
+    return ApamEnv(scene, observation_mode=observation_mode, **kwargs)

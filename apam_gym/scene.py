@@ -1,0 +1,400 @@
+"""Scene schema: the truss a World is built from, as small frozen dataclasses.
+
+A scene is read from YAML (``apam_gym/scenes/*.yaml``, shipped with the package and
+linked from ``configs/scenes``) and validated key by key: an unknown key, a missing
+field or a non-physical value raises ValueError naming the key and the allowed range.
+All values are SI (m, kg, s, Pa, N); there are no unit-suffixed keys in scenes.
+
+Example (``triangle.yaml``)::
+
+    name: triangle
+    gravity: [0.0, -9.81]
+    apex: apex
+    nodes:
+      - {name: left, position: [-0.06, 0.0], fixed: true}
+      - {name: right, position: [0.06, 0.0], fixed: true}
+      - {name: apex, position: [0.0, 0.085], mass: 0.2}
+    apams:
+      - {nodes: [left, apex]}
+      - {nodes: [right, apex]}
+
+Every APAM takes the scene's ``actuator`` defaults (the paper's geometry: R = 2.54 cm,
+L0 = 3.81 cm, 4 cells, LDPE limits) unless its own entry overrides a field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from apam_gym.actuator import Apam
+from apam_gym.pneumatics import ChamberLimits, material_limits
+
+__all__ = [
+    "ActuatorSpec",
+    "ApamMember",
+    "Node",
+    "RigidMember",
+    "Scene",
+    "available_scenes",
+    "load_scene",
+    "scene_from_dict",
+]
+
+Vector = tuple[float, float]
+
+
+def _fail(key: str, allowed: str, value: Any) -> ValueError:
+    return ValueError(f"{key} must be {allowed}, got {value!r}")
+
+
+def _number(key: str, value: Any, *, low: float | None = None, high: float | None = None,
+            low_open: bool = False) -> float:
+    """A finite float in the given range, or a ValueError naming the key and the range."""
+    lo = "-inf" if low is None else repr(low)
+    hi = "inf" if high is None else repr(high)
+    allowed = f"a finite number in {'(' if low_open else '['}{lo}, {hi}]"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _fail(key, allowed, value)
+    value = float(value)
+    if not math.isfinite(value):
+        raise _fail(key, allowed, value)
+    if low is not None and (value < low or (low_open and value == low)):
+        raise _fail(key, allowed, value)
+    if high is not None and value > high:
+        raise _fail(key, allowed, value)
+    return value
+
+
+def _vector(key: str, value: Any) -> Vector:
+    if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != 2:
+        raise _fail(key, "a pair of finite numbers [x, y]", value)
+    return (_number(f"{key}[0]", value[0]), _number(f"{key}[1]", value[1]))
+
+
+@dataclass(frozen=True)
+class ActuatorSpec:
+    """Geometry, limits, pneumatics and damping of one APAM member.
+
+    | field                | meaning                                            | default   |
+    |----------------------|----------------------------------------------------|-----------|
+    | `radius`             | disk radius R (m)                                  | 0.0254    |
+    | `membrane_length`    | membrane length L0 per cell (m), < 2 R             | 0.0381    |
+    | `cells`              | cells in series                                    | 4         |
+    | `min_cell_length`    | collapsed cell: the disk stack (m), < 2 L0 / pi    | 0.005     |
+    | `material`           | pressure-limit preset (`ldpe`, `reinforced_nylon`) | `ldpe`    |
+    | `inner_min`          | inner-chamber floor (Pa), overrides the material   | material  |
+    | `inner_max`          | inner-chamber maximum (Pa)                         | material  |
+    | `outer_max`          | outer-chamber maximum (Pa)                         | material  |
+    | `tau_inner`          | inner-chamber time constant (s), 0 = instantaneous | 0.05      |
+    | `tau_outer`          | outer-chamber time constant (s)                    | 0.05      |
+    | `damping`            | axial viscous damping (N s / m)                    | 1.0       |
+    """
+
+    radius: float = 0.0254
+    membrane_length: float = 0.0381
+    cells: int = 4
+    min_cell_length: float = 0.005
+    material: str = "ldpe"
+    inner_min: float | None = None
+    inner_max: float | None = None
+    outer_max: float | None = None
+    tau_inner: float = 0.05
+    tau_outer: float = 0.05
+    damping: float = 1.0
+
+    def __post_init__(self) -> None:
+        self.apam  # geometry checks live in Apam
+        limit = 2 * self.membrane_length / math.pi
+        _number("min_cell_length", self.min_cell_length, low=0.0, high=limit, low_open=True)
+        if self.min_cell_length >= limit:
+            raise _fail("min_cell_length", f"in (0, 2 * membrane_length / pi = {limit!r}) m",
+                        self.min_cell_length)
+        self.limits  # material name and limit checks live in ChamberLimits
+        _number("tau_inner", self.tau_inner, low=0.0, high=3600.0)
+        _number("tau_outer", self.tau_outer, low=0.0, high=3600.0)
+        _number("damping", self.damping, low=0.0, high=1e6)
+
+    @property
+    def apam(self) -> Apam:
+        return Apam(radius=self.radius, membrane_length=self.membrane_length, cells=self.cells)
+
+    @property
+    def limits(self) -> ChamberLimits:
+        preset = material_limits(self.material)
+        overrides = {
+            name: value
+            for name in ("inner_min", "inner_max", "outer_max")
+            if (value := getattr(self, name)) is not None
+        }
+        return dataclasses.replace(preset, **overrides)
+
+    @property
+    def min_length(self) -> float:
+        """cells * min_cell_length (m): the fully collapsed actuator."""
+        return self.cells * self.min_cell_length
+
+    @property
+    def max_length(self) -> float:
+        """cells * L0 (m): the taut membrane."""
+        return self.cells * self.membrane_length
+
+
+@dataclass(frozen=True)
+class Node:
+    """A truss node: a point mass, or a grounded point when ``fixed``.
+
+    ``guide`` is a direction along which a free node is constrained to slide (the
+    vertical guide of the single-actuator scene), or None for a free planar node.
+    """
+
+    name: str
+    position: Vector
+    mass: float = 0.0
+    fixed: bool = False
+    guide: Vector | None = None
+
+
+@dataclass(frozen=True)
+class RigidMember:
+    """A rigid bar between two nodes (index pair into Scene.nodes)."""
+
+    nodes: tuple[int, int]
+
+
+@dataclass(frozen=True)
+class ApamMember:
+    """An APAM between two nodes (index pair into Scene.nodes) with its actuator spec."""
+
+    nodes: tuple[int, int]
+    actuator: ActuatorSpec
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A planar truss of nodes, rigid members and APAM members.
+
+    | field            | meaning                                                  |
+    |------------------|----------------------------------------------------------|
+    | `name`           | scene name                                               |
+    | `nodes`          | the nodes; at least one free node                        |
+    | `apex`           | index of the node whose position is tracked              |
+    | `apams`          | APAM members (at least one)                              |
+    | `rigid_members`  | rigid bars                                               |
+    | `gravity`        | gravitational acceleration (m/s^2), None when off        |
+    | `time_step`      | env step (s)                                             |
+    | `substeps`       | pymunk steps per env step; 0 = chosen from the stiffness |
+    | `max_substeps`   | the adaptive mode's ceiling                              |
+    | `description`    | free text                                                |
+    """
+
+    name: str
+    nodes: tuple[Node, ...]
+    apex: int
+    apams: tuple[ApamMember, ...]
+    rigid_members: tuple[RigidMember, ...] = ()
+    gravity: Vector | None = (0.0, -9.81)
+    time_step: float = 0.02
+    substeps: int = 0
+    max_substeps: int = 2000
+    description: str = ""
+
+    @property
+    def free_nodes(self) -> tuple[int, ...]:
+        return tuple(i for i, node in enumerate(self.nodes) if not node.fixed)
+
+    @property
+    def apam_models(self) -> tuple[Apam, ...]:
+        return tuple(member.actuator.apam for member in self.apams)
+
+    def with_overrides(self, **changes: Any) -> Scene:
+        """A copy with scene fields, or ``actuator`` fields for every APAM, replaced.
+
+        Scene keys: ``gravity``, ``time_step``, ``substeps``, ``max_substeps``,
+        ``apex_mass``; actuator keys: every ActuatorSpec field. Anything else raises.
+        """
+        scene_keys = {"gravity", "time_step", "substeps", "max_substeps"}
+        actuator_keys = {f.name for f in dataclasses.fields(ActuatorSpec)}
+        unknown = set(changes) - scene_keys - actuator_keys - {"apex_mass"}
+        if unknown:
+            raise ValueError(
+                f"unknown scene override(s) {sorted(unknown)}; allowed: "
+                f"{sorted(scene_keys | actuator_keys | {'apex_mass'})}"
+            )
+        data = scene_to_dict(self)
+        for key in scene_keys & set(changes):
+            data[key] = changes[key]
+        if "apex_mass" in changes:
+            data["nodes"][self.apex]["mass"] = changes["apex_mass"]
+        for member in data["apams"]:
+            member.update({k: changes[k] for k in actuator_keys & set(changes)})
+        data.pop("actuator", None)
+        return scene_from_dict(data)
+
+
+_SCENE_KEYS = {"name", "description", "nodes", "apex", "apams", "rigid_members", "gravity",
+               "time_step", "substeps", "max_substeps", "actuator"}
+_NODE_KEYS = {"name", "position", "mass", "fixed", "guide"}
+_ACTUATOR_KEYS = {f.name for f in dataclasses.fields(ActuatorSpec)}
+
+
+def _check_keys(where: str, data: Any, allowed: set[str], required: set[str]) -> None:
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{where} must be a mapping, got {data!r}")
+    unknown = set(data) - allowed
+    if unknown:
+        raise ValueError(f"unknown key(s) {sorted(unknown)} in {where}; allowed: {sorted(allowed)}")
+    missing = required - set(data)
+    if missing:
+        raise ValueError(f"missing key(s) {sorted(missing)} in {where}")
+
+
+def _actuator(where: str, data: Mapping[str, Any]) -> ActuatorSpec:
+    _check_keys(where, data, _ACTUATOR_KEYS, set())
+    try:
+        return ActuatorSpec(**data)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{where}: {error}") from None
+
+
+def scene_from_dict(data: Mapping[str, Any]) -> Scene:
+    """Validate a scene mapping (as read from YAML) and build the Scene."""
+    _check_keys("scene", data, _SCENE_KEYS, {"name", "nodes", "apex", "apams"})
+    nodes = []
+    names: dict[str, int] = {}
+    if not isinstance(data["nodes"], Sequence) or len(data["nodes"]) < 2:
+        raise _fail("nodes", "a list of at least 2 nodes", data["nodes"])
+    for i, raw in enumerate(data["nodes"]):
+        where = f"nodes[{i}]"
+        _check_keys(where, raw, _NODE_KEYS, {"name", "position"})
+        name = str(raw["name"])
+        if name in names:
+            raise ValueError(f"{where}.name {name!r} is used twice; node names must be unique")
+        fixed = raw.get("fixed", False)
+        if not isinstance(fixed, bool):
+            raise _fail(f"{where}.fixed", "true or false", fixed)
+        mass = _number(f"{where}.mass", raw.get("mass", 0.0), low=0.0, high=1e3)
+        if not fixed and mass < 1e-4:
+            raise _fail(f"{where}.mass", "in [0.0001, 1000] kg for a free node", mass)
+        guide = raw.get("guide")
+        if guide is not None:
+            gx, gy = _vector(f"{where}.guide", guide)
+            norm = math.hypot(gx, gy)
+            if norm == 0 or fixed:
+                raise _fail(f"{where}.guide", "a non-zero direction, on a free node", guide)
+            guide = (gx / norm, gy / norm)
+        names[name] = i
+        nodes.append(Node(name, _vector(f"{where}.position", raw["position"]), mass, fixed, guide))
+
+    def node_pair(where: str, pair: Any) -> tuple[int, int]:
+        if not isinstance(pair, Sequence) or isinstance(pair, str) or len(pair) != 2:
+            raise _fail(where, "a pair of node names", pair)
+        if any(name not in names for name in pair):
+            raise _fail(where, f"names of nodes among {sorted(names)}", pair)
+        a, b = names[pair[0]], names[pair[1]]
+        if a == b or (nodes[a].fixed and nodes[b].fixed):
+            raise _fail(where, "two distinct nodes, not both fixed", pair)
+        if math.dist(nodes[a].position, nodes[b].position) <= 0:
+            raise _fail(where, "two nodes at different positions", pair)
+        return a, b
+
+    defaults = data.get("actuator", {}) or {}
+    _check_keys("actuator", defaults, _ACTUATOR_KEYS, set())
+    if not isinstance(data["apams"], Sequence) or not data["apams"]:
+        raise _fail("apams", "a non-empty list of APAM members", data["apams"])
+    apams = []
+    for i, raw in enumerate(data["apams"]):
+        where = f"apams[{i}]"
+        _check_keys(where, raw, _ACTUATOR_KEYS | {"nodes"}, {"nodes"})
+        pair = node_pair(f"{where}.nodes", raw["nodes"])
+        spec = _actuator(where, {**defaults, **{k: v for k, v in raw.items() if k != "nodes"}})
+        length = math.dist(nodes[pair[0]].position, nodes[pair[1]].position)
+        if not spec.min_length <= length <= spec.max_length:
+            raise _fail(f"{where} length (distance of its nodes)",
+                        f"in [{spec.min_length!r}, {spec.max_length!r}] m", length)
+        apams.append(ApamMember(pair, spec))
+    rigid = tuple(
+        RigidMember(node_pair(f"rigid_members[{i}]", pair))
+        for i, pair in enumerate(data.get("rigid_members", []) or [])
+    )
+    if data["apex"] not in names or nodes[names[data["apex"]]].fixed:
+        raise _fail("apex", f"the name of a free node among {sorted(names)}", data["apex"])
+    gravity = data.get("gravity", (0.0, -9.81))
+    gravity = None if gravity is None else _vector("gravity", gravity)
+    if gravity == (0.0, 0.0):
+        gravity = None
+    substeps = data.get("substeps", 0)
+    if isinstance(substeps, bool) or not isinstance(substeps, int) or not 0 <= substeps <= 100_000:
+        raise _fail("substeps", "an integer in [0, 100000] (0 = adaptive)", substeps)
+    max_substeps = data.get("max_substeps", 2000)
+    if isinstance(max_substeps, bool) or not isinstance(max_substeps, int) or not (
+        1 <= max_substeps <= 100_000
+    ):
+        raise _fail("max_substeps", "an integer in [1, 100000]", max_substeps)
+    return Scene(
+        name=str(data["name"]),
+        description=str(data.get("description", "")),
+        nodes=tuple(nodes),
+        apex=names[data["apex"]],
+        apams=tuple(apams),
+        rigid_members=rigid,
+        gravity=gravity,
+        time_step=_number("time_step", data.get("time_step", 0.02), low=1e-5, high=1.0),
+        substeps=substeps,
+        max_substeps=max_substeps,
+    )
+
+
+def scene_to_dict(scene: Scene) -> dict[str, Any]:
+    """The plain mapping scene_from_dict reads back into an equal Scene."""
+    return {
+        "name": scene.name,
+        "description": scene.description,
+        "nodes": [
+            {k: v for k, v in dataclasses.asdict(node).items() if v is not None}
+            for node in scene.nodes
+        ],
+        "apex": scene.nodes[scene.apex].name,
+        "apams": [
+            {"nodes": [scene.nodes[i].name for i in member.nodes],
+             **{k: v for k, v in dataclasses.asdict(member.actuator).items() if v is not None}}
+            for member in scene.apams
+        ],
+        "rigid_members": [[scene.nodes[i].name for i in m.nodes] for m in scene.rigid_members],
+        "gravity": scene.gravity,
+        "time_step": scene.time_step,
+        "substeps": scene.substeps,
+        "max_substeps": scene.max_substeps,
+    }
+
+
+def _scene_dir() -> Path:
+    return Path(str(resources.files("apam_gym") / "scenes"))
+
+
+def available_scenes() -> tuple[str, ...]:
+    """Names of the scenes shipped with the package."""
+    return tuple(sorted(p.stem for p in _scene_dir().glob("*.yaml")))
+
+
+def load_scene(name_or_path: str | Path) -> Scene:
+    """Load a shipped scene by name (``"triangle"``) or any scene YAML file by path."""
+    path = Path(name_or_path)
+    if path.suffix not in (".yaml", ".yml"):
+        if str(name_or_path) not in available_scenes():
+            raise ValueError(
+                f"scene must be one of {list(available_scenes())} or a path to a .yaml file, "
+                f"got {name_or_path!r}"
+            )
+        path = _scene_dir() / f"{name_or_path}.yaml"
+    with open(path, encoding="utf-8") as stream:
+        data = yaml.safe_load(stream)
+    return scene_from_dict(data)
+

@@ -1,0 +1,13 @@
+name: triangle
+description: >-
+  Planar analogue of the paper's grounded tetrahedron: an apex carrying 200 g held
+  by two APAMs from two grounded base nodes.
+gravity: [0.0, -9.81]
+apex: apex
+nodes:
+  - {name: left, position: [-0.06, 0.0], fixed: true}
+  - {name: right, position: [0.06, 0.0], fixed: true}
+  - {name: apex, position: [0.0, 0.085], mass: 0.2}
+apams:
+  - {nodes: [left, apex]}
+  - {nodes: [right, apex]}

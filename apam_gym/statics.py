@@ -1,0 +1,144 @@
+"""Truss kinematics and statics: member lengths, the Jacobian, the stiffness matrix.
+
+Pure numpy. Positions are ``(N, 2)`` arrays of node positions (m); members are ``(M, 2)``
+integer arrays of node index pairs ``(a, b)``; ``free`` lists the indices of the nodes
+that move. Degrees of freedom are ordered ``[x_f0, y_f0, x_f1, y_f1, ...]`` over the free
+nodes.
+
+Member tension T is positive when the member pulls its nodes together, so the internal
+force on the nodes is ``-J^T T`` with ``J = dL/dx``, and the tangent stiffness is
+
+    K = sum_i k_i J_i^T J_i + (T_i / L_i) (I - n_i n_i^T)   (on the member's node blocks)
+
+(member stiffness plus geometric stiffness; a member in tension stiffens the node
+sideways). Rigid members and guides are linear constraints ``C u = 0`` on the
+displacements; the apex compliance along a unit direction e follows from the saddle-point
+system ``[[K, C^T], [C, 0]] [u, mu] = [f, 0]`` with ``f = e`` at the apex, and the apex
+stiffness along e is ``k_e = 1 / (e . u_apex)`` (DESIGN.md section 4).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = [
+    "apex_stiffness",
+    "constraint_matrix",
+    "directional_stiffness",
+    "jacobian",
+    "member_geometry",
+    "stiffness_matrix",
+]
+
+
+def member_geometry(positions: np.ndarray, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lengths (M,) and unit vectors (M, 2) from node a to node b of every member."""
+    members = np.asarray(members, dtype=int).reshape(-1, 2)
+    delta = positions[members[:, 1]] - positions[members[:, 0]]
+    lengths = np.hypot(delta[:, 0], delta[:, 1])
+    units = delta / np.where(lengths > 0, lengths, 1.0)[:, None]
+    return lengths, units
+
+
+def _dof_index(free: Sequence[int], n_nodes: int) -> np.ndarray:
+    """Map node index -> first DOF index, -1 for fixed nodes."""
+    index = np.full(n_nodes, -1, dtype=int)
+    index[np.asarray(free, dtype=int)] = 2 * np.arange(len(free))
+    return index
+
+
+def jacobian(positions: np.ndarray, members: np.ndarray, free: Sequence[int]) -> np.ndarray:
+    """J = dL/dx (M, 2F): the change of each member length per free-node displacement."""
+    members = np.asarray(members, dtype=int).reshape(-1, 2)
+    _, units = member_geometry(positions, members)
+    dof = _dof_index(free, len(positions))
+    J = np.zeros((len(members), 2 * len(free)))
+    for i, (a, b) in enumerate(members):
+        if dof[b] >= 0:
+            J[i, dof[b] : dof[b] + 2] += units[i]
+        if dof[a] >= 0:
+            J[i, dof[a] : dof[a] + 2] -= units[i]
+    return J
+
+
+def stiffness_matrix(
+    positions: np.ndarray,
+    members: np.ndarray,
+    free: Sequence[int],
+    axial_stiffness: np.ndarray,
+    tensions: np.ndarray,
+) -> np.ndarray:
+    """Tangent stiffness K (2F, 2F) of the members: axial plus geometric terms."""
+    members = np.asarray(members, dtype=int).reshape(-1, 2)
+    lengths, units = member_geometry(positions, members)
+    dof = _dof_index(free, len(positions))
+    K = np.zeros((2 * len(free), 2 * len(free)))
+    for i, (a, b) in enumerate(members):
+        outer = np.outer(units[i], units[i])
+        block = axial_stiffness[i] * outer + tensions[i] / lengths[i] * (np.eye(2) - outer)
+        for p, sp in ((a, -1.0), (b, 1.0)):
+            for q, sq in ((a, -1.0), (b, 1.0)):
+                if dof[p] >= 0 and dof[q] >= 0:
+                    K[dof[p] : dof[p] + 2, dof[q] : dof[q] + 2] += sp * sq * block
+    return K
+
+
+def constraint_matrix(
+    positions: np.ndarray,
+    rigid_members: np.ndarray,
+    free: Sequence[int],
+    guides: Sequence[tuple[int, np.ndarray]] = (),
+) -> np.ndarray:
+    """C (K, 2F): rows ``J_i`` for rigid members, and the normal of each guide's direction."""
+    rows = [jacobian(positions, rigid_members, free)] if len(rigid_members) else []
+    dof = _dof_index(free, len(positions))
+    for node, direction in guides:
+        row = np.zeros((1, 2 * len(free)))
+        row[0, dof[node] : dof[node] + 2] = (-direction[1], direction[0])
+        rows.append(row)
+    return np.vstack(rows) if rows else np.zeros((0, 2 * len(free)))
+
+
+def directional_stiffness(
+    K: np.ndarray, C: np.ndarray, apex_dof: int, direction: np.ndarray
+) -> float:
+    """k_e = 1 / (e^T K^-1 e) at the apex, under the constraints C u = 0 (N/m).
+
+    A mechanism along e (infinite compliance) gives 0. A negative value means the
+    configuration is statically unstable along e (compressive geometric softening).
+    """
+    n = K.shape[0]
+    m = C.shape[0]
+    system = np.zeros((n + m, n + m))
+    system[:n, :n] = K
+    system[:n, n:] = C.T
+    system[n:, :n] = C
+    load = np.zeros(n + m)
+    load[apex_dof : apex_dof + 2] = direction
+    scale = max(float(np.max(np.abs(system))), 1e-300)
+    solution, *_ = np.linalg.lstsq(system / scale, load / scale, rcond=1e-13)
+    residual = np.linalg.norm(system @ solution - load)
+    compliance = float(direction @ solution[apex_dof : apex_dof + 2])
+    if residual > 1e-6 * np.linalg.norm(load) or compliance == 0.0:
+        return 0.0  # the load direction is not resisted: a mechanism
+    return 1.0 / compliance
+
+
+def apex_stiffness(
+    positions: np.ndarray,
+    members: np.ndarray,
+    free: Sequence[int],
+    apex: int,
+    axial_stiffness: np.ndarray,
+    tensions: np.ndarray,
+    direction: np.ndarray,
+    rigid_members: np.ndarray = np.zeros((0, 2), dtype=int),
+    guides: Sequence[tuple[int, np.ndarray]] = (),
+) -> float:
+    """The apex stiffness along ``direction`` (N/m) of the truss in its current state."""
+    K = stiffness_matrix(positions, members, free, axial_stiffness, tensions)
+    C = constraint_matrix(positions, rigid_members, free, guides)
+    apex_dof = 2 * list(free).index(apex)
+    return directional_stiffness(K, C, apex_dof, np.asarray(direction, dtype=float))

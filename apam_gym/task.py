@@ -1,0 +1,226 @@
+"""The task: apex targets, loads and a stiffness goal, with the reward they define.
+
+Every schedule is configuration (``TaskConfig``); a task builds only what its config
+uses (no load schedule without loads, no stiffness goal without one).
+
+Reward per step, a sum of named terms (returned in ``info["reward_terms"]``):
+
+    position   = -position_weight   * |apex - target| / position_scale
+    stiffness  = -stiffness_weight  * min(|ln(k_apex / k_goal)|, ln 1000)  (only with a goal)
+    smoothness = -smoothness_weight * mean((action - previous_action)^2)
+
+so the reward is at most 0. A non-positive apex stiffness (a mechanism, or an unstable
+configuration) counts as the ``ln 1000`` cap.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = ["LOADS", "STIFFNESS_GOALS", "TARGETS", "Task", "TaskConfig"]
+
+TARGETS = ("fixed", "random", "moving")
+LOADS = ("none", "constant", "step", "random")
+STIFFNESS_GOALS = ("none", "constant", "random")
+
+_LOG_STIFFNESS_CAP = math.log(1000.0)
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """Targets, loads, stiffness goal, reward weights and success thresholds.
+
+    | field                      | meaning                                                     | default      |
+    |----------------------------|-------------------------------------------------------------|--------------|
+    | `target`                   | `fixed`, `random` (per episode) or `moving` (a circle)      | `random`     |
+    | `target_offset`            | fixed target relative to the apex start (m)                 | (0.0, 0.01)  |
+    | `target_radius`            | random targets: disk radius; moving: circle radius (m)      | 0.02         |
+    | `target_period`            | moving target: time of one turn (s)                         | 4.0          |
+    | `load`                     | `none`, `constant`, `step` or `random` force on the apex    | `none`       |
+    | `load_force`               | constant and step load (N); the paper's 7.5 N test load     | (0.0, -7.5)  |
+    | `load_step_time`           | step load: time it switches on (s)                          | 1.0          |
+    | `load_random_scale`        | random load: standard deviation per component (N)           | 2.0          |
+    | `load_hold`                | random load: time each draw is held (s)                     | 0.5          |
+    | `stiffness_direction`      | direction e of the apex stiffness when no load defines it   | (0.0, -1.0)  |
+    | `stiffness_goal`           | `none`, `constant` or `random` (log-uniform per episode)    | `none`       |
+    | `stiffness_goal_value`     | constant goal (N/m)                                         | 300.0        |
+    | `stiffness_goal_range`     | random goals (N/m)                                          | (100, 1000)  |
+    | `position_scale`           | apex error that costs `position_weight` per step (m)        | 0.01         |
+    | `position_weight`          | weight of the position term                                 | 1.0          |
+    | `stiffness_weight`         | weight of the stiffness term                                | 0.5          |
+    | `smoothness_weight`        | weight of the action-smoothness term                        | 0.05         |
+    | `success_distance`         | `is_success` apex distance (m)                              | 0.005        |
+    | `success_stiffness_ratio`  | `is_success` relative stiffness error                       | 0.1          |
+    """
+
+    target: str = "random"
+    target_offset: tuple[float, float] = (0.0, 0.01)
+    target_radius: float = 0.02
+    target_period: float = 4.0
+    load: str = "none"
+    load_force: tuple[float, float] = (0.0, -7.5)
+    load_step_time: float = 1.0
+    load_random_scale: float = 2.0
+    load_hold: float = 0.5
+    stiffness_direction: tuple[float, float] = (0.0, -1.0)
+    stiffness_goal: str = "none"
+    stiffness_goal_value: float = 300.0
+    stiffness_goal_range: tuple[float, float] = (100.0, 1000.0)
+    position_scale: float = 0.01
+    position_weight: float = 1.0
+    stiffness_weight: float = 0.5
+    smoothness_weight: float = 0.05
+    success_distance: float = 0.005
+    success_stiffness_ratio: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name, choices in (("target", TARGETS), ("load", LOADS),
+                              ("stiffness_goal", STIFFNESS_GOALS)):
+            if getattr(self, name) not in choices:
+                raise ValueError(f"{name} must be one of {list(choices)}, got {getattr(self, name)!r}")
+        for name, low, high in (
+            ("target_radius", 0.0, 1.0), ("target_period", 1e-3, 1e4),
+            ("load_step_time", 0.0, 1e4), ("load_random_scale", 0.0, 1e4),
+            ("load_hold", 1e-4, 1e4), ("stiffness_goal_value", 1e-3, 1e9),
+            ("position_scale", 1e-6, 10.0), ("position_weight", 0.0, 1e6),
+            ("stiffness_weight", 0.0, 1e6), ("smoothness_weight", 0.0, 1e6),
+            ("success_distance", 0.0, 10.0), ("success_stiffness_ratio", 0.0, 10.0),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                math.isfinite(value) and low <= value <= high
+            ):
+                raise ValueError(f"{name} must be a finite number in [{low}, {high}], got {value!r}")
+        for name in ("target_offset", "load_force", "stiffness_direction", "stiffness_goal_range"):
+            value = getattr(self, name)
+            if len(value) != 2 or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                for v in value
+            ):
+                raise ValueError(f"{name} must be a pair of finite numbers, got {value!r}")
+            object.__setattr__(self, name, (float(value[0]), float(value[1])))
+        if math.hypot(*self.stiffness_direction) == 0:
+            raise ValueError("stiffness_direction must be a non-zero vector")
+        low, high = self.stiffness_goal_range
+        if not 0 < low <= high <= 1e9:
+            raise ValueError(
+                f"stiffness_goal_range must satisfy 0 < low <= high <= 1e9 N/m, got {(low, high)!r}"
+            )
+
+    def replace(self, overrides: Mapping[str, Any]) -> TaskConfig:
+        """A copy with fields replaced; an unknown key is an error, not ignored."""
+        known = {f.name for f in dataclasses.fields(self)}
+        unknown = set(overrides) - known
+        if unknown:
+            raise ValueError(f"unknown task option(s) {sorted(unknown)}; allowed: {sorted(known)}")
+        return dataclasses.replace(self, **overrides)
+
+    @property
+    def has_load(self) -> bool:
+        return self.load != "none"
+
+    @property
+    def has_stiffness_goal(self) -> bool:
+        return self.stiffness_goal != "none"
+
+
+class Task:
+    """Schedules of one episode, drawn at ``reset`` from the env's random generator."""
+
+    def __init__(self, config: TaskConfig, time_step: float) -> None:
+        self.config = config
+        self.time_step = time_step
+        self.start = np.zeros(2)
+        self._phase = 0.0
+        self._target = np.zeros(2)
+        self._random_load = np.zeros(2)
+        self._hold_steps = max(1, round(config.load_hold / time_step))
+        self._rng: np.random.Generator | None = None
+        self.stiffness_goal: float | None = None
+
+    def reset(self, rng: np.random.Generator, apex_start: np.ndarray) -> None:
+        config = self.config
+        self._rng = rng
+        self.start = np.array(apex_start, dtype=float)
+        if config.target == "fixed":
+            self._target = self.start + config.target_offset
+        elif config.target == "random":
+            radius = config.target_radius * math.sqrt(rng.uniform())
+            angle = rng.uniform(0, 2 * math.pi)
+            self._target = self.start + radius * np.array([math.cos(angle), math.sin(angle)])
+        else:
+            self._phase = rng.uniform(0, 2 * math.pi)
+        if config.stiffness_goal == "constant":
+            self.stiffness_goal = config.stiffness_goal_value
+        elif config.stiffness_goal == "random":
+            low, high = config.stiffness_goal_range
+            self.stiffness_goal = float(math.exp(rng.uniform(math.log(low), math.log(high))))
+        else:
+            self.stiffness_goal = None
+        self._random_load = np.zeros(2)
+
+    def target(self, step: int) -> np.ndarray:
+        """Apex target (m) at env step ``step``."""
+        if self.config.target != "moving":
+            return self._target.copy()
+        t = step * self.time_step
+        angle = self._phase + 2 * math.pi * t / self.config.target_period
+        centre = self.start + self.config.target_offset
+        return centre + self.config.target_radius * np.array([math.cos(angle), math.sin(angle)])
+
+    def load(self, step: int) -> np.ndarray:
+        """External force on the apex (N) held over env step ``step``."""
+        config = self.config
+        if config.load == "constant":
+            return np.array(config.load_force)
+        if config.load == "step":
+            on = step * self.time_step >= config.load_step_time
+            return np.array(config.load_force) if on else np.zeros(2)
+        if config.load == "random":
+            if step % self._hold_steps == 0:
+                self._random_load = self._rng.normal(0.0, config.load_random_scale, size=2)
+            return self._random_load.copy()
+        return np.zeros(2)
+
+    def stiffness_direction(self, load: np.ndarray) -> np.ndarray:
+        """Unit direction e of the apex stiffness: the load's, else the configured one."""
+        norm = float(np.hypot(*load))
+        if norm > 0:
+            return load / norm
+        e = np.array(self.config.stiffness_direction)
+        return e / np.hypot(*e)
+
+    def reward_terms(
+        self, apex: np.ndarray, target: np.ndarray, apex_stiffness: float,
+        action: np.ndarray, previous_action: np.ndarray,
+    ) -> dict[str, float]:
+        config = self.config
+        terms = {
+            "position": -config.position_weight * float(np.hypot(*(apex - target)))
+            / config.position_scale,
+        }
+        if self.stiffness_goal is not None:
+            terms["stiffness"] = -config.stiffness_weight * self.log_stiffness_error(apex_stiffness)
+        terms["smoothness"] = -config.smoothness_weight * float(
+            np.mean((action - previous_action) ** 2)
+        )
+        return terms
+
+    def log_stiffness_error(self, apex_stiffness: float) -> float:
+        """|ln(k / k_goal)|, capped at ln 1000 (also for k <= 0)."""
+        if apex_stiffness <= 0:
+            return _LOG_STIFFNESS_CAP
+        return min(abs(math.log(apex_stiffness / self.stiffness_goal)), _LOG_STIFFNESS_CAP)
+
+    def is_success(self, apex: np.ndarray, target: np.ndarray, apex_stiffness: float) -> bool:
+        close = float(np.hypot(*(apex - target))) <= self.config.success_distance
+        if self.stiffness_goal is None:
+            return close
+        ratio = abs(apex_stiffness / self.stiffness_goal - 1.0)
+        return close and ratio <= self.config.success_stiffness_ratio

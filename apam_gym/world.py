@@ -1,0 +1,400 @@
+"""The pymunk world of a Scene: node bodies, APAM members, rigid members, limits.
+
+Each node is a point mass (a pymunk body with infinite moment); grounded nodes are
+points on the space's static body. Each APAM member is a ``pymunk.DampedSpring`` whose
+spring force is the model's tension at the current length and chamber pressures, with
+pymunk's own (unconditionally stable) spring damping, plus a ``pymunk.SlideJoint`` that
+enforces its hard length limits (the disk stack below, the taut membrane above). Rigid
+members are pin joints; guided nodes slide in a groove joint.
+
+Stepping: one env step of ``scene.time_step`` is split into substeps. Before each
+substep the chamber pressures advance exactly (``Pneumatics.step``) and every member's
+tension is computed at once, vectorised, from the model; the pymunk spring callbacks only
+return those cached values, so no error can hide inside a callback (pymunk would print
+and swallow it; the callbacks cannot raise, and the world checks after every substep).
+
+Near the taut limit the model's stiffness diverges (``d2V/dL2 -> -inf`` as a cell
+straightens). The simulation regularises it, and only it: above ``taut_length = cells *
+L0 * (1 - taut_margin)`` the tension continues as the model's tangent line at
+``taut_length`` (continuous in value and slope), and the SlideJoint holds the membrane
+length. ``regularisation_error`` reports the force this removes.
+
+Substeps: ``scene.substeps > 0`` fixes their number; ``0`` chooses it every env step
+from the current stiffness, so that ``h * omega_max <= stability_margin`` with
+``omega_max^2`` bounded by Gershgorin's theorem on the mass-normalised stiffness matrix
+(pymunk integrates with semi-implicit Euler, stable for ``h * omega < 2``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import pymunk
+from numpy.typing import ArrayLike
+
+from apam_gym.actuator import Apam
+from apam_gym.pneumatics import Pneumatics, relax_pressures
+from apam_gym.scene import Scene
+from apam_gym.statics import apex_stiffness, constraint_matrix, jacobian, member_geometry
+
+__all__ = ["MemberModel", "StepReport", "World", "member_model"]
+
+# Default relative margin below the taut length where the tension is linearised.
+TAUT_MARGIN = 0.01
+# h * omega_max of the adaptive substeps (semi-implicit Euler is stable below 2).
+STABILITY_MARGIN = 0.2
+
+
+@dataclass(frozen=True)
+class MemberModel:
+    """The tension of one APAM geometry as the simulation evaluates it, fast and regularised.
+
+    ``dV_out/dl`` of a cell is tabulated once per geometry from the exact ``Apam`` model
+    in the free-arc regime, in ``u = sqrt(1 - l / L0)`` (in which it is smooth away from
+    the taut end), as a cubic Hermite interpolant through exact values and exact slopes
+    (``d(dV/dl)/du = d2V/dl2 * dl/du``); the contact regime uses the closed form. The
+    interpolation error is measured by ``tabulation_error`` (about 1e-12 relative with
+    the default table). Above ``taut_length`` the slope continues linearly (C1).
+    """
+
+    apam: Apam
+    taut_margin: float = TAUT_MARGIN
+    intervals: int = 2048
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.taut_margin < 1 - 2 / math.pi:
+            raise ValueError(
+                f"taut_margin must be in (0, 1 - 2/pi), got {self.taut_margin!r}"
+            )
+        L0, cells = self.apam.membrane_length, self.apam.cells
+        u = np.linspace(math.sqrt(self.taut_margin), math.sqrt(1 - 2 / math.pi),
+                        self.intervals + 1)
+        cell_length = L0 * (1 - u * u)
+        _, slope, curvature = self.apam._cell_terms(cells * cell_length, 2)
+        du = u[1] - u[0]
+        object.__setattr__(self, "_u0", float(u[0]))
+        object.__setattr__(self, "_du", float(du))
+        object.__setattr__(self, "_values", slope.tolist())
+        # d(dV/dl)/du * du: the Hermite tangents in the unit interval.
+        object.__setattr__(self, "_tangents", (curvature * (-2 * u * L0) * du).tolist())
+        object.__setattr__(self, "_taut_cell_length", float(cell_length[0]))
+        object.__setattr__(self, "_taut_slope", float(slope[0]))
+        object.__setattr__(self, "_taut_curvature", float(curvature[0]))
+
+    @property
+    def taut_length(self) -> float:
+        """Actuator length above which the tension is linearised (m)."""
+        return self.apam.cells * self._taut_cell_length
+
+    def cell_slope(self, l: float) -> tuple[float, float]:
+        """(dV/dl, d2V/dl2) of one cell at cell length ``l`` (m), regularised; scalar."""
+        R, L0 = self.apam.radius, self.apam.membrane_length
+        if l <= 2 * L0 / math.pi:  # contact regime: paper eqs. 9 and 16
+            return (math.pi / 4 * (-2 * l * l + (L0 - 2 * R) * math.pi * l + 4 * R * L0 - L0 * L0),
+                    math.pi / 4 * (math.pi * L0 - 4 * l - 2 * math.pi * R))
+        if l >= self._taut_cell_length:
+            return (self._taut_slope + self._taut_curvature * (l - self._taut_cell_length),
+                    self._taut_curvature)
+        u = math.sqrt((L0 - l) / L0)
+        x = (u - self._u0) / self._du
+        i = min(int(x), self.intervals - 1)
+        t = x - i
+        f0, f1 = self._values[i], self._values[i + 1]
+        m0, m1 = self._tangents[i], self._tangents[i + 1]
+        t2 = t * t
+        t3 = t2 * t
+        value = ((2 * t3 - 3 * t2 + 1) * f0 + (t3 - 2 * t2 + t) * m0
+                 + (-2 * t3 + 3 * t2) * f1 + (t3 - t2) * m1)
+        d_value_dt = ((6 * t2 - 6 * t) * (f0 - f1) + (3 * t2 - 4 * t + 1) * m0
+                      + (3 * t2 - 2 * t) * m1)
+        # dt/dl = (du/dl) / du, du/dl = -1 / (2 u L0)
+        return value, d_value_dt / (self._du * -2 * u * L0)
+
+    def tension(self, length: float, p_in: float, p_out: float) -> float:
+        """Tension (N) at actuator length ``length`` (m); the pymunk callbacks' hot path."""
+        slope, _ = self.cell_slope(length / self.apam.cells)
+        return -p_in * self.apam.area + min(p_in - p_out, 0.0) * slope
+
+    def tension_and_stiffness(self, length: float, p_in: float, p_out: float
+                              ) -> tuple[float, float]:
+        slope, curvature = self.cell_slope(length / self.apam.cells)
+        gap = min(p_in - p_out, 0.0)
+        return -p_in * self.apam.area + gap * slope, gap * curvature / self.apam.cells
+
+    def tabulation_error(self, samples: int = 20_001) -> float:
+        """Largest relative error of the tabulated dV/dl against the exact model."""
+        L0, cells = self.apam.membrane_length, self.apam.cells
+        l = np.linspace(2 * L0 / math.pi, self._taut_cell_length, samples)
+        exact = self.apam.d_outer_volume(cells * l)
+        table = np.array([self.cell_slope(x)[0] for x in l])
+        return float(np.max(np.abs(table - exact)) / np.max(np.abs(exact)))
+
+    def regularisation_error(self, length: ArrayLike, p_in: float, p_out: float) -> np.ndarray:
+        """Exact minus simulated tension (N): the force the taut regularisation removes."""
+        length = np.asarray(length, dtype=float)
+        exact = self.apam.tension(length, p_in, p_out)
+        simulated = np.array([self.tension(x, p_in, p_out) for x in length.ravel()])
+        return exact - simulated.reshape(length.shape)
+
+
+@lru_cache(maxsize=64)
+def member_model(apam: Apam, taut_margin: float = TAUT_MARGIN) -> MemberModel:
+    """The MemberModel of a geometry, built once per process."""
+    return MemberModel(apam, taut_margin)
+
+
+@dataclass(frozen=True)
+class StepReport:
+    """What one env step of the world did."""
+
+    substeps: int
+    failure: str | None = None
+
+
+class World:
+    """A pymunk space built from a Scene, stepped in substeps.
+
+    State: node positions and velocities (in the pymunk bodies) and the chamber
+    pressures ``(n, 2)`` in Pa. ``external_force`` (N, at the apex) is held over a step.
+    """
+
+    def __init__(self, scene: Scene, *, taut_margin: float = TAUT_MARGIN) -> None:
+        self.scene = scene
+        self.members = np.array([m.nodes for m in scene.apams], dtype=int)
+        self.rigid = np.array([m.nodes for m in scene.rigid_members], dtype=int).reshape(-1, 2)
+        self.free = scene.free_nodes
+        self.taut_margin = taut_margin
+        self.member_models = tuple(member_model(apam, taut_margin) for apam in scene.apam_models)
+        self.min_lengths = np.array([m.actuator.min_length for m in scene.apams])
+        self.max_lengths = np.array([m.actuator.max_length for m in scene.apams])
+        self.damping = np.array([m.actuator.damping for m in scene.apams])
+        self.masses = np.array([node.mass for node in scene.nodes])
+        self.guides = tuple(
+            (i, np.array(node.guide)) for i, node in enumerate(scene.nodes) if node.guide
+        )
+        self.pressures = np.zeros((len(scene.apams), 2))
+        self.external_force = np.zeros(2)
+        self._build()
+
+    # -- construction ------------------------------------------------------------------
+    def _build(self) -> None:
+        scene = self.scene
+        space = pymunk.Space()
+        if scene.gravity is not None:
+            space.gravity = scene.gravity
+        space.iterations = 20
+        static = space.static_body
+        self._bodies: list[pymunk.Body | None] = []
+        for node in scene.nodes:
+            if node.fixed:
+                self._bodies.append(None)
+                continue
+            body = pymunk.Body(node.mass, math.inf)
+            body.position = node.position
+            space.add(body)
+            self._bodies.append(body)
+
+        def attach(i: int) -> tuple[pymunk.Body, tuple[float, float]]:
+            body = self._bodies[i]
+            return (static, scene.nodes[i].position) if body is None else (body, (0.0, 0.0))
+
+        # Pressures the callbacks read during a substep, one [p_in, p_out] list per member.
+        self._substep_pressures: list[list[float]] = self.pressures.tolist()
+        self._callback_errors: list[BaseException] = []
+        for i, (a, b) in enumerate(self.members):
+            (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
+            spring = pymunk.DampedSpring(body_a, body_b, anchor_a, anchor_b, 0.0, 0.0,
+                                         float(self.damping[i]))
+            spring.force_func = self._spring_force(i)
+            limit = pymunk.SlideJoint(body_a, body_b, anchor_a, anchor_b,
+                                      float(self.min_lengths[i]), float(self.max_lengths[i]))
+            space.add(spring, limit)
+        for a, b in self.rigid:
+            (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
+            space.add(pymunk.PinJoint(body_a, body_b, anchor_a, anchor_b))
+        for i, direction in self.guides:
+            start = np.array(scene.nodes[i].position)
+            space.add(pymunk.GrooveJoint(static, self._bodies[i], tuple(start - 10 * direction),
+                                         tuple(start + 10 * direction), (0.0, 0.0)))
+        self.space = space
+
+    def _spring_force(self, index: int):
+        """The pymunk force callback of member ``index``: minus the model tension.
+
+        pymunk prints and swallows exceptions raised here and applies zero force, so the
+        callback records them instead and ``step`` raises after the substep.
+        """
+        model = self.member_models[index]
+        errors = self._callback_errors
+
+        def force(spring: pymunk.DampedSpring, distance: float) -> float:
+            try:
+                p_in, p_out = self._substep_pressures[index]
+                # pymunk's spring force pushes the bodies apart; tension pulls them together.
+                return -model.tension(distance, p_in, p_out)
+            except BaseException as error:
+                errors.append(error)
+                return 0.0
+
+        return force
+
+    # -- pickling: pymunk drops custom force functions, so rebuild the space -----------
+    def __getstate__(self) -> dict:
+        state = {k: v for k, v in self.__dict__.items()
+                 if k not in ("space", "_bodies", "_substep_pressures", "_callback_errors")}
+        state["_node_state"] = (self.positions(), self.velocities())
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        positions, velocities = state.pop("_node_state")
+        self.__dict__.update(state)
+        self._build()
+        self.set_state(positions, velocities, self.pressures)
+
+    # -- state -------------------------------------------------------------------------
+    def positions(self) -> np.ndarray:
+        """(N, 2) node positions (m)."""
+        return np.array([
+            node.position if body is None else tuple(body.position)
+            for node, body in zip(self.scene.nodes, self._bodies)
+        ], dtype=float)
+
+    def velocities(self) -> np.ndarray:
+        """(N, 2) node velocities (m/s); zero for grounded nodes."""
+        return np.array([
+            (0.0, 0.0) if body is None else tuple(body.velocity) for body in self._bodies
+        ], dtype=float)
+
+    def set_state(self, positions: np.ndarray, velocities: np.ndarray,
+                  pressures: np.ndarray) -> None:
+        """Place the nodes and set the chamber pressures (fixed nodes keep their place)."""
+        for body, position, velocity in zip(self._bodies, positions, velocities):
+            if body is not None:
+                body.position = tuple(position)
+                body.velocity = tuple(velocity)
+        self.pressures = np.array(pressures, dtype=float).reshape(-1, 2)
+        self._substep_pressures = self.pressures.tolist()
+
+    def lengths(self, positions: np.ndarray | None = None) -> np.ndarray:
+        """(n,) APAM member lengths (m)."""
+        positions = self.positions() if positions is None else positions
+        return member_geometry(positions, self.members)[0]
+
+    def tensions_and_stiffnesses(self, lengths: np.ndarray | None = None,
+                                 pressures: np.ndarray | None = None
+                                 ) -> tuple[np.ndarray, np.ndarray]:
+        """(n,) tensions (N) and axial stiffnesses (N/m) as the simulation applies them."""
+        lengths = self.lengths() if lengths is None else lengths
+        pressures = self.pressures if pressures is None else pressures
+        pairs = [model.tension_and_stiffness(float(L), float(p[0]), float(p[1]))
+                 for model, L, p in zip(self.member_models, lengths, pressures)]
+        return np.array([t for t, _ in pairs]), np.array([k for _, k in pairs])
+
+    def kinetic_energy(self) -> float:
+        v = self.velocities()
+        return float(0.5 * np.sum(self.masses[:, None] * v * v))
+
+    def gravity_forces(self) -> np.ndarray:
+        """(N, 2) weight of every node (N); zero without gravity."""
+        g = np.zeros(2) if self.scene.gravity is None else np.array(self.scene.gravity)
+        return self.masses[:, None] * g
+
+    def apex_stiffness(self, direction: np.ndarray) -> float:
+        """Model apex stiffness along ``direction`` at the current state (N/m).
+
+        Rigid members enter as constraints; their geometric stiffness uses the tensions
+        that balance the APAM tensions, the weights and the apex load (statics), since
+        pymunk reports only the magnitude of a joint's impulse.
+        """
+        positions = self.positions()
+        tension, stiffness = self.tensions_and_stiffnesses(self.lengths(positions))
+        rigid_tension = np.zeros(len(self.rigid))
+        if len(self.rigid):
+            external = self.gravity_forces()
+            external[self.scene.apex] += self.external_force
+            f = (external[list(self.free)].ravel()
+                 - jacobian(positions, self.members, self.free).T @ tension)
+            reactions = constraint_matrix(positions, self.rigid, self.free, self.guides).T
+            rigid_tension = np.linalg.lstsq(reactions, f, rcond=None)[0][: len(self.rigid)]
+        return apex_stiffness(
+            positions, np.vstack([self.members, self.rigid]), self.free, self.scene.apex,
+            np.concatenate([stiffness, np.zeros(len(self.rigid))]),
+            np.concatenate([tension, rigid_tension]),
+            direction, self.rigid, self.guides,
+        )
+
+    # -- stepping ----------------------------------------------------------------------
+    def omega_max(self, command: np.ndarray | None = None) -> float:
+        """Gershgorin bound on the largest natural frequency (rad/s) over the next step.
+
+        Member stiffness is linear in ``min(p_in - p_out, 0)``; the bound takes the
+        largest pressure difference the chambers can pass through on their way from the
+        current pressures to ``command``, at the current lengths.
+        """
+        lengths = self.lengths()
+        worst = self.pressures.copy()
+        if command is not None:
+            corners = np.stack([self.pressures[:, 0] - command[:, 1],
+                                command[:, 0] - self.pressures[:, 1],
+                                command[:, 0] - command[:, 1],
+                                self.pressures[:, 0] - self.pressures[:, 1]])
+            worst = np.column_stack([np.min(corners, axis=0), np.zeros(len(lengths))])
+        tension, stiffness = self.tensions_and_stiffnesses(lengths, worst)
+        tension_now, _ = self.tensions_and_stiffnesses(lengths)
+        per_member = (np.abs(stiffness)
+                      + np.maximum(np.abs(tension), np.abs(tension_now)) / np.maximum(lengths, 1e-9))
+        rate = np.zeros(len(self.scene.nodes))
+        for i, (a, b) in enumerate(self.members):
+            rate[a] += 2 * per_member[i]
+            rate[b] += 2 * per_member[i]
+        free = np.array(self.free)
+        return float(np.sqrt(np.max(rate[free] / self.masses[free])))
+
+    def substeps_for(self, command: np.ndarray | None = None) -> int:
+        """Substeps of the next env step: fixed, or from the stiffness it can reach."""
+        if self.scene.substeps > 0:
+            return self.scene.substeps
+        needed = math.ceil(self.scene.time_step * self.omega_max(command) / STABILITY_MARGIN)
+        return int(min(max(needed, 1), self.scene.max_substeps))
+
+    def step(self, command: np.ndarray, pneumatics: Pneumatics) -> StepReport:
+        """Advance one env step toward the commanded chamber pressures (n, 2)."""
+        command = pneumatics.clip(command)
+        substeps = self.substeps_for(command)
+        h = self.scene.time_step / substeps
+        # Exact pressures at the start of every substep (the command is held over the step).
+        starts = h * np.arange(substeps)[:, None, None]
+        schedule = relax_pressures(self.pressures, command, starts,
+                                   pneumatics.time_constant).tolist()
+        apex_body = self._bodies[self.scene.apex]
+        force = tuple(self.external_force) if np.any(self.external_force) else None
+        failure = None
+        done = 0
+        for done, pressures in enumerate(schedule, start=1):
+            self._substep_pressures = pressures
+            if force is not None:
+                apex_body.force = force
+            self.space.step(h)
+            if self._callback_errors:
+                error = self._callback_errors.pop()
+                self._callback_errors.clear()
+                raise RuntimeError("an APAM force callback failed inside pymunk") from error
+            position = apex_body.position
+            if not (math.isfinite(position.x) and math.isfinite(position.y)):
+                failure = "non-finite node state"
+                break
+        self.pressures = relax_pressures(self.pressures, command, done * h,
+                                         pneumatics.time_constant)
+        self._substep_pressures = self.pressures.tolist()
+        return StepReport(done, failure or self._check())
+
+    def _check(self) -> str | None:
+        positions = self.positions()
+        if not np.all(np.isfinite(positions)) or not np.all(np.isfinite(self.velocities())):
+            return "non-finite node state"
+        if np.max(np.abs(positions)) > 100.0:
+            return "a node left the 100 m workspace"
+        return None
