@@ -44,8 +44,20 @@ __all__ = ["MemberModel", "StepReport", "World", "member_model"]
 
 # Default relative margin below the taut length where the tension is linearised.
 TAUT_MARGIN = 0.01
+# Fraction of a joint's position error left after one second. pymunk corrects a joint's
+# position error by a bias velocity -ln(error_bias) * error, which stays in the body as
+# real velocity: its default (0.9^60, a rate of 6.3/s) leaves a limit penetrated for a
+# visible fraction of a second, while 0 (full correction every substep) turns a limit
+# contact into an elastic bounce. A rate of 50/s corrects within ~20 ms and adds a
+# restitution of only 50/s * h to a contact (0.05 at h = 1 ms).
+JOINT_ERROR_BIAS = math.exp(-50.0)
 # h * omega_max of the adaptive substeps (semi-implicit Euler is stable below 2).
 STABILITY_MARGIN = 0.2
+# Largest change of any APAM length within one adaptive substep (m): resolves the motion,
+# and bounds how far a member overshoots a length limit before its joint acts.
+MOTION_PER_SUBSTEP = 5e-5
+# Parts of an env step, each with its own adaptive substep.
+ADAPTIVE_CHUNKS = 4
 
 
 @dataclass(frozen=True)
@@ -211,14 +223,19 @@ class World:
             spring.force_func = self._spring_force(i)
             limit = pymunk.SlideJoint(body_a, body_b, anchor_a, anchor_b,
                                       float(self.min_lengths[i]), float(self.max_lengths[i]))
+            limit.error_bias = JOINT_ERROR_BIAS
             space.add(spring, limit)
         for a, b in self.rigid:
             (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
-            space.add(pymunk.PinJoint(body_a, body_b, anchor_a, anchor_b))
+            pin = pymunk.PinJoint(body_a, body_b, anchor_a, anchor_b)
+            pin.error_bias = JOINT_ERROR_BIAS
+            space.add(pin)
         for i, direction in self.guides:
             start = np.array(scene.nodes[i].position)
-            space.add(pymunk.GrooveJoint(static, self._bodies[i], tuple(start - 10 * direction),
-                                         tuple(start + 10 * direction), (0.0, 0.0)))
+            groove = pymunk.GrooveJoint(static, self._bodies[i], tuple(start - 10 * direction),
+                                        tuple(start + 10 * direction), (0.0, 0.0))
+            groove.error_bias = JOINT_ERROR_BIAS
+            space.add(groove)
         self.space = space
 
     def _spring_force(self, index: int):
@@ -353,43 +370,80 @@ class World:
         free = np.array(self.free)
         return float(np.sqrt(np.max(rate[free] / self.masses[free])))
 
+    def member_rates(self) -> np.ndarray:
+        """(n,) rates of change of the APAM lengths (m/s)."""
+        positions, velocities = self.positions(), self.velocities()
+        _, units = member_geometry(positions, self.members)
+        relative = velocities[self.members[:, 1]] - velocities[self.members[:, 0]]
+        return np.einsum("ij,ij->i", units, relative)
+
+    def substep_length(self, command: np.ndarray | None = None) -> float:
+        """Adaptive substep (s): stable for the stiffness the step can reach, and short
+        enough that no APAM changes length by more than ``MOTION_PER_SUBSTEP``."""
+        stable = STABILITY_MARGIN / max(self.omega_max(command), 1e-12)
+        rate = float(np.max(np.abs(self.member_rates())))
+        return min(stable, MOTION_PER_SUBSTEP / rate) if rate > 0 else stable
+
     def substeps_for(self, command: np.ndarray | None = None) -> int:
-        """Substeps of the next env step: fixed, or from the stiffness it can reach."""
+        """Substeps of the next env step: fixed, or the adaptive choice at this state."""
         if self.scene.substeps > 0:
             return self.scene.substeps
-        needed = math.ceil(self.scene.time_step * self.omega_max(command) / STABILITY_MARGIN)
+        needed = math.ceil(self.scene.time_step / self.substep_length(command))
         return int(min(max(needed, 1), self.scene.max_substeps))
 
     def step(self, command: np.ndarray, pneumatics: Pneumatics) -> StepReport:
-        """Advance one env step toward the commanded chamber pressures (n, 2)."""
+        """Advance one env step toward the commanded chamber pressures (n, 2).
+
+        With fixed substeps the step is one run of ``scene.substeps`` equal substeps. In
+        the adaptive mode it is split into ``ADAPTIVE_CHUNKS`` equal parts, each with the
+        substep ``substep_length`` chooses at its start (capped so that the whole env
+        step takes at most ``scene.max_substeps``). Each substep applies the chamber
+        pressures averaged exactly over it (the first-order response integrated in
+        closed form), so the pressure impulse is exact for any time constant.
+        """
         command = pneumatics.clip(command)
-        substeps = self.substeps_for(command)
-        h = self.scene.time_step / substeps
-        # Exact pressures at the start of every substep (the command is held over the step).
-        starts = h * np.arange(substeps)[:, None, None]
-        schedule = relax_pressures(self.pressures, command, starts,
-                                   pneumatics.time_constant).tolist()
+        tau = pneumatics.time_constant
+        adaptive = self.scene.substeps == 0
+        chunks = ADAPTIVE_CHUNKS if adaptive else 1
+        span = self.scene.time_step / chunks
         apex_body = self._bodies[self.scene.apex]
         force = tuple(self.external_force) if np.any(self.external_force) else None
-        failure = None
-        done = 0
-        for done, pressures in enumerate(schedule, start=1):
-            self._substep_pressures = pressures
-            if force is not None:
-                apex_body.force = force
-            self.space.step(h)
-            if self._callback_errors:
-                error = self._callback_errors.pop()
-                self._callback_errors.clear()
-                raise RuntimeError("an APAM force callback failed inside pymunk") from error
-            position = apex_body.position
-            if not (math.isfinite(position.x) and math.isfinite(position.y)):
-                failure = "non-finite node state"
+        start_pressures = self.pressures
+        elapsed, total, failure = 0.0, 0, None
+        for _ in range(chunks):
+            if adaptive:
+                substeps = math.ceil(span / self.substep_length(command))
+                substeps = min(max(substeps, 1), max(self.scene.max_substeps // chunks, 1))
+            else:
+                substeps = self.scene.substeps
+            h = span / substeps
+            starts = elapsed + h * np.arange(substeps)[:, None, None]
+            at_start = relax_pressures(start_pressures, command, starts, tau)
+            with np.errstate(over="ignore", under="ignore"):
+                # mean of exp(-t / tau) over one substep; 0 for tau = 0 (instantaneous)
+                mean_decay = np.where(tau > 0, -np.expm1(-h / np.where(tau > 0, tau, 1.0))
+                                      * np.where(tau > 0, tau, 0.0) / h, 0.0)
+            schedule = (command + (at_start - command) * mean_decay).tolist()
+            for pressures in schedule:
+                self._substep_pressures = pressures
+                if force is not None:
+                    apex_body.force = force
+                self.space.step(h)
+                total += 1
+                if self._callback_errors:
+                    error = self._callback_errors.pop()
+                    self._callback_errors.clear()
+                    raise RuntimeError("an APAM force callback failed inside pymunk") from error
+                position = apex_body.position
+                if not (math.isfinite(position.x) and math.isfinite(position.y)):
+                    failure = "non-finite node state"
+                    break
+            elapsed += span
+            self.pressures = relax_pressures(start_pressures, command, elapsed, tau)
+            if failure is not None:
                 break
-        self.pressures = relax_pressures(self.pressures, command, done * h,
-                                         pneumatics.time_constant)
         self._substep_pressures = self.pressures.tolist()
-        return StepReport(done, failure or self._check())
+        return StepReport(total, failure or self._check())
 
     def _check(self) -> str | None:
         positions = self.positions()

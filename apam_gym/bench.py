@@ -1,0 +1,222 @@
+"""Benchmark commands: error against run time of the simulator.
+
+``python -m apam_gym.bench accuracy`` runs, per scene, a scripted pressure trajectory
+that visits the stiff region (cells near L0 under a large pressure difference) and the
+extremes (an inflated beam pushing the actuator onto its taut limit, full vacuum inside
+with zero outside collapsing it onto its disk stack, the largest pressure difference),
+through the simulator at fixed substep counts and in the adaptive mode, and compares the
+apex trajectory with the high-accuracy reference (``apam_gym.reference``). It prints a
+Markdown table per scene and writes a log-log plot (error on x, time on y).
+
+Wall time is the minimum over several runs after a warm-up run (DiffEqDevTools'
+work-precision convention), per simulated second; the real-time factor is simulated
+time over wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from apam_gym.env import ApamEnv
+from apam_gym.pneumatics import Pneumatics
+from apam_gym.reference import ReferenceSimulation
+from apam_gym.scene import Scene, available_scenes
+from apam_gym.world import World
+
+__all__ = ["AccuracyRow", "accuracy_rows", "main", "scripted_commands"]
+
+FIXED_SUBSTEPS = (1, 2, 5, 10, 20, 50)
+PHASE_SECONDS = 0.3
+
+
+def scripted_commands(pneumatics: Pneumatics, time_step: float,
+                      phase_seconds: float = PHASE_SECONDS) -> np.ndarray:
+    """Commands (K, n, 2): one APAM at a time runs four phases while the others hold.
+
+    Phases of the active member: stiff near L0 (p_in at 3/4 of its maximum, p_out at its
+    maximum: the rest length is close to L0 and the difference stiffens it); inflated
+    beam (p_in maximum, p_out at 1/4: it pushes onto its taut limit); full vacuum inside
+    with zero outside (it collapses onto its disk stack); the largest difference (vacuum
+    inside, maximum outside). The others hold the start pressures (p_in = 0, p_out at
+    mid-range). One hold phase ends the trajectory.
+    """
+    lower, upper = pneumatics.lower, pneumatics.upper
+    start = np.column_stack([np.zeros(pneumatics.n), (lower[:, 1] + upper[:, 1]) / 2])
+    phases = [
+        np.column_stack([0.75 * upper[:, 0], upper[:, 1]]),
+        np.column_stack([upper[:, 0], lower[:, 1] + 0.25 * (upper[:, 1] - lower[:, 1])]),
+        lower.copy(),
+        np.column_stack([lower[:, 0], upper[:, 1]]),
+    ]
+    per_phase = max(1, round(phase_seconds / time_step))
+    blocks = []
+    for member in range(pneumatics.n):
+        for phase in phases:
+            block = start.copy()
+            block[member] = phase[member]
+            blocks.append(block)
+    blocks.append(start)
+    return np.repeat(np.array(blocks), per_phase, axis=0)
+
+
+def _start_pressures(pneumatics: Pneumatics) -> np.ndarray:
+    return np.column_stack([np.zeros(pneumatics.n),
+                            (pneumatics.lower[:, 1] + pneumatics.upper[:, 1]) / 2])
+
+
+def simulate(scene: Scene, pneumatics: Pneumatics, commands: np.ndarray,
+             loads: np.ndarray) -> tuple[np.ndarray, int, str | None]:
+    """Apex positions (K+1, 2) of the pymunk simulator, total substeps, failure reason."""
+    world = World(scene)
+    positions = np.array([node.position for node in scene.nodes])
+    world.set_state(positions, np.zeros_like(positions), _start_pressures(pneumatics))
+    apex = [world.positions()[scene.apex]]
+    substeps = 0
+    for command, load in zip(commands, loads, strict=True):
+        world.external_force = load
+        report = world.step(command, pneumatics)
+        substeps += report.substeps
+        if report.failure is not None:
+            return np.array(apex), substeps, report.failure
+        apex.append(world.positions()[scene.apex])
+    return np.array(apex), substeps, None
+
+
+@dataclass(frozen=True)
+class AccuracyRow:
+    scene: str
+    setting: str
+    substeps_per_step: float
+    rms_error: float  # m
+    max_error: float  # m
+    wall_per_simulated_second: float  # s
+    failure: str | None
+
+    @property
+    def real_time_factor(self) -> float:
+        return 1.0 / self.wall_per_simulated_second
+
+
+def accuracy_rows(scene_name: str, repeats: int = 3,
+                  fixed: Sequence[int] = FIXED_SUBSTEPS) -> tuple[list[AccuracyRow], dict]:
+    """Rows of the accuracy table of one scene, and facts about its reference run."""
+    env = ApamEnv(scene_name)
+    scene, pneumatics = env.scene, env.pneumatics
+    commands = scripted_commands(pneumatics, scene.time_step)
+    loads = np.zeros((len(commands), 2))
+    started = time.perf_counter()
+    reference = ReferenceSimulation(scene, pneumatics).run(_start_pressures(pneumatics),
+                                                           commands, loads)
+    reference_seconds = time.perf_counter() - started
+    reference_apex = reference.positions[:, scene.apex]
+    displacement = reference_apex - reference_apex[0]
+    facts = {
+        "reference_seconds": reference_seconds,
+        "reference_evaluations": reference.evaluations,
+        "reference_events": reference.events,
+        "rms_displacement": float(np.sqrt(np.mean(np.sum(displacement**2, axis=1)))),
+        "simulated_seconds": len(commands) * scene.time_step,
+    }
+    rows = []
+    for setting in [*fixed, 0]:
+        configured = replace(scene, substeps=setting)
+        simulate(configured, pneumatics, commands[:5], loads[:5])  # warm-up
+        times = []
+        for _ in range(repeats):
+            started = time.perf_counter()
+            apex, substeps, failure = simulate(configured, pneumatics, commands, loads)
+            times.append(time.perf_counter() - started)
+        if failure is None and np.all(np.isfinite(apex)):
+            error = np.linalg.norm(apex - reference_apex, axis=1)
+            rms, worst = float(np.sqrt(np.mean(error**2))), float(np.max(error))
+        else:
+            rms = worst = float("nan")
+        rows.append(AccuracyRow(
+            scene=scene_name,
+            setting="adaptive" if setting == 0 else f"fixed {setting}",
+            substeps_per_step=substeps / max(len(apex) - 1, 1),
+            rms_error=rms, max_error=worst,
+            wall_per_simulated_second=min(times) / facts["simulated_seconds"],
+            failure=failure,
+        ))
+    return rows, facts
+
+
+def _format_table(rows: list[AccuracyRow], facts: dict) -> str:
+    lines = [
+        f"### {rows[0].scene}: {facts['simulated_seconds']:.1f} s simulated, RMS apex "
+        f"displacement {1e3 * facts['rms_displacement']:.2f} mm; reference "
+        f"{facts['reference_evaluations']} evaluations, {facts['reference_events']} limit "
+        f"events, {facts['reference_seconds']:.1f} s",
+        "",
+        "| setting | substeps/step | RMS error (mm) | max error (mm) | RMS / RMS displacement "
+        "| wall time per sim. s (ms) | real-time factor |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for row in rows:
+        if row.failure is not None:
+            error_cells = f"failed: {row.failure} | – | –"
+        else:
+            error_cells = (f"{1e3 * row.rms_error:.4f} | {1e3 * row.max_error:.4f} | "
+                           f"{100 * row.rms_error / facts['rms_displacement']:.3f} %")
+        lines.append(f"| {row.setting} | {row.substeps_per_step:.1f} | {error_cells} | "
+                     f"{1e3 * row.wall_per_simulated_second:.1f} | {row.real_time_factor:.1f} |")
+    return "\n".join(lines)
+
+
+def _plot(all_rows: list[list[AccuracyRow]], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(6.5, 4.5))
+    for rows in all_rows:
+        ok = [r for r in rows if r.failure is None and r.setting != "adaptive"]
+        line, = axis.loglog([1e3 * r.rms_error for r in ok],
+                            [1e3 * r.wall_per_simulated_second for r in ok], "o-",
+                            label=rows[0].scene)
+        for r in ok:
+            axis.annotate(r.setting.split()[-1], (1e3 * r.rms_error, 1e3 * r.wall_per_simulated_second),
+                          fontsize=7, xytext=(3, 3), textcoords="offset points")
+        adaptive = [r for r in rows if r.setting == "adaptive" and r.failure is None]
+        for r in adaptive:
+            axis.loglog([1e3 * r.rms_error], [1e3 * r.wall_per_simulated_second], "*",
+                        markersize=14, color=line.get_color())
+    axis.set_xlabel("RMS apex error against the reference (mm)")
+    axis.set_ylabel("wall time per simulated second (ms)")
+    axis.set_title("apam_gym simulator: error against run time\n(points: fixed substeps, "
+                   "stars: adaptive)")
+    axis.grid(True, which="both", alpha=0.3)
+    axis.legend()
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m apam_gym.bench", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    commands = parser.add_subparsers(dest="command", required=True)
+    accuracy = commands.add_parser("accuracy", help="simulator error against run time")
+    accuracy.add_argument("--scene", action="append", choices=available_scenes(),
+                          help="scene(s) to run (default: all)")
+    accuracy.add_argument("--repeats", type=int, default=3, help="timed runs per setting")
+    accuracy.add_argument("--plot", default="accuracy.png", help="where to write the plot")
+    args = parser.parse_args(argv)
+    if args.command == "accuracy":
+        all_rows = []
+        for name in args.scene or available_scenes():
+            rows, facts = accuracy_rows(name, args.repeats)
+            print(_format_table(rows, facts), end="\n\n", flush=True)
+            all_rows.append(rows)
+        _plot(all_rows, args.plot)
+        print(f"plot written to {args.plot}")
+
+
+if __name__ == "__main__":
+    main()
