@@ -24,44 +24,40 @@ import numpy as np
 
 from apam_gym.env import ApamEnv
 from apam_gym.pneumatics import Pneumatics
-from apam_gym.reference import ReferenceSimulation
+from apam_gym.reference import ReferenceChatterError, ReferenceSimulation
 from apam_gym.scene import Scene, available_scenes
 from apam_gym.world import World
 
 __all__ = ["AccuracyRow", "accuracy_rows", "main", "scripted_commands"]
 
-FIXED_SUBSTEPS = (1, 2, 5, 10, 20, 50)
-PHASE_SECONDS = 0.3
+FIXED_SUBSTEPS = (1, 2, 5, 10, 20, 50, 100, 200)
+PHASE_SECONDS = 0.4
 
 
 def scripted_commands(pneumatics: Pneumatics, time_step: float,
                       phase_seconds: float = PHASE_SECONDS) -> np.ndarray:
-    """Commands (K, n, 2): one APAM at a time runs four phases while the others hold.
+    """Commands (K, n, 2): every APAM runs through six phases together.
 
-    Phases of the active member: stiff near L0 (p_in at 3/4 of its maximum, p_out at its
-    maximum: the rest length is close to L0 and the difference stiffens it); inflated
-    beam (p_in maximum, p_out at 1/4: it pushes onto its taut limit); full vacuum inside
-    with zero outside (it collapses onto its disk stack); the largest difference (vacuum
-    inside, maximum outside). The others hold the start pressures (p_in = 0, p_out at
-    mid-range). One hold phase ends the trajectory.
+    Phases: start pressures (p_in = 0, p_out mid-range); stiff near L0 (p_in at 3/4 of
+    its maximum, p_out at its maximum: the rest length is close to L0 and the difference
+    stiffens it); inflated beam (p_in maximum, p_out at 1/4: it pushes onto its taut
+    limit); full vacuum inside with zero outside (collapse); the largest difference
+    (vacuum inside, maximum outside); start pressures. All members together keep the
+    symmetric scenes symmetric, so the trajectory does not hinge on which way a truss
+    snaps through a singular configuration (a chaotic, ill-posed benchmark).
     """
     lower, upper = pneumatics.lower, pneumatics.upper
     start = np.column_stack([np.zeros(pneumatics.n), (lower[:, 1] + upper[:, 1]) / 2])
     phases = [
+        start,
         np.column_stack([0.75 * upper[:, 0], upper[:, 1]]),
         np.column_stack([upper[:, 0], lower[:, 1] + 0.25 * (upper[:, 1] - lower[:, 1])]),
         lower.copy(),
         np.column_stack([lower[:, 0], upper[:, 1]]),
+        start,
     ]
     per_phase = max(1, round(phase_seconds / time_step))
-    blocks = []
-    for member in range(pneumatics.n):
-        for phase in phases:
-            block = start.copy()
-            block[member] = phase[member]
-            blocks.append(block)
-    blocks.append(start)
-    return np.repeat(np.array(blocks), per_phase, axis=0)
+    return np.repeat(np.array(phases), per_phase, axis=0)
 
 
 def _start_pressures(pneumatics: Pneumatics) -> np.ndarray:
@@ -110,8 +106,11 @@ def accuracy_rows(scene_name: str, repeats: int = 3,
     commands = scripted_commands(pneumatics, scene.time_step)
     loads = np.zeros((len(commands), 2))
     started = time.perf_counter()
-    reference = ReferenceSimulation(scene, pneumatics).run(_start_pressures(pneumatics),
-                                                           commands, loads)
+    try:
+        reference = ReferenceSimulation(scene, pneumatics).run(_start_pressures(pneumatics),
+                                                               commands, loads)
+    except ReferenceChatterError as error:
+        return [], {"reference_failure": str(error), "scene": scene_name}
     reference_seconds = time.perf_counter() - started
     reference_apex = reference.positions[:, scene.apex]
     displacement = reference_apex - reference_apex[0]
@@ -212,6 +211,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         all_rows = []
         for name in args.scene or available_scenes():
             rows, facts = accuracy_rows(name, args.repeats)
+            if not rows:
+                print(f"### {name}: no reference: {facts['reference_failure']}\n", flush=True)
+                continue
             print(_format_table(rows, facts), end="\n\n", flush=True)
             all_rows.append(rows)
         _plot(all_rows, args.plot)

@@ -41,7 +41,11 @@ class EnvModel:
     apams: tuple[Apam, ...]
     pneumatics: Pneumatics
     members: tuple[MemberModel, ...]
-    statics: ModuleType = statics
+
+    @property
+    def statics(self) -> ModuleType:
+        """The statics functions (a property, not a field: a module cannot be pickled)."""
+        return statics
 
 
 class ApamEnv(gym.Env):

@@ -95,7 +95,7 @@ class ActuatorSpec:
     | `outer_max`          | outer-chamber maximum (Pa)                         | material  |
     | `tau_inner`          | inner-chamber time constant (s), 0 = instantaneous | 0.05      |
     | `tau_outer`          | outer-chamber time constant (s)                    | 0.05      |
-    | `damping`            | axial viscous damping (N s / m)                    | 1.0       |
+    | `damping`            | axial viscous damping (N s / m)                    | 5.0       |
     """
 
     radius: float = 0.0254
@@ -108,7 +108,7 @@ class ActuatorSpec:
     outer_max: float | None = None
     tau_inner: float = 0.05
     tau_outer: float = 0.05
-    damping: float = 1.0
+    damping: float = 5.0
 
     def __post_init__(self) -> None:
         self.apam  # geometry checks live in Apam
@@ -231,8 +231,9 @@ class Scene:
         data = scene_to_dict(self)
         for key in scene_keys & set(changes):
             data[key] = changes[key]
-        if "apex_mass" in changes:
-            data["nodes"][self.apex]["mass"] = changes["apex_mass"]
+        if "apex_mass" in changes:  # checked here, so that the error names the kwarg
+            data["nodes"][self.apex]["mass"] = _number("apex_mass", changes["apex_mass"],
+                                                       low=1e-4, high=1e3)
         for member in data["apams"]:
             member.update({k: changes[k] for k in actuator_keys & set(changes)})
         data.pop("actuator", None)

@@ -52,10 +52,18 @@ TAUT_MARGIN = 0.01
 # restitution of only 50/s * h to a contact (0.05 at h = 1 ms).
 JOINT_ERROR_BIAS = math.exp(-50.0)
 # h * omega_max of the adaptive substeps (semi-implicit Euler is stable below 2).
-STABILITY_MARGIN = 0.2
-# Largest change of any APAM length within one adaptive substep (m): resolves the motion,
-# and bounds how far a member overshoots a length limit before its joint acts.
-MOTION_PER_SUBSTEP = 5e-5
+STABILITY_MARGIN = 0.05
+# Largest change of an APAM's length within one adaptive substep near a limit, as a
+# fraction of its stroke (0.05 mm for the paper's 4-cell actuator): bounds how far a
+# member overshoots a length limit before its joint acts.
+MOTION_FRACTION = 4e-4
+# A length outside its limits by more than this fraction ends the episode as a numerical
+# failure: pymunk's joints are soft (a member overshoots by up to one substep's motion and
+# stretches a little under load), but beyond this the joint has given way.
+LIMIT_TOLERANCE = 0.02
+# Iterations of pymunk's constraint solver per substep (its default is 10): coupled limits
+# and rigid members (the tower locked at its taut limits) need more to converge.
+SOLVER_ITERATIONS = 20
 # Parts of an env step, each with its own adaptive substep.
 ADAPTIVE_CHUNKS = 4
 
@@ -184,6 +192,8 @@ class World:
         self.max_lengths = np.array([m.actuator.max_length for m in scene.apams])
         self.damping = np.array([m.actuator.damping for m in scene.apams])
         self.masses = np.array([node.mass for node in scene.nodes])
+        self.inverse_masses = np.array([0.0 if node.fixed else 1.0 / node.mass
+                                        for node in scene.nodes])
         self.guides = tuple(
             (i, np.array(node.guide)) for i, node in enumerate(scene.nodes) if node.guide
         )
@@ -197,7 +207,7 @@ class World:
         space = pymunk.Space()
         if scene.gravity is not None:
             space.gravity = scene.gravity
-        space.iterations = 20
+        space.iterations = SOLVER_ITERATIONS
         static = space.static_body
         self._bodies: list[pymunk.Body | None] = []
         for node in scene.nodes:
@@ -237,6 +247,11 @@ class World:
             groove.error_bias = JOINT_ERROR_BIAS
             space.add(groove)
         self.space = space
+        self._free_bodies = [body for body in self._bodies if body is not None]
+        # Leapfrog bookkeeping: the last substep (None: velocities are true velocities)
+        # and the velocity change of the last substep of each body.
+        self._kick_step: float | None = None
+        self._last_kick = [(0.0, 0.0)] * len(self._free_bodies)
 
     def _spring_force(self, index: int):
         """The pymunk force callback of member ``index``: minus the model tension.
@@ -261,15 +276,19 @@ class World:
     # -- pickling: pymunk drops custom force functions, so rebuild the space -----------
     def __getstate__(self) -> dict:
         state = {k: v for k, v in self.__dict__.items()
-                 if k not in ("space", "_bodies", "_substep_pressures", "_callback_errors")}
+                 if k not in ("space", "_bodies", "_free_bodies", "_substep_pressures",
+                              "_callback_errors", "_kick_step", "_last_kick")}
+        state["_leapfrog"] = (self._kick_step, self._last_kick)
         state["_node_state"] = (self.positions(), self.velocities())
         return state
 
     def __setstate__(self, state: dict) -> None:
         positions, velocities = state.pop("_node_state")
+        leapfrog = state.pop("_leapfrog")
         self.__dict__.update(state)
         self._build()
         self.set_state(positions, velocities, self.pressures)
+        self._kick_step, self._last_kick = leapfrog
 
     # -- state -------------------------------------------------------------------------
     def positions(self) -> np.ndarray:
@@ -294,6 +313,7 @@ class World:
                 body.velocity = tuple(velocity)
         self.pressures = np.array(pressures, dtype=float).reshape(-1, 2)
         self._substep_pressures = self.pressures.tolist()
+        self._kick_step = None
 
     def lengths(self, positions: np.ndarray | None = None) -> np.ndarray:
         """(n,) APAM member lengths (m)."""
@@ -344,29 +364,32 @@ class World:
         )
 
     # -- stepping ----------------------------------------------------------------------
-    def omega_max(self, command: np.ndarray | None = None) -> float:
-        """Gershgorin bound on the largest natural frequency (rad/s) over the next step.
+    def _step_bounds(self, command: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Per member, bounds over the next step on (|tension|, |stiffness| + |T| / L).
 
-        Member stiffness is linear in ``min(p_in - p_out, 0)``; the bound takes the
-        largest pressure difference the chambers can pass through on their way from the
-        current pressures to ``command``, at the current lengths.
+        Tension is ``-p_in A + g dV/dl`` and stiffness ``g d2V/dl2 / cells`` with
+        ``g = min(p_in - p_out, 0)``; the chambers move monotonically from their pressures
+        toward the command, so |p_in| and |g| are bounded by the corners of that box.
         """
         lengths = self.lengths()
-        worst = self.pressures.copy()
-        if command is not None:
-            corners = np.stack([self.pressures[:, 0] - command[:, 1],
-                                command[:, 0] - self.pressures[:, 1],
-                                command[:, 0] - command[:, 1],
-                                self.pressures[:, 0] - self.pressures[:, 1]])
-            worst = np.column_stack([np.min(corners, axis=0), np.zeros(len(lengths))])
-        tension, stiffness = self.tensions_and_stiffnesses(lengths, worst)
-        tension_now, _ = self.tensions_and_stiffnesses(lengths)
-        per_member = (np.abs(stiffness)
-                      + np.maximum(np.abs(tension), np.abs(tension_now)) / np.maximum(lengths, 1e-9))
+        p = self.pressures
+        c = p if command is None else command
+        gap = np.minimum(np.minimum(p[:, 0], c[:, 0]) - np.maximum(p[:, 1], c[:, 1]), 0.0)
+        p_in = np.maximum(np.abs(p[:, 0]), np.abs(c[:, 0]))
+        tension = np.empty(len(lengths))
+        geometric = np.empty(len(lengths))
+        for i, (model, L) in enumerate(zip(self.member_models, lengths, strict=True)):
+            slope, curvature = model.cell_slope(float(L) / model.apam.cells)
+            tension[i] = p_in[i] * model.apam.area + abs(gap[i] * slope)
+            geometric[i] = abs(gap[i] * curvature) / model.apam.cells + tension[i] / max(L, 1e-9)
+        return tension, geometric
+
+    def omega_max(self, command: np.ndarray | None = None) -> float:
+        """Gershgorin bound on the largest natural frequency (rad/s) over the next step."""
+        _, per_member = self._step_bounds(command)
         rate = np.zeros(len(self.scene.nodes))
-        for i, (a, b) in enumerate(self.members):
-            rate[a] += 2 * per_member[i]
-            rate[b] += 2 * per_member[i]
+        np.add.at(rate, self.members[:, 0], 2 * per_member)
+        np.add.at(rate, self.members[:, 1], 2 * per_member)
         free = np.array(self.free)
         return float(np.sqrt(np.max(rate[free] / self.masses[free])))
 
@@ -377,12 +400,37 @@ class World:
         relative = velocities[self.members[:, 1]] - velocities[self.members[:, 0]]
         return np.einsum("ij,ij->i", units, relative)
 
-    def substep_length(self, command: np.ndarray | None = None) -> float:
-        """Adaptive substep (s): stable for the stiffness the step can reach, and short
-        enough that no APAM changes length by more than ``MOTION_PER_SUBSTEP``."""
-        stable = STABILITY_MARGIN / max(self.omega_max(command), 1e-12)
-        rate = float(np.max(np.abs(self.member_rates())))
-        return min(stable, MOTION_PER_SUBSTEP / rate) if rate > 0 else stable
+    def substep_length(self, command: np.ndarray | None = None, span: float | None = None
+                       ) -> float:
+        """Adaptive substep (s) for the next ``span`` seconds (default: one env step).
+
+        Stable for the stiffness the step can reach (``h * omega_max <= STABILITY_MARGIN``),
+        and, for every APAM that can reach a length limit within ``span`` (at its current
+        rate plus the largest acceleration its tension, gravity and the load can give),
+        short enough that it moves at most ``MOTION_FRACTION`` of its stroke per substep:
+        that bounds how far it overshoots the limit before the joint acts.
+        """
+        span = self.scene.time_step if span is None else span
+        tension, per_member = self._step_bounds(command)
+        node_rate = np.zeros(len(self.scene.nodes))
+        np.add.at(node_rate, self.members[:, 0], 2 * per_member)
+        np.add.at(node_rate, self.members[:, 1], 2 * per_member)
+        free = np.array(self.free)
+        h = STABILITY_MARGIN / max(float(np.sqrt(np.max(node_rate[free] / self.masses[free]))),
+                                   1e-12)
+        inverse_mass = self.inverse_masses
+        gravity = 0.0 if self.scene.gravity is None else math.hypot(*self.scene.gravity)
+        load = math.hypot(*self.external_force) * inverse_mass[self.scene.apex]
+        acceleration = (tension * (inverse_mass[self.members[:, 0]]
+                                   + inverse_mass[self.members[:, 1]]) + gravity + load)
+        lengths = self.lengths()
+        reach = np.abs(self.member_rates()) + acceleration * span
+        gaps = np.minimum(lengths - self.min_lengths, self.max_lengths - lengths)
+        approaching = reach * span >= gaps
+        if np.any(approaching):
+            motion = MOTION_FRACTION * (self.max_lengths - self.min_lengths)
+            h = min(h, float(np.min(motion[approaching] / reach[approaching])))
+        return h
 
     def substeps_for(self, command: np.ndarray | None = None) -> int:
         """Substeps of the next env step: fixed, or the adaptive choice at this state."""
@@ -397,9 +445,14 @@ class World:
         With fixed substeps the step is one run of ``scene.substeps`` equal substeps. In
         the adaptive mode it is split into ``ADAPTIVE_CHUNKS`` equal parts, each with the
         substep ``substep_length`` chooses at its start (capped so that the whole env
-        step takes at most ``scene.max_substeps``). Each substep applies the chamber
-        pressures averaged exactly over it (the first-order response integrated in
-        closed form), so the pressure impulse is exact for any time constant.
+        step takes at most ``scene.max_substeps``).
+
+        pymunk's step is ``x += h v`` then ``v += h a(x)``: a leapfrog whose velocities
+        live half a substep ahead of the positions. The spring forces are evaluated at
+        the new positions, so each substep applies the chamber pressures of its end
+        time. Where the substep changes (and at the start, from a state whose velocities
+        are true velocities) the velocities are shifted by ``(h_new - h_old) / 2 * a``,
+        ``a`` being the last kick, which keeps the scheme second order.
         """
         command = pneumatics.clip(command)
         tau = pneumatics.time_constant
@@ -412,22 +465,22 @@ class World:
         elapsed, total, failure = 0.0, 0, None
         for _ in range(chunks):
             if adaptive:
-                substeps = math.ceil(span / self.substep_length(command))
+                substeps = math.ceil(span / self.substep_length(command, span))
                 substeps = min(max(substeps, 1), max(self.scene.max_substeps // chunks, 1))
             else:
                 substeps = self.scene.substeps
             h = span / substeps
-            starts = elapsed + h * np.arange(substeps)[:, None, None]
-            at_start = relax_pressures(start_pressures, command, starts, tau)
-            with np.errstate(over="ignore", under="ignore"):
-                # mean of exp(-t / tau) over one substep; 0 for tau = 0 (instantaneous)
-                mean_decay = np.where(tau > 0, -np.expm1(-h / np.where(tau > 0, tau, 1.0))
-                                      * np.where(tau > 0, tau, 0.0) / h, 0.0)
-            schedule = (command + (at_start - command) * mean_decay).tolist()
-            for pressures in schedule:
+            ends = elapsed + h * np.arange(1, substeps + 1)[:, None, None]
+            schedule = relax_pressures(start_pressures, command, ends, tau).tolist()
+            if self._kick_step is not None and self._kick_step != h:
+                self._shift_velocities((h - self._kick_step) / 2 / self._kick_step)
+            for j, pressures in enumerate(schedule):
                 self._substep_pressures = pressures
                 if force is not None:
                     apex_body.force = force
+                last = j == substeps - 1
+                if last or self._kick_step is None:
+                    before = [tuple(b.velocity) for b in self._free_bodies]
                 self.space.step(h)
                 total += 1
                 if self._callback_errors:
@@ -438,6 +491,12 @@ class World:
                 if not (math.isfinite(position.x) and math.isfinite(position.y)):
                     failure = "non-finite node state"
                     break
+                if self._kick_step is None:  # the first substep from true velocities
+                    self._record_kick(before)
+                    self._start_leapfrog(h)
+                elif last:
+                    self._record_kick(before)
+                self._kick_step = h
             elapsed += span
             self.pressures = relax_pressures(start_pressures, command, elapsed, tau)
             if failure is not None:
@@ -445,10 +504,41 @@ class World:
         self._substep_pressures = self.pressures.tolist()
         return StepReport(total, failure or self._check())
 
+    def _record_kick(self, before: list[tuple[float, float]]) -> None:
+        self._last_kick = [
+            (vx - bx, vy - by)
+            for (bx, by), (vx, vy) in zip(before, (b.velocity for b in self._free_bodies),
+                                          strict=True)
+        ]
+
+    def _shift_velocities(self, fraction: float) -> None:
+        """v += fraction * (last kick): re-centre the half-step velocities."""
+        for body, (kx, ky) in zip(self._free_bodies, self._last_kick, strict=True):
+            vx, vy = body.velocity
+            body.velocity = (vx + fraction * kx, vy + fraction * ky)
+
+    def _start_leapfrog(self, h: float) -> None:
+        """After a first substep taken from true velocities: add the missing half kick.
+
+        The first drift used v(t0) where the leapfrog needs v(t0 + h/2) = v(t0) + h/2 a,
+        so the position lacks h^2/2 a and the velocity h/2 a (a ~ the kick / h).
+        """
+        for body, (kx, ky) in zip(self._free_bodies, self._last_kick, strict=True):
+            x, y = body.position
+            vx, vy = body.velocity
+            body.position = (x + h * kx / 2, y + h * ky / 2)
+            body.velocity = (vx + kx / 2, vy + ky / 2)
+
     def _check(self) -> str | None:
         positions = self.positions()
         if not np.all(np.isfinite(positions)) or not np.all(np.isfinite(self.velocities())):
             return "non-finite node state"
         if np.max(np.abs(positions)) > 100.0:
             return "a node left the 100 m workspace"
+        lengths = member_geometry(positions, self.members)[0]
+        over = np.max(lengths / self.max_lengths - 1)
+        under = np.max(1 - lengths / self.min_lengths)
+        if max(over, under) > LIMIT_TOLERANCE:
+            return (f"a length limit's joint gave way: {100 * max(over, under):.1f} % beyond it "
+                    f"(tolerance {100 * LIMIT_TOLERANCE:.0f} %)")
         return None

@@ -1,0 +1,860 @@
+"""The registered Gymnasium environments (apam_gym/env.py, task.py, world.py, render.py).
+
+API conformance (Gymnasium's and stable-baselines3's checkers, vector envs, pickling,
+seeding), the info contract of DESIGN.md section 4 with its units, and the physics of
+settled states against independent computations from the analytic `Apam` model:
+equilibrium lengths by root finding, force balance, and the reported apex stiffness
+against a finite-difference load probe of the simulation.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import importlib
+import inspect
+import json
+import math
+import os
+import pickle
+import re
+import subprocess
+import sys
+import warnings
+from functools import cache
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from scipy.optimize import brentq
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import SubprocVecEnv
+
+import apam_gym
+from apam_gym.env import ApamEnv, ApamGoalEnv
+from apam_gym.scene import ActuatorSpec, Scene, load_scene
+from apam_gym.task import TaskConfig
+
+REPO = Path(__file__).resolve().parents[1]
+NAMES = ("Single", "Triangle", "Tripod", "Tower")
+IDS = tuple(f"apam_gym/{name}-v0" for name in NAMES)
+APAMS = {"Single": 1, "Triangle": 2, "Tripod": 3, "Tower": 5}
+G = 9.81
+
+# pymunk's SlideJoint is a velocity-level constraint: a member can enter a length limit
+# by the motion of one substep before the joint acts, and the joint then removes the
+# penetration over a few substeps. The world bounds the motion per adaptive substep to
+# 0.05 mm; 0.5 mm (0.3 % of the 15 cm stroke) leaves room for that plus the correction.
+LENGTH_TOLERANCE = 5e-4  # m
+
+INFO_KEYS = {"apex_position", "target", "apex_error", "apex_stiffness", "pressures",
+             "lengths", "tensions", "load", "substeps", "reward_terms", "is_success",
+             "numerical_failure"}
+# Gymnasium warns about every unbounded Box; the observation is documented as one.
+UNBOUNDED_BOX = ("observation space minimum value is -infinity",
+                 "observation space maximum value is infinity")
+
+
+@pytest.fixture(autouse=True)
+def _headless_sdl(monkeypatch):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    monkeypatch.setenv("SDL_AUDIODRIVER", "dummy")
+
+
+def _n(env_id: str) -> int:
+    return APAMS[env_id.split("/")[1].split("-")[0]]
+
+
+def _actions(env, count: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-1.0, 1.0, size=(count, *env.action_space.shape)).astype(np.float32)
+
+
+def _assert_same(a: Any, b: Any, where: str = "") -> None:
+    """Bit-for-bit equality of observations and infos (dicts, arrays, numbers)."""
+    if isinstance(a, dict):
+        assert set(a) == set(b), where
+        for key in a:
+            _assert_same(a[key], b[key], f"{where}.{key}")
+    elif isinstance(a, (tuple, list)):
+        assert type(a) is type(b) and len(a) == len(b), where
+        for k, (x, y) in enumerate(zip(a, b, strict=True)):
+            _assert_same(x, y, f"{where}[{k}]")
+    elif isinstance(a, np.ndarray):
+        assert a.dtype == b.dtype and a.shape == b.shape, where
+        assert np.array_equal(a, b), where
+    else:
+        assert type(a) is type(b) and a == b, f"{where}: {a!r} != {b!r}"
+
+
+def _arrays(info: dict) -> list[np.ndarray]:
+    found = []
+    for value in info.values():
+        if isinstance(value, np.ndarray):
+            found.append(value)
+        elif isinstance(value, dict):
+            found.extend(_arrays(value))
+    return found
+
+
+def _python(code: str, cwd: Path, python: str = sys.executable) -> str:
+    """Run ``code`` in a fresh interpreter that imports apam_gym from this repository."""
+    env = dict(os.environ, PYTHONPATH=str(REPO), SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy")
+    result = subprocess.run([python, "-c", code], cwd=cwd, env=env, capture_output=True,
+                            text=True, timeout=600, check=False)
+    assert result.returncode == 0, result.stderr
+    return result.stdout
+
+
+def _expected_tension(u: ApamEnv, i: int, length: float, p_in: float, p_out: float) -> float:
+    """The exact model's tension, or above taut_length its documented tangent line."""
+    apam = u.model.apams[i]
+    taut = u.world.member_models[i].taut_length
+    if length < taut:
+        return float(apam.tension(length, p_in, p_out))
+    return float(apam.tension(taut, p_in, p_out)
+                 + apam.stiffness(taut, p_in, p_out) * (length - taut))
+
+
+def _tension_scale(u: ApamEnv, i: int, length: float, p_in: float, p_out: float) -> float:
+    """Size of the terms of eq. 4, the scale of its rounding error (N)."""
+    apam = u.model.apams[i]
+    slope = float(apam.d_outer_volume(min(length, u.world.member_models[i].taut_length)))
+    return abs(p_in) * apam.area + abs(p_in - p_out) * abs(slope)
+
+
+def _check_info(u: ApamEnv, info: dict, *, after_step: bool, reward: float | None = None) -> None:
+    """Every key of the info contract, its shape, units and consistency with the state."""
+    n = len(u.scene.apams)
+    assert INFO_KEYS <= set(info)
+    assert ("stiffness_goal" in info) == u.task_config.has_stiffness_goal
+    for key, shape in (("apex_position", (2,)), ("target", (2,)), ("pressures", (n, 2)),
+                       ("lengths", (n,)), ("tensions", (n,)), ("load", (2,))):
+        assert isinstance(info[key], np.ndarray) and info[key].shape == shape, key
+        assert np.all(np.isfinite(info[key])), key
+    positions = u.world.positions()
+    apex, target = info["apex_position"], info["target"]
+    np.testing.assert_array_equal(apex, positions[u.scene.apex])
+    assert isinstance(info["apex_error"], float)
+    assert info["apex_error"] == pytest.approx(math.hypot(*(apex - target)), abs=1e-15)
+    assert isinstance(info["apex_stiffness"], float) and math.isfinite(info["apex_stiffness"])
+    if u.task_config.has_stiffness_goal:
+        low, high = u.task_config.stiffness_goal_range
+        assert isinstance(info["stiffness_goal"], float)
+        assert low <= info["stiffness_goal"] <= high or info["stiffness_goal"] == (
+            u.task_config.stiffness_goal_value)
+
+    # pressures in Pa within the chamber limits: LDPE, -101.325 to 20 kPa inner, 0 to 20 kPa
+    pressures = info["pressures"]
+    assert np.all(pressures >= u.pneumatics.lower) and np.all(pressures <= u.pneumatics.upper)
+    assert np.all(pressures[:, 0] >= -101325.0) and np.all(pressures[:, 0] <= 20e3)
+    assert np.all(pressures[:, 1] >= 0.0) and np.all(pressures[:, 1] <= 20e3)
+
+    # lengths in m: the distances of the member nodes, within the limits
+    lengths = info["lengths"]
+    members = u.world.members
+    distances = np.linalg.norm(positions[members[:, 1]] - positions[members[:, 0]], axis=1)
+    np.testing.assert_allclose(lengths, distances, rtol=1e-14)
+    assert np.all(lengths >= u.world.min_lengths - LENGTH_TOLERANCE), lengths
+    assert np.all(lengths <= u.world.max_lengths + LENGTH_TOLERANCE), lengths
+
+    # tensions in N: the analytic model at the reported lengths and pressures
+    for i in range(n):
+        L, (p_in, p_out) = float(lengths[i]), pressures[i]
+        expected = _expected_tension(u, i, L, p_in, p_out)
+        scale = _tension_scale(u, i, L, p_in, p_out)
+        assert abs(info["tensions"][i] - expected) <= 1e-9 * max(abs(expected), scale), (i, L)
+
+    # load in N: the task's schedule
+    if not u.task_config.has_load:
+        np.testing.assert_array_equal(info["load"], 0.0)
+    elif u.task_config.load == "constant":
+        np.testing.assert_array_equal(info["load"], u.task_config.load_force)
+
+    assert isinstance(info["substeps"], int)
+    assert (info["substeps"] >= 1) if after_step else (info["substeps"] == 0)
+    assert isinstance(info["is_success"], bool)
+    assert info["numerical_failure"] is False
+    terms = info["reward_terms"]
+    if after_step:
+        expected_terms = {"position", "smoothness"} | (
+            {"stiffness"} if u.task_config.has_stiffness_goal else set())
+        assert set(terms) == expected_terms
+        assert all(isinstance(v, float) and v <= 0.0 for v in terms.values())
+        assert sum(terms.values()) == pytest.approx(reward, rel=1e-12, abs=1e-15)
+        if "stiffness" in terms:
+            assert terms["stiffness"] >= -u.task_config.stiffness_weight * math.log(1000.0) - 1e-12
+        assert terms["position"] == pytest.approx(
+            -u.task_config.position_weight * info["apex_error"] / u.task_config.position_scale,
+            rel=1e-9)
+
+
+# -- settled states (cached: several tests read the same equilibria) --------------------
+
+
+class Settled(NamedTuple):
+    env: ApamEnv
+    info: dict
+    action: np.ndarray
+
+
+@cache
+def _settle(env_id: str, action: tuple, load_force: tuple, steps: int, options: tuple) -> Settled:
+    env = gym.make(env_id, load="constant", load_force=load_force, target="fixed",
+                   max_episode_steps=steps + 1, **dict(options)).unwrapped
+    env.reset(seed=0)
+    held = np.asarray(action, dtype=np.float32)
+    for _ in range(steps):
+        *_, info = env.step(held)
+    assert np.max(np.abs(env.world.velocities())) < 1e-6, "not settled"
+    return Settled(env, info, held)
+
+
+def settle(env_id: str, action, load_force=(0.0, 0.0), steps: int = 300, **options) -> Settled:
+    """The state after holding one action and a constant load for ``steps`` env steps."""
+    return _settle(env_id, tuple(float(a) for a in action),
+                   tuple(float(f) for f in load_force), steps, tuple(sorted(options.items())))
+
+
+# -- API conformance ---------------------------------------------------------------------
+
+
+VARIANTS = {
+    "default": {},
+    "random load": {"load": "random"},
+    "stiffness goal": {"stiffness_goal": "random", "load": "constant"},
+    "rgb_array": {"render_mode": "rgb_array"},
+    "goal mode": {"observation_mode": "goal", "stiffness_goal": "constant", "load": "step"},
+}
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+@pytest.mark.parametrize("env_id", IDS)
+def test_gymnasium_and_sb3_env_checkers_pass(env_id, variant):
+    env = gym.make(env_id, **VARIANTS[variant])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        gym_check_env(env.unwrapped, skip_render_check=False)
+        sb3_check_env(env.unwrapped, warn=True)
+    unexpected = [str(w.message) for w in caught
+                  if not any(text in str(w.message) for text in UNBOUNDED_BOX)]
+    assert unexpected == []
+    env.close()
+
+
+def test_goal_mode_makes_a_goal_env_and_flat_mode_does_not():
+    goal = gym.make("apam_gym/Triangle-v0", observation_mode="goal").unwrapped
+    flat = gym.make("apam_gym/Triangle-v0").unwrapped
+    assert isinstance(goal, ApamGoalEnv) and hasattr(goal, "compute_reward")
+    # stable-baselines3 takes any env with compute_reward for a goal env
+    assert type(flat) is ApamEnv and not hasattr(flat, "compute_reward")
+    assert isinstance(goal.observation_space, gym.spaces.Dict)
+    assert set(goal.observation_space.spaces) == {"observation", "achieved_goal", "desired_goal"}
+
+
+@pytest.mark.parametrize(("env_id", "mode"), [("apam_gym/Triangle-v0", "sync"),
+                                              ("apam_gym/Triangle-v0", "async"),
+                                              ("apam_gym:apam_gym/Triangle-v0", "async")])
+def test_make_vec_runs(env_id, mode):
+    # The plain id needs apam_gym imported in the workers: true for forked workers (the
+    # default start method on Linux up to Python 3.13); the "module:" form works with any.
+    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode)
+    try:
+        observations, infos = envs.reset(seed=5)
+        assert observations.shape == (2, 12)
+        # seeds 5 and 6: different random targets
+        assert not np.array_equal(infos["target"][0], infos["target"][1])
+        envs.action_space.seed(0)
+        for _ in range(3):
+            observations, rewards, terminated, truncated, infos = envs.step(envs.action_space.sample())
+        assert observations.shape == (2, 12) and np.all(np.isfinite(observations))
+        assert rewards.shape == (2,) and np.all(rewards <= 0)
+        assert infos["pressures"].shape == (2, 2, 2)
+        assert not np.any(terminated) and not np.any(truncated)
+    finally:
+        envs.close()
+
+
+def test_sb3_subproc_vec_env_runs():
+    # SubprocVecEnv starts its workers by forkserver (spawn where there is none): fresh
+    # interpreters that have not imported apam_gym. The "module:" prefix of the id makes
+    # gym.make import it there.
+    envs = make_vec_env("apam_gym:apam_gym/Triangle-v0", n_envs=2, seed=0,
+                        vec_env_cls=SubprocVecEnv)
+    try:
+        observations = envs.reset()
+        assert observations.shape == (2, 12)
+        for _ in range(3):
+            actions = np.stack([envs.action_space.sample() for _ in range(2)])
+            observations, rewards, dones, infos = envs.step(actions)
+        assert observations.shape == (2, 12) and np.all(np.isfinite(observations))
+        assert rewards.shape == (2,) and not np.any(dones)
+        assert not np.array_equal(infos[0]["target"], infos[1]["target"])
+        assert infos[0]["lengths"].shape == (2,)
+    finally:
+        envs.close()
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_pickled_env_continues_like_the_original(env_id):
+    env = gym.make(env_id, load="random", stiffness_goal="random").unwrapped
+    env.reset(seed=3)
+    actions = _actions(env, 25, seed=1)
+    for action in actions[:10]:
+        env.step(action)
+    copy = pickle.loads(pickle.dumps(env))
+    for action in actions[10:]:
+        o1, r1, te1, tr1, i1 = env.step(action)
+        o2, r2, te2, tr2, i2 = copy.step(action)
+        # pymunk's joint warm-start impulses are not part of the pickled state, so an
+        # active joint (the Single guide, the Tower pin) can differ in the last bits.
+        np.testing.assert_allclose(o2, o1, rtol=1e-9, atol=1e-12)
+        assert r2 == pytest.approx(r1, rel=1e-9, abs=1e-12)
+        assert (te1, tr1) == (te2, tr2)
+        np.testing.assert_allclose(i2["lengths"], i1["lengths"], rtol=1e-9)
+        # the schedules come from the pickled random generator: exactly equal
+        _assert_same(i1["load"], i2["load"])
+        _assert_same(i1["target"], i2["target"])
+        assert i1["stiffness_goal"] == i2["stiffness_goal"]
+
+
+# -- seeding -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_same_seed_gives_bit_identical_trajectories(env_id):
+    options = {"load": "random", "stiffness_goal": "random"}
+    first, second = gym.make(env_id, **options), gym.make(env_id, **options)
+    actions = _actions(first, 30, seed=7)
+    o1, i1 = first.reset(seed=11)
+    o2, i2 = second.reset(seed=11)
+    _assert_same(o1, o2, "reset observation")
+    _assert_same(i1, i2, "reset info")
+    for k, action in enumerate(actions):
+        step1, step2 = first.step(action), second.step(action)
+        for name, a, b in zip(("observation", "reward", "terminated", "truncated", "info"),
+                              step1, step2, strict=True):
+            _assert_same(a, b, f"step {k} {name}")
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_different_seeds_give_different_random_targets(env_id):
+    env = gym.make(env_id, stiffness_goal="random")
+    targets, goals = [], []
+    for seed in range(6):
+        _, info = env.reset(seed=seed)
+        start = info["apex_position"]
+        assert math.dist(info["target"], start) <= env.unwrapped.task_config.target_radius
+        targets.append(tuple(info["target"]))
+        goals.append(info["stiffness_goal"])
+    assert len(set(targets)) == 6
+    assert len(set(goals)) == 6
+    assert all(100.0 <= g <= 1000.0 for g in goals)
+
+
+# -- the info contract -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("options", [{}, {"load": "random", "stiffness_goal": "random"},
+                                     {"load": "constant", "target": "moving"}],
+                         ids=["default", "load+goal", "constant load"])
+@pytest.mark.parametrize("env_id", IDS)
+def test_info_contract_after_reset_and_step(env_id, options):
+    env = gym.make(env_id, **options)
+    u = env.unwrapped
+    observation, info = env.reset(seed=2)
+    assert env.observation_space.contains(observation)
+    _check_info(u, info, after_step=False)
+    infos = [info]
+    for action in _actions(env, 15, seed=4):
+        observation, reward, terminated, truncated, info = env.step(action)
+        assert env.observation_space.contains(observation)
+        assert isinstance(reward, float) and terminated is False and truncated is False
+        _check_info(u, info, after_step=True, reward=reward)
+        infos.append(info)
+    # no info shares an array with another (Gymnasium's check, over a whole episode)
+    arrays = [a for info in infos for a in _arrays(info)]
+    for i, a in enumerate(arrays):
+        for b in arrays[i + 1:]:
+            assert not np.shares_memory(a, b)
+
+
+def test_model_exposes_what_a_model_based_controller_needs():
+    u = gym.make("apam_gym/Tripod-v0").unwrapped
+    model = u.model
+    assert model.scene is u.scene
+    assert model.apams == tuple(m.actuator.apam for m in u.scene.apams)
+    assert model.pneumatics == u.pneumatics
+    assert len(model.members) == 3
+    assert callable(model.statics.apex_stiffness) and callable(model.statics.jacobian)
+
+
+def test_flat_observation_follows_the_documented_table():
+    env = gym.make("apam_gym/Triangle-v0", load="constant", load_force=(1.0, -3.0),
+                   stiffness_goal="constant", stiffness_goal_value=400.0)
+    u = env.unwrapped
+    _, info = env.reset(seed=0)
+    start = info["apex_position"].copy()
+    for action in _actions(env, 5, seed=0):
+        observation, _, _, _, info = env.step(action)
+    n = 2
+    apex, target = info["apex_position"], info["target"]
+    assert observation.shape == (6 + 3 * n + 4,)
+    np.testing.assert_allclose(observation[0:2], (apex - start) / 0.05, atol=1e-12)
+    np.testing.assert_allclose(observation[2:4], u.world.velocities()[u.scene.apex] / 0.5,
+                               atol=1e-12)
+    np.testing.assert_allclose(observation[4:6], (target - apex) / 0.05, atol=1e-12)
+    lower, upper = u.pneumatics.lower.ravel(), u.pneumatics.upper.ravel()
+    np.testing.assert_allclose(observation[6:10],
+                               2 * (info["pressures"].ravel() - lower) / (upper - lower) - 1,
+                               atol=1e-12)
+    low, high = u.world.min_lengths, u.world.max_lengths
+    np.testing.assert_allclose(observation[10:12], 2 * (info["lengths"] - low) / (high - low) - 1,
+                               atol=1e-12)
+    np.testing.assert_allclose(observation[12:14], np.array([1.0, -3.0]) / 10.0, atol=1e-15)
+    np.testing.assert_allclose(observation[14:16],
+                               [math.log(400.0 / 300.0), math.log(info["apex_stiffness"] / 400.0)],
+                               atol=1e-12)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_goal_mode_compute_reward_reproduces_the_step_reward(env_id):
+    env = gym.make(env_id, observation_mode="goal", stiffness_goal="random", load="random")
+    u = env.unwrapped
+    observation, _ = env.reset(seed=1)
+    n = _n(env_id)
+    assert observation["observation"].shape == (4 + 3 * n + 4,)
+    assert observation["achieved_goal"].shape == observation["desired_goal"].shape == (3,)
+    achieved, desired, infos, rewards = [], [], [], []
+    for action in _actions(env, 6, seed=2):
+        observation, reward, _, _, info = env.step(action)
+        _check_info(u, info, after_step=True, reward=reward)
+        np.testing.assert_allclose(observation["achieved_goal"][:2], info["apex_position"] / 0.05)
+        np.testing.assert_allclose(observation["desired_goal"][:2], info["target"] / 0.05)
+        assert observation["desired_goal"][2] == pytest.approx(
+            math.log(info["stiffness_goal"] / 300.0), rel=1e-12)
+        assert u.compute_reward(observation["achieved_goal"], observation["desired_goal"],
+                                info) == pytest.approx(reward, rel=1e-12, abs=1e-12)
+        achieved.append(observation["achieved_goal"])
+        desired.append(observation["desired_goal"])
+        infos.append(info)
+        rewards.append(reward)
+    # HER: a batch of relabelled goals, vectorised
+    batch = u.compute_reward(np.array(achieved), np.array(desired), np.array(infos))
+    assert batch.shape == (6,)
+    np.testing.assert_allclose(batch, rewards, rtol=1e-12, atol=1e-12)
+    # a goal relabelled to what was achieved leaves only the smoothness cost
+    relabelled = u.compute_reward(np.array(achieved), np.array(achieved), np.array(infos))
+    np.testing.assert_allclose(relabelled, [i["reward_terms"]["smoothness"] for i in infos],
+                               atol=1e-15)
+
+
+# -- task schedules --------------------------------------------------------------------
+
+
+def test_load_schedules():
+    step = gym.make("apam_gym/Single-v0", load="step", load_force=(0.0, -3.0), load_step_time=0.1)
+    step.reset(seed=0)
+    action = np.full(2, 0.7, dtype=np.float32)
+    loads = [step.step(action)[4]["load"] for _ in range(8)]
+    # 0.1 s = 5 steps of 0.02 s: steps 0..4 unloaded, from step 5 on loaded
+    for k, load in enumerate(loads):
+        np.testing.assert_array_equal(load, [0.0, -3.0] if k >= 5 else [0.0, 0.0])
+
+    random = gym.make("apam_gym/Single-v0", load="random", load_hold=0.1, load_random_scale=2.0)
+    random.reset(seed=0)
+    loads = np.array([random.step(action)[4]["load"] for _ in range(15)])
+    # held for 5 steps, then a new draw
+    for block in (loads[0:5], loads[5:10], loads[10:15]):
+        np.testing.assert_array_equal(block, np.broadcast_to(block[0], block.shape))
+    assert len({tuple(b) for b in loads[::5]}) == 3
+
+
+def test_moving_target_turns_on_its_circle():
+    env = gym.make("apam_gym/Triangle-v0", target="moving", target_radius=0.01, target_period=0.4)
+    _, info = env.reset(seed=0)
+    centre = info["apex_position"] + np.array([0.0, 0.01])
+    targets = [info["target"]]
+    for _ in range(20):
+        targets.append(env.step(env.action_space.sample())[4]["target"])
+    targets = np.array(targets)
+    np.testing.assert_allclose(np.linalg.norm(targets - centre, axis=1), 0.01, rtol=1e-12)
+    # a period of 0.4 s is 20 steps: back to the start
+    np.testing.assert_allclose(targets[20], targets[0], atol=1e-12)
+    assert np.linalg.norm(targets[10] - targets[0]) == pytest.approx(0.02, rel=1e-9)
+
+
+def test_reset_noise_spreads_the_starting_pressures_within_the_limits():
+    env = gym.make("apam_gym/Tripod-v0", reset_noise=0.5)
+    quiet = gym.make("apam_gym/Tripod-v0")
+    _, base = quiet.reset(seed=0)
+    starts = []
+    for seed in range(4):
+        _, info = env.reset(seed=seed)
+        u = env.unwrapped
+        p = info["pressures"]
+        assert np.all(p >= u.pneumatics.lower) and np.all(p <= u.pneumatics.upper)
+        spread = 0.5 * (u.pneumatics.upper - u.pneumatics.lower) / 2
+        assert np.all(np.abs(p - base["pressures"]) <= spread + 1e-9)
+        starts.append(p.tobytes())
+    assert len(set(starts)) == 4
+    # default start: inner chambers at 0 Pa, outer at mid range
+    np.testing.assert_array_equal(base["pressures"], [[0.0, 10e3]] * 3)
+
+
+def test_episode_is_truncated_by_the_registered_time_limit():
+    env = gym.make("apam_gym/Single-v0")
+    env.reset(seed=0)
+    action = np.array([0.7, 0.5], dtype=np.float32)
+    for k in range(1, 201):
+        _, _, terminated, truncated, _ = env.step(action)
+        assert terminated is False
+        assert truncated == (k == 200)
+
+
+# -- documentation -----------------------------------------------------------------------
+
+_TABLE_ROW = re.compile(r"^\s*\|\s*`(\w+)`\s*\|[^|]*\|\s*([^|]+?)\s*\|\s*$", re.MULTILINE)
+
+
+def _documented_defaults(doc: str) -> dict[str, Any]:
+    """``name -> default`` from the rows ``| `name` | meaning | default |`` of a docstring."""
+    defaults = {}
+    for name, text in _TABLE_ROW.findall(doc):
+        text = text.strip("`")
+        try:
+            defaults[name] = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            defaults[name] = text
+    return defaults
+
+
+def test_documented_defaults_equal_the_code():
+    for cls in (TaskConfig, ActuatorSpec):
+        documented = _documented_defaults(cls.__doc__)
+        fields = {f.name: f.default for f in dataclasses.fields(cls)}
+        assert set(documented) == set(fields), cls
+        for name, default in fields.items():
+            # None: the chamber limit comes from the material preset
+            assert documented[name] == ("material" if default is None else default), name
+    documented = _documented_defaults(ApamEnv.__doc__)
+    parameters = inspect.signature(ApamEnv.__init__).parameters
+    for name in ("render_mode", "observation_mode", "reset_noise"):
+        assert documented[name] == parameters[name].default, name
+    scene_defaults = {f.name: f.default for f in dataclasses.fields(Scene)}
+    for name in ("time_step", "substeps", "max_substeps"):
+        assert documented[name] == scene_defaults[name], name
+        assert all(getattr(load_scene(s.lower()), name) == documented[name] for s in NAMES)
+    for name in NAMES:
+        scene = load_scene(name.lower())
+        assert scene.nodes[scene.apex].mass == documented["apex_mass"]
+    # "200 steps of 0.02 s": the registered limit
+    assert all(gym.spec(env_id).max_episode_steps == 200 for env_id in IDS)
+
+
+# -- bad kwargs and actions --------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "pattern"),
+    [
+        ({"stiffnes_goal": "constant"}, r"stiffnes_goal"),
+        ({"scene": "pentagon"}, r"scene must be one of"),
+        ({"target": "wander"}, r"target must be one of"),
+        ({"load": "wind"}, r"load must be one of"),
+        ({"stiffness_goal": "soft"}, r"stiffness_goal must be one of"),
+        ({"observation_mode": "image"}, r"observation_mode"),
+        ({"render_mode": "ascii"}, r"render_mode"),
+        ({"reset_noise": 2.0}, r"reset_noise"),
+        ({"apex_mass": -0.1}, r"apex_mass"),
+        ({"apex_mass": 0.0}, r"apex_mass"),
+        ({"membrane_length": 0.06}, r"membrane_length"),
+        ({"damping": -1.0}, r"damping"),
+        ({"cells": 0}, r"cells"),
+        ({"load_force": (0.0, math.nan)}, r"load_force"),
+        ({"target_radius": -0.01}, r"target_radius"),
+        ({"time_step": 0.0}, r"time_step"),
+        ({"inner_min": -2e5}, r"inner_min"),
+    ],
+)
+def test_bad_make_kwargs_raise_value_error_naming_the_key(kwargs, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        gym.make("apam_gym/Triangle-v0", **kwargs)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_action_raises_value_error(bad):
+    env = gym.make("apam_gym/Triangle-v0")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.array([0.0, bad, 0.0, 0.0], dtype=np.float32))
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.zeros(3, dtype=np.float32))
+
+
+def test_out_of_range_actions_are_clipped_to_the_box():
+    clipped, wild = gym.make("apam_gym/Triangle-v0"), gym.make("apam_gym/Triangle-v0")
+    clipped.reset(seed=0)
+    wild.reset(seed=0)
+    for _ in range(3):
+        a = clipped.step(np.array([1.0, -1.0, 1.0, 0.5], dtype=np.float32))
+        b = wild.step(np.array([7.0, -3.0, 1.5, 0.5], dtype=np.float32))
+        _assert_same(a, b)
+
+
+def test_a_state_that_cannot_be_integrated_ends_the_episode(monkeypatch):
+    env = gym.make("apam_gym/Triangle-v0")
+    u = env.unwrapped
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    before = u.world.positions()
+    real_step = u.world.space.step
+
+    def poisoned(dt):
+        real_step(dt)
+        for body in u.world.space.bodies:
+            body.position = (math.nan, math.nan)
+
+    monkeypatch.setattr(u.world.space, "step", poisoned)
+    observation, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert truncated is True and terminated is False
+    assert info["numerical_failure"] is True and isinstance(info["failure_reason"], str)
+    assert np.all(np.isfinite(observation)) and math.isfinite(reward)
+    np.testing.assert_array_equal(u.world.positions(), before)  # the last good state
+    observation, info = env.reset(seed=1)
+    assert np.all(np.isfinite(observation)) and info["numerical_failure"] is False
+
+
+# -- physics: settled states against the model -----------------------------------------
+
+
+# The default env, held for 300 steps (6 s): with c = 1 N s/m on 0.2 kg (the least
+# damping the shipped scenes have had) an amplitude decays as exp(-c t / 2 m) = e^-15.
+SINGLE_CASES = [
+    # action [p_in, p_out], downward load (N), apex mass (kg), more options
+    ((0.67, 0.0), 0.0, 0.2, {}),  # p_in ~ 0: the mass hangs near the rest length
+    ((0.7, 0.5), 2.0, 0.2, {}),
+    ((0.75, 1.0), 5.0, 0.2, {}),
+    ((-0.3, 1.0), 5.0, 0.2, {}),  # inner vacuum: a short actuator, in the contact regime
+    ((0.9, 0.9), 0.0, 0.2, {}),  # close to the taut end
+    ((0.75, 1.0), 0.0, 0.5, {"damping": 4.0}),  # a heavier mass, through apex_mass
+]
+
+
+@pytest.mark.parametrize(("action", "load", "mass", "options"), SINGLE_CASES)
+def test_single_mass_settles_where_the_apam_carries_weight_and_load(action, load, mass, options):
+    state = settle("apam_gym/Single-v0", action, (0.0, -load), apex_mass=mass, **options)
+    u, info = state.env, state.info
+    # the chambers reached their commands (6 s against tau = 0.05 s)
+    np.testing.assert_allclose(info["pressures"],
+                               u.pneumatics.command_from_action(state.action), rtol=1e-12)
+    (p_in, p_out), = info["pressures"]
+    apam = u.model.apams[0]
+    carried = mass * G + load  # weight plus load, both downward: the actuator pushes
+
+    def balance(L):
+        return apam.tension(L, p_in, p_out) + carried
+
+    low, high = u.world.min_lengths[0], u.world.member_models[0].taut_length
+    assert balance(low) < 0 < balance(high)  # one root: T rises with L (k > 0)
+    expected = brentq(balance, low, high, xtol=1e-15, rtol=1e-15)
+    assert abs(info["lengths"][0] - expected) < 1e-5  # 0.01 mm
+    assert info["tensions"][0] == pytest.approx(-carried, rel=1e-4)
+    assert info["apex_position"][0] == pytest.approx(0.0, abs=1e-9)  # the guide
+
+
+def test_single_without_gravity_settles_at_the_rest_length():
+    state = settle("apam_gym/Single-v0", (0.67, 0.5), gravity=None)
+    (p_in, p_out), = state.info["pressures"]
+    rest = state.env.model.apams[0].rest_length(p_in, p_out)
+    assert abs(state.info["lengths"][0] - rest) < 1e-5
+    assert abs(state.info["tensions"][0]) < 1e-6
+    # with gravity the same pressures hold the mass lower
+    loaded = settle("apam_gym/Single-v0", (0.67, 0.5))
+    assert loaded.info["lengths"][0] < rest - 1e-3
+
+
+@pytest.mark.parametrize(("action", "limit"), [((-1.0, 0.0), "min"), ((0.8, -0.2), "max")])
+def test_single_length_limits_hold_at_rest(action, limit):
+    """Full inner vacuum collapses the actuator onto its disk stack; a positive inner
+    pressure above the outer one pushes it to the taut membrane. The hard limits hold."""
+    state = settle("apam_gym/Single-v0", action)
+    u, info = state.env, state.info
+    L = info["lengths"][0]
+    (p_in, p_out), = info["pressures"]
+    weight = 0.2 * G
+    if limit == "min":
+        # the model pulls harder than the weight at the limit: only the joint stops it
+        assert u.model.apams[0].tension(L, p_in, p_out) - weight > 0
+        assert abs(L - u.world.min_lengths[0]) < 1e-6
+    else:
+        assert info["tensions"][0] + weight < 0
+        assert abs(L - u.world.max_lengths[0]) < 1e-6
+        # above taut_length the tension is the model's tangent line there
+        assert L > u.world.member_models[0].taut_length
+    expected = _expected_tension(u, 0, float(L), p_in, p_out)
+    assert info["tensions"][0] == pytest.approx(expected, rel=1e-9)
+
+
+# Faster settling for the probes: more damping and instantaneous chambers change the
+# way to the equilibrium, not the equilibrium.
+QUICK = {"damping": 8.0, "tau_inner": 0.0, "tau_outer": 0.0, "steps": 100}
+
+TRIANGLE_CASES = [
+    ((0.7, 0.5, 0.7, 0.5), (0.0, -2.0), {}),  # the default env
+    ((0.7, 0.5, 0.8, 0.9), (0.0, -2.0), QUICK),  # unequal members: the apex is off-centre
+    ((0.75, 1.0, 0.75, 1.0), (1.0, -2.0), QUICK),
+    ((0.8, 0.9, 0.7, 0.6), (-1.5, 0.5), QUICK),
+]
+
+
+@pytest.mark.parametrize(("action", "load", "options"), TRIANGLE_CASES)
+def test_settled_triangle_apex_is_in_force_balance(action, load, options):
+    state = settle("apam_gym/Triangle-v0", action, load, **options)
+    u, info = state.env, state.info
+    positions = u.world.positions()
+    apex = u.scene.apex
+    weight = u.scene.nodes[apex].mass * np.array([0.0, -G])
+    total = weight + np.array(load)
+    for i, (a, b) in enumerate(u.world.members):
+        base = a if b == apex else b
+        toward_base = (positions[base] - positions[apex]) / info["lengths"][i]
+        (p_in, p_out) = info["pressures"][i]
+        assert info["lengths"][i] < u.world.member_models[i].taut_length
+        total += u.model.apams[i].tension(info["lengths"][i], p_in, p_out) * toward_base
+    assert np.linalg.norm(total) < 1e-6 * np.linalg.norm(weight)
+
+
+STIFFNESS_CASES = [
+    ("apam_gym/Single-v0", (0.7, 0.5), (0.0, -2.0), QUICK),
+    ("apam_gym/Single-v0", (0.8, 0.9), (0.0, -4.0), QUICK),
+    ("apam_gym/Triangle-v0", (0.7, 0.5, 0.7, 0.5), (0.0, -2.0), QUICK),
+    ("apam_gym/Triangle-v0", (0.75, 1.0, 0.75, 1.0), (1.0, -2.0), QUICK),
+    ("apam_gym/Tripod-v0", (0.8, 0.9) * 3, (1.0, -2.0), QUICK),
+    ("apam_gym/Tripod-v0", (0.7, 0.5, 0.9, 0.3, 0.7, 0.5), (0.0, -3.0), QUICK),
+    # the Tower sways slowly; its rigid chord enters the stiffness as a constraint
+    ("apam_gym/Tower-v0", (0.75, 1.0) * 5, (0.5, -1.0), {**QUICK, "damping": 20.0, "steps": 200}),
+]
+
+
+@pytest.mark.parametrize(("env_id", "action", "load", "options"), STIFFNESS_CASES,
+                         ids=[f"{c[0].split('/')[1]}-{i}" for i, c in enumerate(STIFFNESS_CASES)])
+def test_reported_apex_stiffness_matches_a_load_probe_of_the_simulation(
+        env_id, action, load, options):
+    """Settle under load F, then under F +- dF along e = F / |F| (the direction of the
+    reported stiffness); the measured stiffness is 2 dF / (displacement difference . e)."""
+    options = dict(options)
+    load = np.array(load)
+    e = load / np.linalg.norm(load)
+    dF = 0.05 * np.linalg.norm(load)
+    state = settle(env_id, action, load, **options)
+    plus = settle(env_id, action, load + dF * e, **options)
+    minus = settle(env_id, action, load - dF * e, **options)
+    u = state.env
+    # stay clear of the model's contact boundary (the stiffness has a kink there) and of
+    # the regularised taut end
+    for probe in (state, plus, minus):
+        for i, L in enumerate(probe.info["lengths"]):
+            assert abs(L - u.model.apams[i].contact_length) > 2e-3
+            assert L < u.world.member_models[i].taut_length
+    displacement = (plus.info["apex_position"] - minus.info["apex_position"]) @ e
+    measured = 2 * dF / displacement
+    reported = state.info["apex_stiffness"]
+    assert reported > 0
+    assert measured == pytest.approx(reported, rel=0.02)
+
+
+# -- rendering ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_rgb_array_render_draws_the_truss(env_id):
+    env = gym.make(env_id, render_mode="rgb_array", load="constant")
+    env.reset(seed=0)
+    first = env.render()
+    assert isinstance(first, np.ndarray) and first.dtype == np.uint8
+    assert first.ndim == 3 and first.shape[2] == 3 and first.shape[0] > 100 and first.shape[1] > 100
+    assert len(np.unique(first.reshape(-1, 3), axis=0)) > 2
+    for _ in range(5):
+        env.step(np.ones(env.action_space.shape, dtype=np.float32))
+    assert not np.array_equal(env.render(), first)  # the truss moved, so did the picture
+    env.close()
+
+
+def test_human_render_runs_headless():
+    env = gym.make("apam_gym/Triangle-v0", render_mode="human")
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    assert env.render() is None
+    env.close()
+
+
+def test_render_without_a_render_mode_warns_and_returns_none():
+    env = gym.make("apam_gym/Triangle-v0").unwrapped
+    env.reset(seed=0)
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert env.render() is None
+
+
+def test_renderer_and_pygame_are_imported_only_for_a_render_mode(tmp_path):
+    code = (
+        "import json, sys\n"
+        "import gymnasium as gym\n"
+        "import apam_gym\n"
+        f"for env_id in {list(IDS)!r}:\n"
+        "    env = gym.make(env_id, load='random', stiffness_goal='constant')\n"
+        "    env.reset(seed=0)\n"
+        "    env.step(env.action_space.sample())\n"
+        "    env.close()\n"
+        "without = ['apam_gym.render' in sys.modules, 'pygame' in sys.modules]\n"
+        "env = gym.make('apam_gym/Triangle-v0', render_mode='rgb_array')\n"
+        "env.reset(seed=0)\n"
+        "env.render()\n"
+        "print(json.dumps({'without': without,\n"
+        "                  'with': ['apam_gym.render' in sys.modules, 'pygame' in sys.modules]}))\n"
+    )
+    flags = json.loads(_python(code, tmp_path).strip().splitlines()[-1])
+    assert flags == {"without": [False, False], "with": [True, True]}
+
+
+# -- registration ------------------------------------------------------------------------
+
+
+def test_every_id_is_registered_from_one_table():
+    for name, env_id in zip(NAMES, IDS, strict=True):
+        spec = gym.spec(env_id)
+        assert spec.entry_point == "apam_gym.env:make_env"
+        assert spec.kwargs == {"scene": name.lower()}
+        assert spec.max_episode_steps == 200
+        env = gym.make(env_id)
+        assert env.unwrapped.scene.name == name.lower()
+        assert env.action_space.shape == (2 * APAMS[name],)
+
+
+def test_importing_twice_or_reloading_does_not_register_twice():
+    specs = {env_id: gym.spec(env_id) for env_id in IDS}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        importlib.import_module("apam_gym")
+        importlib.reload(apam_gym)
+    assert not [w for w in caught if "Overriding" in str(w.message)]
+    for env_id in IDS:
+        assert gym.spec(env_id) is specs[env_id]
+    gym.make("apam_gym/Single-v0").reset(seed=0)
+
+
+def test_module_prefixed_id_works_in_a_fresh_interpreter(tmp_path):
+    code = (
+        "import sys\n"
+        "import gymnasium as gym\n"
+        "assert 'apam_gym' not in sys.modules\n"
+        "env = gym.make('apam_gym:apam_gym/Triangle-v0')\n"
+        "env.reset(seed=0)\n"
+        "observation, *_ = env.step(env.action_space.sample())\n"
+        "print(env.spec.id, observation.shape)\n"
+    )
+    assert _python(code, tmp_path).split() == ["apam_gym/Triangle-v0", "(12,)"]

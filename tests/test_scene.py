@@ -1,0 +1,186 @@
+"""Scene schema and YAML loading (apam_gym/scene.py): shipped scenes, round trip,
+overrides through ``gym.make`` and clear errors for bad scene files."""
+
+from __future__ import annotations
+
+import copy
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+import apam_gym  # noqa: F401  (registers the environments)
+from apam_gym.scene import Scene, available_scenes, load_scene, scene_from_dict, scene_to_dict
+
+REPO = Path(__file__).resolve().parents[1]
+SHIPPED = ("single", "tower", "triangle", "tripod")
+
+
+def _triangle_dict() -> dict:
+    """A valid scene mapping (the shipped triangle), to break one key at a time."""
+    with open(REPO / "apam_gym" / "scenes" / "triangle.yaml", encoding="utf-8") as stream:
+        return yaml.safe_load(stream)
+
+
+def _write(tmp_path: Path, data: dict, name: str = "scene.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    return path
+
+
+# -- shipped scenes ----------------------------------------------------------------------
+
+
+def test_the_four_scenes_are_shipped_and_linked_from_configs():
+    assert set(SHIPPED) <= set(available_scenes())
+    link = REPO / "configs" / "scenes"
+    assert link.is_symlink()
+    assert link.resolve() == (REPO / "apam_gym" / "scenes").resolve()
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_every_shipped_scene_loads_and_is_consistent(name):
+    scene = load_scene(name)
+    assert isinstance(scene, Scene)
+    assert scene.name == name
+    assert not scene.nodes[scene.apex].fixed
+    assert scene.nodes[scene.apex].mass == pytest.approx(0.2)  # the paper's 200 g
+    assert scene.gravity == (0.0, -9.81)
+    for member in scene.apams:
+        a, b = member.nodes
+        length = math.dist(scene.nodes[a].position, scene.nodes[b].position)
+        spec = member.actuator
+        assert spec.min_length <= length <= spec.max_length
+        # the paper's geometry: R = 2.54 cm, L0 = 3.81 cm
+        assert (spec.radius, spec.membrane_length) == (0.0254, 0.0381)
+    # loading by path gives the same scene as loading by name
+    assert load_scene(REPO / "apam_gym" / "scenes" / f"{name}.yaml") == scene
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_scene_to_dict_round_trips_to_an_equal_scene(name, tmp_path):
+    scene = load_scene(name)
+    assert scene_from_dict(scene_to_dict(scene)) == scene
+    # ... also through a YAML file
+    assert load_scene(_write(tmp_path, scene_to_dict(scene))) == scene
+
+
+def test_actuator_defaults_apply_unless_a_member_overrides_them(tmp_path):
+    data = _triangle_dict()
+    data["actuator"] = {"cells": 3, "damping": 2.5}
+    data["apams"][1]["damping"] = 0.5
+    scene = load_scene(_write(tmp_path, data))
+    assert [m.actuator.cells for m in scene.apams] == [3, 3]
+    assert [m.actuator.damping for m in scene.apams] == [2.5, 0.5]
+
+
+# -- overrides via gym.make --------------------------------------------------------------
+
+
+def test_make_overrides_reach_the_scene_and_the_world():
+    env = gym.make("apam_gym/Triangle-v0", apex_mass=0.5, damping=3.0, cells=5, time_step=0.01)
+    scene = env.unwrapped.scene
+    assert scene.nodes[scene.apex].mass == 0.5
+    assert env.unwrapped.world.masses[scene.apex] == 0.5
+    assert all(m.actuator.damping == 3.0 and m.actuator.cells == 5 for m in scene.apams)
+    assert scene.time_step == 0.01
+    springs = [c for c in env.unwrapped.world.space.constraints if hasattr(c, "damping")]
+    assert len(springs) == 2 and all(s.damping == 3.0 for s in springs)
+    assert all(a.cells == 5 for a in env.unwrapped.model.apams)
+    # the registered scene itself is untouched
+    assert load_scene("triangle").nodes[2].mass == 0.2
+
+
+def test_gravity_none_removes_the_gravity_term():
+    env = gym.make("apam_gym/Single-v0", gravity=None)
+    world = env.unwrapped.world
+    assert env.unwrapped.scene.gravity is None
+    assert tuple(world.space.gravity) == (0.0, 0.0)
+    np.testing.assert_array_equal(world.gravity_forces(), 0.0)
+
+
+@pytest.mark.parametrize("name", ["Single", "Triangle", "Tripod", "Tower"])
+def test_observation_size_follows_the_task(name):
+    n = {"Single": 1, "Triangle": 2, "Tripod": 3, "Tower": 5}[name]
+    for kwargs, extra, has_goal in (
+        ({"load": "none"}, 0, False),
+        ({"load": "constant"}, 2, False),
+        ({"stiffness_goal": "constant"}, 2, True),
+        ({"load": "random", "stiffness_goal": "random"}, 4, True),
+    ):
+        env = gym.make(f"apam_gym/{name}-v0", **kwargs)
+        assert env.observation_space.shape == (6 + 3 * n + extra,)
+        assert env.action_space.shape == (2 * n,)
+        observation, info = env.reset(seed=0)
+        assert observation.shape == (6 + 3 * n + extra,)
+        assert ("stiffness_goal" in info) == has_goal
+        if kwargs.get("stiffness_goal") == "constant":
+            assert info["stiffness_goal"] == 300.0
+
+
+# -- bad scene files ---------------------------------------------------------------------
+
+
+def _broken(change) -> dict:
+    data = copy.deepcopy(_triangle_dict())
+    change(data)
+    return data
+
+
+BAD_SCENES = {
+    "negative mass": (lambda d: d["nodes"][2].update(mass=-0.2), r"nodes\[2\]\.mass"),
+    "zero mass on a free node": (lambda d: d["nodes"][2].update(mass=0.0), r"nodes\[2\]\.mass"),
+    "unknown scene key": (lambda d: d.update(colour="red"), r"colour"),
+    "unknown node key": (lambda d: d["nodes"][0].update(colour="red"), r"colour.*nodes\[0\]"),
+    "unknown actuator key": (lambda d: d["apams"][0].update(stiffness=3), r"stiffness.*apams\[0\]"),
+    "missing apex": (lambda d: d.pop("apex"), r"missing.*apex"),
+    "missing node position": (lambda d: d["nodes"][1].pop("position"), r"missing.*position"),
+    "missing member nodes": (lambda d: d["apams"][0].pop("nodes"), r"missing.*nodes"),
+    "membrane longer than the diameter": (
+        lambda d: d["apams"][0].update(membrane_length=0.06), r"membrane_length"),
+    "member length beyond its limits": (
+        lambda d: d["nodes"][2].update(position=[0.0, 0.5]), r"apams\[0\] length"),
+    "member shorter than the disk stack": (
+        lambda d: d["nodes"][2].update(position=[-0.05, 0.0]), r"apams\[0\] length"),
+    "unknown node in a member": (lambda d: d["apams"][1].update(nodes=["left", "nowhere"]),
+                                 r"apams\[1\]\.nodes"),
+    "duplicate node name": (lambda d: d["nodes"][1].update(name="left"), r"nodes\[1\]\.name"),
+    "fixed apex": (lambda d: d.update(apex="left"), r"apex"),
+    "unknown material": (lambda d: d["apams"][0].update(material="steel"), r"material 'steel'"),
+    "non-numeric mass": (lambda d: d["nodes"][2].update(mass="heavy"), r"nodes\[2\]\.mass"),
+    "negative damping": (lambda d: d["apams"][0].update(damping=-1.0), r"damping"),
+    "bad gravity": (lambda d: d.update(gravity=[0.0]), r"gravity"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SCENES))
+def test_bad_scene_yaml_raises_value_error_naming_the_key(case, tmp_path):
+    change, pattern = BAD_SCENES[case]
+    path = _write(tmp_path, _broken(change))
+    with pytest.raises(ValueError, match=pattern):
+        load_scene(path)
+    # the same error when the scene file is handed to gym.make
+    with pytest.raises(ValueError, match=pattern):
+        gym.make("apam_gym/Triangle-v0", scene=str(path))
+
+
+def test_unknown_scene_name_lists_the_shipped_scenes():
+    with pytest.raises(ValueError, match=r"scene must be one of .*triangle"):
+        load_scene("pentagon")
+    with pytest.raises(ValueError, match=r"scene"):
+        gym.make("apam_gym/Triangle-v0", scene="pentagon")
+
+
+def test_a_valid_custom_yaml_scene_runs_through_make(tmp_path):
+    data = _triangle_dict()
+    data["name"] = "wide"
+    data["nodes"][0]["position"] = [-0.07, 0.0]
+    data["nodes"][1]["position"] = [0.07, 0.0]
+    env = gym.make("apam_gym/Triangle-v0", scene=str(_write(tmp_path, data)))
+    assert env.unwrapped.scene.name == "wide"
+    env.reset(seed=0)
+    observation, _, _, truncated, _ = env.step(env.action_space.sample())
+    assert np.all(np.isfinite(observation)) and not truncated
