@@ -63,14 +63,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--frame", default="episode.png", help="PNG of the last frame ('' for none)")
     args = parser.parse_args(argv)
     env = ApamEnv(args.scene, render_mode="rgb_array" if args.frame else None)
-    observation, info = env.reset(seed=args.seed)
+    _, info = env.reset(seed=args.seed)
     print(f"scene {args.scene}, seed {args.seed}: target {1e3 * info['target']} mm")
     print("| step | apex x (mm) | apex y (mm) | error (mm) | apex stiffness (N/m) | substeps |")
     print("|---:|---:|---:|---:|---:|---:|")
     errors, started = [], time.perf_counter()
     for step in range(1, args.steps + 1):
         action = inverse_statics_action(env, info["target"], info["load"])
-        observation, reward, terminated, truncated, info = env.step(action)
+        _, _, terminated, truncated, info = env.step(action)
         errors.append(info["apex_error"])
         if step % 20 == 0 or step == 1:
             x, y = 1e3 * info["apex_position"]

@@ -159,7 +159,7 @@ def _format_table(rows: list[AccuracyRow], facts: dict) -> str:
     ]
     for row in rows:
         if row.failure is not None:
-            error_cells = f"failed: {row.failure} | – | –"
+            error_cells = f"failed: {row.failure} | - | -"
         else:
             error_cells = (f"{1e3 * row.rms_error:.4f} | {1e3 * row.max_error:.4f} | "
                            f"{100 * row.rms_error / facts['rms_displacement']:.3f} %")

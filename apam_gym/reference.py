@@ -10,8 +10,8 @@ shares the model code, not the pymunk code.
 Method: Lagrange multipliers. With ``G = dg/dq`` of the active constraints,
 ``M a = f + G^T lam`` and ``G a = -dG/dt v`` give the accelerations; scipy's ``solve_ivp``
 (DOP853, rtol 1e-10 by default) integrates between events. Events are a limit being
-reached (then a perfectly inelastic impact, solved as a complementarity problem over the
-active limits, as pymunk's velocity-level joints approximate it) and an active limit's multiplier changing sign
+reached (then a perfectly inelastic impact projects the velocities onto the constraint,
+as pymunk's velocity-level joints do) and an active limit's multiplier changing sign
 (the limit releases). Commands and loads change at env-step boundaries, where the
 integration restarts.
 """
@@ -40,9 +40,11 @@ class ReferenceChatterError(RuntimeError):
 
 @dataclass(frozen=True)
 class ReferenceResult:
-    """Node positions (K+1, N, 2) at every env-step boundary, and integration statistics."""
+    """Node positions and velocities (K+1, N, 2) at every env-step boundary, and
+    integration statistics."""
 
     positions: np.ndarray
+    velocities: np.ndarray
     evaluations: int
     events: int
 
@@ -147,55 +149,19 @@ class ReferenceSimulation:
         lam = np.linalg.solve(W @ G.T, -bias - W @ f)
         return self.inverse_mass * (f + G.T @ lam), lam, kinds, lengths
 
-    def _impact(self, y, active):
-        """Perfectly inelastic impact on the active limits: the post-impact velocities and
-        the limits that stay in contact.
-
-        A multi-contact impact is a linear complementarity problem: a limit at its
-        maximum can only pull (impulse <= 0) and after the impact must not extend
-        (rate <= 0), the other way round at a minimum. Solved by active sets, which is
-        exact for these few constraints (pymunk's sequential impulses approximate it).
-        """
+    def _project_velocities(self, y, active):
+        """Perfectly inelastic impact: remove velocity components that violate constraints."""
         half = len(y) // 2
         positions, velocities = self._node_state(y[:half], y[half:])
+        G, _, _ = self._constraints(positions, velocities, active)
+        if len(G) == 0:
+            return y
         v = y[half:]
-        contact = dict(active)
-        rates = [self._length_row(positions, velocities, *self.members[i])[-1] for i in active]
-        if max(abs(r) for r in rates) < 1e-7:
-            # Arriving at rest (a member released on a limit returning to it): no impact;
-            # the multipliers decide which limits carry load.
-            return y, contact
-        for _ in range(4 * len(active) + 4):
-            G, _, kinds = self._constraints(positions, velocities, contact)
-            if len(G):
-                W = G * self.inverse_mass
-                impulse = np.linalg.solve(W @ G.T, -G @ v)
-                after = v + self.inverse_mass * (G.T @ impulse)
-            else:
-                impulse, after = np.zeros(0), v
-            # Impulses of rounding size keep their contact: which limits then carry load is
-            # decided by the multipliers (_choose_active), without chattering here.
-            wrong = [(abs(m), kind) for kind, m in zip(kinds, impulse, strict=True)
-                     if kind is not None and (m > 1e-12 if kind[1] == "max" else m < -1e-12)]
-            if wrong:
-                member, _ = max(wrong)[1]
-                contact = {i: side for i, side in contact.items() if i != member}
-                continue
-            _, after_velocities = self._node_state(y[:half], after)
-            violating = []
-            for i, side in active.items():
-                if i in contact:
-                    continue
-                a, b = self.members[i]
-                *_, along = self._length_row(positions, after_velocities, a, b)
-                if (along > 1e-12) if side == "max" else (along < -1e-12):
-                    violating.append(i)
-            if not violating:
-                y = y.copy()
-                y[half:] = after
-                return y, contact
-            contact = {**contact, violating[0]: active[violating[0]]}
-        raise RuntimeError("reference impact: no consistent contact set")
+        W = G * self.inverse_mass
+        impulse = np.linalg.solve(W @ G.T, -G @ v)
+        y = y.copy()
+        y[half:] = v + self.inverse_mass * (G.T @ impulse)
+        return y
 
     def _choose_active(self, y, pressures, load, active):
         """Drop active limits whose multiplier has the releasing sign (until consistent)."""
@@ -215,7 +181,7 @@ class ReferenceSimulation:
         q0 = self.fixed_positions[self.free].ravel()
         y = np.concatenate([q0, np.zeros_like(q0)])
         active: dict[int, str] = {}
-        trajectory = [self._node_state(y[: len(q0)], y[len(q0):])[0]]
+        trajectory = [self._node_state(y[: len(q0)], y[len(q0):])]
         evaluations = events = 0
         pressure = np.array(pressures, dtype=float)
         tau = self.pneumatics.time_constant
@@ -227,11 +193,11 @@ class ReferenceSimulation:
                 def state_pressure(time, p0=start_pressure, c=command):
                     return relax_pressures(p0, c, time, tau)
 
-                def rhs(time, state, active=active):
+                def rhs(time, state, active=active, load=load):
                     a, _, _, _ = self._accelerations(state, state_pressure(time), load, active)
                     return np.concatenate([state[len(q0):], a])
 
-                event_functions = self._events(active, state_pressure, load, len(q0), y)
+                event_functions = self._events(active, state_pressure, load, len(q0))
                 solution = solve_ivp(rhs, (t, end), y, method=self.method, rtol=self.rtol,
                                      atol=self.atol, events=event_functions or None)
                 evaluations += solution.nfev
@@ -249,16 +215,17 @@ class ReferenceSimulation:
                     fired = next(k for k, times in enumerate(solution.t_events) if len(times))
                     member, side, kind = event_functions[fired].meta
                     if kind == "reach":
-                        y, active = self._impact(y, {**active, member: side})
+                        active = {**active, member: side}
+                        y = self._project_velocities(y, active)
                         active = self._choose_active(y, state_pressure(t), load, active)
                     else:
                         active = {i: s for i, s in active.items() if i != member}
             pressure = relax_pressures(start_pressure, command, dt, tau)
-            trajectory.append(self._node_state(y[: len(q0)], y[len(q0):])[0])
-        return ReferenceResult(np.array(trajectory), evaluations, events)
+            trajectory.append(self._node_state(y[: len(q0)], y[len(q0):]))
+        return ReferenceResult(np.array([p for p, _ in trajectory]),
+                               np.array([v for _, v in trajectory]), evaluations, events)
 
-    def _events(self, active, state_pressure, load, half, y):
-        positions, _ = self._node_state(y[:half], y[half:])
+    def _events(self, active, state_pressure, load, half):
         functions = []
         for i, (a, b) in enumerate(self.members):
             if i in active:
@@ -274,11 +241,7 @@ class ReferenceSimulation:
                 release.terminal = True
                 functions.append(release)
                 continue
-            # A member released at its limit sits on it to within the integration's drift:
-            # the threshold starts just beyond where it is, so the crossing still counts.
-            length = math.dist(positions[a], positions[b])
-            low = min(self.limits[i][0], length) * (1 - 1e-12)
-            high = max(self.limits[i][1], length) * (1 + 1e-12)
+            low, high = self.limits[i]
 
             def reach_max(time, state, a=a, b=b, high=high):
                 positions, _ = self._node_state(state[:half], state[half:])

@@ -61,7 +61,7 @@ class TrussRenderer:
             (positions[:, 0].max() + 1, ground_y))
         pygame.draw.line(surface, GROUND, (0, left[1] + 4), (SIZE, right[1] + 4), 3)
         levels = (world.pressures - pneumatics.lower) / (pneumatics.upper - pneumatics.lower)
-        for (a, b), level in zip(world.members, levels):
+        for (a, b), level in zip(world.members, levels, strict=True):
             width = max(2, int(4 + 10 * level[1]))
             pygame.draw.line(surface, _pressure_colour(level[0]), self._pixel(positions[a]),
                              self._pixel(positions[b]), width)

@@ -111,13 +111,13 @@ class ActuatorSpec:
     damping: float = 5.0
 
     def __post_init__(self) -> None:
-        self.apam  # geometry checks live in Apam
+        _ = self.apam  # the geometry checks live in Apam
         limit = 2 * self.membrane_length / math.pi
         _number("min_cell_length", self.min_cell_length, low=0.0, high=limit, low_open=True)
         if self.min_cell_length >= limit:
             raise _fail("min_cell_length", f"in (0, 2 * membrane_length / pi = {limit!r}) m",
                         self.min_cell_length)
-        self.limits  # material name and limit checks live in ChamberLimits
+        _ = self.limits  # the material name and limit checks live in ChamberLimits
         _number("tau_inner", self.tau_inner, low=0.0, high=3600.0)
         _number("tau_outer", self.tau_outer, low=0.0, high=3600.0)
         _number("damping", self.damping, low=0.0, high=1e6)

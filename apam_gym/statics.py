@@ -134,10 +134,11 @@ def apex_stiffness(
     axial_stiffness: np.ndarray,
     tensions: np.ndarray,
     direction: np.ndarray,
-    rigid_members: np.ndarray = np.zeros((0, 2), dtype=int),
+    rigid_members: np.ndarray | None = None,
     guides: Sequence[tuple[int, np.ndarray]] = (),
 ) -> float:
     """The apex stiffness along ``direction`` (N/m) of the truss in its current state."""
+    rigid_members = np.zeros((0, 2), dtype=int) if rigid_members is None else rigid_members
     K = stiffness_matrix(positions, members, free, axial_stiffness, tensions)
     C = constraint_matrix(positions, rigid_members, free, guides)
     apex_dof = 2 * list(free).index(apex)

@@ -54,9 +54,9 @@ JOINT_ERROR_BIAS = math.exp(-50.0)
 # h * omega_max of the adaptive substeps (semi-implicit Euler is stable below 2).
 STABILITY_MARGIN = 0.05
 # Largest change of an APAM's length within one adaptive substep near a limit, as a
-# fraction of its stroke (0.05 mm for the paper's 4-cell actuator): bounds how far a
+# fraction of its stroke (0.26 mm for the paper's 4-cell actuator): bounds how far a
 # member overshoots a length limit before its joint acts.
-MOTION_FRACTION = 4e-4
+MOTION_FRACTION = 2e-3
 # A length outside its limits by more than this fraction ends the episode as a numerical
 # failure: pymunk's joints are soft (a member overshoots by up to one substep's motion and
 # stretches a little under load), but beyond this the joint has given way.
@@ -295,7 +295,7 @@ class World:
         """(N, 2) node positions (m)."""
         return np.array([
             node.position if body is None else tuple(body.position)
-            for node, body in zip(self.scene.nodes, self._bodies)
+            for node, body in zip(self.scene.nodes, self._bodies, strict=True)
         ], dtype=float)
 
     def velocities(self) -> np.ndarray:
@@ -307,7 +307,7 @@ class World:
     def set_state(self, positions: np.ndarray, velocities: np.ndarray,
                   pressures: np.ndarray) -> None:
         """Place the nodes and set the chamber pressures (fixed nodes keep their place)."""
-        for body, position, velocity in zip(self._bodies, positions, velocities):
+        for body, position, velocity in zip(self._bodies, positions, velocities, strict=True):
             if body is not None:
                 body.position = tuple(position)
                 body.velocity = tuple(velocity)
@@ -327,7 +327,7 @@ class World:
         lengths = self.lengths() if lengths is None else lengths
         pressures = self.pressures if pressures is None else pressures
         pairs = [model.tension_and_stiffness(float(L), float(p[0]), float(p[1]))
-                 for model, L, p in zip(self.member_models, lengths, pressures)]
+                 for model, L, p in zip(self.member_models, lengths, pressures, strict=True)]
         return np.array([t for t, _ in pairs]), np.array([k for _, k in pairs])
 
     def kinetic_energy(self) -> float:
@@ -405,10 +405,11 @@ class World:
         """Adaptive substep (s) for the next ``span`` seconds (default: one env step).
 
         Stable for the stiffness the step can reach (``h * omega_max <= STABILITY_MARGIN``),
-        and, for every APAM that can reach a length limit within ``span`` (at its current
-        rate plus the largest acceleration its tension, gravity and the load can give),
-        short enough that it moves at most ``MOTION_FRACTION`` of its stroke per substep:
-        that bounds how far it overshoots the limit before the joint acts.
+        and, for every APAM that can reach a length limit within ``span`` (from its current
+        rate and the largest acceleration its tension, gravity and the load can give),
+        short enough that, arriving at the fastest it can, it moves at most
+        ``MOTION_FRACTION`` of its stroke per substep: that bounds how far it overshoots
+        the limit before the joint acts.
         """
         span = self.scene.time_step if span is None else span
         tension, per_member = self._step_bounds(command)
@@ -418,18 +419,28 @@ class World:
         free = np.array(self.free)
         h = STABILITY_MARGIN / max(float(np.sqrt(np.max(node_rate[free] / self.masses[free]))),
                                    1e-12)
-        inverse_mass = self.inverse_masses
-        gravity = 0.0 if self.scene.gravity is None else math.hypot(*self.scene.gravity)
-        load = math.hypot(*self.external_force) * inverse_mass[self.scene.apex]
-        acceleration = (tension * (inverse_mass[self.members[:, 0]]
-                                   + inverse_mass[self.members[:, 1]]) + gravity + load)
-        lengths = self.lengths()
-        reach = np.abs(self.member_rates()) + acceleration * span
-        gaps = np.minimum(lengths - self.min_lengths, self.max_lengths - lengths)
-        approaching = reach * span >= gaps
+        positions = self.positions()
+        lengths, units = member_geometry(positions, self.members)
+        if self._kick_step is None:  # from rest: the largest the forces can give
+            inverse_mass = self.inverse_masses
+            gravity = 0.0 if self.scene.gravity is None else math.hypot(*self.scene.gravity)
+            load = math.hypot(*self.external_force) * inverse_mass[self.scene.apex]
+            acceleration = (tension * (inverse_mass[self.members[:, 0]]
+                                       + inverse_mass[self.members[:, 1]]) + gravity + load)
+        else:  # the last substep's kick, with a factor 2 for the pressures still changing
+            node_acceleration = np.zeros_like(positions)
+            node_acceleration[list(self.free)] = np.array(self._last_kick) / self._kick_step
+            relative = (node_acceleration[self.members[:, 1]]
+                        - node_acceleration[self.members[:, 0]])
+            acceleration = 2 * np.abs(np.einsum("ij,ij->i", units, relative))
+        rates = np.abs(self.member_rates())
+        gaps = np.maximum(np.minimum(lengths - self.min_lengths, self.max_lengths - lengths), 0.0)
+        approaching = rates * span + acceleration * span * span / 2 >= gaps
         if np.any(approaching):
-            motion = MOTION_FRACTION * (self.max_lengths - self.min_lengths)
-            h = min(h, float(np.min(motion[approaching] / reach[approaching])))
+            # the fastest it can arrive at the limit: v^2 = rate^2 + 2 a gap
+            arrival = np.sqrt(rates**2 + 2 * acceleration * gaps)[approaching]
+            motion = (MOTION_FRACTION * (self.max_lengths - self.min_lengths))[approaching]
+            h = min(h, float(np.min(motion / np.maximum(arrival, 1e-12))))
         return h
 
     def substeps_for(self, command: np.ndarray | None = None) -> int:

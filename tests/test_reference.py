@@ -1,0 +1,89 @@
+"""The reference integrator and the accuracy benchmark.
+
+The reference is checked against a conservation law it does not build in (energy, with
+damping off and pressures held), and the simulator against the reference.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import quad
+
+from apam_gym.bench import accuracy_rows, scripted_commands
+from apam_gym.env import ApamEnv
+from apam_gym.reference import ReferenceSimulation
+
+
+def _held(env: ApamEnv, pressures: np.ndarray, steps: int) -> np.ndarray:
+    return np.repeat(np.asarray(pressures, dtype=float)[None], steps, axis=0)
+
+
+def test_reference_conserves_energy_without_damping():
+    # Single mass on its guide, no damping, instantaneous chambers held constant: the
+    # tension is conservative, so KE + U(L) + m g y is constant, with U = integral of T dL.
+    env = ApamEnv("single", damping=0.0, tau_inner=0.0, tau_outer=0.0)
+    scene = env.scene
+    pressures = np.array([[2_000.0, 12_000.0]])
+    reference = ReferenceSimulation(scene, env.pneumatics)
+    steps = 40
+    result = reference.run(pressures, _held(env, pressures, steps), np.zeros((steps, 2)))
+    model = reference.models[0]
+    mass = scene.nodes[scene.apex].mass
+    base = np.array(scene.nodes[0].position)
+    start = np.array(scene.nodes[scene.apex].position)
+
+    def potential(position):
+        length = float(np.linalg.norm(position - base))
+        stored, _ = quad(lambda L: model.tension(L, *pressures[0]), float(np.linalg.norm(start - base)),
+                         length, epsabs=1e-13, epsrel=1e-12)
+        return stored + mass * 9.81 * position[1]
+
+    velocities = result.velocities[:, scene.apex]
+    positions = result.positions[:, scene.apex]
+    energy = np.array([0.5 * mass * float(v @ v) + potential(p)
+                       for p, v in zip(positions, velocities, strict=True)])
+    assert positions[:, 1].max() - positions[:, 1].min() > 0.005  # it really moves
+    swing = max(0.5 * mass * float(v @ v) for v in velocities)
+    assert swing > 1e-4
+    assert np.max(np.abs(energy - energy[0])) < 1e-7 * swing
+
+
+def test_simulator_converges_to_reference_on_a_smooth_trajectory():
+    # Pressure changes away from the limits: the pymunk simulator at many substeps must
+    # agree with the reference to well under a millimetre, and get closer with more.
+    env = ApamEnv("triangle")
+    scene = env.scene
+    start = np.column_stack([np.zeros(2), [10_000.0, 10_000.0]])
+    commands = np.concatenate([_held(env, [[3_000.0, 14_000.0], [0.0, 10_000.0]], 15),
+                               _held(env, [[0.0, 10_000.0], [3_000.0, 14_000.0]], 15)])
+    loads = np.zeros((len(commands), 2))
+    reference = ReferenceSimulation(scene, env.pneumatics).run(start, commands, loads)
+    from dataclasses import replace
+
+    from apam_gym.bench import simulate
+
+    errors = []
+    for substeps in (10, 80):
+        apex, _, failure = simulate(replace(scene, substeps=substeps), env.pneumatics, commands, loads)
+        assert failure is None
+        errors.append(float(np.max(np.linalg.norm(apex - reference.positions[:, scene.apex], axis=1))))
+    assert errors[1] < 1e-4
+    assert errors[1] < errors[0] / 4
+
+
+def test_scripted_trajectory_visits_the_extremes():
+    env = ApamEnv("tripod")
+    commands = scripted_commands(env.pneumatics, env.scene.time_step)
+    lower, upper = env.pneumatics.lower, env.pneumatics.upper
+    assert np.any(np.all(commands == lower, axis=(1, 2)))  # full vacuum inside, zero outside
+    assert np.any(commands[:, :, 0] > commands[:, :, 1])  # inflated beam
+    assert np.any(np.all(commands[:, :, 0] == lower[:, 0], axis=1)
+                  & np.all(commands[:, :, 1] == upper[:, 1], axis=1))  # largest difference
+
+
+def test_adaptive_mode_meets_the_accuracy_target_on_the_single_scene():
+    rows, facts = accuracy_rows("single", repeats=1, fixed=(20,))
+    adaptive = next(row for row in rows if row.setting == "adaptive")
+    assert adaptive.failure is None
+    assert adaptive.rms_error <= 0.01 * facts["rms_displacement"]
+    assert adaptive.rms_error <= 0.5e-3
