@@ -22,11 +22,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from apam_gym.actuator import Apam
 from apam_gym.env import ApamEnv
 from apam_gym.pneumatics import Pneumatics
 from apam_gym.reference import ReferenceChatterError, ReferenceSimulation
 from apam_gym.scene import Scene, available_scenes
-from apam_gym.world import World
+from apam_gym.world import TAUT_MARGIN, World, member_model
 
 __all__ = ["AccuracyRow", "accuracy_rows", "main", "scripted_commands"]
 
@@ -197,6 +198,28 @@ def _plot(all_rows: list[list[AccuracyRow]], path: str) -> None:
     figure.savefig(path, dpi=120)
 
 
+def regularisation_table() -> str:
+    """The force the taut-end regularisation removes, for the paper's 4-cell actuator."""
+    apam = Apam(radius=0.0254, membrane_length=0.0381, cells=4)
+    model = member_model(apam)
+    shortfalls = (TAUT_MARGIN, 5e-3, 1e-3, 1e-4)
+    lines = [
+        f"taut_length = {1e3 * model.taut_length:.3f} mm of {1e3 * apam.max_length:.1f} mm; "
+        f"tabulation error of dV/dl below it: {model.tabulation_error():.1e} (relative)",
+        "",
+        "| p_in (kPa) | p_out (kPa) | " + " | ".join(
+            f"1 - L/Lmax = {x:g}: exact T, removed" for x in shortfalls) + " |",
+        "|---:|---:|" + "---:|" * len(shortfalls),
+    ]
+    for p_in, p_out in ((15e3, 20e3), (0.0, 20e3), (-101_325.0, 20e3)):
+        lengths = apam.max_length * (1 - np.array(shortfalls))
+        removed = model.regularisation_error(lengths, p_in, p_out)
+        exact = apam.tension(lengths, p_in, p_out)
+        cells = " | ".join(f"{t:.4g} N, {r:.3g} N" for t, r in zip(exact, removed, strict=True))
+        lines.append(f"| {p_in / 1e3:g} | {p_out / 1e3:g} | {cells} |")
+    return "\n".join(lines)
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m apam_gym.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -206,7 +229,10 @@ def main(argv: Sequence[str] | None = None) -> None:
                           help="scene(s) to run (default: all)")
     accuracy.add_argument("--repeats", type=int, default=3, help="timed runs per setting")
     accuracy.add_argument("--plot", default="accuracy.png", help="where to write the plot")
+    commands.add_parser("regularisation", help="force removed by the taut-end regularisation")
     args = parser.parse_args(argv)
+    if args.command == "regularisation":
+        print(regularisation_table())
     if args.command == "accuracy":
         all_rows = []
         for name in args.scene or available_scenes():
