@@ -19,10 +19,11 @@ L0 * (1 - taut_margin)`` the tension continues as the model's tangent line at
 ``taut_length`` (continuous in value and slope), and the SlideJoint holds the membrane
 length. ``regularisation_error`` reports the force this removes.
 
-Substeps: ``scene.substeps > 0`` fixes their number; ``0`` chooses it every env step
-from the current stiffness, so that ``h * omega_max <= stability_margin`` with
+Substeps: ``scene.substeps > 0`` fixes their number; ``0`` chooses them four times per
+env step (``World.substep_length``): ``h * omega_max <= STABILITY_MARGIN`` with
 ``omega_max^2`` bounded by Gershgorin's theorem on the mass-normalised stiffness matrix
-(pymunk integrates with semi-implicit Euler, stable for ``h * omega < 2``).
+(pymunk integrates with semi-implicit Euler, stable for ``h * omega < 2``), and short
+enough near a length limit that a member overshoots it by little.
 """
 
 from __future__ import annotations
@@ -384,14 +385,17 @@ class World:
             geometric[i] = abs(gap[i] * curvature) / model.apam.cells + tension[i] / max(L, 1e-9)
         return tension, geometric
 
-    def omega_max(self, command: np.ndarray | None = None) -> float:
-        """Gershgorin bound on the largest natural frequency (rad/s) over the next step."""
-        _, per_member = self._step_bounds(command)
+    def _omega_bound(self, per_member: np.ndarray) -> float:
+        """Gershgorin: omega_max^2 <= max over free nodes of (sum of 2 k_i) / m."""
         rate = np.zeros(len(self.scene.nodes))
         np.add.at(rate, self.members[:, 0], 2 * per_member)
         np.add.at(rate, self.members[:, 1], 2 * per_member)
         free = np.array(self.free)
         return float(np.sqrt(np.max(rate[free] / self.masses[free])))
+
+    def omega_max(self, command: np.ndarray | None = None) -> float:
+        """Bound on the largest natural frequency (rad/s) over the next step."""
+        return self._omega_bound(self._step_bounds(command)[1])
 
     def member_rates(self) -> np.ndarray:
         """(n,) rates of change of the APAM lengths (m/s)."""
@@ -413,12 +417,7 @@ class World:
         """
         span = self.scene.time_step if span is None else span
         tension, per_member = self._step_bounds(command)
-        node_rate = np.zeros(len(self.scene.nodes))
-        np.add.at(node_rate, self.members[:, 0], 2 * per_member)
-        np.add.at(node_rate, self.members[:, 1], 2 * per_member)
-        free = np.array(self.free)
-        h = STABILITY_MARGIN / max(float(np.sqrt(np.max(node_rate[free] / self.masses[free]))),
-                                   1e-12)
+        h = STABILITY_MARGIN / max(self._omega_bound(per_member), 1e-12)
         positions = self.positions()
         lengths, units = member_geometry(positions, self.members)
         if self._kick_step is None:  # from rest: the largest the forces can give
@@ -442,13 +441,6 @@ class World:
             motion = (MOTION_FRACTION * (self.max_lengths - self.min_lengths))[approaching]
             h = min(h, float(np.min(motion / np.maximum(arrival, 1e-12))))
         return h
-
-    def substeps_for(self, command: np.ndarray | None = None) -> int:
-        """Substeps of the next env step: fixed, or the adaptive choice at this state."""
-        if self.scene.substeps > 0:
-            return self.scene.substeps
-        needed = math.ceil(self.scene.time_step / self.substep_length(command))
-        return int(min(max(needed, 1), self.scene.max_substeps))
 
     def step(self, command: np.ndarray, pneumatics: Pneumatics) -> StepReport:
         """Advance one env step toward the commanded chamber pressures (n, 2).
