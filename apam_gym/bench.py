@@ -23,7 +23,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from apam_gym.actuator import Apam
-from apam_gym.env import ApamEnv
+from apam_gym.env import ApamEnv, start_pressures
 from apam_gym.pneumatics import Pneumatics
 from apam_gym.reference import ReferenceChatterError, ReferenceSimulation
 from apam_gym.scene import Scene, available_scenes
@@ -48,7 +48,7 @@ def scripted_commands(pneumatics: Pneumatics, time_step: float,
     snaps through a singular configuration (a chaotic, ill-posed benchmark).
     """
     lower, upper = pneumatics.lower, pneumatics.upper
-    start = np.column_stack([np.zeros(pneumatics.n), (lower[:, 1] + upper[:, 1]) / 2])
+    start = start_pressures(pneumatics)
     phases = [
         start,
         np.column_stack([0.75 * upper[:, 0], upper[:, 1]]),
@@ -61,17 +61,12 @@ def scripted_commands(pneumatics: Pneumatics, time_step: float,
     return np.repeat(np.array(phases), per_phase, axis=0)
 
 
-def _start_pressures(pneumatics: Pneumatics) -> np.ndarray:
-    return np.column_stack([np.zeros(pneumatics.n),
-                            (pneumatics.lower[:, 1] + pneumatics.upper[:, 1]) / 2])
-
-
 def simulate(scene: Scene, pneumatics: Pneumatics, commands: np.ndarray,
              loads: np.ndarray) -> tuple[np.ndarray, int, str | None]:
     """Apex positions (K+1, 2) of the pymunk simulator, total substeps, failure reason."""
     world = World(scene)
     positions = np.array([node.position for node in scene.nodes])
-    world.set_state(positions, np.zeros_like(positions), _start_pressures(pneumatics))
+    world.set_state(positions, np.zeros_like(positions), start_pressures(pneumatics))
     apex = [world.positions()[scene.apex]]
     substeps = 0
     for command, load in zip(commands, loads, strict=True):
@@ -108,7 +103,7 @@ def accuracy_rows(scene_name: str, repeats: int = 3,
     loads = np.zeros((len(commands), 2))
     started = time.perf_counter()
     try:
-        reference = ReferenceSimulation(scene, pneumatics).run(_start_pressures(pneumatics),
+        reference = ReferenceSimulation(scene, pneumatics).run(start_pressures(pneumatics),
                                                                commands, loads)
     except ReferenceChatterError as error:
         return [], {"reference_failure": str(error), "scene": scene_name}

@@ -15,11 +15,11 @@ from gymnasium import spaces
 from apam_gym import statics
 from apam_gym.actuator import Apam
 from apam_gym.pneumatics import Pneumatics
-from apam_gym.scene import ActuatorSpec, Scene, load_scene
+from apam_gym.scene import SCENE_OVERRIDES, Scene, load_scene
 from apam_gym.task import Task, TaskConfig
 from apam_gym.world import MemberModel, World
 
-__all__ = ["ApamEnv", "ApamGoalEnv", "EnvModel", "make_env"]
+__all__ = ["ApamEnv", "ApamGoalEnv", "EnvModel", "make_env", "start_pressures"]
 
 # Observation scales: every entry of the observation is of order one.
 POSITION_SCALE = 0.05  # m
@@ -27,10 +27,17 @@ VELOCITY_SCALE = 0.5  # m/s
 LOAD_SCALE = 10.0  # N
 STIFFNESS_SCALE = 300.0  # N/m
 
-_SCENE_OPTIONS = {"gravity", "time_step", "substeps", "max_substeps", "apex_mass"} | {
-    f.name for f in dataclasses.fields(ActuatorSpec)
-}
+_SCENE_OPTIONS = SCENE_OVERRIDES
 _TASK_OPTIONS = {f.name for f in dataclasses.fields(TaskConfig)}
+
+
+def start_pressures(pneumatics: Pneumatics) -> np.ndarray:
+    """The starting chamber pressures (n, 2): p_in = 0, p_out at the middle of its range.
+
+    With p_in = 0 every member's rest length is then the model's L_crit.
+    """
+    return np.column_stack([np.zeros(pneumatics.n),
+                            0.5 * (pneumatics.lower[:, 1] + pneumatics.upper[:, 1])])
 
 
 @dataclass(frozen=True)
@@ -214,10 +221,7 @@ class ApamEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self.world = World(self.scene)  # a fresh space: pymunk keeps solver warm starts
-        pressures = np.column_stack([
-            np.zeros(self.pneumatics.n),
-            0.5 * (self.pneumatics.lower[:, 1] + self.pneumatics.upper[:, 1]),
-        ])
+        pressures = start_pressures(self.pneumatics)
         if self.reset_noise > 0:
             spread = self.reset_noise * (self.pneumatics.upper - self.pneumatics.lower) / 2
             pressures = self.pneumatics.clip(

@@ -220,13 +220,12 @@ class Scene:
         Scene keys: ``gravity``, ``time_step``, ``substeps``, ``max_substeps``,
         ``apex_mass``; actuator keys: every ActuatorSpec field. Anything else raises.
         """
-        scene_keys = {"gravity", "time_step", "substeps", "max_substeps"}
-        actuator_keys = {f.name for f in dataclasses.fields(ActuatorSpec)}
-        unknown = set(changes) - scene_keys - actuator_keys - {"apex_mass"}
+        scene_keys = SCENE_OVERRIDES - _ACTUATOR_KEYS - {"apex_mass"}
+        actuator_keys = _ACTUATOR_KEYS
+        unknown = set(changes) - SCENE_OVERRIDES
         if unknown:
             raise ValueError(
-                f"unknown scene override(s) {sorted(unknown)}; allowed: "
-                f"{sorted(scene_keys | actuator_keys | {'apex_mass'})}"
+                f"unknown scene override(s) {sorted(unknown)}; allowed: {sorted(SCENE_OVERRIDES)}"
             )
         data = scene_to_dict(self)
         for key in scene_keys & set(changes):
@@ -244,6 +243,10 @@ _SCENE_KEYS = {"name", "description", "nodes", "apex", "apams", "rigid_members",
                "time_step", "substeps", "max_substeps", "actuator"}
 _NODE_KEYS = {"name", "position", "mass", "fixed", "guide"}
 _ACTUATOR_KEYS = {f.name for f in dataclasses.fields(ActuatorSpec)}
+SCENE_OVERRIDES = frozenset(
+    {"gravity", "time_step", "substeps", "max_substeps", "apex_mass"} | _ACTUATOR_KEYS)
+"""Keys Scene.with_overrides (and so gym.make) accepts: scene fields, the apex mass, and
+every ActuatorSpec field (applied to every APAM)."""
 
 
 def _check_keys(where: str, data: Any, allowed: set[str], required: set[str]) -> None:
