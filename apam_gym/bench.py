@@ -29,9 +29,9 @@ from apam_gym.reference import ReferenceChatterError, ReferenceSimulation
 from apam_gym.scene import Scene, available_scenes
 from apam_gym.world import TAUT_MARGIN, World, member_model
 
-__all__ = ["AccuracyRow", "accuracy_rows", "main", "scripted_commands"]
+__all__ = ["AccuracyRow", "accuracy_rows", "adaptive_comparison", "main", "scripted_commands"]
 
-FIXED_SUBSTEPS = (1, 2, 5, 10, 20, 50, 100, 200)
+FIXED_SUBSTEPS = (1, 2, 5, 10, 20, 50, 100, 200, 400, 800)
 PHASE_SECONDS = 0.4
 
 
@@ -142,6 +142,15 @@ def accuracy_rows(scene_name: str, repeats: int = 3,
     return rows, facts
 
 
+def adaptive_comparison(rows: list[AccuracyRow]) -> tuple[AccuracyRow, AccuracyRow | None]:
+    """The adaptive row and the cheapest fixed row at least as accurate (None if none is)."""
+    adaptive = next(row for row in rows if row.setting == "adaptive")
+    as_accurate = [row for row in rows if row.setting != "adaptive" and row.failure is None
+                   and row.rms_error <= adaptive.rms_error]
+    cheapest = min(as_accurate, key=lambda row: row.wall_per_simulated_second, default=None)
+    return adaptive, cheapest
+
+
 def _format_table(rows: list[AccuracyRow], facts: dict) -> str:
     lines = [
         f"### {rows[0].scene}: {facts['simulated_seconds']:.1f} s simulated, RMS apex "
@@ -161,6 +170,15 @@ def _format_table(rows: list[AccuracyRow], facts: dict) -> str:
                            f"{100 * row.rms_error / facts['rms_displacement']:.3f} %")
         lines.append(f"| {row.setting} | {row.substeps_per_step:.1f} | {error_cells} | "
                      f"{1e3 * row.wall_per_simulated_second:.1f} | {row.real_time_factor:.1f} |")
+    adaptive, cheapest = adaptive_comparison(rows)
+    if adaptive.failure is None:
+        against = ("no fixed setting is as accurate" if cheapest is None else
+                   f"the cheapest fixed setting as accurate is {cheapest.setting}: adaptive takes "
+                   f"{adaptive.wall_per_simulated_second / cheapest.wall_per_simulated_second:.2f}x "
+                   f"its wall time")
+        lines += ["", f"Adaptive: RMS error {1e3 * adaptive.rms_error:.3f} mm, "
+                      f"{100 * adaptive.rms_error / facts['rms_displacement']:.2f} % of the RMS "
+                      f"displacement; {against}."]
     return "\n".join(lines)
 
 

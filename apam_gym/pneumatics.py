@@ -139,12 +139,13 @@ def relax_pressures(
     command = np.asarray(command, dtype=float)
     dt = np.asarray(dt, dtype=float)
     tau = np.asarray(tau, dtype=float)
+    # (array methods, not np.all: this runs at every substep schedule of the simulator)
     for name, value in (("pressure", pressure), ("command", command)):
-        if not np.all(np.isfinite(value)):
+        if not np.isfinite(value).all():
             raise ValueError(f"{name} must be finite (Pa), got {value!r}")
-    if not np.all(np.isfinite(dt) & (dt >= 0)):
+    if not (np.isfinite(dt) & (dt >= 0)).all():
         raise ValueError(f"dt must be finite and >= 0 (s), got {dt!r}")
-    if not np.all(np.isfinite(tau) & (tau >= 0)):
+    if not (np.isfinite(tau) & (tau >= 0)).all():
         raise ValueError(f"tau must be finite and >= 0 (s), got {tau!r}")
     instantaneous = tau == 0
     # dt / tau overflows to inf for subnormal tau and exp underflows to 0 for large ratios:

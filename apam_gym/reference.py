@@ -10,14 +10,19 @@ shares the model code, not the pymunk code.
 Method: Lagrange multipliers. With ``G = dg/dq`` of the active constraints,
 ``M a = f + G^T lam`` and ``G a = -dG/dt v`` give the accelerations; scipy's ``solve_ivp``
 (DOP853, rtol 1e-10 by default) integrates between events. Events are a limit being
-reached (then a perfectly inelastic impact projects the velocities onto the constraint,
-as pymunk's velocity-level joints do) and an active limit's multiplier changing sign
-(the limit releases). Commands and loads change at env-step boundaries, where the
-integration restarts.
+reached and an active limit's multiplier changing sign (it releases). At a contact the
+nodes are projected onto the limits they touch, and Moreau's perfectly inelastic impact
+law gives the new velocities: the least kinetic-energy change that moves no member into
+a limit, a complementarity problem over the touching limits (a limit the impact leaves
+separating is dropped: a multi-contact lets members spring off). The limits left at
+rest stay active where their multiplier holds (the acceleration-level complementarity
+problem). Commands and loads change at env-step boundaries, where the integration
+restarts.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -32,6 +37,19 @@ __all__ = ["ReferenceChatterError", "ReferenceResult", "ReferenceSimulation"]
 
 # More limit events than this within one env step means contacts chattering (Zeno).
 MAX_EVENTS_PER_STEP = 200
+# After an impact, a limit separating slower than this (m/s) counts as a resting contact.
+# A driven multi-contact (the apex of the triangle pushed into the corner of its two taut
+# limits) otherwise bounces from one limit to the other ever faster and never settles: an
+# impact on one leaves the other separating, slowly, and the drive brings it straight
+# back. Treating such a separation as resting moves a node by about
+# REST_SPEED^2 / (2 * acceleration), 5e-11 m at 100 m/s^2.
+REST_SPEED = 1e-4
+# A limit is reached this far (m) past it, or past where its member was released (an active
+# limit is held at the acceleration level and drifts, by ~1e-14 m), so that an integration
+# starts strictly inside its event surfaces and misses no quick re-contact. Contacts are
+# projected back onto their limits, so each bounce of a driven contact gains a speed of
+# about sqrt(2 a CONTACT_SLACK) (1.4e-5 m/s at 100 m/s^2), which must stay below REST_SPEED.
+CONTACT_SLACK = 1e-12
 
 
 class ReferenceChatterError(RuntimeError):
@@ -99,26 +117,32 @@ class ReferenceSimulation:
         return L, row, curvature, n, along
 
     def _constraints(self, positions, velocities, active):
-        """Rows G and bias terms of the bilateral constraints and the active limits."""
-        rows, bias, kinds = [], [], []
-        for (a, b) in self.rigid:
-            _, row, curvature, _, _ = self._length_row(positions, velocities, a, b)
+        """Rows G, bias terms (``d2g/dt2 = G a + bias``) and residuals ``g`` of the
+        bilateral constraints and the active limits, and what each row is."""
+        rows, bias, residuals, kinds = [], [], [], []
+        for (a, b), length in zip(self.rigid, self.rigid_lengths, strict=True):
+            L, row, curvature, _, _ = self._length_row(positions, velocities, a, b)
             rows.append(row)
             bias.append(curvature)
+            residuals.append(L - length)
             kinds.append(None)
-        for node, direction, _ in self.guides:
+        for node, direction, start in self.guides:
             row = np.zeros(len(self.inverse_mass))
-            row[self.dof[node]:self.dof[node] + 2] = (-direction[1], direction[0])
+            normal = np.array([-direction[1], direction[0]])
+            row[self.dof[node]:self.dof[node] + 2] = normal
             rows.append(row)
             bias.append(0.0)
+            residuals.append(float(normal @ (positions[node] - start)))
             kinds.append(None)
         for i, side in active.items():
             a, b = self.members[i]
-            _, row, curvature, _, _ = self._length_row(positions, velocities, a, b)
+            L, row, curvature, _, _ = self._length_row(positions, velocities, a, b)
             rows.append(row)
             bias.append(curvature)
+            residuals.append(L - self.limits[i, 1 if side == "max" else 0])
             kinds.append((i, side))
-        return np.array(rows).reshape(-1, len(self.inverse_mass)), np.array(bias), kinds
+        return (np.array(rows).reshape(-1, len(self.inverse_mass)), np.array(bias),
+                np.array(residuals), kinds)
 
     # -- dynamics ----------------------------------------------------------------------
     def _forces(self, positions, velocities, pressures, load):
@@ -142,36 +166,108 @@ class ReferenceSimulation:
         q, v = y[:half], y[half:]
         positions, velocities = self._node_state(q, v)
         f, lengths = self._forces(positions, velocities, pressures, load)
-        G, bias, kinds = self._constraints(positions, velocities, active)
+        G, bias, _, kinds = self._constraints(positions, velocities, active)
         if len(G) == 0:
             return self.inverse_mass * f, np.zeros(0), kinds, lengths
         W = G * self.inverse_mass  # G M^-1
         lam = np.linalg.solve(W @ G.T, -bias - W @ f)
         return self.inverse_mass * (f + G.T @ lam), lam, kinds, lengths
 
-    def _project_velocities(self, y, active):
-        """Perfectly inelastic impact: remove velocity components that violate constraints."""
+    @staticmethod
+    def _complementarity(A: np.ndarray, b: np.ndarray, signs: np.ndarray
+                         ) -> tuple[np.ndarray, frozenset[int]]:
+        """Solve ``w = A x + b`` with the bilateral rows (the first ``len(A) - len(signs)``)
+        held, ``w = 0``, and each limit row ``i`` either held (``w_i = 0`` with
+        ``signs_i x_i <= 0``: the limit pulls a stretched member back, pushes a compressed
+        one out) or free (``x_i = 0`` with ``signs_i w_i <= 0``: not moving into it).
+
+        The limits are few (one per APAM), so every held subset is tried, the largest
+        first; ``A = G M^-1 G^T`` is positive definite, so the solution is unique (it is the
+        least-action one). Returns ``x`` and the held limit rows (indices into ``signs``).
+        """
+        bilateral = len(A) - len(signs)
+        limits = range(len(signs))
+        best, best_violation = None, math.inf
+        # Violations are measured relative to the data (1e-9 of the largest |b|).
+        scale = float(np.max(np.abs(b), initial=0.0)) or 1.0
+        for size in range(len(signs), -1, -1):
+            for held in itertools.combinations(limits, size):
+                rows = [*range(bilateral), *(bilateral + i for i in held)]
+                x = np.zeros(len(A))
+                if rows:
+                    try:
+                        x[rows] = np.linalg.solve(A[np.ix_(rows, rows)], -b[rows])
+                    except np.linalg.LinAlgError:
+                        continue
+                w = A @ x + b
+                pull = signs * x[bilateral:]
+                push = signs * w[bilateral:]
+                free = [i for i in limits if i not in held]
+                violation = max(max((pull[i] for i in held), default=0.0) / scale,
+                                max((push[i] for i in free), default=0.0) / scale)
+                if violation <= 1e-9:
+                    return x, frozenset(held)
+                if violation < best_violation:
+                    best, best_violation = (x, frozenset(held)), violation
+        if best is None:
+            raise ReferenceChatterError("reference: no consistent set of contacts")
+        return best
+
+    def _limit_problem(self, y, touching: dict[int, str]):
+        """G, the curvature bias, the residuals, ``G M^-1`` and the limit signs of the
+        bilateral constraints and the limits in ``touching``, at state ``y``."""
         half = len(y) // 2
         positions, velocities = self._node_state(y[:half], y[half:])
-        G, _, _ = self._constraints(positions, velocities, active)
-        if len(G) == 0:
-            return y
-        v = y[half:]
-        W = G * self.inverse_mass
-        impulse = np.linalg.solve(W @ G.T, -G @ v)
+        G, bias, residuals, _ = self._constraints(positions, velocities, touching)
+        signs = np.array([1.0 if side == "max" else -1.0 for side in touching.values()])
+        return G, bias, residuals, G * self.inverse_mass, signs
+
+    def _project_positions(self, y, touching: dict[int, str]) -> np.ndarray:
+        """Move the nodes (least mass-weighted change, Newton) onto the bilateral
+        constraints and the limits in ``touching``: removes the drift of constraints held
+        at the acceleration level, so that every contact is made exactly at its limit."""
+        half = len(y) // 2
         y = y.copy()
-        y[half:] = v + self.inverse_mass * (G.T @ impulse)
+        for _ in range(3):
+            G, _, residuals, W, _ = self._limit_problem(y, touching)
+            if len(G) == 0 or np.max(np.abs(residuals)) < 1e-15:
+                break
+            y[:half] -= W.T @ np.linalg.solve(W @ G.T, residuals)
         return y
 
-    def _choose_active(self, y, pressures, load, active):
-        """Drop active limits whose multiplier has the releasing sign (until consistent)."""
-        while True:
-            _, lam, kinds, _ = self._accelerations(y, pressures, load, active)
-            releasing = [kind for kind, value in zip(kinds, lam, strict=True) if kind is not None
-                         and ((kind[1] == "max" and value > 0) or (kind[1] == "min" and value < 0))]
-            if not releasing:
-                return active
-            active = {i: s for i, s in active.items() if (i, s) != releasing[0]}
+    def _resolve_contacts(self, y, pressures, load, touching: dict[int, str]
+                          ) -> tuple[np.ndarray, dict[int, str]]:
+        """The limits in ``touching`` are at zero gap: apply the impact, then choose which
+        stay active.
+
+        Impact (Moreau's perfectly inelastic law, which pymunk's velocity-level joints
+        approximate): the post-impact velocity is the least-kinetic-energy change that
+        moves no member further into its limit; a limit the impact leaves separating
+        faster than ``REST_SPEED`` is dropped. The others are resting contacts, at zero
+        relative speed: they stay active where their multiplier holds the member (the
+        acceleration-level complementarity problem) and release where it would not.
+        """
+        half = len(y) // 2
+        y = self._project_positions(y, touching)
+        G, _, _, W, signs = self._limit_problem(y, touching)
+        if len(G) == 0:
+            return y, {}
+        v = y[half:]
+        impulse, _ = self._complementarity(W @ G.T, G @ v, signs)
+        v = v + self.inverse_mass * (G.T @ impulse)
+        separation = -signs * (G @ v)[len(G) - len(signs):]
+        resting = {i: side for (i, side), speed in zip(touching.items(), separation, strict=True)
+                   if speed < REST_SPEED}
+        G, _, _, W, signs = self._limit_problem(y, resting)
+        if len(G):  # resting contacts move at exactly zero relative speed
+            v = v - self.inverse_mass * (G.T @ np.linalg.solve(W @ G.T, G @ v))
+        y = np.concatenate([y[:half], v])
+        if not resting:
+            return y, {}
+        G, bias, _, W, signs = self._limit_problem(y, resting)
+        f, _ = self._forces(*self._node_state(y[:half], v), pressures, load)
+        _, held = self._complementarity(W @ G.T, W @ f + bias, signs)
+        return y, {i: side for k, (i, side) in enumerate(resting.items()) if k in held}
 
     # -- integration -------------------------------------------------------------------
     def run(self, pressures: np.ndarray, commands: np.ndarray, loads: np.ndarray) -> ReferenceResult:
@@ -197,7 +293,7 @@ class ReferenceSimulation:
                     a, _, _, _ = self._accelerations(state, state_pressure(time), load, active)
                     return np.concatenate([state[len(q0):], a])
 
-                event_functions = self._events(active, state_pressure, load, len(q0))
+                event_functions = self._events(y, active, state_pressure, load)
                 solution = solve_ivp(rhs, (t, end), y, method=self.method, rtol=self.rtol,
                                      atol=self.atol, events=event_functions or None)
                 evaluations += solution.nfev
@@ -214,18 +310,17 @@ class ReferenceSimulation:
                             f"in env step {len(trajectory) - 1} (contacts chattering)")
                     fired = next(k for k, times in enumerate(solution.t_events) if len(times))
                     member, side, kind = event_functions[fired].meta
-                    if kind == "reach":
-                        active = {**active, member: side}
-                        y = self._project_velocities(y, active)
-                        active = self._choose_active(y, state_pressure(t), load, active)
-                    else:
-                        active = {i: s for i, s in active.items() if i != member}
+                    touching = ({**active, member: side} if kind == "reach" else
+                                {i: s for i, s in active.items() if i != member})
+                    y, active = self._resolve_contacts(y, state_pressure(t), load, touching)
             pressure = relax_pressures(start_pressure, command, dt, tau)
             trajectory.append(self._node_state(y[: len(q0)], y[len(q0):]))
         return ReferenceResult(np.array([p for p, _ in trajectory]),
                                np.array([v for _, v in trajectory]), evaluations, events)
 
-    def _events(self, active, state_pressure, load, half):
+    def _events(self, y, active, state_pressure, load):
+        half = len(y) // 2
+        start, _ = self._node_state(y[:half], y[half:])
         functions = []
         for i, (a, b) in enumerate(self.members):
             if i in active:
@@ -241,7 +336,11 @@ class ReferenceSimulation:
                 release.terminal = True
                 functions.append(release)
                 continue
-            low, high = self.limits[i]
+            # A member just released from a limit sits on it (to within its drift): its
+            # surface moves out to where it is, so the start is strictly inside it.
+            length = math.dist(start[a], start[b])
+            low = min(self.limits[i, 0], length) - CONTACT_SLACK
+            high = max(self.limits[i, 1], length) + CONTACT_SLACK
 
             def reach_max(time, state, a=a, b=b, high=high):
                 positions, _ = self._node_state(state[:half], state[half:])

@@ -55,9 +55,12 @@ JOINT_ERROR_BIAS = math.exp(-50.0)
 # h * omega_max of the adaptive substeps (semi-implicit Euler is stable below 2).
 STABILITY_MARGIN = 0.05
 # Largest change of an APAM's length within one adaptive substep near a limit, as a
-# fraction of its stroke (0.26 mm for the paper's 4-cell actuator): bounds how far a
-# member overshoots a length limit before its joint acts.
-MOTION_FRACTION = 2e-3
+# fraction of its stroke (26 um for the paper's 4-cell actuator): bounds how far a member
+# overshoots a length limit before its joint acts, which is the simulator's contact timing
+# error. Contact-rich motion (the tower rocking on its taut limits) needs it this small: on
+# the accuracy bench's trajectory, with this constant patched, the tower's adaptive RMS
+# apex error was 0.58 mm at 2e-3, 0.29 mm at 5e-4 and 0.19 mm at 2e-4 (1.8x the substeps).
+MOTION_FRACTION = 2e-4
 # A length outside its limits by more than this fraction ends the episode as a numerical
 # failure: pymunk's joints are soft (a member overshoots by up to one substep's motion and
 # stretches a little under load), but beyond this the joint has given way.
@@ -185,6 +188,7 @@ class World:
     def __init__(self, scene: Scene, *, taut_margin: float = TAUT_MARGIN) -> None:
         self.scene = scene
         self.members = np.array([m.nodes for m in scene.apams], dtype=int)
+        self._member_nodes = [tuple(m.nodes) for m in scene.apams]
         self.rigid = np.array([m.nodes for m in scene.rigid_members], dtype=int).reshape(-1, 2)
         self.free = scene.free_nodes
         self.taut_margin = taut_margin
@@ -252,7 +256,7 @@ class World:
         # Leapfrog bookkeeping: the last substep (None: velocities are true velocities)
         # and the velocity change of the last substep of each body.
         self._kick_step: float | None = None
-        self._last_kick = [(0.0, 0.0)] * len(self._free_bodies)
+        self._last_kick: list[tuple[float, float]] | None = [(0.0, 0.0)] * len(self._free_bodies)
 
     def _spring_force(self, index: int):
         """The pymunk force callback of member ``index``: minus the model tension.
@@ -365,44 +369,55 @@ class World:
         )
 
     # -- stepping ----------------------------------------------------------------------
-    def _step_bounds(self, command: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """Per member, bounds over the next step on (|tension|, |stiffness| + |T| / L).
+    def _node_states(self) -> tuple[list, list]:
+        """Node positions and velocities as (x, y) pairs, read once from pymunk."""
+        positions, velocities = [], []
+        for node, body in zip(self.scene.nodes, self._bodies, strict=True):
+            if body is None:
+                positions.append(node.position)
+                velocities.append((0.0, 0.0))
+            else:
+                positions.append(body.position)
+                velocities.append(body.velocity)
+        return positions, velocities
+
+    def _step_bounds(self, command: np.ndarray | None, positions: list
+                     ) -> tuple[list[float], list[float], list[tuple[float, float, float]]]:
+        """Per member: bounds over the next step on |tension| and on |stiffness| + |T| / L,
+        and (L, unit vector) now. Scalar code: these run at every adaptive chunk, on a
+        handful of members, where numpy's per-call cost would dominate.
 
         Tension is ``-p_in A + g dV/dl`` and stiffness ``g d2V/dl2 / cells`` with
         ``g = min(p_in - p_out, 0)``; the chambers move monotonically from their pressures
         toward the command, so |p_in| and |g| are bounded by the corners of that box.
         """
-        lengths = self.lengths()
-        p = self.pressures
-        c = p if command is None else command
-        gap = np.minimum(np.minimum(p[:, 0], c[:, 0]) - np.maximum(p[:, 1], c[:, 1]), 0.0)
-        p_in = np.maximum(np.abs(p[:, 0]), np.abs(c[:, 0]))
-        tension = np.empty(len(lengths))
-        geometric = np.empty(len(lengths))
-        for i, (model, L) in enumerate(zip(self.member_models, lengths, strict=True)):
-            slope, curvature = model.cell_slope(float(L) / model.apam.cells)
-            tension[i] = p_in[i] * model.apam.area + abs(gap[i] * slope)
-            geometric[i] = abs(gap[i] * curvature) / model.apam.cells + tension[i] / max(L, 1e-9)
-        return tension, geometric
+        now = self.pressures.tolist()
+        target = now if command is None else np.asarray(command, dtype=float).tolist()
+        tensions, stiffnesses, geometry = [], [], []
+        for (a, b), model, (p_in, p_out), (c_in, c_out) in zip(
+                self._member_nodes, self.member_models, now, target, strict=True):
+            dx, dy = positions[b][0] - positions[a][0], positions[b][1] - positions[a][1]
+            L = math.hypot(dx, dy)
+            cells = model.apam.cells
+            gap = min(min(p_in, c_in) - max(p_out, c_out), 0.0)
+            slope, curvature = model.cell_slope(L / cells)
+            tension = max(abs(p_in), abs(c_in)) * model.apam.area + abs(gap * slope)
+            tensions.append(tension)
+            stiffnesses.append(abs(gap * curvature) / cells + tension / max(L, 1e-9))
+            geometry.append((L, dx / L, dy / L) if L > 0 else (0.0, 0.0, 0.0))
+        return tensions, stiffnesses, geometry
 
-    def _omega_bound(self, per_member: np.ndarray) -> float:
+    def _omega_bound(self, stiffnesses: list[float]) -> float:
         """Gershgorin: omega_max^2 <= max over free nodes of (sum of 2 k_i) / m."""
-        rate = np.zeros(len(self.scene.nodes))
-        np.add.at(rate, self.members[:, 0], 2 * per_member)
-        np.add.at(rate, self.members[:, 1], 2 * per_member)
-        free = np.array(self.free)
-        return float(np.sqrt(np.max(rate[free] / self.masses[free])))
+        rate = [0.0] * len(self.scene.nodes)
+        for (a, b), k in zip(self._member_nodes, stiffnesses, strict=True):
+            rate[a] += 2 * k
+            rate[b] += 2 * k
+        return math.sqrt(max(rate[i] / self.scene.nodes[i].mass for i in self.free))
 
     def omega_max(self, command: np.ndarray | None = None) -> float:
         """Bound on the largest natural frequency (rad/s) over the next step."""
-        return self._omega_bound(self._step_bounds(command)[1])
-
-    def member_rates(self) -> np.ndarray:
-        """(n,) rates of change of the APAM lengths (m/s)."""
-        positions, velocities = self.positions(), self.velocities()
-        _, units = member_geometry(positions, self.members)
-        relative = velocities[self.members[:, 1]] - velocities[self.members[:, 0]]
-        return np.einsum("ij,ij->i", units, relative)
+        return self._omega_bound(self._step_bounds(command, self._node_states()[0])[1])
 
     def substep_length(self, command: np.ndarray | None = None, span: float | None = None
                        ) -> float:
@@ -416,30 +431,34 @@ class World:
         the limit before the joint acts.
         """
         span = self.scene.time_step if span is None else span
-        tension, per_member = self._step_bounds(command)
-        h = STABILITY_MARGIN / max(self._omega_bound(per_member), 1e-12)
-        positions = self.positions()
-        lengths, units = member_geometry(positions, self.members)
-        if self._kick_step is None:  # from rest: the largest the forces can give
-            inverse_mass = self.inverse_masses
+        positions, velocities = self._node_states()
+        tensions, stiffnesses, geometry = self._step_bounds(command, positions)
+        h = STABILITY_MARGIN / max(self._omega_bound(stiffnesses), 1e-12)
+        inverse_mass = self.inverse_masses.tolist()
+        kicks = None
+        if self._kick_step is not None and self._last_kick is not None:
+            # the last substep's kick, with a factor 2 for the pressures still changing
+            kicks = [(0.0, 0.0)] * len(positions)
+            for node, (kx, ky) in zip(self.free, self._last_kick, strict=True):
+                kicks[node] = (2 * kx / self._kick_step, 2 * ky / self._kick_step)
+        else:  # from rest or after an impact: the largest the forces can give
             gravity = 0.0 if self.scene.gravity is None else math.hypot(*self.scene.gravity)
             load = math.hypot(*self.external_force) * inverse_mass[self.scene.apex]
-            acceleration = (tension * (inverse_mass[self.members[:, 0]]
-                                       + inverse_mass[self.members[:, 1]]) + gravity + load)
-        else:  # the last substep's kick, with a factor 2 for the pressures still changing
-            node_acceleration = np.zeros_like(positions)
-            node_acceleration[list(self.free)] = np.array(self._last_kick) / self._kick_step
-            relative = (node_acceleration[self.members[:, 1]]
-                        - node_acceleration[self.members[:, 0]])
-            acceleration = 2 * np.abs(np.einsum("ij,ij->i", units, relative))
-        rates = np.abs(self.member_rates())
-        gaps = np.maximum(np.minimum(lengths - self.min_lengths, self.max_lengths - lengths), 0.0)
-        approaching = rates * span + acceleration * span * span / 2 >= gaps
-        if np.any(approaching):
-            # the fastest it can arrive at the limit: v^2 = rate^2 + 2 a gap
-            arrival = np.sqrt(rates**2 + 2 * acceleration * gaps)[approaching]
-            motion = (MOTION_FRACTION * (self.max_lengths - self.min_lengths))[approaching]
-            h = min(h, float(np.min(motion / np.maximum(arrival, 1e-12))))
+        for (a, b), tension, (L, ux, uy), low, high in zip(
+                self._member_nodes, tensions, geometry, self.min_lengths.tolist(),
+                self.max_lengths.tolist(), strict=True):
+            rate = abs(ux * (velocities[b][0] - velocities[a][0])
+                       + uy * (velocities[b][1] - velocities[a][1]))
+            if kicks is None:
+                acceleration = tension * (inverse_mass[a] + inverse_mass[b]) + gravity + load
+            else:
+                acceleration = abs(ux * (kicks[b][0] - kicks[a][0])
+                                   + uy * (kicks[b][1] - kicks[a][1]))
+            gap = max(min(L - low, high - L), 0.0)
+            if rate * span + acceleration * span * span / 2 >= gap:
+                # the fastest it can arrive at the limit: v^2 = rate^2 + 2 a gap
+                arrival = math.sqrt(rate * rate + 2 * acceleration * gap)
+                h = min(h, MOTION_FRACTION * (high - low) / max(arrival, 1e-12))
         return h
 
     def step(self, command: np.ndarray, pneumatics: Pneumatics) -> StepReport:
@@ -455,7 +474,8 @@ class World:
         the new positions, so each substep applies the chamber pressures of its end
         time. Where the substep changes (and at the start, from a state whose velocities
         are true velocities) the velocities are shifted by ``(h_new - h_old) / 2 * a``,
-        ``a`` being the last kick, which keeps the scheme second order.
+        ``a`` being the last kick, which keeps the scheme second order; a kick that held a
+        member at a length limit was an impact, not an acceleration, and shifts nothing.
         """
         command = pneumatics.clip(command)
         tau = pneumatics.time_constant
@@ -501,13 +521,25 @@ class World:
                     self._record_kick(before)
                 self._kick_step = h
             elapsed += span
-            self.pressures = relax_pressures(start_pressures, command, elapsed, tau)
+            self.pressures = np.array(schedule[-1])  # the pressures at the chunk's end
             if failure is not None:
                 break
         self._substep_pressures = self.pressures.tolist()
         return StepReport(total, failure or self._check())
 
     def _record_kick(self, before: list[tuple[float, float]]) -> None:
+        """Keep the velocity change of the substep just taken, if it was smooth.
+
+        A substep that ended with a member beyond a length limit had that limit's joint
+        apply an impulse (pymunk's SlideJoint acts only while violated), and a rigid
+        member may have passed it on: such a kick is an impact, not h times an
+        acceleration, so it is kept as ``None`` and neither re-centres velocities nor
+        estimates accelerations.
+        """
+        lengths = self.lengths()
+        if np.any(lengths > self.max_lengths) or np.any(lengths < self.min_lengths):
+            self._last_kick = None
+            return
         self._last_kick = [
             (vx - bx, vy - by)
             for (bx, by), (vx, vy) in zip(before, (b.velocity for b in self._free_bodies),
@@ -516,6 +548,8 @@ class World:
 
     def _shift_velocities(self, fraction: float) -> None:
         """v += fraction * (last kick): re-centre the half-step velocities."""
+        if self._last_kick is None:
+            return
         for body, (kx, ky) in zip(self._free_bodies, self._last_kick, strict=True):
             vx, vy = body.velocity
             body.velocity = (vx + fraction * kx, vy + fraction * ky)
@@ -526,6 +560,8 @@ class World:
         The first drift used v(t0) where the leapfrog needs v(t0 + h/2) = v(t0) + h/2 a,
         so the position lacks h^2/2 a and the velocity h/2 a (a ~ the kick / h).
         """
+        if self._last_kick is None:
+            return
         for body, (kx, ky) in zip(self._free_bodies, self._last_kick, strict=True):
             x, y = body.position
             vx, vy = body.velocity

@@ -6,12 +6,16 @@ damping off and pressures held), and the simulator against the reference.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from scipy.integrate import quad
+from scipy.optimize import lsq_linear
 
-from apam_gym.bench import accuracy_rows, scripted_commands
-from apam_gym.env import ApamEnv
+from apam_gym.bench import PHASE_SECONDS, accuracy_rows, scripted_commands, simulate
+from apam_gym.env import ApamEnv, start_pressures
 from apam_gym.reference import ReferenceSimulation
+from apam_gym.statics import member_geometry
 
 
 def _held(env: ApamEnv, pressures: np.ndarray, steps: int) -> np.ndarray:
@@ -58,10 +62,6 @@ def test_simulator_converges_to_reference_on_a_smooth_trajectory():
                                _held(env, [[0.0, 10_000.0], [3_000.0, 14_000.0]], 15)])
     loads = np.zeros((len(commands), 2))
     reference = ReferenceSimulation(scene, env.pneumatics).run(start, commands, loads)
-    from dataclasses import replace
-
-    from apam_gym.bench import simulate
-
     errors = []
     for substeps in (10, 80):
         apex, _, failure = simulate(replace(scene, substeps=substeps), env.pneumatics, commands, loads)
@@ -87,3 +87,55 @@ def test_adaptive_mode_meets_the_accuracy_target_on_the_single_scene():
     assert adaptive.failure is None
     assert adaptive.rms_error <= 0.01 * facts["rms_displacement"]
     assert adaptive.rms_error <= 0.5e-3
+
+
+def test_limit_complementarity_is_the_bounded_least_squares_optimum():
+    # The impact and contact problem w = A x + b (bilateral rows w = 0; a limit row either
+    # holds, w_i = 0 with s_i x_i <= 0, or is free, x_i = 0 with s_i w_i <= 0) is the KKT
+    # system of min 1/2 x'Ax + b'x with s_i x_i <= 0. With A = L L' that is the bounded
+    # least-squares problem min |L'x + L^-1 b|, which scipy's lsq_linear solves on its own.
+    rng = np.random.default_rng(7)
+    for trial in range(200):
+        dof, bilateral, limits = 6, int(rng.integers(0, 3)), int(rng.integers(1, 5))
+        G = rng.normal(size=(bilateral + limits, dof))
+        inverse_mass = rng.uniform(0.5, 20.0, size=dof)
+        A = (G * inverse_mass) @ G.T
+        b = rng.normal(size=len(A))
+        signs = rng.choice([-1.0, 1.0], size=limits)
+        x, held = ReferenceSimulation._complementarity(A, b, signs)
+        L = np.linalg.cholesky(A)
+        lower = np.concatenate([np.full(bilateral, -np.inf), np.where(signs > 0, -np.inf, 0.0)])
+        upper = np.concatenate([np.full(bilateral, np.inf), np.where(signs > 0, 0.0, np.inf)])
+        optimum = lsq_linear(L.T, -np.linalg.solve(L, b), bounds=(lower, upper),
+                             method="bvls", tol=1e-14).x
+        assert np.allclose(x, optimum, atol=1e-9 * (1 + np.max(np.abs(optimum)))), trial
+        assert held == {i for i in range(limits) if abs(optimum[bilateral + i]) > 1e-9}, trial
+
+
+def test_tower_lock_rocks_off_its_limits_and_the_simulator_follows():
+    # The inflated-beam phase drives all five tower APAMs onto their taut limits. The
+    # locking impacts are inelastic but not a rigid lock: Moreau's impact law lets the
+    # lower bay's members spring off their limits again, and the truss rocks. pymunk's
+    # velocity-level joints must reproduce that rocking (a reference that held every
+    # contact once made was 10 mm RMS away in this phase).
+    env = ApamEnv("tower")
+    scene, pneumatics = env.scene, env.pneumatics
+    per_phase = round(PHASE_SECONDS / scene.time_step)
+    commands = scripted_commands(pneumatics, scene.time_step)[: 3 * per_phase]
+    loads = np.zeros((len(commands), 2))
+    reference = ReferenceSimulation(scene, pneumatics).run(start_pressures(pneumatics),
+                                                           commands, loads)
+    maximum = np.array([m.actuator.max_length for m in scene.apams])
+    members = np.array([m.nodes for m in scene.apams])
+    stretch = np.array([member_geometry(p, members)[0] / maximum for p in reference.positions])
+    lock_phase = stretch[2 * per_phase + 1:]
+    taut = np.abs(lock_phase - 1) < 1e-9
+    assert np.all(np.any(taut, axis=0))  # every member reaches its taut limit
+    first_taut = np.argmax(taut, axis=0)
+    left_again = [np.min(lock_phase[k:, i]) for i, k in enumerate(first_taut)]
+    assert min(left_again) < 0.95  # and one springs off it again: the truss rocks
+    assert reference.events > 20
+    apex, _, failure = simulate(replace(scene, substeps=400), pneumatics, commands, loads)
+    assert failure is None
+    error = np.linalg.norm(apex - reference.positions[:, scene.apex], axis=1)[2 * per_phase + 1:]
+    assert np.sqrt(np.mean(error**2)) < 1e-3

@@ -367,6 +367,7 @@ def write_scene(tmp_path: Path, name: str, nodes: list[dict], apams: list[dict],
 
 # -- bang-bang on every id -----------------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("env_id", IDS)
 def test_bang_bang_10000_steps(env_id):
     """Random corners of the action box every step for 10,000 steps (200 s simulated)."""
