@@ -14,9 +14,10 @@ reached and an active limit's multiplier changing sign (it releases). At a conta
 nodes are projected onto the limits they touch, and Moreau's perfectly inelastic impact
 law gives the new velocities: the least kinetic-energy change that moves no member into
 a limit, a complementarity problem over the touching limits (a limit the impact leaves
-separating is dropped: a multi-contact lets members spring off). The limits left at
-rest stay active where their multiplier holds (the acceleration-level complementarity
-problem). Commands and loads change at env-step boundaries, where the integration
+separating faster than ``REST_SPEED`` is dropped: a multi-contact lets members spring
+off). The limits left at rest stay active where their multiplier holds (the
+acceleration-level complementarity problem), also re-decided at every env-step boundary,
+where the command and the load jump. Commands and loads change at env-step boundaries, where the integration
 restarts.
 """
 
@@ -44,6 +45,9 @@ MAX_EVENTS_PER_STEP = 200
 # back. Treating such a separation as resting moves a node by about
 # REST_SPEED^2 / (2 * acceleration), 5e-11 m at 100 m/s^2.
 REST_SPEED = 1e-4
+# Members this close (m) to a limit and moving into it when another member's contact
+# fires join that impact (a symmetric truss reaches mirror limits at the same instant).
+SIMULTANEOUS = 1e-9
 # A limit is reached this far (m) past it, or past where its member was released (an active
 # limit is held at the acceleration level and drifts, by ~1e-14 m), so that an integration
 # starts strictly inside its event surfaces and misses no quick re-contact. Contacts are
@@ -53,7 +57,9 @@ CONTACT_SLACK = 1e-12
 
 
 class ReferenceChatterError(RuntimeError):
-    """The event-driven reference cannot resolve a chattering multi-contact."""
+    """The event-driven reference cannot resolve its contacts: they chatter (more than
+    ``MAX_EVENTS_PER_STEP`` events in one env step), or their complementarity problem
+    has no solution (limits that depend on each other, in a singular configuration)."""
 
 
 @dataclass(frozen=True)
@@ -182,14 +188,17 @@ class ReferenceSimulation:
         one out) or free (``x_i = 0`` with ``signs_i w_i <= 0``: not moving into it).
 
         The limits are few (one per APAM), so every held subset is tried, the largest
-        first; ``A = G M^-1 G^T`` is positive definite, so the solution is unique (it is the
-        least-action one). Returns ``x`` and the held limit rows (indices into ``signs``).
+        first. Where G has full row rank, ``A = G M^-1 G^T`` is positive definite and the
+        solution unique: the minimum of ``x'Ax / 2 + b'x`` over the allowed signs (at a
+        degenerate point, where a held multiplier is zero, the held side is reported).
+        Returns ``x`` and the held limit rows (indices into ``signs``).
         """
         bilateral = len(A) - len(signs)
         limits = range(len(signs))
-        best, best_violation = None, math.inf
-        # Violations are measured relative to the data (1e-9 of the largest |b|).
+        # Violations in the units of w: a multiplier x_i counts as the w_i = A_ii x_i it
+        # makes, both relative to the data (1e-9 of the largest |b|).
         scale = float(np.max(np.abs(b), initial=0.0)) or 1.0
+        effect = np.diag(A)[bilateral:]
         for size in range(len(signs), -1, -1):
             for held in itertools.combinations(limits, size):
                 rows = [*range(bilateral), *(bilateral + i for i in held)]
@@ -200,18 +209,15 @@ class ReferenceSimulation:
                     except np.linalg.LinAlgError:
                         continue
                 w = A @ x + b
-                pull = signs * x[bilateral:]
+                pull = signs * x[bilateral:] * effect
                 push = signs * w[bilateral:]
                 free = [i for i in limits if i not in held]
-                violation = max(max((pull[i] for i in held), default=0.0) / scale,
-                                max((push[i] for i in free), default=0.0) / scale)
-                if violation <= 1e-9:
+                violation = max(max((pull[i] for i in held), default=0.0),
+                                max((push[i] for i in free), default=0.0))
+                if violation <= 1e-9 * scale:
                     return x, frozenset(held)
-                if violation < best_violation:
-                    best, best_violation = (x, frozenset(held)), violation
-        if best is None:
-            raise ReferenceChatterError("reference: no consistent set of contacts")
-        return best
+        raise ReferenceChatterError(
+            "reference: the contact problem has no solution (dependent limits?)")
 
     def _limit_problem(self, y, touching: dict[int, str]):
         """G, the curvature bias, the residuals, ``G M^-1`` and the limit signs of the
@@ -285,15 +291,19 @@ class ReferenceSimulation:
             start_pressure = pressure
             t, end = 0.0, dt
             step_events = 0
+
+            def state_pressure(time, p0=start_pressure, c=command):
+                return relax_pressures(p0, c, time, tau)
+
+            if active:  # the command and the load jump here: which contacts still hold?
+                y, active = self._resolve_contacts(y, state_pressure(0.0), load, active)
             while t < end * (1 - 1e-12):
-                def state_pressure(time, p0=start_pressure, c=command):
-                    return relax_pressures(p0, c, time, tau)
 
                 def rhs(time, state, active=active, load=load):
                     a, _, _, _ = self._accelerations(state, state_pressure(time), load, active)
                     return np.concatenate([state[len(q0):], a])
 
-                event_functions = self._events(y, active, state_pressure, load)
+                event_functions = self._events(t, y, active, state_pressure, load)
                 solution = solve_ivp(rhs, (t, end), y, method=self.method, rtol=self.rtol,
                                      atol=self.atol, events=event_functions or None)
                 evaluations += solution.nfev
@@ -310,28 +320,55 @@ class ReferenceSimulation:
                             f"in env step {len(trajectory) - 1} (contacts chattering)")
                     fired = next(k for k, times in enumerate(solution.t_events) if len(times))
                     member, side, kind = event_functions[fired].meta
-                    touching = ({**active, member: side} if kind == "reach" else
-                                {i: s for i, s in active.items() if i != member})
+                    if kind == "reach":
+                        touching = {**active, **self._arriving(y, active), member: side}
+                    else:
+                        touching = {i: s for i, s in active.items() if i != member}
                     y, active = self._resolve_contacts(y, state_pressure(t), load, touching)
             pressure = relax_pressures(start_pressure, command, dt, tau)
             trajectory.append(self._node_state(y[: len(q0)], y[len(q0):]))
         return ReferenceResult(np.array([p for p, _ in trajectory]),
                                np.array([v for _, v in trajectory]), evaluations, events)
 
-    def _events(self, y, active, state_pressure, load):
+    def _arriving(self, y, active: dict[int, str]) -> dict[int, str]:
+        """Inactive members within ``SIMULTANEOUS`` of a limit and moving into it: they
+        arrive together with the one whose event fired (a symmetric truss reaches both
+        mirror limits at one instant) and take part in the same impact."""
+        half = len(y) // 2
+        positions, velocities = self._node_state(y[:half], y[half:])
+        arriving = {}
+        for i, (a, b) in enumerate(self.members):
+            if i in active:
+                continue
+            L, _, _, _, along = self._length_row(positions, velocities, a, b)
+            low, high = self.limits[i]
+            if L >= high - SIMULTANEOUS and along > 0:
+                arriving[i] = "max"
+            elif L <= low + SIMULTANEOUS and along < 0:
+                arriving[i] = "min"
+        return arriving
+
+    def _events(self, t, y, active, state_pressure, load):
+        """Terminal event functions from time ``t`` and state ``y``: each inactive member
+        reaching either limit, each active limit's multiplier turning to release."""
         half = len(y) // 2
         start, _ = self._node_state(y[:half], y[half:])
+        start_multipliers = self._accelerations(y, state_pressure(t), load, active)[1]
         functions = []
         for i, (a, b) in enumerate(self.members):
             if i in active:
                 side = active[i]
                 index = len(self.rigid) + len(self.guides) + list(active).index(i)
+                sign = 1.0 if side == "max" else -1.0
+                # A multiplier accepted as holding to within rounding may start on the
+                # releasing side of zero: its surface starts there, so that it still fires.
+                offset = max(sign * start_multipliers[index], 0.0)
 
-                def release(time, state, index=index):
+                def release(time, state, index=index, sign=sign, offset=offset):
                     _, lam, _, _ = self._accelerations(state, state_pressure(time), load, active)
-                    return lam[index]
+                    return sign * lam[index] - offset
 
-                release.direction = 1.0 if side == "max" else -1.0
+                release.direction = 1.0
                 release.meta = (i, side, "release")
                 release.terminal = True
                 functions.append(release)

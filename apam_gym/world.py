@@ -474,8 +474,8 @@ class World:
         the new positions, so each substep applies the chamber pressures of its end
         time. Where the substep changes (and at the start, from a state whose velocities
         are true velocities) the velocities are shifted by ``(h_new - h_old) / 2 * a``,
-        ``a`` being the last kick, which keeps the scheme second order; a kick that held a
-        member at a length limit was an impact, not an acceleration, and shifts nothing.
+        ``a`` being the last kick, which keeps the scheme second order; a kick in which a
+        length limit acted may be an impact, not an acceleration, and shifts nothing.
         """
         command = pneumatics.clip(command)
         tau = pneumatics.time_constant
@@ -532,9 +532,11 @@ class World:
 
         A substep that ended with a member beyond a length limit had that limit's joint
         apply an impulse (pymunk's SlideJoint acts only while violated), and a rigid
-        member may have passed it on: such a kick is an impact, not h times an
+        member may have passed it on: such a kick may be an impact, not h times an
         acceleration, so it is kept as ``None`` and neither re-centres velocities nor
-        estimates accelerations.
+        estimates accelerations. pymunk's joints are soft, so a member resting on a
+        limit is slightly beyond it at every substep: while it rests, the substep comes
+        from the force bound (as from rest) and a change of substep is first order.
         """
         lengths = self.lengths()
         if np.any(lengths > self.max_lengths) or np.any(lengths < self.min_lengths):

@@ -116,8 +116,7 @@ def test_tower_lock_rocks_off_its_limits_and_the_simulator_follows():
     # The inflated-beam phase drives all five tower APAMs onto their taut limits. The
     # locking impacts are inelastic but not a rigid lock: Moreau's impact law lets the
     # lower bay's members spring off their limits again, and the truss rocks. pymunk's
-    # velocity-level joints must reproduce that rocking (a reference that held every
-    # contact once made was 10 mm RMS away in this phase).
+    # velocity-level joints, an independent contact model, must follow that rocking.
     env = ApamEnv("tower")
     scene, pneumatics = env.scene, env.pneumatics
     per_phase = round(PHASE_SECONDS / scene.time_step)
@@ -139,3 +138,28 @@ def test_tower_lock_rocks_off_its_limits_and_the_simulator_follows():
     assert failure is None
     error = np.linalg.norm(apex - reference.positions[:, scene.apex], axis=1)[2 * per_phase + 1:]
     assert np.sqrt(np.mean(error**2)) < 1e-3
+
+
+def test_contact_releases_when_the_command_jumps_at_a_step_boundary():
+    # Instantaneous chambers: the inflated beam holds the single APAM on its taut limit,
+    # then the command switches to vacuum inside at an env-step boundary. The force on the
+    # limit changes sign there, with no zero crossing inside a step for an event to find:
+    # the reference must still release the member, which collapses onto its disk stack,
+    # as the pymunk simulator (its own, independent contact handling) also finds.
+    env = ApamEnv("single", tau_inner=0.0, tau_outer=0.0)
+    scene, pneumatics = env.scene, env.pneumatics
+    lower, upper = pneumatics.lower, pneumatics.upper
+    beam = np.column_stack([upper[:, 0], lower[:, 1] + 0.25 * (upper[:, 1] - lower[:, 1])])
+    vacuum = np.column_stack([lower[:, 0], upper[:, 1]])
+    commands = np.concatenate([_held(env, beam, 20), _held(env, vacuum, 20)])
+    loads = np.zeros((len(commands), 2))
+    reference = ReferenceSimulation(scene, pneumatics).run(start_pressures(pneumatics),
+                                                           commands, loads)
+    actuator = scene.apams[0].actuator
+    members = np.array([scene.apams[0].nodes])
+    lengths = np.array([member_geometry(p, members)[0][0] for p in reference.positions])
+    assert np.all(np.abs(lengths[5:21] - actuator.max_length) < 1e-9)  # held taut
+    assert abs(lengths[-1] - actuator.min_length) < 1e-9  # released and collapsed
+    apex, _, failure = simulate(scene, pneumatics, commands, loads)
+    assert failure is None
+    assert np.max(np.abs(apex[25:] - reference.positions[25:, scene.apex])) < 1e-4
