@@ -11,6 +11,11 @@ Markdown table per scene and writes a log-log plot (error on x, time on y).
 Wall time is the minimum over several runs after a warm-up run (DiffEqDevTools'
 work-precision convention), per simulated second; the real-time factor is simulated
 time over wall time.
+
+``python -m apam_gym.bench reference`` runs the same trajectory through the reference
+with each of its tolerances tightened in turn and prints how far the apex moves: the
+error bar of the reference itself. ``python -m apam_gym.bench regularisation`` prints
+the force the taut-end regularisation removes.
 """
 
 from __future__ import annotations
@@ -29,7 +34,8 @@ from apam_gym.reference import ReferenceChatterError, ReferenceSimulation
 from apam_gym.scene import Scene, available_scenes
 from apam_gym.world import TAUT_MARGIN, World, member_model
 
-__all__ = ["AccuracyRow", "accuracy_rows", "adaptive_comparison", "main", "scripted_commands"]
+__all__ = ["AccuracyRow", "ReferenceRow", "accuracy_rows", "adaptive_comparison", "main",
+           "reference_rows", "scripted_commands"]
 
 FIXED_SUBSTEPS = (1, 2, 5, 10, 20, 50, 100, 200, 400, 800)
 PHASE_SECONDS = 0.4
@@ -211,6 +217,57 @@ def _plot(all_rows: list[list[AccuracyRow]], path: str) -> None:
     figure.savefig(path, dpi=120)
 
 
+# The reference's settings, each tightened by itself, against its defaults.
+REFERENCE_VARIANTS = (
+    ("defaults: rtol 1e-10, atol 1e-13, rest_speed 1e-4 m/s, contact_slack 1e-12 m", {}),
+    ("rtol 1e-12, atol 1e-15", {"rtol": 1e-12, "atol": 1e-15}),
+    ("rest_speed 1e-5 m/s", {"rest_speed": 1e-5}),
+    ("contact_slack 1e-13 m", {"contact_slack": 1e-13}),
+)
+
+
+@dataclass(frozen=True)
+class ReferenceRow:
+    variant: str
+    events: int
+    evaluations: int
+    seconds: float
+    max_difference: float  # m, apex against the defaults' run
+    rms_difference: float  # m
+
+
+def reference_rows(scene_name: str) -> list[ReferenceRow]:
+    """The accuracy trajectory through the reference with each of ``REFERENCE_VARIANTS``:
+    how far the reference itself moves when a tolerance is tightened."""
+    env = ApamEnv(scene_name)
+    scene, pneumatics = env.scene, env.pneumatics
+    commands = scripted_commands(pneumatics, scene.time_step)
+    loads = np.zeros((len(commands), 2))
+    rows, baseline = [], None
+    for variant, settings in REFERENCE_VARIANTS:
+        started = time.perf_counter()
+        result = ReferenceSimulation(scene, pneumatics, **settings).run(
+            start_pressures(pneumatics), commands, loads)
+        seconds = time.perf_counter() - started
+        apex = result.positions[:, scene.apex]
+        baseline = apex if baseline is None else baseline
+        difference = np.linalg.norm(apex - baseline, axis=1)
+        rows.append(ReferenceRow(variant, result.events, result.evaluations, seconds,
+                                 float(np.max(difference)),
+                                 float(np.sqrt(np.mean(difference**2)))))
+    return rows
+
+
+def _format_reference_table(scene_name: str, rows: list[ReferenceRow]) -> str:
+    lines = [f"### {scene_name}", "",
+             "| reference settings | limit events | evaluations | time (s) | max apex change (um) "
+             "| RMS apex change (um) |",
+             "|---|---:|---:|---:|---:|---:|"]
+    lines += [f"| {r.variant} | {r.events} | {r.evaluations} | {r.seconds:.1f} | "
+              f"{1e6 * r.max_difference:.2g} | {1e6 * r.rms_difference:.2g} |" for r in rows]
+    return "\n".join(lines)
+
+
 def regularisation_table() -> str:
     """The force the taut-end regularisation removes, for the paper's 4-cell actuator."""
     apam = Apam(radius=0.0254, membrane_length=0.0381, cells=4)
@@ -243,7 +300,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     accuracy.add_argument("--repeats", type=int, default=3, help="timed runs per setting")
     accuracy.add_argument("--plot", default="accuracy.png", help="where to write the plot")
     commands.add_parser("regularisation", help="force removed by the taut-end regularisation")
+    reference = commands.add_parser("reference", help="the reference against its own tolerances")
+    reference.add_argument("--scene", action="append", choices=available_scenes(),
+                           help="scene(s) to run (default: all)")
     args = parser.parse_args(argv)
+    if args.command == "reference":
+        for name in args.scene or available_scenes():
+            print(_format_reference_table(name, reference_rows(name)), end="\n\n", flush=True)
     if args.command == "regularisation":
         print(regularisation_table())
     if args.command == "accuracy":

@@ -74,13 +74,28 @@ class ReferenceResult:
 
 
 class ReferenceSimulation:
-    """Integrates a Scene under a command sequence with solve_ivp."""
+    """Integrates a Scene under a command sequence with solve_ivp.
+
+    ``rtol``/``atol`` and ``method`` go to ``solve_ivp``; ``rest_speed`` (m/s) and
+    ``contact_slack`` (m) are the contact tolerances described at ``REST_SPEED`` and
+    ``CONTACT_SLACK``. ``python -m apam_gym.bench reference`` measures how much the
+    result moves when each is tightened.
+    """
 
     def __init__(self, scene: Scene, pneumatics: Pneumatics, *, taut_margin: float = TAUT_MARGIN,
-                 rtol: float = 1e-10, atol: float = 1e-13, method: str = "DOP853") -> None:
+                 rtol: float = 1e-10, atol: float = 1e-13, method: str = "DOP853",
+                 rest_speed: float = REST_SPEED, contact_slack: float = CONTACT_SLACK) -> None:
+        for name, value in (("rtol", rtol), ("atol", atol), ("rest_speed", rest_speed),
+                            ("contact_slack", contact_slack)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        if contact_slack >= SIMULTANEOUS:
+            raise ValueError(f"contact_slack must be below SIMULTANEOUS ({SIMULTANEOUS} m), "
+                             f"got {contact_slack!r}")
         self.scene = scene
         self.pneumatics = pneumatics
         self.rtol, self.atol, self.method = rtol, atol, method
+        self.rest_speed, self.contact_slack = rest_speed, contact_slack
         self.models = [member_model(a, taut_margin) for a in scene.apam_models]
         self.members = np.array([m.nodes for m in scene.apams], dtype=int)
         self.damping = np.array([m.actuator.damping for m in scene.apams])
@@ -249,7 +264,7 @@ class ReferenceSimulation:
         Impact (Moreau's perfectly inelastic law, which pymunk's velocity-level joints
         approximate): the post-impact velocity is the least-kinetic-energy change that
         moves no member further into its limit; a limit the impact leaves separating
-        faster than ``REST_SPEED`` is dropped. The others are resting contacts, at zero
+        faster than ``rest_speed`` is dropped. The others are resting contacts, at zero
         relative speed: they stay active where their multiplier holds the member (the
         acceleration-level complementarity problem) and release where it would not.
         """
@@ -263,7 +278,7 @@ class ReferenceSimulation:
         v = v + self.inverse_mass * (G.T @ impulse)
         separation = -signs * (G @ v)[len(G) - len(signs):]
         resting = {i: side for (i, side), speed in zip(touching.items(), separation, strict=True)
-                   if speed < REST_SPEED}
+                   if speed < self.rest_speed}
         G, _, _, W, signs = self._limit_problem(y, resting)
         if len(G):  # resting contacts move at exactly zero relative speed
             v = v - self.inverse_mass * (G.T @ np.linalg.solve(W @ G.T, G @ v))
@@ -376,8 +391,8 @@ class ReferenceSimulation:
             # A member just released from a limit sits on it (to within its drift): its
             # surface moves out to where it is, so the start is strictly inside it.
             length = math.dist(start[a], start[b])
-            low = min(self.limits[i, 0], length) - CONTACT_SLACK
-            high = max(self.limits[i, 1], length) + CONTACT_SLACK
+            low = min(self.limits[i, 0], length) - self.contact_slack
+            high = max(self.limits[i, 1], length) + self.contact_slack
 
             def reach_max(time, state, a=a, b=b, high=high):
                 positions, _ = self._node_state(state[:half], state[half:])

@@ -9,10 +9,18 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import pytest
 from scipy.integrate import quad
 from scipy.optimize import lsq_linear
 
-from apam_gym.bench import PHASE_SECONDS, accuracy_rows, scripted_commands, simulate
+from apam_gym.bench import (
+    PHASE_SECONDS,
+    REFERENCE_VARIANTS,
+    accuracy_rows,
+    reference_rows,
+    scripted_commands,
+    simulate,
+)
 from apam_gym.env import ApamEnv, start_pressures
 from apam_gym.reference import ReferenceSimulation
 from apam_gym.statics import member_geometry
@@ -163,3 +171,23 @@ def test_contact_releases_when_the_command_jumps_at_a_step_boundary():
     apex, _, failure = simulate(scene, pneumatics, commands, loads)
     assert failure is None
     assert np.max(np.abs(apex[25:] - reference.positions[25:, scene.apex])) < 1e-4
+
+
+def test_reference_is_converged_in_its_own_tolerances():
+    # Tightening the integration tolerance or either contact tolerance by 10x or more
+    # moves the reference's apex by far less than the simulator errors it is used to
+    # measure (0.01 mm and up): its own error bar.
+    rows = reference_rows("single")
+    assert [row.variant for row in rows] == [variant for variant, _ in REFERENCE_VARIANTS]
+    assert rows[0].max_difference == 0.0
+    for row in rows[1:]:
+        assert row.max_difference < 1e-7, row
+
+
+def test_reference_rejects_bad_tolerances():
+    env = ApamEnv("single")
+    for settings, field in (({"rtol": 0.0}, "rtol"), ({"rest_speed": -1.0}, "rest_speed"),
+                            ({"contact_slack": 1e-6}, "contact_slack"),
+                            ({"atol": float("nan")}, "atol")):
+        with pytest.raises(ValueError, match=field):
+            ReferenceSimulation(env.scene, env.pneumatics, **settings)
