@@ -16,9 +16,8 @@ law gives the new velocities: the least kinetic-energy change that moves no memb
 a limit, a complementarity problem over the touching limits (a limit the impact leaves
 separating faster than ``REST_SPEED`` is dropped: a multi-contact lets members spring
 off). The limits left at rest stay active where their multiplier holds (the
-acceleration-level complementarity problem), also re-decided at every env-step boundary,
-where the command and the load jump. Commands and loads change at env-step boundaries, where the integration
-restarts.
+acceleration-level complementarity problem). Commands and loads change at env-step
+boundaries, where the integration restarts and the resting contacts are decided again.
 """
 
 from __future__ import annotations
@@ -313,7 +312,6 @@ class ReferenceSimulation:
             if active:  # the command and the load jump here: which contacts still hold?
                 y, active = self._resolve_contacts(y, state_pressure(0.0), load, active)
             while t < end * (1 - 1e-12):
-
                 def rhs(time, state, active=active, load=load):
                     a, _, _, _ = self._accelerations(state, state_pressure(time), load, active)
                     return np.concatenate([state[len(q0):], a])

@@ -188,7 +188,7 @@ class World:
     def __init__(self, scene: Scene, *, taut_margin: float = TAUT_MARGIN) -> None:
         self.scene = scene
         self.members = np.array([m.nodes for m in scene.apams], dtype=int)
-        self._member_nodes = [tuple(m.nodes) for m in scene.apams]
+        self._member_nodes = [tuple(m.nodes) for m in scene.apams]  # scalar hot path
         self.rigid = np.array([m.nodes for m in scene.rigid_members], dtype=int).reshape(-1, 2)
         self.free = scene.free_nodes
         self.taut_margin = taut_margin
