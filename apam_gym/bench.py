@@ -67,6 +67,21 @@ def scripted_commands(pneumatics: Pneumatics, time_step: float,
     return np.repeat(np.array(phases), per_phase, axis=0)
 
 
+def _benchmark_trajectory(scene_name: str) -> tuple[Scene, Pneumatics, np.ndarray, np.ndarray]:
+    """The scene, its pneumatics, the scripted commands and the (zero) apex loads."""
+    env = ApamEnv(scene_name)
+    scene, pneumatics = env.scene, env.pneumatics
+    commands = scripted_commands(pneumatics, scene.time_step)
+    return scene, pneumatics, commands, np.zeros((len(commands), 2))
+
+
+def _run_reference(scene: Scene, pneumatics: Pneumatics, commands: np.ndarray,
+                   loads: np.ndarray, **settings):
+    """The reference run of the trajectory from the start pressures."""
+    return ReferenceSimulation(scene, pneumatics, **settings).run(start_pressures(pneumatics),
+                                                                  commands, loads)
+
+
 def simulate(scene: Scene, pneumatics: Pneumatics, commands: np.ndarray,
              loads: np.ndarray) -> tuple[np.ndarray, int, str | None]:
     """Apex positions (K+1, 2) of the pymunk simulator, total substeps, failure reason."""
@@ -103,14 +118,10 @@ class AccuracyRow:
 def accuracy_rows(scene_name: str, repeats: int = 3,
                   fixed: Sequence[int] = FIXED_SUBSTEPS) -> tuple[list[AccuracyRow], dict]:
     """Rows of the accuracy table of one scene, and facts about its reference run."""
-    env = ApamEnv(scene_name)
-    scene, pneumatics = env.scene, env.pneumatics
-    commands = scripted_commands(pneumatics, scene.time_step)
-    loads = np.zeros((len(commands), 2))
+    scene, pneumatics, commands, loads = _benchmark_trajectory(scene_name)
     started = time.perf_counter()
     try:
-        reference = ReferenceSimulation(scene, pneumatics).run(start_pressures(pneumatics),
-                                                               commands, loads)
+        reference = _run_reference(scene, pneumatics, commands, loads)
     except ReferenceChatterError as error:
         return [], {"reference_failure": str(error), "scene": scene_name}
     reference_seconds = time.perf_counter() - started
@@ -239,15 +250,11 @@ class ReferenceRow:
 def reference_rows(scene_name: str) -> list[ReferenceRow]:
     """The accuracy trajectory through the reference with each of ``REFERENCE_VARIANTS``:
     how far the reference itself moves when a tolerance is tightened."""
-    env = ApamEnv(scene_name)
-    scene, pneumatics = env.scene, env.pneumatics
-    commands = scripted_commands(pneumatics, scene.time_step)
-    loads = np.zeros((len(commands), 2))
+    scene, pneumatics, commands, loads = _benchmark_trajectory(scene_name)
     rows, baseline = [], None
     for variant, settings in REFERENCE_VARIANTS:
         started = time.perf_counter()
-        result = ReferenceSimulation(scene, pneumatics, **settings).run(
-            start_pressures(pneumatics), commands, loads)
+        result = _run_reference(scene, pneumatics, commands, loads, **settings)
         seconds = time.perf_counter() - started
         apex = result.positions[:, scene.apex]
         baseline = apex if baseline is None else baseline
