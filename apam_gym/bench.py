@@ -15,7 +15,8 @@ time over wall time.
 ``python -m apam_gym.bench reference`` runs the same trajectory through the reference
 with each of its tolerances tightened in turn and prints how far the apex moves: the
 error bar of the reference itself. ``python -m apam_gym.bench regularisation`` prints
-the force the taut-end regularisation removes.
+the force the taut-end regularisation removes. ``python -m apam_gym.bench paper`` writes
+the paper's figures from the model (``apam_gym.paper``) and prints the numbers they assert.
 """
 
 from __future__ import annotations
@@ -310,7 +311,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     reference = commands.add_parser("reference", help="the reference against its own tolerances")
     reference.add_argument("--scene", action="append", choices=available_scenes(),
                            help="scene(s) to run (default: all)")
+    paper = commands.add_parser("paper", help="the paper's figures from the model, and their numbers")
+    paper.add_argument("--out", default="docs/paper", help="directory for the PNGs")
     args = parser.parse_args(argv)
+    if args.command == "paper":
+        from apam_gym import paper as paper_figures
+
+        paper_figures.main(args.out)
     if args.command == "reference":
         for name in args.scene or available_scenes():
             print(_format_reference_table(name, reference_rows(name)), end="\n\n", flush=True)

@@ -1,0 +1,1041 @@
+"""The paper's figures from the model: the data behind Figs. 3, 5, 6, 7, 10, 11 and 12.
+
+Pure functions and small frozen dataclasses (numpy, and scipy through
+:mod:`apam_gym.membrane` for Fig. 3); matplotlib is imported only inside the plotting
+functions. ``python -m apam_gym.bench paper`` (:func:`main`) writes one PNG per figure
+and prints the numbers the figures assert as a Markdown table.
+
+Geometry and materials are the paper's: R = 2.54 cm, L0 = 3.81 cm; LDPE (20 kPa) and
+reinforced nylon (50 kPa) from :data:`apam_gym.pneumatics.MATERIALS`, each with full
+vacuum as its inner floor. Figs. 3, 5-7, 10 and 11 are of one cell, as in the paper (its
+Figs. 5-7 are drawn in the lengths of one cell, and Figs. 10 and 11 come from the
+single-cell test rig of section V-A, built from reinforced nylon); Fig. 12 is the paper's
+4-cell actuator.
+
+Zero-load states. At a fixed length L the tension (eq. 4) and the stiffness (eq. 5) are
+linear in the two pressures, so with ``s = dV_out/dL`` and ``A = pi R^2`` the pressures
+with zero tension at L form a ray from the origin, parametrised by the pressure
+difference ``g = p_out - p_in > 0``::
+
+    p_in = -g s / A,   p_out = g (1 - s / A),   k = -g d2V_out/dL2  (> 0)
+
+(``s < A`` at every length, so ``p_out > 0`` on the ray). Hence the constant-length
+contours of Fig. 6b are straight lines through the origin, and the stiffnesses reachable
+at L within a material's limits form one interval ``[k_min, k_max]``: the ray's
+intersection with the box ``inner_min <= p_in <= inner_max``, ``0 <= p_out <=
+outer_max`` (:func:`stiffness_range`). With the inner floor below 0 and the maxima above
+it, ``k_min -> 0`` (small pressures on the ray). The lengths of the region run from the
+disk stack (``min_cell_length``, the scenes' default unless given) to the taut membrane
+``cells * L0``, where ``k_max`` diverges.
+
+Note that d2V_out/dL2 jumps at the contact boundary 2 L0 / pi (eq. 16 below it, eq. 17
+above it; dV_out/dL is continuous there), so every stiffness of the model steps down by a
+fifth where the membrane lifts off the disks (from 10.75 to 8.56 cm of d2V/dL2 for one
+cell of the paper's geometry). Figs. 7 and 11 show the step; with LDPE it makes 20 N/cm
+unreachable just above 2.43 cm.
+
+Strain (Fig. 12). The model's length limits are geometry: vacuum inside with no outer
+pressure collapses the actuator fully (the rest length is 0, so the disk stack stops it),
+pressure inside alone makes an inflated beam that pushes onto the taut membrane,
+``cells * L0``. The strain ``(L_max - L_min) / L_min = L0 / min_cell_length - 1`` does not
+depend on the number of cells and is set by the disk stack, which the model leaves as a
+parameter. The paper measured 9 mm and 130 mm on its thinnest-disk actuator (0.025 mm
+fiberglass disks) and calls the result 1400 % (130 / 9 = 14.4 as an extension ratio,
+(130 - 9) / 9 = 1344 % as a strain). See :func:`strain_range` and the README section
+"The paper, reproduced" for the model's numbers and why they differ.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import numbers
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from apam_gym.actuator import VACUUM_PA, Apam
+from apam_gym.membrane import MembraneApam, solve_membrane
+from apam_gym.pneumatics import MATERIALS, ChamberLimits
+from apam_gym.scene import ActuatorSpec
+
+__all__ = [
+    "FIG10_INNER_SWEEP",
+    "FIG10_OUTER_SWEEP",
+    "HELD_LENGTH",
+    "HELD_STIFFNESS",
+    "PAPER_CELLS",
+    "PAPER_MATERIALS",
+    "PAPER_MEMBRANE_LENGTH",
+    "PAPER_RADIUS",
+    "ArcVolumeError",
+    "Demonstrations",
+    "Limits",
+    "LineFit",
+    "LoadCurve",
+    "MembraneProfile",
+    "PressureContour",
+    "ReachableRegion",
+    "RestLengthGrid",
+    "StrainRange",
+    "VolumeCurves",
+    "arc_profile",
+    "arc_volume_error",
+    "constant_length_contour",
+    "demonstrations",
+    "fig10_pressures",
+    "fit_line",
+    "load_curves",
+    "main",
+    "membrane_profiles",
+    "paper_apam",
+    "pressure_contours",
+    "reachable_region",
+    "rest_length_grid",
+    "stiffness_range",
+    "strain_range",
+    "summary_table",
+    "volume_curves",
+    "write_figures",
+]
+
+PAPER_RADIUS = 0.0254
+"""R (m), paper section III."""
+PAPER_MEMBRANE_LENGTH = 0.0381
+"""L0 (m), paper section III."""
+PAPER_CELLS = 4
+"""Cells of the paper's actuators (Fig. 8, the tetrahedron of section V-E)."""
+PAPER_MATERIALS = ("ldpe", "reinforced_nylon")
+"""The paper's membrane materials, keys of :data:`apam_gym.pneumatics.MATERIALS`."""
+HELD_STIFFNESS = 2000.0
+"""N/m: "a stiffness of roughly 20 N/cm can be maintained while increasing length" (Fig. 11)."""
+HELD_LENGTH = 0.033
+"""m: "a length of roughly 3.3 cm can be maintained while increasing stiffness" (Fig. 11)."""
+FIG10_INNER_SWEEP = (14e3, (-20e3, -10e3, 0.0, 10.3e3))
+"""Fig. 10a: (p_out, p_in values) in Pa: p_out 14 kPa, p_in "from -20 kPa to 10.3 kPa"."""
+FIG10_OUTER_SWEEP = (0.0, (6.9e3, 10.3e3, 13.7e3))
+"""Fig. 10b: (p_in, p_out values) in Pa: p_in 0, p_out "from 6.9 kPa to 13.7 kPa"."""
+
+# Paper, section V-D: shortest and longest measured lengths (m) and the strain it states.
+PAPER_SHORTEST = 0.009
+PAPER_LONGEST = 0.130
+PAPER_STRAIN = 14.0
+# Paper, Fig. 5 caption: the contact boundary and the outer-volume maximum (m).
+PAPER_CONTACT_LENGTH = 0.0243
+PAPER_CRITICAL_LENGTH = 0.0264
+
+_CM, _KPA, _N_PER_CM = 1e2, 1e-3, 1e-2
+_MATERIAL_LABELS = {"ldpe": "LDPE, 20 kPa", "reinforced_nylon": "reinforced nylon, 50 kPa"}
+_MATERIAL_COLOURS = ("tab:orange", "tab:green")
+
+
+# -- validation ----------------------------------------------------------------------------
+def _count(name: str, value: object, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _number(name: str, value: object, low: float, high: float, unit: str, *,
+            low_open: bool = True, high_open: bool = True) -> float:
+    """A finite number in the given range, or a ValueError naming it and the range."""
+    ok = (not isinstance(value, bool) and isinstance(value, numbers.Real)
+          and math.isfinite(float(value)))
+    if ok:
+        value = float(value)
+        ok = (value > low if low_open else value >= low) and (value < high if high_open
+                                                              else value <= high)
+    if not ok:
+        interval = f"{'(' if low_open else '['}{low!r}, {high!r}{')' if high_open else ']'}"
+        raise ValueError(f"{name} must be a finite number in {interval} {unit}, got {value!r}")
+    return value
+
+
+def _apam(apam: object) -> Apam:
+    if not isinstance(apam, Apam):
+        raise ValueError(f"apam must be an apam_gym.actuator.Apam, got {apam!r}")
+    return apam
+
+
+Limits = ChamberLimits | str | float
+"""Pressure limits: a ChamberLimits, a material name of MATERIALS, or one maximum p_max (Pa)
+for both chambers with full vacuum as the inner floor (as the paper's materials)."""
+
+
+def _limits(limits: object) -> tuple[str, ChamberLimits]:
+    """(label, ChamberLimits) of pressure limits given as `Limits`."""
+    if isinstance(limits, str):
+        if limits not in MATERIALS:
+            raise ValueError(f"limits must be a ChamberLimits, a pressure maximum (Pa) or one of "
+                             f"the materials {', '.join(sorted(MATERIALS))}, got {limits!r}")
+        return _MATERIAL_LABELS.get(limits, limits), MATERIALS[limits]
+    if isinstance(limits, ChamberLimits):
+        return (f"p_in {limits.inner_min * _KPA:g} to {limits.inner_max * _KPA:g} kPa, p_out 0 to "
+                f"{limits.outer_max * _KPA:g} kPa"), limits
+    if isinstance(limits, numbers.Real) and not isinstance(limits, bool):
+        p_max = _number("p_max (limits)", limits, 0.0, np.inf, "Pa")
+        return f"p_max {p_max * _KPA:g} kPa", ChamberLimits(inner_max=p_max, outer_max=p_max)
+    raise ValueError(f"limits must be a ChamberLimits, a pressure maximum p_max in (0, inf) Pa or "
+                     f"a material name, got {limits!r}")
+
+
+def _min_cell_length(apam: Apam, value: float | None) -> float:
+    """The disk stack of one cell (m): the scenes' default if None, else checked."""
+    if value is None:
+        value = ActuatorSpec().min_cell_length
+    return _number("min_cell_length", value, 0.0, 2 * apam.membrane_length / np.pi, "m")
+
+
+def paper_apam(cells: int = 1) -> Apam:
+    """The paper's geometry, R = 2.54 cm and L0 = 3.81 cm, with ``cells`` cells."""
+    return Apam(radius=PAPER_RADIUS, membrane_length=PAPER_MEMBRANE_LENGTH,
+                cells=_count("cells", cells, 1))
+
+
+# -- Fig. 3: membrane shapes ---------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class MembraneProfile:
+    """Half profile of one cell's inner membrane (x from the cell's middle, y from the axis;
+    m) by the BVP (eq. 6, :func:`apam_gym.membrane.solve_membrane`) and the circular arc."""
+
+    cell_length: float
+    bvp_x: np.ndarray
+    bvp_y: np.ndarray
+    arc_x: np.ndarray
+    arc_y: np.ndarray
+    bvp_inner_volume: float
+    """Inner-chamber volume of the cell by the BVP (m^3)."""
+    arc_inner_volume: float
+    """Inner-chamber volume of the cell by the arc model, :meth:`Apam.inner_volume` (m^3)."""
+    bvp_in_contact: bool
+
+    @property
+    def volume_difference(self) -> float:
+        """(arc - BVP) / BVP of the inner volume: the arc model's error."""
+        return (self.arc_inner_volume - self.bvp_inner_volume) / self.bvp_inner_volume
+
+
+def arc_profile(apam: Apam, cell_length: float, points: int = 201) -> tuple[np.ndarray, np.ndarray]:
+    """The arc model's half membrane of one cell, ``(x, y)`` in m (paper eqs. 7-13).
+
+    Free arc (``l > 2 L0 / pi``): radius ``r = L0 / (2 theta)``, centre height
+    ``c = R + sqrt(r^2 - (l/2)^2)``; contact: the half circle ``r = l / 2``,
+    ``c = R - (L0 - l pi / 2) / 2``, then the surplus membrane flat on the disk up to R.
+    """
+    apam = _apam(apam)
+    R, L0 = apam.radius, apam.membrane_length
+    l = _number("cell_length", cell_length, 0.0, L0, "m")
+    points = _count("points", points, 3)
+    if l <= 2 * L0 / np.pi:
+        r, c = l / 2, R - (L0 - l * np.pi / 2) / 2
+        x = r * np.sin(np.linspace(0.0, np.pi / 2, points))
+        y = c - np.sqrt(np.maximum(r * r - x * x, 0.0))
+        return np.append(x, l / 2), np.append(y, R)
+    low, high = 1e-9, np.pi / 2  # L0 sin(theta) / theta = l, decreasing in theta
+    for _ in range(100):
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if L0 * np.sin(mid) / mid > l else (low, mid)
+    theta = 0.5 * (low + high)
+    r = L0 / (2 * theta)
+    c = R + r * np.cos(theta)
+    x = r * np.sin(np.linspace(0.0, theta, points))
+    return x, c - np.sqrt(np.maximum(r * r - x * x, 0.0))
+
+
+def membrane_profiles(apam: Apam, cell_lengths: Sequence[float]) -> tuple[MembraneProfile, ...]:
+    """Fig. 3: the BVP membrane against the circular arc at the given cell lengths (m)."""
+    apam = _apam(apam)
+    profiles = []
+    for l in cell_lengths:
+        l = _number("cell_length", l, 0.0, apam.membrane_length, "m")
+        shape = solve_membrane(radius=apam.radius, membrane_length=apam.membrane_length,
+                               cell_length=l)
+        arc_x, arc_y = arc_profile(apam, l)
+        one_cell = Apam(radius=apam.radius, membrane_length=apam.membrane_length)
+        profiles.append(MembraneProfile(
+            cell_length=l, bvp_x=shape.x, bvp_y=shape.y, arc_x=arc_x, arc_y=arc_y,
+            bvp_inner_volume=shape.inner_volume,
+            arc_inner_volume=float(one_cell.inner_volume(l)), bvp_in_contact=shape.in_contact))
+    return tuple(profiles)
+
+
+@dataclass(frozen=True, eq=False)
+class ArcVolumeError:
+    """Fig. 3b: (arc - BVP) / BVP of one cell's inner and outer volume against cell length."""
+
+    lengths: np.ndarray
+    """Cell lengths (m)."""
+    inner: np.ndarray
+    outer: np.ndarray
+
+
+def arc_volume_error(apam: Apam, lengths: ArrayLike) -> ArcVolumeError:
+    """Fig. 3b: the arc model against the tabulated BVP (:class:`MembraneApam`), one cell."""
+    apam = _apam(apam)
+    lengths = np.asarray(lengths, dtype=float)
+    if not np.all(np.isfinite(lengths) & (lengths > 0) & (lengths < apam.membrane_length)):
+        raise ValueError(f"lengths must be cell lengths in (0, L0 = {apam.membrane_length!r}) m, "
+                         f"got {lengths!r}")
+    arc = Apam(radius=apam.radius, membrane_length=apam.membrane_length)
+    bvp = MembraneApam(radius=apam.radius, membrane_length=apam.membrane_length)
+    inner, outer = bvp.inner_volume(lengths), bvp.outer_volume(lengths)
+    return ArcVolumeError(lengths=lengths, inner=(arc.inner_volume(lengths) - inner) / inner,
+                          outer=(arc.outer_volume(lengths) - outer) / outer)
+
+
+# -- Fig. 5: volumes -----------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class VolumeCurves:
+    """Fig. 5: chamber volumes (m^3) against length (m), and the two marked lengths (m)."""
+
+    lengths: np.ndarray
+    inner: np.ndarray
+    outer: np.ndarray
+    contact_length: float
+    """Where the membrane starts to lie on the disks: ``Apam.contact_length``."""
+    critical_length: float
+    """Where the outer volume peaks: ``Apam.critical_length``."""
+
+
+def volume_curves(apam: Apam, points: int = 401) -> VolumeCurves:
+    """Fig. 5: inner and outer volume from 0 to the taut length, with the model's marks."""
+    apam = _apam(apam)
+    lengths = np.linspace(0.0, apam.max_length, _count("points", points, 3))
+    return VolumeCurves(lengths=lengths, inner=np.asarray(apam.inner_volume(lengths)),
+                        outer=np.asarray(apam.outer_volume(lengths)),
+                        contact_length=apam.contact_length,
+                        critical_length=apam.critical_length)
+
+
+# -- Fig. 6: rest length over the pressure plane --------------------------------------------
+@dataclass(frozen=True, eq=False)
+class RestLengthGrid:
+    """Fig. 6: zero-load length ``length[i, j]`` (m) at ``(p_in[j], p_out[i])`` (Pa).
+
+    NaN where ``p_out <= p_in``: the outer chamber is empty there (an inflated beam), outside
+    the paper's analysis (section II-B).
+    """
+
+    p_in: np.ndarray
+    p_out: np.ndarray
+    length: np.ndarray
+
+
+def rest_length_grid(apam: Apam, p_in: ArrayLike, p_out: ArrayLike) -> RestLengthGrid:
+    """Fig. 6: :meth:`Apam.rest_length` over the grid of the given pressures (Pa)."""
+    apam = _apam(apam)
+    p_in, p_out = np.asarray(p_in, dtype=float), np.asarray(p_out, dtype=float)
+    if p_in.ndim != 1 or p_out.ndim != 1 or p_in.size < 2 or p_out.size < 2:
+        raise ValueError(f"p_in and p_out must be 1-d with >= 2 values (Pa), got shapes "
+                         f"{p_in.shape} and {p_out.shape}")
+    inner, outer = np.meshgrid(p_in, p_out)
+    length = np.asarray(apam.rest_length(inner, outer), dtype=float)
+    return RestLengthGrid(p_in=p_in, p_out=p_out, length=np.where(outer > inner, length, np.nan))
+
+
+def constant_length_contour(apam: Apam, length: ArrayLike, p_in: ArrayLike) -> np.ndarray:
+    """p_out (Pa) with zero-load length ``length`` (m) at each p_in (broadcast together), by
+    bisection on :meth:`Apam.rest_length`; NaN where no p_out > max(p_in, 0) gives that length.
+
+    The rest length is monotone in p_out at fixed p_in (increasing for p_in < 0, decreasing
+    to L_crit for p_in > 0), which the bisection relies on; it searches
+    ``p_out = base + |p_in| u / (1 - u)``, u in (0, 1), with ``base = max(p_in, 0)``.
+    """
+    apam = _apam(apam)
+    target, p_in = np.broadcast_arrays(np.asarray(length, dtype=float),
+                                       np.asarray(p_in, dtype=float))
+    if not np.all(np.isfinite(target) & (target > 0) & (target < apam.max_length)):
+        raise ValueError(f"length must be in (0, cells * L0 = {apam.max_length!r}) m, got "
+                         f"{length!r}")
+    if not np.all(np.isfinite(p_in) & (p_in >= VACUUM_PA) & (p_in != 0)):
+        raise ValueError(f"p_in must be finite, nonzero and >= {VACUUM_PA} Pa, got {p_in!r}")
+    base, scale = np.maximum(p_in, 0.0), np.abs(p_in)
+
+    def rest(u: np.ndarray) -> np.ndarray:
+        return np.asarray(apam.rest_length(p_in, base + scale * u / (1 - u)))
+
+    low, high = np.full(p_in.shape, 1e-15), np.full(p_in.shape, 1 - 1e-15)
+    increasing = p_in < 0  # rest(u) rises with u for p_in < 0 and falls for p_in > 0
+    for _ in range(72):  # 2^-72 in u: below rounding of p_out for u in [1e-4, 1 - 1e-4]
+        mid = 0.5 * (low + high)
+        below = (rest(mid) < target) == increasing
+        low, high = np.where(below, mid, low), np.where(below, high, mid)
+    u = 0.5 * (low + high)
+    p_out = base + scale * u / (1 - u)
+    found = np.abs(rest(u) - target) <= 1e-9 * apam.max_length
+    return np.where(found, p_out, np.nan)
+
+
+@dataclass(frozen=True)
+class LineFit:
+    """Least-squares line ``p_out = slope p_in + intercept`` through contour points (Pa)."""
+
+    slope: float
+    intercept: float
+    """Pa."""
+    max_residual: float
+    """Largest |p_out - line| over the points (Pa)."""
+    scale: float
+    """Largest |p_out| of the points (Pa), the scale the residual is rounding of."""
+
+
+def fit_line(p_in: ArrayLike, p_out: ArrayLike) -> LineFit:
+    """The least-squares line through the points ``(p_in, p_out)`` (Pa), NaNs dropped."""
+    p_in, p_out = np.asarray(p_in, dtype=float), np.asarray(p_out, dtype=float)
+    keep = np.isfinite(p_in) & np.isfinite(p_out)
+    if p_in.shape != p_out.shape or np.count_nonzero(keep) < 3:
+        raise ValueError(f"p_in and p_out must have the same shape and >= 3 finite points, got "
+                         f"shapes {p_in.shape}, {p_out.shape}")
+    x, y = p_in[keep], p_out[keep]
+    design = np.column_stack([x, np.ones_like(x)])
+    (slope, intercept), *_ = np.linalg.lstsq(design, y, rcond=None)
+    return LineFit(slope=float(slope), intercept=float(intercept),
+                   max_residual=float(np.max(np.abs(y - (slope * x + intercept)))),
+                   scale=float(np.max(np.abs(y))))
+
+
+# -- Figs. 7 and 11: stiffness at zero load ---------------------------------------------------
+def stiffness_range(apam: Apam, limits: Limits, length: ArrayLike
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Stiffnesses reachable at zero load and length L within the limits (module docstring).
+
+    Returns ``(k_min, k_max, p_in, p_out)`` (N/m, N/m, Pa, Pa), the last two the pressures
+    of ``k_max``; NaN where no pressures within the limits hold that length at zero load.
+    """
+    apam, (_, limits) = _apam(apam), _limits(limits)
+    length = np.asarray(length, dtype=float)
+    if not np.all(np.isfinite(length) & (length > 0) & (length < apam.max_length)):
+        raise ValueError(f"length must be in (0, cells * L0 = {apam.max_length!r}) m, got "
+                         f"{length!r}")
+    s = np.asarray(apam.d_outer_volume(length), dtype=float)
+    curvature = np.asarray(apam.d2_outer_volume(length), dtype=float)
+    low, high = np.zeros_like(s), np.full_like(s, np.inf)  # g = p_out - p_in, > 0
+    for factor, lo, hi in ((-s / apam.area, limits.inner_min, limits.inner_max),
+                           (1 - s / apam.area, 0.0, limits.outer_max)):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a, b = lo / factor, hi / factor
+        zero = factor == 0
+        bound_low = np.where(zero, np.where(lo <= 0 <= hi, -np.inf, np.inf), np.minimum(a, b))
+        bound_high = np.where(zero, np.where(lo <= 0 <= hi, np.inf, -np.inf), np.maximum(a, b))
+        low, high = np.maximum(low, bound_low), np.minimum(high, bound_high)
+    empty = ~(high > low) | ~(high > 0)
+    k_min = np.where(empty, np.nan, -low * curvature)
+    k_max = np.where(empty, np.nan, -high * curvature)
+    p_in = np.where(empty, np.nan, -high * s / apam.area)
+    p_out = np.where(empty, np.nan, high * (1 - s / apam.area))
+    return k_min, k_max, p_in, p_out
+
+
+@dataclass(frozen=True, eq=False)
+class ReachableRegion:
+    """Fig. 7/11: zero-load (length, stiffness) pairs within a material's limits."""
+
+    label: str
+    """The limits in words, e.g. "LDPE, 20 kPa"."""
+    limits: ChamberLimits
+    lengths: np.ndarray
+    """m, from the disk stack up to (not including) the taut length."""
+    min_stiffness: np.ndarray
+    """N/m at each length."""
+    max_stiffness: np.ndarray
+    """N/m at each length."""
+
+
+def reachable_region(apam: Apam, limits: Limits, *, min_cell_length: float | None = None,
+                     points: int = 2001) -> ReachableRegion:
+    """Fig. 11: the zero-load length-stiffness region within the limits (`stiffness_range`)."""
+    apam = _apam(apam)
+    label, limits = _limits(limits)
+    low = apam.cells * _min_cell_length(apam, min_cell_length)
+    lengths = np.linspace(low, apam.max_length, _count("points", points, 3))[:-1]
+    k_min, k_max, _, _ = stiffness_range(apam, limits, lengths)
+    return ReachableRegion(label=label, limits=limits, lengths=lengths,
+                           min_stiffness=k_min, max_stiffness=k_max)
+
+
+@dataclass(frozen=True, eq=False)
+class PressureContour:
+    """A curve of Fig. 7: zero-load length (m) and stiffness (N/m) with one pressure fixed."""
+
+    chamber: str
+    """"p_in" or "p_out": the chamber whose pressure is fixed."""
+    pressure: float
+    """The fixed pressure (Pa)."""
+    lengths: np.ndarray
+    stiffnesses: np.ndarray
+
+
+def pressure_contours(apam: Apam, limits: Limits, p_in_levels: Sequence[float],
+                      p_out_levels: Sequence[float], points: int = 400) -> tuple[PressureContour, ...]:
+    """Fig. 7: constant-p_out curves (p_in swept from inner_min up to p_out) and constant-p_in
+    curves (p_out swept from max(p_in, 0) to outer_max), all within the limits."""
+    apam, (_, limits) = _apam(apam), _limits(limits)
+    points = _count("points", points, 3)
+    sweep = np.linspace(0.0, 1.0, points)[:-1]  # p_out = p_in is excluded (no outer chamber)
+    contours = []
+    for p_out in p_out_levels:
+        p_out = _number("p_out level", p_out, 0.0, limits.outer_max, "Pa", high_open=False)
+        top = min(p_out, limits.inner_max)
+        p_in = limits.inner_min + (top - limits.inner_min) * sweep
+        length = np.asarray(apam.rest_length(p_in, p_out))
+        stiffness = np.asarray(apam.stiffness(length, p_in, p_out))
+        contours.append(PressureContour("p_out", p_out, length, stiffness))
+    for p_in in p_in_levels:
+        p_in = _number("p_in level", p_in, limits.inner_min, limits.inner_max, "Pa",
+                       low_open=False, high_open=False)
+        base = max(p_in, 0.0)
+        if base >= limits.outer_max:
+            continue
+        p_out = base + (limits.outer_max - base) * (1 - sweep)
+        length = np.asarray(apam.rest_length(p_in, p_out))
+        stiffness = np.asarray(apam.stiffness(length, p_in, p_out))
+        contours.append(PressureContour("p_in", p_in, length, stiffness))
+    return tuple(contours)
+
+
+@dataclass(frozen=True, eq=False)
+class Demonstrations:
+    """Fig. 11's two demonstrations within one material's limits.
+
+    ``length_intervals``: the lengths (m) where ``held_stiffness`` is reachable at zero load,
+    as closed intervals ``(low, high)`` (the last may end at the taut length, which it
+    approaches but does not reach). ``stiffness_interval``: the stiffnesses (N/m) reachable
+    at ``held_length``, ``(k_min, k_max)``; ``stiff_pressures``: ``(p_in, p_out)`` (Pa) of
+    ``k_max``.
+    """
+
+    label: str
+    """The limits in words, e.g. "reinforced nylon, 50 kPa"."""
+    limits: ChamberLimits
+    held_stiffness: float
+    length_intervals: tuple[tuple[float, float], ...]
+    held_length: float
+    stiffness_interval: tuple[float, float]
+    stiff_pressures: tuple[float, float]
+
+
+def demonstrations(apam: Apam, limits: Limits, *, stiffness: float = HELD_STIFFNESS,
+                   length: float = HELD_LENGTH, min_cell_length: float | None = None,
+                   points: int = 4001) -> Demonstrations:
+    """Fig. 11: where ``stiffness`` (N/m) can be held, and which stiffnesses at ``length`` (m).
+
+    The length intervals are found on a grid of ``points`` lengths from the disk stack to
+    the taut length and their ends refined by bisection (to 1e-12 of the length).
+    """
+    apam = _apam(apam)
+    label, limits = _limits(limits)
+    held = _number("stiffness", stiffness, 0.0, np.inf, "N/m")
+    at = _number("length", length, 0.0, apam.max_length, "m")
+    low_end = apam.cells * _min_cell_length(apam, min_cell_length)
+    grid = np.linspace(low_end, apam.max_length, _count("points", points, 3))[:-1]
+
+    def holds(lengths: np.ndarray) -> np.ndarray:
+        k_min, k_max, _, _ = stiffness_range(apam, limits, lengths)
+        return (k_min <= held) & (held <= k_max)
+
+    inside = holds(grid)
+    edges = np.flatnonzero(np.diff(inside.astype(np.int8)))
+    refined = []
+    for i in edges:  # between grid[i] and grid[i + 1] `holds` changes
+        a, b = float(grid[i]), float(grid[i + 1])
+        a_holds = bool(inside[i])
+        while b - a > 1e-12 * apam.max_length:
+            mid = 0.5 * (a + b)
+            if bool(holds(np.array(mid))) == a_holds:
+                a = mid
+            else:
+                b = mid
+        refined.append(a if a_holds else b)  # the end that holds: the intervals are closed
+    bounds = [low_end] if inside[0] else []
+    bounds += refined
+    if inside[-1]:
+        bounds.append(apam.max_length)
+    intervals = tuple((bounds[i], bounds[i + 1]) for i in range(0, len(bounds), 2))
+    k_min, k_max, p_in, p_out = (float(v) for v in stiffness_range(apam, limits, np.array(at)))
+    return Demonstrations(label=label, limits=limits, held_stiffness=held, length_intervals=intervals,
+                          held_length=at, stiffness_interval=(k_min, k_max),
+                          stiff_pressures=(p_in, p_out))
+
+
+# -- Fig. 10: load-displacement curves ------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class LoadCurve:
+    """Tension (N, positive pulls) against length (m) at fixed pressures (Pa)."""
+
+    p_in: float
+    p_out: float
+    lengths: np.ndarray
+    tension: np.ndarray
+
+
+def load_curves(apam: Apam, pressures: Sequence[tuple[float, float]], lengths: ArrayLike
+                ) -> tuple[LoadCurve, ...]:
+    """Fig. 10: :meth:`Apam.tension` along ``lengths`` for each ``(p_in, p_out)``."""
+    apam = _apam(apam)
+    lengths = np.asarray(lengths, dtype=float)
+    return tuple(LoadCurve(float(p_in), float(p_out), lengths,
+                           np.asarray(apam.tension(lengths, p_in, p_out)))
+                 for p_in, p_out in pressures)
+
+
+def fig10_pressures() -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
+    """The (p_in, p_out) pairs of Fig. 10a and Fig. 10b (Pa)."""
+    p_out, inner = FIG10_INNER_SWEEP
+    p_in, outer = FIG10_OUTER_SWEEP
+    return [(p, p_out) for p in inner], [(p_in, p) for p in outer]
+
+
+# -- Fig. 12: strain -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class StrainRange:
+    """The model's shortest and longest zero-load lengths (m) within a material's limits."""
+
+    min_length: float
+    """Vacuum inside, no outer pressure: full collapse, stopped by the disk stack."""
+    max_length: float
+    """Maximum pressure inside alone: the inflated beam on its taut membrane."""
+
+    @property
+    def strain(self) -> float:
+        """(max_length - min_length) / min_length."""
+        return (self.max_length - self.min_length) / self.min_length
+
+    @property
+    def extension_ratio(self) -> float:
+        """max_length / min_length."""
+        return self.max_length / self.min_length
+
+
+def strain_range(apam: Apam, limits: Limits, *,
+                 min_cell_length: float | None = None) -> StrainRange:
+    """Fig. 12: the strain between the model's length limits, at the paper's pressures.
+
+    Shortest: ``p_in = inner_min``, ``p_out = 0`` (the paper: "no pressure in the outer
+    chamber and vacuum in the inner chamber"), the rest length clipped to the disk stack
+    ``cells * min_cell_length`` (the scenes' default if None). Longest: ``p_in = inner_max``,
+    ``p_out = 0`` ("positive pressure only in the inner chamber"), at most ``cells * L0``.
+    """
+    apam, (_, limits) = _apam(apam), _limits(limits)
+    stack = apam.cells * _min_cell_length(apam, min_cell_length)
+    shortest = max(float(apam.rest_length(limits.inner_min, 0.0)), stack)
+    longest = min(float(apam.rest_length(limits.inner_max, 0.0)), apam.max_length)
+    return StrainRange(min_length=shortest, max_length=longest)
+
+
+# -- the report --------------------------------------------------------------------------------
+FIG3_CELL_LENGTHS = (0.020, 0.0243, 0.028, 0.032, 0.036)
+"""Cell lengths (m) of Fig. 3: contact regime, the contact boundary, free arcs."""
+FIG6_CONTOUR_LENGTHS = (0.010, 0.020, 0.0243, 0.030, 0.035)
+"""Lengths (m) whose constant-length contours are fitted with lines in the table."""
+
+
+def _fmt_intervals(intervals: Sequence[tuple[float, float]], taut: float) -> str:
+    if not intervals:
+        return "none"
+    parts = []
+    for low, high in intervals:
+        end = f"{high * _CM:.2f} (taut)" if high >= taut else f"{high * _CM:.3f}"
+        parts.append(f"{low * _CM:.3f} to {end}")
+    return ", ".join(parts) + " cm"
+
+
+def summary_table(*, min_cell_length: float | None = None) -> str:
+    """The numbers the figures assert, as Markdown (paper geometry and materials)."""
+    cell = paper_apam()
+    actuator = paper_apam(PAPER_CELLS)
+    stack = _min_cell_length(cell, min_cell_length)
+    rows = [
+        ("Fig. 5: contact boundary 2 L0/pi", f"{cell.contact_length * _CM:.3f} cm",
+         f"{PAPER_CONTACT_LENGTH * _CM:.2f} cm"),
+        ("Fig. 5: L_crit (maximum outer volume)", f"{cell.critical_length * _CM:.3f} cm",
+         f"{PAPER_CRITICAL_LENGTH * _CM:.2f} cm"),
+    ]
+    lengths = np.repeat(FIG6_CONTOUR_LENGTHS, 25).reshape(-1, 25)
+    p_in = np.where(lengths < cell.critical_length, -1.0, 1.0) * np.linspace(1e3, 50e3, 25)
+    p_out = constant_length_contour(cell, lengths, p_in)
+    fits = []
+    for row in range(len(FIG6_CONTOUR_LENGTHS)):
+        fit = fit_line(p_in[row], p_out[row])
+        fits.append(fit.max_residual / fit.scale)
+    rows.append(("Fig. 6b: constant-length contours at "
+                 f"{', '.join(f'{L * _CM:g}' for L in FIG6_CONTOUR_LENGTHS)} cm, largest "
+                 "deviation from a fitted line", f"{max(fits):.1e} of p_out", "straight lines"))
+    demos = [demonstrations(cell, material, min_cell_length=stack) for material in PAPER_MATERIALS]
+    for demo in demos:
+        rows.append((f"Fig. 11, {demo.label}: lengths where "
+                     f"{HELD_STIFFNESS * _N_PER_CM:g} N/cm is held",
+                     _fmt_intervals(demo.length_intervals, cell.max_length),
+                     "roughly 20 N/cm held while the length increases"))
+    for demo in demos:
+        k_min, k_max = demo.stiffness_interval
+        p_in, p_out = demo.stiff_pressures
+        rows.append((f"Fig. 11, {demo.label}: stiffness at "
+                     f"{HELD_LENGTH * _CM:g} cm", f"{k_min * _N_PER_CM:g} to "
+                     f"{k_max * _N_PER_CM:.1f} N/cm (top: p_in {p_in * _KPA:.1f}, p_out "
+                     f"{p_out * _KPA:.1f} kPa)", "roughly 3.3 cm held while the stiffness increases"))
+    nylon = MATERIALS["reinforced_nylon"]
+    model = strain_range(actuator, nylon, min_cell_length=stack)
+    paper_stack = strain_range(actuator, nylon, min_cell_length=PAPER_SHORTEST / PAPER_CELLS)
+    needed = actuator.max_length / (1 + PAPER_STRAIN)
+    paper_strain = (PAPER_LONGEST - PAPER_SHORTEST) / PAPER_SHORTEST
+    rows += [
+        (f"Fig. 12: strain, {PAPER_CELLS} cells, disk stack {stack * 1e3:g} mm per cell "
+         "(the scenes' default)", f"{model.min_length * 1e3:.1f} to {model.max_length * 1e3:.1f}"
+         f" mm: {model.strain:.0%}", f"{PAPER_SHORTEST * 1e3:g} to {PAPER_LONGEST * 1e3:g} mm: "
+         f"{paper_strain:.0%} (ratio {PAPER_LONGEST / PAPER_SHORTEST:.1f}), stated ~1400 %"),
+        (f"Fig. 12: strain with the paper's collapsed length ({PAPER_SHORTEST * 1e3:g} mm)",
+         f"{paper_stack.min_length * 1e3:.1f} to {paper_stack.max_length * 1e3:.1f} mm: "
+         f"{paper_stack.strain:.0%}", f"longest measured {PAPER_LONGEST * 1e3:g} mm = "
+         f"{PAPER_LONGEST / actuator.max_length:.0%} of cells * L0"),
+        ("Fig. 12: collapsed length that gives 1400 % with the model's longest",
+         f"{needed * 1e3:.2f} mm ({needed / PAPER_CELLS * 1e3:.2f} mm per cell)",
+         f"{PAPER_SHORTEST * 1e3:g} mm measured"),
+    ]
+    lines = ["| figure: quantity | model | paper |", "|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    return "\n".join(lines)
+
+
+# -- plotting (matplotlib imported here only) ---------------------------------------------------
+_DPI = 90
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plt.rcParams.update({"font.size": 9, "axes.titlesize": 9.5, "legend.fontsize": 7.5,
+                         "axes.grid": True, "grid.alpha": 0.3})
+    return plt
+
+
+def _save(figure, path: Path) -> Path:
+    """Write the figure as a 256-colour PNG (a third of the size; the plots have few colours)."""
+    import matplotlib.pyplot as plt
+    from PIL import Image  # a dependency of matplotlib
+
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, dpi=_DPI, format="png")
+    plt.close(figure)
+    buffer.seek(0)
+    with Image.open(buffer) as image:
+        image.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(
+            path, optimize=True)
+    return path
+
+
+def plot_fig3(profiles: Sequence[MembraneProfile], errors: ArcVolumeError, apam: Apam,
+              path: Path) -> Path:
+    """Fig. 3: cells side by side, BVP (solid) against the arc (dashed); the volume error."""
+    plt = _pyplot()
+    figure, (left, right) = plt.subplots(1, 2, figsize=(9.0, 3.5),
+                                         gridspec_kw={"width_ratios": [1.6, 1]})
+    R = apam.radius
+    offset = 0.0
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for profile, colour in zip(profiles, colours, strict=False):
+        l = profile.cell_length
+        centre = offset + l / 2
+        for xs, ys, style, label in ((profile.bvp_x, profile.bvp_y, "-", "BVP (eq. 6)"),
+                                     (profile.arc_x, profile.arc_y, "--", "circular arc")):
+            x = np.concatenate([-xs[::-1], xs]) + centre
+            y = np.concatenate([ys[::-1], ys])
+            left.plot(x * _CM, y * _CM, style, color=colour if style == "-" else "k",
+                      lw=1.4 if style == "-" else 0.9, label=label if offset == 0 else None)
+        for edge in (offset, offset + l):
+            left.plot([edge * _CM] * 2, [0, R * _CM], color="0.6", lw=2.5, solid_capstyle="butt")
+        left.text(centre * _CM, 0.25, f"l = {l * _CM:.2f}", ha="center", fontsize=7.5,
+                  color=colour)
+        right.plot(l * _CM, 100 * profile.volume_difference, "o", color=colour, ms=5)
+        offset += l + 0.006
+    left.axhline(R * _CM, color="0.3", lw=0.8)
+    left.set_xlim(-0.3, offset * _CM)
+    left.set_ylim(0, R * _CM * 1.32)
+    left.set_xlabel("axial position (cm), cells side by side (cell length l in cm)")
+    left.set_ylabel("distance from the axis (cm)")
+    left.set_title(f"(a) inner membrane, R = {R * _CM:g} cm, L0 = {apam.membrane_length * _CM:g}"
+                   " cm (grey: disks)")
+    left.legend(loc="upper center", ncol=2)
+    lengths = errors.lengths * _CM
+    right.plot(lengths, 100 * errors.inner, color="k", label="inner volume (dots: cells in a)")
+    right.plot(lengths, 100 * errors.outer, color="0.5", ls="--", label="outer volume")
+    for level in (0.3, -0.3):
+        right.axhline(level, color="tab:red", ls=":", lw=1,
+                      label="paper: < 0.3 %" if level > 0 else None)
+    right.axvline(apam.contact_length * _CM, color="0.4", ls=":", lw=0.8)
+    right.set_xlabel("cell length l (cm); dotted: 2 L0/pi")
+    right.set_ylabel("(arc - BVP) / BVP (%)")
+    right.set_title("(b) the arc model's volume error")
+    right.legend(loc="lower left")
+    return _save(figure, path)
+
+
+def plot_fig5(curves: VolumeCurves, path: Path) -> Path:
+    """Fig. 5: V_in and V_out against length, the contact boundary and L_crit marked."""
+    plt = _pyplot()
+    figure, axis = plt.subplots(figsize=(5.6, 3.6))
+    cm3 = 1e6
+    axis.plot(curves.lengths * _CM, curves.inner * cm3, label="inner chamber V_in")
+    axis.plot(curves.lengths * _CM, curves.outer * cm3, label="outer chamber V_out")
+    axis.axvline(curves.contact_length * _CM, color="0.4", ls=":",
+                 label=f"contact boundary 2 L0/pi = {curves.contact_length * _CM:.2f} cm")
+    axis.axvline(curves.critical_length * _CM, color="tab:blue", ls="--",
+                 label=f"L_crit (max V_out) = {curves.critical_length * _CM:.2f} cm")
+    axis.set_xlabel("cell length L (cm)")
+    axis.set_ylabel("volume (cm³)")
+    axis.set_title("Chamber volumes of one cell (arc model), R = 2.54 cm, L0 = 3.81 cm")
+    axis.legend(loc="upper left")
+    return _save(figure, path)
+
+
+def plot_fig6(apam: Apam, grid: RestLengthGrid, p_out_levels: Sequence[float], path: Path) -> Path:
+    """Fig. 6: (a) rest length against p_in at constant p_out, (b) constant-length contours."""
+    plt = _pyplot()
+    figure, (left, right) = plt.subplots(1, 2, figsize=(9.0, 3.6))
+    for p_out in p_out_levels:
+        p_in = np.linspace(grid.p_in[0], min(p_out, grid.p_in[-1]), 300)[:-1]
+        left.plot(p_in * _KPA, np.asarray(apam.rest_length(p_in, p_out)) * _CM,
+                  label=f"p_out = {p_out * _KPA:g} kPa")
+    left.axhline(apam.critical_length * _CM, color="tab:blue", lw=2, alpha=0.5,
+                 label=f"L_crit = {apam.critical_length * _CM:.2f} cm")
+    left.set_xlabel("inner pressure p_in (kPa)")
+    left.set_ylabel("zero-load length (cm)")
+    left.set_title("(a) rest length, constant-pressure curves")
+    left.legend(loc="upper left")
+    levels = np.arange(0.5, apam.max_length * _CM, 0.5)
+    filled = right.contourf(grid.p_in * _KPA, grid.p_out * _KPA, grid.length * _CM, levels=40,
+                            cmap="viridis")
+    lines = right.contour(grid.p_in * _KPA, grid.p_out * _KPA, grid.length * _CM, levels=levels,
+                          colors="white", linewidths=0.8)
+    right.clabel(lines, fmt="%.1f", fontsize=7)
+    right.plot([0, 0], [0, grid.p_out[-1] * _KPA], color="tab:blue", lw=2)
+    right.text(-2, grid.p_out[-1] * _KPA * 0.6, "L_crit:\np_in = 0", color="white", ha="right",
+               va="top", fontsize=7.5)
+    top = min(grid.p_in[-1], grid.p_out[-1])
+    right.fill_between([0, top * _KPA], [0, top * _KPA], [0, 0], color="0.85")
+    right.text(top * _KPA * 0.97, 2, "p_out <= p_in:\nno outer\nchamber", ha="right", va="bottom",
+               fontsize=7)
+    right.set_xlabel("inner pressure p_in (kPa)")
+    right.set_ylabel("outer pressure p_out (kPa)")
+    right.set_title("(b) constant-length contours (cm): straight lines")
+    figure.colorbar(filled, ax=right, label="zero-load length (cm)", ticks=levels[::1])
+    return _save(figure, path)
+
+
+def _region_fill(axis, regions: Sequence[ReachableRegion]) -> None:
+    colours = dict(zip(PAPER_MATERIALS, _MATERIAL_COLOURS, strict=True))
+    colours = {_MATERIAL_LABELS[name]: colour for name, colour in colours.items()}
+    for region in sorted(regions, key=lambda r: -r.limits.outer_max):  # widest below
+        colour = colours.get(region.label, "tab:gray")
+        axis.fill_between(region.lengths * _CM, region.min_stiffness * _N_PER_CM,
+                          region.max_stiffness * _N_PER_CM, color=colour, alpha=0.18, lw=0)
+        axis.plot(region.lengths * _CM, region.max_stiffness * _N_PER_CM, color=colour, lw=2.5,
+                  label=f"reachable, {region.label}")
+
+
+def plot_fig7(contours: Sequence[PressureContour], regions: Sequence[ReachableRegion],
+              apam: Apam, path: Path) -> Path:
+    """Fig. 7: stiffness against zero-load length, constant-pressure curves, reachable regions."""
+    plt = _pyplot()
+    figure, axis = plt.subplots(figsize=(6.6, 4.2))
+    _region_fill(axis, regions)
+    stack = min(float(region.lengths[0]) for region in regions)
+    for contour in contours:
+        style = "-" if contour.chamber == "p_out" else "--"
+        colour = "tab:blue" if contour.chamber == "p_out" else "tab:red"
+        # below the disk stack the actuator cannot be: those zero-load lengths are not drawn
+        shown = np.where(contour.lengths >= stack, contour.stiffnesses * _N_PER_CM, np.nan)
+        axis.plot(contour.lengths * _CM, shown, style, color=colour, lw=0.9)
+        visible = np.flatnonzero(np.isfinite(shown) & (shown < 140))
+        if visible.size:
+            first = visible[np.argmin(contour.lengths[visible])]
+            i = first if contour.chamber == "p_out" else visible[len(visible) // 2]
+            axis.annotate(f"{contour.pressure * _KPA:g}", (contour.lengths[i] * _CM, shown[i]),
+                          fontsize=7, color=colour, xytext=(-3, 3) if i == first else (2, 2),
+                          textcoords="offset points", ha="right" if i == first else "left")
+    axis.plot([], [], "-", color="tab:blue", lw=0.9, label="constant p_out (kPa), p_in varies")
+    axis.plot([], [], "--", color="tab:red", lw=0.9, label="constant p_in (kPa), p_out varies")
+    axis.axvline(apam.contact_length * _CM, color="0.4", ls=":", lw=0.8,
+                 label="contact boundary (d²V/dL² steps)")
+    axis.set_ylim(0, 150)
+    axis.set_xlim(0, apam.max_length * _CM)
+    axis.set_xlabel("zero-load length (cm)")
+    axis.set_ylabel("stiffness dT/dL (N/cm)")
+    axis.set_title("Stiffness and zero-load length of one cell; curves within reinforced nylon's "
+                   "limits")
+    axis.legend(loc="upper left", framealpha=0.9)
+    return _save(figure, path)
+
+
+def plot_fig10(curves_a: Sequence[LoadCurve], curves_b: Sequence[LoadCurve], apam: Apam,
+               path: Path) -> Path:
+    """Fig. 10 (model only): tension against length, (a) p_in swept, (b) p_out swept."""
+    plt = _pyplot()
+    figure, axes = plt.subplots(1, 2, figsize=(9.0, 3.5), sharey=True)
+    for axis, curves, title in (
+            (axes[0], curves_a, f"(a) p_out = {curves_a[0].p_out * _KPA:g} kPa, p_in increasing"),
+            (axes[1], curves_b, f"(b) p_in = {curves_b[0].p_in * _KPA:g} kPa, p_out changing")):
+        for curve in curves:
+            label = (f"p_in = {curve.p_in * _KPA:g} kPa" if axis is axes[0]
+                     else f"p_out = {curve.p_out * _KPA:g} kPa")
+            axis.plot(curve.lengths * _CM, curve.tension, label=label)
+        axis.axhline(0, color="k", lw=0.6)
+        axis.axvline(apam.critical_length * _CM, color="tab:blue", ls="--", lw=0.8,
+                     label=f"L_crit = {apam.critical_length * _CM:.2f} cm")
+        axis.set_title(title)
+        axis.set_xlabel("cell length L (cm)")
+        axis.set_ylim(-60, 100)
+        axis.legend(loc="upper left")
+    axes[0].set_ylabel("tension T (N), > 0 pulls")
+    return _save(figure, path)
+
+
+def plot_fig11(regions: Sequence[ReachableRegion], demos: Demonstrations, apam: Apam,
+               path: Path) -> Path:
+    """Fig. 11: the reachable length-stiffness regions and the paper's two demonstrations,
+    and (b) the pressures that realise the demonstrations."""
+    plt = _pyplot()
+    figure, (left, right) = plt.subplots(1, 2, figsize=(9.0, 3.8))
+    _region_fill(left, regions)
+    label = f"{demos.held_stiffness * _N_PER_CM:g} N/cm held, length increasing"
+    for low, high in demos.length_intervals:
+        left.plot([low * _CM, high * _CM], [demos.held_stiffness * _N_PER_CM] * 2, color="k",
+                  lw=2.2, label=label)
+        label = None
+    k_min, k_max = demos.stiffness_interval
+    left.plot([demos.held_length * _CM] * 2, [k_min * _N_PER_CM, k_max * _N_PER_CM], color="m",
+              lw=2.2, label=f"{demos.held_length * _CM:g} cm held, stiffness increasing")
+    left.annotate("LDPE: 20 N/cm is out of reach just above\n2 L0/pi, where d²V/dL² steps",
+                  (apam.contact_length * _CM * 1.01, demos.held_stiffness * _N_PER_CM * 0.97),
+                  xytext=(0.55, 3), fontsize=7, va="bottom",
+                  arrowprops={"arrowstyle": "->", "lw": 0.8})
+    left.set_ylim(0, 150)
+    left.set_xlim(0, apam.max_length * _CM)
+    left.set_xlabel("zero-load length (cm)")
+    left.set_ylabel("stiffness (N/cm)")
+    left.set_title(f"(a) reachable region of one cell; demos within "
+                   f"{demos.label}")
+    left.legend(loc="upper left", framealpha=0.9)
+    # (b) the pressures of both demonstrations in the pressure plane
+    limits = demos.limits
+    for region, colour in zip(regions, _MATERIAL_COLOURS, strict=False):
+        box = region.limits
+        right.add_patch(plt.Rectangle((box.inner_min * _KPA, 0), (box.inner_max - box.inner_min)
+                                      * _KPA, box.outer_max * _KPA, fill=False, ec=colour, lw=1.5,
+                                      label=f"limits, {region.label}"))
+    first = True
+    for low, high in demos.length_intervals:
+        lengths = np.linspace(low, min(high, apam.max_length * (1 - 1e-6)), 300)
+        p_in, p_out = apam.pressures_for(lengths, 0.0, demos.held_stiffness)
+        right.plot(np.asarray(p_in) * _KPA, np.asarray(p_out) * _KPA, color="k", lw=2,
+                   label=f"{demos.held_stiffness * _N_PER_CM:g} N/cm held, L (cm) marked"
+                   if first else None)
+        first = False
+    marks = [L for L in (0.005, 0.01, 0.015, 0.02, 0.0243, 0.03, 0.035)
+             if any(low <= L <= high for low, high in demos.length_intervals)]
+    p_in, p_out = apam.pressures_for(np.array(marks), 0.0, demos.held_stiffness)
+    right.plot(np.asarray(p_in) * _KPA, np.asarray(p_out) * _KPA, "o", color="k", ms=3.5)
+    for L, x, y in zip(marks, np.asarray(p_in), np.asarray(p_out), strict=True):
+        right.annotate(f"{L * _CM:g}", (x * _KPA, y * _KPA), fontsize=7, xytext=(-4, 3),
+                       textcoords="offset points", ha="right")
+    scale = np.linspace(0, 1, 2)
+    right.plot(demos.stiff_pressures[0] * scale * _KPA, demos.stiff_pressures[1] * scale * _KPA,
+               color="m", lw=2, label=f"{demos.held_length * _CM:g} cm held (k from 0 up)")
+    right.set_xlim(limits.inner_min * _KPA * 1.05, limits.outer_max * _KPA * 1.1)
+    right.set_ylim(-2, limits.outer_max * _KPA * 1.1)
+    right.set_xlabel("inner pressure p_in (kPa)")
+    right.set_ylabel("outer pressure p_out (kPa)")
+    right.set_title("(b) the demonstrations' pressures")
+    right.legend(loc="upper left", framealpha=0.9)
+    return _save(figure, path)
+
+
+def plot_fig12(apam: Apam, limits: ChamberLimits, default_stack: float, path: Path) -> Path:
+    """Fig. 12: the strain against the disk stack per cell, with the paper's measurement."""
+    plt = _pyplot()
+    figure, (left, right) = plt.subplots(1, 2, figsize=(9.0, 3.4))
+    L0 = apam.membrane_length
+    stacks = np.geomspace(0.0005, 2 * L0 / np.pi * 0.99, 200)
+    strains = [strain_range(apam, limits, min_cell_length=s).strain for s in stacks]
+    left.semilogx(stacks * 1e3, np.array(strains) * 100, color="k",
+                  label="model: L0 / stack - 1 (any cell count)")
+    left.axhline(PAPER_STRAIN * 100, color="tab:red", ls="--", label="paper: ~1400 %")
+    marks = (("scenes' default", default_stack, "tab:blue"),
+             ("paper's 9 mm / 4 cells", PAPER_SHORTEST / PAPER_CELLS, "tab:red"))
+    for name, stack, colour in marks:
+        value = strain_range(apam, limits, min_cell_length=stack).strain
+        left.plot(stack * 1e3, value * 100, "o", color=colour,
+                  label=f"{name}: {stack * 1e3:.2f} mm, {value:.0%}")
+    left.set_xticks([0.5, 1, 2, 5, 10, 20], ["0.5", "1", "2", "5", "10", "20"])
+    left.set_ylim(0, 4000)
+    left.set_xlabel("collapsed cell length, disk stack (mm)")
+    left.set_ylabel("strain (L_max - L_min) / L_min (%)")
+    left.set_title(f"(a) strain from the model's limits, L0 = {L0 * _CM:g} cm")
+    left.legend(loc="upper right")
+    cases = [
+        (f"model, {default_stack * 1e3:g} mm stack",
+         strain_range(apam, limits, min_cell_length=default_stack)),
+        ("model, paper's 9 mm",
+         strain_range(apam, limits, min_cell_length=PAPER_SHORTEST / PAPER_CELLS)),
+        ("paper, measured", StrainRange(PAPER_SHORTEST, PAPER_LONGEST)),
+    ]
+    for row, (_, case) in enumerate(cases):
+        right.barh(row, case.min_length * 1e3, color="0.35")
+        right.barh(row, case.max_length * 1e3, color="tab:green", alpha=0.35)
+        right.text(case.max_length * 1e3 + 2, row, f"{case.min_length * 1e3:.0f} to "
+                   f"{case.max_length * 1e3:.0f} mm, {case.strain:.0%}", va="center", fontsize=8)
+    right.set_yticks(range(len(cases)), [name for name, _ in cases])
+    right.set_xlim(0, 260)
+    right.set_xlabel(f"actuator length, {apam.cells} cells (mm); dark: collapsed")
+    right.set_title("(b) shortest and longest lengths")
+    right.grid(False, axis="y")
+    return _save(figure, path)
+
+
+def write_figures(out: str | Path, *, min_cell_length: float | None = None) -> list[Path]:
+    """Write fig03_membrane.png ... fig12_strain.png into ``out`` (created if needed); returns
+    their paths."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cell, actuator = paper_apam(), paper_apam(PAPER_CELLS)
+    stack = _min_cell_length(cell, min_cell_length)
+    nylon = MATERIALS["reinforced_nylon"]
+    regions = [reachable_region(cell, material, min_cell_length=stack)
+               for material in PAPER_MATERIALS]
+    p_in = np.linspace(VACUUM_PA, nylon.inner_max, 241)
+    p_out = np.linspace(0.0, nylon.outer_max, 161)
+    curves_a, curves_b = fig10_pressures()
+    lengths = np.linspace(stack, cell.max_length, 600)[:-1]
+    return [
+        plot_fig3(membrane_profiles(cell, FIG3_CELL_LENGTHS),
+                  arc_volume_error(cell, np.linspace(0.002, cell.membrane_length, 300)[:-1]), cell,
+                  out / "fig03_membrane.png"),
+        plot_fig5(volume_curves(cell), out / "fig05_volumes.png"),
+        plot_fig6(cell, rest_length_grid(cell, p_in, p_out), (5e3, 10e3, 20e3, 35e3, 50e3),
+                  out / "fig06_rest_length.png"),
+        plot_fig7(pressure_contours(cell, nylon, (-80e3, -40e3, -20e3, 0.0, 10e3, 20e3, 35e3),
+                                    (10e3, 20e3, 30e3, 40e3, 50e3)),
+                  regions, cell, out / "fig07_stiffness.png"),
+        plot_fig10(load_curves(cell, curves_a, lengths), load_curves(cell, curves_b, lengths),
+                   cell, out / "fig10_load.png"),
+        plot_fig11(regions, demonstrations(cell, "reinforced_nylon", min_cell_length=stack), cell,
+                   out / "fig11_length_stiffness.png"),
+        plot_fig12(actuator, nylon, stack, out / "fig12_strain.png"),
+    ]
+
+
+def main(out: str | Path = "docs/paper") -> None:
+    """``python -m apam_gym.bench paper``: write the figures, print the table and the time."""
+    started = time.perf_counter()
+    paths = write_figures(out)
+    print(summary_table())
+    print()
+    print(f"{len(paths)} figures written to {out} in {time.perf_counter() - started:.1f} s: "
+          + ", ".join(path.name for path in paths))
