@@ -330,7 +330,7 @@ class ApamEnv(gym.Env):
             self._renderer = TrussRenderer(self.scene, self.render_mode,
                                            self.metadata["render_fps"])
         return self._renderer.draw(self.world, self.task.target(self._step), self._load,
-                                   self.pneumatics)
+                                   self.pneumatics, time=self._step * self.scene.time_step)
 
     def close(self) -> None:
         if self._renderer is not None:
