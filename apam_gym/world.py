@@ -2,16 +2,31 @@
 
 Each node is a point mass (a pymunk body with infinite moment); grounded nodes are
 points on the space's static body. Each APAM member is a ``pymunk.DampedSpring`` whose
-spring force is the model's tension at the current length and chamber pressures, with
-pymunk's own (unconditionally stable) spring damping, plus a ``pymunk.SlideJoint`` that
-enforces its hard length limits (the disk stack below, the taut membrane above). Rigid
-members are pin joints; guided nodes slide in a groove joint.
+spring force is the model's tension at the current length and chamber pressures plus the
+member's axial viscous damping (``exponential_damping``; pymunk's own spring damping is
+off, see below), plus a ``pymunk.SlideJoint`` that enforces its hard length limits (the
+disk stack below, the taut membrane above). Rigid members are pin joints; guided nodes
+slide in a groove joint.
 
 Stepping: one env step of ``scene.time_step`` is split into substeps. Before each
-substep the chamber pressures advance exactly (``Pneumatics.step``) and every member's
-tension is computed at once, vectorised, from the model; the pymunk spring callbacks only
-return those cached values, so no error can hide inside a callback (pymunk would print
-and swallow it; the callbacks cannot raise, and the world checks after every substep).
+substep the chamber pressures advance exactly (``relax_pressures``); at the substep's
+first spring callback every member's force is computed at once from the model at the new
+positions, and the callbacks return those values. An error there is recorded and raised
+after the substep (pymunk would print and swallow it and apply zero force).
+
+Damping: pymunk's spring damping multiplies the relative velocity by ``exp(-c h / m)``
+after the spring force's kick, so it also damps the kick it did not cause: a first-order
+error (the simulator converged at order 1.0 with it), and with ``c h / m >> 1`` (a light,
+heavily damped node) it removes the whole kick and freezes a node that should creep at
+force over damping. The world integrates the damping exactly instead, for the forces held
+over the substep: in member space, with ``W = G M^-1 G^T`` the inverse mass seen by the
+member elongations ``r = G v`` and ``s = G M^-1 F`` the elongation acceleration of every
+other force (tensions, gravity, load), the damping tensions
+``c^1/2 [phi(S) c^1/2 r + h chi(S) c^1/2 s]`` with ``S = h c^1/2 W c^1/2``,
+``phi(x) = (1 - e^-x) / x`` and ``chi(x) = (x - 1 + e^-x) / x^2`` give the new elongation
+rates ``exp(-h W c) r + h phi(h W c) s``: the exact solution of ``r' = s - W c r``. The
+leapfrog stays second order, and a node with ``c h / m >> 1`` creeps at ``F / c``.
+Constraint forces (joints, guides) are left to pymunk's solver.
 
 Near the taut limit the model's stiffness diverges (``d2V/dL2 -> -inf`` as a cell
 straightens). The simulation regularises it, and only it: above ``taut_length = cells *
@@ -41,7 +56,7 @@ from apam_gym.pneumatics import Pneumatics, relax_pressures
 from apam_gym.scene import Scene
 from apam_gym.statics import apex_stiffness, constraint_matrix, jacobian, member_geometry
 
-__all__ = ["MemberModel", "StepReport", "World", "member_model"]
+__all__ = ["MemberModel", "StepReport", "World", "exponential_damping", "member_model"]
 
 # Default relative margin below the taut length where the tension is linearised.
 TAUT_MARGIN = 0.01
@@ -61,15 +76,86 @@ STABILITY_MARGIN = 0.05
 # the accuracy bench's trajectory, with this constant patched, the tower's adaptive RMS
 # apex error was 0.58 mm at 2e-3, 0.29 mm at 5e-4 and 0.19 mm at 2e-4 (1.8x the substeps).
 MOTION_FRACTION = 2e-4
-# A length outside its limits by more than this fraction ends the episode as a numerical
-# failure: pymunk's joints are soft (a member overshoots by up to one substep's motion and
-# stretches a little under load), but beyond this the joint has given way.
+# A length outside its limits by more than this fraction of the member's stroke (max -
+# min length) ends the episode as a numerical failure: pymunk's joints are soft (a member
+# overshoots a limit by up to one substep's motion at an impact, and the joint then
+# removes the error at its bias rate), but beyond this the joint has given way. The
+# stroke, not the limit itself, is the scale: a disk stack may be microns long on an
+# actuator whose stroke is a quarter of a millimetre.
 LIMIT_TOLERANCE = 0.02
+# A member found beyond a length limit by more than this fraction of its stroke at the
+# start of a substep (the overshoot MOTION_FRACTION aims at, so never in a well-resolved
+# step) has its nodes projected back onto the limit after the substep: pymunk's
+# velocity-level joints let a member pass a limit by one substep's motion at an impact,
+# drift outward while it swings around a node fast, and give back a penetration only at
+# their bias rate (50/s). Where the substeps cannot resolve a contact (the max_substeps
+# cap, or a fixed count), the projection keeps the limit, as the reference does at every
+# contact. PROJECTION_ITERATIONS Gauss-Seidel sweeps over the APAM limits and the rigid
+# members reach PROJECTION_PRECISION of the stroke.
+PROJECTION_SLACK = MOTION_FRACTION
+PROJECTION_ITERATIONS = 50
+PROJECTION_PRECISION = 1e-9
 # Iterations of pymunk's constraint solver per substep (its default is 10): coupled limits
 # and rigid members (the tower locked at its taut limits) need more to converge.
 SOLVER_ITERATIONS = 20
+# Largest Gershgorin bound on the damping matrix S (module docstring) for which the damping
+# is taken from its series to S^2 (scalar code) rather than an eigen-decomposition.
+SERIES_NORM = 0.1
 # Parts of an env step, each with its own adaptive substep.
 ADAPTIVE_CHUNKS = 4
+
+
+def _phi_chi(x: float) -> tuple[float, float]:
+    """``phi(x) = (1 - e^-x) / x`` and ``chi(x) = (x - 1 + e^-x) / x^2`` for x >= 0.
+
+    Below 0.1, where the closed forms cancel, their Taylor series to x^7 (Horner): the
+    omitted terms are below 3e-14 relative.
+    """
+    if x < 0.1:
+        phi = 1 - x / 2 * (1 - x / 3 * (1 - x / 4 * (1 - x / 5 * (1 - x / 6 * (1 - x / 7 * (1 - x / 8))))))
+        chi = 0.5 * (1 - x / 3 * (1 - x / 4 * (1 - x / 5 * (1 - x / 6 * (1 - x / 7 * (1 - x / 8 * (1 - x / 9)))))))
+        return phi, chi
+    decay = math.exp(-x)
+    return (1.0 - decay) / x, (x - 1.0 + decay) / (x * x)
+
+
+def _series_damping(diagonal: list[float], off_diagonal: list[tuple[int, int, float]],
+                    x: list[float], y: list[float]) -> list[float]:
+    """``phi(S) x + chi(S) y`` from the series to S^2, S given by its diagonal and its
+    nonzero upper entries: ``x + y/2 - S (x/2 + y/6 - S (x/6 + y/24))``, scalar code for
+    the handful of members of a truss. For ``|S| <= SERIES_NORM`` the omitted terms are
+    below ``|S|^3 / 24`` (4e-5) relative: far inside the second-order error of the step.
+    """
+    def times_s(v: list[float]) -> list[float]:
+        out = [d * vi for d, vi in zip(diagonal, v, strict=True)]
+        for i, j, value in off_diagonal:
+            out[i] += value * v[j]
+            out[j] += value * v[i]
+        return out
+
+    inner = times_s([xi / 6 + yi / 24 for xi, yi in zip(x, y, strict=True)])
+    outer = times_s([xi / 2 + yi / 6 - si for xi, yi, si in zip(x, y, inner, strict=True)])
+    return [xi + yi / 2 - oi for xi, yi, oi in zip(x, y, outer, strict=True)]
+
+
+def exponential_damping(S: np.ndarray | float, rates: ArrayLike, accelerations: ArrayLike
+                        ) -> np.ndarray:
+    """``phi(S) rates + chi(S) accelerations`` for a symmetric positive semidefinite S.
+
+    The member-space part of the exact damped kick (module docstring): with
+    ``S = h c^1/2 W c^1/2``, ``rates = c^1/2 r`` and ``accelerations = h c^1/2 s`` it is
+    ``c^-1/2`` times the damping tensions. S is a scalar for one member; otherwise its
+    eigen-decomposition applies phi and chi (``numpy.linalg.eigh``).
+    """
+    rates = np.asarray(rates, dtype=float)
+    accelerations = np.asarray(accelerations, dtype=float)
+    if np.ndim(S) == 0:
+        phi, chi = _phi_chi(max(float(S), 0.0))
+        return phi * rates + chi * accelerations
+    values, vectors = np.linalg.eigh(S)
+    functions = np.array([_phi_chi(max(float(v), 0.0)) for v in values])
+    return vectors @ (functions[:, 0] * (vectors.T @ rates)
+                      + functions[:, 1] * (vectors.T @ accelerations))
 
 
 @dataclass(frozen=True)
@@ -228,13 +314,19 @@ class World:
             body = self._bodies[i]
             return (static, scene.nodes[i].position) if body is None else (body, (0.0, 0.0))
 
-        # Pressures the callbacks read during a substep, one [p_in, p_out] list per member.
+        # Pressures the callbacks read during a substep, one [p_in, p_out] list per member;
+        # the substep length, the apex load, and the member forces of the substep (None
+        # until its first spring callback computes them all).
         self._substep_pressures: list[list[float]] = self.pressures.tolist()
+        self._substep_length = 0.0
+        self._substep_accelerations: list[tuple[float, float]] = []
+        self._forces: list[float] | None = None
+        self._overshoot = False
         self._callback_errors: list[BaseException] = []
         for i, (a, b) in enumerate(self.members):
             (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
-            spring = pymunk.DampedSpring(body_a, body_b, anchor_a, anchor_b, 0.0, 0.0,
-                                         float(self.damping[i]))
+            # damping 0: the force callback applies the exactly integrated damping instead
+            spring = pymunk.DampedSpring(body_a, body_b, anchor_a, anchor_b, 0.0, 0.0, 0.0)
             spring.force_func = self._spring_force(i)
             limit = pymunk.SlideJoint(body_a, body_b, anchor_a, anchor_b,
                                       float(self.min_lengths[i]), float(self.max_lengths[i]))
@@ -253,25 +345,136 @@ class World:
             space.add(groove)
         self.space = space
         self._free_bodies = [body for body in self._bodies if body is not None]
+        self._inverse_mass_list = self.inverse_masses.tolist()
+        self._damped = bool(np.any(self.damping > 0))
+        self._damping_couplings()
+        self._substep_accelerations = self._external_accelerations((0.0, 0.0))
         # Leapfrog bookkeeping: the last substep (None: velocities are true velocities)
         # and the velocity change of the last substep of each body.
         self._kick_step: float | None = None
         self._last_kick: list[tuple[float, float]] | None = [(0.0, 0.0)] * len(self._free_bodies)
 
+    def _damping_couplings(self) -> None:
+        """Constants of ``_member_forces``: per member its end nodes, model, damping and
+        ``W_ii`` (the inverse masses of its ends); per member pair sharing a free node,
+        ``W_ij / (n_i . n_j)`` (the shared nodes' inverse masses, signed + when the node is
+        the same end of both)."""
+        w = self._inverse_mass_list
+        ends: list[dict[int, float]] = [{a: -1.0, b: 1.0} for a, b in self._member_nodes]
+        couplings = []
+        for i in range(len(ends)):
+            for j in range(i + 1, len(ends)):
+                weight = sum(ends[i][q] * ends[j][q] * w[q] for q in ends[i] if q in ends[j])
+                if weight != 0.0:
+                    couplings.append((i, j, weight))
+        self._couplings = tuple(couplings)
+        self._member_table = tuple(
+            (a, b, model, c, math.sqrt(c), w[a] + w[b])
+            for (a, b), model, c in zip(self._member_nodes, self.member_models,
+                                        self.damping.tolist(), strict=True))
+        stroke = self.max_lengths - self.min_lengths
+        # (a, b, lower, upper) of every length the projection keeps: APAM limits widened
+        # by the slack that triggers it, then rigid members at their built length
+        self._limit_table = tuple(
+            (a, b, low - PROJECTION_SLACK * span, high + PROJECTION_SLACK * span)
+            for (a, b), low, high, span in zip(self._member_nodes, self.min_lengths.tolist(),
+                                               self.max_lengths.tolist(), stroke.tolist(),
+                                               strict=True))
+        positions = [node.position for node in self.scene.nodes]
+        self._projected = tuple(
+            (a, b, low, high, PROJECTION_PRECISION * span)
+            for (a, b), low, high, span in zip(self._member_nodes, self.min_lengths.tolist(),
+                                               self.max_lengths.tolist(), stroke.tolist(),
+                                               strict=True)
+        ) + tuple(
+            (a, b, length, length, PROJECTION_PRECISION * length)
+            for a, b in self.rigid.tolist()
+            for length in [math.dist(positions[a], positions[b])]
+        )
+        self._guide_of = {i: (float(d[0]), float(d[1])) for i, d in self.guides}
+
+    def _external_accelerations(self, apex_force: tuple[float, float]) -> list[tuple[float, float]]:
+        """Per node, the acceleration of gravity and the apex load (zero for fixed nodes)."""
+        g = (0.0, 0.0) if self.scene.gravity is None else tuple(self.scene.gravity)
+        accelerations = [(0.0, 0.0) if w == 0 else g for w in self._inverse_mass_list]
+        apex = self.scene.apex
+        w = self._inverse_mass_list[apex]
+        accelerations[apex] = (accelerations[apex][0] + w * apex_force[0],
+                               accelerations[apex][1] + w * apex_force[1])
+        return accelerations
+
+    def _member_forces(self) -> list[float]:
+        """Every member's force along its axis (N, tension positive) in this substep.
+
+        The model tension at the new positions plus the exactly integrated damping
+        (module docstring), with ``s = s_external - W T``. Runs once per substep, at its
+        first spring callback, when pymunk has moved the positions and not yet kicked the
+        velocities. Scalar code in one pass: a truss has a handful of members, where
+        numpy's per-call cost would dominate.
+        """
+        h = self._substep_length
+        positions, velocities = self._node_states()
+        external = self._substep_accelerations
+        pressures = self._substep_pressures
+        tensions, units, x, y, diagonal = [], [], [], [], []
+        for k, (a, b, model, c, root, w) in enumerate(self._member_table):
+            pa, pb = positions[a], positions[b]
+            dx, dy = pb[0] - pa[0], pb[1] - pa[1]
+            L = math.hypot(dx, dy)
+            _, _, low, high = self._limit_table[k]
+            if L < low or L > high:
+                self._overshoot = True
+            ux, uy = (dx / L, dy / L) if L > 0 else (0.0, 0.0)
+            p_in, p_out = pressures[k]
+            T = model.tension(L, p_in, p_out)
+            tensions.append(T)
+            va, vb, ea, eb = velocities[a], velocities[b], external[a], external[b]
+            units.append((ux, uy))
+            # x = c^1/2 r and y = h c^1/2 s, s = s_external - W T (W's diagonal part here)
+            x.append(root * (ux * (vb[0] - va[0]) + uy * (vb[1] - va[1])))
+            y.append(h * root * (ux * (eb[0] - ea[0]) + uy * (eb[1] - ea[1]) - w * T))
+            diagonal.append(h * c * w)
+        if not self._damped:
+            return tensions
+        table = self._member_table
+        if len(table) == 1:
+            phi, chi = _phi_chi(diagonal[0])
+            return [tensions[0] + table[0][4] * (phi * x[0] + chi * y[0])]
+        row_sums = diagonal.copy()  # Gershgorin: |S| <= the largest absolute row sum
+        off_diagonal = []
+        for i, j, weight in self._couplings:
+            (uxi, uyi), (uxj, uyj) = units[i], units[j]
+            W_ij = (uxi * uxj + uyi * uyj) * weight
+            ri, rj = table[i][4], table[j][4]
+            y[i] -= h * ri * W_ij * tensions[j]
+            y[j] -= h * rj * W_ij * tensions[i]
+            value = h * ri * rj * W_ij
+            off_diagonal.append((i, j, value))
+            row_sums[i] += abs(value)
+            row_sums[j] += abs(value)
+        if max(row_sums) <= SERIES_NORM:
+            damping = _series_damping(diagonal, off_diagonal, x, y)
+        else:
+            S = np.diag(diagonal)
+            for i, j, value in off_diagonal:
+                S[i, j] = S[j, i] = value
+            damping = exponential_damping(S, x, y).tolist()
+        return [T + row[4] * d for T, row, d in zip(tensions, table, damping, strict=True)]
+
     def _spring_force(self, index: int):
-        """The pymunk force callback of member ``index``: minus the model tension.
+        """The pymunk force callback of member ``index``: minus its axial force.
 
         pymunk prints and swallows exceptions raised here and applies zero force, so the
         callback records them instead and ``step`` raises after the substep.
         """
-        model = self.member_models[index]
         errors = self._callback_errors
 
         def force(spring: pymunk.DampedSpring, distance: float) -> float:
             try:
-                p_in, p_out = self._substep_pressures[index]
+                if self._forces is None:
+                    self._forces = self._member_forces()
                 # pymunk's spring force pushes the bodies apart; tension pulls them together.
-                return -model.tension(distance, p_in, p_out)
+                return -self._forces[index]
             except BaseException as error:
                 errors.append(error)
                 return 0.0
@@ -282,7 +485,10 @@ class World:
     def __getstate__(self) -> dict:
         state = {k: v for k, v in self.__dict__.items()
                  if k not in ("space", "_bodies", "_free_bodies", "_substep_pressures",
-                              "_callback_errors", "_kick_step", "_last_kick")}
+                              "_callback_errors", "_kick_step", "_last_kick", "_forces",
+                              "_substep_length", "_substep_accelerations", "_couplings",
+                              "_member_table", "_inverse_mass_list", "_damped",
+                              "_limit_table", "_projected", "_guide_of", "_overshoot")}
         state["_leapfrog"] = (self._kick_step, self._last_kick)
         state["_node_state"] = (self.positions(), self.velocities())
         return state
@@ -415,6 +621,25 @@ class World:
             rate[b] += 2 * k
         return math.sqrt(max(rate[i] / self.scene.nodes[i].mass for i in self.free))
 
+    def _stable_substep(self, stiffnesses: list[float]) -> float:
+        """Largest substep (s) the scheme is stable for, given per-member stiffness bounds.
+
+        Undamped, the leapfrog is stable for ``h omega < 2``; overdamped (``c h / m >>
+        1``, where the damping is integrated exactly), a node creeps at ``F / c``, which
+        is forward Euler on ``c x' = -k x``, stable for ``h k / c < 2``. Each bound is
+        halved for the modes Gershgorin's bound and the node sums do not resolve.
+        """
+        rate = [0.0] * len(self.scene.nodes)
+        damping = [math.inf] * len(self.scene.nodes)
+        for (a, b), k, c in zip(self._member_nodes, stiffnesses, self.damping.tolist(),
+                                strict=True):
+            for node in (a, b):
+                rate[node] += 2 * k
+                damping[node] = min(damping[node], c)
+        creep = max(rate[i] / damping[i] if damping[i] > 0 else
+                    (math.inf if rate[i] > 0 else 0.0) for i in self.free)
+        return max(1.0 / max(self._omega_bound(stiffnesses), 1e-300), 1.0 / max(creep, 1e-300))
+
     def omega_max(self, command: np.ndarray | None = None) -> float:
         """Bound on the largest natural frequency (rad/s) over the next step."""
         return self._omega_bound(self._step_bounds(command, self._node_states()[0])[1])
@@ -425,14 +650,21 @@ class World:
 
         Stable for the stiffness the step can reach (``h * omega_max <= STABILITY_MARGIN``),
         and, for every APAM that can reach a length limit within ``span`` (from its current
-        rate and the largest acceleration its tension, gravity and the load can give),
-        short enough that, arriving at the fastest it can, it moves at most
-        ``MOTION_FRACTION`` of its stroke per substep: that bounds how far it overshoots
-        the limit before the joint acts.
+        rate and the largest acceleration the member forces at its ends, gravity and the
+        load can give), short enough that, arriving at the fastest it can, it moves at most
+        ``MOTION_FRACTION`` of its stroke per substep (``h v + h^2 a``): that bounds how far
+        it overshoots the limit before the joint acts, and how far a soft joint holding it
+        there gives way.
         """
+        return self._substep_lengths(command, span)[0]
+
+    def _substep_lengths(self, command: np.ndarray | None, span: float | None
+                         ) -> tuple[float, float]:
+        """``substep_length``, and the largest stable substep (``_stable_substep``)."""
         span = self.scene.time_step if span is None else span
         positions, velocities = self._node_states()
         tensions, stiffnesses, geometry = self._step_bounds(command, positions)
+        stable = self._stable_substep(stiffnesses)
         h = STABILITY_MARGIN / max(self._omega_bound(stiffnesses), 1e-12)
         inverse_mass = self.inverse_masses.tolist()
         kicks = None
@@ -443,23 +675,34 @@ class World:
                 kicks[node] = (2 * kx / self._kick_step, 2 * ky / self._kick_step)
         else:  # from rest or after an impact: the largest the forces can give
             gravity = 0.0 if self.scene.gravity is None else math.hypot(*self.scene.gravity)
-            load = math.hypot(*self.external_force) * inverse_mass[self.scene.apex]
-        for (a, b), tension, (L, ux, uy), low, high in zip(
-                self._member_nodes, tensions, geometry, self.min_lengths.tolist(),
+            # per node, every member tension's bound there, and the load at the apex (a
+            # member pushed onto its limit by the others carries their forces)
+            node_force = [0.0] * len(positions)
+            for (a, b), tension in zip(self._member_nodes, tensions, strict=True):
+                node_force[a] += tension
+                node_force[b] += tension
+            node_force[self.scene.apex] += math.hypot(*self.external_force)
+        for (a, b), (L, ux, uy), low, high in zip(
+                self._member_nodes, geometry, self.min_lengths.tolist(),
                 self.max_lengths.tolist(), strict=True):
             rate = abs(ux * (velocities[b][0] - velocities[a][0])
                        + uy * (velocities[b][1] - velocities[a][1]))
             if kicks is None:
-                acceleration = tension * (inverse_mass[a] + inverse_mass[b]) + gravity + load
+                acceleration = (node_force[a] * inverse_mass[a] + node_force[b] * inverse_mass[b]
+                                + gravity)
             else:
                 acceleration = abs(ux * (kicks[b][0] - kicks[a][0])
                                    + uy * (kicks[b][1] - kicks[a][1]))
             gap = max(min(L - low, high - L), 0.0)
             if rate * span + acceleration * span * span / 2 >= gap:
-                # the fastest it can arrive at the limit: v^2 = rate^2 + 2 a gap
+                # the fastest it can arrive at the limit: v^2 = rate^2 + 2 a gap; a substep
+                # there moves it by h v + h^2 a past the limit (h^2 a: held on the limit by
+                # a force, a soft joint gives way by one substep's kick each substep)
                 arrival = math.sqrt(rate * rate + 2 * acceleration * gap)
-                h = min(h, MOTION_FRACTION * (high - low) / max(arrival, 1e-12))
-        return h
+                motion = MOTION_FRACTION * (high - low)
+                root = math.sqrt(arrival * arrival + 4 * acceleration * motion)
+                h = min(h, 2 * motion / max(arrival + root, 1e-300))
+        return h, stable
 
     def step(self, command: np.ndarray, pneumatics: Pneumatics) -> StepReport:
         """Advance one env step toward the commanded chamber pressures (n, 2).
@@ -484,21 +727,32 @@ class World:
         span = self.scene.time_step / chunks
         apex_body = self._bodies[self.scene.apex]
         force = tuple(self.external_force) if np.any(self.external_force) else None
+        self._substep_accelerations = self._external_accelerations(force or (0.0, 0.0))
         start_pressures = self.pressures
         elapsed, total, failure = 0.0, 0, None
         for _ in range(chunks):
             if adaptive:
-                substeps = math.ceil(span / self.substep_length(command, span))
-                substeps = min(max(substeps, 1), max(self.scene.max_substeps // chunks, 1))
+                wanted, stable = self._substep_lengths(command, span)
+                cap = max(self.scene.max_substeps // chunks, 1)
+                substeps = min(max(math.ceil(span / wanted), 1), cap)
             else:
+                stable = self._stable_substep(self._step_bounds(command, self._node_states()[0])[1])
                 substeps = self.scene.substeps
             h = span / substeps
+            if h > stable:
+                needed = chunks * math.ceil(span / stable)
+                setting = "max_substeps" if adaptive else "substeps"
+                failure = (f"{setting} = {getattr(self.scene, setting)} is too few to integrate "
+                           f"this step stably: it needs at least {needed} substeps")
+                break
             ends = elapsed + h * np.arange(1, substeps + 1)[:, None, None]
             schedule = relax_pressures(start_pressures, command, ends, tau).tolist()
             if self._kick_step is not None and self._kick_step != h:
                 self._shift_velocities((h - self._kick_step) / 2 / self._kick_step)
+            self._substep_length = h
             for j, pressures in enumerate(schedule):
                 self._substep_pressures = pressures
+                self._forces = None
                 if force is not None:
                     apex_body.force = force
                 last = j == substeps - 1
@@ -506,6 +760,8 @@ class World:
                     before = [tuple(b.velocity) for b in self._free_bodies]
                 self.space.step(h)
                 total += 1
+                if self._overshoot:
+                    self._project_onto_limits()
                 if self._callback_errors:
                     error = self._callback_errors.pop()
                     self._callback_errors.clear()
@@ -526,6 +782,48 @@ class World:
                 break
         self._substep_pressures = self.pressures.tolist()
         return StepReport(total, failure or self._check())
+
+    def _project_onto_limits(self) -> None:
+        """Move the free nodes back onto the APAM length limits (and rigid members onto
+        their lengths): Gauss-Seidel sweeps of mass-weighted projections, a guided node
+        moving along its guide only. Velocities are left to the joints, which have
+        already stopped the motion into the limit in the substep that found it."""
+        self._overshoot = False
+        positions = [list(p) for p in self._node_states()[0]]
+        inverse_mass = self._inverse_mass_list
+        guide_of = self._guide_of
+        for _ in range(PROJECTION_ITERATIONS):
+            worst = 0.0
+            for a, b, low, high, precision in self._projected:
+                pa, pb = positions[a], positions[b]
+                dx, dy = pb[0] - pa[0], pb[1] - pa[1]
+                L = math.hypot(dx, dy)
+                excess = L - high if L > high else (L - low if L < low else 0.0)
+                if abs(excess) <= precision or L == 0:
+                    continue
+                worst = max(worst, abs(excess) - precision)
+                ux, uy = dx / L, dy / L
+                # gradients of L: -u at a, +u at b; along the guide for a guided node
+                gradients = []
+                for node, sign in ((a, -1.0), (b, 1.0)):
+                    gx, gy = sign * ux, sign * uy
+                    if node in guide_of:
+                        d = guide_of[node]
+                        along = gx * d[0] + gy * d[1]
+                        gx, gy = along * d[0], along * d[1]
+                    gradients.append((node, gx, gy))
+                weight = sum(inverse_mass[n] * (gx * gx + gy * gy) for n, gx, gy in gradients)
+                if weight <= 0:
+                    continue
+                for node, gx, gy in gradients:
+                    step = -excess * inverse_mass[node] / weight
+                    positions[node][0] += step * gx
+                    positions[node][1] += step * gy
+            if worst == 0.0:
+                break
+        for body, node in zip(self._bodies, positions, strict=True):
+            if body is not None:
+                body.position = (node[0], node[1])
 
     def _record_kick(self, before: list[tuple[float, float]]) -> None:
         """Keep the velocity change of the substep just taken, if it was smooth.
@@ -576,10 +874,15 @@ class World:
             return "non-finite node state"
         if np.max(np.abs(positions)) > 100.0:
             return "a node left the 100 m workspace"
-        lengths = member_geometry(positions, self.members)[0]
-        over = np.max(lengths / self.max_lengths - 1)
-        under = np.max(1 - lengths / self.min_lengths)
-        if max(over, under) > LIMIT_TOLERANCE:
-            return (f"a length limit's joint gave way: {100 * max(over, under):.1f} % beyond it "
-                    f"(tolerance {100 * LIMIT_TOLERANCE:.0f} %)")
+        beyond = self.limit_violation(member_geometry(positions, self.members)[0])
+        if beyond > LIMIT_TOLERANCE:
+            return (f"a length limit's joint gave way: {100 * beyond:.1f} % of the stroke beyond "
+                    f"it (tolerance {100 * LIMIT_TOLERANCE:.0f} %)")
         return None
+
+    def limit_violation(self, lengths: np.ndarray) -> float:
+        """How far the members are outside their length limits: the largest distance
+        beyond a limit as a fraction of that member's stroke (0 inside the limits)."""
+        stroke = self.max_lengths - self.min_lengths
+        beyond = np.maximum(lengths - self.max_lengths, self.min_lengths - lengths)
+        return float(max(np.max(beyond / stroke), 0.0))

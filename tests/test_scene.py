@@ -87,8 +87,10 @@ def test_make_overrides_reach_the_scene_and_the_world():
     assert env.unwrapped.world.masses[scene.apex] == 0.5
     assert all(m.actuator.damping == 3.0 and m.actuator.cells == 5 for m in scene.apams)
     assert scene.time_step == 0.01
+    # the world integrates the damping itself (pymunk's spring damping is off)
+    assert list(env.unwrapped.world.damping) == [3.0, 3.0]
     springs = [c for c in env.unwrapped.world.space.constraints if hasattr(c, "damping")]
-    assert len(springs) == 2 and all(s.damping == 3.0 for s in springs)
+    assert len(springs) == 2 and all(s.damping == 0.0 for s in springs)
     assert all(a.cells == 5 for a in env.unwrapped.model.apams)
     # the registered scene itself is untouched
     assert load_scene("triangle").nodes[2].mass == 0.2
