@@ -17,11 +17,14 @@ with each of its tolerances tightened in turn and prints how far the apex moves:
 error bar of the reference itself. ``python -m apam_gym.bench regularisation`` prints
 the force the taut-end regularisation removes. ``python -m apam_gym.bench paper`` writes
 the paper's figures from the model (``apam_gym.paper``) and prints the numbers they assert.
+``python -m apam_gym.bench convergence`` prints the simulator's order of
+convergence on a smooth trajectory.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -35,8 +38,8 @@ from apam_gym.reference import ReferenceChatterError, ReferenceSimulation
 from apam_gym.scene import Scene, available_scenes
 from apam_gym.world import TAUT_MARGIN, World, member_model
 
-__all__ = ["AccuracyRow", "ReferenceRow", "accuracy_rows", "adaptive_comparison", "main",
-           "reference_rows", "scripted_commands"]
+__all__ = ["AccuracyRow", "ConvergenceRow", "ReferenceRow", "accuracy_rows", "adaptive_comparison",
+           "convergence_rows", "main", "reference_rows", "scripted_commands"]
 
 FIXED_SUBSTEPS = (1, 2, 5, 10, 20, 50, 100, 200, 400, 800)
 PHASE_SECONDS = 0.4
@@ -99,6 +102,65 @@ def simulate(scene: Scene, pneumatics: Pneumatics, commands: np.ndarray,
             return np.array(apex), substeps, report.failure
         apex.append(world.positions()[scene.apex])
     return np.array(apex), substeps, None
+
+
+CONVERGENCE_SUBSTEPS = (10, 20, 40, 80)
+
+
+@dataclass(frozen=True)
+class ConvergenceRow:
+    substeps: int
+    max_error: float  # m
+    order: float | None  # log2 of the error ratio to the previous row
+    failure: str | None
+
+
+def convergence_rows(scene_name: str, substeps: Sequence[int] = CONVERGENCE_SUBSTEPS
+                     ) -> list[ConvergenceRow]:
+    """Largest apex error against the reference at doubling fixed substeps, on a smooth
+    trajectory: every APAM from p_in = 0, p_out = 10 kPa, the even members to (3, 14) kPa
+    and the odd ones held for 0.3 s, then the other way round, damping on, no member
+    reaching a limit; the observed order of each doubling."""
+    env = ApamEnv(scene_name)
+    scene, pneumatics = env.scene, env.pneumatics
+    n = pneumatics.n
+    start = np.column_stack([np.zeros(n), np.full(n, 10_000.0)])
+    moved = np.array([[3_000.0, 14_000.0] if i % 2 == 0 else [0.0, 10_000.0] for i in range(n)])
+    held = round(0.3 / scene.time_step)
+    commands = np.concatenate([np.repeat(moved[None], held, axis=0),
+                               np.repeat(np.roll(moved, 1, axis=0)[None], held, axis=0)])
+    loads = np.zeros((len(commands), 2))
+    reference = ReferenceSimulation(scene, pneumatics).run(start, commands, loads)
+    rows: list[ConvergenceRow] = []
+    for count in substeps:
+        world = World(replace(scene, substeps=count))
+        positions = np.array([node.position for node in scene.nodes])
+        world.set_state(positions, np.zeros_like(positions), start)
+        apex, failure = [world.positions()[scene.apex]], None
+        for command in commands:
+            report = world.step(command, pneumatics)
+            if report.failure is not None:
+                failure = report.failure
+                break
+            apex.append(world.positions()[scene.apex])
+        error = float(np.max(np.linalg.norm(np.array(apex) - reference.positions[: len(apex), scene.apex],
+                                            axis=1)))
+        previous = rows[-1] if rows else None
+        order = (math.log2(previous.max_error / error)
+                 if previous and previous.failure is None and failure is None and error > 0 else None)
+        rows.append(ConvergenceRow(count, error, order, failure))
+    return rows
+
+
+def _format_convergence_table(scene_name: str, rows: list[ConvergenceRow]) -> str:
+    lines = [f"### {scene_name}", "", "| substeps | max apex error (m) | order |", "|---:|---:|---:|"]
+    for row in rows:
+        if row.failure is not None:
+            lines.append(f"| {row.substeps} | failed: {row.failure} | - |")
+        else:
+            order = "-" if row.order is None else f"{row.order:.2f}"
+            lines.append(f"| {row.substeps} | {row.max_error:.3g} | {order} |")
+    return "\n".join(lines)
 
 
 @dataclass(frozen=True)
@@ -311,6 +373,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     reference = commands.add_parser("reference", help="the reference against its own tolerances")
     reference.add_argument("--scene", action="append", choices=available_scenes(),
                            help="scene(s) to run (default: all)")
+    convergence = commands.add_parser("convergence", help="order of convergence on a smooth trajectory")
+    convergence.add_argument("--scene", action="append", choices=available_scenes(),
+                             help="scene(s) to run (default: all)")
     paper = commands.add_parser("paper", help="the paper's figures from the model, and their numbers")
     paper.add_argument("--out", default="docs/paper", help="directory for the PNGs")
     args = parser.parse_args(argv)
@@ -321,6 +386,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.command == "reference":
         for name in args.scene or available_scenes():
             print(_format_reference_table(name, reference_rows(name)), end="\n\n", flush=True)
+    if args.command == "convergence":
+        for name in args.scene or available_scenes():
+            print(_format_convergence_table(name, convergence_rows(name)), end="\n\n", flush=True)
     if args.command == "regularisation":
         print(regularisation_table())
     if args.command == "accuracy":

@@ -20,13 +20,20 @@ error (the simulator converged at order 1.0 with it), and with ``c h / m >> 1`` 
 heavily damped node) it removes the whole kick and freezes a node that should creep at
 force over damping. The world integrates the damping exactly instead, for the forces held
 over the substep: in member space, with ``W = G M^-1 G^T`` the inverse mass seen by the
-member elongations ``r = G v`` and ``s = G M^-1 F`` the elongation acceleration of every
-other force (tensions, gravity, load), the damping tensions
+member elongations ``r = G v`` and ``s`` the elongation acceleration of every other force
+(tensions, gravity, load and the constraints: read from the last substep's kick, see
+``World._member_forces``), the damping tensions
 ``c^1/2 [phi(S) c^1/2 r + h chi(S) c^1/2 s]`` with ``S = h c^1/2 W c^1/2``,
 ``phi(x) = (1 - e^-x) / x`` and ``chi(x) = (x - 1 + e^-x) / x^2`` give the new elongation
 rates ``exp(-h W c) r + h phi(h W c) s``: the exact solution of ``r' = s - W c r``. The
-leapfrog stays second order, and a node with ``c h / m >> 1`` creeps at ``F / c``.
-Constraint forces (joints, guides) are left to pymunk's solver.
+leapfrog stays second order (``python -m apam_gym.bench convergence``), and a node with
+``c h / m >> 1`` creeps at ``F / c``. The constraints themselves (rigid members, guides,
+limits) are pymunk's joints, solved at the velocity level: a truss with a rigid member
+converges at first order.
+
+Length limits: a member found beyond a limit by more than ``PROJECTION_SLACK`` of its
+stroke is projected back onto it after the substep (``_project_onto_limits``), and a
+substep too long for stability ends the step as a numerical failure (``_stable_substep``).
 
 Near the taut limit the model's stiffness diverges (``d2V/dL2 -> -inf`` as a cell
 straightens). The simulation regularises it, and only it: above ``taut_length = cells *
@@ -38,7 +45,8 @@ Substeps: ``scene.substeps > 0`` fixes their number; ``0`` chooses them four tim
 env step (``World.substep_length``): ``h * omega_max <= STABILITY_MARGIN`` with
 ``omega_max^2`` bounded by Gershgorin's theorem on the mass-normalised stiffness matrix
 (pymunk integrates with semi-implicit Euler, stable for ``h * omega < 2``), and short
-enough near a length limit that a member overshoots it by little.
+enough near a length limit that a member overshoots it by little. After an impact, a
+change of substep length first takes one substep of the old length (``World.step``).
 """
 
 from __future__ import annotations
@@ -98,6 +106,15 @@ PROJECTION_PRECISION = 1e-9
 # Iterations of pymunk's constraint solver per substep (its default is 10): coupled limits
 # and rigid members (the tower locked at its taut limits) need more to converge.
 SOLVER_ITERATIONS = 20
+# A substep longer than STABLE_FRACTION of the leapfrog's stability limit (from bounds on
+# the step's stiffness, World._stable_substep) ends the step as a numerical failure: a
+# substep cap or count too low to integrate it.
+STABLE_FRACTION = 0.9
+# The damping's elongation acceleration comes from the last substep's measured kick unless
+# that kick differs from the free forces' acceleration by more than IMPACT_RATIO times it
+# plus IMPACT_FLOOR (m/s^2): then it was an impact at a length limit, not a force.
+IMPACT_RATIO = 10.0
+IMPACT_FLOOR = 1.0
 # Largest Gershgorin bound on the damping matrix S (module docstring) for which the damping
 # is taken from its series to S^2 (scalar code) rather than an eigen-decomposition.
 SERIES_NORM = 0.1
@@ -321,6 +338,9 @@ class World:
         self._substep_length = 0.0
         self._substep_accelerations: list[tuple[float, float]] = []
         self._forces: list[float] | None = None
+        # the last substep: node velocities at its force evaluation, its length and its
+        # damping tensions (None before the first substep from a set state)
+        self._previous: tuple[list, float, list[float]] | None = None
         self._overshoot = False
         self._callback_errors: list[BaseException] = []
         for i, (a, b) in enumerate(self.members):
@@ -407,17 +427,27 @@ class World:
         """Every member's force along its axis (N, tension positive) in this substep.
 
         The model tension at the new positions plus the exactly integrated damping
-        (module docstring), with ``s = s_external - W T``. Runs once per substep, at its
-        first spring callback, when pymunk has moved the positions and not yet kicked the
-        velocities. Scalar code in one pass: a truss has a handful of members, where
-        numpy's per-call cost would dominate.
+        (module docstring). Runs once per substep, at its first spring callback, when
+        pymunk has moved the positions and not yet kicked the velocities. Scalar code in
+        one pass: a truss has a handful of members, where numpy's per-call cost would
+        dominate.
+
+        The elongation acceleration ``s`` the damping integrates must include the
+        constraint forces (rigid members, guides, a member resting on a limit): without
+        them a truss whose constraints carry load settles off its equilibrium, by a
+        damping force ``c h s / 2`` that never dies out. So ``s`` is the last substep's
+        measured elongation kick over its length, its own damping added back (``W D``),
+        which holds every force; the free forces ``s_external - W T`` stand in where
+        there is no last substep, or where the kick was an impact (it differs from them
+        by more than ``IMPACT_RATIO`` times their size).
         """
         h = self._substep_length
         positions, velocities = self._node_states()
         external = self._substep_accelerations
         pressures = self._substep_pressures
-        tensions, units, x, y, diagonal = [], [], [], [], []
-        for k, (a, b, model, c, root, w) in enumerate(self._member_table):
+        table = self._member_table
+        tensions, units, rates, free, diagonal = [], [], [], [], []
+        for k, (a, b, model, c, _, w) in enumerate(table):
             pa, pb = positions[a], positions[b]
             dx, dy = pb[0] - pa[0], pb[1] - pa[1]
             L = math.hypot(dx, dy)
@@ -430,36 +460,58 @@ class World:
             tensions.append(T)
             va, vb, ea, eb = velocities[a], velocities[b], external[a], external[b]
             units.append((ux, uy))
-            # x = c^1/2 r and y = h c^1/2 s, s = s_external - W T (W's diagonal part here)
-            x.append(root * (ux * (vb[0] - va[0]) + uy * (vb[1] - va[1])))
-            y.append(h * root * (ux * (eb[0] - ea[0]) + uy * (eb[1] - ea[1]) - w * T))
+            rates.append(ux * (vb[0] - va[0]) + uy * (vb[1] - va[1]))
+            free.append(ux * (eb[0] - ea[0]) + uy * (eb[1] - ea[1]) - w * T)
             diagonal.append(h * c * w)
         if not self._damped:
             return tensions
-        table = self._member_table
-        if len(table) == 1:
-            phi, chi = _phi_chi(diagonal[0])
-            return [tensions[0] + table[0][4] * (phi * x[0] + chi * y[0])]
-        row_sums = diagonal.copy()  # Gershgorin: |S| <= the largest absolute row sum
-        off_diagonal = []
+        previous = self._previous
+        damping_before = [row[5] * d for row, d in zip(table, previous[2], strict=True)] if previous else None
+        couplings = []
         for i, j, weight in self._couplings:
             (uxi, uyi), (uxj, uyj) = units[i], units[j]
             W_ij = (uxi * uxj + uyi * uyj) * weight
-            ri, rj = table[i][4], table[j][4]
-            y[i] -= h * ri * W_ij * tensions[j]
-            y[j] -= h * rj * W_ij * tensions[i]
-            value = h * ri * rj * W_ij
-            off_diagonal.append((i, j, value))
-            row_sums[i] += abs(value)
-            row_sums[j] += abs(value)
-        if max(row_sums) <= SERIES_NORM:
-            damping = _series_damping(diagonal, off_diagonal, x, y)
+            free[i] -= W_ij * tensions[j]
+            free[j] -= W_ij * tensions[i]
+            if previous:
+                damping_before[i] += W_ij * previous[2][j]
+                damping_before[j] += W_ij * previous[2][i]
+            couplings.append((i, j, W_ij))
+        accelerations = free
+        if previous:
+            velocities_before, h_before, _ = previous
+            measured = []
+            for (a, b, *_), (ux, uy), wd in zip(table, units, damping_before, strict=True):
+                va, vb = velocities[a], velocities[b]
+                pa, pb = velocities_before[a], velocities_before[b]
+                measured.append((ux * (vb[0] - pb[0] - va[0] + pa[0])
+                                 + uy * (vb[1] - pb[1] - va[1] + pa[1])) / h_before + wd)
+            if all(abs(m - f) <= IMPACT_RATIO * abs(f) + IMPACT_FLOOR
+                   for m, f in zip(measured, free, strict=True)):
+                accelerations = measured
+        x = [row[4] * r for row, r in zip(table, rates, strict=True)]
+        y = [h * row[4] * s for row, s in zip(table, accelerations, strict=True)]
+        if len(table) == 1:
+            phi, chi = _phi_chi(diagonal[0])
+            damping = [phi * x[0] + chi * y[0]]
         else:
-            S = np.diag(diagonal)
-            for i, j, value in off_diagonal:
-                S[i, j] = S[j, i] = value
-            damping = exponential_damping(S, x, y).tolist()
-        return [T + row[4] * d for T, row, d in zip(tensions, table, damping, strict=True)]
+            row_sums = diagonal.copy()  # Gershgorin: |S| <= the largest absolute row sum
+            off_diagonal = []
+            for i, j, W_ij in couplings:
+                value = h * table[i][4] * table[j][4] * W_ij
+                off_diagonal.append((i, j, value))
+                row_sums[i] += abs(value)
+                row_sums[j] += abs(value)
+            if max(row_sums) <= SERIES_NORM:
+                damping = _series_damping(diagonal, off_diagonal, x, y)
+            else:
+                S = np.diag(diagonal)
+                for i, j, value in off_diagonal:
+                    S[i, j] = S[j, i] = value
+                damping = exponential_damping(S, x, y).tolist()
+        damping = [row[4] * d for row, d in zip(table, damping, strict=True)]
+        self._previous = (velocities, h, damping)
+        return [T + d for T, d in zip(tensions, damping, strict=True)]
 
     def _spring_force(self, index: int):
         """The pymunk force callback of member ``index``: minus its axial force.
@@ -488,8 +540,9 @@ class World:
                               "_callback_errors", "_kick_step", "_last_kick", "_forces",
                               "_substep_length", "_substep_accelerations", "_couplings",
                               "_member_table", "_inverse_mass_list", "_damped",
-                              "_limit_table", "_projected", "_guide_of", "_overshoot")}
-        state["_leapfrog"] = (self._kick_step, self._last_kick)
+                              "_limit_table", "_projected", "_guide_of", "_overshoot",
+                              "_previous")}
+        state["_leapfrog"] = (self._kick_step, self._last_kick, self._previous)
         state["_node_state"] = (self.positions(), self.velocities())
         return state
 
@@ -499,7 +552,7 @@ class World:
         self.__dict__.update(state)
         self._build()
         self.set_state(positions, velocities, self.pressures)
-        self._kick_step, self._last_kick = leapfrog
+        self._kick_step, self._last_kick, self._previous = leapfrog
 
     # -- state -------------------------------------------------------------------------
     def positions(self) -> np.ndarray:
@@ -525,6 +578,7 @@ class World:
         self.pressures = np.array(pressures, dtype=float).reshape(-1, 2)
         self._substep_pressures = self.pressures.tolist()
         self._kick_step = None
+        self._previous = None
 
     def lengths(self, positions: np.ndarray | None = None) -> np.ndarray:
         """(n,) APAM member lengths (m)."""
@@ -626,8 +680,9 @@ class World:
 
         Undamped, the leapfrog is stable for ``h omega < 2``; overdamped (``c h / m >>
         1``, where the damping is integrated exactly), a node creeps at ``F / c``, which
-        is forward Euler on ``c x' = -k x``, stable for ``h k / c < 2``. Each bound is
-        halved for the modes Gershgorin's bound and the node sums do not resolve.
+        is forward Euler on ``c x' = -k x``, stable for ``h k / c < 2``. omega is bounded
+        above (Gershgorin, at the step's worst pressures), k / c by node sums; each limit
+        is taken at ``STABLE_FRACTION`` of 2.
         """
         rate = [0.0] * len(self.scene.nodes)
         damping = [math.inf] * len(self.scene.nodes)
@@ -638,7 +693,8 @@ class World:
                 damping[node] = min(damping[node], c)
         creep = max(rate[i] / damping[i] if damping[i] > 0 else
                     (math.inf if rate[i] > 0 else 0.0) for i in self.free)
-        return max(1.0 / max(self._omega_bound(stiffnesses), 1e-300), 1.0 / max(creep, 1e-300))
+        limit = 2 * STABLE_FRACTION
+        return max(limit / max(self._omega_bound(stiffnesses), 1e-300), limit / max(creep, 1e-300))
 
     def omega_max(self, command: np.ndarray | None = None) -> float:
         """Bound on the largest natural frequency (rad/s) over the next step."""
@@ -737,26 +793,39 @@ class World:
                 substeps = min(max(math.ceil(span / wanted), 1), cap)
             else:
                 stable = self._stable_substep(self._step_bounds(command, self._node_states()[0])[1])
-                substeps = self.scene.substeps
+                substeps = cap = self.scene.substeps
             h = span / substeps
-            if h > stable:
+            lengths = [h] * substeps
+            if (adaptive and self._kick_step is not None and self._kick_step != h
+                    and self._last_kick is None and self._kick_step < span and substeps > 1):
+                # A length limit acted in the last substep. pymunk warm-starts every joint
+                # with its last impulse times h_new / h_old: right for a resting contact's
+                # force, not for an impact's impulse, which the solver then cannot take
+                # back (its accumulator holds the unscaled impulse): an impact followed by
+                # a 16x longer substep put 16 J into the triangle in one substep. One
+                # substep at the old length first leaves the joints a force-like impulse.
+                rest = min(max(math.ceil((span - self._kick_step) / h), 1), cap - 1)
+                lengths = [self._kick_step] + [(span - self._kick_step) / rest] * rest
+            if max(lengths) > stable:
                 needed = chunks * math.ceil(span / stable)
                 setting = "max_substeps" if adaptive else "substeps"
                 failure = (f"{setting} = {getattr(self.scene, setting)} is too few to integrate "
                            f"this step stably: it needs at least {needed} substeps")
                 break
-            ends = elapsed + h * np.arange(1, substeps + 1)[:, None, None]
-            schedule = relax_pressures(start_pressures, command, ends, tau).tolist()
-            if self._kick_step is not None and self._kick_step != h:
-                self._shift_velocities((h - self._kick_step) / 2 / self._kick_step)
-            self._substep_length = h
-            for j, pressures in enumerate(schedule):
+            ends = elapsed + np.cumsum(lengths)
+            ends[-1] = elapsed + span
+            schedule = relax_pressures(start_pressures, command, ends[:, None, None], tau).tolist()
+            for j, (h, pressures) in enumerate(zip(lengths, schedule, strict=True)):
+                if self._kick_step is not None and self._kick_step != h:
+                    self._shift_velocities((h - self._kick_step) / 2 / self._kick_step)
+                self._substep_length = h
                 self._substep_pressures = pressures
                 self._forces = None
                 if force is not None:
                     apex_body.force = force
-                last = j == substeps - 1
-                if last or self._kick_step is None:
+                # the kick is kept where the next substep may differ in length
+                record = j == len(lengths) - 1 or lengths[j + 1] != h
+                if record or self._kick_step is None:
                     before = [tuple(b.velocity) for b in self._free_bodies]
                 self.space.step(h)
                 total += 1
@@ -773,7 +842,7 @@ class World:
                 if self._kick_step is None:  # the first substep from true velocities
                     self._record_kick(before)
                     self._start_leapfrog(h)
-                elif last:
+                elif record:
                     self._record_kick(before)
                 self._kick_step = h
             elapsed += span

@@ -147,6 +147,24 @@ def slope_scale(R, L0):
     return np.pi * R * L0
 
 
+def reference_terms(length, cells=1, R=R_PAPER, L0=L0_PAPER):
+    """(V, dV/dL, d2V/dL2) of a whole actuator of ``cells`` cells, independently of the
+    module: the paper's eqs. 8, 9, 16 in the contact regime, the hand-integrated eq. 7 at
+    40 digits (mpmath derivatives in theta) in the free-arc regime. Vectorised by a loop."""
+    length = np.asarray(length, dtype=float)
+    out = np.empty((3, *length.shape))
+    for index, L in np.ndenumerate(length):
+        l = L / cells  # the module's cell length, exactly
+        if l <= 2 * L0 / np.pi:
+            terms = (eq8_outer_volume(l, R, L0), eq9_slope(l, R, L0), eq16_curvature(l, R, L0))
+        else:
+            with mp.workdps(MP_DPS):
+                theta = _mp_theta(mp.mpf(l), mp.mpf(L0))
+                terms = tuple(float(x) for x in mp_arc_terms(theta, R, L0))
+        out[(slice(None), *index)] = terms[0] * cells, terms[1], terms[2] / cells
+    return out
+
+
 # -- contact regime: the paper's closed forms ------------------------------------------------
 
 
@@ -255,21 +273,19 @@ def test_derivatives_match_8th_order_differences_of_quadrature_volume(fraction):
 
 
 @pytest.mark.parametrize("cells", [1, 3])
-def test_derivatives_are_consistent_with_the_module_volume(cells):
-    """dV/dL and d2V/dL2 agree with 8th-order differences of the module's own V and dV/dL
-    over the stroke (a step relative to the distance to the taut end)."""
+def test_volume_and_derivatives_over_the_stroke_of_several_cells(cells):
+    """V, dV/dL and d2V/dL2 of a whole actuator against the independent references
+    (reference_terms) over the stroke, close to the taut end included (measured: V 6e-16,
+    dV/dL 2e-14 where it crosses zero, d2V/dL2 2.4e-15)."""
     a = paper_apam(cells)
     full = cells * L0_PAPER
-    boundary = a.contact_length
     lengths = full * np.concatenate([np.linspace(0.02, 0.6, 12), np.linspace(0.66, 0.99, 12),
                                      [0.999, 0.99999]])
-    h = np.minimum(1e-3 * full, 0.02 * (full - lengths))
-    h = np.where(np.abs(lengths - boundary) < 5 * h, np.abs(lengths - boundary) / 5, h)
-    d1 = central_difference(a.outer_volume, lengths, h, 1)
-    d2 = central_difference(a.d_outer_volume, lengths, h, 1)
-    np.testing.assert_allclose(a.d_outer_volume(lengths), d1, rtol=1e-8,
-                               atol=1e-10 * slope_scale(R_PAPER, L0_PAPER))
-    np.testing.assert_allclose(a.d2_outer_volume(lengths), d2, rtol=1e-7)
+    volume, slope, curvature = reference_terms(lengths, cells)
+    np.testing.assert_allclose(a.outer_volume(lengths), volume, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(a.d_outer_volume(lengths), slope, rtol=1e-13,
+                               atol=1e-14 * slope_scale(R_PAPER, L0_PAPER))
+    np.testing.assert_allclose(a.d2_outer_volume(lengths), curvature, rtol=1e-14, atol=0)
 
 
 # -- the regime boundary -------------------------------------------------------------------
@@ -394,27 +410,33 @@ def test_tension_and_stiffness_are_eqs_4_and_5(cells):
     length = rng.uniform(0, cells * L0_PAPER, 500)
     p_in = rng.uniform(VACUUM_PA, 1e5, 500)
     p_out = np.maximum(p_in, 0) + rng.uniform(1e-3, 1e5, 500)
-    slope = a.d_outer_volume(length)
+    _, slope, curvature = reference_terms(length, cells)  # independent of the module
     expected = -p_in * np.pi * R_PAPER**2 + (p_in - p_out) * slope
     scale = np.abs(p_in) * a.area + np.abs(p_out - p_in) * np.abs(slope)
     np.testing.assert_array_less(np.abs(a.tension(length, p_in, p_out) - expected),
-                                 1e-14 * scale)
-    np.testing.assert_allclose(a.stiffness(length, p_in, p_out),
-                               (p_in - p_out) * a.d2_outer_volume(length), rtol=1e-14)
+                                 1e-14 * scale)  # measured 2.5e-15
+    np.testing.assert_allclose(a.stiffness(length, p_in, p_out), (p_in - p_out) * curvature,
+                               rtol=1e-14)  # measured 3e-15
     # stable: positive stiffness whenever p_out > p_in
     assert np.all(a.stiffness(length, p_in, p_out) > 0)
 
 
 @pytest.mark.skipif(not hasattr(Apam, "tension_and_stiffness"), reason="no combined method")
-def test_tension_and_stiffness_together_equal_the_separate_methods():
+def test_tension_and_stiffness_together_follow_eqs_4_and_5():
     a = paper_apam(2)
     rng = np.random.default_rng(9)
     length = rng.uniform(0, 2 * L0_PAPER, (50, 1))
     p_in = rng.uniform(VACUUM_PA, 1e5, 7)
     p_out = rng.uniform(0, 1e5, 7)
     tension, stiffness = a.tension_and_stiffness(length, p_in, p_out)
-    assert np.array_equal(tension, a.tension(length, p_in, p_out))
-    assert np.array_equal(stiffness, a.stiffness(length, p_in, p_out))
+    assert tension.shape == stiffness.shape == (50, 7)
+    # eqs. 4 and 5 with independent volume terms; the inflated beam where p_in >= p_out
+    _, slope, curvature = reference_terms(length, 2)
+    gap = np.minimum(p_in - p_out, 0.0)
+    scale = np.abs(p_in) * a.area + np.abs(gap) * np.abs(slope)
+    np.testing.assert_array_less(np.abs(tension - (-p_in * a.area + gap * slope)), 1e-14 * scale)
+    np.testing.assert_allclose(stiffness, gap * curvature, rtol=1e-14, atol=0)
+    assert np.any(gap == 0) and np.all(stiffness[:, gap == 0] == 0)
     assert all(type(x) is float for x in a.tension_and_stiffness(0.02, 0.0, 1e3))
     with pytest.raises(ValueError, match="p_out"):
         a.tension_and_stiffness(0.02, 0.0, -1.0)
@@ -763,10 +785,12 @@ def test_arrays_broadcast():
     tension = a.tension(lengths, p_in, p_out)
     stiffness = a.stiffness(lengths, p_in, p_out)
     assert tension.shape == stiffness.shape == (5, 3)
-    for i in range(5):
-        for j in range(3):
-            assert tension[i, j] == a.tension(float(lengths[i, 0]), p_in[j], p_out[j])
-            assert stiffness[i, j] == a.stiffness(float(lengths[i, 0]), p_in[j], p_out[j])
+    # element (i, j) is eq. 4 / 5 at lengths[i] and pressures j (both regimes)
+    _, slope, curvature = reference_terms(lengths)
+    scale = np.abs(p_in) * a.area + np.abs(p_in - p_out) * np.abs(slope)
+    np.testing.assert_array_less(np.abs(tension - (-p_in * a.area + (p_in - p_out) * slope)),
+                                 1e-14 * scale)
+    np.testing.assert_allclose(stiffness, (p_in - p_out) * curvature, rtol=1e-14)
     assert a.outer_volume([0.01, 0.02]).shape == (2,)
     assert a.d_outer_volume(np.zeros((2, 3))).shape == (2, 3)
 

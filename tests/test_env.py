@@ -58,6 +58,38 @@ INFO_KEYS = {"apex_position", "target", "apex_error", "apex_stiffness", "pressur
 UNBOUNDED_BOX = ("observation space minimum value is -infinity",
                  "observation space maximum value is infinity")
 
+# The documented chamber limits of every shipped scene (LDPE, paper section V-B; ApamEnv's
+# Action Space: -101.3 to 20 kPa inner, 0 to 20 kPa outer) and the documented start:
+# p_in = 0, p_out at mid range. Written out here, not read from Pneumatics.
+LDPE_LOWER = np.array([-101325.0, 0.0])
+LDPE_UPPER = np.array([20e3, 20e3])
+START_PRESSURE = np.array([0.0, 10e3])
+LOG_CAP = math.log(1000.0)
+
+
+def _documented_command(action) -> np.ndarray:
+    """The command (n, 2) in Pa of the Action Space docs: clip to [-1, 1], then map
+    linearly, -1 to each chamber's lower limit and +1 to its upper limit."""
+    fraction = (np.clip(np.asarray(action, dtype=float), -1.0, 1.0).reshape(-1, 2) + 1) / 2
+    return LDPE_LOWER + fraction * (LDPE_UPPER - LDPE_LOWER)
+
+
+def _documented_action(pressures) -> np.ndarray:
+    """The flat action (2 n,) that commands ``pressures`` (n, 2): the inverse map."""
+    return (2 * (np.asarray(pressures) - LDPE_LOWER) / (LDPE_UPPER - LDPE_LOWER) - 1).ravel()
+
+
+def _reward_formula(config: TaskConfig, apex, target, k_apex: float, k_goal: float | None,
+                    action, previous_action) -> dict[str, float]:
+    """The reward terms of the Rewards docs, computed here from their inputs."""
+    terms = {"position": -config.position_weight * math.dist(apex, target) / config.position_scale}
+    if k_goal is not None:
+        error = LOG_CAP if k_apex <= 0 else min(abs(math.log(k_apex / k_goal)), LOG_CAP)
+        terms["stiffness"] = -config.stiffness_weight * error
+    clipped = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+    terms["smoothness"] = -config.smoothness_weight * float(np.mean((clipped - previous_action) ** 2))
+    return terms
+
 
 @pytest.fixture(autouse=True)
 def _headless_sdl(monkeypatch):
@@ -389,7 +421,10 @@ def test_model_exposes_what_a_model_based_controller_needs():
     assert model.scene is u.scene
     assert model.apams == tuple(m.actuator.apam for m in u.scene.apams)
     assert model.pneumatics == u.pneumatics
-    assert len(model.members) == 3
+    # one member model per APAM, of that APAM, regularised only near its taut end
+    assert [m.apam for m in model.members] == list(model.apams)
+    assert all(0.98 * a.max_length < m.taut_length < a.max_length
+               for m, a in zip(model.members, model.apams, strict=True))
     assert callable(model.statics.apex_stiffness) and callable(model.statics.jacobian)
 
 
@@ -408,10 +443,7 @@ def test_flat_observation_follows_the_documented_table():
     np.testing.assert_allclose(observation[2:4], u.world.velocities()[u.scene.apex] / 0.5,
                                atol=1e-12)
     np.testing.assert_allclose(observation[4:6], (target - apex) / 0.05, atol=1e-12)
-    lower, upper = u.pneumatics.lower.ravel(), u.pneumatics.upper.ravel()
-    np.testing.assert_allclose(observation[6:10],
-                               2 * (info["pressures"].ravel() - lower) / (upper - lower) - 1,
-                               atol=1e-12)
+    np.testing.assert_allclose(observation[6:10], _documented_action(info["pressures"]), atol=1e-12)
     low, high = u.world.min_lengths, u.world.max_lengths
     np.testing.assert_allclose(observation[10:12], 2 * (info["lengths"] - low) / (high - low) - 1,
                                atol=1e-12)
@@ -422,35 +454,245 @@ def test_flat_observation_follows_the_documented_table():
 
 
 @pytest.mark.parametrize("env_id", IDS)
-def test_goal_mode_compute_reward_reproduces_the_step_reward(env_id):
+def test_goal_mode_compute_reward_follows_the_reward_formulas(env_id):
+    """compute_reward against the documented formulas computed here from info and the
+    actions: for the step's own goals, for a batch, and for relabelled goals (HER) whose
+    targets and stiffness goals differ (some beyond the ln 1000 cap). The goal env computes
+    the position term from the scaled goals (apex / 0.05 m) and the stiffness term from
+    ln(k / 300 N/m) - ln(k_goal / 300 N/m): rounding of terms of size |apex| /
+    position_scale ~ 20 and ln(...) ~ 10, i.e. ~ 1e-14 (measured 4e-15); abs=1e-12.
+    Catches a wrong goal scale, a missing cap, a smoothness term from the wrong
+    previous action or left out of compute_reward."""
     env = gym.make(env_id, observation_mode="goal", stiffness_goal="random", load="random")
     u = env.unwrapped
-    observation, _ = env.reset(seed=1)
+    config = u.task_config
+    observation, info = env.reset(seed=1)
     n = _n(env_id)
     assert observation["observation"].shape == (4 + 3 * n + 4,)
     assert observation["achieved_goal"].shape == observation["desired_goal"].shape == (3,)
-    achieved, desired, infos, rewards = [], [], [], []
-    for action in _actions(env, 6, seed=2):
+    np.testing.assert_array_equal(info["pressures"], np.tile(START_PRESSURE, (n, 1)))
+    previous = _documented_action(info["pressures"])  # a_{-1}: the start pressures' action
+    achieved, desired, infos, expected = [], [], [], []
+    for action in _actions(env, 6, seed=2) * 1.3:  # some entries out of range: clipped
         observation, reward, _, _, info = env.step(action)
         _check_info(u, info, after_step=True, reward=reward)
-        np.testing.assert_allclose(observation["achieved_goal"][:2], info["apex_position"] / 0.05)
-        np.testing.assert_allclose(observation["desired_goal"][:2], info["target"] / 0.05)
-        assert observation["desired_goal"][2] == pytest.approx(
-            math.log(info["stiffness_goal"] / 300.0), rel=1e-12)
+        np.testing.assert_allclose(observation["achieved_goal"][:2], info["apex_position"] / 0.05,
+                                   rtol=1e-12)
+        if info["apex_stiffness"] > 0:
+            assert observation["achieved_goal"][2] == pytest.approx(
+                math.log(info["apex_stiffness"] / 300.0), rel=1e-12)
+        else:  # (undocumented) a floor that is beyond the cap from any goal >= 1 N/m
+            assert observation["achieved_goal"][2] <= math.log(1.0 / 300.0) - LOG_CAP
+        np.testing.assert_allclose(observation["desired_goal"],
+                                   [*(info["target"] / 0.05), math.log(info["stiffness_goal"] / 300.0)],
+                                   rtol=1e-12)
+        terms = _reward_formula(config, info["apex_position"], info["target"],
+                                info["apex_stiffness"], info["stiffness_goal"], action, previous)
+        previous = np.clip(action.astype(float), -1.0, 1.0)
+        for name, value in terms.items():
+            assert info["reward_terms"][name] == pytest.approx(value, rel=1e-12, abs=1e-12), name
+        assert reward == pytest.approx(sum(terms.values()), rel=1e-12, abs=1e-12)
         assert u.compute_reward(observation["achieved_goal"], observation["desired_goal"],
-                                info) == pytest.approx(reward, rel=1e-12, abs=1e-12)
+                                info) == pytest.approx(sum(terms.values()), rel=1e-12, abs=1e-12)
         achieved.append(observation["achieved_goal"])
         desired.append(observation["desired_goal"])
-        infos.append(info)
-        rewards.append(reward)
-    # HER: a batch of relabelled goals, vectorised
-    batch = u.compute_reward(np.array(achieved), np.array(desired), np.array(infos))
+        infos.append((info, terms["smoothness"]))
+        expected.append(sum(terms.values()))
+    achieved, desired = np.array(achieved), np.array(desired)
+    batch_infos = np.array([i for i, _ in infos])
+    batch = u.compute_reward(achieved, desired, batch_infos)
     assert batch.shape == (6,)
-    np.testing.assert_allclose(batch, rewards, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(batch, expected, rtol=1e-12, atol=1e-12)
+
+    # HER: the same transitions relabelled with other goals
+    rng = np.random.default_rng(3)
+    targets = np.array([i["apex_position"] for i, _ in infos]) + rng.uniform(-0.03, 0.03, (6, 2))
+    k_goals = 300.0 * np.exp(rng.uniform(-5.5, 10.0, 6))  # 1.2 N/m to 6.6 MN/m
+    relabelled = np.column_stack([targets / 0.05, np.log(k_goals / 300.0)])
+    formula, capped = [], 0
+    for (info, smoothness), target, k_goal in zip(infos, targets, k_goals, strict=True):
+        terms = _reward_formula(config, info["apex_position"], target, info["apex_stiffness"],
+                                k_goal, np.zeros(2 * n), np.zeros(2 * n))
+        capped += terms["stiffness"] == -config.stiffness_weight * LOG_CAP
+        formula.append(terms["position"] + terms["stiffness"] + smoothness)
+    assert capped > 0
+    np.testing.assert_allclose(u.compute_reward(achieved, relabelled, batch_infos), formula,
+                               rtol=1e-12, atol=1e-12)
     # a goal relabelled to what was achieved leaves only the smoothness cost
-    relabelled = u.compute_reward(np.array(achieved), np.array(achieved), np.array(infos))
-    np.testing.assert_allclose(relabelled, [i["reward_terms"]["smoothness"] for i in infos],
-                               atol=1e-15)
+    np.testing.assert_allclose(u.compute_reward(achieved, achieved, batch_infos),
+                               [s for _, s in infos], rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_reward_formulas_and_flat_vs_goal_rewards_on_one_trajectory(env_id):
+    """A flat and a goal env, same seed and actions, with a random load and stiffness
+    goal: every step's reward terms and reward equal the documented formulas computed here
+    from info and the actions, and the two envs' rewards agree step by step. The physics
+    is the same code in both (positions bit-identical, asserted); the goal env computes the
+    position and stiffness terms from the scaled goals, so they agree to rounding (measured
+    4e-14 relative on a 0.04 stiffness term, ~1e-15 absolute): abs=1e-12. The flat env
+    evaluates the formula as written (measured: exactly): rel=1e-14."""
+    options = {"stiffness_goal": "random", "load": "random", "load_hold": 0.06}
+    flat = gym.make(env_id, **options)
+    goal = gym.make(env_id, observation_mode="goal", **options)
+    config = flat.unwrapped.task_config
+    _, flat_info = flat.reset(seed=3)
+    _, goal_info = goal.reset(seed=3)
+    previous = _documented_action(flat_info["pressures"])
+    np.testing.assert_array_equal(previous, _documented_action(goal_info["pressures"]))
+    loads = set()
+    for action in _actions(flat, 12, seed=1) * 1.3:
+        _, flat_reward, _, _, flat_info = flat.step(action)
+        _, goal_reward, _, _, goal_info = goal.step(action)
+        np.testing.assert_array_equal(flat_info["apex_position"], goal_info["apex_position"])
+        assert flat_info["apex_stiffness"] == goal_info["apex_stiffness"]
+        assert flat_info["stiffness_goal"] == goal_info["stiffness_goal"]
+        loads.add(tuple(flat_info["load"]))
+        terms = _reward_formula(config, flat_info["apex_position"], flat_info["target"],
+                                flat_info["apex_stiffness"], flat_info["stiffness_goal"], action,
+                                previous)
+        previous = np.clip(action.astype(float), -1.0, 1.0)
+        assert set(flat_info["reward_terms"]) == set(goal_info["reward_terms"]) == set(terms)
+        for name, value in terms.items():
+            assert flat_info["reward_terms"][name] == pytest.approx(value, rel=1e-14, abs=0), name
+            assert goal_info["reward_terms"][name] == pytest.approx(value, rel=1e-12, abs=1e-12), name
+        assert flat_reward == pytest.approx(sum(terms.values()), rel=1e-14, abs=0)
+        assert goal_reward == pytest.approx(flat_reward, rel=1e-12, abs=1e-12)
+    assert len(loads) > 1  # the random load changed within the run (held for 3 steps)
+
+
+def test_stiffness_term_is_capped_and_a_non_positive_stiffness_costs_the_cap():
+    """The documented cap: min(|ln(k / k_goal)|, ln 1000), and k <= 0 (a mechanism, an
+    unstable state) costs the cap."""
+    env = gym.make("apam_gym/Triangle-v0", stiffness_goal="constant", stiffness_goal_value=300.0)
+    env.reset(seed=0)
+    task = env.unwrapped.task
+    weight = env.unwrapped.task_config.stiffness_weight
+    apex = target = np.zeros(2)
+    action = np.zeros(4)
+    for k, expected in ((300.0, 0.0), (600.0, math.log(2.0)), (150.0, math.log(2.0)),
+                        (3e5 * 0.999, math.log(999.0)), (3e5 * 1.001, LOG_CAP), (0.3 / 1.001, LOG_CAP),
+                        (0.0, LOG_CAP), (-50.0, LOG_CAP)):
+        terms = task.reward_terms(apex, target, k, action, action)
+        assert terms["stiffness"] == pytest.approx(-weight * expected, rel=1e-12, abs=1e-15), k
+
+
+def test_is_success_at_its_thresholds():
+    """Apex within success_distance (5 mm) and |k / k_goal - 1| <= success_stiffness_ratio
+    (0.1): states 1e-6 of the threshold inside and outside each. Catches a squared or
+    per-component distance, a signed or logarithmic stiffness ratio (|ln 0.9| = 0.105)."""
+    env = gym.make("apam_gym/Triangle-v0", stiffness_goal="constant", stiffness_goal_value=400.0)
+    env.reset(seed=0)
+    task = env.unwrapped.task
+    target = np.array([0.013, 0.091])
+    inside, outside = 1 - 1e-6, 1 + 1e-6
+    for angle in (0.0, 0.7, 2.4, -1.9):  # along a diagonal a per-component test differs
+        u = np.array([math.cos(angle), math.sin(angle)])
+        for k in (400.0, 400.0 * (1 + 0.1 * inside), 400.0 * (1 - 0.1 * inside)):
+            assert task.is_success(target + 0.005 * inside * u, target, k) is True
+            assert task.is_success(target + 0.005 * outside * u, target, k) is False
+        for k in (400.0 * (1 + 0.1 * outside), 400.0 * (1 - 0.1 * outside), 0.0, -400.0, 4e5):
+            assert task.is_success(target + 0.001 * u, target, k) is False
+    # without a stiffness goal only the distance counts
+    plain = gym.make("apam_gym/Triangle-v0", success_distance=0.002)
+    plain.reset(seed=0)
+    task = plain.unwrapped.task
+    for k in (-5.0, 0.0, 1e6):
+        assert task.is_success(target + np.array([0.0, 0.002 * inside]), target, k) is True
+        assert task.is_success(target + np.array([0.002 * outside, 0.0]), target, k) is False
+
+
+def test_is_success_in_a_run_is_the_formula_applied_to_info():
+    """info["is_success"] every step equals the documented thresholds applied to info's own
+    apex_position, target and apex_stiffness. The thresholds are set from a first run of
+    the same open-loop actions (the goal does not change the physics) so that the second
+    run has steps that succeed, that fail only by distance and that fail only by
+    stiffness."""
+    rng = np.random.default_rng(0)
+    start = np.tile(_documented_action(START_PRESSURE), 3)
+    actions = (start + rng.normal(0.0, 0.03, (40, 6))).astype(np.float32)
+    options = {"target": "fixed", "target_offset": (0.0, -0.006), "load": "constant",
+               "load_force": (0.0, -2.0), "stiffness_goal": "constant"}
+
+    def run(**more):
+        env = gym.make("apam_gym/Tripod-v0", **options, **more)
+        _, info = env.reset(seed=0)
+        infos = [info]
+        for action in actions:
+            infos.append(env.step(action)[4])
+        return infos
+
+    first = run()
+    distance = float(np.median([i["apex_error"] for i in first]))
+    goal = float(np.median([i["apex_stiffness"] for i in first]))
+    infos = run(success_distance=distance, stiffness_goal_value=goal)
+    kinds = set()
+    for info in infos:
+        close = math.dist(info["apex_position"], info["target"]) <= distance
+        stiff = abs(info["apex_stiffness"] / goal - 1) <= 0.1
+        assert info["stiffness_goal"] == goal
+        assert info["is_success"] is (close and stiff)
+        kinds.add((close, stiff))
+    assert {(True, True), (True, False), (False, True)} <= kinds
+
+
+# -- chamber pressures in the env ----------------------------------------------------------
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_reported_pressures_are_the_closed_form_first_order_response(env_id):
+    """info["pressures"] after 1, 2, 3 and 7 steps of one held action against
+    c + (p0 - c) exp(-t / tau) per chamber, tau_inner = 0.03 s != tau_outer = 0.11 s, from
+    the documented start p0 = (0, 10 kPa) and the documented linear action map (computed
+    here). Measured agreement 4e-16 relative; rtol 1e-9 (atol 1e-9 of 101 kPa). Catches
+    the two time constants swapped, a first-order-Euler update, a command mapped from the
+    wrong limits, the pressures reported at a substep instead of the step's end."""
+    tau = np.array([0.03, 0.11])
+    env = gym.make(env_id, tau_inner=0.03, tau_outer=0.11)
+    n = _n(env_id)
+    _, info = env.reset(seed=0)
+    p0 = np.tile(START_PRESSURE, (n, 1))
+    np.testing.assert_array_equal(info["pressures"], p0)
+    # within the box, float32 as the env receives it; the first inner chamber commanded
+    # toward vacuum, the first outer one close to its maximum
+    action = np.random.default_rng(5).uniform(-0.9, 0.9, 2 * n).astype(np.float32)
+    action[0], action[1] = -0.5, 0.9
+    command = _documented_command(action)
+    for k in range(1, 8):
+        *_, info = env.step(action)
+        if k in (1, 2, 3, 7):
+            exact = command + (p0 - command) * np.exp(-k * 0.02 / tau)
+            np.testing.assert_allclose(info["pressures"], exact, rtol=1e-9, atol=1e-9 * 101325.0,
+                                       err_msg=f"step {k}")
+
+
+@pytest.mark.parametrize(("env_id", "tau_inner", "tau_outer"),
+                         [("apam_gym/Triangle-v0", 0.0, 10.0), ("apam_gym/Tripod-v0", 10.0, 0.0),
+                          ("apam_gym/Tower-v0", 0.03, 0.11), ("apam_gym/Single-v0", 0.11, 0.0)])
+def test_bang_bang_pressures_follow_the_exact_first_order_response(env_id, tau_inner, tau_outer):
+    """Bang-bang actions (+-1, and +-3, clipped to the box) with tau_inner != tau_outer,
+    including an instantaneous chamber (tau = 0) and a slow one (10 s): each step
+    p_new = c + (p_old - c) exp(-dt / tau) (p_new = c for tau = 0), c the clipped command
+    of that step by the documented linear map, all computed here from the documented
+    start. Measured: exactly equal; rtol 1e-9, atol 1e-9 of 101 kPa."""
+    env = gym.make(env_id, tau_inner=tau_inner, tau_outer=tau_outer)
+    n = _n(env_id)
+    _, info = env.reset(seed=0)
+    pressure = np.tile(START_PRESSURE, (n, 1))
+    np.testing.assert_array_equal(info["pressures"], pressure)
+    tau = np.array([tau_inner, tau_outer])
+    decay = np.where(tau > 0, np.exp(-0.02 / np.where(tau > 0, tau, 1.0)), 0.0)
+    rng = np.random.default_rng(11)
+    for k in range(25):
+        action = (rng.choice([-1.0, 1.0], 2 * n) * rng.choice([1.0, 3.0], 2 * n)).astype(np.float32)
+        command = _documented_command(action)
+        pressure = command + (pressure - command) * decay
+        *_, truncated, info = env.step(action)
+        assert truncated is False and info["numerical_failure"] is False
+        np.testing.assert_allclose(info["pressures"], pressure, rtol=1e-9, atol=1e-9 * 101325.0,
+                                   err_msg=f"step {k}")
+        if tau_inner == 0:
+            np.testing.assert_array_equal(info["pressures"][:, 0], command[:, 0])
 
 
 # -- task schedules --------------------------------------------------------------------
@@ -495,10 +737,9 @@ def test_reset_noise_spreads_the_starting_pressures_within_the_limits():
     starts = []
     for seed in range(4):
         _, info = env.reset(seed=seed)
-        u = env.unwrapped
         p = info["pressures"]
-        assert np.all(p >= u.pneumatics.lower) and np.all(p <= u.pneumatics.upper)
-        spread = 0.5 * (u.pneumatics.upper - u.pneumatics.lower) / 2
+        assert np.all(p >= LDPE_LOWER) and np.all(p <= LDPE_UPPER)
+        spread = 0.5 * (LDPE_UPPER - LDPE_LOWER) / 2
         assert np.all(np.abs(p - base["pressures"]) <= spread + 1e-9)
         starts.append(p.tobytes())
     assert len(set(starts)) == 4
@@ -650,8 +891,7 @@ def test_single_mass_settles_where_the_apam_carries_weight_and_load(action, load
     state = settle("apam_gym/Single-v0", action, (0.0, -load), apex_mass=mass, **options)
     u, info = state.env, state.info
     # the chambers reached their commands (6 s against tau = 0.05 s)
-    np.testing.assert_allclose(info["pressures"],
-                               u.pneumatics.command_from_action(state.action), rtol=1e-12)
+    np.testing.assert_allclose(info["pressures"], _documented_command(state.action), rtol=1e-12)
     (p_in, p_out), = info["pressures"]
     apam = u.model.apams[0]
     carried = mass * G + load  # weight plus load, both downward: the actuator pushes
@@ -726,46 +966,153 @@ def test_settled_triangle_apex_is_in_force_balance(action, load, options):
         (p_in, p_out) = info["pressures"][i]
         assert info["lengths"][i] < u.world.member_models[i].taut_length
         total += u.model.apams[i].tension(info["lengths"][i], p_in, p_out) * toward_base
-    assert np.linalg.norm(total) < 1e-6 * np.linalg.norm(weight)
+    # measured 3e-10 of the weight (residual motion after 100 QUICK steps, 7e-15 after the
+    # default env's 300)
+    assert np.linalg.norm(total) < 1e-8 * np.linalg.norm(weight)
 
 
-STIFFNESS_CASES = [
-    ("apam_gym/Single-v0", (0.7, 0.5), (0.0, -2.0), QUICK),
-    ("apam_gym/Single-v0", (0.8, 0.9), (0.0, -4.0), QUICK),
-    ("apam_gym/Triangle-v0", (0.7, 0.5, 0.7, 0.5), (0.0, -2.0), QUICK),
-    ("apam_gym/Triangle-v0", (0.75, 1.0, 0.75, 1.0), (1.0, -2.0), QUICK),
-    ("apam_gym/Tripod-v0", (0.8, 0.9) * 3, (1.0, -2.0), QUICK),
-    ("apam_gym/Tripod-v0", (0.7, 0.5, 0.9, 0.3, 0.7, 0.5), (0.0, -3.0), QUICK),
-    # the Tower sways slowly; its rigid chord enters the stiffness as a constraint
-    ("apam_gym/Tower-v0", (0.75, 1.0) * 5, (0.5, -1.0), {**QUICK, "damping": 20.0, "steps": 200}),
+# The tower sways slowly (its slowest mode decays ~150x per second with damping 20, the
+# fastest of 8, 11, 14 and 20 N s/m); after 300 steps (6 s) its nodes move < 1e-10 m/s.
+TOWER_SETTLE = {**QUICK, "damping": 20.0, "steps": 300}
+TOWER_ACTION, TOWER_LOAD = (0.75, 1.0) * 5, (0.5, -1.0)
+
+def _unbalanced_force(u: ApamEnv, info: dict, load: np.ndarray) -> np.ndarray:
+    """(2 F,) net force on the free nodes of member tensions (info's: the model's tension as
+    the simulation applies it), weights and the load, minus the part the rigid members
+    and guides can take (least squares on their directions): zero at a static equilibrium."""
+    positions = u.world.positions()
+    free = list(u.world.free)
+    force = np.zeros_like(positions)
+    for node in free:
+        force[node] = u.scene.nodes[node].mass * np.array([0.0, -G])
+    force[u.scene.apex] += load
+    for (a, b), tension in zip(u.world.members, info["tensions"], strict=True):
+        toward_b = (positions[b] - positions[a]) / math.dist(positions[a], positions[b])
+        force[a] += tension * toward_b
+        force[b] -= tension * toward_b
+    reactions = []
+    for a, b in u.world.rigid:  # a rigid member's unknown tension acts along it at both ends
+        column = np.zeros_like(positions)
+        toward_b = (positions[b] - positions[a]) / math.dist(positions[a], positions[b])
+        column[a], column[b] = toward_b, -toward_b
+        reactions.append(column[free].ravel())
+    for node, direction in u.world.guides:  # a guide pushes normal to its direction
+        column = np.zeros_like(positions)
+        column[node] = (-direction[1], direction[0])
+        reactions.append(column[free].ravel())
+    residual = force[free].ravel()
+    if reactions:
+        C = np.array(reactions).T
+        residual = residual - C @ np.linalg.lstsq(C, residual, rcond=None)[0]
+    return residual
+
+
+BALANCE_CASES = [
+    # env_id, action, load (N), settle options, tolerance (of the free nodes' weight)
+    ("apam_gym/Tripod-v0", (0.8, 0.9) * 3, (1.0, -2.0), QUICK, 1e-11),
+    ("apam_gym/Tripod-v0", (0.7, 0.5, 0.9, 0.3, 0.7, 0.5), (0.0, -3.0), QUICK, 1e-11),
+    ("apam_gym/Tripod-v0", (0.9, 0.95, 0.6, 0.2, 0.8, 0.7), (0.5, -4.0), QUICK, 1e-11),
+    ("apam_gym/Tripod-v0", (0.7, 0.5, 0.9, 0.3, 0.7, 0.5), (-1.0, -1.0), {}, 1e-11),  # default env
+    ("apam_gym/Tower-v0", TOWER_ACTION, TOWER_LOAD, TOWER_SETTLE, 1e-9),
 ]
 
 
-@pytest.mark.parametrize(("env_id", "action", "load", "options"), STIFFNESS_CASES,
+@pytest.mark.parametrize(("env_id", "action", "load", "options", "tolerance"), BALANCE_CASES)
+def test_settled_truss_is_in_force_balance_at_every_free_node(env_id, action, load, options,
+                                                             tolerance):
+    """At rest under held pressures and a load, member tensions + weights + load at every
+    free node lie in the span of the constraint directions (the Tower's rigid chord carries
+    an unknown force): least-squares residual ~ 0. Settled 100 steps (2 s; QUICK) or 300
+    (6 s: the default env, the Tower). Measured on the Tripod: 2.2e-13 of the weight
+    (residual motion, vmax < 1e-13 m/s); tolerance 1e-11. The Tower, 1e-9: its rigid chord
+    carries load, which a damping blind to constraint forces turned into a bias of 1.7e-2
+    (the world's damping now takes its accelerations from the measured kicks)."""
+    state = settle(env_id, action, load, **options)
+    u, info = state.env, state.info
+    assert np.max(np.abs(u.world.velocities())) < 2e-9
+    # joint-free: no member on a length limit (a limit's force would be one more unknown)
+    assert np.all(info["lengths"] > u.world.min_lengths) and np.all(info["lengths"] < u.world.max_lengths)
+    # info's tensions are the model's: the exact Apam below the regularised taut end
+    for i, (L, (p_in, p_out)) in enumerate(zip(info["lengths"], info["pressures"], strict=True)):
+        assert L < u.world.member_models[i].taut_length
+        assert info["tensions"][i] == pytest.approx(u.model.apams[i].tension(L, p_in, p_out), rel=1e-9)
+    weight = G * sum(u.scene.nodes[i].mass for i in u.world.free)
+    residual = _unbalanced_force(u, info, np.array(load))
+    assert np.max(np.abs(residual)) < tolerance * weight
+
+
+# Probes: settle under F and under F +- dF d, for d along the load and perpendicular to it.
+# The central difference's truncation error scales as dF^2: at the Tripod's and Triangle's
+# states 2e-5 with dF = 5 % of |F|, 1e-6 with 1 %, 4e-8 with 0.2 % (worst, Single: 5e-5,
+# 2e-6, 8e-8). The settled positions are good to ~1e-13 m there, against displacements of
+# ~1e-5 m.
+PROBE_FRACTION = 0.002
+PROBE_TOLERANCE = 3e-7  # 4x the worst measured (8e-8)
+
+STIFFNESS_CASES = [
+    # env_id, action, load (N), settle options, probed directions, effect of dropping the
+    # geometric term (T/L)(I - n n^T) (measured, along / perpendicular to the load)
+    ("apam_gym/Single-v0", (0.7, 0.5), (0.0, -2.0), QUICK, ("along",)),  # 0: along the member
+    ("apam_gym/Single-v0", (0.8, 0.9), (0.0, -4.0), QUICK, ("along",)),  # (the guide holds it sideways)
+    ("apam_gym/Triangle-v0", (0.7, 0.5, 0.7, 0.5), (0.0, -2.0), QUICK, ("along", "across")),  # 2.3 / 13 %
+    ("apam_gym/Triangle-v0", (0.75, 1.0, 0.75, 1.0), (1.0, -2.0), QUICK, ("along", "across")),  # 3.1 / 8 %
+    ("apam_gym/Tripod-v0", (0.8, 0.9) * 3, (1.0, -2.0), QUICK, ("along", "across")),  # 1.4 / 6 %
+    ("apam_gym/Tripod-v0", (0.7, 0.5, 0.9, 0.3, 0.7, 0.5), (0.0, -3.0), QUICK, ("along", "across")),  # 4.7 / 16 %
+    # 24 / 29 %; the rigid chord enters as a constraint with its geometric stiffness
+    ("apam_gym/Tower-v0", TOWER_ACTION, TOWER_LOAD, TOWER_SETTLE, ("along", "across")),
+]
+
+
+def _stiffness_without_geometric_term(u: ApamEnv, direction: np.ndarray) -> float:
+    """The model's apex stiffness along direction with every tension set to zero in K."""
+    world = u.world
+    positions = world.positions()
+    _, stiffness = world.tensions_and_stiffnesses()
+    rigid = len(world.rigid)
+    return u.model.statics.apex_stiffness(
+        positions, np.vstack([world.members, world.rigid]), world.free, u.scene.apex,
+        np.concatenate([stiffness, np.zeros(rigid)]), np.zeros(len(stiffness) + rigid),
+        direction, world.rigid, world.guides)
+
+
+@pytest.mark.parametrize(("env_id", "action", "load", "options", "directions"), STIFFNESS_CASES,
                          ids=[f"{c[0].split('/')[1]}-{i}" for i, c in enumerate(STIFFNESS_CASES)])
 def test_reported_apex_stiffness_matches_a_load_probe_of_the_simulation(
-        env_id, action, load, options):
-    """Settle under load F, then under F +- dF along e = F / |F| (the direction of the
-    reported stiffness); the measured stiffness is 2 dF / (displacement difference . e)."""
-    options = dict(options)
+        env_id, action, load, options, directions):
+    """Settle under load F, then under F +- dF d: the measured stiffness along d is
+    2 dF / (displacement difference . d). Along d = e = F / |F| it is info's apex_stiffness;
+    across the load (d perpendicular to e) the model's stiffness at the same state
+    (1 / d^T K^-1 d, World.apex_stiffness). Tolerance 3e-7 (PROBE_TOLERANCE) against a
+    geometric term worth 1.4 % or more wherever it is not zero by symmetry. The Tower's
+    rigid chord carries load: a damping blind to constraint forces put it off by 6.4e-3
+    along the load and 6.4e-4 across."""
     load = np.array(load)
     e = load / np.linalg.norm(load)
-    dF = 0.05 * np.linalg.norm(load)
+    dF = PROBE_FRACTION * np.linalg.norm(load)
     state = settle(env_id, action, load, **options)
-    plus = settle(env_id, action, load + dF * e, **options)
-    minus = settle(env_id, action, load - dF * e, **options)
     u = state.env
-    # stay clear of the model's contact boundary (the stiffness has a kink there) and of
-    # the regularised taut end
-    for probe in (state, plus, minus):
-        for i, L in enumerate(probe.info["lengths"]):
-            assert abs(L - u.model.apams[i].contact_length) > 2e-3
-            assert L < u.world.member_models[i].taut_length
-    displacement = (plus.info["apex_position"] - minus.info["apex_position"]) @ e
-    measured = 2 * dF / displacement
     reported = state.info["apex_stiffness"]
     assert reported > 0
-    assert measured == pytest.approx(reported, rel=0.02)
+    assert reported == u.world.apex_stiffness(e)
+    for name in directions:
+        d = e if name == "along" else np.array([-e[1], e[0]])
+        plus = settle(env_id, action, load + dF * d, **options)
+        minus = settle(env_id, action, load - dF * d, **options)
+        # stay clear of the model's contact boundary (the stiffness has a kink there), of
+        # the regularised taut end and of the length limits; settled to ~1e-13 m
+        for probe in (state, plus, minus):
+            assert np.max(np.abs(probe.env.world.velocities())) < 2e-9
+            for i, L in enumerate(probe.info["lengths"]):
+                assert abs(L - u.model.apams[i].contact_length) > 2e-3
+                assert u.world.min_lengths[i] < L < u.world.member_models[i].taut_length
+        displacement = (plus.info["apex_position"] - minus.info["apex_position"]) @ d
+        measured = 2 * dF / displacement
+        model = reported if name == "along" else u.world.apex_stiffness(d)
+        assert measured == pytest.approx(model, rel=PROBE_TOLERANCE), name
+        # the probe can tell the geometric term (where the geometry does not cancel it)
+        if env_id != "apam_gym/Single-v0":
+            without = _stiffness_without_geometric_term(u, d)
+            assert abs(without / model - 1) > 1e4 * PROBE_TOLERANCE, name
 
 
 # -- rendering ---------------------------------------------------------------------------

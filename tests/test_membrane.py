@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import cmath
 import contextlib
 import io
+import math
 import warnings
+from functools import cache
 
 import numpy as np
 import pytest
-from scipy.integrate import simpson
+from scipy.integrate import simpson, solve_ivp
 from scipy.interpolate import CubicSpline
+from scipy.optimize import brentq, minimize_scalar, root
 
 from apam_gym.actuator import Apam
 from apam_gym.membrane import (
@@ -55,6 +59,94 @@ def arc() -> Apam:
 def free_part(s: MembraneShape, points: int = POINTS) -> tuple[np.ndarray, ...]:
     """x, y, s of the free membrane (documented: the first `points` samples)."""
     return s.x[:points], s.y[:points], s.s[:points]
+
+
+# -- independent references: eq. 6 by shooting, the arc by the paper's closed forms ----------
+# Eq. 6 in the arc length s of the half membrane from the mid plane: x' = cos(phi),
+# y' = sin(phi), phi' = y / c (c = lambda / (2 pi): the curvature is 2 pi y / lambda), and
+# the half inner volume V' = pi y^2 cos(phi). Shooting from (x, y, phi) = (0, y0, 0) with
+# solve_ivp and scipy root on the end conditions: a different formulation, discretisation
+# and solver from membrane.py's scaled collocation problem (solve_bvp).
+
+
+def _shoot(y0: float, c: float, length: float) -> np.ndarray:
+    """(x, y, phi, half inner volume) at arc length ``length`` from the mid plane."""
+    def rhs(_s, z):
+        return [math.cos(z[2]), math.sin(z[2]), z[1] / c, math.pi * z[1] ** 2 * math.cos(z[2])]
+
+    return solve_ivp(rhs, (0.0, length), [0.0, y0, 0.0, 0.0], method="DOP853", rtol=1e-12,
+                     atol=1e-16).y[:, -1]
+
+
+def _solve_shooting(equations, start: list[float]) -> np.ndarray:
+    solution = root(equations, start, method="hybr", options={"xtol": 1e-13})
+    assert np.max(np.abs(solution.fun)) < 1e-12, solution.message
+    return solution.x
+
+
+def _arc_half_angle(l: float) -> float:
+    """theta of eq. 12, l = L0 sin(theta) / theta."""
+    return brentq(lambda t: L0 * math.sin(t) / t - l, 1e-12, math.pi / 2, xtol=1e-300, rtol=1e-15)
+
+
+def _arc_start(l: float) -> list[float]:
+    """[y0 / R, c / R] of the circular arc (the shooting's first guess)."""
+    theta = _arc_half_angle(max(l, ARC_CONTACT * (1 + 1e-9)))
+    r = L0 / (2 * theta)
+    y0 = R - r * (1 - math.cos(theta))
+    return [y0 / R, r * (R + y0) / 2 / R]
+
+
+@cache
+def shooting_onset() -> float:
+    """Cell length where the free curve through the disk edge meets it with phi = pi / 2."""
+    def equations(u):
+        _, y, phi, _ = _shoot(u[0] * R, u[1] * R, L0 / 2)
+        return [(y - R) / L0, phi - math.pi / 2]
+
+    y0, c = _solve_shooting(equations, _arc_start(ARC_CONTACT)) * R
+    return 2 * float(_shoot(y0, c, L0 / 2)[0])
+
+
+@cache
+def shooting_inner_volume(l: float) -> float:
+    """Inner volume of one cell (m^3), the admissible minimiser of eq. 6 by shooting.
+
+    Above the onset the whole half membrane is free and ends at the disk edge (l/2, R).
+    Below it the free part (length sigma, a third unknown) meets the disk face x = l/2
+    tangentially at y = R - (L0/2 - sigma); the rest lies flat on the disk (no volume).
+    """
+    if l >= shooting_onset():
+        def free(u):
+            x, y, _, _ = _shoot(u[0] * R, u[1] * R, L0 / 2)
+            return [(x - l / 2) / L0, (y - R) / L0]
+
+        y0, c = _solve_shooting(free, _arc_start(l)) * R
+        return 2 * float(_shoot(y0, c, L0 / 2)[3])
+
+    def contact(u):
+        x, y, phi, _ = _shoot(u[0] * R, u[1] * R, u[2] * L0)
+        return [(x - l / 2) / L0, (y - R + L0 / 2 - u[2] * L0) / L0, phi - math.pi / 2]
+
+    y0, c, sigma = _solve_shooting(contact, [*_arc_start(ARC_CONTACT), 0.495]) * [R, R, L0]
+    assert sigma < L0 / 2
+    return 2 * float(_shoot(y0, c, sigma)[3])
+
+
+def arc_volume_of_angle(theta: complex) -> complex:
+    """Outer volume of one free-arc cell from eqs. 10-13, eq. 7 integrated by hand:
+    int_0^a (c - sqrt(r^2 - x^2))^2 dx = (c^2 + r^2) a - a^3/3 - c (a r cos(theta) + r^2 theta)
+    with r = L0 / (2 theta), a = l / 2 = r sin(theta), c = R + r cos(theta). Analytic in
+    theta, so complex steps differentiate it."""
+    r = L0 / (2 * theta)
+    a = r * cmath.sin(theta)
+    c = R + r * cmath.cos(theta)
+    half = (c * c + r * r) * a - a**3 / 3 - c * (a * r * cmath.cos(theta) + r * r * theta)
+    return np.pi * R**2 * 2 * a - 2 * np.pi * half
+
+
+def arc_inner_volume(l: float) -> float:
+    return float(np.pi * R**2 * l - arc_volume_of_angle(_arc_half_angle(l)).real)
 
 
 # -- the BVP solution ------------------------------------------------------------------------
@@ -111,9 +203,35 @@ def test_inner_volume_by_an_independent_quadrature(l: float) -> None:
 
 
 def test_contact_onset_is_the_bvp_critical_length(model: MembraneApam, arc: Apam) -> None:
+    """The onset against the shooting solution (measured agreement 5e-14; 1e-10 leaves room
+    for both solvers' 1e-12 tolerances, while the arc's 2 L0 / pi is 8 % off and its
+    L_crit 0.4 %). By the envelope theorem the BVP's outer volume peaks there: checked
+    with one-sided differences of shooting volumes, which vanish at the onset (a slope
+    ~ d2V/dl2 * delta / 2, 5e-7 of pi R L0) and not at the arc's critical length."""
     onset = contact_onset(radius=R, membrane_length=L0)
-    assert round(onset * 100, 3) == 2.633  # the arc: 2 L0 / pi = 2.426 cm
+    reference = shooting_onset()
+    assert onset == pytest.approx(reference, rel=1e-10, abs=0)
     assert onset > ARC_CONTACT
+    # the peak of the BVP outer volume, from shooting volumes only
+    def outer(l: float) -> float:
+        return np.pi * R**2 * l - shooting_inner_volume(l)
+
+    slope_scale = np.pi * R * L0
+    delta = 1e-6 * reference
+    left = (outer(reference) - outer(reference - delta)) / delta
+    right = (outer(reference + delta) - outer(reference)) / delta
+    assert left > 0 > right
+    assert max(abs(left), abs(right)) < 1e-5 * slope_scale
+    # the arc's critical length, where dV_out/dtheta = 0 (complex-step derivative of the
+    # closed form; eq. 7 integrated by hand), is 0.1 mm longer
+    step = 1e-30
+    theta = brentq(lambda t: arc_volume_of_angle(complex(t, step)).imag / step, 0.8,
+                   np.pi / 2 - 1e-9, xtol=1e-15, rtol=1e-15)
+    arc_critical = L0 * math.sin(theta) / theta
+    assert arc.critical_length == pytest.approx(arc_critical, rel=1e-13, abs=0)
+    assert 0.09e-3 < arc_critical - reference < 0.11e-3  # 0.097 mm
+    at_arc_critical = (outer(arc_critical + delta) - outer(arc_critical - delta)) / (2 * delta)
+    assert at_arc_critical < -1e-3 * slope_scale  # the BVP volume falls there already
     below, above = shape(onset * (1 - 1e-6)), shape(onset * (1 + 1e-6))
     assert below.in_contact and not above.in_contact
     assert below.end_angle == pytest.approx(np.pi / 2, abs=1e-12)
@@ -122,7 +240,6 @@ def test_contact_onset_is_the_bvp_critical_length(model: MembraneApam, arc: Apam
     assert below.d_outer_volume > 0 > above.d_outer_volume
     assert model.critical_length == pytest.approx(onset, rel=1e-12, abs=0)
     assert model.contact_length == pytest.approx(onset, rel=1e-15, abs=0)
-    assert round(arc.critical_length * 100, 3) == 2.643  # the arc's, 0.1 mm longer
 
 
 @pytest.mark.parametrize("l", [L0 * 0.002, L0 * 0.3, ARC_CONTACT, L0 * 0.66, L0 * 0.72,
@@ -142,22 +259,61 @@ def test_bvp_inner_volume_is_not_above_the_arc(l: float, arc: Apam) -> None:
 
 
 def test_paper_claim_below_0_3_percent(model: MembraneApam, arc: Apam) -> None:
-    """The paper: arc and BVP volumes differ by < 0.3 %. It holds for the outer volume
-    everywhere in the free-arc regime, and for the inner volume only above l = 2.673 cm:
-    just above 2 L0 / pi the arc's inner volume is 0.434 % too large (documented, not
-    weakened: the numbers are pinned here)."""
-    l = np.linspace(ARC_CONTACT, L0, 4001)[1:-1]
-    inner = (arc.inner_volume(l) - model.inner_volume(l)) / model.inner_volume(l)
-    outer = (arc.outer_volume(l) - model.outer_volume(l)) / model.outer_volume(l)
-    assert np.max(np.abs(outer)) < 0.003
-    assert np.max(np.abs(outer)) > 0.0029  # 0.299 % at 2.486 cm
-    assert np.all(inner[l > 0.02673] < 0.003)
-    assert 0.0043 < np.max(inner) < 0.0044
-    # the same numbers from direct BVP solutions
-    assert (arc.inner_volume(0.02444) / shape(0.02444, 3).inner_volume - 1
-            == pytest.approx(0.004336, abs=2e-6))
-    assert abs(arc.outer_volume(0.02486) / shape(0.02486, 3).outer_volume - 1
-               ) == pytest.approx(0.002989, abs=2e-6)
+    """The paper (section III-B): arc and BVP "revolved volumes" differ by < 0.3 %.
+
+    Both volumes are computed here independently of apam_gym: the BVP by shooting (with
+    disk contact below the onset), the arc from the paper's closed forms. Over the free-arc
+    regime 2 L0 / pi < l < L0 the claim holds for the outer volume (worst 0.299 %, at
+    2.486 cm) and fails for the inner, revolved volume just above 2 L0 / pi (worst
+    0.434 %, at 2.444 cm; below 0.3 % only above 2.673 cm). Without the disk contact the
+    BVP curve would pass through the disks and the inner difference would be larger
+    still (0.50 % at 2.44 cm), so contact is not what breaks the claim. The assertions
+    are the claim's honest outcome. The model's volumes must reproduce the independent
+    ones: measured 2e-12 for the table (MembraneApam), 1e-16 for the arc; tolerances
+    1e-10 (the table's documented accuracy) and 1e-13.
+    """
+    onset = shooting_onset()
+
+    def differences(l: float) -> tuple[float, float]:
+        """(arc - BVP) / BVP of the inner and of the outer volume, independently."""
+        inner_bvp, inner_arc = shooting_inner_volume(l), arc_inner_volume(l)
+        cylinder = np.pi * R**2 * l
+        return (inner_arc / inner_bvp - 1,
+                (cylinder - inner_arc) / (cylinder - inner_bvp) - 1)
+
+    grid = ARC_CONTACT + (L0 - ARC_CONTACT) * np.array(
+        [0.002, 0.01, 0.03, 0.05, 0.08, 0.12, 0.16, 0.2, 0.3, 0.45, 0.6, 0.8, 0.95, 0.999])
+    inner, outer = np.array([differences(float(l)) for l in grid]).T
+    assert np.all(inner > 0) and np.all(outer < 0)  # the BVP minimises the inner volume
+
+    def worst(which: int, values: np.ndarray) -> tuple[float, float]:
+        """The largest |difference| by bounded Brent between the grid's neighbours."""
+        i = int(np.argmax(np.abs(values)))
+        bounds = (float(grid[max(i - 1, 0)]), float(grid[min(i + 1, grid.size - 1)]))
+        found = minimize_scalar(lambda l: -abs(differences(l)[which]), method="bounded",
+                                bounds=bounds, options={"xatol": 1e-9})
+        return float(found.x), abs(differences(float(found.x))[which])
+
+    inner_at, inner_worst = worst(0, inner)
+    outer_at, outer_worst = worst(1, outer)
+    assert inner_worst >= np.max(inner) and outer_worst >= np.max(np.abs(outer))
+    # the claim holds for the outer volume, the one the tension depends on (eq. 4) ...
+    assert outer_worst < 0.003
+    # ... and fails for the inner volume, where the BVP membrane lies on the disks
+    assert inner_worst > 0.003 and ARC_CONTACT < inner_at < onset
+    crossing = brentq(lambda l: differences(l)[0] - 0.003, onset, 0.9 * L0, xtol=1e-12)
+    assert np.all(inner[grid > crossing] < 0.003) and np.all(inner[grid < crossing] > 0.003)
+    assert ARC_CONTACT < outer_at < onset
+
+    # the model reproduces the independent differences
+    for l in (*grid, inner_at, outer_at, crossing):
+        l = float(l)
+        cylinder = np.pi * R**2 * l
+        assert model.inner_volume(l) == pytest.approx(shooting_inner_volume(l), rel=1e-10,
+                                                      abs=0)
+        assert arc.inner_volume(l) == pytest.approx(arc_inner_volume(l), rel=1e-13, abs=0)
+        assert model.outer_volume(l) == pytest.approx(cylinder - shooting_inner_volume(l),
+                                                      abs=1e-10 * cylinder)
 
 
 # -- the tabulated model ---------------------------------------------------------------------

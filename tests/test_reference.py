@@ -17,6 +17,7 @@ from apam_gym.bench import (
     PHASE_SECONDS,
     REFERENCE_VARIANTS,
     accuracy_rows,
+    convergence_rows,
     reference_rows,
     scripted_commands,
     simulate,
@@ -60,23 +61,22 @@ def test_reference_conserves_energy_without_damping():
     assert np.max(np.abs(energy - energy[0])) < 1e-7 * swing
 
 
-def test_simulator_converges_to_reference_on_a_smooth_trajectory():
-    # Pressure changes away from the limits: the pymunk simulator at many substeps must
-    # agree with the reference to well under a millimetre, and get closer with more.
-    env = ApamEnv("triangle")
-    scene = env.scene
-    start = np.column_stack([np.zeros(2), [10_000.0, 10_000.0]])
-    commands = np.concatenate([_held(env, [[3_000.0, 14_000.0], [0.0, 10_000.0]], 15),
-                               _held(env, [[0.0, 10_000.0], [3_000.0, 14_000.0]], 15)])
-    loads = np.zeros((len(commands), 2))
-    reference = ReferenceSimulation(scene, env.pneumatics).run(start, commands, loads)
-    errors = []
-    for substeps in (10, 80):
-        apex, _, failure = simulate(replace(scene, substeps=substeps), env.pneumatics, commands, loads)
-        assert failure is None
-        errors.append(float(np.max(np.linalg.norm(apex - reference.positions[:, scene.apex], axis=1))))
-    assert errors[1] < 1e-4
-    assert errors[1] < errors[0] / 4
+@pytest.mark.parametrize("scene_name", ["single", "triangle", "tripod"])
+def test_simulator_is_second_order_on_a_smooth_trajectory(scene_name):
+    """Pressure changes away from the limits, damping on (``bench.convergence_rows``): the
+    pymunk simulator's largest apex error against the reference falls 4x per doubling of
+    the substeps. Measured on the triangle: 2.2e-5, 5.8e-6, 1.5e-6, 3.7e-7 m at 10, 20, 40,
+    80 substeps (orders 1.96 to 1.99). pymunk's own spring damping, which damps the kick it
+    applies, made the scheme first order (2.9e-4 m at 10 substeps, halving per doubling);
+    so does a force evaluated at the wrong time. Where members meet their length limits
+    the contact instants move with the substep and the error is not a clean power of it
+    (the accuracy bench's tables); the tower's rigid chord, a pymunk joint outside the
+    exact damping, leaves it near first order too (``python -m apam_gym.bench convergence``)."""
+    rows = convergence_rows(scene_name)
+    assert all(row.failure is None for row in rows)
+    orders = [row.order for row in rows[1:]]
+    assert min(orders) >= 1.8, orders
+    assert rows[-1].max_error < 2e-6
 
 
 def test_scripted_trajectory_visits_the_extremes():
@@ -89,12 +89,21 @@ def test_scripted_trajectory_visits_the_extremes():
                   & np.all(commands[:, :, 1] == upper[:, 1], axis=1))  # largest difference
 
 
-def test_adaptive_mode_meets_the_accuracy_target_on_the_single_scene():
-    rows, facts = accuracy_rows("single", repeats=1, fixed=(20,))
+# Adaptive RMS apex error on the bench's trajectory (python -m apam_gym.bench accuracy),
+# measured: single 0.0012, triangle 0.0047, tripod 0.0010, tower 0.032 mm. The project's
+# bound is 1 % of the RMS displacement and 0.5 mm; each scene is also held to 3x its
+# measured error, so a regression by an order of magnitude fails long before the bound.
+ADAPTIVE_ERROR_BOUND_MM = {"single": 0.004, "triangle": 0.015, "tripod": 0.003, "tower": 0.1}
+
+
+@pytest.mark.parametrize("scene_name", sorted(ADAPTIVE_ERROR_BOUND_MM))
+def test_adaptive_mode_meets_the_accuracy_target(scene_name):
+    rows, facts = accuracy_rows(scene_name, repeats=1, fixed=())
     adaptive = next(row for row in rows if row.setting == "adaptive")
     assert adaptive.failure is None
     assert adaptive.rms_error <= 0.01 * facts["rms_displacement"]
     assert adaptive.rms_error <= 0.5e-3
+    assert adaptive.rms_error <= ADAPTIVE_ERROR_BOUND_MM[scene_name] * 1e-3
 
 
 def test_limit_complementarity_is_the_bounded_least_squares_optimum():

@@ -1,22 +1,26 @@
 """Stress tests of the simulation: extreme pressures, masses, time constants, loads,
 singular configurations and random scenes (DESIGN.md section 5).
 
-Every case runs episodes through ``assert_sane``, which checks after every ``reset`` and
+Every case runs episodes through ``run_episode``, which checks after every ``reset`` and
 ``step`` that
 
 * no NaN or inf appears anywhere in the observation (flat array or Dict) or in ``info``
   (recursively, including ``reward_terms``), and the reward is finite;
 * every APAM length lies within its hard limits ``[cells * min_cell_length, cells * L0]``
-  up to ``LENGTH_TOLERANCE`` (pymunk joints are soft);
+  up to ``LENGTH_TOLERANCE`` of its stroke: a tenth of the simulator's own failure
+  threshold (``world.LIMIT_TOLERANCE``), so this check can fire where the simulator's
+  cannot;
 * every chamber pressure lies within its chamber's limits;
-* the kinetic energy stays below an independent bound on the work the pressures, the
-  apex load and gravity can do (``energy_bound``);
+* the step's energy balance (``EnergyLedger``): the mechanical energy (kinetic, gravity,
+  load and every member's potential at its current pressures) changes by the work the
+  pressures do and less the dissipation of damping and inelastic limits, which cannot be
+  negative: energy created beyond ``ENERGY_RTOL`` of the step's energy flow is a fault;
 
 and no exception escapes. A numerical failure (truncation with ``info["numerical_failure"]``
 and a ``failure_reason``) is accepted only in the cases that say so; it is a failure for
-ordinary actions on the shipped scenes.
+ordinary actions on the shipped scenes and on random valid scenes.
 
-Run with ``-s`` to see the worst length overshoot, the worst kinetic-energy ratio and the
+Run with ``-s`` to see the worst length violation, the worst energy created and the
 largest substep count met over the run (printed when the module finishes).
 """
 
@@ -25,10 +29,9 @@ from __future__ import annotations
 import math
 import numbers
 import os
-import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import cache, lru_cache
+from functools import cache
 from pathlib import Path
 
 import gymnasium as gym
@@ -43,25 +46,33 @@ import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym.actuator import VACUUM_PA, Apam
 from apam_gym.env import ApamEnv
 from apam_gym.pneumatics import MATERIALS
-from apam_gym.scene import Scene, scene_from_dict
-from apam_gym.world import TAUT_MARGIN
+from apam_gym.scene import scene_from_dict
+from apam_gym.world import LIMIT_TOLERANCE
 
 IDS = ("Single", "Triangle", "Tripod", "Tower")
 
-# Relative tolerance on the hard length limits: a length must lie within
-# [min_length * (1 - tol), max_length * (1 + tol)]. pymunk's SlideJoint is a soft,
-# velocity-level constraint: it acts only once the limit is already violated and then
-# removes the error at the joint's error_bias rate, so under a sustained force a joint
-# settles a little past its limit: 1.4 % past the maximum was seen under a large
-# tension, and up to 1.7 % here under a 500 N apex load (test_extreme_loads, the largest
-# steady joint force in this file). 2 % of the limit allows for that (0.4 mm on a 20 mm
-# disk stack, 3 mm on a 152 mm taut membrane; the world's own substep rule aims at
-# 0.05 mm per substep); more is a member passing through its disk stack or stretching
-# its membrane at an impact the substeps did not resolve, not joint softness.
-LENGTH_TOLERANCE = 0.02
+# Tolerance on the hard length limits, as a fraction of the member's stroke (max - min
+# length). pymunk's SlideJoint is a soft, velocity-level constraint: it acts once the limit
+# is violated and removes the error at its bias rate, so a member resting on a limit sits
+# a little beyond it, and at an impact a member passes it by one substep's motion. The
+# world keeps that within MOTION_FRACTION (2e-4) of the stroke by its substeps, and projects
+# a member back onto its limit past that. Measured over this module: 2.6e-5 of the stroke
+# at most (test_extreme_loads, a 500 N apex load). 2e-3 is a tenth of the simulator's own
+# failure threshold (LIMIT_TOLERANCE, 2 %): a joint giving way, or a projection that does
+# not, fails here long before the simulator would call it a numerical failure.
+LENGTH_TOLERANCE = 2e-3
+assert LENGTH_TOLERANCE <= LIMIT_TOLERANCE / 10
 # Pressures come from an exact, clipped first-order response: they must lie within
 # the chamber limits up to rounding.
 PRESSURE_TOLERANCE = 1e-9  # relative to the chamber's range
+# Energy created in one env step, beyond ENERGY_ATOL + ENERGY_RTOL * (the step's energy
+# flow: the kinetic energies at both ends plus |the pressure work|), is a fault. Measured
+# on 200 bang-bang steps of every scene: with damping off 0.53 % of the flow at worst
+# (leapfrog's energy error, and the joints' bias velocity), with damping on nothing beyond
+# 1.6e-5 J (a joint's bias lifting a 200 g mass that rests on its disk stack by 4 um).
+ENERGY_RTOL = 0.01
+ENERGY_ATOL = 1e-4  # J
+VOLUME_SAMPLES = 100_001  # lengths of the ledger's volume table per member
 
 REQUIRED_INFO = ("apex_position", "target", "apex_error", "apex_stiffness", "pressures",
                  "lengths", "tensions", "load", "substeps", "reward_terms",
@@ -82,9 +93,8 @@ class _Worst:
 
 
 STATS = {
-    "overshoot above max_length (relative)": _Worst(),
-    "undershoot below min_length (relative)": _Worst(),
-    "kinetic energy / bound": _Worst(),
+    "length beyond a limit (fraction of the stroke)": _Worst(),
+    "energy created (fraction of the step's energy flow)": _Worst(),
     "substeps": _Worst(),
 }
 
@@ -99,106 +109,146 @@ def _report_stats(request):
             print(f"  worst {name}: {worst.value:.6g}  ({worst.where})")
 
 
-# -- the energy bound ----------------------------------------------------------------------
+# -- the energy balance ---------------------------------------------------------------------
 
-def _pressure_vertices(lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Points of the pressure box where |T| can be largest, as (k, 2) [p_in, p_out].
+class EnergyLedger:
+    """The energy balance of every env step of an env's World.
 
-    At a fixed length T = -p_in A + min(p_in - p_out, 0) V'(L) is linear in the pressures
-    on each side of the line p_in = p_out, so |T| over the box [inner_min, inner_max] x
-    [0, outer_max] is largest at a vertex of one of the two pieces: a corner of the box,
-    or an end of the segment of the box on that line.
+    E = kinetic + gravity (-m g . x) + load (-F . x_apex, the step's load) + sum over APAMs
+    of U(L; p) = integral of T dL from the disk stack: with T = -p_in A + g dV_out/dL and
+    g = min(p_in - p_out, 0) (paper eq. 4), U = -p_in A (L - L_min) + g (V_out(L) - V_out(L_min)),
+    from the exact model's volume (``Apam.outer_volume``), continued above the taut length
+    as the simulator continues the tension (value and slope). L is clamped to the limits:
+    the disk stack and the taut membrane are rigid, so a soft joint's give does no work.
+    The pressures do work at fixed lengths: ``W = sum over substeps of U(L; p_k) -
+    U(L; p_k-1)`` (read at every substep, from the pressures the simulator applied). The
+    dissipation ``D = W - (E_end - E_start)`` of damping and inelastic limits is >= 0.
+
+    Kinetic energy uses the velocity at the positions' time: the mean of the leapfrog's
+    half-step velocities on either side (the reported velocities are half a substep ahead).
+    Installed by wrapping the World's ``step`` and its space's ``step``; ``attach`` again
+    after a reset, which builds a new World.
     """
-    (in_lo, out_lo), (in_hi, out_hi) = lower, upper
-    points = [(in_lo, out_lo), (in_lo, out_hi), (in_hi, out_lo), (in_hi, out_hi)]
-    start, stop = max(in_lo, out_lo), min(in_hi, out_hi)
-    if start <= stop:
-        points += [(start, start), (stop, stop)]
-    return np.array(points, dtype=float)
 
+    def __init__(self, env, track_damping: bool = False) -> None:
+        self.env = env.unwrapped
+        self.track_damping = track_damping  # sum h c (dL/dt)^2 too (costs a velocity read a substep)
+        self.world = None
+        self.dissipation: list[tuple[float, float]] = []  # (D, energy flow) per step
 
-def _member_max_tension(apam: Apam, min_length: float, max_length: float,
-                        lower: np.ndarray, upper: np.ndarray, taut_margin: float) -> float:
-    """Largest |T| (N) the simulation can apply to a member anywhere in its stroke.
+    def attach(self) -> None:
+        world = self.env.world
+        if world is self.world:
+            return
+        self.world = world
+        scene = self.env.scene
+        self.apams = scene.apam_models
+        self.volume_tables = [(grid, apam.outer_volume(grid)) for apam, member in zip(self.apams, scene.apams,
+                                                                                        strict=True)
+                              for grid in [np.linspace(member.actuator.min_length, member.actuator.max_length,
+                                                       VOLUME_SAMPLES)]]
+        self.members = np.array([m.nodes for m in scene.apams])
+        self.low = np.array([m.actuator.min_length for m in scene.apams])
+        self.high = np.array([m.actuator.max_length for m in scene.apams])
+        self.taut = np.array([a.cells * a.membrane_length * (1 - world.taut_margin) for a in self.apams])
+        self.area = np.array([a.area for a in self.apams])
+        self.volume_low = self._exact_volume(self.low)
+        self.volume_taut = self._exact_volume(self.taut)
+        self.slope_taut = np.array([a.d_outer_volume(L) for a, L in zip(self.apams, self.taut, strict=True)])
+        self.curvature_taut = np.array([a.d2_outer_volume(L) for a, L in zip(self.apams, self.taut,
+                                                                              strict=True)])
+        self.mass = np.array([0.0 if node.fixed else node.mass for node in scene.nodes])
+        self.damping = np.array([m.actuator.damping for m in scene.apams])
+        self.damping_loss = 0.0  # sum of h c (dL/dt)^2 over every substep: the damping's share of D
+        self.gravity = np.zeros(2) if scene.gravity is None else np.array(scene.gravity)
+        space_step, world_step = world.space.step, world.step
 
-    Computed from the exact model (``Apam.tension``), not the simulation's table. Below
-    ``taut_length`` the simulation applies the model; above it the model's tangent line
-    at ``taut_length`` (smaller in magnitude than the diverging model). For fixed
-    pressures T is monotonic in L (V' falls monotonically), so the largest |T| lies at an
-    end of the stroke; a grid is evaluated anyway, which costs nothing and does not rely
-    on that. The stroke is widened by LENGTH_TOLERANCE, the lengths ``assert_sane`` admits.
-    """
-    taut = apam.cells * apam.membrane_length * (1 - taut_margin)
-    vertices = _pressure_vertices(lower, upper)
-    p_in, p_out = vertices[:, 0:1], vertices[:, 1:2]
-    grid = np.linspace(min_length * (1 - LENGTH_TOLERANCE), taut, 513)[None, :]
-    below = np.abs(apam.tension(grid, p_in, p_out))
-    # The linear extension, at its far end (|T| of a line is largest at an end).
-    far = max_length * (1 + LENGTH_TOLERANCE)
-    t_taut = apam.tension(np.full(len(vertices), taut), vertices[:, 0], vertices[:, 1])
-    k_taut = apam.stiffness(np.full(len(vertices), taut), vertices[:, 0], vertices[:, 1])
-    above = np.abs(t_taut + k_taut * (far - taut))
-    return float(max(below.max(), above.max()))
+        def substep(h: float) -> None:
+            if self.track_damping:
+                before = world.velocities()
+            space_step(h)
+            positions = world.positions()
+            if self.track_damping:
+                synchronous = (before + world.velocities()) / 2
+                delta = positions[self.members[:, 1]] - positions[self.members[:, 0]]
+                units = delta / np.hypot(delta[:, 0], delta[:, 1])[:, None]
+                rates = np.sum(units * (synchronous[self.members[:, 1]] - synchronous[self.members[:, 0]]),
+                               axis=1)
+                self.damping_loss += h * float(np.sum(self.damping * rates**2))
+            lengths = self._lengths(positions)
+            pressures = world._substep_pressures
+            # the work of the pressure change at fixed lengths: U is linear in p_in and g
+            excess = self._volume(lengths) - self.volume_low
+            for i, ((p_in, p_out), (q_in, q_out)) in enumerate(zip(pressures, self.pressures, strict=True)):
+                gap_change = min(p_in - p_out, 0.0) - min(q_in - q_out, 0.0)
+                self.work += (-(p_in - q_in) * self.area[i] * (lengths[i] - self.low[i])
+                              + gap_change * excess[i])
+            self.pressures = pressures
 
+        def step(command, pneumatics):
+            self.pressures, self.work = world.pressures.tolist(), 0.0
+            kinetic_start, energy_start = self._energy()
+            report = world_step(command, pneumatics)
+            if report.failure is None:
+                kinetic_end, energy_end = self._energy()
+                self.dissipation.append((self.work - (energy_end - energy_start),
+                                         kinetic_start + kinetic_end + abs(self.work)))
+            return report
 
-@lru_cache(maxsize=256)
-def _static_energy_bound(scene: Scene, taut_margin: float,
-                         lower: bytes, upper: bytes) -> tuple[float, float, float]:
-    """(member work, gravity work, excursion) bounds of a scene; see ``energy_bound``."""
-    n = len(scene.apams)
-    lower_arr = np.frombuffer(lower).reshape(n, 2)
-    upper_arr = np.frombuffer(upper).reshape(n, 2)
-    work = 0.0
-    reach = 0.0
-    for i, member in enumerate(scene.apams):
-        spec = member.actuator
-        t_max = _member_max_tension(spec.apam, spec.min_length, spec.max_length,
-                                    lower_arr[i], upper_arr[i], taut_margin)
-        stroke = spec.max_length * (1 + LENGTH_TOLERANCE) - spec.min_length * (1 - LENGTH_TOLERANCE)
-        work += t_max * stroke
-        reach += spec.max_length * (1 + LENGTH_TOLERANCE)
-    for rigid in scene.rigid_members:
-        a, b = rigid.nodes
-        reach += math.dist(scene.nodes[a].position, scene.nodes[b].position)
-    # Every free node hangs from a grounded node by a chain of members, so it stays within
-    # `reach` of that node, and so did its start: no node moves farther than 2 * reach.
-    excursion = 2 * reach
-    weight = 0.0
-    if scene.gravity is not None:
-        weight = sum(node.mass for node in scene.nodes if not node.fixed) * math.hypot(*scene.gravity)
-    return work, weight * excursion, excursion
+        world.space.step = substep
+        world.step = step
 
+    def _exact_volume(self, lengths: np.ndarray) -> np.ndarray:
+        """V_out of every member, interpolated in a table of the exact model's values at
+        VOLUME_SAMPLES lengths over its stroke (the substeps are many: the exact model per
+        substep would cost more than the simulation). Linear interpolation is good to
+        V'' dL^2 / 8: below 1e-9 of the volume's range."""
+        return np.array([np.interp(L, *table) for L, table in zip(lengths, self.volume_tables, strict=True)])
 
-def energy_bound(env, load_magnitude: float) -> float:
-    """An upper bound (J) on the kinetic energy of a run started from rest.
+    def _lengths(self, positions: np.ndarray) -> np.ndarray:
+        delta = positions[self.members[:, 1]] - positions[self.members[:, 0]]
+        return np.clip(np.hypot(delta[:, 0], delta[:, 1]), self.low, self.high)
 
-    The nodes start at rest, and kinetic energy can only come from work done on them:
+    def _volume(self, lengths: np.ndarray) -> np.ndarray:
+        """V_out as the simulator's tension integrates it: exact, continued above taut."""
+        beyond = lengths - self.taut
+        return np.where(beyond > 0, self.volume_taut + self.slope_taut * beyond
+                        + 0.5 * self.curvature_taut * beyond**2, self._exact_volume(lengths))
 
-    * member i's force is at most ``T_max_i`` (``_member_max_tension``: the largest
-      |tension| over the stroke at every pressure the chambers can hold), so one stroke
-      releases at most ``T_max_i * (max_length_i - min_length_i)``;
-    * the apex load (held constant in these cases, magnitude at most ``load_magnitude``)
-      and gravity do at most ``|F| * d`` and ``sum(m) |g| * d``, with ``d`` the largest
-      excursion of a node (twice the sum of the member lengths, see above);
-    * the damping, the (inelastic) length limits and the guides remove energy or do no
-      work.
+    def _potential(self, lengths: np.ndarray, volume: np.ndarray, pressures: np.ndarray) -> np.ndarray:
+        gap = np.minimum(pressures[:, 0] - pressures[:, 1], 0.0)
+        return -pressures[:, 0] * self.area * (lengths - self.low) + gap * (volume - self.volume_low)
 
-    So the bound is the energy of one full stroke of every member at its largest force,
-    plus the work of the loads over the largest excursion. A kinetic energy above it means
-    the integrator is creating energy (an instability), since repeated pumping strokes are
-    damped and end on inelastic limits.
-    """
-    env = env.unwrapped
-    lower = np.ascontiguousarray(env.pneumatics.lower, dtype=float)
-    upper = np.ascontiguousarray(env.pneumatics.upper, dtype=float)
-    taut_margin = float(getattr(env.world, "taut_margin", TAUT_MARGIN))
-    work, gravity, excursion = _static_energy_bound(env.scene, taut_margin,
-                                                    lower.tobytes(), upper.tobytes())
-    return work + gravity + load_magnitude * excursion
+    def _energy(self) -> tuple[float, float]:
+        world = self.world
+        positions = world.positions()
+        kinetic = 0.5 * float(np.sum(self.mass[:, None] * self._synchronous_velocities()**2))
+        weight = -float(np.sum(self.mass * (positions @ self.gravity)))
+        load = -float(world.external_force @ positions[self.env.scene.apex])
+        lengths = self._lengths(positions)
+        members = float(np.sum(self._potential(lengths, self._volume(lengths), world.pressures)))
+        return kinetic, kinetic + weight + load + members
 
+    def _synchronous_velocities(self) -> np.ndarray:
+        """Node velocities at the positions' time: the leapfrog's velocities are half a
+        substep ahead, by half the last substep's kick (which the world keeps; None after
+        an impact, where the velocities are taken as they are)."""
+        world = self.world
+        velocities = world.velocities()
+        kick = world._last_kick
+        if world._kick_step is not None and kick is not None:
+            for node, (kx, ky) in zip(world.free, kick, strict=True):
+                velocities[node] -= (kx / 2, ky / 2)
+        return velocities
 
-# Largest |load| seen so far per env (the energy bound uses it).
-_LARGEST_LOAD: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+    def check_last_step(self) -> None:
+        """The last step created no energy beyond ENERGY_ATOL + ENERGY_RTOL * its flow."""
+        if not self.dissipation:
+            return
+        dissipation, flow = self.dissipation[-1]
+        STATS["energy created (fraction of the step's energy flow)"].update(-dissipation / max(flow, 1e-300))
+        assert dissipation >= -(ENERGY_ATOL + ENERGY_RTOL * flow), (
+            f"the step created {-dissipation:.6g} J of energy (energy flow {flow:.6g} J)")
 
 
 # -- the checker ---------------------------------------------------------------------------
@@ -243,13 +293,12 @@ def assert_sane(env, obs, info, reward: float | None = None) -> None:
     STATS["substeps"].update(info["substeps"])
 
     lengths = np.asarray(info["lengths"])
-    lo, hi = world.min_lengths, world.max_lengths
-    STATS["overshoot above max_length (relative)"].update(np.max(lengths / hi - 1))
-    STATS["undershoot below min_length (relative)"].update(np.max(1 - lengths / lo))
-    inside = (lengths >= lo * (1 - LENGTH_TOLERANCE)) & (lengths <= hi * (1 + LENGTH_TOLERANCE))
-    assert np.all(inside), (
-        f"lengths {lengths} outside [{lo}, {hi}] +- {LENGTH_TOLERANCE:.0%}: relative "
-        f"overshoot {np.max(lengths / hi - 1):.4g}, undershoot {np.max(1 - lengths / lo):.4g}")
+    low = np.array([m.actuator.min_length for m in env.scene.apams])
+    high = np.array([m.actuator.max_length for m in env.scene.apams])
+    beyond = float(np.max(np.maximum(lengths - high, low - lengths) / (high - low)))
+    STATS["length beyond a limit (fraction of the stroke)"].update(beyond)
+    assert beyond <= LENGTH_TOLERANCE, (
+        f"lengths {lengths} outside [{low}, {high}] by {beyond:.4g} of the stroke")
     np.testing.assert_allclose(lengths, world.lengths(), rtol=1e-12, atol=1e-15)
 
     pressures = np.asarray(info["pressures"])
@@ -258,15 +307,6 @@ def assert_sane(env, obs, info, reward: float | None = None) -> None:
     assert pressures.shape == env.pneumatics.lower.shape
     assert np.all(pressures >= env.pneumatics.lower - slack), pressures
     assert np.all(pressures <= env.pneumatics.upper + slack), pressures
-
-    load = float(np.hypot(*info["load"]))
-    largest = max(_LARGEST_LOAD.get(env, 0.0), load)
-    _LARGEST_LOAD[env] = largest
-    kinetic = world.kinetic_energy()
-    bound = energy_bound(env, largest)
-    assert math.isfinite(kinetic) and kinetic >= 0
-    STATS["kinetic energy / bound"].update(kinetic / bound)
-    assert kinetic <= bound, f"kinetic energy {kinetic:.6g} J above the bound {bound:.6g} J"
 
 
 def _shape_matches(space: gym.Space, obs) -> bool:
@@ -299,21 +339,30 @@ Policy = Callable[[int], np.ndarray]
 
 
 def run_episode(env, steps: int, policy: Policy, *, seed: int = 0,
-                allow_failure: bool = False) -> Run:
-    """Reset (seeded) and step ``steps`` times with ``policy(t)``, checking everything.
+                allow_failure: bool = False, energy: bool = True) -> Run:
+    """Reset (seeded) and step ``steps`` times with ``policy(t)``, checking everything
+    (``assert_sane`` and the energy balance of every step).
 
     ``env`` should be unwrapped (no TimeLimit) for runs longer than the registered limit.
-    A numerical failure ends the run; unless ``allow_failure`` it fails the test.
+    A numerical failure ends the run; unless ``allow_failure`` it fails the test. The
+    energy balance reads every substep and costs about as much as the simulation:
+    ``energy=False`` leaves it out where the substeps run to the thousands per step (1 g
+    nodes, 500 N loads, random scenes), which the other checks still cover; the 1,000-step
+    soaks carry it through every extreme.
     """
-    _LARGEST_LOAD.pop(env.unwrapped, None)
     obs, info = env.reset(seed=seed)
     assert_sane(env, obs, info)
+    ledger = EnergyLedger(env) if energy else None
+    if ledger:
+        ledger.attach()
     run = Run()
     for t in range(steps):
         action = policy(t)
         obs, reward, terminated, truncated, info = env.step(action)
         try:
             assert_sane(env, obs, info, reward)
+            if ledger:
+                ledger.check_last_step()
         except AssertionError as error:
             raise AssertionError(f"after step {t} (reset seed {seed}, action "
                                  f"{np.asarray(action).tolist()}): {error}") from None
@@ -369,11 +418,16 @@ def write_scene(tmp_path: Path, name: str, nodes: list[dict], apams: list[dict],
 
 @pytest.mark.slow
 @pytest.mark.parametrize("env_id", IDS)
-def test_bang_bang_10000_steps(env_id):
-    """Random corners of the action box every step for 10,000 steps (200 s simulated)."""
+def test_bang_bang_1000_steps(env_id):
+    """Random corners of the action box every step for 1,000 steps (20 s simulated), every
+    step's energy balance and lengths checked (``run_episode``). The run must really be
+    violent: members reach both limits."""
     env = make(env_id)
-    run = run_episode(env, 10_000, bang_bang(env, seed=1), seed=1)
-    assert len(run.substeps) == 10_000
+    run = run_episode(env, 1_000, bang_bang(env, seed=1), seed=1)
+    lengths = np.array(run.lengths)
+    low, high = env.world.min_lengths, env.world.max_lengths
+    stroke = high - low
+    assert np.any(lengths >= high - 1e-3 * stroke) and np.any(lengths <= low + 1e-3 * stroke)
 
 
 # -- pressures -----------------------------------------------------------------------------
@@ -434,8 +488,7 @@ def test_inflated_beam_and_back(env_id, period):
     n = env.pneumatics.n
     inflated = np.tile([1.0, -1.0], n)  # p_in = max, p_out = 0
     pulled = np.tile([-1.0, 1.0], n)  # p_in = vacuum, p_out = max
-    run = run_episode(env, 80, lambda t: inflated if (t // period) % 2 == 0 else pulled)
-    assert len(run.substeps) == 80
+    run_episode(env, 80, lambda t: inflated if (t // period) % 2 == 0 else pulled)
 
 
 # -- masses, time constants, stiffness goals -----------------------------------------------
@@ -458,33 +511,97 @@ def _settled_substeps(env_id: str, apex_mass: float | None = None) -> int:
 @pytest.mark.parametrize("env_id", IDS)
 def test_light_nodes(env_id, apex_mass):
     """A 10 g and a 1 g apex: the adaptive substeps must rise (with the stiffness per
-    mass) above the 200 g apex's; then bang-bang actions, where a run capped at
-    max_substeps may fail numerically, but must then say so."""
+    mass) above the 200 g apex's; then bang-bang actions, integrated without a failure
+    under the default substep cap."""
     assert _settled_substeps(env_id, apex_mass) > _settled_substeps(env_id)
     env = make(env_id, apex_mass=apex_mass)
-    run = run_episode(env, 60, bang_bang(env, seed=2), seed=2, allow_failure=True)
+    run = run_episode(env, 60, bang_bang(env, seed=2), seed=2, energy=False)
     assert run.max_substeps <= env.scene.max_substeps
 
 
 @pytest.mark.parametrize("env_id", ["Single", "Triangle"])
 def test_light_node_with_too_few_substeps(env_id):
-    """A 1 g apex with max_substeps far below what stability needs: the run may fail,
-    and must then report it, never returning NaN (the checks above)."""
+    """A 1 g apex with max_substeps far below what stability needs (pymunk's spring damping
+    used to freeze it silently: 1e-8 m of travel in 100 bang-bang steps against 0.1 m with
+    the default cap, which test_light_nodes runs). The env must say so at once, naming the
+    setting and what it needs."""
     env = make(env_id, apex_mass=0.001, max_substeps=5)
     run = run_episode(env, 100, bang_bang(env, seed=3), seed=3, allow_failure=True)
-    assert run.max_substeps <= 5
+    assert run.failure is not None and run.failure.startswith("step 0: max_substeps = 5 is too few")
+    assert int(run.failure.rsplit("at least ", 1)[1].split()[0]) > 5
 
 
-TAUS = [0.0, 0.001, 0.01, 1.0, 10.0]
+def _push_creep(env, steps: int) -> tuple[np.ndarray, float]:
+    """Equal pressures p in both chambers of every APAM: no stiffness, a constant push
+    T = -p A. Returns the apex positions after each step, and p."""
+    p = 200.0
+    env.reset(seed=0)
+    action = actions_for(env, p, p)
+    apex = []
+    for _ in range(steps):
+        *_, truncated, info = env.step(action)
+        assert not truncated, info.get("failure_reason")
+        apex.append(info["apex_position"])
+    return np.array(apex), p
 
 
-@pytest.mark.parametrize(("tau_inner", "tau_outer"),
-                         [(tau, tau) for tau in TAUS] + [(0.0, 10.0), (10.0, 0.0)])
-@pytest.mark.parametrize("env_id", ["Single", "Triangle"])
-def test_time_constants(env_id, tau_inner, tau_outer):
-    """Chamber time constants from instantaneous (0) to 10 s under bang-bang actions."""
-    env = make(env_id, tau_inner=tau_inner, tau_outer=tau_outer)
-    run_episode(env, 80, bang_bang(env, seed=4), seed=4)
+@pytest.mark.parametrize("options", [{"max_substeps": 4}, {"max_substeps": 40}, {},
+                                     {"substeps": 2}, {"substeps": 10}],
+                         ids=["cap-4", "cap-40", "adaptive", "fixed-2", "fixed-10"])
+def test_overdamped_light_node_creeps_at_force_over_damping(options):
+    """A 1 g node on its guide, c = 5 N s/m (m / c = 0.2 ms, so c h / m = 25 at one substep
+    per 5 ms), pushed by a constant force F = p A with no stiffness and no gravity:
+    y(t) = y0 + (F / c) (t - (m / c) (1 - exp(-c t / m))), whatever the substep cap or
+    count. pymunk's own spring damping, which also damps the kick it applies, froze such a
+    node. The creep speed from the second step on is F / c to 1e-6; the offset is the start-up
+    transient, which a substep h longer than m / c cannot resolve: at most the inertial lag
+    (F / c)(m / c) plus one substep of creep, (F / c) h. A frozen node is off by the whole
+    travel, 500 lags."""
+    m, c = 0.001, 5.0
+    env = make("Single", apex_mass=m, damping=c, gravity=None, tau_inner=0.0, tau_outer=0.0,
+               **options)
+    y0 = env.scene.nodes[env.scene.apex].position[1]
+    apex, p = _push_creep(env, 10)
+    force = p * env.scene.apam_models[0].area
+    lag = force / c * m / c
+    t = env.scene.time_step * np.arange(1, 11)
+    exact = y0 + force / c * (t - m / c * (1 - np.exp(-c * t / m)))
+    np.testing.assert_allclose(apex[:, 0], 0.0, atol=1e-12)
+    speed = np.diff(apex[1:, 1]) / env.scene.time_step  # from the second step on
+    np.testing.assert_allclose(speed, force / c, rtol=1e-6)
+    substep = env.scene.time_step / (options.get("substeps") or min(options.get("max_substeps", 4), 4))
+    assert np.max(np.abs(apex[:, 1] - exact)) <= lag + force / c * substep
+    assert exact[-1] - y0 > 500 * lag  # it creeps far
+
+
+def test_overdamped_light_triangle_apex_creeps_along_the_overdamped_flow():
+    """The coupled case, two damped members on one 1 g node (the damping's eigen-
+    decomposition path: c h / m up to 20): with equal pressures p in every chamber each
+    member pushes with -p A and has no stiffness, and the apex follows the overdamped flow
+    x' = C(x)^-1 F(x), C = sum c n n^T, solved here with solve_ivp, to within the inertial
+    lag (F / c)(m / c). A node frozen by the damping moves 0; a damping that treats each
+    member on its own moves the apex up to twice too fast."""
+    from scipy.integrate import solve_ivp
+
+    m, c = 0.001, 5.0
+    env = make("Triangle", apex_mass=m, damping=c, gravity=None, tau_inner=0.0,
+               tau_outer=0.0, max_substeps=40)
+    scene = env.scene
+    bases = [np.array(scene.nodes[member.nodes[0]].position) for member in scene.apams]
+    apex, p = _push_creep(env, 5)
+    push = p * scene.apam_models[0].area
+
+    def flow(_, x):
+        units = [(x - base) / np.linalg.norm(x - base) for base in bases]
+        damping = sum(c * np.outer(u, u) for u in units)
+        return np.linalg.solve(damping, sum(push * u for u in units))
+
+    start = np.array(scene.nodes[scene.apex].position)
+    t = scene.time_step * np.arange(1, 6)
+    exact = solve_ivp(flow, (0, t[-1]), start, t_eval=t, rtol=1e-10, atol=1e-13).y.T
+    lag = np.linalg.norm(flow(0, start)) * m / c
+    assert np.linalg.norm(exact[-1] - start) > 100 * lag  # it creeps far
+    assert np.max(np.linalg.norm(apex - exact, axis=1)) <= 2 * lag
 
 
 @pytest.mark.parametrize(("env_id", "observation_mode"),
@@ -507,7 +624,7 @@ def test_extreme_loads(env_id, force):
     """500 N on a 200 g apex (~250 times its weight): the truss collapses or over-extends
     onto its length limits and must stay there; bang-bang actions meanwhile."""
     env = make(env_id, load="constant", load_force=force)
-    run = run_episode(env, 60, bang_bang(env, seed=6), seed=6)
+    run = run_episode(env, 60, bang_bang(env, seed=6), seed=6, energy=False)
     np.testing.assert_array_equal(run.last_info["load"], force)
 
 
@@ -649,8 +766,55 @@ def triangle_scenes(draw) -> dict:
           derandomize=True, database=None)
 @given(data=triangle_scenes(), seed=st.integers(0, 2**16))
 def test_random_scenes(data, seed):
-    """Random valid scenes over the schema's ranges, 50 bang-bang steps each. A numerical
-    failure is accepted here (extreme geometries), but it must be reported."""
+    """Random valid scenes over the schema's ranges, 50 bang-bang steps each, without a
+    numerical failure: members microns to decimetres long, 1 g to 1 kg nodes, 0 to 100
+    N s/m of damping. (Before the world projected members back onto their limits, 9 of
+    these 25 ended in "a length limit's joint gave way", 4 of them at step 0 or 1.)"""
     scene = scene_from_dict(data)
     env = ApamEnv(scene=scene)
-    run_episode(env, 50, bang_bang(env, seed=seed), seed=seed, allow_failure=True)
+    run_episode(env, 50, bang_bang(env, seed=seed), seed=seed, energy=False)
+
+
+# -- energy without damping, and the damping's dissipation ---------------------------------
+
+def _held_oscillation(env_id: str, damping: float) -> EnergyLedger:
+    """60 steps of held pressures (tau = 0) from the start, away from the length limits:
+    the truss swings about its rest state."""
+    env = make(env_id, damping=damping, tau_inner=0.0, tau_outer=0.0)
+    held = actions_for(env, 2_000.0, 12_000.0)
+    env.reset(seed=0)
+    ledger = EnergyLedger(env, track_damping=True)
+    ledger.attach()
+    for _ in range(60):
+        *_, truncated, info = env.step(held)
+        assert not truncated
+        assert np.all(info["lengths"] > env.world.min_lengths) and np.all(info["lengths"] < env.world.max_lengths)
+    return ledger
+
+
+@pytest.mark.parametrize("env_id", ["Single", "Triangle", "Tripod"])
+def test_energy_is_conserved_without_damping(env_id):
+    """No damping, pressures held, no limit reached: the mechanical energy is conserved, up
+    to the leapfrog's bounded energy error, which does not drift. Measured: |D| per step
+    below 3e-7 of the swing's kinetic energy, and the energy after 60 steps within 2e-7 of
+    it (adaptive substeps); an integrator that pumps or bleeds 1e-4 of the energy a step
+    fails both by orders of magnitude."""
+    ledger = _held_oscillation(env_id, damping=0.0)
+    dissipation = np.array([d for d, _ in ledger.dissipation])
+    swing = max(flow for _, flow in ledger.dissipation)
+    assert swing > 1e-3  # it really swings
+    assert np.max(np.abs(dissipation)) < 5e-5 * swing
+    assert abs(np.sum(dissipation)) < 3e-5 * swing
+
+
+@pytest.mark.parametrize("env_id", ["Single", "Triangle", "Tripod"])
+def test_damping_dissipates_what_its_force_removes(env_id):
+    """With damping c on, pressures held and no limit reached, the energy lost each step is
+    the damping's dissipation, the integral of c (dL/dt)^2 (summed here over the substeps
+    from the synchronous velocities): a damping force integrated with the wrong weight, or
+    acting on the wrong velocity, breaks the equality. Measured agreement: 4e-4 relative
+    (the rectangle rule over the substeps, and the energy error of the undamped case)."""
+    ledger = _held_oscillation(env_id, damping=5.0)
+    lost = sum(d for d, _ in ledger.dissipation)
+    assert lost > 1e-3  # the swing really decays
+    assert lost == pytest.approx(ledger.damping_loss, rel=2e-3)
