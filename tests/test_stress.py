@@ -56,10 +56,10 @@ IDS = ("Single", "Triangle", "Tripod", "Tower")
 # is violated and removes the error at its bias rate, so a member resting on a limit sits
 # a little beyond it, and at an impact a member passes it by one substep's motion. The
 # world keeps that within MOTION_FRACTION (2e-4) of the stroke by its substeps, and projects
-# a member back onto its limit past that. Measured over this module: 2.6e-5 of the stroke
-# at most (test_extreme_loads, a 500 N apex load). 2e-3 is a tenth of the simulator's own
-# failure threshold (LIMIT_TOLERANCE, 2 %): a joint giving way, or a projection that does
-# not, fails here long before the simulator would call it a numerical failure.
+# a member back onto its limit past that. Measured over this module (-s prints it): 2.0e-4
+# of the stroke at most (test_extreme_loads, a 500 N apex load). 2e-3 is a tenth of the
+# simulator's own failure threshold (LIMIT_TOLERANCE, 2 %): a joint giving way, or a
+# projection that does not, fails here long before the simulator calls it a failure.
 LENGTH_TOLERANCE = 2e-3
 assert LENGTH_TOLERANCE <= LIMIT_TOLERANCE / 10
 # Pressures come from an exact, clipped first-order response: they must lie within
@@ -94,7 +94,7 @@ class _Worst:
 
 STATS = {
     "length beyond a limit (fraction of the stroke)": _Worst(),
-    "energy created (fraction of the step's energy flow)": _Worst(),
+    "energy created (fraction of its allowance, ENERGY_ATOL + ENERGY_RTOL * flow)": _Worst(),
     "substeps": _Worst(),
 }
 
@@ -246,8 +246,10 @@ class EnergyLedger:
         if not self.dissipation:
             return
         dissipation, flow = self.dissipation[-1]
-        STATS["energy created (fraction of the step's energy flow)"].update(-dissipation / max(flow, 1e-300))
-        assert dissipation >= -(ENERGY_ATOL + ENERGY_RTOL * flow), (
+        allowance = ENERGY_ATOL + ENERGY_RTOL * flow
+        STATS["energy created (fraction of its allowance, ENERGY_ATOL + ENERGY_RTOL * flow)"].update(
+            -dissipation / allowance)
+        assert dissipation >= -allowance, (
             f"the step created {-dissipation:.6g} J of energy (energy flow {flow:.6g} J)")
 
 
