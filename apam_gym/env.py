@@ -16,7 +16,7 @@ from apam_gym import statics
 from apam_gym.actuator import Apam
 from apam_gym.pneumatics import Pneumatics
 from apam_gym.scene import SCENE_OVERRIDES, Scene, load_scene
-from apam_gym.task import Task, TaskConfig
+from apam_gym.task import STIFFNESS_FLOOR, Task, TaskConfig
 from apam_gym.world import MemberModel, World
 
 __all__ = ["ApamEnv", "ApamGoalEnv", "EnvModel", "make_env", "start_pressures"]
@@ -303,7 +303,7 @@ class ApamEnv(gym.Env):
         if self.task_config.has_load:
             tail.append(self._load / LOAD_SCALE)
         if task.stiffness_goal is not None:
-            log_ratio = math.log(max(k_apex, 1e-3) / task.stiffness_goal)
+            log_ratio = math.log(max(k_apex, STIFFNESS_FLOOR) / task.stiffness_goal)
             tail.append(np.array([math.log(task.stiffness_goal / STIFFNESS_SCALE), log_ratio]))
         if self.observation_mode == "flat":
             observation = np.concatenate([*rows, target_row, *tail])
@@ -311,7 +311,7 @@ class ApamEnv(gym.Env):
             achieved = [apex / POSITION_SCALE]
             desired = [target / POSITION_SCALE]
             if task.stiffness_goal is not None:
-                achieved.append([math.log(max(k_apex, 1e-3) / STIFFNESS_SCALE)])
+                achieved.append([math.log(max(k_apex, STIFFNESS_FLOOR) / STIFFNESS_SCALE)])
                 desired.append([math.log(task.stiffness_goal / STIFFNESS_SCALE)])
             observation = {
                 "observation": np.concatenate([*rows, *tail]),

@@ -23,13 +23,19 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LOADS", "STIFFNESS_GOALS", "TARGETS", "Task", "TaskConfig"]
+__all__ = ["LOADS", "SMALLEST_STIFFNESS_GOAL", "STIFFNESS_FLOOR", "STIFFNESS_GOALS", "TARGETS", "Task",
+           "TaskConfig"]
 
 TARGETS = ("fixed", "random", "moving")
 LOADS = ("none", "constant", "step", "random")
 STIFFNESS_GOALS = ("none", "constant", "random")
 
 _LOG_STIFFNESS_CAP = math.log(1000.0)
+# The goal observation (ApamEnv's goal mode) floors a non-positive apex stiffness here
+# (N/m), and goals start 1000x above it, so such a state costs the full ln 1000 cap in the
+# flat and the goal rewards alike.
+STIFFNESS_FLOOR = 1e-3
+SMALLEST_STIFFNESS_GOAL = STIFFNESS_FLOOR * 1000.0
 
 
 @dataclass(frozen=True)
@@ -49,8 +55,8 @@ class TaskConfig:
     | `load_hold`                | random load: time each draw is held (s)                     | 0.5          |
     | `stiffness_direction`      | direction e of the apex stiffness when no load defines it   | (0.0, -1.0)  |
     | `stiffness_goal`           | `none`, `constant` or `random` (log-uniform per episode)    | `none`       |
-    | `stiffness_goal_value`     | constant goal (N/m)                                         | 300.0        |
-    | `stiffness_goal_range`     | random goals (N/m)                                          | (100, 1000)  |
+    | `stiffness_goal_value`     | constant goal (N/m), 1 to 1e9                               | 300.0        |
+    | `stiffness_goal_range`     | random goals (N/m), within 1 to 1e9                         | (100, 1000)  |
     | `position_scale`           | apex error that costs `position_weight` per step (m)        | 0.01         |
     | `position_weight`          | weight of the position term                                 | 1.0          |
     | `stiffness_weight`         | weight of the stiffness term                                | 0.5          |
@@ -87,7 +93,7 @@ class TaskConfig:
         for name, low, high in (
             ("target_radius", 0.0, 1.0), ("target_period", 1e-3, 1e4),
             ("load_step_time", 0.0, 1e4), ("load_random_scale", 0.0, 1e4),
-            ("load_hold", 1e-4, 1e4), ("stiffness_goal_value", 1e-3, 1e9),
+            ("load_hold", 1e-4, 1e4), ("stiffness_goal_value", SMALLEST_STIFFNESS_GOAL, 1e9),
             ("position_scale", 1e-6, 10.0), ("position_weight", 0.0, 1e6),
             ("stiffness_weight", 0.0, 1e6), ("smoothness_weight", 0.0, 1e6),
             ("success_distance", 0.0, 10.0), ("success_stiffness_ratio", 0.0, 10.0),
@@ -108,9 +114,10 @@ class TaskConfig:
         if math.hypot(*self.stiffness_direction) == 0:
             raise ValueError("stiffness_direction must be a non-zero vector")
         low, high = self.stiffness_goal_range
-        if not 0 < low <= high <= 1e9:
+        if not SMALLEST_STIFFNESS_GOAL <= low <= high <= 1e9:
             raise ValueError(
-                f"stiffness_goal_range must satisfy 0 < low <= high <= 1e9 N/m, got {(low, high)!r}"
+                f"stiffness_goal_range must satisfy {SMALLEST_STIFFNESS_GOAL:g} <= low <= high <= 1e9 N/m, "
+                f"got {(low, high)!r}"
             )
 
     def replace(self, overrides: Mapping[str, Any]) -> TaskConfig:

@@ -1205,3 +1205,23 @@ def test_module_prefixed_id_works_in_a_fresh_interpreter(tmp_path):
         "print(env.spec.id, observation.shape)\n"
     )
     assert _python(code, tmp_path).split() == ["apam_gym/Triangle-v0", "(12,)"]
+
+
+@pytest.mark.parametrize("observation_mode", ["flat", "goal"])
+def test_a_non_positive_stiffness_costs_the_cap_at_the_smallest_goal(observation_mode):
+    """The goal observation floors a non-positive apex stiffness at 1e-3 N/m, so goals start
+    at 1 N/m: at the smallest goal such a state still costs the full ln 1000 cap, in the
+    flat and the goal rewards alike (with goals down to 1e-3 N/m the goal env charged
+    1.15 where the flat env charged the cap, 3.45). A goal below 1 N/m is rejected."""
+    env = gym.make("apam_gym/Triangle-v0", stiffness_goal="constant", stiffness_goal_value=1.0,
+                   observation_mode=observation_mode, inner_min=0.0, tau_inner=0.0, tau_outer=0.0)
+    env.reset(seed=0)
+    # 0 Pa in both chambers: no tension, no stiffness, the apex stiffness is 0 (a mechanism)
+    for _ in range(3):
+        *_, info = env.step(-np.ones(env.action_space.shape, dtype=np.float32))
+    assert info["apex_stiffness"] <= 0.0
+    weight = env.unwrapped.task_config.stiffness_weight
+    assert info["reward_terms"]["stiffness"] == pytest.approx(-weight * math.log(1000.0), rel=1e-12)
+    for bad in ({"stiffness_goal_value": 0.5}, {"stiffness_goal_range": (0.5, 10.0)}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            gym.make("apam_gym/Triangle-v0", stiffness_goal="constant", **bad)
