@@ -87,11 +87,13 @@ def _run_reference(scene: Scene, pneumatics: Pneumatics, commands: np.ndarray,
 
 
 def simulate(scene: Scene, pneumatics: Pneumatics, commands: np.ndarray,
-             loads: np.ndarray) -> tuple[np.ndarray, int, str | None]:
-    """Apex positions (K+1, 2) of the pymunk simulator, total substeps, failure reason."""
+             loads: np.ndarray, start: np.ndarray | None = None) -> tuple[np.ndarray, int, str | None]:
+    """Apex positions (K+1, 2) of the pymunk simulator, total substeps, failure reason;
+    from rest at the scene's positions and ``start`` pressures (default: the env's)."""
     world = World(scene)
     positions = np.array([node.position for node in scene.nodes])
-    world.set_state(positions, np.zeros_like(positions), start_pressures(pneumatics))
+    world.set_state(positions, np.zeros_like(positions),
+                    start_pressures(pneumatics) if start is None else start)
     apex = [world.positions()[scene.apex]]
     substeps = 0
     for command, load in zip(commands, loads, strict=True):
@@ -133,18 +135,8 @@ def convergence_rows(scene_name: str, substeps: Sequence[int] = CONVERGENCE_SUBS
     reference = ReferenceSimulation(scene, pneumatics).run(start, commands, loads)
     rows: list[ConvergenceRow] = []
     for count in substeps:
-        world = World(replace(scene, substeps=count))
-        positions = np.array([node.position for node in scene.nodes])
-        world.set_state(positions, np.zeros_like(positions), start)
-        apex, failure = [world.positions()[scene.apex]], None
-        for command in commands:
-            report = world.step(command, pneumatics)
-            if report.failure is not None:
-                failure = report.failure
-                break
-            apex.append(world.positions()[scene.apex])
-        error = float(np.max(np.linalg.norm(np.array(apex) - reference.positions[: len(apex), scene.apex],
-                                            axis=1)))
+        apex, _, failure = simulate(replace(scene, substeps=count), pneumatics, commands, loads, start)
+        error = float(np.max(np.linalg.norm(apex - reference.positions[: len(apex), scene.apex], axis=1)))
         previous = rows[-1] if rows else None
         order = (math.log2(previous.max_error / error)
                  if previous and previous.failure is None and failure is None and error > 0 else None)

@@ -155,20 +155,17 @@ def _series_damping(diagonal: list[float], off_diagonal: list[tuple[int, int, fl
     return [xi + yi / 2 - oi for xi, yi, oi in zip(x, y, outer, strict=True)]
 
 
-def exponential_damping(S: np.ndarray | float, rates: ArrayLike, accelerations: ArrayLike
+def exponential_damping(S: np.ndarray, rates: ArrayLike, accelerations: ArrayLike
                         ) -> np.ndarray:
     """``phi(S) rates + chi(S) accelerations`` for a symmetric positive semidefinite S.
 
     The member-space part of the exact damped kick (module docstring): with
     ``S = h c^1/2 W c^1/2``, ``rates = c^1/2 r`` and ``accelerations = h c^1/2 s`` it is
-    ``c^-1/2`` times the damping tensions. S is a scalar for one member; otherwise its
-    eigen-decomposition applies phi and chi (``numpy.linalg.eigh``).
+    ``c^-1/2`` times the damping tensions. Its eigen-decomposition applies phi and chi
+    (``numpy.linalg.eigh``); one member's S is a scalar, which ``_phi_chi`` takes directly.
     """
     rates = np.asarray(rates, dtype=float)
     accelerations = np.asarray(accelerations, dtype=float)
-    if np.ndim(S) == 0:
-        phi, chi = _phi_chi(max(float(S), 0.0))
-        return phi * rates + chi * accelerations
     values, vectors = np.linalg.eigh(S)
     functions = np.array([_phi_chi(max(float(v), 0.0)) for v in values])
     return vectors @ (functions[:, 0] * (vectors.T @ rates)
@@ -368,6 +365,7 @@ class World:
         self._inverse_mass_list = self.inverse_masses.tolist()
         self._damped = bool(np.any(self.damping > 0))
         self._damping_couplings()
+        self._limit_tables()
         self._substep_accelerations = self._external_accelerations((0.0, 0.0))
         # Leapfrog bookkeeping: the last substep (None: velocities are true velocities)
         # and the velocity change of the last substep of each body.
@@ -392,20 +390,20 @@ class World:
             (a, b, model, c, math.sqrt(c), w[a] + w[b])
             for (a, b), model, c in zip(self._member_nodes, self.member_models,
                                         self.damping.tolist(), strict=True))
-        stroke = self.max_lengths - self.min_lengths
-        # (a, b, lower, upper) of every length the projection keeps: APAM limits widened
-        # by the slack that triggers it, then rigid members at their built length
-        self._limit_table = tuple(
-            (a, b, low - PROJECTION_SLACK * span, high + PROJECTION_SLACK * span)
-            for (a, b), low, high, span in zip(self._member_nodes, self.min_lengths.tolist(),
-                                               self.max_lengths.tolist(), stroke.tolist(),
-                                               strict=True))
+
+    def _limit_tables(self) -> None:
+        """Constants of the length limits' projection: per APAM ``(a, b, low, high)``
+        widened by the slack that triggers it (``_member_forces`` checks it), and per
+        length the projection keeps ``(a, b, low, high, precision)``: the APAM limits,
+        then the rigid members at their built length."""
+        stroke = (self.max_lengths - self.min_lengths).tolist()
+        limits = list(zip(self._member_nodes, self.min_lengths.tolist(), self.max_lengths.tolist(), stroke,
+                          strict=True))
+        self._limit_table = tuple((a, b, low - PROJECTION_SLACK * span, high + PROJECTION_SLACK * span)
+                                  for (a, b), low, high, span in limits)
         positions = [node.position for node in self.scene.nodes]
         self._projected = tuple(
-            (a, b, low, high, PROJECTION_PRECISION * span)
-            for (a, b), low, high, span in zip(self._member_nodes, self.min_lengths.tolist(),
-                                               self.max_lengths.tolist(), stroke.tolist(),
-                                               strict=True)
+            (a, b, low, high, PROJECTION_PRECISION * span) for (a, b), low, high, span in limits
         ) + tuple(
             (a, b, length, length, PROJECTION_PRECISION * length)
             for a, b in self.rigid.tolist()

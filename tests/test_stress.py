@@ -47,7 +47,7 @@ from apam_gym.actuator import VACUUM_PA, Apam
 from apam_gym.env import ApamEnv
 from apam_gym.pneumatics import MATERIALS
 from apam_gym.scene import scene_from_dict
-from apam_gym.world import LIMIT_TOLERANCE
+from apam_gym.world import ADAPTIVE_CHUNKS, LIMIT_TOLERANCE
 
 IDS = ("Single", "Triangle", "Tripod", "Tower")
 
@@ -571,7 +571,8 @@ def test_overdamped_light_node_creeps_at_force_over_damping(options):
     np.testing.assert_allclose(apex[:, 0], 0.0, atol=1e-12)
     speed = np.diff(apex[1:, 1]) / env.scene.time_step  # from the second step on
     np.testing.assert_allclose(speed, force / c, rtol=1e-6)
-    substep = env.scene.time_step / (options.get("substeps") or min(options.get("max_substeps", 4), 4))
+    # the longest substep: a fixed count's, or the adaptive mode's (it takes at least one per chunk)
+    substep = env.scene.time_step / options.get("substeps", ADAPTIVE_CHUNKS)
     assert np.max(np.abs(apex[:, 1] - exact)) <= lag + force / c * substep
     assert exact[-1] - y0 > 500 * lag  # it creeps far
 
