@@ -19,6 +19,9 @@ the force the taut-end regularisation removes. ``python -m apam_gym.bench paper`
 the paper's figures from the model (``apam_gym.paper``) and prints the numbers they assert.
 ``python -m apam_gym.bench convergence`` prints the simulator's order of
 convergence on a smooth trajectory.
+``python -m apam_gym.bench feasibility`` prints, per registered id, the apex stiffness
+the chamber limits allow over its target disk for every load its task draws
+(``apam_gym.feasibility``), against the id's stiffness goal range.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import numpy as np
 
 from apam_gym.actuator import Apam
 from apam_gym.env import ApamEnv, start_pressures
+from apam_gym.feasibility import FeasibilityGrid, Truss, feasibility_grid
 from apam_gym.pneumatics import Pneumatics
 from apam_gym.reference import ReferenceChatterError, ReferenceSimulation
 from apam_gym.scene import Scene, available_scenes
@@ -47,7 +51,7 @@ PHASE_SECONDS = 0.4
 
 def scripted_commands(pneumatics: Pneumatics, time_step: float,
                       phase_seconds: float = PHASE_SECONDS) -> np.ndarray:
-    """Commands (K, n, 2): every APAM runs through six phases together.
+    """Commands (K, n, 2): every APAM runs through six phases together, then one alone.
 
     Phases: start pressures (p_in = 0, p_out mid-range); stiff near L0 (p_in at 3/4 of
     its maximum, p_out at its maximum: the rest length is close to L0 and the difference
@@ -55,7 +59,10 @@ def scripted_commands(pneumatics: Pneumatics, time_step: float,
     limit); full vacuum inside with zero outside (collapse); the largest difference
     (vacuum inside, maximum outside); start pressures. All members together keep the
     symmetric scenes symmetric, so the trajectory does not hinge on which way a truss
-    snaps through a singular configuration (a chaotic, ill-posed benchmark).
+    snaps through a singular configuration (a chaotic, ill-posed benchmark). Then the
+    last APAM alone collapses (the others at their start pressures), which pulls the
+    truss over onto its ground (the tripod's apex reaches it only this way; the triangle
+    and the tower already in the collapse phase), and everything returns to the start.
     """
     lower, upper = pneumatics.lower, pneumatics.upper
     start = start_pressures(pneumatics)
@@ -65,6 +72,8 @@ def scripted_commands(pneumatics: Pneumatics, time_step: float,
         np.column_stack([upper[:, 0], lower[:, 1] + 0.25 * (upper[:, 1] - lower[:, 1])]),
         lower.copy(),
         np.column_stack([lower[:, 0], upper[:, 1]]),
+        start,
+        np.vstack([start[:-1], lower[-1:]]),
         start,
     ]
     per_phase = max(1, round(phase_seconds / time_step))
@@ -352,6 +361,87 @@ def regularisation_table() -> str:
     return "\n".join(lines)
 
 
+@dataclass(frozen=True)
+class FeasibilityRow:
+    """One registered id's feasibility over its task's target disk and load bound."""
+
+    env_id: str
+    target_radius: float  # m
+    load_max: float  # N
+    goal_range: tuple[float, float]  # N/m, the id's default stiffness_goal_range
+    grid: FeasibilityGrid
+    start: np.ndarray  # apex start (m)
+    min_lengths: np.ndarray  # m, the APAM length limits
+    max_lengths: np.ndarray
+
+    @property
+    def inside(self) -> bool:
+        """The goal range lies strictly inside the worst-case achievable range."""
+        low, high = self.goal_range
+        return self.grid.feasible and self.grid.worst_low < low <= high < self.grid.worst_high
+
+
+def feasibility_rows() -> list[FeasibilityRow]:
+    """Per registered id, with its default task: the achievable apex stiffness along the
+    load over the grid of ``apam_gym.feasibility.feasibility_grid`` (targets over the
+    disk and its boundary, loads up to the bound and the directions of worst case),
+    from the member models the env simulates."""
+    import gymnasium as gym
+
+    from apam_gym import ENVIRONMENTS
+
+    rows = []
+    for name in ENVIRONMENTS:
+        env_id = f"apam_gym/{name}-v0"
+        env = gym.make(env_id).unwrapped
+        config = env.task_config
+        truss = Truss.from_scene(env.scene, env.model.members)
+        grid = feasibility_grid(truss, config.target_radius, config.load_random_max,
+                                config.stiffness_direction)
+        rows.append(FeasibilityRow(env_id, config.target_radius, config.load_random_max,
+                                   config.stiffness_goal_range, grid, truss.start[env.scene.apex],
+                                   truss.min_lengths, truss.max_lengths))
+        env.close()
+    return rows
+
+
+def _format_feasibility_table(rows: list[FeasibilityRow]) -> str:
+    def where(start: np.ndarray, case: tuple[np.ndarray, np.ndarray]) -> str:
+        target, load = case
+        dx, dy = np.round(1e3 * (target - start), 9) + 0.0  # no "-0.0"
+        load = np.round(load, 9) + 0.0
+        return f"target {dx:+.1f}, {dy:+.1f} mm; load {load[0]:+.2f}, {load[1]:+.2f} N"
+
+    lines = [
+        "| id | target disk | loads | grid | APAM lengths (mm) | lowest achievable, worst case (N/m) "
+        "| highest achievable, worst case (N/m) | goal range (N/m) | inside |",
+        "|---|---|---|---:|---|---|---|---|---|",
+    ]
+    notes = []
+    for row in rows:
+        grid = row.grid
+        lengths = ", ".join(f"{1e3 * a:.1f}-{1e3 * b:.1f}" for a, b in grid.length_range)
+        limits = sorted({(round(1e3 * a, 1), round(1e3 * b, 1))
+                         for a, b in zip(row.min_lengths, row.max_lengths, strict=True)})
+        limit_text = "; ".join(f"{a:g}-{b:g}" for a, b in limits)
+        if grid.feasible:
+            low_case, high_case = grid.worst_cases()
+            low = f"{grid.worst_low:.1f} ({where(row.start, low_case)})"
+            high = f"{grid.worst_high:.1f} ({where(row.start, high_case)})"
+        else:
+            low = high = "infeasible: " + grid.reasons[0]
+        lines.append(
+            f"| `{row.env_id}` | {1e3 * row.target_radius:g} mm | up to {row.load_max:g} N "
+            f"| {len(grid.targets)} x {len(grid.loads)} | {lengths} (limits {limit_text}) "
+            f"| {low} | {high} | {row.goal_range[0]:g} to {row.goal_range[1]:g} "
+            f"| {'yes' if row.inside else 'NO'} |")
+        if np.any(grid.held):
+            notes.append(f"{row.env_id}: {int(np.sum(grid.held))} grid points load the apex "
+                         "exactly along its guide's normal, which the guide holds (an infinite "
+                         "stiffness at any pressure; a set of loads of probability 0), left out.")
+    return "\n".join(lines + (["", *notes] if notes else []))
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m apam_gym.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -369,6 +459,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     convergence.add_argument("--scene", action="append", choices=available_scenes(),
                              help="scene(s) to run (default: all)")
     paper = commands.add_parser("paper", help="the paper's figures from the model, and their numbers")
+    commands.add_parser("feasibility", help="apex stiffness the chamber limits allow, per id, "
+                                          "against its stiffness goal range")
     paper.add_argument("--out", default="docs/paper", help="directory for the PNGs")
     args = parser.parse_args(argv)
     if args.command == "paper":
@@ -381,6 +473,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.command == "convergence":
         for name in args.scene or available_scenes():
             print(_format_convergence_table(name, convergence_rows(name)), end="\n\n", flush=True)
+    if args.command == "feasibility":
+        print(_format_feasibility_table(feasibility_rows()))
     if args.command == "regularisation":
         print(regularisation_table())
     if args.command == "accuracy":

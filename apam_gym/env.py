@@ -16,7 +16,7 @@ from apam_gym import statics
 from apam_gym.actuator import Apam
 from apam_gym.pneumatics import Pneumatics
 from apam_gym.scene import SCENE_OVERRIDES, Scene, load_scene
-from apam_gym.task import STIFFNESS_FLOOR, Task, TaskConfig
+from apam_gym.task import STIFFNESS_CEILING, STIFFNESS_FLOOR, Task, TaskConfig
 from apam_gym.world import MemberModel, World
 
 __all__ = ["ApamEnv", "ApamGoalEnv", "EnvModel", "make_env", "start_pressures"]
@@ -66,7 +66,12 @@ class ApamEnv(gym.Env):
     within their material limits, and the truss (pymunk point masses, APAM members driven
     by the analytic pressure-to-force model, hard length limits) moves under gravity and
     the task's loads. The goal is to hold the apex on a target and, when the task has a
-    stiffness goal, to give the apex that stiffness along the load direction.
+    stiffness goal, to give the apex that stiffness along the load direction. The default
+    task of every id is the full task: a random target, random apex loads (a new one
+    every 0.5 s, uniform in the disk of radius 3 N) and a random stiffness goal along the
+    load, from a range every goal of which the chamber limits can give over the whole
+    target disk under every such load (``python -m apam_gym.bench feasibility``). An apex
+    on a guide (Single) gets its targets on the guide, where it can reach them.
 
     Scenes (`scene=`): `single` (one vertical APAM carrying a mass on a guide),
     `triangle` (an apex on two APAMs), `tripod` (an apex on three APAMs: over-actuated),
@@ -93,11 +98,21 @@ class ApamEnv(gym.Env):
     | n         | member lengths, min length -> -1, max length -> +1        | length limits    |
     | 2         | apex load (only when the task has loads)                  | / 10 N           |
     | 2         | ln(k_goal / 300 N/m), ln(k_apex / k_goal) (only with a goal) | log ratios    |
+    |           | (k_apex clipped to [1e-3, 1e12] N/m in every log)         |                  |
 
-    so d = 6 + 3 n (+2 with loads, +2 with a stiffness goal). With
+    so d = 6 + 3 n (+2 with loads, +2 with a stiffness goal: 10 + 3 n by default). With
     `observation_mode="goal"` the observation is a Dict (for HER): `observation` (the rows
     above without the target row), `achieved_goal` (apex / 0.05 m, and ln(k_apex / 300 N/m)
     with a goal) and `desired_goal` (target / 0.05 m, and ln(k_goal / 300 N/m)).
+
+    k_apex is `info["apex_stiffness"]` (N/m): the model's apex stiffness along the load
+    direction (the `stiffness_direction` without a load) of the truss as it is, its guides,
+    rigid members, members held on a length limit and nodes resting on the ground acting
+    as constraints (`World.apex_stiffness`). It is `inf` where the constraints hold the
+    apex rigidly along that direction (across the single scene's guide; along an apex
+    member held on a limit), 0 for a mechanism, negative where the configuration is
+    unstable. The logs above clip it to [1e-3, 1e12] N/m (`task.STIFFNESS_FLOOR`,
+    `STIFFNESS_CEILING`), so the observation stays finite.
 
     ## Rewards
 
@@ -125,7 +140,7 @@ class ApamEnv(gym.Env):
 
     `gym.make("apam_gym/Triangle-v0", **kwargs)`; every TaskConfig field (`target`,
     `target_offset`, `target_radius`, `target_period`, `load`, `load_force`,
-    `load_step_time`, `load_random_scale`, `load_hold`, `stiffness_direction`,
+    `load_step_time`, `load_random_max`, `load_hold`, `stiffness_direction`,
     `stiffness_goal`, `stiffness_goal_value`, `stiffness_goal_range`, the reward weights and
     success thresholds) and these:
 
@@ -146,9 +161,20 @@ class ApamEnv(gym.Env):
 
     An unknown kwarg raises ValueError listing the allowed ones.
 
+    The task defaults are TaskConfig's (`target="random"`, `load="random"` with
+    `load_random_max=3.0` N, `stiffness_goal="random"`) with each id's
+    `stiffness_goal_range` (N/m): Single 30 to 300, Triangle 120 to 260, Tripod 100 to 500,
+    Tower 8 to 30 (`apam_gym.ENVIRONMENTS`; an `ApamEnv` built directly, or from a scene
+    file, gets TaskConfig's 120 to 260). The position-only task is
+    `load="none", stiffness_goal="none"`; position under loads is `stiffness_goal="none"`;
+    the paper's 7.5 N load is `load="constant"` (or `"step"`) with `load_force=(0, -7.5)`.
+
     ## Version History
 
-    * v0: initial release.
+    * v0: initial release; the default task is the full task (random loads and stiffness
+      goal); the triangle, tripod and tower stand on a ground; an apex on a guide gets
+      its targets on the guide; `info["apex_stiffness"]` counts members held on a length
+      limit, and the ground, as the constraints they are.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
@@ -193,7 +219,8 @@ class ApamEnv(gym.Env):
         self.world = World(self.scene)
         self.model = EnvModel(self.scene, self.scene.apam_models, self.pneumatics,
                               self.world.member_models)
-        self.task = Task(self.task_config, self.scene.time_step)
+        self.task = Task(self.task_config, self.scene.time_step,
+                         self.scene.nodes[self.scene.apex].guide)
         n = len(self.scene.apams)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2 * n,), dtype=np.float32)
         self.observation_space = self._make_observation_space(n)
@@ -303,7 +330,8 @@ class ApamEnv(gym.Env):
         if self.task_config.has_load:
             tail.append(self._load / LOAD_SCALE)
         if task.stiffness_goal is not None:
-            log_ratio = math.log(max(k_apex, STIFFNESS_FLOOR) / task.stiffness_goal)
+            log_ratio = math.log(min(max(k_apex, STIFFNESS_FLOOR), STIFFNESS_CEILING)
+                                 / task.stiffness_goal)
             tail.append(np.array([math.log(task.stiffness_goal / STIFFNESS_SCALE), log_ratio]))
         if self.observation_mode == "flat":
             observation = np.concatenate([*rows, target_row, *tail])
@@ -311,7 +339,8 @@ class ApamEnv(gym.Env):
             achieved = [apex / POSITION_SCALE]
             desired = [target / POSITION_SCALE]
             if task.stiffness_goal is not None:
-                achieved.append([math.log(max(k_apex, STIFFNESS_FLOOR) / STIFFNESS_SCALE)])
+                achieved.append([math.log(min(max(k_apex, STIFFNESS_FLOOR), STIFFNESS_CEILING)
+                                          / STIFFNESS_SCALE)])
                 desired.append([math.log(task.stiffness_goal / STIFFNESS_SCALE)])
             observation = {
                 "observation": np.concatenate([*rows, *tail]),

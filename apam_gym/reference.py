@@ -4,8 +4,9 @@ The reference integrates the same equations as the simulator: point masses, APAM
 tensions from the same model code (``world.MemberModel``, including its documented
 regularisation near the taut length), viscous axial damping, gravity, the apex load,
 first-order chamber pressures (exact exponentials between env steps), rigid members and
-guides as bilateral constraints, and the length limits as unilateral constraints. It
-shares the model code, not the pymunk code.
+guides as bilateral constraints, and the length limits and the scene's ground (a
+frictionless floor under every free node) as unilateral constraints. It shares the model
+code, not the pymunk code.
 
 Method: Lagrange multipliers. With ``G = dg/dq`` of the active constraints,
 ``M a = f + G^T lam`` and ``G a = -dG/dt v`` give the accelerations; scipy's ``solve_ivp``
@@ -112,6 +113,11 @@ class ReferenceSimulation:
         self.inverse_mass = np.repeat(1.0 / mass, 2)
         gravity = np.zeros(2) if scene.gravity is None else np.array(scene.gravity)
         self.weight = np.concatenate([nodes[i].mass * gravity for i in self.free])
+        # Unilateral contacts, keyed by an index: 0..n-1 the APAMs' length limits, then
+        # (with a ground) one per free node, the ground under it, a "min" limit on its y.
+        self.ground = scene.ground
+        self.ground_nodes = [] if scene.ground is None else list(self.free)
+        self.contacts = range(len(self.members) + len(self.ground_nodes))
 
     # -- kinematics --------------------------------------------------------------------
     def _node_state(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -136,6 +142,26 @@ class ReferenceSimulation:
         curvature = (float(v_rel @ v_rel) - along * along) / L
         return L, row, curvature, n, along
 
+    def _contact_row(self, key, positions, velocities):
+        """(value, dvalue/dq row, d(row)/dt . v, its limits (low, high), its rate) of
+        contact ``key``: a member's length, or a free node's height over the ground."""
+        if key < len(self.members):
+            a, b = self.members[key]
+            L, row, curvature, _, along = self._length_row(positions, velocities, a, b)
+            return L, row, curvature, self.limits[key], along
+        node = self.ground_nodes[key - len(self.members)]
+        row = np.zeros(len(self.inverse_mass))
+        row[self.dof[node] + 1] = 1.0
+        return (float(positions[node, 1]), row, 0.0, (self.ground, math.inf),
+                float(velocities[node, 1]))
+
+    def _contact_value(self, key, positions) -> float:
+        """The value of contact ``key`` alone (the event functions' hot path)."""
+        if key < len(self.members):
+            a, b = self.members[key]
+            return math.dist(positions[a], positions[b])
+        return float(positions[self.ground_nodes[key - len(self.members)], 1])
+
     def _constraints(self, positions, velocities, active):
         """Rows G, bias terms (``d2g/dt2 = G a + bias``) and residuals ``g`` of the
         bilateral constraints and the active limits, and what each row is."""
@@ -155,11 +181,10 @@ class ReferenceSimulation:
             residuals.append(float(normal @ (positions[node] - start)))
             kinds.append(None)
         for i, side in active.items():
-            a, b = self.members[i]
-            L, row, curvature, _, _ = self._length_row(positions, velocities, a, b)
+            value, row, curvature, limits, _ = self._contact_row(i, positions, velocities)
             rows.append(row)
             bias.append(curvature)
-            residuals.append(L - self.limits[i, 1 if side == "max" else 0])
+            residuals.append(value - limits[1 if side == "max" else 0])
             kinds.append((i, side))
         return (np.array(rows).reshape(-1, len(self.inverse_mass)), np.array(bias),
                 np.array(residuals), kinds)
@@ -252,7 +277,9 @@ class ReferenceSimulation:
             G, _, residuals, W, _ = self._limit_problem(y, touching)
             if len(G) == 0 or np.max(np.abs(residuals)) < 1e-15:
                 break
-            y[:half] -= W.T @ np.linalg.solve(W @ G.T, residuals)
+            # least squares: contacts may be dependent (a node on the ground at the end
+            # of a member on its limit in line with another)
+            y[:half] -= W.T @ np.linalg.lstsq(W @ G.T, residuals, rcond=None)[0]
         return y
 
     def _resolve_contacts(self, y, pressures, load, touching: dict[int, str]
@@ -350,11 +377,10 @@ class ReferenceSimulation:
         half = len(y) // 2
         positions, velocities = self._node_state(y[:half], y[half:])
         arriving = {}
-        for i, (a, b) in enumerate(self.members):
+        for i in self.contacts:
             if i in active:
                 continue
-            L, _, _, _, along = self._length_row(positions, velocities, a, b)
-            low, high = self.limits[i]
+            L, _, _, (low, high), along = self._contact_row(i, positions, velocities)
             if L >= high - SIMULTANEOUS and along > 0:
                 arriving[i] = "max"
             elif L <= low + SIMULTANEOUS and along < 0:
@@ -368,7 +394,7 @@ class ReferenceSimulation:
         start, _ = self._node_state(y[:half], y[half:])
         start_multipliers = self._accelerations(y, state_pressure(t), load, active)[1]
         functions = []
-        for i, (a, b) in enumerate(self.members):
+        for i in self.contacts:
             if i in active:
                 side = active[i]
                 index = len(self.rigid) + len(self.guides) + list(active).index(i)
@@ -386,21 +412,25 @@ class ReferenceSimulation:
                 release.terminal = True
                 functions.append(release)
                 continue
-            # A member just released from a limit sits on it (to within its drift): its
-            # surface moves out to where it is, so the start is strictly inside it.
-            length = math.dist(start[a], start[b])
-            low = min(self.limits[i, 0], length) - self.contact_slack
-            high = max(self.limits[i, 1], length) + self.contact_slack
+            # A member (node) just released from a limit (the ground) sits on it, to within
+            # its drift: its surface moves out to where it is, so the start is strictly
+            # inside it.
+            value, _, _, (low, high), _ = self._contact_row(i, start, np.zeros_like(start))
+            low = min(low, value) - self.contact_slack
+            high = max(high, value) + self.contact_slack
 
-            def reach_max(time, state, a=a, b=b, high=high):
+            def reach_max(time, state, i=i, high=high):
                 positions, _ = self._node_state(state[:half], state[half:])
-                return math.dist(positions[a], positions[b]) - high
+                return self._contact_value(i, positions) - high
 
-            def reach_min(time, state, a=a, b=b, low=low):
+            def reach_min(time, state, i=i, low=low):
                 positions, _ = self._node_state(state[:half], state[half:])
-                return math.dist(positions[a], positions[b]) - low
+                return self._contact_value(i, positions) - low
 
-            for function, side, direction in ((reach_max, "max", 1.0), (reach_min, "min", -1.0)):
+            sides = ((reach_max, "max", 1.0), (reach_min, "min", -1.0))
+            if i >= len(self.members):  # the ground is a lower limit only
+                sides = sides[1:]
+            for function, side, direction in sides:
                 function.direction = direction
                 function.terminal = True
                 function.meta = (i, side, "reach")

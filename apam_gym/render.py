@@ -422,7 +422,7 @@ def write_scene_frames(directory: str | Path, steps: int = 30, seed: int = 0) ->
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     written = []
-    for id_name, (name, _) in ENVIRONMENTS.items():
+    for id_name, (name, *_) in ENVIRONMENTS.items():
         env = gym.make(f"apam_gym/{id_name}-v0", render_mode="rgb_array", load="constant",
                        load_force=(1.0, -3.0))
         env.reset(seed=seed)

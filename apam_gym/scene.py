@@ -192,6 +192,8 @@ class Scene:
     | `time_step`      | env step (s)                                             |
     | `substeps`       | pymunk steps per env step; 0 = chosen from the stiffness |
     | `max_substeps`   | the adaptive mode's ceiling                              |
+    | `ground`         | height y (m) of a horizontal, frictionless ground that   |
+    |                  | no free node passes below; None: no ground               |
     | `description`    | free text                                                |
     """
 
@@ -204,6 +206,7 @@ class Scene:
     time_step: float = 0.02
     substeps: int = 0
     max_substeps: int = 2000
+    ground: float | None = None
     description: str = ""
 
     @property
@@ -240,7 +243,7 @@ class Scene:
 
 
 _SCENE_KEYS = {"name", "description", "nodes", "apex", "apams", "rigid_members", "gravity",
-               "time_step", "substeps", "max_substeps", "actuator"}
+               "time_step", "substeps", "max_substeps", "ground", "actuator"}
 _NODE_KEYS = {"name", "position", "mass", "fixed", "guide"}
 _ACTUATOR_KEYS = {f.name for f in dataclasses.fields(ActuatorSpec)}
 SCENE_OVERRIDES = frozenset(
@@ -342,6 +345,12 @@ def scene_from_dict(data: Mapping[str, Any]) -> Scene:
         1 <= max_substeps <= 100_000
     ):
         raise _fail("max_substeps", "an integer in [1, 100000]", max_substeps)
+    ground = data.get("ground")
+    if ground is not None:
+        ground = _number("ground", ground, low=-100.0, high=100.0)
+        below = [node.name for node in nodes if node.position[1] < ground]
+        if below:
+            raise _fail("ground", f"at or below every node (nodes {below} start below it)", ground)
     return Scene(
         name=str(data["name"]),
         description=str(data.get("description", "")),
@@ -353,6 +362,7 @@ def scene_from_dict(data: Mapping[str, Any]) -> Scene:
         time_step=_number("time_step", data.get("time_step", 0.02), low=1e-5, high=1.0),
         substeps=substeps,
         max_substeps=max_substeps,
+        ground=ground,
     )
 
 
@@ -376,6 +386,7 @@ def scene_to_dict(scene: Scene) -> dict[str, Any]:
         "time_step": scene.time_step,
         "substeps": scene.substeps,
         "max_substeps": scene.max_substeps,
+        "ground": scene.ground,
     }
 
 

@@ -1,9 +1,9 @@
 """Truss kinematics and statics: member lengths, the Jacobian, the stiffness matrix.
 
-Pure numpy. Positions are ``(N, 2)`` arrays of node positions (m); members are ``(M, 2)``
-integer arrays of node index pairs ``(a, b)``; ``free`` lists the indices of the nodes
-that move. Degrees of freedom are ordered ``[x_f0, y_f0, x_f1, y_f1, ...]`` over the free
-nodes.
+Pure numpy and scipy. Positions are ``(N, 2)`` arrays of node positions (m); members are
+``(M, 2)`` integer arrays of node index pairs ``(a, b)``; ``free`` lists the indices of
+the nodes that move. Degrees of freedom are ordered ``[x_f0, y_f0, x_f1, y_f1, ...]`` over
+the free nodes.
 
 Member tension T is positive when the member pulls its nodes together, so the internal
 force on the nodes is ``-J^T T`` with ``J = dL/dx``, and the tangent stiffness is
@@ -12,16 +12,21 @@ force on the nodes is ``-J^T T`` with ``J = dL/dx``, and the tangent stiffness i
 
 (member stiffness plus geometric stiffness; a member in tension stiffens the node
 sideways). Rigid members and guides are linear constraints ``C u = 0`` on the
-displacements; the apex compliance along a unit direction e follows from the saddle-point
-system ``[[K, C^T], [C, 0]] [u, mu] = [f, 0]`` with ``f = e`` at the apex, and the apex
-stiffness along e is ``k_e = 1 / (e . u_apex)`` (DESIGN.md section 4).
+displacements (so is an APAM held on a length limit, and a node resting on a ground: the
+world passes those as rigid members and horizontal guides while their reactions hold
+them there); the apex compliance along a unit direction e is that of K restricted to the
+free motions ``u = N q`` (N a basis of the null space of C) under ``f = e`` at the apex,
+and the apex stiffness along e is ``k_e = 1 / (e . u_apex)`` (DESIGN.md section 4): inf
+where the constraints alone hold the apex along e, 0 for a mechanism.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.linalg import null_space
 
 __all__ = [
     "apex_stiffness",
@@ -31,6 +36,14 @@ __all__ = [
     "member_geometry",
     "stiffness_matrix",
 ]
+
+# directional_stiffness answers inf where the part of the apex load on the free motions is
+# below this fraction of the load. The null-space basis of the normalised constraint rows
+# is exact to about eps * cond(C) (1e-16 for a guide, 1e-10 for a constraint set with a
+# condition number of 1e6), so a held direction gives at most that; a direction with a
+# free part of 1e-8 would have a stiffness 1e16 times that of its free motion, rigid for
+# any purpose in double precision.
+HELD_TOLERANCE = 1e-8
 
 
 def member_geometry(positions: np.ndarray, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -106,22 +119,48 @@ def directional_stiffness(
 ) -> float:
     """k_e = 1 / (e^T K^-1 e) at the apex, under the constraints C u = 0 (N/m).
 
-    A mechanism along e (infinite compliance) gives 0. A negative value means the
-    configuration is statically unstable along e (compressive geometric softening).
+    The displacements the constraints allow are ``u = N q``, N an orthonormal basis of
+    the null space of C (its rows normalised first, so that the rank does not depend on
+    their scale); the apex load e acts on them as ``N^T e`` and the compliance along e is
+    ``(N^T e)^T (N^T K N)^-1 (N^T e)``.
+
+    Parameters
+    ----------
+    K : ndarray, shape (2F, 2F)
+        Tangent stiffness of the members (``stiffness_matrix``).
+    C : ndarray, shape (K, 2F)
+        Constraint rows (``constraint_matrix``); zero rows are ignored.
+    apex_dof : int
+        Index of the apex's x degree of freedom (its y is the next one).
+    direction : ndarray, shape (2,)
+        Unit direction e of the apex load.
+
+    Returns
+    -------
+    float
+        The stiffness along e (N/m). ``math.inf`` where the constraints alone hold the
+        apex along e (the part of the load on the free motions, ``|N^T e|``, is below
+        ``HELD_TOLERANCE`` of ``|e|``: for instance the horizontal direction of a node on
+        a vertical guide); 0.0 for a mechanism along e (a free motion that moves the apex
+        along e and that K does not resist). A negative value means the configuration
+        is statically unstable along e (compressive geometric softening).
     """
     n = K.shape[0]
-    m = C.shape[0]
-    system = np.zeros((n + m, n + m))
-    system[:n, :n] = K
-    system[:n, n:] = C.T
-    system[n:, :n] = C
-    load = np.zeros(n + m)
+    load = np.zeros(n)
     load[apex_dof : apex_dof + 2] = direction
-    scale = max(float(np.max(np.abs(system))), 1e-300)
-    solution, *_ = np.linalg.lstsq(system / scale, load / scale, rcond=1e-13)
-    residual = np.linalg.norm(system @ solution - load)
-    compliance = float(direction @ solution[apex_dof : apex_dof + 2])
-    if residual > 1e-6 * np.linalg.norm(load) or compliance == 0.0:
+    C = np.asarray(C, dtype=float).reshape(-1, n)
+    norms = np.linalg.norm(C, axis=1)
+    rows = C[norms > 0] / norms[norms > 0, None]
+    free_motions = null_space(rows) if len(rows) else np.eye(n)
+    reduced_load = free_motions.T @ load
+    if np.linalg.norm(reduced_load) <= HELD_TOLERANCE * np.linalg.norm(load):
+        return math.inf  # the constraints alone hold the apex along e
+    reduced = free_motions.T @ K @ free_motions
+    scale = max(float(np.max(np.abs(reduced), initial=0.0)), 1e-300)
+    solution = np.linalg.lstsq(reduced / scale, reduced_load, rcond=1e-13)[0] / scale
+    residual = np.linalg.norm(reduced @ solution - reduced_load)
+    compliance = float(reduced_load @ solution)
+    if residual > 1e-6 * np.linalg.norm(reduced_load) or compliance == 0.0:
         return 0.0  # the load direction is not resisted: a mechanism
     return 1.0 / compliance
 

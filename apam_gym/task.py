@@ -10,7 +10,8 @@ Reward per step, a sum of named terms (returned in ``info["reward_terms"]``):
     smoothness = -smoothness_weight * mean((action - previous_action)^2)
 
 so the reward is at most 0. A non-positive apex stiffness (a mechanism, or an unstable
-configuration) counts as the ``ln 1000`` cap.
+configuration) counts as the ``ln 1000`` cap, and so does an infinite one (constraints
+holding the apex rigidly along the direction).
 """
 
 from __future__ import annotations
@@ -23,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LOADS", "SMALLEST_STIFFNESS_GOAL", "STIFFNESS_FLOOR", "STIFFNESS_GOALS", "TARGETS", "Task",
-           "TaskConfig"]
+__all__ = ["LOADS", "SMALLEST_STIFFNESS_GOAL", "STIFFNESS_CEILING", "STIFFNESS_FLOOR", "STIFFNESS_GOALS",
+           "TARGETS", "Task", "TaskConfig"]
 
 TARGETS = ("fixed", "random", "moving")
 LOADS = ("none", "constant", "step", "random")
@@ -36,6 +37,10 @@ _LOG_STIFFNESS_CAP = math.log(1000.0)
 # flat and the goal rewards alike.
 STIFFNESS_FLOOR = 1e-3
 SMALLEST_STIFFNESS_GOAL = STIFFNESS_FLOOR * 1000.0
+# ... and ceils it here (N/m), 1000x the largest goal (1e9): an infinite apex stiffness (a
+# direction constraints hold rigidly, World.apex_stiffness) keeps the logs finite and
+# costs the full cap in the goal reward as in the flat one.
+STIFFNESS_CEILING = 1e12
 
 
 @dataclass(frozen=True)
@@ -47,37 +52,46 @@ class TaskConfig:
     | `target`                   | `fixed`, `random` (per episode) or `moving` (a circle)      | `random`     |
     | `target_offset`            | fixed target relative to the apex start (m)                 | (0.0, 0.01)  |
     | `target_radius`            | random targets: disk radius; moving: circle radius (m)      | 0.02         |
+    |                            | (on a guided apex: half-length along the guide)             |              |
     | `target_period`            | moving target: time of one turn (s)                         | 4.0          |
-    | `load`                     | `none`, `constant`, `step` or `random` force on the apex    | `none`       |
+    | `load`                     | `none`, `constant`, `step` or `random` force on the apex    | `random`     |
     | `load_force`               | constant and step load (N); the paper's 7.5 N test load     | (0.0, -7.5)  |
     | `load_step_time`           | step load: time it switches on (s)                          | 1.0          |
-    | `load_random_scale`        | random load: standard deviation per component (N)           | 2.0          |
+    | `load_random_max`          | random load: radius of its disk (N), 0 to 1e4               | 3.0          |
     | `load_hold`                | random load: time each draw is held (s)                     | 0.5          |
     | `stiffness_direction`      | direction e of the apex stiffness when no load defines it   | (0.0, -1.0)  |
-    | `stiffness_goal`           | `none`, `constant` or `random` (log-uniform per episode)    | `none`       |
+    | `stiffness_goal`           | `none`, `constant` or `random` (log-uniform per episode)    | `random`     |
     | `stiffness_goal_value`     | constant goal (N/m), 1 to 1e9                               | 300.0        |
-    | `stiffness_goal_range`     | random goals (N/m), within 1 to 1e9                         | (100, 1000)  |
+    | `stiffness_goal_range`     | random goals (N/m), within 1 to 1e9                         | (120, 260)   |
     | `position_scale`           | apex error that costs `position_weight` per step (m)        | 0.01         |
     | `position_weight`          | weight of the position term                                 | 1.0          |
     | `stiffness_weight`         | weight of the stiffness term                                | 0.5          |
     | `smoothness_weight`        | weight of the action-smoothness term                        | 0.05         |
     | `success_distance`         | `is_success` apex distance (m)                              | 0.005        |
     | `success_stiffness_ratio`  | `is_success` relative stiffness error                       | 0.1          |
+
+    The defaults are the full task: a random target, random loads and a random stiffness
+    goal along the load. A random load is drawn uniformly from the disk of radius
+    `load_random_max` (uniform in area: any direction, magnitudes up to the bound) every
+    `load_hold` seconds. The default goal range and load bound are feasible for the
+    triangle over its whole target disk (``python -m apam_gym.bench feasibility``); the
+    registered ids set each scene's own goal range (``apam_gym.ENVIRONMENTS``).
+    `load="none", stiffness_goal="none"` is the position-only task.
     """
 
     target: str = "random"
     target_offset: tuple[float, float] = (0.0, 0.01)
     target_radius: float = 0.02
     target_period: float = 4.0
-    load: str = "none"
+    load: str = "random"
     load_force: tuple[float, float] = (0.0, -7.5)
     load_step_time: float = 1.0
-    load_random_scale: float = 2.0
+    load_random_max: float = 3.0
     load_hold: float = 0.5
     stiffness_direction: tuple[float, float] = (0.0, -1.0)
-    stiffness_goal: str = "none"
+    stiffness_goal: str = "random"
     stiffness_goal_value: float = 300.0
-    stiffness_goal_range: tuple[float, float] = (100.0, 1000.0)
+    stiffness_goal_range: tuple[float, float] = (120.0, 260.0)
     position_scale: float = 0.01
     position_weight: float = 1.0
     stiffness_weight: float = 0.5
@@ -92,7 +106,7 @@ class TaskConfig:
                 raise ValueError(f"{name} must be one of {list(choices)}, got {getattr(self, name)!r}")
         for name, low, high in (
             ("target_radius", 0.0, 1.0), ("target_period", 1e-3, 1e4),
-            ("load_step_time", 0.0, 1e4), ("load_random_scale", 0.0, 1e4),
+            ("load_step_time", 0.0, 1e4), ("load_random_max", 0.0, 1e4),
             ("load_hold", 1e-4, 1e4), ("stiffness_goal_value", SMALLEST_STIFFNESS_GOAL, 1e9),
             ("position_scale", 1e-6, 10.0), ("position_weight", 0.0, 1e6),
             ("stiffness_weight", 0.0, 1e6), ("smoothness_weight", 0.0, 1e6),
@@ -140,13 +154,20 @@ class TaskConfig:
 class Task:
     """Schedules of one episode, drawn at ``reset`` from the env's random generator."""
 
-    def __init__(self, config: TaskConfig, time_step: float) -> None:
+    def __init__(self, config: TaskConfig, time_step: float,
+                 guide: tuple[float, float] | None = None) -> None:
+        """``guide``: the unit direction of the apex's guide, if it slides on one; targets
+        then lie on the guide's line through the start (random: uniform on the segment of
+        half-length ``target_radius``; moving: to and fro along it; fixed: the offset's
+        component along the guide), where the apex can reach them."""
         self.config = config
         self.time_step = time_step
+        self.guide = None if guide is None else np.array(guide, dtype=float) / math.hypot(*guide)
         self.start = np.zeros(2)
         self._phase = 0.0
         self._target = np.zeros(2)
         self._random_load = np.zeros(2)
+        self._load_block: int | None = None  # the hold period _random_load was drawn for
         self._hold_steps = max(1, round(config.load_hold / time_step))
         self._rng: np.random.Generator | None = None
         self.stiffness_goal: float | None = None
@@ -155,8 +176,12 @@ class Task:
         config = self.config
         self._rng = rng
         self.start = np.array(apex_start, dtype=float)
+        guide = self.guide
         if config.target == "fixed":
-            self._target = self.start + config.target_offset
+            offset = np.array(config.target_offset)
+            self._target = self.start + (offset if guide is None else (offset @ guide) * guide)
+        elif config.target == "random" and guide is not None:
+            self._target = self.start + rng.uniform(-config.target_radius, config.target_radius) * guide
         elif config.target == "random":
             radius = config.target_radius * math.sqrt(rng.uniform())
             angle = rng.uniform(0, 2 * math.pi)
@@ -171,6 +196,7 @@ class Task:
         else:
             self.stiffness_goal = None
         self._random_load = np.zeros(2)
+        self._load_block = None
 
     def target(self, step: int) -> np.ndarray:
         """Apex target (m) at env step ``step``."""
@@ -178,11 +204,20 @@ class Task:
             return self._target.copy()
         t = step * self.time_step
         angle = self._phase + 2 * math.pi * t / self.config.target_period
-        centre = self.start + self.config.target_offset
+        offset = np.array(self.config.target_offset)
+        if self.guide is not None:  # to and fro along the guide
+            centre = self.start + (offset @ self.guide) * self.guide
+            return centre + self.config.target_radius * math.cos(angle) * self.guide
+        centre = self.start + offset
         return centre + self.config.target_radius * np.array([math.cos(angle), math.sin(angle)])
 
     def load(self, step: int) -> np.ndarray:
-        """External force on the apex (N) held over env step ``step``."""
+        """External force on the apex (N) held over env step ``step``.
+
+        A random load is drawn once per hold period (``load_hold``): asked again for a
+        step of the same period, as the env does at reset and at the first step, it
+        returns the same force.
+        """
         config = self.config
         if config.load == "constant":
             return np.array(config.load_force)
@@ -190,8 +225,12 @@ class Task:
             on = step * self.time_step >= config.load_step_time
             return np.array(config.load_force) if on else np.zeros(2)
         if config.load == "random":
-            if step % self._hold_steps == 0:
-                self._random_load = self._rng.normal(0.0, config.load_random_scale, size=2)
+            block = step // self._hold_steps
+            if block != self._load_block:  # a new hold period: uniform in the disk
+                self._load_block = block
+                magnitude = config.load_random_max * math.sqrt(self._rng.uniform())
+                angle = self._rng.uniform(0, 2 * math.pi)
+                self._random_load = magnitude * np.array([math.cos(angle), math.sin(angle)])
             return self._random_load.copy()
         return np.zeros(2)
 
@@ -220,7 +259,7 @@ class Task:
         return terms
 
     def log_stiffness_error(self, apex_stiffness: float) -> float:
-        """|ln(k / k_goal)|, capped at ln 1000 (also for k <= 0)."""
+        """|ln(k / k_goal)|, capped at ln 1000 (also for k <= 0 and k = inf)."""
         if apex_stiffness <= 0:
             return _LOG_STIFFNESS_CAP
         return min(abs(math.log(apex_stiffness / self.stiffness_goal)), _LOG_STIFFNESS_CAP)

@@ -6,7 +6,10 @@ spring force is the model's tension at the current length and chamber pressures 
 member's axial viscous damping (``exponential_damping``; pymunk's own spring damping is
 off, see below), plus a ``pymunk.SlideJoint`` that enforces its hard length limits (the
 disk stack below, the taut membrane above). Rigid members are pin joints; guided nodes
-slide in a groove joint.
+slide in a groove joint. A scene's ground is a static segment under which no free node
+passes: a small circle on every free node collides with it, frictionless and perfectly
+inelastic (``NODE_RADIUS``); it is one more limit for the substeps, the projection and
+the failure check, in units of the stroke of the node's APAMs.
 
 Stepping: one env step of ``scene.time_step`` is split into substeps. Before each
 substep the chamber pressures advance exactly (``relax_pressures``); at the substep's
@@ -59,12 +62,13 @@ import numpy as np
 import pymunk
 from numpy.typing import ArrayLike
 
+from apam_gym import pymunk_state
 from apam_gym.actuator import Apam
 from apam_gym.pneumatics import Pneumatics, relax_pressures
 from apam_gym.scene import Scene
 from apam_gym.statics import apex_stiffness, constraint_matrix, jacobian, member_geometry
 
-__all__ = ["MemberModel", "StepReport", "World", "exponential_damping", "member_model"]
+__all__ = ["Contacts", "MemberModel", "StepReport", "World", "exponential_damping", "member_model"]
 
 # Default relative margin below the taut length where the tension is linearised.
 TAUT_MARGIN = 0.01
@@ -91,6 +95,22 @@ MOTION_FRACTION = 2e-4
 # stroke, not the limit itself, is the scale: a disk stack may be microns long on an
 # actuator whose stroke is a quarter of a millimetre.
 LIMIT_TOLERANCE = 0.02
+# apex_stiffness takes an APAM within this fraction of its stroke of a length limit (or
+# beyond it), and a free node within this fraction of the smallest stroke of its APAMs of
+# the ground (or below it), for a contact, held there if statics gives its reaction the
+# sign of a contact (``World.contacts``). pymunk's joints are soft: a member resting on a
+# limit sits beyond it by about one substep's kick (h^2 F / m, 1e-5 of the stroke at the
+# adaptive substeps; 1e-15 once settled), and by up to PROJECTION_SLACK (2e-4) before it
+# is projected back; 5x that finds every held contact, and is 0.13 mm of the shipped
+# 13 cm stroke: a member clear of its limit by more than that is not on it.
+CONTACT_FRACTION = 1e-3
+# A contact's reaction (N) must have the contact's sign by more than this fraction of the
+# static forces (the largest of |weights + load| and the model tensions) to hold it: that
+# is above the rounding of the least-squares statics (1e-15 relative) and the force
+# imbalance of a settled simulation (1e-13 to 1e-11 of the weight, tests/test_env.py), and
+# far below any reaction that changes the stiffness measurably. A contact with no
+# reaction to speak of (touching without force) is not held.
+REACTION_TOLERANCE = 1e-9
 # A member found beyond a length limit by more than this fraction of its stroke at the
 # start of a substep (the overshoot MOTION_FRACTION aims at, so never in a well-resolved
 # step) has its nodes projected back onto the limit after the substep: pymunk's
@@ -120,6 +140,19 @@ IMPACT_FLOOR = 1.0
 SERIES_NORM = 0.1
 # Parts of an env step, each with its own adaptive substep.
 ADAPTIVE_CHUNKS = 4
+# The ground (a scene's ``ground``): a static pymunk segment this far (m) below the ground
+# line and a circle of this radius on every free node, so that a node's centre stays on
+# or above the line. Frictionless and perfectly inelastic (elasticity 0), as the
+# reference's unilateral contact; pymunk's default collision slop (0.1, in m here!) is
+# replaced by GROUND_SLOP and its position correction by the joints' rate.
+NODE_RADIUS = 1e-3
+# Depth (m) to which a node sinks into the ground before the contact's position correction
+# acts: without any, a node corrected back to exactly touching (circle and segment at
+# distance NODE_RADIUS, to the last bit) is not in contact in the next substep and falls
+# freely through it, which a 100 N load turns into 0.65 J of kinetic energy from nothing.
+GROUND_SLOP = 1e-9
+# A node farther than this (m) from the origin ends the episode as a numerical failure.
+WORKSPACE = 100.0
 
 
 def _phi_chi(x: float) -> tuple[float, float]:
@@ -170,6 +203,23 @@ def exponential_damping(S: np.ndarray, rates: ArrayLike, accelerations: ArrayLik
     functions = np.array([_phi_chi(max(float(v), 0.0)) for v in values])
     return vectors @ (functions[:, 0] * (vectors.T @ rates)
                       + functions[:, 1] * (vectors.T @ accelerations))
+
+
+def _arrival_substep(rate: float, acceleration: float, gap: float, motion: float,
+                     span: float) -> float:
+    """Longest substep (s) with which a distance ``gap`` (m) closing at ``rate`` (m/s) with
+    up to ``acceleration`` (m/s^2) is crossed by at most ``motion`` (m) per substep at
+    arrival, or inf if it cannot close within ``span`` (s).
+
+    The fastest arrival is ``v^2 = rate^2 + 2 a gap``; a substep there moves it by
+    ``h v + h^2 a`` past the limit (``h^2 a``: held on the limit by a force, a soft joint
+    gives way by one substep's kick each substep).
+    """
+    if rate * span + acceleration * span * span / 2 < gap:
+        return math.inf
+    arrival = math.sqrt(rate * rate + 2 * acceleration * gap)
+    root = math.sqrt(arrival * arrival + 4 * acceleration * motion)
+    return 2 * motion / max(arrival + root, 1e-300)
 
 
 @dataclass(frozen=True)
@@ -278,6 +328,33 @@ class StepReport:
     failure: str | None = None
 
 
+@dataclass(frozen=True)
+class Contacts:
+    """The unilateral constraints that hold a truss at one state (``World.contacts``).
+
+    Attributes
+    ----------
+    members : tuple of int
+        APAMs held on a length limit.
+    member_reactions : ndarray, shape (len(members),)
+        Each limit's reaction as a tension (N): positive where the taut membrane pulls,
+        negative where the disk stack pushes. The member's force is its model tension
+        plus this.
+    ground_nodes : tuple of int
+        Free nodes resting on the ground.
+    ground_reactions : ndarray, shape (len(ground_nodes),)
+        The ground's upward force on each (N, positive).
+    rigid_tensions : ndarray, shape (len(rigid members),)
+        The rigid members' tensions (N) from the same statics.
+    """
+
+    members: tuple[int, ...]
+    member_reactions: np.ndarray
+    ground_nodes: tuple[int, ...]
+    ground_reactions: np.ndarray
+    rigid_tensions: np.ndarray
+
+
 class World:
     """A pymunk space built from a Scene, stepped in substeps.
 
@@ -360,6 +437,8 @@ class World:
                                         tuple(start + 10 * direction), (0.0, 0.0))
             groove.error_bias = JOINT_ERROR_BIAS
             space.add(groove)
+        if scene.ground is not None:
+            self._build_ground(space)
         self.space = space
         self._free_bodies = [body for body in self._bodies if body is not None]
         self._inverse_mass_list = self.inverse_masses.tolist()
@@ -371,6 +450,26 @@ class World:
         # and the velocity change of the last substep of each body.
         self._kick_step: float | None = None
         self._last_kick: list[tuple[float, float]] | None = [(0.0, 0.0)] * len(self._free_bodies)
+
+
+    def _build_ground(self, space: pymunk.Space) -> None:
+        """The scene's ground: a long static segment under the line, a circle on every
+        free node (in one group, so that nodes do not collide with each other)."""
+        y = self.scene.ground - NODE_RADIUS
+        ground = pymunk.Segment(space.static_body, (-WORKSPACE, y), (WORKSPACE, y), 0.0)
+        shapes = [ground]
+        nodes = pymunk.ShapeFilter(group=1)
+        for body in self._bodies:
+            if body is not None:
+                circle = pymunk.Circle(body, NODE_RADIUS)
+                circle.filter = nodes
+                shapes.append(circle)
+        for shape in shapes:
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+        space.collision_slop = GROUND_SLOP
+        space.collision_bias = JOINT_ERROR_BIAS
+        space.add(*shapes)
 
     def _damping_couplings(self) -> None:
         """Constants of ``_member_forces``: per member its end nodes, model, damping and
@@ -410,6 +509,20 @@ class World:
             for length in [math.dist(positions[a], positions[b])]
         )
         self._guide_of = {i: (float(d[0]), float(d[1])) for i, d in self.guides}
+        # The ground's length scale at each free node: the smallest stroke of the APAMs
+        # there (of all APAMs, for a node that has none), as the limits use the stroke.
+        scale = {}
+        for (a, b), span in zip(self._member_nodes, stroke, strict=True):
+            for node in (a, b):
+                scale[node] = min(scale.get(node, math.inf), span)
+        self._ground_scale = tuple(scale.get(i, min(stroke)) for i in self.free)
+        ground = self.scene.ground
+        self._ground_table = () if ground is None else tuple(
+            (node, ground - PROJECTION_SLACK * span)
+            for node, span in zip(self.free, self._ground_scale, strict=True))
+        self._ground_projected = () if ground is None else tuple(
+            (node, ground, PROJECTION_PRECISION * span)
+            for node, span in zip(self.free, self._ground_scale, strict=True))
 
     def _external_accelerations(self, apex_force: tuple[float, float]) -> list[tuple[float, float]]:
         """Per node, the acceleration of gravity and the apex load (zero for fixed nodes)."""
@@ -461,6 +574,9 @@ class World:
             rates.append(ux * (vb[0] - va[0]) + uy * (vb[1] - va[1]))
             free.append(ux * (eb[0] - ea[0]) + uy * (eb[1] - ea[1]) - w * T)
             diagonal.append(h * c * w)
+        for node, low in self._ground_table:
+            if positions[node][1] < low:
+                self._overshoot = True
         if not self._damped:
             return tensions
         previous = self._previous
@@ -531,7 +647,8 @@ class World:
 
         return force
 
-    # -- pickling: pymunk drops custom force functions, so rebuild the space -----------
+    # -- pickling: pymunk drops custom force functions, so rebuild the space and restore
+    # the solver state pymunk does not copy (apam_gym/pymunk_state.py) ----------------
     def __getstate__(self) -> dict:
         state = {k: v for k, v in self.__dict__.items()
                  if k not in ("space", "_bodies", "_free_bodies", "_substep_pressures",
@@ -542,15 +659,20 @@ class World:
                               "_previous")}
         state["_leapfrog"] = (self._kick_step, self._last_kick, self._previous)
         state["_node_state"] = (self.positions(), self.velocities())
+        # what pymunk carries between steps beyond positions and velocities: the joints'
+        # and contacts' warm starts, the bias velocities, the step counter and length
+        state["_pymunk_state"] = pymunk_state.save(self.space)
         return state
 
     def __setstate__(self, state: dict) -> None:
         positions, velocities = state.pop("_node_state")
         leapfrog = state.pop("_leapfrog")
+        solver = state.pop("_pymunk_state")
         self.__dict__.update(state)
         self._build()
         self.set_state(positions, velocities, self.pressures)
         self._kick_step, self._last_kick, self._previous = leapfrog
+        pymunk_state.restore(self.space, solver)
 
     # -- state -------------------------------------------------------------------------
     def positions(self) -> np.ndarray:
@@ -602,28 +724,110 @@ class World:
         g = np.zeros(2) if self.scene.gravity is None else np.array(self.scene.gravity)
         return self.masses[:, None] * g
 
+    def contacts(self) -> Contacts:
+        """The length limits and ground contacts that hold the truss at the current state.
+
+        Candidates are the APAMs within ``CONTACT_FRACTION`` of their stroke of a length
+        limit or beyond it, and the free nodes within ``CONTACT_FRACTION`` of the smallest
+        stroke of their APAMs of the scene's ``ground`` or below it. Their reactions, with
+        the rigid members' tensions and the guides' forces, are the least-squares solution
+        of the statics of the free nodes: they balance the weights, the apex load
+        (``external_force``) and the model tensions, pymunk reporting only the magnitude
+        of a joint's impulse. A candidate whose reaction lacks its contact's sign (a taut
+        membrane pulls, a disk stack pushes, the ground pushes up) by more than
+        ``REACTION_TOLERANCE`` of the forces is dropped, the most wrong one first, and the
+        statics solved again without it (an active set), until every remaining one holds.
+        Where the held contacts make the truss statically indeterminate, the reactions are
+        the least-squares (minimum norm) ones.
+
+        Returns
+        -------
+        Contacts
+            The held members and ground nodes with their reactions, and the rigid members'
+            tensions from the same statics.
+        """
+        positions = self.positions()
+        lengths = member_geometry(positions, self.members)[0]
+        tension, _ = self.tensions_and_stiffnesses(lengths)
+        return self._contacts(positions, lengths, tension)
+
+    def _contacts(self, positions: np.ndarray, lengths: np.ndarray, tension: np.ndarray
+                  ) -> Contacts:
+        stroke = self.max_lengths - self.min_lengths
+        margin = CONTACT_FRACTION * stroke
+        # (index, sign): the reaction times the sign is positive where the contact holds
+        members = [(i, 1.0) if L >= high - d else (i, -1.0)
+                   for i, (L, low, high, d) in enumerate(zip(
+                       lengths.tolist(), self.min_lengths.tolist(), self.max_lengths.tolist(),
+                       margin.tolist(), strict=True))
+                   if L >= high - d or L <= low + d]
+        ground = getattr(self.scene, "ground", None)
+        nodes = []
+        if ground is not None:
+            scale = {}
+            for (a, b), span in zip(self._member_nodes, stroke.tolist(), strict=True):
+                for node in (a, b):
+                    scale[node] = min(scale.get(node, math.inf), span)
+            nodes = [node for node in self.free
+                     if positions[node][1] <= ground
+                     + CONTACT_FRACTION * scale.get(node, float(np.min(stroke)))]
+        external = self.gravity_forces()
+        external[self.scene.apex] += self.external_force
+        free = list(self.free)
+        f = external[free].ravel() - jacobian(positions, self.members, free).T @ tension
+        force_scale = max(float(np.max(np.abs(external[free]), initial=0.0)),
+                          float(np.max(np.abs(tension), initial=0.0)))
+        n_rigid = len(self.rigid)
+        horizontal = np.array([1.0, 0.0])  # a ground contact: a horizontal guide's row
+        while True:
+            held = np.array([i for i, _ in members], dtype=int)
+            rows = constraint_matrix(
+                positions, np.vstack([self.rigid, self.members[held].reshape(-1, 2)]), free,
+                self.guides + tuple((node, horizontal) for node in nodes))
+            reactions = np.linalg.lstsq(rows.T, f, rcond=None)[0] if len(rows) else np.zeros(0)
+            # a ground row is +y, its reaction on the node -w: upward where w < 0
+            ground_at = n_rigid + len(members) + len(self.guides)
+            signed = ([sign * reactions[n_rigid + k] for k, (_, sign) in enumerate(members)]
+                      + [-reactions[ground_at + k] for k in range(len(nodes))])
+            if not signed or min(signed) > REACTION_TOLERANCE * force_scale:
+                break
+            worst = int(np.argmin(signed))
+            if worst < len(members):
+                del members[worst]
+            else:
+                del nodes[worst - len(members)]
+        return Contacts(
+            members=tuple(i for i, _ in members),
+            member_reactions=reactions[n_rigid:n_rigid + len(members)].copy(),
+            ground_nodes=tuple(nodes),
+            ground_reactions=-reactions[ground_at:ground_at + len(nodes)],
+            rigid_tensions=reactions[:n_rigid].copy(),
+        )
+
     def apex_stiffness(self, direction: np.ndarray) -> float:
         """Model apex stiffness along ``direction`` at the current state (N/m).
 
-        Rigid members enter as constraints; their geometric stiffness uses the tensions
-        that balance the APAM tensions, the weights and the apex load (statics), since
-        pymunk reports only the magnitude of a joint's impulse.
+        The stiffness of the truss as it is: rigid members, guides and the contacts that
+        hold (``contacts``: an APAM on a length limit, a node on the ground) enter as
+        constraints. The geometric stiffness of a rigid member uses its tension from the
+        statics, that of an APAM on a limit its model tension plus the limit's reaction.
+        ``math.inf`` where the constraints alone hold the apex along ``direction`` (the
+        horizontal of the single scene's guided node; every direction of a truss locked
+        on its limits), 0.0 for a mechanism (``statics.directional_stiffness``).
         """
         positions = self.positions()
-        tension, stiffness = self.tensions_and_stiffnesses(self.lengths(positions))
-        rigid_tension = np.zeros(len(self.rigid))
-        if len(self.rigid):
-            external = self.gravity_forces()
-            external[self.scene.apex] += self.external_force
-            f = (external[list(self.free)].ravel()
-                 - jacobian(positions, self.members, self.free).T @ tension)
-            reactions = constraint_matrix(positions, self.rigid, self.free, self.guides).T
-            rigid_tension = np.linalg.lstsq(reactions, f, rcond=None)[0][: len(self.rigid)]
+        lengths = member_geometry(positions, self.members)[0]
+        tension, stiffness = self.tensions_and_stiffnesses(lengths)
+        held = self._contacts(positions, lengths, tension)
+        total = tension.copy()
+        total[list(held.members)] += held.member_reactions
+        horizontal = np.array([1.0, 0.0])
         return apex_stiffness(
             positions, np.vstack([self.members, self.rigid]), self.free, self.scene.apex,
             np.concatenate([stiffness, np.zeros(len(self.rigid))]),
-            np.concatenate([tension, rigid_tension]),
-            direction, self.rigid, self.guides,
+            np.concatenate([total, held.rigid_tensions]), direction,
+            np.vstack([self.rigid, self.members[list(held.members)].reshape(-1, 2)]),
+            self.guides + tuple((node, horizontal) for node in held.ground_nodes),
         )
 
     # -- stepping ----------------------------------------------------------------------
@@ -727,35 +931,41 @@ class World:
             kicks = [(0.0, 0.0)] * len(positions)
             for node, (kx, ky) in zip(self.free, self._last_kick, strict=True):
                 kicks[node] = (2 * kx / self._kick_step, 2 * ky / self._kick_step)
-        else:  # from rest or after an impact: the largest the forces can give
-            gravity = 0.0 if self.scene.gravity is None else math.hypot(*self.scene.gravity)
-            # per node, every member tension's bound there, and the load at the apex (a
-            # member pushed onto its limit by the others carries their forces)
-            node_force = [0.0] * len(positions)
-            for (a, b), tension in zip(self._member_nodes, tensions, strict=True):
-                node_force[a] += tension
-                node_force[b] += tension
-            node_force[self.scene.apex] += math.hypot(*self.external_force)
-        for (a, b), (L, ux, uy), low, high in zip(
+        # From rest, after an impact, and for a member resting on a limit (whose measured
+        # kick the joint cancels, while the joint gives way by h^2 times the force pressing
+        # it on): the largest acceleration the forces can give, per node every member
+        # tension's bound there and the load at the apex (a member pushed onto its limit
+        # by the others carries their forces).
+        gravity = 0.0 if self.scene.gravity is None else math.hypot(*self.scene.gravity)
+        node_force = [0.0] * len(positions)
+        for (a, b), tension in zip(self._member_nodes, tensions, strict=True):
+            node_force[a] += tension
+            node_force[b] += tension
+        node_force[self.scene.apex] += math.hypot(*self.external_force)
+        for (a, b), (L, ux, uy), low, high, (_, _, slack_low, slack_high) in zip(
                 self._member_nodes, geometry, self.min_lengths.tolist(),
-                self.max_lengths.tolist(), strict=True):
+                self.max_lengths.tolist(), self._limit_table, strict=True):
             rate = abs(ux * (velocities[b][0] - velocities[a][0])
                        + uy * (velocities[b][1] - velocities[a][1]))
-            if kicks is None:
+            resting = L <= low + (low - slack_low) or L >= high - (slack_high - high)
+            if kicks is None or resting:
                 acceleration = (node_force[a] * inverse_mass[a] + node_force[b] * inverse_mass[b]
                                 + gravity)
             else:
                 acceleration = abs(ux * (kicks[b][0] - kicks[a][0])
                                    + uy * (kicks[b][1] - kicks[a][1]))
             gap = max(min(L - low, high - L), 0.0)
-            if rate * span + acceleration * span * span / 2 >= gap:
-                # the fastest it can arrive at the limit: v^2 = rate^2 + 2 a gap; a substep
-                # there moves it by h v + h^2 a past the limit (h^2 a: held on the limit by
-                # a force, a soft joint gives way by one substep's kick each substep)
-                arrival = math.sqrt(rate * rate + 2 * acceleration * gap)
-                motion = MOTION_FRACTION * (high - low)
-                root = math.sqrt(arrival * arrival + 4 * acceleration * motion)
-                h = min(h, 2 * motion / max(arrival + root, 1e-300))
+            h = min(h, _arrival_substep(rate, acceleration, gap, MOTION_FRACTION * (high - low),
+                                        span))
+        if self.scene.ground is not None:  # the ground is one more limit of every free node
+            for node, scale in zip(self.free, self._ground_scale, strict=True):
+                gap = max(positions[node][1] - self.scene.ground, 0.0)
+                if kicks is None or gap <= PROJECTION_SLACK * scale:
+                    acceleration = node_force[node] * inverse_mass[node] + gravity
+                else:
+                    acceleration = abs(kicks[node][1])
+                h = min(h, _arrival_substep(abs(velocities[node][1]), acceleration, gap,
+                                            MOTION_FRACTION * scale, span))
         return h, stable
 
     def step(self, command: np.ndarray, pneumatics: Pneumatics) -> StepReport:
@@ -838,10 +1048,10 @@ class World:
                     failure = "non-finite node state"
                     break
                 if self._kick_step is None:  # the first substep from true velocities
-                    self._record_kick(before)
+                    self._record_kick(before, h)
                     self._start_leapfrog(h)
                 elif record:
-                    self._record_kick(before)
+                    self._record_kick(before, h)
                 self._kick_step = h
             elapsed += span
             self.pressures = np.array(schedule[-1])  # the pressures at the chunk's end
@@ -851,10 +1061,11 @@ class World:
         return StepReport(total, failure or self._check())
 
     def _project_onto_limits(self) -> None:
-        """Move the free nodes back onto the APAM length limits (and rigid members onto
-        their lengths): Gauss-Seidel sweeps of mass-weighted projections, a guided node
-        moving along its guide only. Velocities are left to the joints, which have
-        already stopped the motion into the limit in the substep that found it."""
+        """Move the free nodes back onto the APAM length limits (rigid members onto their
+        lengths, nodes up onto the ground): Gauss-Seidel sweeps of mass-weighted
+        projections, a guided node moving along its guide only. Velocities are left to the
+        joints and contacts, which have already stopped the motion into the limit in the
+        substep that found it."""
         self._overshoot = False
         positions = [list(p) for p in self._node_states()[0]]
         inverse_mass = self._inverse_mass_list
@@ -886,32 +1097,63 @@ class World:
                     step = -excess * inverse_mass[node] / weight
                     positions[node][0] += step * gx
                     positions[node][1] += step * gy
+            for node, ground, precision in self._ground_projected:
+                excess = positions[node][1] - ground
+                if excess >= -precision:
+                    continue
+                worst = max(worst, -excess - precision)
+                gx, gy = guide_of.get(node, (0.0, 1.0))  # up, or along the guide
+                if gy == 0.0:
+                    continue
+                positions[node][0] -= excess * gx / gy
+                positions[node][1] -= excess
             if worst == 0.0:
                 break
         for body, node in zip(self._bodies, positions, strict=True):
             if body is not None:
                 body.position = (node[0], node[1])
 
-    def _record_kick(self, before: list[tuple[float, float]]) -> None:
-        """Keep the velocity change of the substep just taken, if it was smooth.
+    def _record_kick(self, before: list[tuple[float, float]], h: float) -> None:
+        """Keep the velocity change of the substep ``h`` just taken, if it was smooth.
 
         A substep that ended with a member beyond a length limit had that limit's joint
-        apply an impulse (pymunk's SlideJoint acts only while violated), and a rigid
-        member may have passed it on: such a kick may be an impact, not h times an
-        acceleration, so it is kept as ``None`` and neither re-centres velocities nor
-        estimates accelerations. pymunk's joints are soft, so a member resting on a
-        limit is slightly beyond it at every substep: while it rests, the substep comes
-        from the force bound (as from rest) and a change of substep is first order.
+        apply an impulse (pymunk's SlideJoint acts only while violated), and a node in
+        the ground had its contact apply one: such a kick may be an impact, not h times
+        an acceleration, and is then kept as ``None``: it neither re-centres velocities
+        nor estimates accelerations (the next substeps come from the force bounds, as
+        from rest). The contact's own direction tells an impact from a resting contact:
+        an impact removes the approach speed in one kick, while a member resting on its
+        limit (a node resting or sliding on the ground) keeps a rate of ~0 there, its
+        joint cancelling the forces that press it on, so its kick along the contact is
+        ~0 and the kick is the true acceleration (a truss standing on its disk stacks or
+        on a table, the common cases, keeps its measured kicks). An impact is a kick
+        along a contact of more than the velocity ``IMPACT_RATIO`` times gravity plus
+        ``IMPACT_FLOOR`` gives in one substep.
         """
-        lengths = self.lengths()
-        if np.any(lengths > self.max_lengths) or np.any(lengths < self.min_lengths):
-            self._last_kick = None
-            return
-        self._last_kick = [
-            (vx - bx, vy - by)
-            for (bx, by), (vx, vy) in zip(before, (b.velocity for b in self._free_bodies),
-                                          strict=True)
-        ]
+        positions, _ = self._node_states()
+        kicks = [(0.0, 0.0)] * len(positions)
+        for node, body, (bx, by) in zip(self.free, self._free_bodies, before, strict=True):
+            vx, vy = body.velocity
+            kicks[node] = (vx - bx, vy - by)
+        gravity = 0.0 if self.scene.gravity is None else math.hypot(*self.scene.gravity)
+        landing = h * (IMPACT_RATIO * gravity + IMPACT_FLOOR)  # m/s in one kick
+        for (a, b), low, high in zip(self._member_nodes, self.min_lengths.tolist(),
+                                     self.max_lengths.tolist(), strict=True):
+            dx, dy = positions[b][0] - positions[a][0], positions[b][1] - positions[a][1]
+            L = math.hypot(dx, dy)
+            if low <= L <= high or L == 0:
+                continue
+            along = (dx * (kicks[b][0] - kicks[a][0]) + dy * (kicks[b][1] - kicks[a][1])) / L
+            if abs(along) > landing:
+                self._last_kick = None
+                return
+        ground = self.scene.ground
+        if ground is not None:
+            for node in self.free:
+                if positions[node][1] <= ground and abs(kicks[node][1]) > landing:
+                    self._last_kick = None
+                    return
+        self._last_kick = [kicks[node] for node in self.free]
 
     def _shift_velocities(self, fraction: float) -> None:
         """v += fraction * (last kick): re-centre the half-step velocities."""
@@ -939,13 +1181,26 @@ class World:
         positions = self.positions()
         if not np.all(np.isfinite(positions)) or not np.all(np.isfinite(self.velocities())):
             return "non-finite node state"
-        if np.max(np.abs(positions)) > 100.0:
-            return "a node left the 100 m workspace"
+        if np.max(np.abs(positions)) > WORKSPACE:
+            return f"a node left the {WORKSPACE:g} m workspace"
         beyond = self.limit_violation(member_geometry(positions, self.members)[0])
         if beyond > LIMIT_TOLERANCE:
             return (f"a length limit's joint gave way: {100 * beyond:.1f} % of the stroke beyond "
                     f"it (tolerance {100 * LIMIT_TOLERANCE:.0f} %)")
+        below = self.ground_violation(positions)
+        if below > LIMIT_TOLERANCE:
+            return (f"the ground gave way: a node {100 * below:.1f} % of its members' stroke "
+                    f"below it (tolerance {100 * LIMIT_TOLERANCE:.0f} %)")
         return None
+
+    def ground_violation(self, positions: np.ndarray | None = None) -> float:
+        """How far free nodes are below the ground: the largest depth as a fraction of the
+        smallest stroke of the node's APAMs (0 above it, and without a ground)."""
+        if self.scene.ground is None:
+            return 0.0
+        positions = self.positions() if positions is None else positions
+        depth = (self.scene.ground - positions[list(self.free), 1]) / np.array(self._ground_scale)
+        return float(max(np.max(depth), 0.0))
 
     def limit_violation(self, lengths: np.ndarray) -> float:
         """How far the members are outside their length limits: the largest distance

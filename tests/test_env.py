@@ -35,9 +35,12 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import apam_gym
+from apam_gym import statics
 from apam_gym.env import ApamEnv, ApamGoalEnv
-from apam_gym.scene import ActuatorSpec, Scene, load_scene
-from apam_gym.task import TaskConfig
+from apam_gym.pneumatics import Pneumatics
+from apam_gym.scene import ActuatorSpec, Scene, load_scene, scene_from_dict
+from apam_gym.task import Task, TaskConfig
+from apam_gym.world import World
 
 REPO = Path(__file__).resolve().parents[1]
 NAMES = ("Single", "Triangle", "Tripod", "Tower")
@@ -65,6 +68,12 @@ LDPE_LOWER = np.array([-101325.0, 0.0])
 LDPE_UPPER = np.array([20e3, 20e3])
 START_PRESSURE = np.array([0.0, 10e3])
 LOG_CAP = math.log(1000.0)
+# The documented default task of every id (README's table of ids, ApamEnv's Arguments):
+# random loads up to 3 N and a random stiffness goal in the id's range (N/m). Written out
+# here, not read from the registry.
+LOAD_RANDOM_MAX = 3.0
+GOAL_RANGES = {"Single": (30.0, 300.0), "Triangle": (120.0, 260.0), "Tripod": (100.0, 500.0),
+               "Tower": (8.0, 30.0)}
 
 
 def _documented_command(action) -> np.ndarray:
@@ -173,7 +182,9 @@ def _check_info(u: ApamEnv, info: dict, *, after_step: bool, reward: float | Non
     np.testing.assert_array_equal(apex, positions[u.scene.apex])
     assert isinstance(info["apex_error"], float)
     assert info["apex_error"] == pytest.approx(math.hypot(*(apex - target)), abs=1e-15)
-    assert isinstance(info["apex_stiffness"], float) and math.isfinite(info["apex_stiffness"])
+    # a number: inf where constraints hold the apex rigidly along the direction, never NaN
+    assert isinstance(info["apex_stiffness"], float) and (
+        math.isfinite(info["apex_stiffness"]) or info["apex_stiffness"] == math.inf)
     if u.task_config.has_stiffness_goal:
         low, high = u.task_config.stiffness_goal_range
         assert isinstance(info["stiffness_goal"], float)
@@ -297,13 +308,13 @@ def test_make_vec_runs(env_id, mode):
     envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode)
     try:
         observations, infos = envs.reset(seed=5)
-        assert observations.shape == (2, 12)
+        assert observations.shape == (2, 16)  # the default task: 6 + 3 n, load 2, goal 2
         # seeds 5 and 6: different random targets
         assert not np.array_equal(infos["target"][0], infos["target"][1])
         envs.action_space.seed(0)
         for _ in range(3):
             observations, rewards, terminated, truncated, infos = envs.step(envs.action_space.sample())
-        assert observations.shape == (2, 12) and np.all(np.isfinite(observations))
+        assert observations.shape == (2, 16) and np.all(np.isfinite(observations))
         assert rewards.shape == (2,) and np.all(rewards <= 0)
         assert infos["pressures"].shape == (2, 2, 2)
         assert not np.any(terminated) and not np.any(truncated)
@@ -319,11 +330,11 @@ def test_sb3_subproc_vec_env_runs():
                         vec_env_cls=SubprocVecEnv)
     try:
         observations = envs.reset()
-        assert observations.shape == (2, 12)
+        assert observations.shape == (2, 16)  # the default task: 6 + 3 n, load 2, goal 2
         for _ in range(3):
             actions = np.stack([envs.action_space.sample() for _ in range(2)])
             observations, rewards, dones, infos = envs.step(actions)
-        assert observations.shape == (2, 12) and np.all(np.isfinite(observations))
+        assert observations.shape == (2, 16) and np.all(np.isfinite(observations))
         assert rewards.shape == (2,) and not np.any(dones)
         assert not np.array_equal(infos[0]["target"], infos[1]["target"])
         assert infos[0]["lengths"].shape == (2,)
@@ -339,19 +350,10 @@ def test_pickled_env_continues_like_the_original(env_id):
     for action in actions[:10]:
         env.step(action)
     copy = pickle.loads(pickle.dumps(env))
-    for action in actions[10:]:
-        o1, r1, te1, tr1, i1 = env.step(action)
-        o2, r2, te2, tr2, i2 = copy.step(action)
-        # pymunk's joint warm-start impulses are not part of the pickled state, so an
-        # active joint (the Single guide, the Tower pin) can differ in the last bits.
-        np.testing.assert_allclose(o2, o1, rtol=1e-9, atol=1e-12)
-        assert r2 == pytest.approx(r1, rel=1e-9, abs=1e-12)
-        assert (te1, tr1) == (te2, tr2)
-        np.testing.assert_allclose(i2["lengths"], i1["lengths"], rtol=1e-9)
-        # the schedules come from the pickled random generator: exactly equal
-        _assert_same(i1["load"], i2["load"])
-        _assert_same(i1["target"], i2["target"])
-        assert i1["stiffness_goal"] == i2["stiffness_goal"]
+    for k, action in enumerate(actions[10:]):
+        # bit for bit: the solver's warm starts are part of the pickled state (with loads,
+        # length limits and contacts: tests/test_save_restore.py)
+        _assert_same(env.step(action), copy.step(action), f"step {k}")
 
 
 # -- seeding -----------------------------------------------------------------------------
@@ -376,6 +378,7 @@ def test_same_seed_gives_bit_identical_trajectories(env_id):
 @pytest.mark.parametrize("env_id", IDS)
 def test_different_seeds_give_different_random_targets(env_id):
     env = gym.make(env_id, stiffness_goal="random")
+    low, high = GOAL_RANGES[env_id.split("/")[1].split("-")[0]]
     targets, goals = [], []
     for seed in range(6):
         _, info = env.reset(seed=seed)
@@ -385,7 +388,7 @@ def test_different_seeds_give_different_random_targets(env_id):
         goals.append(info["stiffness_goal"])
     assert len(set(targets)) == 6
     assert len(set(goals)) == 6
-    assert all(100.0 <= g <= 1000.0 for g in goals)
+    assert all(low <= g <= high for g in goals)
 
 
 # -- the info contract -------------------------------------------------------------------
@@ -478,9 +481,9 @@ def test_goal_mode_compute_reward_follows_the_reward_formulas(env_id):
         _check_info(u, info, after_step=True, reward=reward)
         np.testing.assert_allclose(observation["achieved_goal"][:2], info["apex_position"] / 0.05,
                                    rtol=1e-12)
-        if info["apex_stiffness"] > 0:
+        if info["apex_stiffness"] > 0:  # documented: clipped at 1e12 N/m (inf: held rigidly)
             assert observation["achieved_goal"][2] == pytest.approx(
-                math.log(info["apex_stiffness"] / 300.0), rel=1e-12)
+                math.log(min(info["apex_stiffness"], 1e12) / 300.0), rel=1e-12)
         else:  # (undocumented) a floor that is beyond the cap from any goal >= 1 N/m
             assert observation["achieved_goal"][2] <= math.log(1.0 / 300.0) - LOG_CAP
         np.testing.assert_allclose(observation["desired_goal"],
@@ -508,6 +511,9 @@ def test_goal_mode_compute_reward_follows_the_reward_formulas(env_id):
     rng = np.random.default_rng(3)
     targets = np.array([i["apex_position"] for i, _ in infos]) + rng.uniform(-0.03, 0.03, (6, 2))
     k_goals = 300.0 * np.exp(rng.uniform(-5.5, 10.0, 6))  # 1.2 N/m to 6.6 MN/m
+    # and two beyond the ln 1000 cap from what was achieved, whatever the trajectory
+    achieved_k = [min(max(i["apex_stiffness"], 1e-3), 1e12) for i, _ in infos[:2]]  # as observed
+    k_goals[:2] = [1500.0 * achieved_k[0], achieved_k[1] / 1500.0]
     relabelled = np.column_stack([targets / 0.05, np.log(k_goals / 300.0)])
     formula, capped = [], 0
     for (info, smoothness), target, k_goal in zip(infos, targets, k_goals, strict=True):
@@ -515,7 +521,7 @@ def test_goal_mode_compute_reward_follows_the_reward_formulas(env_id):
                                 k_goal, np.zeros(2 * n), np.zeros(2 * n))
         capped += terms["stiffness"] == -config.stiffness_weight * LOG_CAP
         formula.append(terms["position"] + terms["stiffness"] + smoothness)
-    assert capped > 0
+    assert capped >= 2
     np.testing.assert_allclose(u.compute_reward(achieved, relabelled, batch_infos), formula,
                                rtol=1e-12, atol=1e-12)
     # a goal relabelled to what was achieved leaves only the smoothness cost
@@ -594,7 +600,7 @@ def test_is_success_at_its_thresholds():
         for k in (400.0 * (1 + 0.1 * outside), 400.0 * (1 - 0.1 * outside), 0.0, -400.0, 4e5):
             assert task.is_success(target + 0.001 * u, target, k) is False
     # without a stiffness goal only the distance counts
-    plain = gym.make("apam_gym/Triangle-v0", success_distance=0.002)
+    plain = gym.make("apam_gym/Triangle-v0", stiffness_goal="none", success_distance=0.002)
     plain.reset(seed=0)
     task = plain.unwrapped.task
     for k in (-5.0, 0.0, 1e6):
@@ -707,13 +713,34 @@ def test_load_schedules():
     for k, load in enumerate(loads):
         np.testing.assert_array_equal(load, [0.0, -3.0] if k >= 5 else [0.0, 0.0])
 
-    random = gym.make("apam_gym/Single-v0", load="random", load_hold=0.1, load_random_scale=2.0)
+    random = gym.make("apam_gym/Single-v0", load="random", load_hold=0.1, load_random_max=2.0)
     random.reset(seed=0)
     loads = np.array([random.step(action)[4]["load"] for _ in range(15)])
     # held for 5 steps, then a new draw
     for block in (loads[0:5], loads[5:10], loads[10:15]):
         np.testing.assert_array_equal(block, np.broadcast_to(block[0], block.shape))
     assert len({tuple(b) for b in loads[::5]}) == 3
+    assert np.all(np.hypot(loads[:, 0], loads[:, 1]) <= 2.0)
+
+
+def test_random_loads_are_uniform_in_the_disk_of_load_random_max():
+    """The documented law: uniform in the disk of radius load_random_max (TaskConfig), so
+    every load is within it, a quarter of them (the area) within half its radius, and the
+    mean is zero. 4000 draws: binomial sigma of the quarter 0.007, sigma of a mean
+    component (3.2 / 2) / sqrt(4000) = 0.025 N; 4 sigma. Catches a normal law (unbounded),
+    a uniform magnitude (half within half the radius), a biased direction."""
+    task = Task(TaskConfig(load="random", load_random_max=3.2, load_hold=0.02), 0.02)
+    task.reset(np.random.default_rng(0), np.zeros(2))
+    loads = np.array([task.load(step) for step in range(4000)])
+    magnitude = np.hypot(loads[:, 0], loads[:, 1])
+    assert np.max(magnitude) <= 3.2 and np.max(magnitude) > 3.15
+    assert abs(np.mean(magnitude <= 1.6) - 0.25) < 4 * 0.007
+    np.testing.assert_allclose(np.mean(loads, axis=0), 0.0, atol=4 * 0.025)
+    for bad in (-0.5, math.nan, math.inf, 2e4, True):
+        with pytest.raises(ValueError, match=r"load_random_max must be a finite number in \[0.0, 10000.0\]"):
+            TaskConfig(load_random_max=bad)
+    with pytest.raises(ValueError, match="load_random_scale"):  # the old name is not a field
+        TaskConfig().replace({"load_random_scale": 2.0})
 
 
 def test_moving_target_turns_on_its_circle():
@@ -1115,6 +1142,325 @@ def test_reported_apex_stiffness_matches_a_load_probe_of_the_simulation(
             assert abs(without / model - 1) > 1e4 * PROBE_TOLERANCE, name
 
 
+# -- apex stiffness where length limits act ----------------------------------------------
+
+# A member resting on a length limit is a constraint while the limit's reaction holds it
+# there (World.contacts): these probe the simulator itself, a World stepped directly.
+# Settle 150 steps at a fixed 200 substeps per step, then 40 at 1000 (the probe's own
+# substep), then 40 more from there under F + dF e and under F - dF e: k_fd = 2 dF / (e .
+# (u+ - u-)). The substep is fixed because a soft joint holding a member on its limit gives
+# way by about one substep's kick (h^2 F / m) and chatters by that: 1.4e-5 m of apex motion
+# on the triangle case at the adaptive 68 substeps per step, 1.6e-6 m at 200, 6e-8 m at
+# 1000 (measured), against 2 dF / k ~ 2e-4 m. dF = 0.04 N: the probe's error on the
+# triangle was 4e-6 at 0.02 N, 3e-5 at 0.04 N and 8e-5 at 0.1 N (the central difference's
+# truncation grows as dF^2, the settle's residual motion weighs more as dF shrinks), and
+# 0.04 N is under a two-hundredth of the smallest limit reaction (9.7 N), which keeps every
+# limit held.
+LIMIT_SUBSTEPS = (200, 1000)
+LIMIT_PROBE = 0.04  # N
+LIMIT_CASES = {
+    # scene, action, load (N), probed direction, member on its limit, which limit, damping
+    # (N s/m; for a quick settle, not the equilibrium)
+    # full vacuum pulls the APAM onto its disk stack; 7.9 kPa inside and 8 kPa outside push
+    # it onto its taut membrane
+    "single-stack": ("single", (-1.0, 0.0), (0.0, -2.0), (0.6, -0.8), 0, "min", 8.0),
+    "single-taut": ("single", (0.8, -0.2), (0.0, -2.0), (0.6, -0.8), 0, "max", 8.0),
+    # left APAM inflated (p_in > p_out) onto its taut membrane; the apex swings about it
+    "triangle-taut": ("triangle", (1.0, -1.0, 0.7, 0.5), (0.0, -2.0), (0.0, -1.0), 0, "max", 20.0),
+    # middle APAM at full vacuum on its disk stack, the apex 20 mm above its base
+    "tripod-stack": ("tripod", (0.7, 0.5, -1.0, -1.0, 0.7, 0.5), (0.0, -2.0), (0.8, -0.6), 1, "min",
+                     15.0),
+    # the upper left APAM at full vacuum on its disk stack, the rigid chord in the statics
+    "tower-stack": ("tower", (0.75, 1.0) * 3 + (-1.0, -1.0, 0.75, 1.0), (0.5, -1.0), (0.5, -1.0), 3,
+                    "min", 40.0),
+}
+# |k_fd / k - 1| measured: triangle 1.7e-5, tripod 6.7e-6, tower 2.1e-5 (the settle's
+# residual motion and the dF^2 truncation). 2e-4 is 8x the worst and 70x below the
+# smallest error of the bugs it is there to catch: the limit ignored (the old
+# apex_stiffness, the model stiffness of every member: 29, 47 and 65 % off), the held
+# member's geometric stiffness from its model tension instead of its total force (75 to
+# 240 %), or left out (1.4, 12 and 47 %).
+LIMIT_PROBE_TOLERANCE = 2e-4
+
+
+def _pneumatics(scene: Scene) -> Pneumatics:
+    specs = [member.actuator for member in scene.apams]
+    return Pneumatics.from_limits([s.limits for s in specs], [s.tau_inner for s in specs],
+                                  [s.tau_outer for s in specs])
+
+
+def _hold(scene: Scene, state: tuple, command: np.ndarray, load, steps: int) -> World:
+    """A World of ``scene`` from ``state`` (positions, velocities, pressures) after holding
+    ``command`` (Pa) and the apex ``load`` (N) for ``steps`` env steps."""
+    world = World(scene)
+    world.set_state(*state)
+    world.external_force = np.asarray(load, dtype=float)
+    pneumatics = _pneumatics(scene)
+    for _ in range(steps):
+        report = world.step(command, pneumatics)
+        assert report.failure is None, report.failure
+    return world
+
+
+def _state(world: World) -> tuple:
+    return world.positions(), world.velocities(), world.pressures
+
+
+class LimitProbe(NamedTuple):
+    base: World
+    plus: World
+    minus: World
+    direction: np.ndarray
+
+
+@cache
+def _limit_probe(case: str) -> LimitProbe:
+    name, action, load, direction, _, _, damping = LIMIT_CASES[case]
+    options = {"damping": damping, "tau_inner": 0.0, "tau_outer": 0.0}
+    coarse, fine = (load_scene(name).with_overrides(substeps=n, **options) for n in LIMIT_SUBSTEPS)
+    command = _documented_command(action)
+    rest = np.array([node.position for node in coarse.nodes])
+    settled = _hold(coarse, (rest, np.zeros_like(rest), command), command, load, 150)
+    base = _hold(fine, _state(settled), command, load, 40)
+    e = np.array(direction) / np.linalg.norm(direction)
+    plus, minus = (_hold(fine, _state(base), command, np.array(load) + s * LIMIT_PROBE * e, 40)
+                   for s in (1.0, -1.0))
+    return LimitProbe(base, plus, minus, e)
+
+
+def _limit_reaction(world: World, member: int) -> tuple[float, float]:
+    """The reaction (as a tension, N: + pulls) a length limit of ``member`` must give for the
+    free nodes to balance their weights, the apex load and the model tensions, with the
+    rigid members and guides taking what they can (least squares over their directions),
+    and the residual force (N) left over. Built here from scratch."""
+    positions = world.positions()
+    free = list(world.free)
+    tensions, _ = world.tensions_and_stiffnesses()
+    force = np.zeros_like(positions)
+    for node in free:
+        force[node] = world.scene.nodes[node].mass * np.array([0.0, -G])
+    force[world.scene.apex] += world.external_force
+    columns = []
+    for (a, b), tension in zip(world.members, tensions, strict=True):
+        toward_b = (positions[b] - positions[a]) / math.dist(positions[a], positions[b])
+        force[a] += tension * toward_b
+        force[b] -= tension * toward_b
+    for a, b in [*world.rigid, world.members[member]]:  # the held member's reaction last
+        column = np.zeros_like(positions)
+        toward_b = (positions[b] - positions[a]) / math.dist(positions[a], positions[b])
+        column[a], column[b] = toward_b, -toward_b
+        columns.append(column[free].ravel())
+    for node, guide in world.guides:
+        column = np.zeros_like(positions)
+        column[node] = (-guide[1], guide[0])
+        columns.append(column[free].ravel())
+    C = np.array(columns).T
+    reactions = np.linalg.lstsq(C, -force[free].ravel(), rcond=None)[0]
+    residual = float(np.linalg.norm(force[free].ravel() + C @ reactions))
+    return float(reactions[len(world.rigid)]), residual
+
+
+def _stiffness_ignoring_limits(world: World, direction: np.ndarray) -> float:
+    """The apex stiffness as World.apex_stiffness gave it before it knew of limits: the
+    members' model stiffnesses and tensions, the rigid members' tensions from statics
+    without the limits."""
+    positions = world.positions()
+    tension, stiffness = world.tensions_and_stiffnesses()
+    free = list(world.free)
+    rigid_tension = np.zeros(len(world.rigid))
+    if len(world.rigid):
+        external = world.gravity_forces()
+        external[world.scene.apex] += world.external_force
+        f = external[free].ravel() - statics.jacobian(positions, world.members, free).T @ tension
+        C = statics.constraint_matrix(positions, world.rigid, free, world.guides)
+        rigid_tension = np.linalg.lstsq(C.T, f, rcond=None)[0][: len(world.rigid)]
+    return statics.apex_stiffness(
+        positions, np.vstack([world.members, world.rigid]), free, world.scene.apex,
+        np.concatenate([stiffness, np.zeros(len(world.rigid))]),
+        np.concatenate([tension, rigid_tension]), direction, world.rigid, world.guides)
+
+
+def _stiffness_held_at(world: World, direction: np.ndarray, force: str) -> float:
+    """World.apex_stiffness with the held members' geometric stiffness from a chosen force:
+    ``"total"`` (model tension plus the limit's reaction: World.apex_stiffness itself),
+    ``"model"`` (the reaction left out) or ``"none"`` (no geometric term)."""
+    positions = world.positions()
+    tension, stiffness = world.tensions_and_stiffnesses()
+    held = world.contacts()
+    index = list(held.members)
+    tension[index] = {"total": tension[index] + held.member_reactions, "model": tension[index],
+                      "none": 0.0}[force]
+    return statics.apex_stiffness(
+        positions, np.vstack([world.members, world.rigid]), world.free, world.scene.apex,
+        np.concatenate([stiffness, np.zeros(len(world.rigid))]),
+        np.concatenate([tension, held.rigid_tensions]), direction,
+        np.vstack([world.rigid, world.members[index]]), world.guides)
+
+
+@pytest.mark.parametrize("case", list(LIMIT_CASES))
+def test_apex_stiffness_with_a_member_on_its_limit_matches_a_load_probe(case):
+    """A member resting on its disk stack or held taut by its membrane is rigid in that
+    direction while the limit's reaction holds it: World.apex_stiffness must give the
+    stiffness the simulator shows under a small extra apex load (k_fd, LIMIT_CASES above),
+    to LIMIT_PROBE_TOLERANCE where it is finite. On the single scene the limit and the
+    guide hold the mass in every direction: the model says inf, and the probe's mass does
+    not move (1e-12 m, against the 4e-5 to 9e-5 m the member's model stiffness would give)."""
+    name, _, _, _, member, limit, _ = LIMIT_CASES[case]
+    base, plus, minus, e = _limit_probe(case)
+    stroke = base.max_lengths[member] - base.min_lengths[member]
+    end = base.min_lengths[member] if limit == "min" else base.max_lengths[member]
+    for state in (base, plus, minus):
+        # at rest, on the limit (measured: 1e-7 of the stroke beyond it at most), the limit
+        # carrying a reaction of its sign (a stack pushes, a membrane pulls), far above the
+        # probe's 0.04 N, with which everything balances; and the world finds it
+        assert np.max(np.abs(state.velocities())) < 1e-5
+        assert abs(state.lengths()[member] - end) < 1e-6 * stroke
+        reaction, residual = _limit_reaction(state, member)
+        assert (reaction if limit == "max" else -reaction) > 200 * LIMIT_PROBE
+        assert residual < 1e-6 * abs(reaction)
+        contacts = state.contacts()
+        assert contacts.members == (member,) and contacts.ground_nodes == ()
+        assert contacts.member_reactions[0] == pytest.approx(reaction, rel=1e-6)
+    model = base.apex_stiffness(e)
+    assert model == _stiffness_held_at(base, e, "total")
+    ignoring = _stiffness_ignoring_limits(base, e)
+    assert 0 < ignoring < math.inf
+    moved = (plus.positions()[base.scene.apex] - minus.positions()[base.scene.apex]) @ e
+    if name == "single":
+        assert model == math.inf
+        assert abs(moved) < 1e-12 and 2 * LIMIT_PROBE / ignoring > 1e-5
+        return
+    measured = 2 * LIMIT_PROBE / moved
+    assert measured == pytest.approx(model, rel=LIMIT_PROBE_TOLERANCE)
+    # the probe tells the limit (the old apex_stiffness) and the held member's geometric
+    # term from its total force (from the model tension alone, or none)
+    for bug in (ignoring, _stiffness_held_at(base, e, "model"), _stiffness_held_at(base, e, "none")):
+        assert abs(bug / measured - 1) > 10 * LIMIT_PROBE_TOLERANCE, bug
+
+
+def _placed(scene: Scene, apex_position, pressures, load=(0.0, 0.0)) -> World:
+    """A World of ``scene`` with its apex placed at ``apex_position``, at rest, at the
+    chamber ``pressures`` (Pa) under the apex ``load`` (N): statics only, no step."""
+    world = World(scene)
+    positions = np.array([node.position for node in scene.nodes])
+    positions[scene.apex] = apex_position
+    world.set_state(positions, np.zeros_like(positions), np.array(pressures, dtype=float))
+    world.external_force = np.array(load, dtype=float)
+    return world
+
+
+def test_a_length_limit_holds_only_while_its_reaction_has_the_limit_sign():
+    """The single scene's mass placed on the disk stack at full vacuum (the model pulls
+    with T): the stack pushes with T + m g and holds it, so the stiffness is inf along the
+    member as across the guide. An upward load above T + m g would need the stack to pull:
+    the limit does not hold, and the stiffness along the member is the model's k. On the
+    taut membrane with an inflated member (T = -p_in A < 0, k = 0) the membrane pulls with
+    -T - m g; a downward load above that needs it to push: no limit, and k = 0 leaves a
+    mechanism along the guide (0). A member is on a limit within 1e-3 of its stroke (world
+    CONTACT_FRACTION): at 0.5e-3 inside it still counts, at 2e-3 it does not."""
+    scene = load_scene("single")
+    low, high = World(scene).min_lengths[0], World(scene).max_lengths[0]
+    stroke, weight = high - low, 0.2 * G
+    down, across = np.array([0.0, -1.0]), np.array([1.0, 0.0])
+    vacuum = [[-101325.0, 10e3]]
+    for inside in (0.0, 0.5e-3):
+        world = _placed(scene, (0.0, low + inside * stroke), vacuum)
+        (T,), (k,) = world.tensions_and_stiffnesses()
+        assert T > 0 and k > 0
+        contacts = world.contacts()
+        assert contacts.members == (0,)
+        assert contacts.member_reactions[0] == pytest.approx(-(T + weight), rel=1e-12)
+        assert world.apex_stiffness(down) == math.inf and world.apex_stiffness(across) == math.inf
+        world.external_force = np.array([0.0, T + weight + 1.0])
+        assert world.contacts().members == ()
+        assert world.apex_stiffness(down) == pytest.approx(k, rel=1e-12)
+        assert world.apex_stiffness(across) == math.inf  # the guide
+    world = _placed(scene, (0.0, low + 2e-3 * stroke), vacuum)
+    assert world.contacts().members == ()
+    assert 0 < world.apex_stiffness(down) < math.inf
+
+    inflated = [[15e3, 0.0]]
+    world = _placed(scene, (0.0, high), inflated)
+    (T,), (k,) = world.tensions_and_stiffnesses()
+    assert T < 0 and k == 0
+    assert world.contacts().members == (0,)
+    assert world.contacts().member_reactions[0] == pytest.approx(-T - weight, rel=1e-12)
+    assert world.apex_stiffness(down) == math.inf
+    world.external_force = np.array([0.0, T + weight - 1.0])  # pushes the mass down
+    assert world.contacts().members == ()
+    assert world.apex_stiffness(down) == 0.0
+
+
+def test_a_node_resting_on_the_ground_is_held_while_the_ground_pushes_up():
+    """An apex on the ground line between two horizontal APAMs (equal pressures, so
+    their tensions T cancel along x): the ground carries the weight and holds the apex
+    vertically, and the members resist along x with their axial stiffness, so k = 2 k_m
+    along x, inf along y, 2 k_m / e_x^2 along e. Lifted by an upward load above its weight
+    the apex leaves the ground's hold: then y is resisted by the members' geometric
+    stiffness 2 T / L only, K = diag(2 k_m, 2 T / L) and k_e = 1 / (e^T K^-1 e). A scene
+    without a ground, same state: the geometric case at once."""
+    data = {
+        "name": "flat", "gravity": [0.0, -G], "ground": 0.0, "apex": "apex",
+        "nodes": [{"name": "left", "position": [-0.06, 0.0], "fixed": True},
+                  {"name": "right", "position": [0.06, 0.0], "fixed": True},
+                  {"name": "apex", "position": [0.0, 0.03], "mass": 0.2}],
+        "apams": [{"nodes": ["left", "apex"]}, {"nodes": ["right", "apex"]}],
+    }
+    pressures = [[-50e3, 10e3]] * 2
+    e = np.array([0.6, -0.8])
+    for ground in (0.0, None):
+        scene = scene_from_dict({**data, "ground": ground})
+        world = _placed(scene, (0.0, 0.0), pressures)
+        (T, _), (k, _) = world.tensions_and_stiffnesses()
+        assert T > 0 and k > 0
+        geometric = np.diag([2 * k, 2 * T / 0.06])
+        lifted = 1 / (e @ np.linalg.solve(geometric, e))
+        contacts = world.contacts()
+        assert contacts.members == ()
+        if ground is None:
+            assert contacts.ground_nodes == ()
+            assert world.apex_stiffness(e) == pytest.approx(lifted, rel=1e-12)
+            continue
+        assert contacts.ground_nodes == (2,)
+        assert contacts.ground_reactions[0] == pytest.approx(0.2 * G, rel=1e-12)
+        assert world.apex_stiffness(np.array([1.0, 0.0])) == pytest.approx(2 * k, rel=1e-12)
+        assert world.apex_stiffness(np.array([0.0, -1.0])) == math.inf
+        assert world.apex_stiffness(e) == pytest.approx(2 * k / 0.36, rel=1e-12)
+        world.external_force = np.array([0.0, 0.2 * G + 1.0])
+        assert world.contacts().ground_nodes == ()
+        assert world.apex_stiffness(e) == pytest.approx(lifted, rel=1e-12)
+
+
+@pytest.mark.parametrize("observation_mode", ["flat", "goal"])
+def test_an_infinite_apex_stiffness_keeps_the_observation_finite_and_costs_the_cap(observation_mode):
+    """Full vacuum pulls the single scene's APAM onto its disk stack, which then holds the
+    mass rigidly along the guide: info's apex_stiffness is inf. The logs of the
+    observation clip it at 1e12 N/m (1000x the largest goal, 1e9), so they stay finite;
+    the reward's stiffness term is the ln 1000 cap (not NaN), and the step is no success
+    although the apex is on its target."""
+    goal = 1e9
+    env = gym.make("apam_gym/Single-v0", observation_mode=observation_mode, load="none",
+                   stiffness_goal="constant", stiffness_goal_value=goal, target="fixed",
+                   target_offset=(0.0, -0.08), tau_inner=0.0, tau_outer=0.0)
+    env.reset(seed=0)
+    for _ in range(20):
+        observation, reward, _, truncated, info = env.step(np.array([-1.0, 0.0], dtype=np.float32))
+    u = env.unwrapped
+    assert not truncated and u.world.contacts().members == (0,)
+    assert info["lengths"][0] == pytest.approx(u.world.min_lengths[0], abs=1e-9)
+    assert info["apex_stiffness"] == math.inf
+    assert info["apex_error"] < u.task_config.success_distance and info["is_success"] is False
+    weight = u.task_config.stiffness_weight
+    assert info["reward_terms"]["stiffness"] == pytest.approx(-weight * LOG_CAP, rel=1e-12)
+    assert math.isfinite(reward)
+    if observation_mode == "flat":
+        assert np.all(np.isfinite(observation))
+        assert observation[-1] == pytest.approx(math.log(1e12 / goal), rel=1e-12)
+    else:
+        assert all(np.all(np.isfinite(part)) for part in observation.values())
+        assert observation["achieved_goal"][2] == pytest.approx(math.log(1e12 / 300.0), rel=1e-12)
+
+
 # -- rendering ---------------------------------------------------------------------------
 
 
@@ -1175,11 +1521,39 @@ def test_every_id_is_registered_from_one_table():
     for name, env_id in zip(NAMES, IDS, strict=True):
         spec = gym.spec(env_id)
         assert spec.entry_point == "apam_gym.env:make_env"
-        assert spec.kwargs == {"scene": name.lower()}
+        assert spec.kwargs == {"scene": name.lower(), "stiffness_goal_range": GOAL_RANGES[name]}
         assert spec.max_episode_steps == 200
         env = gym.make(env_id)
         assert env.unwrapped.scene.name == name.lower()
         assert env.action_space.shape == (2 * APAMS[name],)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_id_gives_the_full_task_by_default_and_the_easier_ones_one_kwarg_away(name):
+    """gym.make(id) with no kwargs: random targets in the 20 mm disk, random loads within
+    the 3 N disk that change within the episode (every 0.5 s = 25 steps), a random goal in
+    the id's documented range, and the observation with the load and goal rows (10 + 3 n);
+    stiffness_goal="none" drops the goal rows, load="none" as well the load rows."""
+    env_id, n = f"apam_gym/{name}-v0", APAMS[name]
+    env = gym.make(env_id)
+    config = env.unwrapped.task_config
+    assert (config.target, config.load, config.stiffness_goal) == ("random", "random", "random")
+    assert env.observation_space.shape == (10 + 3 * n,)
+    low, high = GOAL_RANGES[name]
+    observation, info = env.reset(seed=4)
+    assert low <= info["stiffness_goal"] <= high
+    assert math.dist(info["target"], info["apex_position"]) <= 0.02
+    action = _documented_action(np.tile(START_PRESSURE, (n, 1))).astype(np.float32)
+    loads = [info["load"]]
+    for _ in range(60):
+        observation, *_, info = env.step(action)
+        loads.append(info["load"])
+    loads = np.array(loads)
+    assert np.all(np.hypot(loads[:, 0], loads[:, 1]) <= LOAD_RANDOM_MAX)
+    assert len({tuple(load) for load in loads}) == 3  # steps 0-24, 25-49, 50-60
+    np.testing.assert_allclose(observation[6 + 3 * n : 8 + 3 * n], info["load"] / 10.0, atol=1e-15)
+    assert gym.make(env_id, stiffness_goal="none").observation_space.shape == (8 + 3 * n,)
+    assert gym.make(env_id, load="none", stiffness_goal="none").observation_space.shape == (6 + 3 * n,)
 
 
 def test_importing_twice_or_reloading_does_not_register_twice():
@@ -1204,7 +1578,8 @@ def test_module_prefixed_id_works_in_a_fresh_interpreter(tmp_path):
         "observation, *_ = env.step(env.action_space.sample())\n"
         "print(env.spec.id, observation.shape)\n"
     )
-    assert _python(code, tmp_path).split() == ["apam_gym/Triangle-v0", "(12,)"]
+    # the default task: 6 + 3 n, the load 2, the stiffness goal 2
+    assert _python(code, tmp_path).split() == ["apam_gym/Triangle-v0", "(16,)"]
 
 
 @pytest.mark.parametrize("observation_mode", ["flat", "goal"])
@@ -1225,3 +1600,26 @@ def test_a_non_positive_stiffness_costs_the_cap_at_the_smallest_goal(observation
     for bad in ({"stiffness_goal_value": 0.5}, {"stiffness_goal_range": (0.5, 10.0)}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             gym.make("apam_gym/Triangle-v0", stiffness_goal="constant", **bad)
+
+
+@pytest.mark.parametrize("target", ["random", "moving", "fixed"])
+def test_a_guided_apex_gets_targets_on_its_guide(target):
+    """Single's apex slides on a vertical guide: a target off it could never be reached
+    (with disk targets 68 % of the episodes could not succeed). Random targets are uniform
+    on the guide within target_radius of the start, a moving one runs to and fro on it,
+    a fixed offset keeps its component along it."""
+    env = gym.make("apam_gym/Single-v0", target=target, target_offset=(0.004, 0.01))
+    heights = []
+    for seed in range(40):
+        _, info = env.reset(seed=seed)
+        start = info["apex_position"]
+        for _ in range(3 if target == "moving" else 1):
+            assert info["target"][0] == start[0]
+            heights.append(info["target"][1] - start[1])
+            *_, info = env.step(env.action_space.sample())
+    heights = np.array(heights)
+    if target == "fixed":
+        np.testing.assert_allclose(heights, 0.01, rtol=1e-12)
+    else:
+        assert np.all(np.abs(heights - (0.01 if target == "moving" else 0.0)) <= 0.02 + 1e-12)
+        assert np.ptp(heights) > 0.02  # spread over the segment, not one point

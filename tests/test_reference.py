@@ -25,6 +25,7 @@ from apam_gym.bench import (
 from apam_gym.env import ApamEnv, start_pressures
 from apam_gym.reference import ReferenceSimulation
 from apam_gym.statics import member_geometry
+from apam_gym.world import GROUND_SLOP, MOTION_FRACTION
 
 
 def _held(env: ApamEnv, pressures: np.ndarray, steps: int) -> np.ndarray:
@@ -90,10 +91,11 @@ def test_scripted_trajectory_visits_the_extremes():
 
 
 # Adaptive RMS apex error on the bench's trajectory (python -m apam_gym.bench accuracy),
-# measured: single 0.0012, triangle 0.0047, tripod 0.0010, tower 0.032 mm. The project's
-# bound is 1 % of the RMS displacement and 0.5 mm; each scene is also held to 3x its
-# measured error, so a regression by an order of magnitude fails long before the bound.
-ADAPTIVE_ERROR_BOUND_MM = {"single": 0.004, "triangle": 0.015, "tripod": 0.003, "tower": 0.1}
+# measured with its ground contacts: single 0.0021, triangle 0.0023, tripod 0.0018, tower
+# 0.026 mm. The project's bound is 1 % of the RMS displacement and 0.5 mm; each scene is
+# also held to 3x its measured error, so a regression by an order of magnitude fails long
+# before the bound.
+ADAPTIVE_ERROR_BOUND_MM = {"single": 0.007, "triangle": 0.007, "tripod": 0.006, "tower": 0.08}
 
 
 @pytest.mark.parametrize("scene_name", sorted(ADAPTIVE_ERROR_BOUND_MM))
@@ -104,6 +106,55 @@ def test_adaptive_mode_meets_the_accuracy_target(scene_name):
     assert adaptive.rms_error <= 0.01 * facts["rms_displacement"]
     assert adaptive.rms_error <= 0.5e-3
     assert adaptive.rms_error <= ADAPTIVE_ERROR_BOUND_MM[scene_name] * 1e-3
+
+
+def test_free_fall_onto_the_ground_matches_the_closed_form():
+    # Every chamber at 0 Pa from t = 0 (instantaneous chambers): no tension, no stiffness,
+    # no damping, so the triangle's apex falls freely, y = y0 - g t^2 / 2, lands on the
+    # ground at t* = sqrt(2 y0 / g) = 0.132 s and stays there (a perfectly inelastic,
+    # frictionless contact; the members, 6 cm long there, stay off their limits). The
+    # reference (an event and Moreau's impact) and the simulator (pymunk's contact) must
+    # both follow it: an elastic bounce, a ground at the wrong height or a sticky one fail.
+    env = ApamEnv("triangle", damping=0.0, tau_inner=0.0, tau_outer=0.0, inner_min=0.0)
+    scene, pneumatics = env.scene, env.pneumatics
+    zero = np.zeros((pneumatics.n, 2))
+    commands = _held(env, zero, 15)
+    loads = np.zeros((len(commands), 2))
+    y0, g = scene.nodes[scene.apex].position[1], 9.81
+    t = scene.time_step * np.arange(len(commands) + 1)
+    expected = np.maximum(y0 - g * t**2 / 2, scene.ground)
+    reference = ReferenceSimulation(scene, pneumatics).run(zero, commands, loads)
+    np.testing.assert_allclose(reference.positions[:, scene.apex, 1], expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(reference.positions[:, scene.apex, 0], 0.0, atol=1e-12)
+    assert reference.events == 1
+    apex, _, failure = simulate(scene, pneumatics, commands, loads, start=zero)
+    assert failure is None
+    # pymunk's contact is soft: the apex arrives within one substep's motion of the ground
+    # (the adaptive substep keeps that below MOTION_FRACTION of the stroke, 2.6e-5 m;
+    # measured 5.3e-6 m), and the contact then removes the depth at its bias rate, 50/s:
+    # not an elastic bounce, not a contact at the wrong height
+    stroke = scene.apams[0].actuator.max_length - scene.apams[0].actuator.min_length
+    np.testing.assert_allclose(apex[:, 1], expected, rtol=0, atol=MOTION_FRACTION * stroke)
+    depth = -apex[8:, 1]
+    # (to 2.8e-9 m after 8 steps: GROUND_SLOP plus the sag of the weight in a substep)
+    assert np.all(depth >= 0) and np.all(np.diff(depth) < 0) and depth[-1] < 5 * GROUND_SLOP
+
+
+@pytest.mark.parametrize("scene_name", ["triangle", "tripod", "tower"])
+def test_bench_trajectory_lands_every_grounded_scene_on_its_ground(scene_name):
+    # The accuracy bench measures the simulator with ground contact in play: in the
+    # reference some free node rests on the ground (to within its contact slack) for many
+    # steps, and the simulator's nodes never sink below it by more than its soft contact's
+    # give (measured up to 1.1e-5 m in the bang-bang soaks).
+    env = ApamEnv(scene_name)
+    scene, pneumatics = env.scene, env.pneumatics
+    commands = scripted_commands(pneumatics, scene.time_step)
+    loads = np.zeros((len(commands), 2))
+    reference = ReferenceSimulation(scene, pneumatics).run(start_pressures(pneumatics),
+                                                           commands, loads)
+    lowest = reference.positions[:, list(scene.free_nodes), 1].min(axis=1)
+    assert lowest.min() >= scene.ground - 1e-11
+    assert np.sum(lowest < scene.ground + 1e-9) >= 20
 
 
 def test_limit_complementarity_is_the_bounded_least_squares_optimum():

@@ -108,10 +108,11 @@ def test_gravity_none_removes_the_gravity_term():
 def test_observation_size_follows_the_task(name):
     n = {"Single": 1, "Triangle": 2, "Tripod": 3, "Tower": 5}[name]
     for kwargs, extra, has_goal in (
-        ({"load": "none"}, 0, False),
-        ({"load": "constant"}, 2, False),
-        ({"stiffness_goal": "constant"}, 2, True),
+        ({"load": "none", "stiffness_goal": "none"}, 0, False),
+        ({"load": "constant", "stiffness_goal": "none"}, 2, False),
+        ({"load": "none", "stiffness_goal": "constant"}, 2, True),
         ({"load": "random", "stiffness_goal": "random"}, 4, True),
+        ({}, 4, True),  # the default task: random loads and a random goal
     ):
         env = gym.make(f"apam_gym/{name}-v0", **kwargs)
         assert env.observation_space.shape == (6 + 3 * n + extra,)
@@ -121,6 +122,22 @@ def test_observation_size_follows_the_task(name):
         assert ("stiffness_goal" in info) == has_goal
         if kwargs.get("stiffness_goal") == "constant":
             assert info["stiffness_goal"] == 300.0
+
+
+def test_grounded_scenes_stand_on_a_ground_and_single_has_none():
+    """Triangle, Tripod and Tower declare a ground through their grounded nodes; the World
+    builds it (one static segment, a circle per free node) and nothing for Single."""
+    from apam_gym.world import World
+
+    for name in ("triangle", "tripod", "tower"):
+        scene = load_scene(name)
+        assert scene.ground == 0.0
+        assert all(node.position[1] == scene.ground for node in scene.nodes if node.fixed)
+        shapes = World(scene).space.shapes
+        assert len(shapes) == 1 + len(scene.free_nodes)
+    scene = load_scene("single")
+    assert scene.ground is None
+    assert len(World(scene).space.shapes) == 0
 
 
 # -- bad scene files ---------------------------------------------------------------------
@@ -155,6 +172,8 @@ BAD_SCENES = {
     "non-numeric mass": (lambda d: d["nodes"][2].update(mass="heavy"), r"nodes\[2\]\.mass"),
     "negative damping": (lambda d: d["apams"][0].update(damping=-1.0), r"damping"),
     "bad gravity": (lambda d: d.update(gravity=[0.0]), r"gravity"),
+    "ground above a node": (lambda d: d.update(ground=0.05), r"ground.*\['left', 'right'\]"),
+    "non-numeric ground": (lambda d: d.update(ground="table"), r"ground"),
 }
 
 

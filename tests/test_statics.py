@@ -185,3 +185,68 @@ def test_directional_stiffness_is_one_over_the_compliance():
     e = np.array([0.6, -0.8])
     expected = 1.0 / (e @ np.linalg.solve(K, e))
     assert directional_stiffness(K, np.zeros((0, 2)), 0, e) == pytest.approx(expected, rel=1e-12)
+
+
+def test_a_direction_the_constraints_hold_is_infinitely_stiff():
+    """Single-like: a node on a vertical guide on a vertical spring. Across the guide the
+    constraint alone holds the node, whatever K: inf (was rounding noise: 1.6e17 N/m,
+    -3.2e17 N/m, or 0 as for a mechanism, with tensions -3, 5 and 0 N). Just off that
+    direction the stiffness is k / e_y^2, finite and huge, not inf (HELD_TOLERANCE is 1e-8
+    of the load: e_y = 1e-6 is far above it)."""
+    k, L = 420.0, 0.1
+    positions = np.array([[0.0, 0.0], [0.0, L]])
+    members = np.array([[0, 1]])
+    guides = [(1, np.array([0.0, 1.0]))]
+    for tension in (-3.0, 0.0, 5.0):
+        for e in ((1.0, 0.0), (-1.0, 0.0)):
+            result = apex_stiffness(positions, members, [1], 1, np.array([k]), np.array([tension]),
+                                    np.array(e), guides=guides)
+            assert result == math.inf
+    e_y = 1e-6
+    e = np.array([math.sqrt(1 - e_y**2), e_y])
+    result = apex_stiffness(positions, members, [1], 1, np.array([k]), np.array([5.0]), e, guides=guides)
+    assert result == pytest.approx(k / e_y**2, rel=1e-6)
+    # a guide and a rigid member on the same node hold it in every direction, K or not
+    K = np.zeros((2, 2))
+    C = np.array([[1.0, 0.0], [0.0, 2.5]])  # rows of any scale
+    for angle in np.linspace(0.0, 2 * math.pi, 7):
+        assert directional_stiffness(K, C, 0, np.array([math.cos(angle), math.sin(angle)])) == math.inf
+
+
+def test_directional_stiffness_of_a_mechanism_is_zero():
+    """A free motion that K does not resist and that moves the apex along e: 0.0. K
+    resists x only (no constraints), or the constraint holds x and K resists nothing
+    else; along x in the first case the stiffness is K_xx."""
+    K = np.array([[300.0, 0.0], [0.0, 0.0]])
+    assert directional_stiffness(K, np.zeros((0, 2)), 0, np.array([0.0, 1.0])) == 0.0
+    assert directional_stiffness(K, np.zeros((0, 2)), 0, np.array([0.6, 0.8])) == 0.0
+    assert directional_stiffness(K, np.zeros((0, 2)), 0, np.array([1.0, 0.0])) == pytest.approx(300.0, rel=1e-12)
+    held_x = np.array([[1.0, 0.0]])
+    assert directional_stiffness(np.diag([300.0, 0.0]), held_x, 0, np.array([0.6, 0.8])) == 0.0
+    assert directional_stiffness(np.zeros((2, 2)), np.zeros((0, 2)), 0, np.array([1.0, 0.0])) == 0.0
+
+
+@pytest.mark.parametrize("rigid_tension", [-8.0, 0.0, 12.0])
+@pytest.mark.parametrize("angle", [0.0, 35.0, -70.0, 100.0])
+def test_apex_on_a_rigid_bar_and_a_spring_matches_the_closed_form(rigid_tension, angle):
+    """Two bars to the apex, one rigid (a member held on a length limit is one): the apex
+    moves only along the tangent t of the rigid bar's circle, where the spring (k, tension
+    T_s, unit n_s) gives k (t.n_s)^2 + (T_s / L_s)(1 - (t.n_s)^2) and the rigid bar its
+    geometric T_r / L_r; a load along e does work (e.t) per unit of that motion, so
+    k_e = K_tt / (e.t)^2, and inf along the rigid bar (e.t = 0)."""
+    k, spring_tension = 350.0, 6.0
+    positions = np.array([[-0.06, 0.0], [0.07, 0.01], [0.02, 0.11]])
+    rigid = np.array([[0, 2]])
+    members = np.vstack([np.array([[1, 2]]), rigid])
+    (L_s, L_r), units = member_geometry(positions, np.array([[1, 2], [0, 2]]))
+    n_s, n_r = units
+    t = np.array([-n_r[1], n_r[0]])
+    K_tt = k * (t @ n_s) ** 2 + spring_tension / L_s * (1 - (t @ n_s) ** 2) + rigid_tension / L_r
+    e = np.array([math.cos(math.radians(angle)), math.sin(math.radians(angle))])
+    result = apex_stiffness(positions, members, [2], 2, np.array([k, 0.0]),
+                            np.array([spring_tension, rigid_tension]), e, rigid_members=rigid)
+    assert math.isfinite(result)
+    assert result == pytest.approx(K_tt / (e @ t) ** 2, rel=1e-9)
+    along = apex_stiffness(positions, members, [2], 2, np.array([k, 0.0]),
+                           np.array([spring_tension, rigid_tension]), n_r, rigid_members=rigid)
+    assert along == math.inf

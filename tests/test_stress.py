@@ -5,11 +5,14 @@ Every case runs episodes through ``run_episode``, which checks after every ``res
 ``step`` that
 
 * no NaN or inf appears anywhere in the observation (flat array or Dict) or in ``info``
-  (recursively, including ``reward_terms``), and the reward is finite;
+  (recursively, including ``reward_terms``), and the reward is finite; the one exception
+  is ``info["apex_stiffness"] = inf``, documented for a direction constraints (a guide, a
+  member on a length limit, the ground) hold rigidly;
 * every APAM length lies within its hard limits ``[cells * min_cell_length, cells * L0]``
   up to ``LENGTH_TOLERANCE`` of its stroke: a tenth of the simulator's own failure
   threshold (``world.LIMIT_TOLERANCE``), so this check can fire where the simulator's
-  cannot;
+  cannot; and on a scene with a ground, no free node is below it by more than
+  ``LENGTH_TOLERANCE`` of the smallest stroke of the scene's APAMs;
 * every chamber pressure lies within its chamber's limits;
 * the step's energy balance (``EnergyLedger``): the mechanical energy (kinetic, gravity,
   load and every member's potential at its current pressures) changes by the work the
@@ -36,6 +39,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import pymunk
 import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
@@ -94,7 +98,8 @@ class _Worst:
 
 STATS = {
     "length beyond a limit (fraction of the stroke)": _Worst(),
-    "energy created (fraction of its allowance, ENERGY_ATOL + ENERGY_RTOL * flow)": _Worst(),
+    "depth below the ground (fraction of the smallest stroke)": _Worst(),
+    "energy created (fraction of its allowance, ENERGY_ATOL + ENERGY_RTOL * flow + give)": _Worst(),
     "substeps": _Worst(),
 }
 
@@ -119,7 +124,18 @@ class EnergyLedger:
     g = min(p_in - p_out, 0) (paper eq. 4), U = -p_in A (L - L_min) + g (V_out(L) - V_out(L_min)),
     from the exact model's volume (``Apam.outer_volume``), continued above the taut length
     as the simulator continues the tension (value and slope). L is clamped to the limits:
-    the disk stack and the taut membrane are rigid, so a soft joint's give does no work.
+    the disk stack and the taut membrane are rigid, so a soft joint's give does no work
+    in its own member. It moves the nodes, though: a member pressed a depth d beyond its
+    limit (a node into the ground) has let the other forces do work on the way, which
+    the joint's position correction later takes back: the forces along the member other
+    than its own tension, ``R - T`` at the disk stack and ``R + T`` at the taut limit for
+    a reaction R (at rest they balance the two), ``R`` in the ground. So E also holds
+    that give, ``(R -+ T) d`` summed over the joints and contacts acting (R from pymunk's
+    impulse of the last substep over its length): without it, a 10 um arrival overshoot
+    on the tripod's disk stack under a 135 N press returned 7e-4 J in the next step,
+    from nowhere. One substep's impulse is a noisy measure of the press (86 N, then 120
+    N there): the give is known to within the change of its force over the step times
+    the larger depth, which the step's allowance adds (``give_uncertainty``).
     The pressures do work at fixed lengths: ``W = sum over substeps of U(L; p_k) -
     U(L; p_k-1)`` (read at every substep, from the pressures the simulator applied). The
     dissipation ``D = W - (E_end - E_start)`` of damping and inelastic limits is >= 0.
@@ -135,6 +151,7 @@ class EnergyLedger:
         self.track_damping = track_damping  # sum h c (dL/dt)^2 too (costs a velocity read a substep)
         self.world = None
         self.dissipation: list[tuple[float, float]] = []  # (D, energy flow) per step
+        self.give_uncertainty: list[float] = []  # J per step (class docstring)
 
     def attach(self) -> None:
         world = self.env.world
@@ -187,12 +204,16 @@ class EnergyLedger:
 
         def step(command, pneumatics):
             self.pressures, self.work = world.pressures.tolist(), 0.0
-            kinetic_start, energy_start = self._energy()
+            kinetic_start, energy_start, give_start = self._energy()
             report = world_step(command, pneumatics)
             if report.failure is None:
-                kinetic_end, energy_end = self._energy()
+                kinetic_end, energy_end, give_end = self._energy()
                 self.dissipation.append((self.work - (energy_end - energy_start),
                                          kinetic_start + kinetic_end + abs(self.work)))
+                self.give_uncertainty.append(sum(
+                    abs(give_end.get(k, (0.0, 0.0))[0] - give_start.get(k, (0.0, 0.0))[0])
+                    * max(give_end.get(k, (0.0, 0.0))[1], give_start.get(k, (0.0, 0.0))[1])
+                    for k in give_start.keys() | give_end.keys()))
             return report
 
         world.space.step = substep
@@ -219,7 +240,7 @@ class EnergyLedger:
         gap = np.minimum(pressures[:, 0] - pressures[:, 1], 0.0)
         return -pressures[:, 0] * self.area * (lengths - self.low) + gap * (volume - self.volume_low)
 
-    def _energy(self) -> tuple[float, float]:
+    def _energy(self) -> tuple[float, float, dict]:
         world = self.world
         positions = world.positions()
         kinetic = 0.5 * float(np.sum(self.mass[:, None] * self._synchronous_velocities()**2))
@@ -227,7 +248,38 @@ class EnergyLedger:
         load = -float(world.external_force @ positions[self.env.scene.apex])
         lengths = self._lengths(positions)
         members = float(np.sum(self._potential(lengths, self._volume(lengths), world.pressures)))
-        return kinetic, kinetic + weight + load + members
+        gives = self._give(positions)
+        give = sum(force * depth for force, depth in gives.values())
+        return kinetic, kinetic + weight + load + members + give, gives
+
+    def _give(self, positions: np.ndarray) -> dict:
+        """(force, depth) of every length limit and ground contact acting (the class
+        docstring), by ("limit", member) or ("ground", node)."""
+        world = self.world
+        h = world._substep_length
+        if h <= 0:
+            return {}
+        delta = positions[self.members[:, 1]] - positions[self.members[:, 0]]
+        lengths = np.hypot(delta[:, 0], delta[:, 1])
+        tensions, _ = world.tensions_and_stiffnesses(lengths)
+        limits = [c for c in world.space.constraints if isinstance(c, pymunk.SlideJoint)]
+        give = {}
+        for i, (joint, L, low, high, tension) in enumerate(zip(limits, lengths, self.low, self.high,
+                                                               tensions, strict=True)):
+            if L < low:
+                give["limit", i] = (joint.impulse / h - tension, low - L)
+            elif L > high:
+                give["limit", i] = (joint.impulse / h + tension, L - high)
+        ground = self.env.scene.ground
+        if ground is not None:
+            for node, body in zip(world.free, world._free_bodies, strict=True):
+                d = ground - positions[node, 1]
+                if d > 0:
+                    arbiters = []
+                    body.each_arbiter(arbiters.append)
+                    impulse = sum(abs(arbiter.total_impulse.y) for arbiter in arbiters)
+                    give["ground", node] = (impulse / h, d)
+        return give
 
     def _synchronous_velocities(self) -> np.ndarray:
         """Node velocities at the positions' time: the leapfrog's velocities are half a
@@ -242,12 +294,13 @@ class EnergyLedger:
         return velocities
 
     def check_last_step(self) -> None:
-        """The last step created no energy beyond ENERGY_ATOL + ENERGY_RTOL * its flow."""
+        """The last step created no energy beyond ENERGY_ATOL + ENERGY_RTOL * its flow
+        (+ the uncertainty of the joints' give)."""
         if not self.dissipation:
             return
         dissipation, flow = self.dissipation[-1]
-        allowance = ENERGY_ATOL + ENERGY_RTOL * flow
-        STATS["energy created (fraction of its allowance, ENERGY_ATOL + ENERGY_RTOL * flow)"].update(
+        allowance = ENERGY_ATOL + ENERGY_RTOL * flow + self.give_uncertainty[-1]
+        STATS["energy created (fraction of its allowance, ENERGY_ATOL + ENERGY_RTOL * flow + give)"].update(
             -dissipation / allowance)
         assert dissipation >= -allowance, (
             f"the step created {-dissipation:.6g} J of energy (energy flow {flow:.6g} J)")
@@ -278,7 +331,11 @@ def assert_sane(env, obs, info, reward: float | None = None) -> None:
     """The checks every stress case makes after every reset and step (module docstring)."""
     env = env.unwrapped
     world = env.world
-    bad = _non_finite(obs, "obs") + _non_finite(info, "info")
+    # the one documented infinity: the apex stiffness along a direction constraints hold
+    stiffness = info.get("apex_stiffness")
+    rigid = isinstance(stiffness, float) and stiffness == math.inf
+    bad = _non_finite(obs, "obs") + _non_finite({**info, "apex_stiffness": 0.0} if rigid else info,
+                                                "info")
     assert not bad, f"non-finite values: {bad}"
     assert env.observation_space.contains(obs) or _shape_matches(env.observation_space, obs), (
         f"observation {obs!r} does not fit {env.observation_space}")
@@ -302,6 +359,11 @@ def assert_sane(env, obs, info, reward: float | None = None) -> None:
     assert beyond <= LENGTH_TOLERANCE, (
         f"lengths {lengths} outside [{low}, {high}] by {beyond:.4g} of the stroke")
     np.testing.assert_allclose(lengths, world.lengths(), rtol=1e-12, atol=1e-15)
+    if env.scene.ground is not None:
+        heights = world.positions()[list(env.scene.free_nodes), 1]
+        depth = float(np.max(env.scene.ground - heights)) / float(np.min(high - low))
+        STATS["depth below the ground (fraction of the smallest stroke)"].update(depth)
+        assert depth <= LENGTH_TOLERANCE, f"free nodes at heights {heights}: below the ground"
 
     pressures = np.asarray(info["pressures"])
     span = env.pneumatics.upper - env.pneumatics.lower
@@ -329,6 +391,7 @@ class Run:
     apex: list[np.ndarray] = field(default_factory=list)
     lengths: list[np.ndarray] = field(default_factory=list)
     stiffness: list[float] = field(default_factory=list)
+    lowest: list[float] = field(default_factory=list)  # height of the lowest free node
     failure: str | None = None
     last_info: dict | None = None
 
@@ -373,6 +436,7 @@ def run_episode(env, steps: int, policy: Policy, *, seed: int = 0,
         run.apex.append(info["apex_position"])
         run.lengths.append(info["lengths"])
         run.stiffness.append(info["apex_stiffness"])
+        run.lowest.append(float(np.min(env.unwrapped.world.positions()[list(env.unwrapped.scene.free_nodes), 1])))
         run.last_info = info
         if info["numerical_failure"]:
             assert truncated is True
@@ -422,14 +486,16 @@ def write_scene(tmp_path: Path, name: str, nodes: list[dict], apams: list[dict],
 @pytest.mark.parametrize("env_id", IDS)
 def test_bang_bang_1000_steps(env_id):
     """Random corners of the action box every step for 1,000 steps (20 s simulated), every
-    step's energy balance and lengths checked (``run_episode``). The run must really be
-    violent: members reach both limits."""
+    step's energy balance, lengths and ground checked (``run_episode``). The run must
+    really be violent: members reach both limits, and a scene with a ground lands on it."""
     env = make(env_id)
     run = run_episode(env, 1_000, bang_bang(env, seed=1), seed=1)
     lengths = np.array(run.lengths)
     low, high = env.world.min_lengths, env.world.max_lengths
     stroke = high - low
     assert np.any(lengths >= high - 1e-3 * stroke) and np.any(lengths <= low + 1e-3 * stroke)
+    if env.scene.ground is not None:
+        assert min(run.lowest) <= env.scene.ground + 1e-9
 
 
 # -- pressures -----------------------------------------------------------------------------
@@ -502,7 +568,9 @@ def _settled_substeps(env_id: str, apex_mass: float | None = None) -> int:
     Once the truss has settled the adaptive substeps follow the stiffness per mass alone
     (no motion to resolve): their minimum over the last steps is that floor.
     """
-    env = make(env_id) if apex_mass is None else make(env_id, apex_mass=apex_mass)
+    # without loads (the default task's random loads would not let it settle)
+    env = make(env_id, load="none") if apex_mass is None else make(env_id, load="none",
+                                                                    apex_mass=apex_mass)
     env.reset(seed=0)
     hold = env.pneumatics.action_from_command(env.world.pressures)
     run = run_episode(env, 50, constant(hold), seed=0)
@@ -561,7 +629,7 @@ def test_overdamped_light_node_creeps_at_force_over_damping(options):
     travel, 500 lags."""
     m, c = 0.001, 5.0
     env = make("Single", apex_mass=m, damping=c, gravity=None, tau_inner=0.0, tau_outer=0.0,
-               **options)
+               load="none", **options)
     y0 = env.scene.nodes[env.scene.apex].position[1]
     apex, p = _push_creep(env, 10)
     force = p * env.scene.apam_models[0].area
@@ -588,7 +656,7 @@ def test_overdamped_light_triangle_apex_creeps_along_the_overdamped_flow():
 
     m, c = 0.001, 5.0
     env = make("Triangle", apex_mass=m, damping=c, gravity=None, tau_inner=0.0,
-               tau_outer=0.0, max_substeps=40)
+               tau_outer=0.0, max_substeps=40, load="none")
     scene = env.scene
     bases = [np.array(scene.nodes[member.nodes[0]].position) for member in scene.apams]
     apex, p = _push_creep(env, 5)
@@ -645,9 +713,14 @@ TRIANGLE_APAMS = [{"nodes": ["left", "apex"]}, {"nodes": ["right", "apex"]}]
 
 
 def _every_direction_finite(env) -> None:
+    """A number in every direction: finite, or inf where a constraint holds the apex (a
+    guide, a rigid member, a member held on a length limit, the ground), never NaN."""
+    world = env.unwrapped.world
+    held = world.contacts()
+    constrained = bool(world.guides or len(world.rigid) or held.members or held.ground_nodes)
     for angle in np.linspace(0, 2 * math.pi, 8, endpoint=False):
-        k = env.unwrapped.world.apex_stiffness(np.array([math.cos(angle), math.sin(angle)]))
-        assert math.isfinite(k), (angle, k)
+        k = world.apex_stiffness(np.array([math.cos(angle), math.sin(angle)]))
+        assert math.isfinite(k) or (k == math.inf and constrained), (angle, k)
 
 
 @pytest.mark.parametrize("gravity", [None, (0.0, -9.81)])
@@ -680,21 +753,47 @@ def test_singular_stiffness_matrix(env_id, level):
     np.testing.assert_array_equal(pressures[:, 0], pressures[:, 1])
     _, stiffness = env.world.tensions_and_stiffnesses()
     np.testing.assert_array_equal(stiffness, 0.0)
-    if level == "zero" and not env.scene.rigid_members:  # K = 0: no direction resisted
-        np.testing.assert_array_equal(run.stiffness, 0.0)
+    if level == "zero" and not env.scene.rigid_members:
+        # K = 0: no direction resisted (0, a mechanism) while nothing holds the apex, the
+        # only free node here: no member within 1e-3 of its stroke of a length limit (or
+        # beyond), the apex above the ground by more than that of the smallest stroke
+        # (world.CONTACT_FRACTION); then inf along what holds it
+        lengths, stroke = np.array(run.lengths), env.world.max_lengths - env.world.min_lengths
+        margin = 1e-3 * stroke
+        clear = np.all((lengths > env.world.min_lengths + margin)
+                       & (lengths < env.world.max_lengths - margin), axis=1)
+        if env.scene.ground is not None:
+            clear &= np.array(run.apex)[:, 1] > env.scene.ground + np.min(margin)
+        assert clear[0]
+        np.testing.assert_array_equal(np.array(run.stiffness)[clear], 0.0)
     _every_direction_finite(env)
 
 
 @pytest.mark.parametrize("push", [-5.0, -100.0])
-def test_apex_pushed_through_base_line(push):
+def test_apex_pushed_onto_the_ground(push):
     """A downward load on the triangle's apex, with every chamber at 0 Pa (no tension, no
-    stiffness), drives it through the line of its base nodes: the members shorten to the
-    half base, 6 cm, then lengthen again until they hang taut below it."""
+    stiffness), drives it down onto the ground, the line of its base nodes (without a
+    ground it passed through and hung taut below it): it lands and stays there, the
+    members shortened to the half base, 6 cm."""
     env = make("Triangle", load="constant", load_force=(0.0, push), inner_min=0.0)
     run = run_episode(env, 100, constant(-np.ones(env.action_space.shape)))
     ys = np.array([apex[1] for apex in run.apex])
-    assert ys.min() < 0.0, "the apex did not pass through its base line"
+    assert abs(ys[-1]) < 1e-6 and ys.min() > -1e-4, ys.min()
+    np.testing.assert_allclose(run.lengths[-1], 0.06, rtol=1e-4)
     _every_direction_finite(env)
+
+
+def test_issue_cases_stay_on_the_ground():
+    """The cases that went through the ground before it existed: the triangle with moderate
+    vacuum in both inner chambers and a (1, -3) N load (its apex settled 42 mm below the
+    base line), and the tower folded by 60 steps of [0.8, 0.5] under a (3, -5) N load."""
+    env = make("Triangle", load="constant", load_force=(1.0, -3.0))
+    run = run_episode(env, 100, constant([0.3, 0.2, 0.6, 0.7]))
+    assert min(apex[1] for apex in run.apex) > -1e-4 and abs(run.apex[-1][1]) < 1e-6
+    env = make("Tower", load="constant", load_force=(3.0, -5.0))
+    run = run_episode(env, 60, constant(np.tile([0.8, 0.5], 5)))
+    heights = env.world.positions()[list(env.scene.free_nodes), 1]
+    assert heights.min() > -1e-4
 
 
 @pytest.mark.parametrize("case", ["hanging", "upward_gravity"])
@@ -751,6 +850,7 @@ def triangle_scenes(draw) -> dict:
     x = (a * a - b * b + width * width) / (2 * width)  # apex abscissa from the left node
     y = math.sqrt(max(a * a - x * x, 0.0)) * draw(st.sampled_from([1.0, -1.0]))
     gravity = draw(st.sampled_from([None, (0.0, -9.81), (0.0, 9.81), (3.0, -9.0)]))
+    ground = {"ground": 0.0} if y > 0 and draw(st.booleans()) else {}
     return {
         "name": "random",
         "apex": "apex",
@@ -762,6 +862,7 @@ def triangle_scenes(draw) -> dict:
         "apams": [{"nodes": ["left", "apex"], **specs[0]}, {"nodes": ["right", "apex"], **specs[1]}],
         "gravity": None if gravity is None else list(gravity),
         "time_step": draw(st.sampled_from([0.005, 0.02, 0.05])),
+        **ground,
     }
 
 
@@ -783,7 +884,7 @@ def test_random_scenes(data, seed):
 def _held_oscillation(env_id: str, damping: float) -> EnergyLedger:
     """60 steps of held pressures (tau = 0) from the start, away from the length limits:
     the truss swings about its rest state."""
-    env = make(env_id, damping=damping, tau_inner=0.0, tau_outer=0.0)
+    env = make(env_id, damping=damping, tau_inner=0.0, tau_outer=0.0, load="none")
     held = actions_for(env, 2_000.0, 12_000.0)
     env.reset(seed=0)
     ledger = EnergyLedger(env, track_damping=True)
@@ -821,3 +922,4 @@ def test_damping_dissipates_what_its_force_removes(env_id):
     lost = sum(d for d, _ in ledger.dissipation)
     assert lost > 1e-3  # the swing really decays
     assert lost == pytest.approx(ledger.damping_loss, rel=2e-3)
+

@@ -103,7 +103,8 @@ def test_installed_wheel_makes_every_env_outside_the_repo(wheel, tmp_path):
     assert installed.is_relative_to(environment.resolve())
     assert not installed.is_relative_to(REPO)
     assert sorted(f"{name}.yaml" for name in report["scenes"]) == SCENES
+    # the default task (6 + 3 n, the load 2, the stiffness goal 2)
     assert {name: size for name, (size, _, _) in report["steps"].items()} == {
-        "Single": 9, "Triangle": 12, "Tripod": 15, "Tower": 21}
+        "Single": 13, "Triangle": 16, "Tripod": 19, "Tower": 25}
     for _, reward, ended in report["steps"].values():
         assert math.isfinite(reward) and reward <= 0 and not ended

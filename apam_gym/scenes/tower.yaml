@@ -3,6 +3,7 @@ description: >-
   A two-bay truss: a lower bay of two vertical APAMs, a diagonal APAM and a rigid top
   chord, and an upper bay of two APAMs meeting at the apex, which carries 200 g.
 gravity: [0.0, -9.81]
+ground: 0.0
 apex: apex
 nodes:
   - {name: base_left, position: [-0.05, 0.0], fixed: true}

@@ -3,6 +3,7 @@ description: >-
   Planar analogue of the paper's grounded tetrahedron: an apex carrying 200 g held
   by two APAMs from two grounded base nodes.
 gravity: [0.0, -9.81]
+ground: 0.0
 apex: apex
 nodes:
   - {name: left, position: [-0.06, 0.0], fixed: true}

@@ -3,6 +3,7 @@ description: >-
   An apex carrying 200 g held by three APAMs from three grounded nodes: over-actuated,
   so the apex stiffness can be set by antagonism at a fixed position.
 gravity: [0.0, -9.81]
+ground: 0.0
 apex: apex
 nodes:
   - {name: left, position: [-0.08, 0.0], fixed: true}
