@@ -22,6 +22,9 @@ convergence on a smooth trajectory.
 ``python -m apam_gym.bench feasibility`` prints, per registered id, the apex stiffness
 the chamber limits allow over its target disk for every load its task draws
 (``apam_gym.feasibility``), against the id's stiffness goal range.
+``python -m apam_gym.bench speed`` prints, per registered id, env steps per second through
+``gym.make`` and of ``env.unwrapped.step`` against the bare-pymunk floor at the same
+substeps (``apam_gym.speed``).
 """
 
 from __future__ import annotations
@@ -459,9 +462,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     convergence.add_argument("--scene", action="append", choices=available_scenes(),
                              help="scene(s) to run (default: all)")
     paper = commands.add_parser("paper", help="the paper's figures from the model, and their numbers")
+    paper.add_argument("--out", default="docs/paper", help="directory for the PNGs")
     commands.add_parser("feasibility", help="apex stiffness the chamber limits allow, per id, "
                                           "against its stiffness goal range")
-    paper.add_argument("--out", default="docs/paper", help="directory for the PNGs")
+    speed = commands.add_parser("speed", help="env steps per second against the bare-pymunk floor")
+    speed.add_argument("--steps", type=int, default=200, help="timed env steps per repeat")
+    speed.add_argument("--repeats", type=int, default=3, help="timed repeats (median)")
     args = parser.parse_args(argv)
     if args.command == "paper":
         from apam_gym import paper as paper_figures
@@ -475,6 +481,13 @@ def main(argv: Sequence[str] | None = None) -> None:
             print(_format_convergence_table(name, convergence_rows(name)), end="\n\n", flush=True)
     if args.command == "feasibility":
         print(_format_feasibility_table(feasibility_rows()))
+    if args.command == "speed":
+        from apam_gym import ENVIRONMENTS
+        from apam_gym.speed import format_single_env_table, single_env_row
+
+        rows = [single_env_row(f"apam_gym/{name}-v0", args.steps, args.repeats)
+                for name in ENVIRONMENTS]
+        print(format_single_env_table(rows))
     if args.command == "regularisation":
         print(regularisation_table())
     if args.command == "accuracy":

@@ -69,8 +69,8 @@ class ApamEnv(gym.Env):
     stiffness goal, to give the apex that stiffness along the load direction. The default
     task of every id is the full task: a random target, random apex loads (a new one
     every 0.5 s, uniform in the disk of radius 3 N) and a random stiffness goal along the
-    load, from a range every goal of which the chamber limits can give over the whole
-    target disk under every such load (``python -m apam_gym.bench feasibility``). An apex
+    load, from a range the chamber limits can give on a grid over the target disk and
+    those loads (``python -m apam_gym.bench feasibility``). An apex
     on a guide (Single) gets its targets on the guide, where it can reach them.
 
     Scenes (`scene=`): `single` (one vertical APAM carrying a mass on a guide),
@@ -162,10 +162,10 @@ class ApamEnv(gym.Env):
     An unknown kwarg raises ValueError listing the allowed ones.
 
     The task defaults are TaskConfig's (`target="random"`, `load="random"` with
-    `load_random_max=3.0` N, `stiffness_goal="random"`) with each id's
-    `stiffness_goal_range` (N/m): Single 30 to 300, Triangle 120 to 260, Tripod 100 to 500,
-    Tower 8 to 30 (`apam_gym.ENVIRONMENTS`; an `ApamEnv` built directly, or from a scene
-    file, gets TaskConfig's 120 to 260). The position-only task is
+    `load_random_max=3.0` N, `stiffness_goal="random"`) with the `stiffness_goal_range` its
+    scene declares (`stiffness_goals`, N/m): Single 30 to 300, Triangle 120 to 260, Tripod
+    100 to 500, Tower 8 to 30; a scene file without one gets TaskConfig's 120 to 260, which
+    `python -m apam_gym.bench feasibility` has not checked for it. The position-only task is
     `load="none", stiffness_goal="none"`; position under loads is `stiffness_goal="none"`;
     the paper's 7.5 N load is `load="constant"` (or `"step"`) with `load_force=(0, -7.5)`.
 
@@ -205,9 +205,10 @@ class ApamEnv(gym.Env):
         base = scene if isinstance(scene, Scene) else load_scene(scene)
         scene_changes = {k: v for k, v in options.items() if k in _SCENE_OPTIONS}
         self.scene = base.with_overrides(**scene_changes) if scene_changes else base
-        self.task_config = TaskConfig().replace(
-            {k: v for k, v in options.items() if k in _TASK_OPTIONS}
-        )
+        task_options = {k: v for k, v in options.items() if k in _TASK_OPTIONS}
+        if self.scene.stiffness_goals is not None:  # the scene's feasible goals by default
+            task_options.setdefault("stiffness_goal_range", self.scene.stiffness_goals)
+        self.task_config = TaskConfig().replace(task_options)
         self.render_mode = render_mode
         self.observation_mode = observation_mode
         self.reset_noise = float(reset_noise)

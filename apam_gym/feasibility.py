@@ -58,6 +58,7 @@ from scipy.optimize import minimize_scalar
 
 from apam_gym.scene import Scene
 from apam_gym.statics import constraint_matrix, jacobian, member_geometry, stiffness_matrix
+from apam_gym.task import stiffness_direction
 
 __all__ = [
     "ApexStiffness",
@@ -578,15 +579,6 @@ def grid_loads(load_max: float, rings: int = 2, directions: int = 24) -> np.ndar
     angles = 2 * np.pi * np.arange(directions) / directions
     unit = np.column_stack([np.cos(angles), np.sin(angles)])
     return np.vstack([np.zeros((1, 2))] + [load_max * ring / rings * unit for ring in range(1, rings + 1)])
-
-
-def stiffness_direction(load: np.ndarray, default: Sequence[float]) -> np.ndarray:
-    """The task's stiffness direction: the load's, else ``default`` (Task.stiffness_direction)."""
-    norm = float(np.hypot(*load))
-    if norm > 0:
-        return np.asarray(load, dtype=float) / norm
-    e = np.asarray(default, dtype=float)
-    return e / np.hypot(*e)
 
 
 # Worst grid cells whose load direction feasibility_grid refines, for each end.

@@ -194,6 +194,9 @@ class Scene:
     | `max_substeps`   | the adaptive mode's ceiling                              |
     | `ground`         | height y (m) of a horizontal, frictionless ground that   |
     |                  | no free node passes below; None: no ground               |
+    | `stiffness_goals`| default range (N/m) of the task's random stiffness goals |
+    |                  | for this truss (None: TaskConfig's); the shipped scenes' |
+    |                  | are feasible (``python -m apam_gym.bench feasibility``)  |
     | `description`    | free text                                                |
     """
 
@@ -207,6 +210,7 @@ class Scene:
     substeps: int = 0
     max_substeps: int = 2000
     ground: float | None = None
+    stiffness_goals: tuple[float, float] | None = None
     description: str = ""
 
     @property
@@ -243,7 +247,7 @@ class Scene:
 
 
 _SCENE_KEYS = {"name", "description", "nodes", "apex", "apams", "rigid_members", "gravity",
-               "time_step", "substeps", "max_substeps", "ground", "actuator"}
+               "time_step", "substeps", "max_substeps", "ground", "stiffness_goals", "actuator"}
 _NODE_KEYS = {"name", "position", "mass", "fixed", "guide"}
 _ACTUATOR_KEYS = {f.name for f in dataclasses.fields(ActuatorSpec)}
 SCENE_OVERRIDES = frozenset(
@@ -351,6 +355,12 @@ def scene_from_dict(data: Mapping[str, Any]) -> Scene:
         below = [node.name for node in nodes if node.position[1] < ground]
         if below:
             raise _fail("ground", f"at or below every node (nodes {below} start below it)", ground)
+    goals = data.get("stiffness_goals")
+    if goals is not None:
+        low, high = _vector("stiffness_goals", goals)
+        if not 1.0 <= low <= high <= 1e9:
+            raise _fail("stiffness_goals", "[low, high] with 1 <= low <= high <= 1e9 N/m", goals)
+        goals = (low, high)
     return Scene(
         name=str(data["name"]),
         description=str(data.get("description", "")),
@@ -363,6 +373,7 @@ def scene_from_dict(data: Mapping[str, Any]) -> Scene:
         substeps=substeps,
         max_substeps=max_substeps,
         ground=ground,
+        stiffness_goals=goals,
     )
 
 
@@ -387,6 +398,7 @@ def scene_to_dict(scene: Scene) -> dict[str, Any]:
         "substeps": scene.substeps,
         "max_substeps": scene.max_substeps,
         "ground": scene.ground,
+        "stiffness_goals": scene.stiffness_goals,
     }
 
 

@@ -26,7 +26,7 @@ import numpy as np
 import pymunk
 
 from apam_gym.env import ApamEnv
-from apam_gym.world import NODE_RADIUS, SOLVER_ITERATIONS, WORKSPACE
+from apam_gym.world import GROUND_SLOP, JOINT_ERROR_BIAS, NODE_RADIUS, SOLVER_ITERATIONS, WORKSPACE
 
 __all__ = ["SingleEnvRow", "floor_steps_per_second", "format_single_env_table", "single_env_row"]
 
@@ -93,21 +93,27 @@ def _bare_space(env: ApamEnv) -> tuple[pymunk.Space, list[pymunk.DampedSpring]]:
         return ((space.static_body, scene.nodes[i].position) if bodies[i] is None
                 else (bodies[i], (0.0, 0.0)))
 
-    springs = []
+    springs, joints = [], []
     for (a, b), low, high, c in zip(world.members.tolist(), world.min_lengths, world.max_lengths,
                                     world.damping, strict=True):
         (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
         spring = pymunk.DampedSpring(body_a, body_b, anchor_a, anchor_b, 0.0, 0.0, float(c))
         springs.append(spring)
-        space.add(spring, pymunk.SlideJoint(body_a, body_b, anchor_a, anchor_b, float(low), float(high)))
+        joints.append(pymunk.SlideJoint(body_a, body_b, anchor_a, anchor_b, float(low), float(high)))
+        space.add(spring)
     for a, b in world.rigid.tolist():
         (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
-        space.add(pymunk.PinJoint(body_a, body_b, anchor_a, anchor_b))
+        joints.append(pymunk.PinJoint(body_a, body_b, anchor_a, anchor_b))
     for i, direction in world.guides:
         start = np.array(scene.nodes[i].position)
-        space.add(pymunk.GrooveJoint(space.static_body, bodies[i], tuple(start - 10 * direction),
-                                     tuple(start + 10 * direction), (0.0, 0.0)))
-    if scene.ground is not None:
+        joints.append(pymunk.GrooveJoint(space.static_body, bodies[i], tuple(start - 10 * direction),
+                                         tuple(start + 10 * direction), (0.0, 0.0)))
+    for joint in joints:  # the world's joint settings
+        joint.error_bias = JOINT_ERROR_BIAS
+        space.add(joint)
+    if scene.ground is not None:  # with the world's contact settings
+        space.collision_slop = GROUND_SLOP
+        space.collision_bias = JOINT_ERROR_BIAS
         y = scene.ground - NODE_RADIUS
         space.add(pymunk.Segment(space.static_body, (-WORKSPACE, y), (WORKSPACE, y), 0.0))
         nodes = pymunk.ShapeFilter(group=1)

@@ -18,14 +18,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = ["LOADS", "SMALLEST_STIFFNESS_GOAL", "STIFFNESS_CEILING", "STIFFNESS_FLOOR", "STIFFNESS_GOALS",
-           "TARGETS", "Task", "TaskConfig"]
+           "TARGETS", "Task", "TaskConfig", "stiffness_direction"]
 
 TARGETS = ("fixed", "random", "moving")
 LOADS = ("none", "constant", "step", "random")
@@ -74,8 +75,8 @@ class TaskConfig:
     goal along the load. A random load is drawn uniformly from the disk of radius
     `load_random_max` (uniform in area: any direction, magnitudes up to the bound) every
     `load_hold` seconds. The default goal range and load bound are feasible for the
-    triangle over its whole target disk (``python -m apam_gym.bench feasibility``); the
-    registered ids set each scene's own goal range (``apam_gym.ENVIRONMENTS``).
+    triangle on a grid over its target disk (``python -m apam_gym.bench feasibility``); the
+    envs take their scene's own goal range (``Scene.stiffness_goals``).
     `load="none", stiffness_goal="none"` is the position-only task.
     """
 
@@ -149,6 +150,16 @@ class TaskConfig:
     @property
     def has_stiffness_goal(self) -> bool:
         return self.stiffness_goal != "none"
+
+
+def stiffness_direction(load: ArrayLike, default: Sequence[float]) -> np.ndarray:
+    """The task's unit direction of the apex stiffness: the load's, else ``default``."""
+    load = np.asarray(load, dtype=float)
+    norm = float(np.hypot(*load))
+    if norm > 0:
+        return load / norm
+    e = np.asarray(default, dtype=float)
+    return e / np.hypot(*e)
 
 
 class Task:
@@ -236,11 +247,7 @@ class Task:
 
     def stiffness_direction(self, load: np.ndarray) -> np.ndarray:
         """Unit direction e of the apex stiffness: the load's, else the configured one."""
-        norm = float(np.hypot(*load))
-        if norm > 0:
-            return load / norm
-        e = np.array(self.config.stiffness_direction)
-        return e / np.hypot(*e)
+        return stiffness_direction(load, self.config.stiffness_direction)
 
     def reward_terms(
         self, apex: np.ndarray, target: np.ndarray, apex_stiffness: float,

@@ -656,7 +656,7 @@ class World:
                               "_substep_length", "_substep_accelerations", "_couplings",
                               "_member_table", "_inverse_mass_list", "_damped",
                               "_limit_table", "_projected", "_guide_of", "_overshoot",
-                              "_previous")}
+                              "_previous", "_ground_scale", "_ground_table", "_ground_projected")}
         state["_leapfrog"] = (self._kick_step, self._last_kick, self._previous)
         state["_node_state"] = (self.positions(), self.velocities())
         # what pymunk carries between steps beyond positions and velocities: the joints'
@@ -738,7 +738,10 @@ class World:
         ``REACTION_TOLERANCE`` of the forces is dropped, the most wrong one first, and the
         statics solved again without it (an active set), until every remaining one holds.
         Where the held contacts make the truss statically indeterminate, the reactions are
-        the least-squares (minimum norm) ones.
+        the least-squares (minimum norm) ones. It is a static estimate: in motion the
+        imbalance of the forces is inertia, so a node falling within ``CONTACT_FRACTION``
+        of the ground (0.13 mm on the shipped strokes) already counts as held by it; at
+        rest and in slow motion, where a stiffness is meaningful, it is exact.
 
         Returns
         -------
@@ -761,16 +764,10 @@ class World:
                        lengths.tolist(), self.min_lengths.tolist(), self.max_lengths.tolist(),
                        margin.tolist(), strict=True))
                    if L >= high - d or L <= low + d]
-        ground = getattr(self.scene, "ground", None)
-        nodes = []
-        if ground is not None:
-            scale = {}
-            for (a, b), span in zip(self._member_nodes, stroke.tolist(), strict=True):
-                for node in (a, b):
-                    scale[node] = min(scale.get(node, math.inf), span)
-            nodes = [node for node in self.free
-                     if positions[node][1] <= ground
-                     + CONTACT_FRACTION * scale.get(node, float(np.min(stroke)))]
+        ground = self.scene.ground
+        nodes = [] if ground is None else [
+            node for node, scale in zip(self.free, self._ground_scale, strict=True)
+            if positions[node][1] <= ground + CONTACT_FRACTION * scale]
         external = self.gravity_forces()
         external[self.scene.apex] += self.external_force
         free = list(self.free)

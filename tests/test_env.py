@@ -1521,7 +1521,8 @@ def test_every_id_is_registered_from_one_table():
     for name, env_id in zip(NAMES, IDS, strict=True):
         spec = gym.spec(env_id)
         assert spec.entry_point == "apam_gym.env:make_env"
-        assert spec.kwargs == {"scene": name.lower(), "stiffness_goal_range": GOAL_RANGES[name]}
+        assert spec.kwargs == {"scene": name.lower()}
+        assert load_scene(name.lower()).stiffness_goals == GOAL_RANGES[name]
         assert spec.max_episode_steps == 200
         env = gym.make(env_id)
         assert env.unwrapped.scene.name == name.lower()

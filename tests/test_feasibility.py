@@ -30,7 +30,6 @@ from apam_gym.feasibility import (
     configuration,
     inverse_kinematics,
     inverse_statics,
-    stiffness_direction,
     stiffness_interval,
     tension_coefficients,
     tension_interval,
@@ -38,7 +37,7 @@ from apam_gym.feasibility import (
 from apam_gym.pneumatics import material_limits
 from apam_gym.scene import load_scene
 from apam_gym.statics import apex_stiffness
-from apam_gym.task import Task
+from apam_gym.task import stiffness_direction
 from apam_gym.world import member_model
 
 NAMES = ("Single", "Triangle", "Tripod", "Tower")
@@ -113,7 +112,7 @@ def test_targets_and_loads_drawn_by_the_task_itself_are_feasible(name):
     A check of the grid's claim with points it does not contain."""
     env = gym.make(f"apam_gym/{name}-v0").unwrapped
     truss = Truss.from_scene(env.scene, env.model.members)
-    task = Task(env.task_config, env.scene.time_step)
+    task = env.task  # the env's own sampler (targets on the guide for Single)
     rng = np.random.default_rng(7)
     start = np.array(env.scene.nodes[env.scene.apex].position)
     low, high = GOAL_RANGES[name]

@@ -91,11 +91,11 @@ def test_scripted_trajectory_visits_the_extremes():
 
 
 # Adaptive RMS apex error on the bench's trajectory (python -m apam_gym.bench accuracy),
-# measured with its ground contacts: single 0.0021, triangle 0.0023, tripod 0.0018, tower
-# 0.026 mm. The project's bound is 1 % of the RMS displacement and 0.5 mm; each scene is
-# also held to 3x its measured error, so a regression by an order of magnitude fails long
-# before the bound.
-ADAPTIVE_ERROR_BOUND_MM = {"single": 0.007, "triangle": 0.007, "tripod": 0.006, "tower": 0.08}
+# measured with its ground contacts: single 0.0021, triangle 0.0017, tripod 0.0023, tower
+# 0.038 mm (the README's tables). The project's bound is 1 % of the RMS displacement and
+# 0.5 mm; each scene is also held to 3x its measured error, so a regression by an order
+# of magnitude fails long before the bound.
+ADAPTIVE_ERROR_BOUND_MM = {"single": 0.0065, "triangle": 0.0052, "tripod": 0.007, "tower": 0.115}
 
 
 @pytest.mark.parametrize("scene_name", sorted(ADAPTIVE_ERROR_BOUND_MM))

@@ -89,6 +89,8 @@ def test_copies_continue_bit_exactly(env_id):
         assert warm["GrooveJoint"] > 0, warm
     if env_id.endswith("Tower-v0"):
         assert warm["PinJoint"] > 0, warm
+    if env.unwrapped.scene.ground is not None:  # and a node on the ground (a cached contact)
+        assert warm["arbiters"] > 0, warm
     copies = {
         "pickle": pickle.loads(pickle.dumps(env)),
         "deepcopy": copy.deepcopy(env),

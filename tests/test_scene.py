@@ -174,6 +174,8 @@ BAD_SCENES = {
     "bad gravity": (lambda d: d.update(gravity=[0.0]), r"gravity"),
     "ground above a node": (lambda d: d.update(ground=0.05), r"ground.*\['left', 'right'\]"),
     "non-numeric ground": (lambda d: d.update(ground="table"), r"ground"),
+    "stiffness goals out of order": (lambda d: d.update(stiffness_goals=[300.0, 100.0]),
+                                     r"stiffness_goals.*1 <= low <= high <= 1e9"),
 }
 
 

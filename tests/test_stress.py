@@ -135,7 +135,10 @@ class EnergyLedger:
     on the tripod's disk stack under a 135 N press returned 7e-4 J in the next step,
     from nowhere. One substep's impulse is a noisy measure of the press (86 N, then 120
     N there): the give is known to within the change of its force over the step times
-    the larger depth, which the step's allowance adds (``give_uncertainty``).
+    the larger depth, which the step's allowance adds (``give_uncertainty``), up to
+    ENERGY_RTOL of the step's flow (so an impact's impulse, however large, cannot widen
+    the allowance beyond twice its relative part; measured worst 0.60 of the
+    allowance in the 1,000-step soaks).
     The pressures do work at fixed lengths: ``W = sum over substeps of U(L; p_k) -
     U(L; p_k-1)`` (read at every substep, from the pressures the simulator applied). The
     dissipation ``D = W - (E_end - E_start)`` of damping and inelastic limits is >= 0.
@@ -210,10 +213,11 @@ class EnergyLedger:
                 kinetic_end, energy_end, give_end = self._energy()
                 self.dissipation.append((self.work - (energy_end - energy_start),
                                          kinetic_start + kinetic_end + abs(self.work)))
-                self.give_uncertainty.append(sum(
+                flow = self.dissipation[-1][1]
+                self.give_uncertainty.append(min(sum(
                     abs(give_end.get(k, (0.0, 0.0))[0] - give_start.get(k, (0.0, 0.0))[0])
                     * max(give_end.get(k, (0.0, 0.0))[1], give_start.get(k, (0.0, 0.0))[1])
-                    for k in give_start.keys() | give_end.keys()))
+                    for k in give_start.keys() | give_end.keys()), ENERGY_RTOL * flow))
             return report
 
         world.space.step = substep

@@ -4,6 +4,9 @@ description: >-
   chord, and an upper bay of two APAMs meeting at the apex, which carries 200 g.
 gravity: [0.0, -9.81]
 ground: 0.0
+# the task's default stiffness goals (N/m): feasible over the target disk for every
+# load drawn (python -m apam_gym.bench feasibility)
+stiffness_goals: [8.0, 30.0]
 apex: apex
 nodes:
   - {name: base_left, position: [-0.05, 0.0], fixed: true}

@@ -4,6 +4,9 @@ description: >-
   by two APAMs from two grounded base nodes.
 gravity: [0.0, -9.81]
 ground: 0.0
+# the task's default stiffness goals (N/m): feasible over the target disk for every
+# load drawn (python -m apam_gym.bench feasibility)
+stiffness_goals: [120.0, 260.0]
 apex: apex
 nodes:
   - {name: left, position: [-0.06, 0.0], fixed: true}

@@ -4,6 +4,9 @@ description: >-
   so the apex stiffness can be set by antagonism at a fixed position.
 gravity: [0.0, -9.81]
 ground: 0.0
+# the task's default stiffness goals (N/m): feasible over the target disk for every
+# load drawn (python -m apam_gym.bench feasibility)
+stiffness_goals: [100.0, 500.0]
 apex: apex
 nodes:
   - {name: left, position: [-0.08, 0.0], fixed: true}
