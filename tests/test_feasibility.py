@@ -292,6 +292,21 @@ def test_tension_coefficients_are_the_models_linear_law():
 # -- apex stiffness ----------------------------------------------------------------------
 
 
+def _segment(truss, target, load):
+    """The chain at (target, load): the stiffness direction, the achievable range found,
+    its configuration and tensions, the members' k_min and k_max, and the apex-stiffness
+    interval along the segment between them."""
+    e = stiffness_direction(load, (0.0, -1.0))
+    found = achievable_apex_stiffness(truss, target, load, e)
+    assert found.feasible
+    config = configuration(truss, found.positions)
+    tensions = np.concatenate([found.tensions, found.rigid_tensions])
+    k_min = np.array([iv.k_min for iv in found.intervals])
+    k_max = np.array([iv.k_max for iv in found.intervals])
+    return e, found, config, tensions, k_min, k_max, apex_stiffness_interval(
+        config, tensions, k_min, k_max, e)
+
+
 @pytest.mark.parametrize("scene_name", SCENES)
 def test_apex_stiffness_interval_bounds_every_stiffness_in_the_box(scene_name):
     """Configuration.apex_stiffness against statics.apex_stiffness (the env's solve; 1e-12
@@ -306,14 +321,7 @@ def test_apex_stiffness_interval_bounds_every_stiffness_in_the_box(scene_name):
     for _ in range(4):
         target = truss.start[scene.apex] + rng.uniform(-0.015, 0.015, 2)
         load = rng.uniform(-3.0, 3.0, 2)
-        e = stiffness_direction(load, (0.0, -1.0))
-        found = achievable_apex_stiffness(truss, target, load, e)
-        assert found.feasible
-        config = configuration(truss, found.positions)
-        tensions = np.concatenate([found.tensions, found.rigid_tensions])
-        k_min = np.array([iv.k_min for iv in found.intervals])
-        k_max = np.array([iv.k_max for iv in found.intervals])
-        low, high, t_low = apex_stiffness_interval(config, tensions, k_min, k_max, e)
+        e, found, config, tensions, k_min, k_max, (low, high, t_low) = _segment(truss, target, load)
         assert high == pytest.approx(found.high, rel=1e-12)
         for _ in range(20):
             k = k_min + rng.uniform(0, 1, len(k_min)) * (k_max - k_min)
@@ -358,14 +366,7 @@ def test_settled_simulation_at_the_chains_pressures_is_at_the_target_with_that_s
     truss = Truss.from_scene(env.scene, env.model.members)
     start = np.array(env.scene.nodes[env.scene.apex].position)
     target, load = start + np.array(offset), np.array(load)
-    e = stiffness_direction(load, (0.0, -1.0))
-    found = achievable_apex_stiffness(truss, target, load, e)
-    assert found.feasible
-    config = configuration(truss, found.positions)
-    tensions = np.concatenate([found.tensions, found.rigid_tensions])
-    k_min = np.array([iv.k_min for iv in found.intervals])
-    k_max = np.array([iv.k_max for iv in found.intervals])
-    low, high, t_low = apex_stiffness_interval(config, tensions, k_min, k_max, e)
+    e, found, config, tensions, k_min, k_max, (low, high, t_low) = _segment(truss, target, load)
     goal_low, goal_high = GOAL_RANGES[name]
     goal = math.sqrt(max(low, goal_low) * min(high, goal_high))
     assert low < goal < high and goal_low <= goal <= goal_high
