@@ -257,6 +257,9 @@ class MemberModel:
         object.__setattr__(self, "_taut_cell_length", float(cell_length[0]))
         object.__setattr__(self, "_taut_slope", float(slope[0]))
         object.__setattr__(self, "_taut_curvature", float(curvature[0]))
+        # the hot path's constants, read once (Apam.area is a numpy computation)
+        object.__setattr__(self, "_area", self.apam.area)
+        object.__setattr__(self, "_cells", self.apam.cells)
 
     @property
     def taut_length(self) -> float:
@@ -289,14 +292,14 @@ class MemberModel:
 
     def tension(self, length: float, p_in: float, p_out: float) -> float:
         """Tension (N) at actuator length ``length`` (m); the pymunk callbacks' hot path."""
-        slope, _ = self.cell_slope(length / self.apam.cells)
-        return -p_in * self.apam.area + min(p_in - p_out, 0.0) * slope
+        slope, _ = self.cell_slope(length / self._cells)
+        return -p_in * self._area + min(p_in - p_out, 0.0) * slope
 
     def tension_and_stiffness(self, length: float, p_in: float, p_out: float
                               ) -> tuple[float, float]:
-        slope, curvature = self.cell_slope(length / self.apam.cells)
+        slope, curvature = self.cell_slope(length / self._cells)
         gap = min(p_in - p_out, 0.0)
-        return -p_in * self.apam.area + gap * slope, gap * curvature / self.apam.cells
+        return -p_in * self._area + gap * slope, gap * curvature / self._cells
 
     def tabulation_error(self, samples: int = 20_001) -> float:
         """Largest relative error of the tabulated dV/dl against the exact model."""
@@ -860,7 +863,7 @@ class World:
             cells = model.apam.cells
             gap = min(min(p_in, c_in) - max(p_out, c_out), 0.0)
             slope, curvature = model.cell_slope(L / cells)
-            tension = max(abs(p_in), abs(c_in)) * model.apam.area + abs(gap * slope)
+            tension = max(abs(p_in), abs(c_in)) * model._area + abs(gap * slope)
             tensions.append(tension)
             stiffnesses.append(abs(gap * curvature) / cells + tension / max(L, 1e-9))
             geometry.append((L, dx / L, dy / L) if L > 0 else (0.0, 0.0, 0.0))
@@ -955,10 +958,19 @@ class World:
             h = min(h, _arrival_substep(rate, acceleration, gap, MOTION_FRACTION * (high - low),
                                         span))
         if self.scene.ground is not None:  # the ground is one more limit of every free node
+            # the vertical force bound: every member tension's bound times its vertical
+            # share at the node, the load's vertical part, and gravity's
+            vertical = [0.0] * len(positions)
+            for (a, b), tension, (_, _, uy) in zip(self._member_nodes, tensions, geometry,
+                                                   strict=True):
+                vertical[a] += tension * abs(uy)
+                vertical[b] += tension * abs(uy)
+            vertical[self.scene.apex] += abs(self.external_force[1])
+            g_y = 0.0 if self.scene.gravity is None else abs(self.scene.gravity[1])
             for node, scale in zip(self.free, self._ground_scale, strict=True):
                 gap = max(positions[node][1] - self.scene.ground, 0.0)
                 if kicks is None or gap <= PROJECTION_SLACK * scale:
-                    acceleration = node_force[node] * inverse_mass[node] + gravity
+                    acceleration = vertical[node] * inverse_mass[node] + g_y
                 else:
                     acceleration = abs(kicks[node][1])
                 h = min(h, _arrival_substep(abs(velocities[node][1]), acceleration, gap,
