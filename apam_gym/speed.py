@@ -26,7 +26,7 @@ import numpy as np
 import pymunk
 
 from apam_gym.env import ApamEnv
-from apam_gym.world import GROUND_SLOP, JOINT_ERROR_BIAS, NODE_RADIUS, SOLVER_ITERATIONS, WORKSPACE
+from apam_gym.world import JOINT_ERROR_BIAS, SOLVER_ITERATIONS, add_ground
 
 __all__ = ["SingleEnvRow", "floor_steps_per_second", "format_single_env_table", "single_env_row"]
 
@@ -111,17 +111,8 @@ def _bare_space(env: ApamEnv) -> tuple[pymunk.Space, list[pymunk.DampedSpring]]:
     for joint in joints:  # the world's joint settings
         joint.error_bias = JOINT_ERROR_BIAS
         space.add(joint)
-    if scene.ground is not None:  # with the world's contact settings
-        space.collision_slop = GROUND_SLOP
-        space.collision_bias = JOINT_ERROR_BIAS
-        y = scene.ground - NODE_RADIUS
-        space.add(pymunk.Segment(space.static_body, (-WORKSPACE, y), (WORKSPACE, y), 0.0))
-        nodes = pymunk.ShapeFilter(group=1)
-        for body in bodies:
-            if body is not None:
-                circle = pymunk.Circle(body, NODE_RADIUS)
-                circle.filter = nodes
-                space.add(circle)
+    if scene.ground is not None:  # the world's own ground
+        add_ground(space, [body for body in bodies if body is not None], scene.ground)
     return space, springs
 
 

@@ -68,7 +68,8 @@ from apam_gym.pneumatics import Pneumatics, relax_pressures
 from apam_gym.scene import Scene
 from apam_gym.statics import apex_stiffness, constraint_matrix, jacobian, member_geometry
 
-__all__ = ["Contacts", "MemberModel", "StepReport", "World", "exponential_damping", "member_model"]
+__all__ = ["Contacts", "MemberModel", "StepReport", "World", "add_ground", "exponential_damping",
+           "member_model"]
 
 # Default relative margin below the taut length where the tension is linearised.
 TAUT_MARGIN = 0.01
@@ -153,6 +154,9 @@ NODE_RADIUS = 1e-3
 GROUND_SLOP = 1e-9
 # A node farther than this (m) from the origin ends the episode as a numerical failure.
 WORKSPACE = 100.0
+# A node held on the ground is, for the statics and the stiffness, a node on a horizontal
+# guide (constraint_matrix's row for it is the ground's normal).
+_GROUND_GUIDE = np.array([1.0, 0.0])
 
 
 def _phi_chi(x: float) -> tuple[float, float]:
@@ -203,6 +207,26 @@ def exponential_damping(S: np.ndarray, rates: ArrayLike, accelerations: ArrayLik
     functions = np.array([_phi_chi(max(float(v), 0.0)) for v in values])
     return vectors @ (functions[:, 0] * (vectors.T @ rates)
                       + functions[:, 1] * (vectors.T @ accelerations))
+
+
+def add_ground(space: pymunk.Space, bodies: list[pymunk.Body], height: float) -> None:
+    """A ground at ``height`` (m) under ``bodies``: a long static segment ``NODE_RADIUS``
+    below the line and a circle of that radius on every body (in one group, so that the
+    nodes do not collide with each other), frictionless and perfectly inelastic, with the
+    contact settings of the module's constants."""
+    y = height - NODE_RADIUS
+    shapes = [pymunk.Segment(space.static_body, (-WORKSPACE, y), (WORKSPACE, y), 0.0)]
+    nodes = pymunk.ShapeFilter(group=1)
+    for body in bodies:
+        circle = pymunk.Circle(body, NODE_RADIUS)
+        circle.filter = nodes
+        shapes.append(circle)
+    for shape in shapes:
+        shape.friction = 0.0
+        shape.elasticity = 0.0
+    space.collision_slop = GROUND_SLOP
+    space.collision_bias = JOINT_ERROR_BIAS
+    space.add(*shapes)
 
 
 def _arrival_substep(rate: float, acceleration: float, gap: float, motion: float,
@@ -440,10 +464,10 @@ class World:
                                         tuple(start + 10 * direction), (0.0, 0.0))
             groove.error_bias = JOINT_ERROR_BIAS
             space.add(groove)
-        if scene.ground is not None:
-            self._build_ground(space)
-        self.space = space
         self._free_bodies = [body for body in self._bodies if body is not None]
+        if scene.ground is not None:
+            add_ground(space, self._free_bodies, scene.ground)
+        self.space = space
         self._inverse_mass_list = self.inverse_masses.tolist()
         self._damped = bool(np.any(self.damping > 0))
         self._damping_couplings()
@@ -454,25 +478,6 @@ class World:
         self._kick_step: float | None = None
         self._last_kick: list[tuple[float, float]] | None = [(0.0, 0.0)] * len(self._free_bodies)
 
-
-    def _build_ground(self, space: pymunk.Space) -> None:
-        """The scene's ground: a long static segment under the line, a circle on every
-        free node (in one group, so that nodes do not collide with each other)."""
-        y = self.scene.ground - NODE_RADIUS
-        ground = pymunk.Segment(space.static_body, (-WORKSPACE, y), (WORKSPACE, y), 0.0)
-        shapes = [ground]
-        nodes = pymunk.ShapeFilter(group=1)
-        for body in self._bodies:
-            if body is not None:
-                circle = pymunk.Circle(body, NODE_RADIUS)
-                circle.filter = nodes
-                shapes.append(circle)
-        for shape in shapes:
-            shape.friction = 0.0
-            shape.elasticity = 0.0
-        space.collision_slop = GROUND_SLOP
-        space.collision_bias = JOINT_ERROR_BIAS
-        space.add(*shapes)
 
     def _damping_couplings(self) -> None:
         """Constants of ``_member_forces``: per member its end nodes, model, damping and
@@ -778,12 +783,11 @@ class World:
         force_scale = max(float(np.max(np.abs(external[free]), initial=0.0)),
                           float(np.max(np.abs(tension), initial=0.0)))
         n_rigid = len(self.rigid)
-        horizontal = np.array([1.0, 0.0])  # a ground contact: a horizontal guide's row
         while True:
             held = np.array([i for i, _ in members], dtype=int)
             rows = constraint_matrix(
                 positions, np.vstack([self.rigid, self.members[held].reshape(-1, 2)]), free,
-                self.guides + tuple((node, horizontal) for node in nodes))
+                self.guides + tuple((node, _GROUND_GUIDE) for node in nodes))
             reactions = np.linalg.lstsq(rows.T, f, rcond=None)[0] if len(rows) else np.zeros(0)
             # a ground row is +y, its reaction on the node -w: upward where w < 0
             ground_at = n_rigid + len(members) + len(self.guides)
@@ -821,13 +825,12 @@ class World:
         held = self._contacts(positions, lengths, tension)
         total = tension.copy()
         total[list(held.members)] += held.member_reactions
-        horizontal = np.array([1.0, 0.0])
         return apex_stiffness(
             positions, np.vstack([self.members, self.rigid]), self.free, self.scene.apex,
             np.concatenate([stiffness, np.zeros(len(self.rigid))]),
             np.concatenate([total, held.rigid_tensions]), direction,
             np.vstack([self.rigid, self.members[list(held.members)].reshape(-1, 2)]),
-            self.guides + tuple((node, horizontal) for node in held.ground_nodes),
+            self.guides + tuple((node, _GROUND_GUIDE) for node in held.ground_nodes),
         )
 
     # -- stepping ----------------------------------------------------------------------
@@ -942,12 +945,13 @@ class World:
             node_force[a] += tension
             node_force[b] += tension
         node_force[self.scene.apex] += math.hypot(*self.external_force)
-        for (a, b), (L, ux, uy), low, high, (_, _, slack_low, slack_high) in zip(
+        for (a, b), (L, ux, uy), low, high in zip(
                 self._member_nodes, geometry, self.min_lengths.tolist(),
-                self.max_lengths.tolist(), self._limit_table, strict=True):
+                self.max_lengths.tolist(), strict=True):
             rate = abs(ux * (velocities[b][0] - velocities[a][0])
                        + uy * (velocities[b][1] - velocities[a][1]))
-            resting = L <= low + (low - slack_low) or L >= high - (slack_high - high)
+            slack = PROJECTION_SLACK * (high - low)
+            resting = L <= low + slack or L >= high - slack
             if kicks is None or resting:
                 acceleration = (node_force[a] * inverse_mass[a] + node_force[b] * inverse_mass[b]
                                 + gravity)
