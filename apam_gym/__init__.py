@@ -27,4 +27,4 @@ for _name, (_scene, _steps) in ENVIRONMENTS.items():
     _id = f"apam_gym/{_name}-v0"
     if _id not in registry:  # importing twice (or reloading) must not register twice
         register(id=_id, entry_point="apam_gym.env:make_env", kwargs={"scene": _scene},
-                 max_episode_steps=_steps)
+                 max_episode_steps=_steps, vector_entry_point="apam_gym.vector_env:make_vector_env")

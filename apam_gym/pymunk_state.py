@@ -41,7 +41,7 @@ from typing import Any
 import pymunk
 from pymunk._chipmunk import ffi, lib
 
-__all__ = ["LayoutError", "restore", "save"]
+__all__ = ["LayoutError", "clear_warm_starts", "restore", "save"]
 
 
 class LayoutError(RuntimeError):
@@ -153,8 +153,8 @@ def _body(body: pymunk.Body) -> Any:
     words = _words(body._body)
     position, velocity = body.position, body.velocity
     _check(_same(words[_BODY_MASS], body.mass) and _same(words[_BODY_ANGLE], body.angle)
-           and words[_BODY_POSITION] == position.x and words[_BODY_POSITION + 1] == position.y
-           and words[_BODY_VELOCITY] == velocity.x and words[_BODY_VELOCITY + 1] == velocity.y,
+           and _same(words[_BODY_POSITION], position.x) and _same(words[_BODY_POSITION + 1], position.y)
+           and _same(words[_BODY_VELOCITY], velocity.x) and _same(words[_BODY_VELOCITY + 1], velocity.y),
            "a body")
     return words
 
@@ -299,3 +299,17 @@ def restore(space: pymunk.Space, state: dict[str, Any]) -> None:
     arbiters = ffi.cast("int *", pointers[_SPACE_ARBITERS])
     _check(arbiters[0] == len(state["arbiters"]), "the space's active arbiters")
     arbiters[0] = state["active"]
+
+
+def clear_warm_starts(constraints: list[pymunk.Constraint], bodies: list[pymunk.Body]) -> None:
+    """Forget the joints' accumulated impulses and the bodies' bias velocities, as a fresh
+    space has them: for a truss of a batch placed anew (a reset) among others that go on,
+    whose joints would otherwise warm-start the new episode with the old one's impulses."""
+    for constraint in constraints:
+        words, i, size = _joint(constraint)
+        for k in range(size):
+            words[i + k] = 0.0
+    for body in bodies:
+        words = _body(body)
+        for k in range(3):
+            words[_BODY_BIAS + k] = 0.0

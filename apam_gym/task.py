@@ -26,7 +26,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 __all__ = ["LOADS", "SMALLEST_STIFFNESS_GOAL", "STIFFNESS_CEILING", "STIFFNESS_FLOOR", "STIFFNESS_GOALS",
-           "TARGETS", "Task", "TaskConfig", "stiffness_direction"]
+           "TARGETS", "Task", "TaskConfig", "is_success", "log_stiffness_errors", "reward_terms",
+           "stiffness_direction"]
 
 TARGETS = ("fixed", "random", "moving")
 LOADS = ("none", "constant", "step", "random")
@@ -162,6 +163,42 @@ def stiffness_direction(load: ArrayLike, default: Sequence[float]) -> np.ndarray
     return e / np.hypot(*e)
 
 
+def log_stiffness_errors(apex_stiffness: ArrayLike, goal: ArrayLike) -> np.ndarray:
+    """|ln(k / k_goal)| capped at ln 1000, also for k <= 0 and k = inf; broadcasts."""
+    k = np.asarray(apex_stiffness, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        error = np.abs(np.log(np.where(k > 0, k, 1.0) / goal))
+    return np.where((k > 0) & np.isfinite(error), np.minimum(error, _LOG_STIFFNESS_CAP), _LOG_STIFFNESS_CAP)
+
+
+def reward_terms(config: TaskConfig, apex: ArrayLike, target: ArrayLike, apex_stiffness: ArrayLike,
+                 stiffness_goal: ArrayLike | None, action: ArrayLike, previous_action: ArrayLike
+                 ) -> dict[str, np.ndarray]:
+    """The named reward terms (module docstring) over a batch: positions (..., 2), stiffness
+    and goal (...), actions (..., 2 n); the one source of the reward of every env."""
+    error = np.asarray(apex, dtype=float) - target
+    terms = {"position": -config.position_weight * np.hypot(error[..., 0], error[..., 1])
+             / config.position_scale}
+    if stiffness_goal is not None:
+        terms["stiffness"] = -config.stiffness_weight * log_stiffness_errors(apex_stiffness, stiffness_goal)
+    change = np.asarray(action, dtype=float) - previous_action
+    terms["smoothness"] = -config.smoothness_weight * np.mean(change * change, axis=-1)
+    return terms
+
+
+def is_success(config: TaskConfig, apex: ArrayLike, target: ArrayLike, apex_stiffness: ArrayLike,
+               stiffness_goal: ArrayLike | None) -> np.ndarray:
+    """Within ``success_distance`` of the target (and ``success_stiffness_ratio`` of the
+    goal, with one), over a batch."""
+    error = np.asarray(apex, dtype=float) - target
+    close = np.hypot(error[..., 0], error[..., 1]) <= config.success_distance
+    if stiffness_goal is None:
+        return close
+    with np.errstate(invalid="ignore"):
+        ratio = np.abs(np.asarray(apex_stiffness, dtype=float) / stiffness_goal - 1.0)
+    return close & (ratio <= config.success_stiffness_ratio)
+
+
 class Task:
     """Schedules of one episode, drawn at ``reset`` from the env's random generator."""
 
@@ -253,27 +290,14 @@ class Task:
         self, apex: np.ndarray, target: np.ndarray, apex_stiffness: float,
         action: np.ndarray, previous_action: np.ndarray,
     ) -> dict[str, float]:
-        config = self.config
-        terms = {
-            "position": -config.position_weight * float(np.hypot(*(apex - target)))
-            / config.position_scale,
-        }
-        if self.stiffness_goal is not None:
-            terms["stiffness"] = -config.stiffness_weight * self.log_stiffness_error(apex_stiffness)
-        terms["smoothness"] = -config.smoothness_weight * float(
-            np.mean((action - previous_action) ** 2)
-        )
-        return terms
+        """This episode's named reward terms (``reward_terms``, the batched function)."""
+        terms = reward_terms(self.config, apex, target, apex_stiffness, self.stiffness_goal,
+                             action, previous_action)
+        return {name: float(value) for name, value in terms.items()}
 
     def log_stiffness_error(self, apex_stiffness: float) -> float:
         """|ln(k / k_goal)|, capped at ln 1000 (also for k <= 0 and k = inf)."""
-        if apex_stiffness <= 0:
-            return _LOG_STIFFNESS_CAP
-        return min(abs(math.log(apex_stiffness / self.stiffness_goal)), _LOG_STIFFNESS_CAP)
+        return float(log_stiffness_errors(apex_stiffness, self.stiffness_goal))
 
     def is_success(self, apex: np.ndarray, target: np.ndarray, apex_stiffness: float) -> bool:
-        close = float(np.hypot(*(apex - target))) <= self.config.success_distance
-        if self.stiffness_goal is None:
-            return close
-        ratio = abs(apex_stiffness / self.stiffness_goal - 1.0)
-        return close and ratio <= self.config.success_stiffness_ratio
+        return bool(is_success(self.config, apex, target, apex_stiffness, self.stiffness_goal))

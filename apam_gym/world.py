@@ -209,13 +209,14 @@ def exponential_damping(S: np.ndarray, rates: ArrayLike, accelerations: ArrayLik
                       + functions[:, 1] * (vectors.T @ accelerations))
 
 
-def add_ground(space: pymunk.Space, bodies: list[pymunk.Body], height: float) -> None:
-    """A ground at ``height`` (m) under ``bodies``: a long static segment ``NODE_RADIUS``
-    below the line and a circle of that radius on every body (in one group, so that the
-    nodes do not collide with each other), frictionless and perfectly inelastic, with the
-    contact settings of the module's constants."""
+def add_ground(space: pymunk.Space, bodies: list[pymunk.Body], height: float,
+               extent: tuple[float, float] = (-WORKSPACE, WORKSPACE)) -> None:
+    """A ground at ``height`` (m) under ``bodies``: a static segment ``NODE_RADIUS`` below
+    the line over ``extent`` (x, m) and a circle of that radius on every body (all in one
+    group, so that nodes never collide with each other), frictionless and perfectly
+    inelastic, with the contact settings of the module's constants."""
     y = height - NODE_RADIUS
-    shapes = [pymunk.Segment(space.static_body, (-WORKSPACE, y), (WORKSPACE, y), 0.0)]
+    shapes = [pymunk.Segment(space.static_body, (extent[0], y), (extent[1], y), 0.0)]
     nodes = pymunk.ShapeFilter(group=1)
     for body in bodies:
         circle = pymunk.Circle(body, NODE_RADIUS)
@@ -275,9 +276,12 @@ class MemberModel:
         du = u[1] - u[0]
         object.__setattr__(self, "_u0", float(u[0]))
         object.__setattr__(self, "_du", float(du))
+        tangents = curvature * (-2 * u * L0) * du  # d(dV/dl)/du * du: Hermite tangents
         object.__setattr__(self, "_values", slope.tolist())
-        # d(dV/dl)/du * du: the Hermite tangents in the unit interval.
-        object.__setattr__(self, "_tangents", (curvature * (-2 * u * L0) * du).tolist())
+        object.__setattr__(self, "_tangents", tangents.tolist())
+        # the same table as arrays, for the batched evaluation (cell_slopes)
+        object.__setattr__(self, "_value_array", slope)
+        object.__setattr__(self, "_tangent_array", tangents)
         object.__setattr__(self, "_taut_cell_length", float(cell_length[0]))
         object.__setattr__(self, "_taut_slope", float(slope[0]))
         object.__setattr__(self, "_taut_curvature", float(curvature[0]))
@@ -313,6 +317,44 @@ class MemberModel:
                       + (3 * t2 - 2 * t) * m1)
         # dt/dl = (du/dl) / du, du/dl = -1 / (2 u L0)
         return value, d_value_dt / (self._du * -2 * u * L0)
+
+    def cell_slopes(self, l: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``cell_slope`` over an array of cell lengths (m): the same table, the same
+        regimes, vectorised (the batched world's hot path)."""
+        R, L0 = self.apam.radius, self.apam.membrane_length
+        contact_slope = math.pi / 4 * (-2 * l * l + (L0 - 2 * R) * math.pi * l + 4 * R * L0 - L0 * L0)
+        contact_curvature = math.pi / 4 * (math.pi * L0 - 4 * l - 2 * math.pi * R)
+        taut = l >= self._taut_cell_length
+        u = np.sqrt(np.clip((L0 - l) / L0, self._u0 * self._u0, 1.0))
+        x = (u - self._u0) / self._du
+        i = np.minimum(x.astype(np.intp), self.intervals - 1)
+        t = x - i
+        f0, f1 = self._value_array[i], self._value_array[i + 1]
+        m0, m1 = self._tangent_array[i], self._tangent_array[i + 1]
+        t2 = t * t
+        t3 = t2 * t
+        value = ((2 * t3 - 3 * t2 + 1) * f0 + (t3 - 2 * t2 + t) * m0
+                 + (-2 * t3 + 3 * t2) * f1 + (t3 - t2) * m1)
+        d_value_dt = ((6 * t2 - 6 * t) * (f0 - f1) + (3 * t2 - 4 * t + 1) * m0
+                      + (3 * t2 - 2 * t) * m1)
+        arc_curvature = d_value_dt / (self._du * -2 * u * L0)
+        slope = np.where(taut, self._taut_slope + self._taut_curvature * (l - self._taut_cell_length),
+                         value)
+        curvature = np.where(taut, self._taut_curvature, arc_curvature)
+        contact = l <= 2 * L0 / math.pi
+        return (np.where(contact, contact_slope, slope), np.where(contact, contact_curvature, curvature))
+
+    def tensions(self, length: np.ndarray, p_in: np.ndarray, p_out: np.ndarray) -> np.ndarray:
+        """``tension`` over arrays (broadcast): N at lengths (m) and pressures (Pa)."""
+        slope, _ = self.cell_slopes(length / self._cells)
+        return -p_in * self._area + np.minimum(p_in - p_out, 0.0) * slope
+
+    def tensions_and_stiffnesses(self, length: np.ndarray, p_in: np.ndarray, p_out: np.ndarray
+                                 ) -> tuple[np.ndarray, np.ndarray]:
+        """``tension_and_stiffness`` over arrays (broadcast)."""
+        slope, curvature = self.cell_slopes(length / self._cells)
+        gap = np.minimum(p_in - p_out, 0.0)
+        return -p_in * self._area + gap * slope, gap * curvature / self._cells
 
     def tension(self, length: float, p_in: float, p_out: float) -> float:
         """Tension (N) at actuator length ``length`` (m); the pymunk callbacks' hot path."""
@@ -760,10 +802,10 @@ class World:
         positions = self.positions()
         lengths = member_geometry(positions, self.members)[0]
         tension, _ = self.tensions_and_stiffnesses(lengths)
-        return self._contacts(positions, lengths, tension)
+        return self._contacts(positions, lengths, tension, self.external_force)
 
-    def _contacts(self, positions: np.ndarray, lengths: np.ndarray, tension: np.ndarray
-                  ) -> Contacts:
+    def _contacts(self, positions: np.ndarray, lengths: np.ndarray, tension: np.ndarray,
+                  load: np.ndarray) -> Contacts:
         stroke = self.max_lengths - self.min_lengths
         margin = CONTACT_FRACTION * stroke
         # (index, sign): the reaction times the sign is positive where the contact holds
@@ -777,7 +819,7 @@ class World:
             node for node, scale in zip(self.free, self._ground_scale, strict=True)
             if positions[node][1] <= ground + CONTACT_FRACTION * scale]
         external = self.gravity_forces()
-        external[self.scene.apex] += self.external_force
+        external[self.scene.apex] += load
         free = list(self.free)
         f = external[free].ravel() - jacobian(positions, self.members, free).T @ tension
         force_scale = max(float(np.max(np.abs(external[free]), initial=0.0)),
@@ -819,10 +861,16 @@ class World:
         horizontal of the single scene's guided node; every direction of a truss locked
         on its limits), 0.0 for a mechanism (``statics.directional_stiffness``).
         """
-        positions = self.positions()
+        return self.apex_stiffness_at(self.positions(), self.pressures, self.external_force,
+                                      direction)
+
+    def apex_stiffness_at(self, positions: np.ndarray, pressures: np.ndarray,
+                          load: np.ndarray, direction: np.ndarray) -> float:
+        """``apex_stiffness`` at the node positions (N, 2), chamber pressures (n, 2) and
+        apex load (2,) given, not the world's own (the batched world's trusses)."""
         lengths = member_geometry(positions, self.members)[0]
-        tension, stiffness = self.tensions_and_stiffnesses(lengths)
-        held = self._contacts(positions, lengths, tension)
+        tension, stiffness = self.tensions_and_stiffnesses(lengths, pressures)
+        held = self._contacts(positions, lengths, tension, load)
         total = tension.copy()
         total[list(held.members)] += held.member_reactions
         return apex_stiffness(

@@ -1,0 +1,762 @@
+"""Many trusses of one Scene in one pymunk space, stepped together: the vector env's world.
+
+The physics is ``World``'s (apam_gym/world.py), vectorised over trusses: the model
+tensions of the tabulated ``MemberModel``, the exactly integrated member damping (its
+elongation acceleration read from the last substep's kick unless that kick was an
+impact), ``SlideJoint`` length limits, pin joints for rigid members, groove joints for
+guides, the ground as a static segment and a circle on every free node, and the
+projection of a member found beyond a limit back onto it. What differs is how the member
+forces reach pymunk and how long a substep is:
+
+- **One callback per substep for the whole batch.** A single zero-stiffness
+  ``DampedSpring`` carries a force callback that, at its first call in a substep, reads
+  every body's position and velocity with ``pymunk.batch``, computes every truss's member
+  forces in numpy and writes them as body forces. pymunk's step runs its constraints'
+  pre-step (where the callback is called) after the position update and before the
+  velocity update, which applies those forces in the same substep: the forces are
+  evaluated at the new positions, as ``World``'s per-member callbacks evaluate them, and
+  the scheme is the same leapfrog.
+- **One substep length for the batch, fixed per scene.** ``substeps = 0`` (the default)
+  takes ``ceil(time_step * omega_scene / BATCH_STABILITY)`` equal substeps per env step
+  (``RIGID_BATCH_STABILITY`` with rigid members),
+  ``omega_scene`` a bound on the largest natural frequency the scene can reach in any
+  state (every length between its limits, every pressure within the chamber limits:
+  ``scene_omega_bound``). Every truss is then stable in every state, so none makes the
+  others take more substeps, and none fails for want of them. The margin was chosen on
+  the accuracy bench (``python -m apam_gym.bench accuracy`` prints the row): a fixed
+  count leaves contact timing to the projection, where ``World``'s adaptive substeps
+  shorten near a limit.
+- **A failure stays with its truss.** A truss whose state turns non-finite is frozen
+  at its step's start for the rest of the step (its forces zero, its bodies held), so that
+  the shared space never sees a NaN, and reported failed; ``check`` names the failures of
+  the others (a limit's joint or the ground given way, the workspace left), as
+  ``World._check`` does.
+
+Trusses sit on a grid ``TRUSS_SPACING`` apart (pymunk's broad phase would otherwise
+pair every node circle with every other: they share one collision group, which never
+collides, but the pairs are still found); positions in and out are relative to each
+truss's own origin.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk
+import pymunk.batch as pb
+
+from apam_gym import pymunk_state
+from apam_gym.pneumatics import Pneumatics, relax_pressures
+from apam_gym.scene import Scene
+from apam_gym.statics import HELD_TOLERANCE
+from apam_gym.world import (
+    CONTACT_FRACTION,
+    IMPACT_FLOOR,
+    IMPACT_RATIO,
+    JOINT_ERROR_BIAS,
+    LIMIT_TOLERANCE,
+    PROJECTION_ITERATIONS,
+    PROJECTION_SLACK,
+    SERIES_NORM,
+    SOLVER_ITERATIONS,
+    TAUT_MARGIN,
+    WORKSPACE,
+    World,
+    add_ground,
+)
+
+__all__ = ["BATCH_STABILITY", "RIGID_BATCH_STABILITY", "TRUSS_SPACING", "BatchWorld", "scene_omega_bound"]
+
+# h * omega_scene of the batch's default substeps (the leapfrog is stable below 2), and of a
+# scene with rigid members, whose pin joints make the scheme first order. On the accuracy
+# bench's trajectory (python -m apam_gym.bench accuracy, the "batch" rows), RMS apex error:
+# 1.0 gave single 0.008, triangle 0.013, tripod 0.015 mm (1.5: 0.019, 0.025, 0.018); the
+# tower's contact-rich rocking took 0.52 mm at 1.0 and 8.6 mm at 0.75 but 0.18 to 0.24 mm
+# at every margin from 0.45 to 0.6 (0.10 at 0.5), against the bound of 0.5 mm.
+BATCH_STABILITY = 1.0
+RIGID_BATCH_STABILITY = 0.5
+# Distance (m) between the origins of neighbouring trusses of a batch: far beyond the
+# reach of any of them (the shipped strokes are 13 cm), so their node circles never share
+# a bounding box.
+TRUSS_SPACING = 2.0
+_SAMPLES = 4001  # lengths per member on which scene_omega_bound takes the model's maximum
+_STATE = pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
+
+
+def scene_omega_bound(scene: Scene, member_models, lower: np.ndarray, upper: np.ndarray) -> float:
+    """A bound (rad/s) on the largest natural frequency of the scene's truss in any state.
+
+    Per member, the largest ``|stiffness| + |tension| / L`` over its lengths between its
+    limits (sampled densely; the regularised model's curvature is largest at the taut
+    length, which is sampled) and over the chamber limits ``lower``/``upper`` ((n, 2), Pa):
+    tension ``-p_in A + g dV/dl`` and stiffness ``g d2V/dl2 / cells`` with
+    ``g = min(p_in - p_out, 0)``, so ``|g| <= p_out_max - p_in_min``. Then block Gershgorin
+    on the mass-normalised stiffness matrix: a free node's row is the sum over its members
+    of that bound over its mass, plus over the geometric mean of the two masses where the
+    other end is free too.
+    """
+    masses = [node.mass for node in scene.nodes]
+    fixed = [node.fixed for node in scene.nodes]
+    rate = [0.0] * len(scene.nodes)
+    for (a, b), model, spec, low, high in zip([m.nodes for m in scene.apams], member_models,
+                                              [m.actuator for m in scene.apams], lower, upper,
+                                              strict=True):
+        lengths = np.linspace(spec.min_length, spec.max_length, _SAMPLES)
+        lengths = np.union1d(lengths, [model.taut_length])
+        slope, curvature = model.cell_slopes(lengths / model.apam.cells)
+        gap = max(high[1] - low[0], 0.0)
+        tension = max(abs(low[0]), abs(high[0])) * model._area + gap * np.abs(slope)
+        bound = float(np.max(gap * np.abs(curvature) / model.apam.cells + tension / lengths))
+        for p, q in ((a, b), (b, a)):
+            if not fixed[p]:
+                rate[p] += bound / masses[p] + (0.0 if fixed[q] else bound / math.sqrt(masses[p] * masses[q]))
+    return math.sqrt(max(rate[i] for i in scene.free_nodes))
+
+
+def _phi_chi(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``world._phi_chi`` over an array (x >= 0)."""
+    small = x < 0.1
+    safe = np.where(small, 1.0, x)
+    decay = np.exp(-safe)
+    phi = np.where(small, 1 - x / 2 * (1 - x / 3 * (1 - x / 4 * (1 - x / 5 * (1 - x / 6 * (1 - x / 7 * (1 - x / 8)))))),
+                   (1.0 - decay) / safe)
+    chi = np.where(small, 0.5 * (1 - x / 3 * (1 - x / 4 * (1 - x / 5 * (1 - x / 6 * (1 - x / 7 * (1 - x / 8 * (1 - x / 9))))))),
+                   (safe - 1.0 + decay) / (safe * safe))
+    return phi, chi
+
+
+class BatchWorld:
+    """``num_trusses`` copies of a Scene's truss in one pymunk space.
+
+    State, per truss: node positions and velocities (relative to the truss's origin) and
+    chamber pressures ``(num_trusses, n, 2)`` (Pa). ``step(command, load, pneumatics)``
+    advances every truss one env step toward its commanded pressures under its apex load.
+    """
+
+    def __init__(self, scene: Scene, num_trusses: int, *, taut_margin: float = TAUT_MARGIN) -> None:
+        if not isinstance(num_trusses, int) or isinstance(num_trusses, bool) or num_trusses < 1:
+            raise ValueError(f"num_trusses must be an integer >= 1, got {num_trusses!r}")
+        self.scene = scene
+        self.num_trusses = N = num_trusses
+        self.template = World(scene, taut_margin=taut_margin)  # statics, stiffness, checks
+        t = self.template
+        self.members, self.rigid, self.free = t.members, t.rigid, np.array(t.free, dtype=int)
+        self.member_models = t.member_models
+        self.min_lengths, self.max_lengths = t.min_lengths, t.max_lengths
+        self.stroke = self.max_lengths - self.min_lengths
+        n, F = len(self.members), len(self.free)
+        self.start_positions = np.array([node.position for node in scene.nodes], dtype=float)
+        self.positions = np.repeat(self.start_positions[None], N, axis=0)
+        self.velocities = np.zeros_like(self.positions)
+        self.pressures = np.zeros((N, n, 2))
+        self.apex = scene.apex
+        self._apex_free = int(np.flatnonzero(self.free == scene.apex)[0])
+        self.gravity = np.zeros(2) if scene.gravity is None else np.array(scene.gravity, dtype=float)
+        masses = t.masses[self.free]
+        self._free_inverse_mass = 1.0 / masses
+        # member-node incidence over the free nodes: a member's tension pulls its end a
+        # toward b (+T u at a) and b toward a (-T u at b)
+        self._incidence = np.zeros((F, n))
+        free_index = {node: j for j, node in enumerate(self.free.tolist())}
+        for i, (a, b) in enumerate(self.members.tolist()):
+            if a in free_index:
+                self._incidence[free_index[a], i] += 1.0
+            if b in free_index:
+                self._incidence[free_index[b], i] -= 1.0
+        self._build_damping(t)
+        self._build_models()
+        self._build_space()
+        self._kick_valid = np.zeros(N, dtype=bool)
+        self._last_kick = np.zeros((N, F, 2))
+        self._fresh = np.ones(N, dtype=bool)
+        self._substep_length: float | None = None  # of the last substep taken
+        self._previous: tuple[np.ndarray, float, np.ndarray] | None = None
+        self.load = np.zeros((N, 2))
+        self._frozen = np.zeros(N, dtype=bool)
+
+    # -- construction ------------------------------------------------------------------
+    def _build_damping(self, t: World) -> None:
+        w = t.inverse_masses
+        self._damping = t.damping
+        self._damped = bool(np.any(self._damping > 0))
+        self._root_damping = np.sqrt(self._damping)
+        a, b = self.members[:, 0], self.members[:, 1]
+        self._w_diagonal = w[a] + w[b]
+        pairs = [(i, j, weight) for i, j, weight in t._couplings]
+        self._pair_i = np.array([p[0] for p in pairs], dtype=int)
+        self._pair_j = np.array([p[1] for p in pairs], dtype=int)
+        self._pair_weight = np.array([p[2] for p in pairs], dtype=float)
+
+    def _build_models(self) -> None:
+        """Members grouped by their MemberModel (one group when all APAMs are alike)."""
+        groups: dict[int, tuple] = {}
+        for i, model in enumerate(self.member_models):
+            groups.setdefault(id(model), (model, []))[1].append(i)
+        self._model_groups = tuple((model, np.array(index)) for model, index in groups.values())
+
+    def _build_space(self) -> None:
+        scene, N = self.scene, self.num_trusses
+        space = pymunk.Space()
+        space.gravity = tuple(self.gravity)
+        space.iterations = SOLVER_ITERATIONS
+        static = space.static_body
+        columns = math.ceil(math.sqrt(N))
+        self.origins = np.array([(TRUSS_SPACING * (k % columns), TRUSS_SPACING * (k // columns))
+                                 for k in range(N)], dtype=float)
+        self._bodies: list[list[pymunk.Body]] = []
+        self._joints: list[list[pymunk.Constraint]] = []
+        masses = [node.mass for node in scene.nodes]
+        for k in range(N):
+            origin = self.origins[k]
+            bodies: dict[int, pymunk.Body] = {}
+            for node in self.free.tolist():
+                body = pymunk.Body(masses[node], math.inf)
+                body.position = tuple(origin + self.start_positions[node])
+                bodies[node] = body
+            space.add(*bodies.values())
+
+            def attach(i: int, bodies=bodies, origin=origin):
+                body = bodies.get(i)
+                return (static, tuple(origin + self.start_positions[i])) if body is None else (body, (0.0, 0.0))
+
+            joints: list[pymunk.Constraint] = []
+            for i, (a, b) in enumerate(self.members.tolist()):
+                (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
+                joints.append(pymunk.SlideJoint(body_a, body_b, anchor_a, anchor_b,
+                                                float(self.min_lengths[i]), float(self.max_lengths[i])))
+            for a, b in self.rigid.tolist():
+                (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
+                joints.append(pymunk.PinJoint(body_a, body_b, anchor_a, anchor_b))
+            for i, direction in self.template.guides:
+                start = origin + self.start_positions[i]
+                joints.append(pymunk.GrooveJoint(static, bodies[i], tuple(start - 10 * direction),
+                                                 tuple(start + 10 * direction), (0.0, 0.0)))
+            for joint in joints:
+                joint.error_bias = JOINT_ERROR_BIAS
+            space.add(*joints)
+            if scene.ground is not None:
+                add_ground(space, list(bodies.values()), origin[1] + scene.ground,
+                           (origin[0] - TRUSS_SPACING / 2, origin[0] + TRUSS_SPACING / 2))
+            self._bodies.append(list(bodies.values()))
+            self._joints.append(joints)
+        # the one callback of a substep: a spring of no stiffness between the static body
+        # and the first node, whose force function computes the batch's forces
+        spring = pymunk.DampedSpring(static, self._bodies[0][0], (0.0, 0.0), (0.0, 0.0), 0.0, 0.0, 0.0)
+        spring.force_func = self._callback
+        space.add(spring)
+        self.space = space
+        # pymunk.batch lists every body of the space in its native order, the static body
+        # too once something is attached to it: rows[i] is the record of the i-th node
+        # body in truss-major order; writes carry the static body's record unchanged
+        ids = pb.Buffer()
+        pb.get_space_bodies(space, pb.BodyFields.BODY_ID, ids)
+        native = list(memoryview(ids.int_buf()).cast("P"))
+        where = {body.id: k * len(self.free) + j
+                 for k, bodies in enumerate(self._bodies) for j, body in enumerate(bodies)}
+        rows = np.full(N * len(self.free), -1, dtype=int)
+        for record, body_id in enumerate(native):
+            if body_id in where:
+                rows[where[body_id]] = record
+        if (rows < 0).any() or len(native) - len(where) not in (0, 1):
+            raise RuntimeError("pymunk.batch did not list every node body once")
+        self._rows = rows
+        self._read = pb.Buffer()
+        self._record_count = len(native)
+        pb.get_space_bodies(space, _STATE, self._read)
+        initial = np.frombuffer(self._read.float_buf(), dtype=float, count=4 * len(native))
+        self._write_state = initial.reshape(-1, 4).copy()
+        self._write_forces = np.zeros((len(native), 2))
+        self._forces_buffer = pb.Buffer()
+        self._forces_buffer.set_float_buf(self._write_forces)
+        self._state_buffer = pb.Buffer()
+        self._state_buffer.set_float_buf(self._write_state)
+        self._callback_errors: list[BaseException] = []
+        self._in_substep = False
+        self._substep_pressures = np.zeros((N, len(self.members), 2))
+        self._external = np.zeros((N, len(self.free), 2))
+
+    # -- state -------------------------------------------------------------------------
+    def _read_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N, F, 2) positions (relative to each origin) and velocities of the free nodes."""
+        self._read.clear()
+        pb.get_space_bodies(self.space, _STATE, self._read)
+        records = np.frombuffer(self._read.float_buf(), dtype=float, count=4 * self._record_count)
+        records = records.reshape(-1, 4)[self._rows].reshape(self.num_trusses, -1, 4)
+        return records[..., :2] - self.origins[:, None, :], records[..., 2:]
+
+    def _write(self, positions: np.ndarray, velocities: np.ndarray) -> None:
+        """Write (N, F, 2) free-node positions and velocities into pymunk."""
+        state = np.concatenate([positions + self.origins[:, None, :], velocities], axis=2)
+        self._write_state[self._rows] = state.reshape(-1, 4)
+        pb.set_space_bodies(self.space, _STATE, self._state_buffer)
+
+    def _sync(self) -> None:
+        """The full (N, nodes, 2) state arrays from pymunk."""
+        free_positions, free_velocities = self._read_state()
+        self.positions[:, self.free] = free_positions
+        self.velocities[:, self.free] = free_velocities
+
+    def set_state(self, trusses: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
+                  pressures: np.ndarray) -> None:
+        """Place trusses ``trusses`` (indices) anew: node positions and velocities
+        ``(len, nodes, 2)`` (fixed nodes keep their place) and pressures ``(len, n, 2)``.
+        Their joints' warm starts are cleared (a fresh start); the others go on as they are."""
+        trusses = np.asarray(trusses, dtype=int)
+        if trusses.size == 0:
+            return
+        for name, value in (("positions", positions), ("velocities", velocities), ("pressures", pressures)):
+            if not np.isfinite(value).all():
+                raise ValueError(f"{name} must be finite, got {value!r}")
+        self._sync()
+        self.positions[trusses[:, None], self.free] = np.asarray(positions)[:, self.free]
+        self.velocities[trusses[:, None], self.free] = np.asarray(velocities)[:, self.free]
+        self.pressures[trusses] = pressures
+        self._write(self.positions[:, self.free], self.velocities[:, self.free])
+        for k in trusses.tolist():
+            pymunk_state.clear_warm_starts(self._joints[k], self._bodies[k])
+        self._fresh[trusses] = True
+        self._kick_valid[trusses] = False
+        self._frozen[trusses] = False
+        if self._previous is not None:
+            self._previous[2][trusses] = 0.0  # no damping history
+
+    def lengths(self, positions: np.ndarray | None = None) -> np.ndarray:
+        """(N, n) APAM lengths (m)."""
+        positions = self.positions if positions is None else positions
+        delta = positions[:, self.members[:, 1]] - positions[:, self.members[:, 0]]
+        return np.hypot(delta[..., 0], delta[..., 1])
+
+    def tensions(self, lengths: np.ndarray, pressures: np.ndarray) -> np.ndarray:
+        """(N, n) model tensions (N) at lengths (N, n) and pressures (N, n, 2)."""
+        out = np.empty_like(lengths)
+        for model, index in self._model_groups:
+            out[:, index] = model.tensions(lengths[:, index], pressures[:, index, 0], pressures[:, index, 1])
+        return out
+
+    def tensions_and_stiffnesses(self, lengths: np.ndarray, pressures: np.ndarray
+                                 ) -> tuple[np.ndarray, np.ndarray]:
+        """(N, n) model tensions (N) and axial stiffnesses (N/m)."""
+        tensions, stiffnesses = np.empty_like(lengths), np.empty_like(lengths)
+        for model, index in self._model_groups:
+            tensions[:, index], stiffnesses[:, index] = model.tensions_and_stiffnesses(
+                lengths[:, index], pressures[:, index, 0], pressures[:, index, 1])
+        return tensions, stiffnesses
+
+    def apex_stiffness(self, directions: np.ndarray) -> np.ndarray:
+        """(N,) model apex stiffness (N/m) of every truss along its unit direction (N, 2).
+
+        ``World.apex_stiffness``, the same function: a truss with a contact candidate (an
+        APAM within ``CONTACT_FRACTION`` of its stroke of a limit, a node as near the
+        ground) is passed to it one by one (``World.apex_stiffness_at``, its active-set
+        statics); the others, whose only constraints are the rigid members and guides,
+        are solved together: the rigid members' tensions from the statics (least
+        squares), the tangent stiffness with their geometric terms, and the compliance
+        along the direction on the null space of the constraints (batched
+        ``statics.directional_stiffness``).
+        """
+        P, pressures = self.positions, self.pressures
+        lengths = self.lengths()
+        tension, stiffness = self.tensions_and_stiffnesses(lengths, pressures)
+        margin = CONTACT_FRACTION * self.stroke
+        near = ((lengths >= self.max_lengths - margin) | (lengths <= self.min_lengths + margin)).any(axis=1)
+        if self.scene.ground is not None:
+            near |= (P[:, self.free, 1] <= self.scene.ground + CONTACT_FRACTION * self._ground_scale).any(axis=1)
+        out = np.empty(self.num_trusses)
+        batched = np.flatnonzero(~near)
+        if batched.size:
+            try:
+                out[batched] = self._free_apex_stiffness(batched, lengths[batched], tension[batched],
+                                                         stiffness[batched], directions[batched])
+            except np.linalg.LinAlgError:  # a singular truss: the scalar path says which
+                near[batched] = True
+        for k in np.flatnonzero(near).tolist():
+            out[k] = self.template.apex_stiffness_at(P[k], pressures[k], self.load[k], directions[k])
+        return out
+
+    def _free_apex_stiffness(self, trusses: np.ndarray, lengths: np.ndarray, tension: np.ndarray,
+                             stiffness: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        P = self.positions[trusses]
+        M, F = len(trusses), len(self.free)
+        dof = {node: 2 * j for j, node in enumerate(self.free.tolist())}
+        eye = np.eye(2)
+
+        def geometry(pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            delta = P[:, pairs[:, 1]] - P[:, pairs[:, 0]]
+            L = np.hypot(delta[..., 0], delta[..., 1])
+            return L, delta / L[..., None]
+
+        _, units = geometry(self.members)
+        K = np.zeros((M, 2 * F, 2 * F))
+
+        def add(a: int, b: int, block: np.ndarray) -> None:
+            for p, sp in ((a, -1.0), (b, 1.0)):
+                for q, sq in ((a, -1.0), (b, 1.0)):
+                    if p in dof and q in dof:
+                        K[:, dof[p]:dof[p] + 2, dof[q]:dof[q] + 2] += sp * sq * block
+
+        outer = units[..., :, None] * units[..., None, :]
+        for i, (a, b) in enumerate(self.members.tolist()):
+            add(a, b, stiffness[:, i, None, None] * outer[:, i]
+                + (tension[:, i] / lengths[:, i])[:, None, None] * (eye - outer[:, i]))
+        rows = []
+        if len(self.rigid):
+            rigid_lengths, rigid_units = geometry(self.rigid)
+            for r, (a, b) in enumerate(self.rigid.tolist()):
+                row = np.zeros((M, 2 * F))
+                if b in dof:
+                    row[:, dof[b]:dof[b] + 2] += rigid_units[:, r]
+                if a in dof:
+                    row[:, dof[a]:dof[a] + 2] -= rigid_units[:, r]
+                rows.append(row)
+        for node, direction in self.template.guides:
+            row = np.zeros((M, 2 * F))
+            row[:, dof[node]:dof[node] + 2] = (-direction[1], direction[0])
+            rows.append(row)
+        if rows:
+            C = np.stack(rows, axis=1)  # (M, m, 2F)
+            if len(self.rigid):  # the rigid members' tensions balance the rest (least squares)
+                weights = self.template.gravity_forces()[self.free]
+                external = np.repeat(weights[None], M, axis=0)
+                external[:, self._apex_free] += self.load[trusses]
+                forces = external + self._incidence @ (tension[..., None] * units)
+                f = forces.reshape(M, -1)
+                reactions = np.linalg.solve(C @ C.transpose(0, 2, 1), (C @ f[..., None]))[..., 0]
+                rigid_outer = rigid_units[..., :, None] * rigid_units[..., None, :]
+                for r, (a, b) in enumerate(self.rigid.tolist()):
+                    add(a, b, (reactions[:, r] / rigid_lengths[:, r])[:, None, None] * (eye - rigid_outer[:, r]))
+            normalised = C / np.linalg.norm(C, axis=2, keepdims=True)
+            _, _, vt = np.linalg.svd(normalised)
+            Z = vt[:, C.shape[1]:, :].transpose(0, 2, 1)  # (M, 2F, r): the free motions
+        else:
+            Z = np.repeat(np.eye(2 * F)[None], M, axis=0)
+        load = np.zeros((M, 2 * F))
+        load[:, 2 * self._apex_free:2 * self._apex_free + 2] = directions
+        reduced_load = np.einsum("kdr,kd->kr", Z, load)
+        reduced = Z.transpose(0, 2, 1) @ K @ Z
+        solution = np.linalg.solve(reduced, reduced_load[..., None])[..., 0]
+        compliance = np.sum(reduced_load * solution, axis=1)
+        held = np.linalg.norm(reduced_load, axis=1) <= HELD_TOLERANCE * np.linalg.norm(load, axis=1)
+        with np.errstate(divide="ignore"):
+            return np.where(held, math.inf, 1.0 / compliance)
+
+    def substeps_per_step(self) -> int:
+        """The batch's substeps per env step (the module docstring)."""
+        if self.scene.substeps > 0:
+            return self.scene.substeps
+        if not hasattr(self, "_default_substeps"):
+            omega = scene_omega_bound(self.scene, self.member_models, *self._chamber_limits())
+            margin = RIGID_BATCH_STABILITY if len(self.rigid) else BATCH_STABILITY
+            self._default_substeps = max(math.ceil(self.scene.time_step * omega / margin), 1)
+        return self._default_substeps
+
+    def _chamber_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        limits = [m.actuator.limits for m in self.scene.apams]
+        return np.array([lim.lower for lim in limits]), np.array([lim.upper for lim in limits])
+
+    # -- stepping ----------------------------------------------------------------------
+    def _callback(self, spring: pymunk.DampedSpring, distance: float) -> float:
+        """The substep's force computation (module docstring); errors are kept for step()
+        to raise (pymunk would print and swallow them)."""
+        try:
+            self._apply_forces()
+        except BaseException as error:
+            self._callback_errors.append(error)
+        return 0.0
+
+    def _apply_forces(self) -> None:
+        h = self._substep_h
+        positions, velocities = self._read_state()
+        P = self.positions
+        P[:, self.free] = positions
+        V = self.velocities
+        V[:, self.free] = velocities
+        frozen = ~np.isfinite(positions).all(axis=(1, 2)) | ~np.isfinite(velocities).all(axis=(1, 2))
+        if frozen.any():
+            self._frozen |= frozen
+            P[frozen] = self.step_start[0][frozen]
+            V[frozen] = 0.0
+        a, b = self.members[:, 0], self.members[:, 1]
+        delta = P[:, b] - P[:, a]
+        L = np.hypot(delta[..., 0], delta[..., 1])
+        units = delta / np.where(L > 0, L, 1.0)[..., None]
+        pressures = self._substep_pressures
+        T = self.tensions(L, pressures)
+        slack = PROJECTION_SLACK * self.stroke
+        outside = (L < self.min_lengths - slack) | (L > self.max_lengths + slack)
+        self._overshoot = outside.any(axis=1)
+        if self.scene.ground is not None:
+            ground_slack = PROJECTION_SLACK * self._ground_scale
+            self._overshoot |= (positions[..., 1] < self.scene.ground - ground_slack).any(axis=1)
+        if self._damped:
+            T = T + self._damping_tensions(h, V, units, T)
+        force = self._incidence @ (T[..., None] * units)  # (N, F, 2)
+        force[:, self._apex_free] += self.load
+        force[self._frozen] = 0.0
+        self._write_forces[self._rows] = force.reshape(-1, 2)
+        pb.set_space_bodies(self.space, pb.BodyFields.FORCE, self._forces_buffer)
+        self._velocities_at_forces = V[:, self.free].copy()
+
+    def _damping_tensions(self, h: float, V: np.ndarray, units: np.ndarray, T: np.ndarray) -> np.ndarray:
+        """The exactly integrated damping tensions (N, n): World._member_forces, vectorised."""
+        a, b = self.members[:, 0], self.members[:, 1]
+        w = self._w_diagonal
+        c, root = self._damping, self._root_damping
+        external = self._external_full
+        rates = np.einsum("knd,knd->kn", units, V[:, b] - V[:, a])
+        free = np.einsum("knd,knd->kn", units, external[:, b] - external[:, a]) - w * T
+        pi, pj = self._pair_i, self._pair_j
+        W_ij = np.einsum("kmd,kmd->km", units[:, pi], units[:, pj]) * self._pair_weight
+        if len(pi):
+            np.subtract.at(free, (slice(None), pi), W_ij * T[:, pj])
+            np.subtract.at(free, (slice(None), pj), W_ij * T[:, pi])
+        accelerations = free
+        previous = self._previous
+        if previous is not None:
+            velocities_before, h_before, damping_before = previous
+            wd = w * damping_before
+            if len(pi):
+                np.add.at(wd, (slice(None), pi), W_ij * damping_before[:, pj])
+                np.add.at(wd, (slice(None), pj), W_ij * damping_before[:, pi])
+            kick = V - velocities_before
+            measured = np.einsum("knd,knd->kn", units, kick[:, b] - kick[:, a]) / h_before + wd
+            smooth = (np.abs(measured - free) <= IMPACT_RATIO * np.abs(free) + IMPACT_FLOOR).all(axis=1)
+            smooth &= ~self._fresh_substep
+            accelerations = np.where(smooth[:, None], measured, free)
+        x = root * rates
+        y = h * root * accelerations
+        diagonal = h * c * w
+        off = h * root[pi] * root[pj] * W_ij
+        if len(pi):
+            row_sums = diagonal + np.zeros_like(x)
+            np.add.at(row_sums, (slice(None), pi), np.abs(off))
+            np.add.at(row_sums, (slice(None), pj), np.abs(off))
+            series = row_sums.max(axis=1) <= SERIES_NORM
+        else:
+            series = np.full(len(x), bool(diagonal.max(initial=0.0) <= SERIES_NORM))
+
+        def times_s(v: np.ndarray) -> np.ndarray:
+            out = diagonal * v
+            if len(pi):
+                np.add.at(out, (slice(None), pi), off * v[:, pj])
+                np.add.at(out, (slice(None), pj), off * v[:, pi])
+            return out
+
+        if len(pi) == 0:  # S is diagonal: phi and chi elementwise
+            phi, chi = _phi_chi(diagonal + np.zeros_like(x))
+            damping = phi * x + chi * y
+        else:
+            inner = times_s(x / 6 + y / 24)
+            outer = times_s(x / 2 + y / 6 - inner)
+            damping = x + y / 2 - outer
+            if not series.all():
+                k = np.flatnonzero(~series)
+                S = np.zeros((len(k), len(w), len(w)))
+                S[:, np.arange(len(w)), np.arange(len(w))] = diagonal
+                S[:, pi, pj] = off[k]
+                S[:, pj, pi] = off[k]
+                values, vectors = np.linalg.eigh(S)
+                phi, chi = _phi_chi(np.maximum(values, 0.0))
+                rotated_x = np.einsum("kji,kj->ki", vectors, x[k])
+                rotated_y = np.einsum("kji,kj->ki", vectors, y[k])
+                damping[k] = np.einsum("kij,kj->ki", vectors, phi * rotated_x + chi * rotated_y)
+        damping = root * damping
+        self._previous = (V.copy(), h, damping)
+        return damping
+
+    def step(self, command: np.ndarray, load: np.ndarray, pneumatics: Pneumatics
+             ) -> tuple[int, list[str | None]]:
+        """One env step of every truss toward ``command`` (N, n, 2) Pa under apex
+        ``load`` (N, 2) N. Returns the substeps taken and, per truss, why its state cannot
+        go on (``check``; with a fixed ``substeps``, also a substep too long for the
+        stability of its step), or None: such a truss must be placed anew."""
+        command = pneumatics.clip(command)
+        self.load = np.asarray(load, dtype=float).reshape(self.num_trusses, 2)
+        substeps = self.substeps_per_step()
+        span = self.scene.time_step
+        h = span / substeps
+        self._sync()
+        self.step_start = (self.positions.copy(), self.velocities.copy())
+        self.start_pressures = self.pressures.copy()
+        self._frozen[:] = False
+        external = np.zeros_like(self.positions)
+        external[:, self.free] = self.gravity
+        external[:, self.apex] += self.load / self.template.masses[self.apex]
+        self._external_full = external
+        if self._substep_length is not None and self._substep_length != h:
+            self._shift_velocities((h - self._substep_length) / 2 / self._substep_length)
+        self._start_fresh(h)
+        ends = (np.arange(1, substeps + 1) * h)[:, None, None, None]
+        ends[-1] = span
+        schedule = relax_pressures(self.pressures[None], command[None], ends, pneumatics.time_constant)
+        for j in range(substeps):
+            self._substep_h = h
+            self._substep_pressures = schedule[j]
+            self._fresh_substep = self._fresh if j == 0 else np.zeros(self.num_trusses, dtype=bool)
+            self._overshoot = np.zeros(self.num_trusses, dtype=bool)
+            self.space.step(h)
+            if self._callback_errors:
+                error = self._callback_errors.pop()
+                self._callback_errors.clear()
+                raise RuntimeError("the batch's force callback failed inside pymunk") from error
+            if self._frozen.any():
+                self._hold_frozen()
+            if self._overshoot.any():
+                self._project(self._overshoot)
+        self._fresh[:] = False
+        self._substep_length = h
+        self.pressures = np.array(schedule[-1])
+        self._sync()
+        self._record_kick(self._velocities_at_forces)
+        reasons = self.check()
+        if self.scene.substeps > 0:
+            for k in np.flatnonzero(self._unstable(command, h)).tolist():
+                reasons[k] = reasons[k] or (
+                    f"substeps = {substeps} is too few to integrate this step stably")
+        return substeps, reasons
+
+    def _hold_frozen(self) -> None:
+        positions, velocities = self._read_state()
+        frozen = self._frozen
+        positions[frozen] = self.step_start[0][frozen][:, self.free]
+        velocities[frozen] = 0.0
+        self._write(positions, velocities)
+
+    def _start_fresh(self, h: float) -> None:
+        """Trusses placed anew start from true velocities: give them the leapfrog's half
+        kick of the free forces, ``v(h/2) = v(0) + h/2 a(0)`` (a guided node along its guide)."""
+        fresh = self._fresh
+        if not fresh.any():
+            return
+        P = self.positions[fresh]
+        lengths = self.lengths(P)
+        delta = P[:, self.members[:, 1]] - P[:, self.members[:, 0]]
+        units = delta / np.where(lengths > 0, lengths, 1.0)[..., None]
+        T = self.tensions(lengths, self.pressures[fresh])
+        force = self._incidence @ (T[..., None] * units)
+        force[:, self._apex_free] += self.load[fresh]
+        acceleration = force * self._free_inverse_mass[None, :, None] + self.gravity
+        for i, direction in self.template.guides:
+            j = int(np.flatnonzero(self.free == i)[0])
+            d = np.asarray(direction, dtype=float)
+            acceleration[:, j] = (acceleration[:, j] @ d)[:, None] * d
+        positions, velocities = self._read_state()
+        velocities[fresh] += h / 2 * acceleration
+        self._write(positions, velocities)
+
+    def _record_kick(self, before: np.ndarray) -> None:
+        """The last substep's kick per truss, unless a contact made it an impact
+        (World._record_kick's test, vectorised)."""
+        velocities = self.velocities[:, self.free]
+        kick = velocities - before
+        self._last_kick = kick
+        lengths = self.lengths()
+        outside = (lengths < self.min_lengths) | (lengths > self.max_lengths)
+        landing = self._substep_length * (IMPACT_RATIO * float(np.hypot(*self.gravity)) + IMPACT_FLOOR)
+        full_kick = np.zeros_like(self.positions)
+        full_kick[:, self.free] = kick
+        delta = self.positions[:, self.members[:, 1]] - self.positions[:, self.members[:, 0]]
+        along = np.einsum("knd,knd->kn", delta, full_kick[:, self.members[:, 1]] - full_kick[:, self.members[:, 0]])
+        along = along / np.where(lengths > 0, lengths, 1.0)
+        impact = (outside & (np.abs(along) > landing)).any(axis=1)
+        if self.scene.ground is not None:
+            on = self.positions[:, self.free, 1] <= self.scene.ground
+            impact |= (on & (np.abs(kick[..., 1]) > landing)).any(axis=1)
+        self._kick_valid = ~impact
+
+    def _shift_velocities(self, fraction: float) -> None:
+        """v += fraction * (last kick) for trusses whose last kick was smooth."""
+        positions, velocities = self._read_state()
+        velocities += fraction * np.where(self._kick_valid[:, None, None], self._last_kick, 0.0)
+        self._write(positions, velocities)
+
+    @property
+    def _ground_scale(self) -> np.ndarray:
+        return np.array(self.template._ground_scale)
+
+    def _project(self, trusses: np.ndarray) -> None:
+        """World._project_onto_limits for the trusses in the mask, vectorised over them."""
+        positions, velocities = self._read_state()
+        P = self.positions.copy()
+        P[:, self.free] = positions
+        k = np.flatnonzero(trusses)
+        X = P[k]
+        w = self.template.inverse_masses
+        guide_of = self.template._guide_of
+        for _ in range(PROJECTION_ITERATIONS):
+            worst = 0.0
+            for a, b, low, high, precision in self.template._projected:
+                d = X[:, b] - X[:, a]
+                L = np.hypot(d[:, 0], d[:, 1])
+                excess = np.where(L > high, L - high, np.where(L < low, L - low, 0.0))
+                active = (np.abs(excess) > precision) & (L > 0)
+                if not active.any():
+                    continue
+                worst = max(worst, float(np.max(np.abs(excess[active]) - precision)))
+                u = d / np.where(L > 0, L, 1.0)[:, None]
+                gradients = []
+                for node, sign in ((a, -1.0), (b, 1.0)):
+                    g = sign * u
+                    if node in guide_of:
+                        direction = np.array(guide_of[node])
+                        g = (g @ direction)[:, None] * direction
+                    gradients.append((node, g))
+                weight = sum(w[node] * np.sum(g * g, axis=1) for node, g in gradients)
+                scale = np.where(active & (weight > 0), -excess / np.where(weight > 0, weight, 1.0), 0.0)
+                for node, g in gradients:
+                    X[:, node] += (scale * w[node])[:, None] * g
+            for node, ground, precision in self.template._ground_projected:
+                excess = X[:, node, 1] - ground
+                active = excess < -precision
+                if not active.any():
+                    continue
+                worst = max(worst, float(np.max(-excess[active] - precision)))
+                gx, gy = guide_of.get(node, (0.0, 1.0))
+                if gy == 0.0:
+                    continue
+                X[:, node, 0] -= np.where(active, excess * gx / gy, 0.0)
+                X[:, node, 1] -= np.where(active, excess, 0.0)
+            if worst == 0.0:
+                break
+        P[k] = X
+        self._write(P[:, self.free], velocities)
+
+    # -- checks ------------------------------------------------------------------------
+    def check(self) -> list[str | None]:
+        """Per truss, why its state cannot go on (World._check's reasons), or None."""
+        positions, velocities = self.positions, self.velocities
+        reasons: list[str | None] = [None] * self.num_trusses
+        finite = np.isfinite(positions).all(axis=(1, 2)) & np.isfinite(velocities).all(axis=(1, 2))
+        far = np.abs(np.where(np.isfinite(positions), positions, 0.0)).max(axis=(1, 2)) > WORKSPACE
+        lengths = self.lengths()
+        beyond = np.maximum(lengths - self.max_lengths, self.min_lengths - lengths) / self.stroke
+        beyond = np.maximum(np.nan_to_num(beyond, nan=0.0).max(axis=1), 0.0)
+        below = np.zeros(self.num_trusses)
+        if self.scene.ground is not None:
+            depth = (self.scene.ground - positions[:, self.free, 1]) / self._ground_scale
+            below = np.maximum(np.nan_to_num(depth, nan=0.0).max(axis=1), 0.0)
+        for k in np.flatnonzero(~finite | self._frozen | far | (beyond > LIMIT_TOLERANCE)
+                                | (below > LIMIT_TOLERANCE)).tolist():
+            if not finite[k] or self._frozen[k]:
+                reasons[k] = "non-finite node state"
+            elif far[k]:
+                reasons[k] = f"a node left the {WORKSPACE:g} m workspace"
+            elif beyond[k] > LIMIT_TOLERANCE:
+                reasons[k] = (f"a length limit's joint gave way: {100 * beyond[k]:.1f} % of the stroke "
+                              f"beyond it (tolerance {100 * LIMIT_TOLERANCE:.0f} %)")
+            else:
+                reasons[k] = (f"the ground gave way: a node {100 * below[k]:.1f} % of its members' "
+                              f"stroke below it (tolerance {100 * LIMIT_TOLERANCE:.0f} %)")
+        return reasons
+
+    def _unstable(self, command: np.ndarray, h: float) -> np.ndarray:
+        """(N,) trusses for which ``h`` is longer than their step's stable substep
+        (``World._stable_substep`` at the step's start, the fixed-count case only)."""
+        t = self.template
+        out = np.zeros(self.num_trusses, dtype=bool)
+        for k, (positions, start_pressures) in enumerate(zip(self.step_start[0], self.start_pressures,
+                                                             strict=True)):
+            t.pressures = start_pressures
+            _, stiffnesses, _ = t._step_bounds(command[k], positions.tolist())
+            out[k] = h > t._stable_substep(stiffnesses)
+        return out

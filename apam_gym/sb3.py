@@ -1,0 +1,105 @@
+"""stable-baselines3 adapter of the native vector env (SB3 takes its own ``VecEnv`` class,
+not a Gymnasium ``VectorEnv``).
+
+    from apam_gym.sb3 import make_sb3_vec_env
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    venv = VecNormalize(VecMonitor(make_sb3_vec_env("apam_gym/Triangle-v0", num_envs=64)))
+    PPO("MlpPolicy", venv).learn(100_000)
+
+Each truss's episode ends by truncation (the time limit or a numerical failure; the task
+has no terminal state): the adapter reports it as SB3 expects, ``done`` with
+``info["TimeLimit.truncated"] = True`` and ``info["terminal_observation"]`` the last
+observation, so that PPO bootstraps the value of the state it was cut off in. The
+vector env runs in ``SAME_STEP`` autoreset mode, as SB3 resets within the step.
+
+rl-baselines3-zoo: its ``ExperimentManager`` builds every env with
+``default_vec_env_cls``; a module passed with ``--gym-packages`` may set it, e.g.
+``rl_zoo3.exp_manager.ExperimentManager.default_vec_env_cls = ...``. This module's
+``SB3VecEnv`` takes the vector env itself, not a list of env factories, so with the zoo
+build it through ``make_sb3_vec_env`` in your own training script, or train with
+``python -m rl_zoo3.train --gym-packages apam_gym --vec-env subproc`` on the single env.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from stable_baselines3.common.vec_env import VecEnv
+
+from apam_gym.vector_env import ApamVectorEnv
+
+__all__ = ["SB3VecEnv", "make_sb3_vec_env"]
+
+# per-truss info keys copied into SB3's per-env info dicts
+_INFO_KEYS = ("is_success", "apex_error", "apex_stiffness", "numerical_failure")
+
+
+class SB3VecEnv(VecEnv):
+    """An ``ApamVectorEnv`` (in ``SAME_STEP`` autoreset mode) as an SB3 ``VecEnv``."""
+
+    def __init__(self, env: ApamVectorEnv) -> None:
+        if env.autoreset_mode is not AutoresetMode.SAME_STEP:
+            raise ValueError("SB3VecEnv needs the vector env in AutoresetMode.SAME_STEP (make_sb3_vec_env "
+                             f"builds it so), got {env.autoreset_mode}")
+        self.env = env
+        super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
+        self._actions: np.ndarray | None = None
+
+    def reset(self) -> np.ndarray:
+        seed = self._seeds[0] if self._seeds and self._seeds[0] is not None else None
+        observation, _ = self.env.reset(seed=seed)
+        self._reset_seeds()
+        self._reset_options()
+        return observation.astype(np.float32)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self):
+        observation, reward, terminated, truncated, info = self.env.step(self._actions)
+        done = terminated | truncated
+        infos: list[dict[str, Any]] = [
+            {key: info[key][k] for key in _INFO_KEYS if key in info} for k in range(self.num_envs)]
+        if done.any():
+            final = info.get("final_obs")
+            for k in np.flatnonzero(done).tolist():
+                infos[k]["TimeLimit.truncated"] = bool(truncated[k] and not terminated[k])
+                infos[k]["terminal_observation"] = np.asarray(final[k], dtype=np.float32)
+                final_info = info.get("final_info", {})
+                for key in _INFO_KEYS:
+                    if key in final_info:
+                        infos[k][key] = final_info[key][k]
+        return observation.astype(np.float32), reward.astype(np.float32), done, infos
+
+    def close(self) -> None:
+        self.env.close()
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        return [getattr(self.env, attr_name)] * len(self._get_indices(indices))
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        setattr(self.env, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        result = getattr(self.env, method_name)(*method_args, **method_kwargs)
+        return [result] * len(self._get_indices(indices))
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices=None) -> list[bool]:
+        return [False] * len(self._get_indices(indices))
+
+    def _get_indices(self, indices) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        return [indices] if isinstance(indices, int) else list(indices)
+
+
+def make_sb3_vec_env(env_id: str, num_envs: int, **kwargs: Any) -> SB3VecEnv:
+    """``gym.make_vec(env_id, num_envs, autoreset_mode=SAME_STEP, **kwargs)`` for SB3."""
+    env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                       autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
+    return SB3VecEnv(env)

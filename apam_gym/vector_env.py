@@ -1,0 +1,272 @@
+"""The native vector env: many trusses stepped together in one pymunk space.
+
+``gym.make_vec("apam_gym/Triangle-v0", num_envs=256)`` builds it (every id registers it as
+its ``vector_entry_point``); it takes the same kwargs as ``gym.make``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from apam_gym import task as task_module
+from apam_gym.batch_world import BatchWorld
+from apam_gym.env import (
+    LOAD_SCALE,
+    POSITION_SCALE,
+    STIFFNESS_SCALE,
+    VELOCITY_SCALE,
+    ApamEnv,
+    start_pressures,
+)
+from apam_gym.task import STIFFNESS_CEILING, STIFFNESS_FLOOR, Task
+
+__all__ = ["ApamVectorEnv"]
+
+
+class ApamVectorEnv(VectorEnv):
+    """
+    ## Description
+
+    ``num_envs`` independent copies of an ``ApamEnv`` (see its docstring for the robot, the
+    task, the spaces and the rewards), simulated together: every truss is a separate set
+    of bodies and joints in one pymunk space, their member forces computed at once in
+    numpy (``apam_gym.batch_world``). Per truss it has the single env's observation,
+    action, reward terms, ``is_success``, targets, loads and stiffness goals (drawn from
+    the vector env's seeded generator), so a policy trained on one runs on the other.
+
+    ## Spaces
+
+    ``single_action_space`` and ``single_observation_space`` are the single env's flat
+    spaces; ``action_space`` and ``observation_space`` are them batched (``num_envs``
+    rows). ``observation_mode="goal"`` is not offered here (use the single env).
+
+    ## Episode End
+
+    Each truss is truncated after ``max_episode_steps`` (the registered 200), or at once
+    on a numerical failure (``info["numerical_failure"]``, ``info["failure_reason"]``);
+    the other trusses go on undisturbed. There is no terminal state.
+
+    ## Autoreset
+
+    ``autoreset_mode=AutoresetMode.NEXT_STEP`` (the default, as Gymnasium's own vector
+    envs): the step after a truss ends resets it, returning its first observation with
+    reward 0 and no termination. ``AutoresetMode.SAME_STEP``: the truss is reset within
+    the step that ended it; that step returns the new first observation, with the last
+    one in ``info["final_obs"]`` and its info in ``info["final_info"]`` (each with its
+    ``_`` mask).
+
+    ## Substeps
+
+    One substep length for the whole batch, fixed per scene at a bound on the stiffness
+    any state of the scene can reach (``BatchWorld.substeps_per_step``): no truss makes
+    the others pay for its stiffness, and none fails for want of substeps. ``substeps=k``
+    fixes k per env step instead (a truss that k cannot integrate stably then fails).
+
+    ## Info
+
+    Gymnasium's vector layout: every key of the single env's info as an array over the
+    trusses, with a boolean ``_key`` mask of the trusses that have it; ``reward_terms`` is
+    a dict of arrays.
+
+    ## Arguments
+
+    ``num_envs``, ``max_episode_steps``, ``autoreset_mode``, and every kwarg of
+    ``gym.make`` (scene, task and actuator options, ``reset_noise``).
+
+    ## Version History
+
+    * v0: initial release.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int = 1, scene: str = "triangle", max_episode_steps: int = 200,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+                 observation_mode: str = "flat", **kwargs: Any) -> None:
+        if observation_mode != "flat":
+            raise ValueError(f"observation_mode must be 'flat' in the vector env, got {observation_mode!r}")
+        if not isinstance(max_episode_steps, int) or max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}")
+        autoreset_mode = AutoresetMode(autoreset_mode)
+        if autoreset_mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+            raise ValueError(f"autoreset_mode must be NEXT_STEP or SAME_STEP, got {autoreset_mode!r}")
+        if kwargs.get("render_mode") is not None:
+            raise ValueError("the vector env does not render; render a single env (gym.make)")
+        kwargs.pop("render_mode", None)
+        # the single env checks every kwarg and builds the scene, pneumatics and task config
+        self._single = ApamEnv(scene, **kwargs)
+        self.scene, self.pneumatics = self._single.scene, self._single.pneumatics
+        self.task_config, self.model = self._single.task_config, self._single.model
+        self.reset_noise = self._single.reset_noise
+        self.world = BatchWorld(self.scene, num_envs)
+        self.num_envs = num_envs
+        self.max_episode_steps = max_episode_steps
+        self.metadata = {**self.metadata, "autoreset_mode": autoreset_mode}
+        self.autoreset_mode = autoreset_mode
+        self.single_action_space = self._single.action_space
+        self.single_observation_space = self._single.observation_space
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        guide = self.scene.nodes[self.scene.apex].guide
+        self.tasks = [Task(self.task_config, self.scene.time_step, guide) for _ in range(num_envs)]
+        n = len(self.scene.apams)
+        self._steps = np.zeros(num_envs, dtype=int)
+        self._previous_action = np.zeros((num_envs, 2 * n))
+        self._loads = np.zeros((num_envs, 2))
+        self._done = np.zeros(num_envs, dtype=bool)
+        self._starts = np.zeros((num_envs, 2))
+        self._span = self.world.max_lengths - self.world.min_lengths
+
+    # -- reset -------------------------------------------------------------------------
+    def _reset_trusses(self, trusses: np.ndarray) -> None:
+        """Start trusses anew: scene positions at rest, start pressures (with the
+        ``reset_noise`` spread), a new target, load and stiffness goal each."""
+        if trusses.size == 0:
+            return
+        pressures = np.repeat(start_pressures(self.pneumatics)[None], len(trusses), axis=0)
+        if self.reset_noise > 0:
+            spread = self.reset_noise * (self.pneumatics.upper - self.pneumatics.lower) / 2
+            pressures = self.pneumatics.clip(
+                pressures + self.np_random.uniform(-1.0, 1.0, size=pressures.shape) * spread)
+        positions = np.repeat(self.world.start_positions[None], len(trusses), axis=0)
+        self.world.set_state(trusses, positions, np.zeros_like(positions), pressures)
+        apex_start = self.world.start_positions[self.scene.apex]
+        for k in trusses.tolist():
+            self.tasks[k].reset(self.np_random, apex_start)
+            self._loads[k] = self.tasks[k].load(0)
+        self._steps[trusses] = 0
+        self._previous_action[trusses] = self.pneumatics.action_from_command(pressures)
+        self._starts[trusses] = apex_start
+
+    def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
+        if isinstance(seed, list):
+            raise ValueError("seed must be an int or None: the trusses share one generator")
+        super().reset(seed=seed)
+        self._reset_trusses(np.arange(self.num_envs))
+        self.world.load = self._loads.copy()
+        self._done[:] = False
+        observation, info, _ = self._observe(np.zeros(self.num_envs, dtype=int), [None] * self.num_envs,
+                                             self._previous_action)
+        return observation, info
+
+    # -- step --------------------------------------------------------------------------
+    def step(self, actions):
+        actions = np.asarray(actions, dtype=float).reshape(self.num_envs, -1)
+        commands = self.pneumatics.command_from_action(actions)  # raises on NaN
+        clipped = np.clip(actions, -1.0, 1.0)
+        next_step = self.autoreset_mode is AutoresetMode.NEXT_STEP
+        restarting = np.flatnonzero(self._done) if next_step else np.zeros(0, dtype=int)
+        for k, task in enumerate(self.tasks):
+            self._loads[k] = task.load(int(self._steps[k]))
+        substeps, reasons = self.world.step(commands, self._loads, self.pneumatics)
+        failed = np.array([reason is not None for reason in reasons])
+        if failed.any():  # their state is their step's start, as the single env restores it
+            k = np.flatnonzero(failed)
+            start_positions, start_velocities = self.world.step_start
+            self.world.set_state(k, start_positions[k], start_velocities[k], self.world.start_pressures[k])
+        self._steps += 1
+        if restarting.size:  # NEXT_STEP: the step after an end is the truss's reset
+            self._reset_trusses(restarting)
+            failed[restarting] = False
+            for k in restarting.tolist():
+                reasons[k] = None
+        self.world.load = self._loads.copy()
+        observation, info, terms = self._observe(np.full(self.num_envs, substeps), reasons, clipped)
+        reward = sum(terms.values())
+        kept = np.ones(self.num_envs, dtype=bool)
+        kept[restarting] = False
+        reward = np.where(kept, reward, 0.0)
+        for value in info["reward_terms"].values():
+            value[~kept] = 0.0
+        self._previous_action[kept] = clipped[kept]
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        truncated = (failed | (self._steps >= self.max_episode_steps)) & kept
+        if not next_step and truncated.any():  # SAME_STEP: reset within this step
+            ended = np.flatnonzero(truncated)
+            final_info = info
+            final_observation = observation
+            self._reset_trusses(ended)
+            self.world.load = self._loads.copy()
+            observation, info, _ = self._observe(np.full(self.num_envs, substeps), reasons, clipped)
+            info["final_obs"] = np.array([final_observation[k] if truncated[k] else None
+                                          for k in range(self.num_envs)], dtype=object)
+            info["_final_obs"] = truncated.copy()
+            info["final_info"] = final_info
+            info["_final_info"] = truncated.copy()
+        self._done = truncated.copy()
+        return observation, reward, terminated, truncated, info
+
+    # -- observation, reward and info ----------------------------------------------------
+    def _observe(self, substeps: np.ndarray, reasons: list[str | None], actions: np.ndarray):
+        world, config, scene = self.world, self.task_config, self.scene
+        apex = world.positions[:, scene.apex]
+        target = np.array([task.target(int(step)) for task, step in zip(self.tasks, self._steps, strict=True)])
+        lengths = world.lengths()
+        tensions, _ = world.tensions_and_stiffnesses(lengths, world.pressures)
+        directions = self._directions()
+        k_apex = world.apex_stiffness(directions)
+        goals = (np.array([task.stiffness_goal for task in self.tasks])
+                 if config.has_stiffness_goal else None)
+        error = apex - target
+        failed = np.array([reason is not None for reason in reasons])
+        info: dict[str, Any] = {
+            "apex_position": apex.copy(),
+            "target": target,
+            "apex_error": np.hypot(error[:, 0], error[:, 1]),
+            "apex_stiffness": k_apex,
+            "pressures": world.pressures.copy(),
+            "lengths": lengths,
+            "tensions": tensions,
+            "load": self._loads.copy(),
+            "substeps": np.asarray(substeps, dtype=int),
+            "numerical_failure": failed,
+            "is_success": task_module.is_success(config, apex, target, k_apex, goals),
+        }
+        if goals is not None:
+            info["stiffness_goal"] = goals
+        if failed.any():
+            info["failure_reason"] = np.array([reason or "" for reason in reasons], dtype=object)
+            info["_failure_reason"] = failed.copy()
+        for key in list(info):
+            if not key.startswith("_") and f"_{key}" not in info:
+                info[f"_{key}"] = np.ones(self.num_envs, dtype=bool)
+        pressure_obs = self.pneumatics.action_from_command(world.pressures)
+        length_obs = 2 * (lengths - world.min_lengths) / self._span - 1
+        rows = [(apex - self._starts) / POSITION_SCALE,
+                world.velocities[:, scene.apex] / VELOCITY_SCALE,
+                (target - apex) / POSITION_SCALE, pressure_obs, length_obs]
+        if config.has_load:
+            rows.append(self._loads / LOAD_SCALE)
+        if goals is not None:
+            clipped = np.clip(k_apex, STIFFNESS_FLOOR, STIFFNESS_CEILING)
+            rows.append(np.log(goals / STIFFNESS_SCALE)[:, None])
+            rows.append(np.log(clipped / goals)[:, None])
+        observation = np.concatenate(rows, axis=1)
+        terms = task_module.reward_terms(config, apex, target, k_apex, goals, actions,
+                                         self._previous_action)
+        info["reward_terms"] = {name: value.copy() for name, value in terms.items()}
+        info["_reward_terms"] = np.ones(self.num_envs, dtype=bool)
+        return observation, info, terms
+
+    def _directions(self) -> np.ndarray:
+        """(N, 2) unit directions of the apex stiffness: each truss's load's, else the
+        configured one."""
+        default = np.asarray(self.task_config.stiffness_direction, dtype=float)
+        default = default / math.hypot(*default)
+        norms = np.hypot(self._loads[:, 0], self._loads[:, 1])
+        return np.where(norms[:, None] > 0, self._loads / np.where(norms > 0, norms, 1.0)[:, None], default)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        self._single.close()
+
+
+def make_vector_env(num_envs: int = 1, **kwargs: Any) -> gym.vector.VectorEnv:
+    """The registered ``vector_entry_point``."""
+    return ApamVectorEnv(num_envs=num_envs, **kwargs)
+

@@ -1,0 +1,228 @@
+"""The batched world and the native vector env against the single env's physics and API."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import apam_gym  # noqa: F401  (registers the ids)
+from apam_gym.batch_world import BatchWorld, scene_omega_bound
+from apam_gym.env import ApamEnv, start_pressures
+from apam_gym.world import World
+
+SCENES = ("single", "triangle", "tripod", "tower")
+IDS = tuple(f"apam_gym/{name}-v0" for name in ("Single", "Triangle", "Tripod", "Tower"))
+
+
+def _start(env: ApamEnv, count: int):
+    positions = np.array([node.position for node in env.scene.nodes])
+    return (np.repeat(positions[None], count, axis=0), np.zeros((count, *positions.shape)),
+            np.repeat(start_pressures(env.pneumatics)[None], count, axis=0))
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_batch_world_follows_the_world(scene):
+    """Every truss of a batch integrates the World's equations by the World's scheme: at
+    the same fixed substeps, commands and loads (random, limits and ground in play), its
+    apex follows a World's. The two start their leapfrog differently (the batch from the
+    forces at the start, the World from its first kick), which differs by up to 2e-5 m in
+    the first steps and is damped out; from step 40 on they agree to 1e-6 m for the truss
+    at the origin (measured 1e-13 to 1e-16 m in free motion, 5e-9 m with a node resting on
+    the ground, where the contact's position correction acts on the last bits). The others sit elsewhere in the space, so
+    their coordinates round differently: they agree with it to 1e-6 m (measured 1e-7 m at
+    worst, a node resting on the ground, whose contact correction acts on the last bits;
+    1e-14 m in free motion). A wrong damping coupling, force sign, load or body order
+    differs by millimetres."""
+    env = ApamEnv(scene, substeps=100)
+    count = 3
+    batch = BatchWorld(env.scene, count)
+    batch.set_state(np.arange(count), *_start(env, count))
+    world = World(env.scene)
+    positions, velocities, pressures = _start(env, 1)
+    world.set_state(positions[0], velocities[0], pressures[0])
+    rng = np.random.default_rng(3)
+    for step in range(100):
+        command = env.pneumatics.command_from_action(rng.uniform(-1, 1, size=2 * env.pneumatics.n))
+        load = rng.uniform(-2.0, 2.0, size=2)
+        world.external_force = load
+        assert world.step(command, env.pneumatics).failure is None
+        _, reasons = batch.step(np.repeat(command[None], count, axis=0), np.repeat(load[None], count, axis=0),
+                                env.pneumatics)
+        assert reasons == [None] * count
+        if step >= 40:
+            assert np.max(np.abs(batch.positions[0] - world.positions())) <= 1e-6
+        assert np.max(np.abs(batch.positions - batch.positions[0])) <= 1e-6
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_batched_apex_stiffness_is_the_worlds(scene):
+    """The batched apex stiffness (the trusses without contacts solved together) equals
+    World.apex_stiffness_at truss by truss, in random states under random loads and
+    directions: to 1e-10 relative (measured 1e-13), inf where the World says inf."""
+    env = ApamEnv(scene)
+    count = 16
+    batch = BatchWorld(env.scene, count)
+    batch.set_state(np.arange(count), *_start(env, count))
+    rng = np.random.default_rng(5)
+    for _ in range(15):
+        command = env.pneumatics.command_from_action(rng.uniform(-1, 1, size=(count, 2 * env.pneumatics.n)))
+        batch.step(command, rng.uniform(-3, 3, size=(count, 2)), env.pneumatics)
+        angle = rng.uniform(0, 2 * np.pi, count)
+        directions = np.column_stack([np.cos(angle), np.sin(angle)])
+        stiffness = batch.apex_stiffness(directions)
+        for k in range(count):
+            expected = batch.template.apex_stiffness_at(batch.positions[k], batch.pressures[k],
+                                                        batch.load[k], directions[k])
+            if np.isinf(expected):
+                assert stiffness[k] == expected
+            else:
+                assert abs(stiffness[k] - expected) <= 1e-10 * abs(expected)
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_scene_omega_bound_bounds_the_stiffest_state(scene):
+    """The scene's frequency bound is above the largest natural frequency of the truss in
+    random states at the chamber limits' corners (the eigenvalues of M^-1 K, from the
+    statics stiffness matrix): a bound below it would let the batch's fixed substeps go
+    unstable."""
+    env = ApamEnv(scene)
+    batch = BatchWorld(env.scene, 1)
+    bound = scene_omega_bound(env.scene, batch.member_models, env.pneumatics.lower, env.pneumatics.upper)
+    from apam_gym.statics import stiffness_matrix
+    free = list(env.scene.free_nodes)
+    masses = np.repeat(batch.template.masses[free], 2)
+    largest = 0.0
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        positions = batch.start_positions + rng.normal(0, 0.01, batch.start_positions.shape)
+        positions[[i for i, node in enumerate(env.scene.nodes) if node.fixed]] = \
+            batch.start_positions[[i for i, node in enumerate(env.scene.nodes) if node.fixed]]
+        lengths = batch.lengths(positions[None])[0]
+        if np.any(lengths < batch.min_lengths) or np.any(lengths > batch.max_lengths):
+            continue
+        corners = rng.integers(0, 2, size=env.pneumatics.lower.shape)
+        pressures = np.where(corners == 0, env.pneumatics.lower, env.pneumatics.upper)
+        tension, stiffness = batch.tensions_and_stiffnesses(lengths[None], pressures[None])
+        K = stiffness_matrix(positions, batch.members, free, stiffness[0], tension[0])
+        omega = np.sqrt(np.max(np.abs(np.linalg.eigvals(K / np.sqrt(np.outer(masses, masses))))))
+        largest = max(largest, float(omega))
+    assert largest > 0
+    assert largest <= bound
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_vector_env_spaces_seeding_and_steps(env_id):
+    """gym.make_vec uses the native vector env; its spaces are the single env's batched,
+    a seed fixes every draw, observations stay in the space and finite."""
+    env = gym.make_vec(env_id, num_envs=4)
+    single = gym.make(env_id)
+    assert type(env).__name__ == "ApamVectorEnv"
+    assert env.single_observation_space == single.observation_space
+    assert env.single_action_space == single.action_space
+    first, _ = env.reset(seed=7)
+    again, info = env.reset(seed=7)
+    assert np.array_equal(first, again)
+    assert env.observation_space.contains(first)
+    assert info["_apex_error"].all()
+    env.action_space.seed(0)
+    for _ in range(5):
+        observation, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert np.all(np.isfinite(observation)) and np.all(np.isfinite(reward))
+        assert reward.shape == (4,) and not terminated.any()
+        total = sum(info["reward_terms"].values())
+        assert np.allclose(total, reward, rtol=0, atol=1e-12)
+
+
+def test_vector_truss_observation_matches_the_single_env():
+    """A truss of the vector env and the single env, given the same state, observe the
+    same (the same rows, scales, clipping), and the reward terms agree."""
+    env = gym.make_vec("apam_gym/Triangle-v0", num_envs=2, target="fixed", load="constant",
+                       load_force=(0.5, -1.0), stiffness_goal="constant")
+    single = ApamEnv("triangle", target="fixed", load="constant", load_force=(0.5, -1.0),
+                     stiffness_goal="constant")
+    vector_obs, _ = env.reset(seed=0)
+    single_obs, _ = single.reset(seed=0)
+    assert np.allclose(vector_obs[0], single_obs, rtol=0, atol=1e-12)
+    action = np.full(4, 0.3)
+    for _ in range(30):
+        vector_obs, vector_reward, *_ = env.step(np.repeat(action[None], 2, axis=0))
+        single_obs, single_reward, *_ = single.step(action)
+    # both integrate the same equations (the single env adaptively): agreement to 1e-4
+    # of the observation's order-one scale, against changes of order 0.1 per step
+    assert np.max(np.abs(vector_obs[0] - single_obs)) <= 1e-3
+    assert abs(vector_reward[0] - single_reward) <= 1e-2
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_autoreset(mode):
+    """Episodes end by truncation after max_episode_steps; NEXT_STEP resets on the next
+    step (reward 0, the start observation), SAME_STEP within the step with final_obs."""
+    env = gym.make_vec("apam_gym/Triangle-v0", num_envs=3, max_episode_steps=5, autoreset_mode=mode)
+    start, _ = env.reset(seed=1)
+    action = np.zeros((3, 4))
+    for step in range(5):
+        observation, reward, terminated, truncated, info = env.step(action)
+        assert truncated.all() == (step == 4)
+    if mode is AutoresetMode.SAME_STEP:
+        assert info["_final_obs"].all()
+        assert not np.array_equal(np.stack(info["final_obs"]), observation)
+        assert np.allclose(observation[:, :2], 0.0)  # the apex at its start
+        assert "apex_error" in info["final_info"]
+    else:
+        observation, reward, terminated, truncated, info = env.step(action)
+        assert np.all(reward == 0.0) and not truncated.any()
+        assert np.allclose(observation[:, :2], 0.0)
+
+
+def test_a_failing_truss_is_truncated_alone():
+    """A truss that fails (here: its model forces turn NaN) is truncated with its reason and
+    restarted; the others continue exactly as in a batch without the failure, and no NaN
+    leaves the env."""
+    env = gym.make_vec("apam_gym/Triangle-v0", num_envs=3, target="fixed", load="none",
+                       stiffness_goal="none")
+    calm = gym.make_vec("apam_gym/Triangle-v0", num_envs=3, target="fixed", load="none",
+                        stiffness_goal="none")
+    env.reset(seed=0)
+    calm.reset(seed=0)
+    world = env.unwrapped.world
+    tensions = world.tensions
+
+    def poisoned(lengths, pressures):  # the model turns non-finite for truss 1
+        out = tensions(lengths, pressures)
+        out[1] = np.nan
+        return out
+
+    world.tensions = poisoned
+    action = np.full((3, 4), 0.2)
+    observation, _, _, truncated, info = env.step(action)
+    expected, *_ = calm.step(action)
+    assert truncated.tolist() == [False, True, False]
+    assert info["numerical_failure"].tolist() == [False, True, False]
+    assert "non-finite" in info["failure_reason"][1]
+    assert np.array_equal(observation[[0, 2]], expected[[0, 2]])
+    assert np.all(np.isfinite(observation))
+
+
+def test_sb3_adapter_reports_truncation_for_bootstrapping():
+    """The SB3 adapter marks a time-limit end as TimeLimit.truncated with the last
+    observation, and PPO trains on it under VecMonitor and VecNormalize."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from apam_gym.sb3 import make_sb3_vec_env
+
+    venv = make_sb3_vec_env("apam_gym/Single-v0", num_envs=4, max_episode_steps=3)
+    venv.seed(0)
+    first = venv.reset()
+    assert first.shape == (4, venv.observation_space.shape[0])
+    for step in range(3):
+        observation, reward, done, infos = venv.step(np.zeros((4, 2)))
+    assert done.all()
+    assert all(info["TimeLimit.truncated"] for info in infos)
+    assert all(info["terminal_observation"].shape == first.shape[1:] for info in infos)
+    assert not np.array_equal(infos[0]["terminal_observation"], observation[0])
+    model = PPO("MlpPolicy", VecNormalize(VecMonitor(venv)), n_steps=16, batch_size=32, seed=0)
+    model.learn(64)
+    assert len(model.ep_info_buffer) > 0
