@@ -115,14 +115,15 @@ def scene_omega_bound(scene: Scene, member_models, lower: np.ndarray, upper: np.
 
 
 def _phi_chi(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``world._phi_chi`` over an array (x >= 0)."""
+    """``world._phi_chi`` over an array (x >= 0): Taylor series below 0.1, else closed forms."""
     small = x < 0.1
     safe = np.where(small, 1.0, x)
     decay = np.exp(-safe)
-    phi = np.where(small, 1 - x / 2 * (1 - x / 3 * (1 - x / 4 * (1 - x / 5 * (1 - x / 6 * (1 - x / 7 * (1 - x / 8)))))),
-                   (1.0 - decay) / safe)
-    chi = np.where(small, 0.5 * (1 - x / 3 * (1 - x / 4 * (1 - x / 5 * (1 - x / 6 * (1 - x / 7 * (1 - x / 8 * (1 - x / 9))))))),
-                   (safe - 1.0 + decay) / (safe * safe))
+    phi_series = 1 - x / 2 * (1 - x / 3 * (1 - x / 4 * (1 - x / 5 * (1 - x / 6 * (1 - x / 7 * (1 - x / 8))))))
+    chi_series = 0.5 * (1 - x / 3 * (1 - x / 4 * (1 - x / 5 * (1 - x / 6 * (1 - x / 7 * (1 - x / 8
+                                                                                        * (1 - x / 9)))))))
+    phi = np.where(small, phi_series, (1.0 - decay) / safe)
+    chi = np.where(small, chi_series, (safe - 1.0 + decay) / (safe * safe))
     return phi, chi
 
 

@@ -30,8 +30,8 @@ def test_batch_world_follows_the_world(scene):
     forces at the start, the World from its first kick), which differs by up to 2e-5 m in
     the first steps and is damped out; from step 40 on they agree to 1e-6 m for the truss
     at the origin (measured 1e-13 to 1e-16 m in free motion, 5e-9 m with a node resting on
-    the ground, where the contact's position correction acts on the last bits). The others sit elsewhere in the space, so
-    their coordinates round differently: they agree with it to 1e-6 m (measured 1e-7 m at
+    the ground, where the contact's position correction acts on the last bits). The others
+    sit elsewhere in the space, so their coordinates round differently: they agree with it to 1e-6 m (measured 1e-7 m at
     worst, a node resting on the ground, whose contact correction acts on the last bits;
     1e-14 m in free motion). A wrong damping coupling, force sign, load or body order
     differs by millimetres."""
@@ -128,7 +128,7 @@ def test_vector_env_spaces_seeding_and_steps(env_id):
     assert info["_apex_error"].all()
     env.action_space.seed(0)
     for _ in range(5):
-        observation, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        observation, reward, terminated, _truncated, info = env.step(env.action_space.sample())
         assert np.all(np.isfinite(observation)) and np.all(np.isfinite(reward))
         assert reward.shape == (4,) and not terminated.any()
         total = sum(info["reward_terms"].values())
@@ -160,10 +160,10 @@ def test_autoreset(mode):
     """Episodes end by truncation after max_episode_steps; NEXT_STEP resets on the next
     step (reward 0, the start observation), SAME_STEP within the step with final_obs."""
     env = gym.make_vec("apam_gym/Triangle-v0", num_envs=3, max_episode_steps=5, autoreset_mode=mode)
-    start, _ = env.reset(seed=1)
+    env.reset(seed=1)
     action = np.zeros((3, 4))
     for step in range(5):
-        observation, reward, terminated, truncated, info = env.step(action)
+        observation, reward, _, truncated, info = env.step(action)
         assert truncated.all() == (step == 4)
     if mode is AutoresetMode.SAME_STEP:
         assert info["_final_obs"].all()
@@ -171,7 +171,7 @@ def test_autoreset(mode):
         assert np.allclose(observation[:, :2], 0.0)  # the apex at its start
         assert "apex_error" in info["final_info"]
     else:
-        observation, reward, terminated, truncated, info = env.step(action)
+        observation, reward, _terminated, truncated, info = env.step(action)
         assert np.all(reward == 0.0) and not truncated.any()
         assert np.allclose(observation[:, :2], 0.0)
 
@@ -217,8 +217,8 @@ def test_sb3_adapter_reports_truncation_for_bootstrapping():
     venv.seed(0)
     first = venv.reset()
     assert first.shape == (4, venv.observation_space.shape[0])
-    for step in range(3):
-        observation, reward, done, infos = venv.step(np.zeros((4, 2)))
+    for _step in range(3):
+        observation, _reward, done, infos = venv.step(np.zeros((4, 2)))
     assert done.all()
     assert all(info["TimeLimit.truncated"] for info in infos)
     assert all(info["terminal_observation"].shape == first.shape[1:] for info in infos)
