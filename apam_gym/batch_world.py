@@ -58,6 +58,7 @@ from apam_gym.world import (
     LIMIT_TOLERANCE,
     PROJECTION_ITERATIONS,
     PROJECTION_SLACK,
+    REACTION_TOLERANCE,
     SERIES_NORM,
     SOLVER_ITERATIONS,
     TAUT_MARGIN,
@@ -165,6 +166,7 @@ class BatchWorld:
                 self._incidence[free_index[a], i] += 1.0
             if b in free_index:
                 self._incidence[free_index[b], i] -= 1.0
+        self._ground_scale = np.array(t._ground_scale)
         self._build_damping(t)
         self._build_models()
         self._build_space()
@@ -188,6 +190,17 @@ class BatchWorld:
         self._pair_i = np.array([p[0] for p in pairs], dtype=int)
         self._pair_j = np.array([p[1] for p in pairs], dtype=int)
         self._pair_weight = np.array([p[2] for p in pairs], dtype=float)
+        n = len(self.members)
+        # one-hot (pairs, n) of each pair's first and second member: sums over pairs as
+        # small matrix products
+        self._pair_first = np.zeros((len(pairs), n))
+        self._pair_second = np.zeros((len(pairs), n))
+        self._pair_first[np.arange(len(pairs)), self._pair_i] = 1.0
+        self._pair_second[np.arange(len(pairs)), self._pair_j] = 1.0
+        slack = PROJECTION_SLACK * (t.max_lengths - t.min_lengths)
+        self._low_slack, self._high_slack = t.min_lengths - slack, t.max_lengths + slack
+        if self.scene.ground is not None:
+            self._ground_slack = self.scene.ground - PROJECTION_SLACK * np.array(t._ground_scale)
 
     def _build_models(self) -> None:
         """Members grouped by their MemberModel (one group when all APAMs are alike)."""
@@ -347,48 +360,109 @@ class BatchWorld:
     def apex_stiffness(self, directions: np.ndarray) -> np.ndarray:
         """(N,) model apex stiffness (N/m) of every truss along its unit direction (N, 2).
 
-        ``World.apex_stiffness``, the same function: a truss with a contact candidate (an
-        APAM within ``CONTACT_FRACTION`` of its stroke of a limit, a node as near the
-        ground) is passed to it one by one (``World.apex_stiffness_at``, its active-set
-        statics); the others, whose only constraints are the rigid members and guides,
-        are solved together: the rigid members' tensions from the statics (least
-        squares), the tangent stiffness with their geometric terms, and the compliance
-        along the direction on the null space of the constraints (batched
-        ``statics.directional_stiffness``).
+        ``World.apex_stiffness`` solved for all trusses at once, step by step the same:
+        the contact candidates (an APAM within ``CONTACT_FRACTION`` of its stroke of a
+        limit, a node as near the ground), their reactions with the rigid members' and
+        guides' from the least-squares statics (here the normal equations, rows of
+        non-candidates masked out), the active set dropping the most wrong contact of each
+        truss until every reaction holds; then the tangent stiffness with the held
+        members' total and the rigid members' tensions, and the compliance along the
+        direction under the held constraints (a KKT solve; ``inf`` where the constraints
+        alone hold the apex along it). A truss whose constraints the normal equations
+        cannot separate (dependent contacts, a mechanism) is left to the World, one by one.
         """
-        P, pressures = self.positions, self.pressures
-        lengths = self.lengths()
-        tension, stiffness = self.tensions_and_stiffnesses(lengths, pressures)
-        margin = CONTACT_FRACTION * self.stroke
-        near = ((lengths >= self.max_lengths - margin) | (lengths <= self.min_lengths + margin)).any(axis=1)
-        if self.scene.ground is not None:
-            near |= (P[:, self.free, 1] <= self.scene.ground + CONTACT_FRACTION * self._ground_scale).any(axis=1)
-        out = np.empty(self.num_trusses)
-        batched = np.flatnonzero(~near)
-        if batched.size:
-            try:
-                out[batched] = self._free_apex_stiffness(batched, lengths[batched], tension[batched],
-                                                         stiffness[batched], directions[batched])
-            except np.linalg.LinAlgError:  # a singular truss: the scalar path says which
-                near[batched] = True
-        for k in np.flatnonzero(near).tolist():
-            out[k] = self.template.apex_stiffness_at(P[k], pressures[k], self.load[k], directions[k])
-        return out
+        return self._apex_stiffness_of(np.arange(self.num_trusses), np.asarray(directions, dtype=float))
 
-    def _free_apex_stiffness(self, trusses: np.ndarray, lengths: np.ndarray, tension: np.ndarray,
-                             stiffness: np.ndarray, directions: np.ndarray) -> np.ndarray:
-        P = self.positions[trusses]
-        M, F = len(trusses), len(self.free)
+    def _apex_stiffness_of(self, trusses: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """``apex_stiffness`` of some trusses: together, or, where a singular one stops the
+        batched solve, in halves until it is found and passed to the World."""
+        try:
+            return self._apex_stiffness(trusses, directions)
+        except np.linalg.LinAlgError:
+            if len(trusses) == 1:
+                k = int(trusses[0])
+                return np.array([self.template.apex_stiffness_at(self.positions[k], self.pressures[k],
+                                                                 self.load[k], directions[0])])
+            half = len(trusses) // 2
+            return np.concatenate([self._apex_stiffness_of(trusses[:half], directions[:half]),
+                                   self._apex_stiffness_of(trusses[half:], directions[half:])])
+
+    def _apex_stiffness(self, trusses: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        P, pressures = self.positions[trusses], self.pressures[trusses]
+        M, F, n = len(trusses), len(self.free), len(self.members)
+        d = 2 * F
+        lengths = self.lengths(P)
+        tension, stiffness = self.tensions_and_stiffnesses(lengths, pressures)
         dof = {node: 2 * j for j, node in enumerate(self.free.tolist())}
         eye = np.eye(2)
 
-        def geometry(pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        def unit_vectors(pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             delta = P[:, pairs[:, 1]] - P[:, pairs[:, 0]]
             L = np.hypot(delta[..., 0], delta[..., 1])
             return L, delta / L[..., None]
 
-        _, units = geometry(self.members)
-        K = np.zeros((M, 2 * F, 2 * F))
+        def jacobian_row(a: int, b: int, unit: np.ndarray) -> np.ndarray:
+            row = np.zeros((M, d))
+            if b in dof:
+                row[:, dof[b]:dof[b] + 2] += unit
+            if a in dof:
+                row[:, dof[a]:dof[a] + 2] -= unit
+            return row
+
+        _, units = unit_vectors(self.members)
+        rigid_lengths, rigid_units = unit_vectors(self.rigid)
+        # constraint rows: rigid members, APAMs (held on a limit), guides, ground nodes
+        rows = [jacobian_row(a, b, rigid_units[:, r]) for r, (a, b) in enumerate(self.rigid.tolist())]
+        rows += [jacobian_row(a, b, units[:, i]) for i, (a, b) in enumerate(self.members.tolist())]
+        for node, direction in self.template.guides:
+            row = np.zeros((M, d))
+            row[:, dof[node]:dof[node] + 2] = (-direction[1], direction[0])
+            rows.append(row)
+        grounded = self.scene.ground is not None
+        if grounded:
+            for node in self.free.tolist():
+                row = np.zeros((M, d))
+                row[:, dof[node] + 1] = 1.0
+                rows.append(row)
+        C = np.stack(rows, axis=1)  # (M, R, d)
+        R, r = C.shape[1], len(self.rigid)
+        members_at, guides_at = r, r + n
+        ground_at = guides_at + len(self.template.guides)
+        margin = CONTACT_FRACTION * self.stroke
+        taut = lengths >= self.max_lengths - margin
+        collapsed = lengths <= self.min_lengths + margin
+        active = np.ones((M, R), dtype=bool)
+        active[:, members_at:guides_at] = taut | collapsed
+        # signed reaction > 0 where a contact holds: taut pulls (+), a disk stack pushes
+        # (-), the ground pushes up (its row's multiplier negative)
+        sign = np.zeros((M, R))
+        sign[:, members_at:guides_at] = np.where(taut, 1.0, -1.0)
+        if grounded:
+            active[:, ground_at:] = P[:, self.free, 1] <= self.scene.ground + CONTACT_FRACTION * self._ground_scale
+            sign[:, ground_at:] = -1.0
+        unilateral = sign != 0
+        weights = self.template.gravity_forces()[self.free]
+        external = np.repeat(weights[None], M, axis=0)
+        external[:, self._apex_free] += self.load[trusses]
+        f = (external + self._incidence @ (tension[..., None] * units)).reshape(M, d)
+        force_scale = np.maximum(np.abs(external).max(axis=(1, 2)), np.abs(tension).max(axis=1, initial=0.0))
+        threshold = REACTION_TOLERANCE * force_scale
+        rank = np.arange(R)
+        while True:
+            Ca = C * active[..., None]
+            A = Ca @ Ca.transpose(0, 2, 1)
+            A[:, rank, rank] += ~active
+            reactions = np.linalg.solve(A, (Ca @ f[..., None]))[..., 0]
+            signed = np.where(active & unilateral, sign * reactions, np.inf)
+            worst = signed.argmin(axis=1)
+            wrong = signed[np.arange(M), worst] <= threshold
+            if not wrong.any():
+                break
+            active[np.flatnonzero(wrong), worst[wrong]] = False
+        # the tangent stiffness: APAMs with their total tension (model plus the limit's
+        # reaction where held), rigid members' geometric stiffness from their tensions
+        total = tension + np.where(active[:, members_at:guides_at], reactions[:, members_at:guides_at], 0.0)
+        K = np.zeros((M, d, d))
 
         def add(a: int, b: int, block: np.ndarray) -> None:
             for p, sp in ((a, -1.0), (b, 1.0)):
@@ -399,45 +473,28 @@ class BatchWorld:
         outer = units[..., :, None] * units[..., None, :]
         for i, (a, b) in enumerate(self.members.tolist()):
             add(a, b, stiffness[:, i, None, None] * outer[:, i]
-                + (tension[:, i] / lengths[:, i])[:, None, None] * (eye - outer[:, i]))
-        rows = []
-        if len(self.rigid):
-            rigid_lengths, rigid_units = geometry(self.rigid)
-            for r, (a, b) in enumerate(self.rigid.tolist()):
-                row = np.zeros((M, 2 * F))
-                if b in dof:
-                    row[:, dof[b]:dof[b] + 2] += rigid_units[:, r]
-                if a in dof:
-                    row[:, dof[a]:dof[a] + 2] -= rigid_units[:, r]
-                rows.append(row)
-        for node, direction in self.template.guides:
-            row = np.zeros((M, 2 * F))
-            row[:, dof[node]:dof[node] + 2] = (-direction[1], direction[0])
-            rows.append(row)
-        if rows:
-            C = np.stack(rows, axis=1)  # (M, m, 2F)
-            if len(self.rigid):  # the rigid members' tensions balance the rest (least squares)
-                weights = self.template.gravity_forces()[self.free]
-                external = np.repeat(weights[None], M, axis=0)
-                external[:, self._apex_free] += self.load[trusses]
-                forces = external + self._incidence @ (tension[..., None] * units)
-                f = forces.reshape(M, -1)
-                reactions = np.linalg.solve(C @ C.transpose(0, 2, 1), (C @ f[..., None]))[..., 0]
-                rigid_outer = rigid_units[..., :, None] * rigid_units[..., None, :]
-                for r, (a, b) in enumerate(self.rigid.tolist()):
-                    add(a, b, (reactions[:, r] / rigid_lengths[:, r])[:, None, None] * (eye - rigid_outer[:, r]))
-            normalised = C / np.linalg.norm(C, axis=2, keepdims=True)
-            _, _, vt = np.linalg.svd(normalised)
-            Z = vt[:, C.shape[1]:, :].transpose(0, 2, 1)  # (M, 2F, r): the free motions
-        else:
-            Z = np.repeat(np.eye(2 * F)[None], M, axis=0)
-        load = np.zeros((M, 2 * F))
+                + (total[:, i] / lengths[:, i])[:, None, None] * (eye - outer[:, i]))
+        rigid_outer = rigid_units[..., :, None] * rigid_units[..., None, :]
+        for k, (a, b) in enumerate(self.rigid.tolist()):
+            add(a, b, (reactions[:, k] / rigid_lengths[:, k])[:, None, None] * (eye - rigid_outer[:, k]))
+        # the compliance under the held constraints: [[K, Ca^T], [Ca, -I_inactive]]
+        Ca = C * active[..., None]
+        system = np.zeros((M, d + R, d + R))
+        system[:, :d, :d] = K
+        system[:, :d, d:] = Ca.transpose(0, 2, 1)
+        system[:, d:, :d] = Ca
+        system[:, d + rank, d + rank] = -(~active).astype(float)
+        load = np.zeros((M, d))
         load[:, 2 * self._apex_free:2 * self._apex_free + 2] = directions
-        reduced_load = np.einsum("kdr,kd->kr", Z, load)
-        reduced = Z.transpose(0, 2, 1) @ K @ Z
-        solution = np.linalg.solve(reduced, reduced_load[..., None])[..., 0]
-        compliance = np.sum(reduced_load * solution, axis=1)
-        held = np.linalg.norm(reduced_load, axis=1) <= HELD_TOLERANCE * np.linalg.norm(load, axis=1)
+        right = np.concatenate([load, np.zeros((M, R))], axis=1)
+        displacement = np.linalg.solve(system, right[..., None])[..., 0][:, :d]
+        compliance = np.sum(load * displacement, axis=1)
+        # held: the load lies in the constraints' row space (its part on the free motions,
+        # ``load - projection``, below HELD_TOLERANCE of it)
+        A = Ca @ Ca.transpose(0, 2, 1)
+        A[:, rank, rank] += ~active
+        projection = (Ca.transpose(0, 2, 1) @ np.linalg.solve(A, Ca @ load[..., None]))[..., 0]
+        held = np.linalg.norm(load - projection, axis=1) <= HELD_TOLERANCE * np.linalg.norm(load, axis=1)
         with np.errstate(divide="ignore"):
             return np.where(held, math.inf, 1.0 / compliance)
 
@@ -466,94 +523,97 @@ class BatchWorld:
         return 0.0
 
     def _apply_forces(self) -> None:
+        """Every truss's member forces at the substep's new positions, written as body
+        forces (the module docstring). Component arrays (N, nodes): the hot path."""
         h = self._substep_h
         positions, velocities = self._read_state()
-        P = self.positions
-        P[:, self.free] = positions
-        V = self.velocities
-        V[:, self.free] = velocities
-        frozen = ~np.isfinite(positions).all(axis=(1, 2)) | ~np.isfinite(velocities).all(axis=(1, 2))
-        if frozen.any():
+        if not (np.isfinite(positions).all() and np.isfinite(velocities).all()):
+            frozen = ~(np.isfinite(positions).all(axis=(1, 2)) & np.isfinite(velocities).all(axis=(1, 2)))
             self._frozen |= frozen
-            P[frozen] = self.step_start[0][frozen]
-            V[frozen] = 0.0
+            positions[frozen] = self.step_start[0][frozen][:, self.free]
+            velocities[frozen] = 0.0
+        P, V = self.positions, self.velocities
+        P[:, self.free] = positions
+        V[:, self.free] = velocities
         a, b = self.members[:, 0], self.members[:, 1]
-        delta = P[:, b] - P[:, a]
-        L = np.hypot(delta[..., 0], delta[..., 1])
-        units = delta / np.where(L > 0, L, 1.0)[..., None]
-        pressures = self._substep_pressures
-        T = self.tensions(L, pressures)
-        slack = PROJECTION_SLACK * self.stroke
-        outside = (L < self.min_lengths - slack) | (L > self.max_lengths + slack)
-        self._overshoot = outside.any(axis=1)
+        X, Y = P[..., 0], P[..., 1]
+        dx, dy = X[:, b] - X[:, a], Y[:, b] - Y[:, a]
+        L = np.sqrt(dx * dx + dy * dy)
+        inverse = 1.0 / np.where(L > 0, L, 1.0)
+        ux, uy = dx * inverse, dy * inverse
+        T = self.tensions(L, self._substep_pressures)
+        self._overshoot = ((L < self._low_slack) | (L > self._high_slack)).any(axis=1)
         if self.scene.ground is not None:
-            ground_slack = PROJECTION_SLACK * self._ground_scale
-            self._overshoot |= (positions[..., 1] < self.scene.ground - ground_slack).any(axis=1)
+            self._overshoot |= (positions[..., 1] < self._ground_slack).any(axis=1)
         if self._damped:
-            T = T + self._damping_tensions(h, V, units, T)
-        force = self._incidence @ (T[..., None] * units)  # (N, F, 2)
-        force[:, self._apex_free] += self.load
-        force[self._frozen] = 0.0
-        self._write_forces[self._rows] = force.reshape(-1, 2)
+            T = T + self._damping_tensions(h, V, ux, uy, T)
+        fx = (T * ux) @ self._incidence.T
+        fy = (T * uy) @ self._incidence.T
+        fx[:, self._apex_free] += self.load[:, 0]
+        fy[:, self._apex_free] += self.load[:, 1]
+        if self._frozen.any():
+            fx[self._frozen] = 0.0
+            fy[self._frozen] = 0.0
+        forces = self._write_forces
+        forces[self._rows, 0] = fx.ravel()
+        forces[self._rows, 1] = fy.ravel()
         pb.set_space_bodies(self.space, pb.BodyFields.FORCE, self._forces_buffer)
-        self._velocities_at_forces = V[:, self.free].copy()
+        self._velocities_at_forces = velocities
 
-    def _damping_tensions(self, h: float, V: np.ndarray, units: np.ndarray, T: np.ndarray) -> np.ndarray:
+    def _pair_sum(self, values_at_j: np.ndarray, values_at_i: np.ndarray) -> np.ndarray:
+        """(N, n): per member i the sum over its pairs (i, j) of ``values_at_j`` and over
+        its pairs (j, i) of ``values_at_i`` (both (N, pairs))."""
+        return values_at_j @ self._pair_first + values_at_i @ self._pair_second
+
+    def _damping_tensions(self, h: float, V: np.ndarray, ux: np.ndarray, uy: np.ndarray,
+                          T: np.ndarray) -> np.ndarray:
         """The exactly integrated damping tensions (N, n): World._member_forces, vectorised."""
         a, b = self.members[:, 0], self.members[:, 1]
-        w = self._w_diagonal
-        c, root = self._damping, self._root_damping
-        external = self._external_full
-        rates = np.einsum("knd,knd->kn", units, V[:, b] - V[:, a])
-        free = np.einsum("knd,knd->kn", units, external[:, b] - external[:, a]) - w * T
+        w, c, root = self._w_diagonal, self._damping, self._root_damping
+        ex, ey = self._external_x, self._external_y
+        VX, VY = V[..., 0], V[..., 1]
+        rates = ux * (VX[:, b] - VX[:, a]) + uy * (VY[:, b] - VY[:, a])
+        free = ux * (ex[:, b] - ex[:, a]) + uy * (ey[:, b] - ey[:, a]) - w * T
         pi, pj = self._pair_i, self._pair_j
-        W_ij = np.einsum("kmd,kmd->km", units[:, pi], units[:, pj]) * self._pair_weight
-        if len(pi):
-            np.subtract.at(free, (slice(None), pi), W_ij * T[:, pj])
-            np.subtract.at(free, (slice(None), pj), W_ij * T[:, pi])
+        paired = len(pi) > 0
+        if paired:
+            W_ij = (ux[:, pi] * ux[:, pj] + uy[:, pi] * uy[:, pj]) * self._pair_weight
+            free = free - self._pair_sum(W_ij * T[:, pj], W_ij * T[:, pi])
         accelerations = free
         previous = self._previous
         if previous is not None:
             velocities_before, h_before, damping_before = previous
             wd = w * damping_before
-            if len(pi):
-                np.add.at(wd, (slice(None), pi), W_ij * damping_before[:, pj])
-                np.add.at(wd, (slice(None), pj), W_ij * damping_before[:, pi])
-            kick = V - velocities_before
-            measured = np.einsum("knd,knd->kn", units, kick[:, b] - kick[:, a]) / h_before + wd
+            if paired:
+                wd = wd + self._pair_sum(W_ij * damping_before[:, pj], W_ij * damping_before[:, pi])
+            KX, KY = VX - velocities_before[..., 0], VY - velocities_before[..., 1]
+            measured = (ux * (KX[:, b] - KX[:, a]) + uy * (KY[:, b] - KY[:, a])) / h_before + wd
             smooth = (np.abs(measured - free) <= IMPACT_RATIO * np.abs(free) + IMPACT_FLOOR).all(axis=1)
-            smooth &= ~self._fresh_substep
+            if self._fresh_substep is not None:
+                smooth &= ~self._fresh_substep
             accelerations = np.where(smooth[:, None], measured, free)
         x = root * rates
         y = h * root * accelerations
         diagonal = h * c * w
-        off = h * root[pi] * root[pj] * W_ij
-        if len(pi):
-            row_sums = diagonal + np.zeros_like(x)
-            np.add.at(row_sums, (slice(None), pi), np.abs(off))
-            np.add.at(row_sums, (slice(None), pj), np.abs(off))
-            series = row_sums.max(axis=1) <= SERIES_NORM
-        else:
-            series = np.full(len(x), bool(diagonal.max(initial=0.0) <= SERIES_NORM))
-
-        def times_s(v: np.ndarray) -> np.ndarray:
-            out = diagonal * v
-            if len(pi):
-                np.add.at(out, (slice(None), pi), off * v[:, pj])
-                np.add.at(out, (slice(None), pj), off * v[:, pi])
-            return out
-
-        if len(pi) == 0:  # S is diagonal: phi and chi elementwise
-            phi, chi = _phi_chi(diagonal + np.zeros_like(x))
+        if not paired:  # S is diagonal: phi and chi elementwise
+            phi, chi = _phi_chi(diagonal)
             damping = phi * x + chi * y
         else:
+            off = h * root[pi] * root[pj] * W_ij
+
+            def times_s(v: np.ndarray) -> np.ndarray:
+                return diagonal * v + self._pair_sum(off * v[:, pj], off * v[:, pi])
+
             inner = times_s(x / 6 + y / 24)
             outer = times_s(x / 2 + y / 6 - inner)
             damping = x + y / 2 - outer
+            row_sums = diagonal + self._pair_sum(np.abs(off), np.abs(off))
+            series = row_sums.max(axis=1) <= SERIES_NORM
             if not series.all():
                 k = np.flatnonzero(~series)
-                S = np.zeros((len(k), len(w), len(w)))
-                S[:, np.arange(len(w)), np.arange(len(w))] = diagonal
+                n = len(w)
+                S = np.zeros((len(k), n, n))
+                S[:, np.arange(n), np.arange(n)] = diagonal
                 S[:, pi, pj] = off[k]
                 S[:, pj, pi] = off[k]
                 values, vectors = np.linalg.eigh(S)
@@ -583,7 +643,7 @@ class BatchWorld:
         external = np.zeros_like(self.positions)
         external[:, self.free] = self.gravity
         external[:, self.apex] += self.load / self.template.masses[self.apex]
-        self._external_full = external
+        self._external_x, self._external_y = external[..., 0].copy(), external[..., 1].copy()
         if self._substep_length is not None and self._substep_length != h:
             self._shift_velocities((h - self._substep_length) / 2 / self._substep_length)
         self._start_fresh(h)
@@ -593,7 +653,7 @@ class BatchWorld:
         for j in range(substeps):
             self._substep_h = h
             self._substep_pressures = schedule[j]
-            self._fresh_substep = self._fresh if j == 0 else np.zeros(self.num_trusses, dtype=bool)
+            self._fresh_substep = self._fresh if j == 0 else None
             self._overshoot = np.zeros(self.num_trusses, dtype=bool)
             self.space.step(h)
             if self._callback_errors:
@@ -670,10 +730,6 @@ class BatchWorld:
         positions, velocities = self._read_state()
         velocities += fraction * np.where(self._kick_valid[:, None, None], self._last_kick, 0.0)
         self._write(positions, velocities)
-
-    @property
-    def _ground_scale(self) -> np.ndarray:
-        return np.array(self.template._ground_scale)
 
     def _project(self, trusses: np.ndarray) -> None:
         """World._project_onto_limits for the trusses in the mask, vectorised over them."""

@@ -38,6 +38,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from apam_gym.actuator import Apam
+from apam_gym.batch_world import BatchWorld
 from apam_gym.env import ApamEnv, start_pressures
 from apam_gym.feasibility import FeasibilityGrid, Truss, feasibility_grid
 from apam_gym.pneumatics import Pneumatics
@@ -115,6 +116,25 @@ def simulate(scene: Scene, pneumatics: Pneumatics, commands: np.ndarray,
         if report.failure is not None:
             return np.array(apex), substeps, report.failure
         apex.append(world.positions()[scene.apex])
+    return np.array(apex), substeps, None
+
+
+def simulate_batch(scene: Scene, pneumatics: Pneumatics, commands: np.ndarray,
+                   loads: np.ndarray) -> tuple[np.ndarray, int, str | None]:
+    """``simulate`` through the vector env's world (``BatchWorld``, one truss) at its
+    default substeps: apex positions, total substeps, failure reason."""
+    world = BatchWorld(scene, 1)
+    positions = np.array([node.position for node in scene.nodes])
+    world.set_state(np.arange(1), positions[None], np.zeros((1, *positions.shape)),
+                    start_pressures(pneumatics)[None])
+    apex = [world.positions[0, scene.apex].copy()]
+    substeps = 0
+    for command, load in zip(commands, loads, strict=True):
+        taken, reasons = world.step(command[None], load[None], pneumatics)
+        substeps += taken
+        if reasons[0] is not None:
+            return np.array(apex), substeps, reasons[0]
+        apex.append(world.positions[0, scene.apex].copy())
     return np.array(apex), substeps, None
 
 
@@ -202,13 +222,20 @@ def accuracy_rows(scene_name: str, repeats: int = 3,
         "simulated_seconds": len(commands) * scene.time_step,
     }
     rows = []
-    for setting in [*fixed, 0]:
-        configured = replace(scene, substeps=setting)
-        simulate(configured, pneumatics, commands[:5], loads[:5])  # warm-up
+    for setting in [*fixed, 0, "vector"]:
+        if setting == "vector":  # the vector env's world at its default (fixed per scene)
+            def run(commands=commands, loads=loads):
+                return simulate_batch(scene, pneumatics, commands, loads)
+        else:
+            configured = replace(scene, substeps=setting)
+
+            def run(commands=commands, loads=loads, configured=configured):
+                return simulate(configured, pneumatics, commands, loads)
+        run(commands[:5], loads[:5])  # warm-up
         times = []
         for _ in range(repeats):
             started = time.perf_counter()
-            apex, substeps, failure = simulate(configured, pneumatics, commands, loads)
+            apex, substeps, failure = run()
             times.append(time.perf_counter() - started)
         if failure is None and np.all(np.isfinite(apex)):
             error = np.linalg.norm(apex - reference_apex, axis=1)
@@ -217,7 +244,7 @@ def accuracy_rows(scene_name: str, repeats: int = 3,
             rms = worst = float("nan")
         rows.append(AccuracyRow(
             scene=scene_name,
-            setting="adaptive" if setting == 0 else f"fixed {setting}",
+            setting={0: "adaptive", "vector": "vector env"}.get(setting, f"fixed {setting}"),
             substeps_per_step=substeps / max(len(apex) - 1, 1),
             rms_error=rms, max_error=worst,
             wall_per_simulated_second=min(times) / facts["simulated_seconds"],
@@ -229,7 +256,7 @@ def accuracy_rows(scene_name: str, repeats: int = 3,
 def adaptive_comparison(rows: list[AccuracyRow]) -> tuple[AccuracyRow, AccuracyRow | None]:
     """The adaptive row and the cheapest fixed row at least as accurate (None if none is)."""
     adaptive = next(row for row in rows if row.setting == "adaptive")
-    as_accurate = [row for row in rows if row.setting != "adaptive" and row.failure is None
+    as_accurate = [row for row in rows if row.setting.startswith("fixed") and row.failure is None
                    and row.rms_error <= adaptive.rms_error]
     cheapest = min(as_accurate, key=lambda row: row.wall_per_simulated_second, default=None)
     return adaptive, cheapest
@@ -263,6 +290,11 @@ def _format_table(rows: list[AccuracyRow], facts: dict) -> str:
         lines += ["", f"Adaptive: RMS error {1e3 * adaptive.rms_error:.3f} mm, "
                       f"{100 * adaptive.rms_error / facts['rms_displacement']:.2f} % of the RMS "
                       f"displacement; {against}."]
+    vector = next((row for row in rows if row.setting == "vector env"), None)
+    if vector is not None and vector.failure is None:
+        lines += ["", f"Vector env (its default, {vector.substeps_per_step:.0f} substeps per step for "
+                      f"every truss): RMS error {1e3 * vector.rms_error:.3f} mm, "
+                      f"{100 * vector.rms_error / facts['rms_displacement']:.2f} % of the RMS displacement."]
     return "\n".join(lines)
 
 
@@ -274,7 +306,7 @@ def _plot(all_rows: list[list[AccuracyRow]], path: str) -> None:
 
     figure, axis = plt.subplots(figsize=(6.5, 4.5))
     for rows in all_rows:
-        ok = [r for r in rows if r.failure is None and r.setting != "adaptive"]
+        ok = [r for r in rows if r.failure is None and r.setting.startswith("fixed")]
         line, = axis.loglog([1e3 * r.rms_error for r in ok],
                             [1e3 * r.wall_per_simulated_second for r in ok], "o-",
                             label=rows[0].scene)
@@ -285,10 +317,14 @@ def _plot(all_rows: list[list[AccuracyRow]], path: str) -> None:
         for r in adaptive:
             axis.loglog([1e3 * r.rms_error], [1e3 * r.wall_per_simulated_second], "*",
                         markersize=14, color=line.get_color())
+        for r in rows:
+            if r.setting == "vector env" and r.failure is None:
+                axis.loglog([1e3 * r.rms_error], [1e3 * r.wall_per_simulated_second], "D",
+                            markersize=8, color=line.get_color())
     axis.set_xlabel("RMS apex error against the reference (mm)")
     axis.set_ylabel("wall time per simulated second (ms)")
     axis.set_title("apam_gym simulator: error against run time\n(points: fixed substeps, "
-                   "stars: adaptive)")
+                   "stars: adaptive, diamonds: vector env, one truss)")
     axis.grid(True, which="both", alpha=0.3)
     axis.legend()
     figure.tight_layout()
@@ -468,6 +504,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     speed = commands.add_parser("speed", help="env steps per second against the bare-pymunk floor")
     speed.add_argument("--steps", type=int, default=200, help="timed env steps per repeat")
     speed.add_argument("--repeats", type=int, default=3, help="timed repeats (median)")
+    speed.add_argument("--plot", default="speed.png", help="PNG of vector env steps/s against trusses")
+    speed.add_argument("--train-steps", type=int, default=32_768,
+                       help="PPO timesteps of the env's share of a training run (0: skip)")
     args = parser.parse_args(argv)
     if args.command == "paper":
         from apam_gym import paper as paper_figures
@@ -483,11 +522,32 @@ def main(argv: Sequence[str] | None = None) -> None:
         print(_format_feasibility_table(feasibility_rows()))
     if args.command == "speed":
         from apam_gym import ENVIRONMENTS
-        from apam_gym.speed import format_single_env_table, single_env_row
+        from apam_gym.speed import (
+            VECTOR_SIZES,
+            format_single_env_table,
+            format_vector_env_table,
+            plot_vector_rows,
+            single_env_row,
+            training_share,
+            vector_env_row,
+        )
 
-        rows = [single_env_row(f"apam_gym/{name}-v0", args.steps, args.repeats)
-                for name in ENVIRONMENTS]
-        print(format_single_env_table(rows))
+        ids = [f"apam_gym/{name}-v0" for name in ENVIRONMENTS]
+        print(format_single_env_table([single_env_row(i, args.steps, args.repeats) for i in ids]),
+              end="\n\n", flush=True)
+        vector_rows = []
+        for env_id in ids:
+            for size in VECTOR_SIZES:
+                vector_rows.append(vector_env_row(env_id, size, max(args.steps // 4, 10), args.repeats))
+        print(format_vector_env_table(vector_rows), end="\n\n", flush=True)
+        plot_vector_rows(vector_rows, args.plot)
+        print(f"plot written to {args.plot}\n")
+        if args.train_steps > 0:
+            for env_id in ("apam_gym/Single-v0", "apam_gym/Triangle-v0"):
+                share = training_share(env_id, timesteps=args.train_steps)
+                print(f"SB3 PPO on {env_id}, {share.num_envs} trusses, {share.timesteps:,} steps: "
+                      f"{share.wall_seconds:.1f} s wall ({share.timesteps / share.wall_seconds:,.0f} steps/s), "
+                      f"the env {share.env_seconds:.1f} s = {100 * share.env_share:.0f} %", flush=True)
     if args.command == "regularisation":
         print(regularisation_table())
     if args.command == "accuracy":

@@ -28,7 +28,9 @@ import pymunk
 from apam_gym.env import ApamEnv
 from apam_gym.world import JOINT_ERROR_BIAS, SOLVER_ITERATIONS, add_ground
 
-__all__ = ["SingleEnvRow", "floor_steps_per_second", "format_single_env_table", "single_env_row"]
+__all__ = ["VECTOR_SIZES", "SingleEnvRow", "TrainingShare", "VectorEnvRow", "batched_floor_steps_per_second",
+           "floor_steps_per_second", "format_single_env_table", "format_vector_env_table", "plot_vector_rows",
+           "single_env_row", "training_share", "vector_env_row"]
 
 
 @dataclass(frozen=True)
@@ -181,3 +183,168 @@ def format_single_env_table(rows: Sequence[SingleEnvRow]) -> str:
             f"{row.unwrapped_steps_per_second:,.0f} | {row.mean_substeps:.1f} | "
             f"{row.floor_steps_per_second:,.0f} | {row.overhead:.1f}x |")
     return "\n".join(lines)
+
+
+# -- the native vector env ---------------------------------------------------------------
+
+VECTOR_SIZES = (1, 16, 64, 256)
+
+
+@dataclass(frozen=True)
+class VectorEnvRow:
+    """Throughput of the native vector env of one id at one batch size."""
+
+    env_id: str
+    num_envs: int
+    steps_per_second: float  # env steps (trusses x vector steps) per second
+    substeps: int  # per env step, the same for every truss
+    floor_steps_per_second: float  # the batched floor at the same substeps
+
+    @property
+    def microseconds_per_truss_substep(self) -> float:
+        return 1e6 / (self.steps_per_second * self.substeps)
+
+    @property
+    def overhead(self) -> float:
+        return self.floor_steps_per_second / self.steps_per_second
+
+
+def batched_floor_steps_per_second(env, steps: int, repeats: int, seed: int = 0) -> float:
+    """Env steps per second of bare pymunk on the vector env's space: the same bodies,
+    joints and ground of every truss, each APAM a built-in ``DampedSpring`` set to the
+    model's tangent at random pressures once per env step (the batch's force callback
+    removed), at the batch's substeps."""
+    world = env.unwrapped.world
+    space = world.space
+    callback = next(c for c in space.constraints if isinstance(c, pymunk.DampedSpring))
+    space.remove(callback)
+    springs = []
+    n = len(world.members)
+    for joints in world._joints:
+        for limit, c in zip(joints[:n], world.template.damping.tolist(), strict=True):
+            spring = pymunk.DampedSpring(limit.a, limit.b, limit.anchor_a, limit.anchor_b, 0.0, 0.0, float(c))
+            springs.append(spring)
+    space.add(*springs)
+    substeps = world.substeps_per_step()
+    h = env.unwrapped.scene.time_step / substeps
+    pneumatics = env.unwrapped.pneumatics
+    rng = np.random.default_rng(seed)
+    models = world.member_models * world.num_trusses
+
+    def run(count: int) -> None:
+        for _ in range(count):
+            pressures = rng.uniform(pneumatics.lower, pneumatics.upper, size=(world.num_trusses, n, 2))
+            world._sync()
+            lengths = world.lengths().ravel().tolist()
+            for spring, model, length, (p_in, p_out) in zip(springs, models, lengths,
+                                                             pressures.reshape(-1, 2).tolist(), strict=True):
+                tension, stiffness = model.tension_and_stiffness(length, p_in, p_out)
+                stiffness = max(stiffness, 1.0)
+                spring.stiffness = stiffness
+                spring.rest_length = length - tension / stiffness
+            for _ in range(substeps):
+                space.step(h)
+
+    run(2)
+    return _rate(run, steps, repeats) * world.num_trusses
+
+
+def vector_env_row(env_id: str, num_envs: int, steps: int = 100, repeats: int = 3, seed: int = 0) -> VectorEnvRow:
+    """Throughput of ``gym.make_vec(env_id, num_envs)`` with random actions, and its floor."""
+    env = gym.make_vec(env_id, num_envs=num_envs)
+    env.action_space.seed(seed)
+    env.reset(seed=seed)
+    info: dict = {}
+
+    def run(count: int) -> None:
+        nonlocal info
+        for _ in range(count):
+            info = env.step(env.action_space.sample())[4]
+
+    run(5)
+    rate = _rate(run, steps, repeats) * num_envs
+    substeps = int(info["substeps"][0])
+    floor = batched_floor_steps_per_second(gym.make_vec(env_id, num_envs=num_envs), steps, repeats, seed)
+    return VectorEnvRow(env_id, num_envs, rate, substeps, floor)
+
+
+def format_vector_env_table(rows: Sequence[VectorEnvRow]) -> str:
+    lines = [
+        "| env id | trusses | env steps/s | substeps | us per truss-substep | batched floor steps/s "
+        "| env / floor |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for row in rows:
+        lines.append(
+            f"| `{row.env_id}` | {row.num_envs} | {row.steps_per_second:,.0f} | {row.substeps} | "
+            f"{row.microseconds_per_truss_substep:.2f} | {row.floor_steps_per_second:,.0f} | "
+            f"{row.overhead:.1f}x |")
+    return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class TrainingShare:
+    """Where an SB3 PPO run's wall time goes, on the native vector env."""
+
+    env_id: str
+    num_envs: int
+    timesteps: int
+    wall_seconds: float
+    env_seconds: float
+
+    @property
+    def env_share(self) -> float:
+        return self.env_seconds / self.wall_seconds
+
+
+def training_share(env_id: str, num_envs: int = 64, timesteps: int = 32_768, seed: int = 0) -> TrainingShare:
+    """Train SB3 PPO (its default hyperparameters but a rollout of 2048 steps over the
+    batch and minibatches of 256) on the SB3 adapter of the native vector env, and time
+    the adapter's ``step_wait`` calls: the env's share of the run's wall time."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from apam_gym.sb3 import make_sb3_vec_env
+
+    venv = make_sb3_vec_env(env_id, num_envs=num_envs)
+    spent = [0.0]
+    step_wait = venv.step_wait
+
+    def timed_step_wait():
+        started = time.perf_counter()
+        result = step_wait()
+        spent[0] += time.perf_counter() - started
+        return result
+
+    venv.step_wait = timed_step_wait
+    model = PPO("MlpPolicy", VecNormalize(VecMonitor(venv)), n_steps=max(2048 // num_envs, 8),
+                batch_size=256, seed=seed, device="cpu")
+    started = time.perf_counter()
+    model.learn(timesteps)
+    wall = time.perf_counter() - started
+    return TrainingShare(env_id, num_envs, timesteps, wall, spent[0])
+
+
+def plot_vector_rows(rows: Sequence[VectorEnvRow], path: str) -> None:
+    """Env steps per second against the number of trusses, per id (log-log), with the floor."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(7, 4.5))
+    for env_id in dict.fromkeys(row.env_id for row in rows):
+        mine = [row for row in rows if row.env_id == env_id]
+        line, = axis.plot([r.num_envs for r in mine], [r.steps_per_second for r in mine], "o-", label=env_id)
+        axis.plot([r.num_envs for r in mine], [r.floor_steps_per_second for r in mine], ":",
+                  color=line.get_color())
+    axis.set_xscale("log", base=2)
+    axis.set_yscale("log")
+    axis.set_xlabel("trusses in the vector env (num_envs)")
+    axis.set_ylabel("env steps per second")
+    axis.set_title("apam_gym native vector env (dotted: bare-pymunk batched floor)")
+    axis.grid(True, which="both", alpha=0.3)
+    axis.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)

@@ -96,16 +96,25 @@ def test_scripted_trajectory_visits_the_extremes():
 # 0.5 mm; each scene is also held to 3x its measured error, so a regression by an order
 # of magnitude fails long before the bound.
 ADAPTIVE_ERROR_BOUND_MM = {"single": 0.0065, "triangle": 0.0052, "tripod": 0.007, "tower": 0.115}
+# The vector env's world at its default (one substep length per scene, BatchWorld) on the
+# same trajectory: single 0.0076, triangle 0.0125, tripod 0.0146, tower 0.099 mm; held to
+# 3x, and to the project's bound.
+VECTOR_ERROR_BOUND_MM = {"single": 0.023, "triangle": 0.038, "tripod": 0.044, "tower": 0.3}
 
 
 @pytest.mark.parametrize("scene_name", sorted(ADAPTIVE_ERROR_BOUND_MM))
-def test_adaptive_mode_meets_the_accuracy_target(scene_name):
+def test_adaptive_mode_and_the_vector_env_meet_the_accuracy_target(scene_name):
     rows, facts = accuracy_rows(scene_name, repeats=1, fixed=())
     adaptive = next(row for row in rows if row.setting == "adaptive")
     assert adaptive.failure is None
     assert adaptive.rms_error <= 0.01 * facts["rms_displacement"]
     assert adaptive.rms_error <= 0.5e-3
     assert adaptive.rms_error <= ADAPTIVE_ERROR_BOUND_MM[scene_name] * 1e-3
+    vector = next(row for row in rows if row.setting == "vector env")
+    assert vector.failure is None
+    assert vector.rms_error <= 0.01 * facts["rms_displacement"]
+    assert vector.rms_error <= 0.5e-3
+    assert vector.rms_error <= VECTOR_ERROR_BOUND_MM[scene_name] * 1e-3
 
 
 def test_free_fall_onto_the_ground_matches_the_closed_form():
