@@ -14,16 +14,21 @@ has no terminal state): the adapter reports it as SB3 expects, ``done`` with
 observation, so that PPO bootstraps the value of the state it was cut off in. The
 vector env runs in ``SAME_STEP`` autoreset mode, as SB3 resets within the step.
 
-rl-baselines3-zoo: its ``ExperimentManager`` builds every env with
-``default_vec_env_cls``; a module passed with ``--gym-packages`` may set it, e.g.
-``rl_zoo3.exp_manager.ExperimentManager.default_vec_env_cls = ...``. This module's
-``SB3VecEnv`` takes the vector env itself, not a list of env factories, so with the zoo
-build it through ``make_sb3_vec_env`` in your own training script, or train with
-``python -m rl_zoo3.train --gym-packages apam_gym --vec-env subproc`` on the single env.
+rl-baselines3-zoo builds its envs with ``ExperimentManager.default_vec_env_cls``, called
+as SB3's ``make_vec_env`` calls a vec env class: with a list of env factories.
+``FactoryVecEnv`` takes that call: it builds one env from the first factory to read its
+id and kwargs (``env.spec``), then the native vector env of as many trusses as there are
+factories, and reports each episode's return and length as SB3's ``Monitor`` does. The
+module ``apam_gym.zoo`` sets the hook when imported, so that
+
+    python -m rl_zoo3.train --gym-packages apam_gym.zoo --algo ppo --env apam_gym/Triangle-v0
+
+trains on the native vector env.
 """
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import gymnasium as gym
@@ -33,7 +38,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from apam_gym.vector_env import ApamVectorEnv
 
-__all__ = ["SB3VecEnv", "make_sb3_vec_env"]
+__all__ = ["FactoryVecEnv", "SB3VecEnv", "make_sb3_vec_env"]
 
 # per-truss info keys copied into SB3's per-env info dicts
 _INFO_KEYS = ("is_success", "apex_error", "apex_stiffness", "numerical_failure")
@@ -96,6 +101,39 @@ class SB3VecEnv(VecEnv):
         if indices is None:
             return list(range(self.num_envs))
         return [indices] if isinstance(indices, int) else list(indices)
+
+
+class FactoryVecEnv(SB3VecEnv):
+    """``SB3VecEnv`` with the signature of an SB3 vec env class, ``cls(env_fns)``: the
+    native vector env of the factories' env id and kwargs, one truss per factory, with
+    ``info["episode"]`` (return ``r``, length ``l``, time ``t``) at each episode's end."""
+
+    def __init__(self, env_fns: list, **vec_env_kwargs: Any) -> None:
+        probe = env_fns[0]()
+        spec = probe.spec
+        probe.close()
+        if spec is None or spec.vector_entry_point is None:
+            raise ValueError("FactoryVecEnv needs envs made by gym.make from an id with a vector_entry_point")
+        kwargs = dict(spec.kwargs)
+        kwargs.pop("render_mode", None)  # the vector env does not render
+        kwargs.setdefault("max_episode_steps", spec.max_episode_steps or 200)
+        env = gym.make_vec(spec.id, num_envs=len(env_fns), vectorization_mode="vector_entry_point",
+                           autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
+        super().__init__(env)
+        self._returns = np.zeros(self.num_envs)
+        self._lengths = np.zeros(self.num_envs, dtype=int)
+        self._started = time.perf_counter()
+
+    def step_wait(self):
+        observation, reward, done, infos = super().step_wait()
+        self._returns += reward
+        self._lengths += 1
+        for k in np.flatnonzero(done).tolist():
+            infos[k]["episode"] = {"r": float(self._returns[k]), "l": int(self._lengths[k]),
+                                   "t": round(time.perf_counter() - self._started, 6)}
+            self._returns[k] = 0.0
+            self._lengths[k] = 0
+        return observation, reward, done, infos
 
 
 def make_sb3_vec_env(env_id: str, num_envs: int, **kwargs: Any) -> SB3VecEnv:

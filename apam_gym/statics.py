@@ -16,7 +16,7 @@ displacements (so is an APAM held on a length limit, and a node resting on a gro
 world passes those as rigid members and horizontal guides while their reactions hold
 them there); the apex compliance along a unit direction e is that of K restricted to the
 free motions ``u = N q`` (N a basis of the null space of C) under ``f = e`` at the apex,
-and the apex stiffness along e is ``k_e = 1 / (e . u_apex)`` (DESIGN.md section 4): inf
+and the apex stiffness along e is ``k_e = 1 / (e . u_apex)`` (docs/architecture.md section 3): inf
 where the constraints alone hold the apex along e, 0 for a mechanism.
 """
 

@@ -1,7 +1,7 @@
 """The registered Gymnasium environments (apam_gym/env.py, task.py, world.py, render.py).
 
 API conformance (Gymnasium's and stable-baselines3's checkers, vector envs, pickling,
-seeding), the info contract of DESIGN.md section 4 with its units, and the physics of
+seeding), the info contract of docs/architecture.md section 3 with its units, and the physics of
 settled states against independent computations from the analytic `Apam` model:
 equilibrium lengths by root finding, force balance, and the reported apex stiffness
 against a finite-difference load probe of the simulation.

@@ -1,5 +1,5 @@
 """Stress tests of the simulation: extreme pressures, masses, time constants, loads,
-singular configurations and random scenes (DESIGN.md section 5).
+singular configurations and random scenes (docs/architecture.md section 4).
 
 Every case runs episodes through ``run_episode``, which checks after every ``reset`` and
 ``step`` that

@@ -226,3 +226,25 @@ def test_sb3_adapter_reports_truncation_for_bootstrapping():
     model = PPO("MlpPolicy", VecNormalize(VecMonitor(venv)), n_steps=16, batch_size=32, seed=0)
     model.learn(64)
     assert len(model.ep_info_buffer) > 0
+
+
+def test_factory_vec_env_takes_sb3s_vec_env_class_call():
+    """SB3's make_vec_env (as rl-baselines3-zoo calls it through default_vec_env_cls) with
+    FactoryVecEnv builds one native vector env of the id's trusses, with the kwargs given,
+    and reports each episode's return and length as Monitor does."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from apam_gym.sb3 import FactoryVecEnv
+
+    venv = make_vec_env("apam_gym/Triangle-v0", n_envs=3, vec_env_cls=FactoryVecEnv,
+                        env_kwargs={"load": "none", "stiffness_goal": "none"})
+    assert venv.num_envs == 3 and venv.env.num_envs == 3
+    assert venv.env.task_config.load == "none"
+    venv.reset()
+    total = np.zeros(3)
+    for _ in range(200):
+        _, reward, done, infos = venv.step(np.zeros((3, 4)))
+        total += reward
+    assert done.all()
+    assert [info["episode"]["l"] for info in infos] == [200] * 3
+    assert np.allclose([info["episode"]["r"] for info in infos], total, rtol=1e-6)
