@@ -80,8 +80,14 @@ TAUT_MARGIN = 0.01
 # contact into an elastic bounce. A rate of 50/s corrects within ~20 ms and adds a
 # restitution of only 50/s * h to a contact (0.05 at h = 1 ms).
 JOINT_ERROR_BIAS = math.exp(-50.0)
-# h * omega_max of the adaptive substeps (semi-implicit Euler is stable below 2).
-STABILITY_MARGIN = 0.05
+# h * omega_max of the adaptive substeps (semi-implicit Euler is stable below 2; omega_max
+# is Gershgorin's bound at the step's worst pressures, above the true frequency). Measured
+# on the accuracy bench's trajectory (adaptive RMS apex error, mm) and the random-action
+# triangle (substeps per step): 0.05 gave single 0.0021, triangle 0.0017, tower 0.038 at
+# 130 substeps; 0.2 gives 0.0054, 0.0032, 0.10 at 45 (tripod 0.0030); 0.5 gave triangle
+# 0.013, tower 0.24 at 31. The bound is 0.5 mm and 1 % of the motion: 0.2 keeps every scene
+# 5x inside it and takes a third of the substeps.
+STABILITY_MARGIN = 0.2
 # Largest change of an APAM's length within one adaptive substep near a limit, as a
 # fraction of its stroke (26 um for the paper's 4-cell actuator): bounds how far a member
 # overshoots a length limit before its joint acts, which is the simulator's contact timing

@@ -887,8 +887,12 @@ def test_random_scenes(data, seed):
 
 def _held_oscillation(env_id: str, damping: float) -> EnergyLedger:
     """60 steps of held pressures (tau = 0) from the start, away from the length limits:
-    the truss swings about its rest state."""
-    env = make(env_id, damping=damping, tau_inner=0.0, tau_outer=0.0, load="none")
+    the truss swings about its rest state. At 150 fixed substeps per step (h omega about
+    0.05): the leapfrog's bounded energy error scales as (h omega)^2, and the default
+    adaptive substeps (h omega_max = STABILITY_MARGIN = 0.2 against a bound above omega)
+    would make it 2e-4 of the swing a step, the size of the pumping these tests must
+    catch."""
+    env = make(env_id, damping=damping, tau_inner=0.0, tau_outer=0.0, load="none", substeps=150)
     held = actions_for(env, 2_000.0, 12_000.0)
     env.reset(seed=0)
     ledger = EnergyLedger(env, track_damping=True)
@@ -904,8 +908,8 @@ def _held_oscillation(env_id: str, damping: float) -> EnergyLedger:
 def test_energy_is_conserved_without_damping(env_id):
     """No damping, pressures held, no limit reached: the mechanical energy is conserved, up
     to the leapfrog's bounded energy error, which does not drift. Measured: |D| per step
-    below 3e-7 of the swing's kinetic energy, and the energy after 60 steps within 2e-7 of
-    it (adaptive substeps); an integrator that pumps or bleeds 1e-4 of the energy a step
+    below 8e-7 of the swing's kinetic energy, and the energy after 60 steps within 3e-7 of
+    it; an integrator that pumps or bleeds 1e-4 of the energy a step
     fails both by orders of magnitude."""
     ledger = _held_oscillation(env_id, damping=0.0)
     dissipation = np.array([d for d, _ in ledger.dissipation])
@@ -920,10 +924,11 @@ def test_damping_dissipates_what_its_force_removes(env_id):
     """With damping c on, pressures held and no limit reached, the energy lost each step is
     the damping's dissipation, the integral of c (dL/dt)^2 (summed here over the substeps
     from the synchronous velocities): a damping force integrated with the wrong weight, or
-    acting on the wrong velocity, breaks the equality. Measured agreement: 4e-4 relative
-    (the rectangle rule over the substeps, and the energy error of the undamped case)."""
+    acting on the wrong velocity, breaks the equality. Measured agreement: 2e-5 to 6e-5
+    relative (the rectangle rule over the substeps, and the energy error of the undamped
+    case)."""
     ledger = _held_oscillation(env_id, damping=5.0)
     lost = sum(d for d, _ in ledger.dissipation)
     assert lost > 1e-3  # the swing really decays
-    assert lost == pytest.approx(ledger.damping_loss, rel=2e-3)
+    assert lost == pytest.approx(ledger.damping_loss, rel=5e-4)
 
