@@ -71,11 +71,12 @@ __all__ = ["BATCH_STABILITY", "RIGID_BATCH_STABILITY", "TRUSS_SPACING", "BatchWo
 
 # h * omega_scene of the batch's default substeps (the leapfrog is stable below 2), and of a
 # scene with rigid members, whose pin joints make the scheme first order. On the accuracy
-# bench's trajectory (python -m apam_gym.bench accuracy, the "batch" rows), RMS apex error:
-# 1.0 gave single 0.008, triangle 0.013, tripod 0.015 mm (1.5: 0.019, 0.025, 0.018); the
-# tower's contact-rich rocking took 0.52 mm at 1.0 and 8.6 mm at 0.75 but 0.18 to 0.24 mm
-# at every margin from 0.45 to 0.6 (0.10 at 0.5), against the bound of 0.5 mm.
-BATCH_STABILITY = 1.0
+# bench's trajectory (python -m apam_gym.bench accuracy, the "vector env" rows), RMS apex
+# error: 1.5 gives single 0.019, triangle 0.025, tripod 0.018 mm (1.0: 0.008, 0.013, 0.015
+# at 1.5x the substeps); the tower's contact-rich rocking took 0.52 mm at 1.0 and 8.6 mm
+# at 0.75 but 0.13 to 0.24 mm at every margin from 0.45 to 0.6 (0.10 at 0.5), against the
+# bound of 0.5 mm.
+BATCH_STABILITY = 1.5
 RIGID_BATCH_STABILITY = 0.5
 # Distance (m) between the origins of neighbouring trusses of a batch: far beyond the
 # reach of any of them (the shipped strokes are 13 cm), so their node circles never share
@@ -85,30 +86,34 @@ _SAMPLES = 4001  # lengths per member on which scene_omega_bound takes the model
 _STATE = pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
 
 
-def scene_omega_bound(scene: Scene, member_models, lower: np.ndarray, upper: np.ndarray) -> float:
-    """A bound (rad/s) on the largest natural frequency of the scene's truss in any state.
-
-    Per member, the largest ``|stiffness| + |tension| / L`` over its lengths between its
-    limits (sampled densely; the regularised model's curvature is largest at the taut
-    length, which is sampled) and over the chamber limits ``lower``/``upper`` ((n, 2), Pa):
-    tension ``-p_in A + g dV/dl`` and stiffness ``g d2V/dl2 / cells`` with
-    ``g = min(p_in - p_out, 0)``, so ``|g| <= p_out_max - p_in_min``. Then block Gershgorin
-    on the mass-normalised stiffness matrix: a free node's row is the sum over its members
-    of that bound over its mass, plus over the geometric mean of the two masses where the
-    other end is free too.
-    """
-    masses = [node.mass for node in scene.nodes]
-    fixed = [node.fixed for node in scene.nodes]
-    rate = [0.0] * len(scene.nodes)
-    for (a, b), model, spec, low, high in zip([m.nodes for m in scene.apams], member_models,
-                                              [m.actuator for m in scene.apams], lower, upper,
-                                              strict=True):
+def _member_bounds(scene: Scene, member_models, lower: np.ndarray, upper: np.ndarray) -> list[float]:
+    """Per member, the largest ``|stiffness| + |tension| / L`` (N/m) over its lengths
+    between its limits (sampled densely; the regularised model's curvature is largest at
+    the taut length, which is sampled) and over the chamber limits ``lower``/``upper``
+    ((n, 2), Pa): tension ``-p_in A + g dV/dl`` and stiffness ``g d2V/dl2 / cells`` with
+    ``g = min(p_in - p_out, 0)``, so ``|g| <= p_out_max - p_in_min``."""
+    bounds = []
+    for model, spec, low, high in zip(member_models, [m.actuator for m in scene.apams], lower, upper,
+                                      strict=True):
         lengths = np.linspace(spec.min_length, spec.max_length, _SAMPLES)
         lengths = np.union1d(lengths, [model.taut_length])
         slope, curvature = model.cell_slopes(lengths / model.apam.cells)
         gap = max(high[1] - low[0], 0.0)
         tension = max(abs(low[0]), abs(high[0])) * model._area + gap * np.abs(slope)
-        bound = float(np.max(gap * np.abs(curvature) / model.apam.cells + tension / lengths))
+        bounds.append(float(np.max(gap * np.abs(curvature) / model.apam.cells + tension / lengths)))
+    return bounds
+
+
+def scene_omega_bound(scene: Scene, member_models, lower: np.ndarray, upper: np.ndarray) -> float:
+    """A bound (rad/s) on the largest natural frequency of the scene's truss in any state:
+    block Gershgorin on the mass-normalised stiffness matrix with ``_member_bounds``, a
+    free node's row the sum over its members of the bound over its mass, plus over the
+    geometric mean of the two masses where the other end is free too."""
+    masses = [node.mass for node in scene.nodes]
+    fixed = [node.fixed for node in scene.nodes]
+    rate = [0.0] * len(scene.nodes)
+    for (a, b), bound in zip([m.nodes for m in scene.apams], _member_bounds(scene, member_models, lower, upper),
+                             strict=True):
         for p, q in ((a, b), (b, a)):
             if not fixed[p]:
                 rate[p] += bound / masses[p] + (0.0 if fixed[q] else bound / math.sqrt(masses[p] * masses[q]))
@@ -503,6 +508,8 @@ class BatchWorld:
         if self.scene.substeps > 0:
             return self.scene.substeps
         if not hasattr(self, "_default_substeps"):
+            # the frequency bound alone suffices for stability (World._stable_substep also
+            # accepts an overdamped node's creep criterion, which only ever allows more)
             omega = scene_omega_bound(self.scene, self.member_models, *self._chamber_limits())
             margin = RIGID_BATCH_STABILITY if len(self.rigid) else BATCH_STABILITY
             self._default_substeps = max(math.ceil(self.scene.time_step * omega / margin), 1)

@@ -97,9 +97,9 @@ def test_scripted_trajectory_visits_the_extremes():
 # of magnitude fails long before the bound.
 ADAPTIVE_ERROR_BOUND_MM = {"single": 0.016, "triangle": 0.0096, "tripod": 0.009, "tower": 0.3}
 # The vector env's world at its default (one substep length per scene, BatchWorld) on the
-# same trajectory: single 0.0076, triangle 0.0125, tripod 0.0146, tower 0.099 mm; held to
-# 3x, and to the project's bound.
-VECTOR_ERROR_BOUND_MM = {"single": 0.023, "triangle": 0.038, "tripod": 0.044, "tower": 0.3}
+# same trajectory: single 0.019, triangle 0.025, tripod 0.018, tower 0.099 mm; held to 3x,
+# and to the project's bound.
+VECTOR_ERROR_BOUND_MM = {"single": 0.057, "triangle": 0.075, "tripod": 0.055, "tower": 0.3}
 
 
 @pytest.mark.parametrize("scene_name", sorted(ADAPTIVE_ERROR_BOUND_MM))
