@@ -752,11 +752,20 @@ class BatchWorld:
             for a, b, low, high, precision in self.template._projected:
                 d = X[:, b] - X[:, a]
                 L = np.hypot(d[:, 0], d[:, 1])
-                excess = np.where(L > high, L - high, np.where(L < low, L - low, 0.0))
+                excess = np.minimum(L - low, 0.0) + np.maximum(L - high, 0.0)
                 active = (np.abs(excess) > precision) & (L > 0)
                 if not active.any():
                     continue
                 worst = max(worst, float(np.max(np.abs(excess[active]) - precision)))
+                if a not in guide_of and b not in guide_of:
+                    # gradients -u at a, +u at b, |u| = 1: the step is -excess / (w_a + w_b)
+                    # along them, i.e. coef * d with coef = -excess / ((w_a + w_b) L)
+                    coef = np.where(active, -excess / ((w[a] + w[b]) * np.where(L > 0, L, 1.0)), 0.0)
+                    if w[a] > 0:
+                        X[:, a] -= (coef * w[a])[:, None] * d
+                    if w[b] > 0:
+                        X[:, b] += (coef * w[b])[:, None] * d
+                    continue
                 u = d / np.where(L > 0, L, 1.0)[:, None]
                 gradients = []
                 for node, sign in ((a, -1.0), (b, 1.0)):
