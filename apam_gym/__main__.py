@@ -1,10 +1,11 @@
 """``python -m apam_gym``: run one seeded episode of a scene under a model-based controller.
 
-The controller inverts the model at the target (inverse statics): member lengths from
-the target geometry, the member tensions that balance the apex weight and load, a
-member stiffness, and ``Apam.pressures_for`` for the chamber pressures. It needs every
-APAM to join the apex to a grounded node (the single, triangle and tripod scenes). The
-command prints a table of the episode and writes the last frame as a PNG.
+The controller inverts the model at the target (``feasibility.inverse_pressures``):
+member lengths from the target geometry, the member tensions that balance the apex weight
+and load, the member stiffnesses that give the apex its stiffness goal along the load,
+and each APAM's pressures for them. (The baseline of ``agents/inverse.py`` adds chamber-lag
+compensation and integral feedback to the same inverse.) The command prints a table of
+the episode and writes the last frame as a PNG.
 """
 
 from __future__ import annotations
@@ -16,48 +17,24 @@ from collections.abc import Sequence
 import numpy as np
 
 from apam_gym.env import ApamEnv
+from apam_gym.feasibility import Truss, inverse_pressures
+from apam_gym.task import stiffness_direction
 
-MEMBER_STIFFNESS = 400.0  # N/m asked of every member
 
-
-def inverse_statics_action(env: ApamEnv, target: np.ndarray, load: np.ndarray) -> np.ndarray:
-    """The action whose steady pressures hold the apex at ``target`` (Box-clipped)."""
-    scene = env.scene
-    apex = scene.apex
-    bases = []
-    for member in scene.apams:
-        a, b = member.nodes
-        base = a if b == apex else b
-        if {a, b} != {apex, base} or not scene.nodes[base].fixed:
-            raise ValueError(f"scene {scene.name!r}: the inverse-statics controller needs every "
-                             "APAM to join the apex to a grounded node")
-        bases.append(np.array(scene.nodes[base].position))
-    guide = scene.nodes[apex].guide
-    if guide is not None:  # the apex can only sit on its guide
-        start = np.array(scene.nodes[apex].position)
-        target = start + np.dot(target - start, guide) * np.array(guide)
-    units = np.array([(target - base) / np.linalg.norm(target - base) for base in bases])
-    lengths = np.array([np.linalg.norm(target - base) for base in bases])
-    gravity = np.zeros(2) if scene.gravity is None else np.array(scene.gravity)
-    external = scene.nodes[apex].mass * gravity + load
-    # Force balance at the apex: sum_i -T_i n_i + external = 0 (least norm if redundant).
-    rows = units.T
-    if guide is not None:
-        rows = np.array([guide]) @ rows
-        external = np.array([np.dot(guide, external)])
-    tensions = np.linalg.lstsq(rows, external, rcond=None)[0]
-    command = np.empty((len(bases), 2))
-    for i, (apam, length, tension) in enumerate(zip(scene.apam_models, lengths, tensions,
-                                                    strict=True)):
-        length = min(length, 0.999 * apam.max_length)
-        command[i] = apam.pressures_for(length, tension, MEMBER_STIFFNESS)
-    return env.pneumatics.action_from_command(env.pneumatics.clip(command))
+def inverse_action(env: ApamEnv, target: np.ndarray, load: np.ndarray, goal: float | None) -> np.ndarray:
+    """The action whose steady pressures hold the apex at ``target`` under ``load`` with
+    the apex stiffness ``goal`` along the load (the model inverse,
+    ``feasibility.inverse_pressures``; Box-clipped)."""
+    truss = Truss.from_scene(env.scene, env.model.members)
+    direction = stiffness_direction(load, env.task_config.stiffness_direction)
+    found = inverse_pressures(truss, target, load, direction, goal)
+    return env.pneumatics.action_from_command(env.pneumatics.clip(found.pressures))
 
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m apam_gym", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--scene", default="triangle", help="single, triangle or tripod")
+    parser.add_argument("--scene", default="triangle", help="single, triangle, tripod or tower")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--frame", default="episode.png", help="PNG of the last frame ('' for none)")
@@ -65,11 +42,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     env = ApamEnv(args.scene, render_mode="rgb_array" if args.frame else None)
     _, info = env.reset(seed=args.seed)
     print(f"scene {args.scene}, seed {args.seed}: target {1e3 * info['target']} mm")
+    goal = info.get("stiffness_goal")
+    print(f"stiffness goal {goal:.1f} N/m" if goal is not None else "no stiffness goal")
     print("| step | apex x (mm) | apex y (mm) | error (mm) | apex stiffness (N/m) | substeps |")
     print("|---:|---:|---:|---:|---:|---:|")
     errors, started = [], time.perf_counter()
     for step in range(1, args.steps + 1):
-        action = inverse_statics_action(env, info["target"], info["load"])
+        action = inverse_action(env, info["target"], info["load"], info.get("stiffness_goal"))
         _, _, terminated, truncated, info = env.step(action)
         errors.append(info["apex_error"])
         if step % 20 == 0 or step == 1:

@@ -42,12 +42,16 @@ def start_pressures(pneumatics: Pneumatics) -> np.ndarray:
 
 @dataclass(frozen=True)
 class EnvModel:
-    """What a model-based controller may know about an env (``env.unwrapped.model``)."""
+    """What a model-based controller may know about an env (``env.unwrapped.model``):
+    the scene, each APAM's model and the simulation's member models, the pneumatics
+    (limits, time constants), and the task configuration, which fixes the observation's
+    layout (the rows of the env's docstring, with the module's scales)."""
 
     scene: Scene
     apams: tuple[Apam, ...]
     pneumatics: Pneumatics
     members: tuple[MemberModel, ...]
+    task: TaskConfig
 
     @property
     def statics(self) -> ModuleType:
@@ -219,7 +223,7 @@ class ApamEnv(gym.Env):
         )
         self.world = World(self.scene)
         self.model = EnvModel(self.scene, self.scene.apam_models, self.pneumatics,
-                              self.world.member_models)
+                              self.world.member_models, self.task_config)
         self.task = Task(self.task_config, self.scene.time_step,
                          self.scene.nodes[self.scene.apex].guide)
         n = len(self.scene.apams)

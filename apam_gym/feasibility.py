@@ -64,6 +64,7 @@ __all__ = [
     "ApexStiffness",
     "Configuration",
     "FeasibilityGrid",
+    "InversePressures",
     "InverseStatics",
     "StiffnessInterval",
     "Truss",
@@ -72,6 +73,7 @@ __all__ = [
     "configuration",
     "feasibility_grid",
     "inverse_kinematics",
+    "inverse_pressures",
     "inverse_statics",
     "stiffness_interval",
     "tension_coefficients",
@@ -84,6 +86,8 @@ _PROBE_PA = 1e4
 _BALANCE_TOLERANCE = 1e-9
 # Self-stress multiples scanned by achievable_apex_stiffness (over their allowed interval).
 SELF_STRESS_SAMPLES = 9
+# Axial stiffness (N/m) asked of each APAM where the request is infeasible (position first).
+MODERATE_STIFFNESS = 300.0
 
 
 class MemberLike(Protocol):
@@ -513,6 +517,84 @@ def achievable_apex_stiffness(truss: Truss, target: np.ndarray, load: np.ndarray
         return result(nan, nan, reason)
     (_, high, intervals), tensions, rigid = best
     return result(low, high, None, tensions, rigid, intervals)
+
+
+# -- the model inverse: pressures for a target, a load and a stiffness goal -----------
+
+# Bisection steps for the member stiffnesses (the apex stiffness to 2^-40 of the segment).
+BISECTION_STEPS = 40
+
+
+@dataclass(frozen=True)
+class InversePressures:
+    """Chamber pressures ``(n, 2)`` (Pa) that hold the apex at a target under a load with
+    an apex stiffness, from the model (``inverse_pressures``). ``stiffness``: the apex
+    stiffness they give along the direction (N/m; NaN where infeasible); ``projected``:
+    the goal was moved into the achievable range, or no pressures within the limits hold
+    the target (``reason`` says why; the pressures then hold position first)."""
+
+    pressures: np.ndarray
+    stiffness: float
+    projected: bool
+    reason: str | None
+
+
+def inverse_pressures(truss: Truss, target: np.ndarray, load: np.ndarray, direction: np.ndarray,
+                      goal: float | None = None, config: Configuration | None = None) -> InversePressures:
+    """The model inverse: inverse kinematics to ``target``, inverse statics under gravity
+    and ``load``, the apex stiffness range the chamber limits allow there
+    (``achievable_apex_stiffness``), the ``goal`` along ``direction`` projected into it
+    (without a goal, the geometric middle of the range), every APAM's axial stiffness on
+    the segment between its extremes that gives it (the apex stiffness grows along it:
+    bisection), and each APAM's pressures for its length, tension and stiffness
+    (``StiffnessInterval.pressures``, the 2x2 inverse of ``Apam.pressures_for``).
+
+    Infeasible (a length beyond a limit, a tension the limits cannot give): position
+    first, each APAM's ``Apam.pressures_for`` at its length (within the model's range) and
+    least-norm tension at a moderate stiffness, for the caller to clip to the limits.
+    """
+    direction = np.asarray(direction, dtype=float)
+    if config is None:
+        config = configuration(truss, inverse_kinematics(truss, target))
+    found = achievable_apex_stiffness(truss, target, load, direction, config)
+    if not found.feasible:
+        command = np.empty((len(truss.members), 2))
+        for i, (apam, low, high) in enumerate(zip(truss.scene.apam_models, truss.min_lengths,
+                                                  truss.max_lengths, strict=True)):
+            length = min(max(found.lengths[i], low), 0.999 * high)
+            command[i] = apam.pressures_for(length, found.tensions[i], MODERATE_STIFFNESS)
+        return InversePressures(command, math.nan, True, found.reason)
+    low, high = found.low, found.high
+    if not math.isfinite(high):  # held rigidly along the direction: any stiffness is inf
+        wanted, projected = math.inf, False
+    else:
+        wanted = math.sqrt(low * high) if goal is None else float(goal)
+        projected = not low <= wanted <= high
+        wanted = min(max(wanted, low), high)
+    k_min = np.array([interval.k_min for interval in found.intervals])
+    k_max = np.array([interval.k_max for interval in found.intervals])
+    tensions = np.concatenate([found.tensions, found.rigid_tensions])
+
+    def apex_stiffness(t: float) -> float:
+        try:
+            return config.apex_stiffness(k_min + t * (k_max - k_min), tensions, direction)
+        except np.linalg.LinAlgError:  # singular: not stiff enough yet
+            return -math.inf
+
+    lo, hi = 0.0, 1.0
+    if math.isinf(wanted):
+        lo = hi = 0.5
+    for _ in range(BISECTION_STEPS if lo < hi else 0):
+        middle = (lo + hi) / 2
+        value = apex_stiffness(middle)
+        if value <= 0 or value < wanted:
+            lo = middle
+        else:
+            hi = middle
+    stiffness = k_min + (lo + hi) / 2 * (k_max - k_min)
+    pressures = np.array([interval.pressures(min(max(k, interval.k_min), interval.k_max))
+                          for interval, k in zip(found.intervals, stiffness, strict=True)])
+    return InversePressures(pressures, apex_stiffness((lo + hi) / 2), projected, None)
 
 
 # -- the grid ----------------------------------------------------------------------------

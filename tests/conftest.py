@@ -9,7 +9,16 @@ and no worker gets a batch of them.
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import pytest
+
+# The repository's top-level baselines (agents/, not in the wheel) import from a checkout,
+# in every pytest-xdist worker too.
+_REPO = str(Path(__file__).resolve().parents[1])
+if _REPO not in sys.path:
+    sys.path.insert(0, _REPO)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -67,7 +67,7 @@ def test_wheel_contains_the_package_and_every_scene(wheel):
         for scene in SCENES:
             shipped = archive.read(f"apam_gym/scenes/{scene}")
             assert shipped == (REPO / "apam_gym" / "scenes" / scene).read_bytes()
-    assert not any(name.startswith(("tests/", "configs/")) for name in names)
+    assert not any(name.startswith(("tests/", "configs/", "agents/")) for name in names)
 
 
 def test_installed_wheel_makes_every_env_outside_the_repo(wheel, tmp_path):

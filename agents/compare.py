@@ -1,0 +1,121 @@
+"""Compare the baseline controllers on the same seeded episodes: ``python -m agents.compare``.
+
+Each controller goes through ``apam_gym.evaluate`` on the same seeds and conditions
+(nominal, model mismatch of +-10 % and +-20 %, the paper's load cases) per env id; the
+command prints a markdown table per env and controller and writes two PNGs: the apex
+trajectory of one episode against its target, and the tracking error against the
+compute time per action. Controllers: the model-based inverse controller
+(``agents/inverse.py``) and the zero action (every chamber at the middle of its range).
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+
+import gymnasium as gym
+import numpy as np
+
+import apam_gym  # noqa: F401  (registers the ids)
+from agents.inverse import InverseController
+from apam_gym.evaluate import CONDITIONS, Evaluation, evaluate
+
+__all__ = ["ZeroAction", "main"]
+
+
+class ZeroAction:
+    """The baseline that does nothing: the zero action, every chamber commanded to the
+    middle of its range (the start pressures' outer chamber, 0.5 of the inner range)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        self.shape = env.action_space.shape
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return np.zeros(self.shape, dtype=np.float32), state
+
+
+CONTROLLERS = {"inverse": InverseController, "zero action": ZeroAction}
+
+
+def _trajectory(controller_name: str, env_id: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    env = gym.make(env_id)
+    policy = CONTROLLERS[controller_name](env)
+    observation, info = env.reset(seed=seed)
+    apex, target, start = [info["apex_position"]], [info["target"]], True
+    while True:
+        action, _ = policy.predict(observation, episode_start=np.array([start]))
+        start = False
+        observation, _, terminated, truncated, info = env.step(action)
+        apex.append(info["apex_position"])
+        target.append(info["target"])
+        if terminated or truncated:
+            return np.array(apex), np.array(target)
+
+
+def _plots(results: dict[str, dict[str, Evaluation]], env_ids: Sequence[str], seed: int, prefix: str) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    figure, axes = plt.subplots(1, len(env_ids), figsize=(5 * len(env_ids), 4), squeeze=False)
+    for axis, env_id in zip(axes[0], env_ids, strict=True):
+        for name in CONTROLLERS:
+            apex, target = _trajectory(name, env_id, seed)
+            axis.plot(1e3 * apex[:, 0], 1e3 * apex[:, 1], label=name)
+        axis.plot(1e3 * target[:, 0], 1e3 * target[:, 1], "k+", markersize=12, label="target")
+        axis.set_title(f"{env_id}, seed {seed}")
+        axis.set_xlabel("apex x (mm)")
+        axis.set_ylabel("apex y (mm)")
+        axis.axis("equal")
+        axis.legend(fontsize=8)
+    figure.tight_layout()
+    path = f"{prefix}trajectories.png"
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    written.append(path)
+    figure, axis = plt.subplots(figsize=(6, 4))
+    for env_id in env_ids:
+        for name, result in results[env_id].items():
+            nominal = next(s for s in result.summaries if s.condition == "nominal")
+            axis.loglog([1e6 * max(nominal.action_time, 1e-7)], [1e3 * nominal.tracking_rmse], "o")
+            axis.annotate(f"{name}, {env_id.split('/')[-1]}", (1e6 * max(nominal.action_time, 1e-7),
+                                                               1e3 * nominal.tracking_rmse), fontsize=7)
+    axis.set_xlabel("compute time per action (us)")
+    axis.set_ylabel("tracking RMSE, nominal (mm)")
+    axis.set_title("controllers: tracking error against compute")
+    axis.grid(True, which="both", alpha=0.3)
+    figure.tight_layout()
+    path = f"{prefix}error_vs_compute.png"
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    written.append(path)
+    return written
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m agents.compare", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", action="append", help="env id(s) (default: apam_gym/Triangle-v0)")
+    parser.add_argument("--episodes", type=int, default=20, help="seeded episodes per condition (seeds 0..N-1)")
+    parser.add_argument("--conditions", default=",".join(CONDITIONS),
+                        help=f"comma-separated, from: {', '.join(CONDITIONS)}")
+    parser.add_argument("--plots", default="compare_", help="prefix of the PNGs ('' for none)")
+    args = parser.parse_args(argv)
+    env_ids = args.env or ["apam_gym/Triangle-v0"]
+    conditions = [c.strip() for c in args.conditions.split(",") if c.strip()]
+    results: dict[str, dict[str, Evaluation]] = {}
+    for env_id in env_ids:
+        results[env_id] = {}
+        for name, make in CONTROLLERS.items():
+            result = evaluate(make(gym.make(env_id)), env_id, range(args.episodes), conditions)
+            results[env_id][name] = result
+            print(result.markdown(name), end="\n\n", flush=True)
+    if args.plots:
+        for path in _plots(results, env_ids, 0, args.plots):
+            print(f"plot written to {path}")
+
+
+if __name__ == "__main__":
+    main()

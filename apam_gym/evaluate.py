@@ -1,0 +1,230 @@
+"""Score any controller on the same seeded episodes and conditions as the baselines.
+
+A policy is any object with stable-baselines3's ``predict(observation, state=None,
+episode_start=None, deterministic=True) -> (action, state)``: an SB3 model, or a
+model-based controller written to that signature.
+
+    from apam_gym.evaluate import evaluate
+    result = evaluate(policy, "apam_gym/Triangle-v0", seeds=range(20),
+                      conditions=("nominal", "mismatch +20%"))
+    print(result.markdown())
+
+Conditions (``CONDITIONS``) change the simulated env only, never the policy: a model-based
+controller built on the nominal env keeps its nominal model under model mismatch.
+
+- ``nominal``: the id's default task;
+- ``mismatch +10%`` (``-10%``, ``+20%``, ``-20%``): every APAM's disk radius and membrane
+  length, the apex mass and both chambers' time constants scaled by 1 + that fraction;
+- ``paper load 7.5 N``: the paper's 7.5 N downward load on the apex throughout;
+- ``paper mass 200 g``: the paper's 200 g apex mass and no other load.
+
+Every condition keeps the default task's observation layout (loads observed, a stiffness
+goal drawn), so that one policy runs under all of them.
+
+Per episode (``EpisodeRecord``): tracking RMSE, final error and the 95th percentile of the
+apex error (m), the stiffness-goal error at the end (relative, with a goal), success (the
+env's ``is_success`` at the last step), the fraction of chamber-steps at a pressure limit,
+the mean compute time per action, and a numerical failure if one ended the episode.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import gymnasium as gym
+import numpy as np
+
+__all__ = ["CONDITIONS", "Condition", "EpisodeRecord", "Evaluation", "Policy", "Summary", "evaluate"]
+
+# A chamber within this fraction of its range of a limit counts as at the limit.
+LIMIT_FRACTION = 1e-3
+
+
+class Policy(Protocol):
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[Any, Any]: ...
+
+
+@dataclass(frozen=True)
+class Condition:
+    """A named change of the simulated env: ``env_kwargs`` given, or scale factors of
+    the scene's values (``scale``: kwarg -> factor)."""
+
+    name: str
+    description: str
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    scale: Mapping[str, float] = field(default_factory=dict)
+
+    def kwargs_for(self, env_id: str) -> dict[str, Any]:
+        """The make kwargs of this condition for ``env_id``'s scene."""
+        kwargs = dict(self.env_kwargs)
+        if self.scale:
+            scene = gym.make(env_id).unwrapped.scene
+            actuator = scene.apams[0].actuator
+            nominal = {"radius": actuator.radius, "membrane_length": actuator.membrane_length,
+                       "tau_inner": actuator.tau_inner, "tau_outer": actuator.tau_outer,
+                       "apex_mass": scene.nodes[scene.apex].mass}
+            kwargs.update({key: nominal[key] * factor for key, factor in self.scale.items()})
+        return kwargs
+
+
+def _mismatch(fraction: float) -> Condition:
+    factor = 1.0 + fraction
+    return Condition(
+        f"mismatch {100 * fraction:+.0f}%",
+        f"APAM radius and membrane length, apex mass and chamber time constants x{factor:g}",
+        scale={"radius": factor, "membrane_length": factor, "apex_mass": factor,
+               "tau_inner": factor, "tau_outer": factor})
+
+
+CONDITIONS: dict[str, Condition] = {
+    condition.name: condition for condition in (
+        Condition("nominal", "the id's default task"),
+        *(_mismatch(f) for f in (0.1, -0.1, 0.2, -0.2)),
+        Condition("paper load 7.5 N", "the paper's 7.5 N downward apex load throughout",
+                  {"load": "constant", "load_force": (0.0, -7.5)}),
+        Condition("paper mass 200 g", "the paper's 200 g apex mass and no other load",
+                  {"apex_mass": 0.2, "load": "constant", "load_force": (0.0, 0.0)}),
+    )
+}
+
+
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """One seeded episode of a policy (lengths in m, times in s)."""
+
+    env_id: str
+    condition: str
+    seed: int
+    steps: int
+    tracking_rmse: float
+    final_error: float
+    p95_error: float
+    stiffness_error: float  # |k_apex / k_goal - 1| at the end; NaN without a goal
+    success: bool
+    limit_fraction: float
+    action_time: float  # mean wall time of one predict call
+    failure: str | None
+
+
+@dataclass(frozen=True)
+class Summary:
+    """The records of one condition, aggregated."""
+
+    condition: str
+    episodes: int
+    tracking_rmse: float  # mean over episodes (m)
+    final_error: float  # median (m)
+    final_error_p95: float  # 95th percentile over episodes (m)
+    stiffness_error: float  # median (NaN without a goal)
+    success_rate: float
+    limit_fraction: float
+    action_time: float  # mean (s)
+    failures: int
+
+    @classmethod
+    def of(cls, condition: str, records: Sequence[EpisodeRecord]) -> Summary:
+        final = np.array([r.final_error for r in records])
+        stiffness = np.array([r.stiffness_error for r in records])
+        return cls(
+            condition, len(records),
+            float(np.mean([r.tracking_rmse for r in records])),
+            float(np.median(final)), float(np.percentile(final, 95)),
+            float(np.median(stiffness)) if np.any(np.isfinite(stiffness)) else math.nan,
+            float(np.mean([r.success for r in records])),
+            float(np.mean([r.limit_fraction for r in records])),
+            float(np.mean([r.action_time for r in records])),
+            sum(r.failure is not None for r in records))
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Every episode record, and a summary per condition."""
+
+    env_id: str
+    records: tuple[EpisodeRecord, ...]
+    summaries: tuple[Summary, ...]
+
+    def markdown(self, name: str = "policy") -> str:
+        """A markdown table of the summaries, one row per condition."""
+        lines = [f"| {name} on `{self.env_id}` | episodes | tracking RMSE (mm) | final error (mm, median) "
+                 "| final error (mm, 95th pct.) | stiffness-goal error (median) | success | at a pressure limit "
+                 "| compute per action (us) |",
+                 "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for s in self.summaries:
+            stiffness = "-" if math.isnan(s.stiffness_error) else f"{100 * s.stiffness_error:.1f} %"
+            lines.append(f"| {s.condition} | {s.episodes} | {1e3 * s.tracking_rmse:.2f} | {1e3 * s.final_error:.3f} "
+                         f"| {1e3 * s.final_error_p95:.3f} | {stiffness} | {100 * s.success_rate:.0f} % "
+                         f"| {100 * s.limit_fraction:.1f} % | {1e6 * s.action_time:.0f} |")
+        return "\n".join(lines)
+
+
+def _checked_action(action: Any, space: gym.spaces.Box) -> np.ndarray:
+    action = np.asarray(action, dtype=float)
+    if action.shape != space.shape:
+        raise ValueError(f"the policy returned an action of shape {action.shape}; the env's action "
+                         f"space is {space.shape} ([p_in_0, p_out_0, p_in_1, ...] in [-1, 1])")
+    if not np.all(np.isfinite(action)):
+        raise ValueError(f"the policy returned a non-finite action {action!r}")
+    return action
+
+
+def run_episode(policy: Policy, env: gym.Env, env_id: str, condition: str, seed: int) -> EpisodeRecord:
+    """One seeded episode of ``policy`` on ``env`` (made for ``condition``)."""
+    observation, info = env.reset(seed=seed)
+    pneumatics = env.unwrapped.pneumatics
+    span = pneumatics.upper - pneumatics.lower
+    state, start = None, True
+    errors, at_limit, spent = [], [], 0.0
+    failure = None
+    while True:
+        started = time.perf_counter()
+        action, state = policy.predict(observation, state=state, episode_start=np.array([start]),
+                                       deterministic=True)
+        spent += time.perf_counter() - started
+        action = _checked_action(action, env.action_space)
+        start = False
+        observation, _, terminated, truncated, info = env.step(action)
+        errors.append(info["apex_error"])
+        pressures = info["pressures"]
+        at_limit.append(np.mean((pressures - pneumatics.lower <= LIMIT_FRACTION * span)
+                                | (pneumatics.upper - pressures <= LIMIT_FRACTION * span)))
+        if info.get("numerical_failure"):
+            failure = info.get("failure_reason", "numerical failure")
+        if terminated or truncated:
+            break
+    errors = np.array(errors)
+    goal = info.get("stiffness_goal")
+    stiffness_error = math.nan if goal is None else abs(info["apex_stiffness"] / goal - 1.0)
+    return EpisodeRecord(env_id, condition, int(seed), len(errors), float(np.sqrt(np.mean(errors**2))),
+                         float(errors[-1]), float(np.percentile(errors, 95)), float(stiffness_error),
+                         bool(info["is_success"]), float(np.mean(at_limit)), spent / len(errors), failure)
+
+
+def evaluate(policy: Policy, env_id: str, seeds: Iterable[int],
+             conditions: Sequence[str | Condition] = ("nominal",), **env_kwargs: Any) -> Evaluation:
+    """Run ``policy`` on one seeded episode per seed and condition of ``env_id``.
+
+    ``conditions``: names in ``CONDITIONS`` or ``Condition`` objects; ``env_kwargs`` go to
+    every ``gym.make`` (a condition's own kwargs take precedence). A policy that returns an
+    action of the wrong shape or a non-finite one raises ValueError.
+    """
+    seeds = [int(seed) for seed in seeds]
+    if not seeds:
+        raise ValueError("seeds must name at least one episode")
+    records, summaries = [], []
+    for condition in conditions:
+        if isinstance(condition, str):
+            if condition not in CONDITIONS:
+                raise ValueError(f"unknown condition {condition!r}; known: {sorted(CONDITIONS)}")
+            condition = CONDITIONS[condition]
+        env = gym.make(env_id, **{**env_kwargs, **condition.kwargs_for(env_id)})
+        mine = [run_episode(policy, env, env_id, condition.name, seed) for seed in seeds]
+        env.close()
+        records += mine
+        summaries.append(Summary.of(condition.name, mine))
+    return Evaluation(env_id, tuple(records), tuple(summaries))

@@ -1,0 +1,136 @@
+"""The scoring harness (apam_gym.evaluate) and the model-based inverse controller
+(agents/inverse.py)."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import apam_gym  # noqa: F401  (registers the ids)
+from agents.inverse import InverseController
+from apam_gym.evaluate import CONDITIONS, evaluate
+from apam_gym.feasibility import Truss, inverse_pressures
+from apam_gym.task import stiffness_direction
+
+
+class Constant:
+    """A policy that always returns one action, and records the first observations."""
+
+    def __init__(self, action):
+        self.action = action
+        self.first = []
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        if episode_start is not None and np.any(episode_start):
+            self.first.append(np.array(observation))
+        return self.action, state
+
+
+def test_evaluate_rejects_a_wrong_shaped_or_non_finite_action():
+    with pytest.raises(ValueError, match=r"shape \(3,\).*\(4,\)"):
+        evaluate(Constant(np.zeros(3)), "apam_gym/Triangle-v0", seeds=[0])
+    with pytest.raises(ValueError, match="non-finite"):
+        evaluate(Constant(np.array([0.0, np.nan, 0.0, 0.0])), "apam_gym/Triangle-v0", seeds=[0])
+    with pytest.raises(ValueError, match="unknown condition"):
+        evaluate(Constant(np.zeros(4)), "apam_gym/Triangle-v0", seeds=[0], conditions=["windy"])
+
+
+def test_every_policy_meets_the_same_seeded_episodes():
+    """Two policies on the same seeds see the same first observations (targets, loads and
+    goals are the seed's), and the records' errors are those of the env's info."""
+    first, second = Constant(np.zeros(4)), Constant(np.full(4, 0.5))
+    a = evaluate(first, "apam_gym/Triangle-v0", seeds=[3, 4])
+    b = evaluate(second, "apam_gym/Triangle-v0", seeds=[3, 4])
+    assert all(np.array_equal(x, y) for x, y in zip(first.first, second.first, strict=True))
+    env = gym.make("apam_gym/Triangle-v0")
+    env.reset(seed=3)
+    errors = [env.step(np.zeros(4))[4]["apex_error"] for _ in range(200)]
+    record = a.records[0]
+    assert record.steps == 200
+    assert record.final_error == pytest.approx(errors[-1], rel=0, abs=1e-15)
+    assert record.tracking_rmse == pytest.approx(math.sqrt(np.mean(np.square(errors))), rel=1e-12)
+    assert a.records[0].final_error != b.records[0].final_error
+
+
+def test_mismatch_conditions_scale_the_simulated_scene():
+    kwargs = CONDITIONS["mismatch -20%"].kwargs_for("apam_gym/Triangle-v0")
+    env = gym.make("apam_gym/Triangle-v0", **kwargs).unwrapped
+    nominal = gym.make("apam_gym/Triangle-v0").unwrapped
+    assert env.scene.apams[0].actuator.radius == pytest.approx(0.8 * nominal.scene.apams[0].actuator.radius)
+    assert env.scene.nodes[env.scene.apex].mass == pytest.approx(0.8 * nominal.scene.nodes[nominal.scene.apex].mass)
+    assert env.pneumatics.time_constant[0, 0] == pytest.approx(0.8 * nominal.pneumatics.time_constant[0, 0])
+
+
+def test_inverse_pressures_hold_the_target_with_the_goal_stiffness():
+    """The model inverse, checked independently: at the pressures it returns, the model's
+    tensions at the target's lengths balance gravity and the load (force residual), and the
+    statics apex stiffness along the direction is the goal."""
+    env = gym.make("apam_gym/Triangle-v0").unwrapped
+    truss = Truss.from_scene(env.scene, env.model.members)
+    target = np.array([0.005, 0.09])
+    load = np.array([1.0, -2.0])
+    direction = stiffness_direction(load, (0.0, -1.0))
+    found = inverse_pressures(truss, target, load, direction, goal=180.0)
+    assert found.reason is None and not found.projected
+    positions = np.array([node.position for node in env.scene.nodes])
+    positions[env.scene.apex] = target
+    world = env.world
+    world.set_state(positions, np.zeros_like(positions), found.pressures)
+    world.external_force = load
+    tension, _ = world.tensions_and_stiffnesses()
+    units = (target - positions[world.members[:, 0]]) / world.lengths()[:, None]
+    force = -(tension[:, None] * units).sum(axis=0) + env.scene.nodes[env.scene.apex].mass * np.array(
+        env.scene.gravity) + load
+    assert np.max(np.abs(force)) <= 1e-9
+    assert world.apex_stiffness(direction) == pytest.approx(180.0, rel=1e-9)
+    assert np.all(found.pressures >= env.pneumatics.lower - 1e-6)
+    assert np.all(found.pressures <= env.pneumatics.upper + 1e-6)
+
+
+def test_inverse_controller_meets_its_nominal_figure_on_the_triangle():
+    """The issue's figure on 5 seeded episodes of the default task: final apex error at most
+    1 mm and stiffness-goal error at most 5 % (measured on 20 seeds: 0.12 to 0.46 mm, 0 to
+    0.4 %)."""
+    controller = InverseController(gym.make("apam_gym/Triangle-v0"))
+    result = evaluate(controller, "apam_gym/Triangle-v0", seeds=range(5))
+    for record in result.records:
+        assert record.failure is None
+        assert record.final_error <= 1e-3
+        assert record.stiffness_error <= 0.05
+        assert record.success
+
+
+def test_inverse_controller_uses_only_the_model_and_the_observation():
+    """The controller's actions depend on the observation alone (given its model): the
+    same observation gives the same action whatever the simulator's state."""
+    env = gym.make("apam_gym/Triangle-v0")
+    observation, _ = env.reset(seed=0)
+    controller = InverseController(env)
+    first, _ = controller.predict(observation, episode_start=np.array([True]))
+    env.unwrapped.world.set_state(env.unwrapped.world.positions() + 0.01, env.unwrapped.world.velocities(),
+                                  env.unwrapped.world.pressures)
+    again, _ = InverseController(env).predict(observation, episode_start=np.array([True]))
+    assert np.array_equal(first, again)
+    assert first.shape == env.action_space.shape and np.all(np.abs(first) <= 1)
+
+
+def test_compare_runs_every_controller_on_the_same_episodes(tmp_path, capsys):
+    from agents.compare import main
+
+    main(["--episodes", "1", "--conditions", "nominal", "--plots", str(tmp_path / "c_")])
+    out = capsys.readouterr().out
+    assert "| inverse on `apam_gym/Triangle-v0`" in out and "| zero action on" in out
+    assert (tmp_path / "c_trajectories.png").stat().st_size > 0
+    assert (tmp_path / "c_error_vs_compute.png").stat().st_size > 0
+
+
+def test_main_job_holds_the_target_with_the_stiffness_goal(capsys):
+    from apam_gym.__main__ import main
+
+    main(["--steps", "200", "--frame", ""])
+    out = capsys.readouterr().out
+    final = float(out.split("final error ")[1].split(" mm")[0])
+    assert final <= 1.0  # mm, the model inverse at steady state (measured 0.33 mm)
