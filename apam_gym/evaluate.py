@@ -134,7 +134,7 @@ class Summary:
             condition, len(records),
             float(np.mean([r.tracking_rmse for r in records])),
             float(np.median(final)), float(np.percentile(final, 95)),
-            float(np.median(stiffness)) if np.any(np.isfinite(stiffness)) else math.nan,
+            float(np.median(stiffness)) if np.any(~np.isnan(stiffness)) else math.nan,
             float(np.mean([r.success for r in records])),
             float(np.mean([r.limit_fraction for r in records])),
             float(np.mean([r.action_time for r in records])),
