@@ -5,7 +5,9 @@ Each controller goes through ``apam_gym.evaluate`` on the same seeds and conditi
 command prints a markdown table per env and controller and writes two PNGs: the apex
 trajectory of one episode against its target, and the tracking error against the
 compute time per action. Controllers: the model-based inverse controller
-(``agents/inverse.py``) and the zero action (every chamber at the middle of its range).
+(``agents/inverse.py``), the shipped PPO model of the id (``agents/models/<Id-v0>``, from
+``agents/ppo.py``; SB3 files are pickles, loaded here because they are this repository's
+own) and the zero action (every chamber at the middle of its range).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import numpy as np
 
 import apam_gym  # noqa: F401  (registers the ids)
 from agents.inverse import InverseController
+from agents.ppo import MODELS, PPOPolicy
 from apam_gym.evaluate import CONDITIONS, Evaluation, evaluate
 
 __all__ = ["ZeroAction", "main"]
@@ -34,7 +37,17 @@ class ZeroAction:
         return np.zeros(self.shape, dtype=np.float32), state
 
 
-CONTROLLERS = {"inverse": InverseController, "zero action": ZeroAction}
+def _shipped_ppo(env: gym.Env) -> PPOPolicy:
+    return PPOPolicy(MODELS / env.spec.id.split("/")[-1])
+
+
+CONTROLLERS = {"inverse": InverseController, "ppo": _shipped_ppo, "zero action": ZeroAction}
+
+
+def _controllers(env_id: str) -> dict:
+    """The controllers for ``env_id``: PPO where a model for it is shipped."""
+    shipped = (MODELS / env_id.split("/")[-1] / "model.zip").exists()
+    return {name: make for name, make in CONTROLLERS.items() if name != "ppo" or shipped}
 
 
 def _trajectory(controller_name: str, env_id: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -61,7 +74,7 @@ def _plots(results: dict[str, dict[str, Evaluation]], env_ids: Sequence[str], se
     written = []
     figure, axes = plt.subplots(1, len(env_ids), figsize=(5 * len(env_ids), 4), squeeze=False)
     for axis, env_id in zip(axes[0], env_ids, strict=True):
-        for name in CONTROLLERS:
+        for name in _controllers(env_id):
             apex, target = _trajectory(name, env_id, seed)
             axis.plot(1e3 * apex[:, 0], 1e3 * apex[:, 1], label=name)
         axis.plot(1e3 * target[:, 0], 1e3 * target[:, 1], "k+", markersize=12, label="target")
@@ -108,7 +121,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     results: dict[str, dict[str, Evaluation]] = {}
     for env_id in env_ids:
         results[env_id] = {}
-        for name, make in CONTROLLERS.items():
+        for name, make in _controllers(env_id).items():
             result = evaluate(make(gym.make(env_id)), env_id, range(args.episodes), conditions)
             results[env_id][name] = result
             print(result.markdown(name), end="\n\n", flush=True)

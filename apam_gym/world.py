@@ -253,6 +253,16 @@ def _arrival_substep(rate: float, acceleration: float, gap: float, motion: float
     return 2 * motion / max(arrival + root, 1e-300)
 
 
+def _hermite(t, f0, f1, m0, m1):
+    """The cubic Hermite interpolant through values f0, f1 with unit-interval tangents
+    m0, m1 at ``t`` in [0, 1], and its derivative in t; floats or arrays alike."""
+    t2 = t * t
+    t3 = t2 * t
+    value = (2 * t3 - 3 * t2 + 1) * f0 + (t3 - 2 * t2 + t) * m0 + (-2 * t3 + 3 * t2) * f1 + (t3 - t2) * m1
+    derivative = (6 * t2 - 6 * t) * (f0 - f1) + (3 * t2 - 4 * t + 1) * m0 + (3 * t2 - 2 * t) * m1
+    return value, derivative
+
+
 @dataclass(frozen=True)
 class MemberModel:
     """The tension of one APAM geometry as the simulation evaluates it, fast and regularised.
@@ -315,12 +325,7 @@ class MemberModel:
         t = x - i
         f0, f1 = self._values[i], self._values[i + 1]
         m0, m1 = self._tangents[i], self._tangents[i + 1]
-        t2 = t * t
-        t3 = t2 * t
-        value = ((2 * t3 - 3 * t2 + 1) * f0 + (t3 - 2 * t2 + t) * m0
-                 + (-2 * t3 + 3 * t2) * f1 + (t3 - t2) * m1)
-        d_value_dt = ((6 * t2 - 6 * t) * (f0 - f1) + (3 * t2 - 4 * t + 1) * m0
-                      + (3 * t2 - 2 * t) * m1)
+        value, d_value_dt = _hermite(t, f0, f1, m0, m1)
         # dt/dl = (du/dl) / du, du/dl = -1 / (2 u L0)
         return value, d_value_dt / (self._du * -2 * u * L0)
 
@@ -337,12 +342,7 @@ class MemberModel:
         t = x - i
         f0, f1 = self._value_array[i], self._value_array[i + 1]
         m0, m1 = self._tangent_array[i], self._tangent_array[i + 1]
-        t2 = t * t
-        t3 = t2 * t
-        value = ((2 * t3 - 3 * t2 + 1) * f0 + (t3 - 2 * t2 + t) * m0
-                 + (-2 * t3 + 3 * t2) * f1 + (t3 - t2) * m1)
-        d_value_dt = ((6 * t2 - 6 * t) * (f0 - f1) + (3 * t2 - 4 * t + 1) * m0
-                      + (3 * t2 - 2 * t) * m1)
+        value, d_value_dt = _hermite(t, f0, f1, m0, m1)
         arc_curvature = d_value_dt / (self._du * -2 * u * L0)
         slope = np.where(taut, self._taut_slope + self._taut_curvature * (l - self._taut_cell_length),
                          value)

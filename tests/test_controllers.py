@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -134,3 +135,36 @@ def test_main_job_holds_the_target_with_the_stiffness_goal(capsys):
     out = capsys.readouterr().out
     final = float(out.split("final error ")[1].split(" mm")[0])
     assert final <= 1.0  # mm, the model inverse at steady state (measured 0.33 mm)
+
+
+def test_training_script_runs_end_to_end(tmp_path):
+    """agents/ppo.py trains 2,048 steps on the native vector env, with its evaluation and
+    checkpoint callbacks, writes the model, the normalisation statistics and the facts of
+    the run, and the result loads as a policy for evaluate."""
+    from agents.ppo import PPOPolicy, train
+
+    facts = train("apam_gym/Single-v0", seed=1, timesteps=2048, out=tmp_path, eval_freq=1024)
+    assert facts["timesteps"] == 2048 and facts["wall_seconds"] > 0
+    for name in ("model.zip", "vecnormalize.pkl", "training.json"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert any((tmp_path / "checkpoints").iterdir())
+    result = evaluate(PPOPolicy(tmp_path), "apam_gym/Single-v0", seeds=[0])
+    assert result.records[0].steps == 200
+
+
+SHIPPED = sorted(p for p in (Path(__file__).resolve().parents[1] / "agents" / "models").glob("*-v0")
+                 if (p / "model.zip").exists())
+
+
+@pytest.mark.parametrize("directory", SHIPPED, ids=[p.name for p in SHIPPED])
+def test_shipped_ppo_models_beat_the_zero_action(directory):
+    """Each shipped PPO model loads with its statistics and tracks the target better than
+    the zero action on 5 seeded episodes (the zero action's RMSE is 85 mm and more: the
+    truss sags onto its limits)."""
+    from agents.compare import ZeroAction
+    from agents.ppo import PPOPolicy
+
+    env_id = f"apam_gym/{directory.name}"
+    ppo = evaluate(PPOPolicy(directory), env_id, seeds=range(5))
+    zero = evaluate(ZeroAction(gym.make(env_id)), env_id, seeds=range(5))
+    assert ppo.summaries[0].tracking_rmse < 0.5 * zero.summaries[0].tracking_rmse
