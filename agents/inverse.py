@@ -35,8 +35,10 @@ from apam_gym.task import stiffness_direction
 
 __all__ = ["InverseController"]
 
-# Integral gain (1/s) on the apex error, and the largest correction it may make (m).
-INTEGRAL_GAIN = 4.0
+# Integral gain (1/s) on the apex error, and the largest correction it may make (m). On 10
+# seeded Triangle-v0 episodes (median final error, mm, nominal / +20 % / -20 % mismatch):
+# gain 2: 0.27 / 2.1 / 2.4; 4: 0.39 / 1.3 / 5.3; 8: 2.3 / 29 / 8.2; 16 oscillates.
+INTEGRAL_GAIN = 2.0
 INTEGRAL_LIMIT = 0.05
 
 

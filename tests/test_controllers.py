@@ -93,8 +93,8 @@ def test_inverse_pressures_hold_the_target_with_the_goal_stiffness():
 
 def test_inverse_controller_meets_its_nominal_figure_on_the_triangle():
     """The issue's figure on 5 seeded episodes of the default task: final apex error at most
-    1 mm and stiffness-goal error at most 5 % (measured on 20 seeds: 0.12 to 0.46 mm, 0 to
-    0.4 %)."""
+    1 mm and stiffness-goal error at most 5 % (measured on 20 seeds: 0.05 to 0.70 mm, 0 to
+    2.2 %)."""
     controller = InverseController(gym.make("apam_gym/Triangle-v0"))
     result = evaluate(controller, "apam_gym/Triangle-v0", seeds=range(5))
     for record in result.records:
