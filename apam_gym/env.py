@@ -31,6 +31,39 @@ _SCENE_OPTIONS = SCENE_OVERRIDES
 _TASK_OPTIONS = {f.name for f in dataclasses.fields(TaskConfig)}
 
 
+def reset_pressures(pneumatics: Pneumatics, reset_noise: float, rng: np.random.Generator,
+                    count: int | None = None) -> np.ndarray:
+    """The pressures an episode starts from: ``start_pressures``, each chamber spread
+    uniformly within ``reset_noise`` of its range around them (none at 0); one (n, 2), or
+    ``count`` of them (count, n, 2)."""
+    pressures = start_pressures(pneumatics)
+    if count is not None:
+        pressures = np.repeat(pressures[None], count, axis=0)
+    if reset_noise > 0:
+        spread = reset_noise * (pneumatics.upper - pneumatics.lower) / 2
+        pressures = pneumatics.clip(pressures + rng.uniform(-1.0, 1.0, size=pressures.shape) * spread)
+    return pressures
+
+
+def observation_rows(pneumatics: Pneumatics, apex: np.ndarray, apex_start: np.ndarray,
+                     apex_velocity: np.ndarray, target: np.ndarray, pressures: np.ndarray,
+                     lengths: np.ndarray, min_lengths: np.ndarray, max_lengths: np.ndarray,
+                     load: np.ndarray | None, stiffness_goal: Any, apex_stiffness: Any) -> list[np.ndarray]:
+    """The flat observation's rows in order (the env's docstring table), for one truss or
+    a batch (leading axis); the target row is ``rows[2]`` (the goal mode leaves it out).
+    ``load`` None without loads, ``stiffness_goal`` None without a goal."""
+    rows = [(apex - apex_start) / POSITION_SCALE, apex_velocity / VELOCITY_SCALE,
+            (target - apex) / POSITION_SCALE, pneumatics.action_from_command(pressures),
+            2 * (lengths - min_lengths) / (max_lengths - min_lengths) - 1]
+    if load is not None:
+        rows.append(load / LOAD_SCALE)
+    if stiffness_goal is not None:
+        goal = np.asarray(stiffness_goal, dtype=float)
+        clipped = np.clip(apex_stiffness, STIFFNESS_FLOOR, STIFFNESS_CEILING)
+        rows.append(np.stack([np.log(goal / STIFFNESS_SCALE), np.log(clipped / goal)], axis=-1))
+    return rows
+
+
 def start_pressures(pneumatics: Pneumatics) -> np.ndarray:
     """The starting chamber pressures (n, 2): p_in = 0, p_out at the middle of its range.
 
@@ -253,12 +286,7 @@ class ApamEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self.world = World(self.scene)  # a fresh space: pymunk keeps solver warm starts
-        pressures = start_pressures(self.pneumatics)
-        if self.reset_noise > 0:
-            spread = self.reset_noise * (self.pneumatics.upper - self.pneumatics.lower) / 2
-            pressures = self.pneumatics.clip(
-                pressures + self.np_random.uniform(-1.0, 1.0, size=pressures.shape) * spread
-            )
+        pressures = reset_pressures(self.pneumatics, self.reset_noise, self.np_random)
         positions = np.array([node.position for node in self.scene.nodes])
         self.world.set_state(positions, np.zeros_like(positions), pressures)
         self._command = pressures.copy()
@@ -325,21 +353,11 @@ class ApamEnv(gym.Env):
             info["stiffness_goal"] = float(task.stiffness_goal)
         info["is_success"] = task.is_success(apex, target, k_apex)
 
-        pressure_obs = self.pneumatics.action_from_command(world.pressures)
-        span = world.max_lengths - world.min_lengths
-        length_obs = 2 * (lengths - world.min_lengths) / span - 1
-        rows = [(apex - task.start) / POSITION_SCALE,
-                world.velocities()[scene.apex] / VELOCITY_SCALE]
-        target_row = (target - apex) / POSITION_SCALE
-        tail = [pressure_obs, length_obs]
-        if self.task_config.has_load:
-            tail.append(self._load / LOAD_SCALE)
-        if task.stiffness_goal is not None:
-            log_ratio = math.log(min(max(k_apex, STIFFNESS_FLOOR), STIFFNESS_CEILING)
-                                 / task.stiffness_goal)
-            tail.append(np.array([math.log(task.stiffness_goal / STIFFNESS_SCALE), log_ratio]))
+        rows = observation_rows(self.pneumatics, apex, task.start, world.velocities()[scene.apex], target,
+                                world.pressures, lengths, world.min_lengths, world.max_lengths,
+                                self._load if self.task_config.has_load else None, task.stiffness_goal, k_apex)
         if self.observation_mode == "flat":
-            observation = np.concatenate([*rows, target_row, *tail])
+            observation = np.concatenate(rows)
         else:
             achieved = [apex / POSITION_SCALE]
             desired = [target / POSITION_SCALE]
@@ -348,7 +366,7 @@ class ApamEnv(gym.Env):
                                           / STIFFNESS_SCALE)])
                 desired.append([math.log(task.stiffness_goal / STIFFNESS_SCALE)])
             observation = {
-                "observation": np.concatenate([*rows, *tail]),
+                "observation": np.concatenate(rows[:2] + rows[3:]),
                 "achieved_goal": np.concatenate(achieved),
                 "desired_goal": np.concatenate(desired),
             }

@@ -154,13 +154,13 @@ class TaskConfig:
 
 
 def stiffness_direction(load: ArrayLike, default: Sequence[float]) -> np.ndarray:
-    """The task's unit direction of the apex stiffness: the load's, else ``default``."""
+    """The task's unit direction of the apex stiffness: the load's, else ``default``;
+    for one load (2,) or a batch (..., 2)."""
     load = np.asarray(load, dtype=float)
-    norm = float(np.hypot(*load))
-    if norm > 0:
-        return load / norm
     e = np.asarray(default, dtype=float)
-    return e / np.hypot(*e)
+    e = e / np.hypot(e[0], e[1])
+    norm = np.hypot(load[..., 0], load[..., 1])[..., None]
+    return np.where(norm > 0, load / np.where(norm > 0, norm, 1.0), e)
 
 
 def log_stiffness_errors(apex_stiffness: ArrayLike, goal: ArrayLike) -> np.ndarray:

@@ -6,7 +6,6 @@ its ``vector_entry_point``); it takes the same kwargs as ``gym.make``.
 
 from __future__ import annotations
 
-import math
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -16,15 +15,8 @@ from gymnasium.vector.utils import batch_space
 
 from apam_gym import task as task_module
 from apam_gym.batch_world import BatchWorld
-from apam_gym.env import (
-    LOAD_SCALE,
-    POSITION_SCALE,
-    STIFFNESS_SCALE,
-    VELOCITY_SCALE,
-    ApamEnv,
-    start_pressures,
-)
-from apam_gym.task import STIFFNESS_CEILING, STIFFNESS_FLOOR, Task
+from apam_gym.env import ApamEnv, observation_rows, reset_pressures
+from apam_gym.task import Task, stiffness_direction
 
 __all__ = ["ApamVectorEnv"]
 
@@ -121,7 +113,6 @@ class ApamVectorEnv(VectorEnv):
         self._loads = np.zeros((num_envs, 2))
         self._done = np.zeros(num_envs, dtype=bool)
         self._starts = np.zeros((num_envs, 2))
-        self._span = self.world.max_lengths - self.world.min_lengths
 
     # -- reset -------------------------------------------------------------------------
     def _reset_trusses(self, trusses: np.ndarray) -> None:
@@ -129,11 +120,7 @@ class ApamVectorEnv(VectorEnv):
         ``reset_noise`` spread), a new target, load and stiffness goal each."""
         if trusses.size == 0:
             return
-        pressures = np.repeat(start_pressures(self.pneumatics)[None], len(trusses), axis=0)
-        if self.reset_noise > 0:
-            spread = self.reset_noise * (self.pneumatics.upper - self.pneumatics.lower) / 2
-            pressures = self.pneumatics.clip(
-                pressures + self.np_random.uniform(-1.0, 1.0, size=pressures.shape) * spread)
+        pressures = reset_pressures(self.pneumatics, self.reset_noise, self.np_random, len(trusses))
         positions = np.repeat(self.world.start_positions[None], len(trusses), axis=0)
         self.world.set_state(trusses, positions, np.zeros_like(positions), pressures)
         apex_start = self.world.start_positions[self.scene.apex]
@@ -209,7 +196,7 @@ class ApamVectorEnv(VectorEnv):
         target = np.array([task.target(int(step)) for task, step in zip(self.tasks, self._steps, strict=True)])
         lengths = world.lengths()
         tensions, _ = world.tensions_and_stiffnesses(lengths, world.pressures)
-        directions = self._directions()
+        directions = stiffness_direction(self._loads, config.stiffness_direction)
         k_apex = world.apex_stiffness(directions)
         goals = (np.array([task.stiffness_goal for task in self.tasks])
                  if config.has_stiffness_goal else None)
@@ -236,31 +223,15 @@ class ApamVectorEnv(VectorEnv):
         for key in list(info):
             if not key.startswith("_") and f"_{key}" not in info:
                 info[f"_{key}"] = np.ones(self.num_envs, dtype=bool)
-        pressure_obs = self.pneumatics.action_from_command(world.pressures)
-        length_obs = 2 * (lengths - world.min_lengths) / self._span - 1
-        rows = [(apex - self._starts) / POSITION_SCALE,
-                world.velocities[:, scene.apex] / VELOCITY_SCALE,
-                (target - apex) / POSITION_SCALE, pressure_obs, length_obs]
-        if config.has_load:
-            rows.append(self._loads / LOAD_SCALE)
-        if goals is not None:
-            clipped = np.clip(k_apex, STIFFNESS_FLOOR, STIFFNESS_CEILING)
-            rows.append(np.log(goals / STIFFNESS_SCALE)[:, None])
-            rows.append(np.log(clipped / goals)[:, None])
+        rows = observation_rows(self.pneumatics, apex, self._starts, world.velocities[:, scene.apex], target,
+                                world.pressures, lengths, world.min_lengths, world.max_lengths,
+                                self._loads if config.has_load else None, goals, k_apex)
         observation = np.concatenate(rows, axis=1)
         terms = task_module.reward_terms(config, apex, target, k_apex, goals, actions,
                                          self._previous_action)
         info["reward_terms"] = {name: value.copy() for name, value in terms.items()}
         info["_reward_terms"] = np.ones(self.num_envs, dtype=bool)
         return observation, info, terms
-
-    def _directions(self) -> np.ndarray:
-        """(N, 2) unit directions of the apex stiffness: each truss's load's, else the
-        configured one."""
-        default = np.asarray(self.task_config.stiffness_direction, dtype=float)
-        default = default / math.hypot(*default)
-        norms = np.hypot(self._loads[:, 0], self._loads[:, 1])
-        return np.where(norms[:, None] > 0, self._loads / np.where(norms > 0, norms, 1.0)[:, None], default)
 
     def close_extras(self, **kwargs: Any) -> None:
         self._single.close()
