@@ -291,9 +291,7 @@ class BatchWorld:
         self._state_buffer = pb.Buffer()
         self._state_buffer.set_float_buf(self._write_state)
         self._callback_errors: list[BaseException] = []
-        self._in_substep = False
         self._substep_pressures = np.zeros((N, len(self.members), 2))
-        self._external = np.zeros((N, len(self.free), 2))
 
     # -- state -------------------------------------------------------------------------
     def _read_state(self) -> tuple[np.ndarray, np.ndarray]:
