@@ -8,6 +8,16 @@ compute time per action. Controllers: the model-based inverse controller
 (``agents/inverse.py``), the shipped PPO model of the id (``agents/models/<Id-v0>``, from
 ``agents/ppo.py``; SB3 files are pickles, loaded here because they are this repository's
 own) and the zero action (every chamber at the middle of its range).
+
+Two more tables per env:
+
+- **reach under mismatch**: the inverse controller built on the mismatched env itself
+  ("inverse, true model"), on the same seeds; where even it misses a target, the
+  mismatched robot cannot hold that target under those loads, and the nominal-model
+  controller is counted against it only where it can (``--no-true-model`` skips this);
+- **the paper's stiffness demonstration** (``apam_gym.evaluate.stiffness_demonstration``):
+  each controller holds one apex target at a low and at a high stiffness goal, then its
+  command is held under the paper's 7.5 N load; the deflections against ``load / k``.
 """
 
 from __future__ import annotations
@@ -21,9 +31,12 @@ import numpy as np
 import apam_gym  # noqa: F401  (registers the ids)
 from agents.inverse import InverseController
 from agents.ppo import MODELS, PPOPolicy
-from apam_gym.evaluate import CONDITIONS, Evaluation, evaluate
+from apam_gym.evaluate import CONDITIONS, Evaluation, deflection_markdown, evaluate, stiffness_demonstration
 
-__all__ = ["ZeroAction", "main"]
+__all__ = ["REACH_DISTANCE", "ZeroAction", "main", "true_model_evaluation"]
+
+# The issue's bound on the final apex error under model mismatch (m).
+REACH_DISTANCE = 0.003
 
 
 class ZeroAction:
@@ -48,6 +61,33 @@ def _controllers(env_id: str) -> dict:
     """The controllers for ``env_id``: PPO where a model for it is shipped."""
     shipped = (MODELS / env_id.split("/")[-1] / "model.zip").exists()
     return {name: make for name, make in CONTROLLERS.items() if name != "ppo" or shipped}
+
+
+def true_model_evaluation(env_id: str, seeds: Sequence[int], conditions: Sequence[str]) -> Evaluation:
+    """The inverse controller built on each condition's own env (it knows the mismatch):
+    what the mismatched robot can reach."""
+    records, summaries = [], []
+    for condition in conditions:
+        env = gym.make(env_id, **CONDITIONS[condition].kwargs_for(env_id))
+        result = evaluate(InverseController(env), env_id, seeds, [condition])
+        records += result.records
+        summaries += result.summaries
+    return Evaluation(env_id, tuple(records), tuple(summaries))
+
+
+def reach_markdown(nominal_model: Evaluation, true_model: Evaluation, distance: float = REACH_DISTANCE) -> str:
+    """Per condition: episodes whose final error the true-model controller keeps within
+    ``distance``, and how many of them the nominal-model controller does too."""
+    within = f"within {1e3 * distance:g} mm"
+    lines = [f"| condition | episodes | true model {within} | nominal model {within} "
+             "| nominal model, where the true model is |", "|---|---:|---:|---:|---:|"]
+    for summary in true_model.summaries:
+        truth = {r.seed: r.final_error <= distance for r in true_model.records if r.condition == summary.condition}
+        mine = {r.seed: r.final_error <= distance for r in nominal_model.records if r.condition == summary.condition}
+        reachable = [seed for seed, ok in truth.items() if ok]
+        lines.append(f"| {summary.condition} | {len(truth)} | {len(reachable)} | {sum(mine.values())} "
+                     f"| {sum(mine[seed] for seed in reachable)} of {len(reachable)} |")
+    return "\n".join(lines)
 
 
 def _trajectory(controller_name: str, env_id: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -115,6 +155,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--conditions", default=",".join(CONDITIONS),
                         help=f"comma-separated, from: {', '.join(CONDITIONS)}")
     parser.add_argument("--plots", default="compare_", help="prefix of the PNGs ('' for none)")
+    parser.add_argument("--no-true-model", action="store_true",
+                        help="skip the inverse controller on the mismatched envs themselves")
+    parser.add_argument("--no-demonstration", action="store_true", help="skip the stiffness demonstration")
     args = parser.parse_args(argv)
     env_ids = args.env or ["apam_gym/Triangle-v0"]
     conditions = [c.strip() for c in args.conditions.split(",") if c.strip()]
@@ -125,6 +168,17 @@ def main(argv: Sequence[str] | None = None) -> None:
             result = evaluate(make(gym.make(env_id)), env_id, range(args.episodes), conditions)
             results[env_id][name] = result
             print(result.markdown(name), end="\n\n", flush=True)
+        mismatched = [c for c in conditions if c.startswith("mismatch")]
+        if mismatched and not args.no_true_model and "inverse" in results[env_id]:
+            truth = true_model_evaluation(env_id, range(args.episodes), mismatched)
+            print(truth.markdown("inverse, true model"), end="\n\n")
+            print(f"Reach under mismatch on `{env_id}`:\n\n" + reach_markdown(results[env_id]["inverse"], truth),
+                  end="\n\n", flush=True)
+        if not args.no_demonstration:
+            print(f"The paper's stiffness demonstration on `{env_id}` (7.5 N, the command held):\n")
+            for name, make in _controllers(env_id).items():
+                records = stiffness_demonstration(make(gym.make(env_id)), env_id)
+                print(deflection_markdown(records, name), end="\n\n", flush=True)
     if args.plots:
         for path in _plots(results, env_ids, 0, args.plots):
             print(f"plot written to {path}")

@@ -39,7 +39,7 @@ __all__ = ["CONFIG", "PPOPolicy", "load_hyperparameters", "main", "train"]
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "ppo" / "apam_gym.yml"
 MODELS = Path(__file__).resolve().parent / "models"
 # keys of the zoo's layout that are not PPO's own arguments
-_ZOO_KEYS = {"n_envs", "n_timesteps", "policy", "normalize"}
+_ZOO_KEYS = {"n_envs", "n_timesteps", "policy", "normalize", "env_kwargs"}
 
 
 def load_hyperparameters(env_id: str, path: Path = CONFIG) -> dict[str, Any]:
@@ -83,7 +83,8 @@ def train(env_id: str, seed: int = 0, timesteps: int | None = None, out: Path | 
     out.mkdir(parents=True, exist_ok=True)
     normalize = entry.get("normalize") or {}
     normalize = {"norm_obs": True, "norm_reward": True} if normalize is True else dict(normalize)
-    train_env = VecMonitor(make_sb3_vec_env(env_id, num_envs=n_envs))
+    env_kwargs = dict(entry.get("env_kwargs") or {})  # the zoo's key: the training env only
+    train_env = VecMonitor(make_sb3_vec_env(env_id, num_envs=n_envs, **env_kwargs))
     train_env.seed(seed)
     eval_env = VecMonitor(make_sb3_vec_env(env_id, num_envs=min(n_envs, 8)))
     eval_env.seed(seed + 10_000)

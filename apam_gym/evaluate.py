@@ -25,6 +25,11 @@ Per episode (``EpisodeRecord``): tracking RMSE, final error and the 95th percent
 apex error (m), the stiffness-goal error at the end (relative, with a goal), success (the
 env's ``is_success`` at the last step), the fraction of chamber-steps at a pressure limit,
 the mean compute time per action, and a numerical failure if one ended the episode.
+
+``stiffness_demonstration(policy, env_id)`` is the paper's stiffness test (its Fig. 13):
+the policy holds the apex on one fixed target at a low and at a high stiffness goal, then
+its last command is held while a load is applied; ``DeflectionRecord`` gives the settled
+deflection of each against the linear prediction ``load / k_apex``.
 """
 
 from __future__ import annotations
@@ -38,7 +43,8 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["CONDITIONS", "Condition", "EpisodeRecord", "Evaluation", "Policy", "Summary", "evaluate"]
+__all__ = ["CONDITIONS", "Condition", "DeflectionRecord", "EpisodeRecord", "Evaluation", "Policy", "Summary",
+           "deflection_markdown", "evaluate", "stiffness_demonstration"]
 
 # A chamber within this fraction of its range of a limit counts as at the limit.
 LIMIT_FRACTION = 1e-3
@@ -228,3 +234,126 @@ def evaluate(policy: Policy, env_id: str, seeds: Iterable[int],
         records += mine
         summaries.append(Summary.of(condition.name, mine))
     return Evaluation(env_id, tuple(records), tuple(summaries))
+
+
+# -- the paper's stiffness demonstration --------------------------------------------------
+
+# The paper's test load (its Fig. 13: a 7.5 N weight on the tetrahedron's apex).
+PAPER_LOAD = 7.5  # N
+# An apex within this height of the ground rests on it (m): the simulator keeps a resting
+# node within 0.1 mm of its ground (tests/test_stress.py::test_issue_cases_stay_on_the_ground).
+GROUND_SLACK = 1e-3
+
+
+@dataclass(frozen=True)
+class DeflectionRecord:
+    """One stiffness goal of ``stiffness_demonstration`` (lengths in m, stiffness N/m)."""
+
+    env_id: str
+    goal: float
+    stiffness: float  # the apex stiffness along the load before it is applied (info["apex_stiffness"])
+    apex_error: float  # distance of the apex from its target before the load
+    load: float  # N, downward
+    deflection: float  # settled apex displacement along the load, the last command held
+    predicted: float  # load / stiffness: the linear deflection
+    at_limit: bool  # a member ended on a length limit (its disk stack or its taut membrane)
+    grounded: bool  # the apex ended on the ground (the truss collapsed onto it)
+
+    @property
+    def ratio(self) -> float:
+        """Measured over predicted deflection (1 for a linear spring)."""
+        return self.deflection / self.predicted if self.predicted > 0 else math.nan
+
+
+def _run_to_rest(policy: Policy, env: gym.Env, seed: int, hold_steps: int,
+                 loaded_steps: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The info after the last unloaded step and after the last loaded one. The load
+    switches on at step ``hold_steps``; the policy acts before it (its last observation
+    shows no load) and its last command is held from then on."""
+    observation, info = env.reset(seed=seed)
+    state, action, before = None, None, info
+    for step in range(hold_steps + loaded_steps):
+        if step < hold_steps:
+            action, state = policy.predict(observation, state=state, episode_start=np.array([step == 0]),
+                                           deterministic=True)
+            action = _checked_action(action, env.action_space)
+        observation, _, terminated, truncated, info = env.step(action)
+        if step == hold_steps - 1:
+            before = info
+        if terminated or truncated:
+            raise RuntimeError(f"the episode ended at step {step + 1} of {hold_steps + loaded_steps}: "
+                               f"{info.get('failure_reason', 'terminated')}")
+    return before, info
+
+
+def _demonstration_goals(env: Any, target: np.ndarray, inset: float = 0.05) -> tuple[float, float]:
+    from apam_gym.feasibility import Truss, achievable_apex_stiffness
+
+    truss = Truss.from_scene(env.scene, env.model.members)
+    found = achievable_apex_stiffness(truss, target, np.zeros(2), np.array(env.model.task.stiffness_direction))
+    if not (found.feasible and 0 < found.low < found.high < math.inf):
+        raise ValueError(f"no finite apex stiffness range at the target {target.tolist()} "
+                         f"({found.reason or 'held rigidly'}): pass goals")
+    span = math.log(found.high / found.low)
+    low = found.low * math.exp(inset * span) if env.scene.stiffness_goals is None else env.scene.stiffness_goals[0]
+    return low, found.low * math.exp((1 - inset) * span)
+
+
+def stiffness_demonstration(policy: Policy, env_id: str, goals: Sequence[float] | None = None,
+                            load: float = PAPER_LOAD, seed: int = 0, hold_time: float = 2.0,
+                            loaded_time: float = 2.0, **env_kwargs: Any) -> tuple[DeflectionRecord, ...]:
+    """The paper's stiffness demonstration on ``env_id``: per goal, ``policy`` holds the
+    apex on the task's fixed target (``target_offset`` from the start) with that stiffness
+    goal and no load for ``hold_time`` s; then its last command is held while ``load`` N
+    pushes the apex down for ``loaded_time`` s.
+
+    ``goals`` (N/m): default a low and a high goal: the low end of the task's goal range
+    (``Scene.stiffness_goals``), and 5 % (of the log range) inside the upper end of the
+    apex stiffness the model's chamber limits allow at the target without a load
+    (``feasibility.achievable_apex_stiffness``). The observation layout is the
+    default task's (the load observed, the goal in it), so a policy trained on the
+    default task runs unchanged (if out of its training range of goals).
+    """
+    if not (math.isfinite(load) and 0 < load <= 1e4):
+        raise ValueError(f"load must be in (0, 1e4] N, got {load!r}")
+    for name, value in (("hold_time", hold_time), ("loaded_time", loaded_time)):
+        if not (math.isfinite(value) and 0 < value <= 1e4):
+            raise ValueError(f"{name} must be in (0, 1e4] s, got {value!r}")
+    probe = gym.make(env_id, **{**env_kwargs, "target": "fixed"})
+    if goals is None:
+        goals = _demonstration_goals(probe.unwrapped, probe.reset(seed=seed)[1]["target"])
+    time_step = probe.unwrapped.scene.time_step
+    probe.close()
+    hold_steps, loaded_steps = max(1, round(hold_time / time_step)), max(1, round(loaded_time / time_step))
+    records = []
+    for goal in goals:
+        env = gym.make(env_id, max_episode_steps=hold_steps + loaded_steps + 1,
+                       **{**env_kwargs, "target": "fixed", "stiffness_goal": "constant",
+                          "stiffness_goal_value": float(goal), "load": "step", "load_force": (0.0, -float(load)),
+                          "load_step_time": hold_steps * time_step})
+        before, after = _run_to_rest(policy, env, seed, hold_steps, loaded_steps)
+        world = env.unwrapped.world
+        lengths = after["lengths"]
+        slack = LIMIT_FRACTION * (world.max_lengths - world.min_lengths)  # as for the pressures
+        at_limit = bool(np.any((lengths <= world.min_lengths + slack) | (lengths >= world.max_lengths - slack)))
+        ground = env.unwrapped.scene.ground
+        grounded = ground is not None and bool(after["apex_position"][1] <= ground + GROUND_SLACK)
+        env.close()
+        stiffness = float(before["apex_stiffness"])
+        records.append(DeflectionRecord(
+            env_id, float(goal), stiffness, float(before["apex_error"]), float(load),
+            float(before["apex_position"][1] - after["apex_position"][1]),
+            float(load / stiffness) if stiffness > 0 else math.inf, at_limit, grounded))
+    return tuple(records)
+
+
+def deflection_markdown(records: Sequence[DeflectionRecord], name: str = "policy") -> str:
+    """A markdown table of ``stiffness_demonstration`` records."""
+    lines = [f"| {name}: stiffness goal (N/m) | apex stiffness before the load (N/m) | apex error before (mm) "
+             "| load (N) | deflection (mm) | load / stiffness (mm) | measured / linear | member on a limit "
+             "| apex on the ground |", "|---:|---:|---:|---:|---:|---:|---:|---|---|"]
+    for r in records:
+        flags = " | ".join("yes" if flag else "no" for flag in (r.at_limit, r.grounded))
+        lines.append(f"| {r.goal:.0f} | {r.stiffness:.1f} | {1e3 * r.apex_error:.2f} | {r.load:g} "
+                     f"| {1e3 * r.deflection:.1f} | {1e3 * r.predicted:.1f} | {r.ratio:.2f} | {flags} |")
+    return "\n".join(lines)

@@ -12,7 +12,7 @@ import pytest
 
 import apam_gym  # noqa: F401  (registers the ids)
 from agents.inverse import InverseController
-from apam_gym.evaluate import CONDITIONS, evaluate
+from apam_gym.evaluate import CONDITIONS, EpisodeRecord, Evaluation, evaluate, stiffness_demonstration
 from apam_gym.feasibility import Truss, inverse_pressures
 from apam_gym.task import stiffness_direction
 
@@ -37,6 +37,10 @@ def test_evaluate_rejects_a_wrong_shaped_or_non_finite_action():
         evaluate(Constant(np.array([0.0, np.nan, 0.0, 0.0])), "apam_gym/Triangle-v0", seeds=[0])
     with pytest.raises(ValueError, match="unknown condition"):
         evaluate(Constant(np.zeros(4)), "apam_gym/Triangle-v0", seeds=[0], conditions=["windy"])
+    with pytest.raises(ValueError, match=r"load must be in \(0, 1e4\] N"):
+        stiffness_demonstration(Constant(np.zeros(4)), "apam_gym/Triangle-v0", load=-7.5)
+    with pytest.raises(ValueError, match=r"hold_time must be in \(0, 1e4\] s"):
+        stiffness_demonstration(Constant(np.zeros(4)), "apam_gym/Triangle-v0", hold_time=0.0)
 
 
 def test_every_policy_meets_the_same_seeded_episodes():
@@ -104,6 +108,32 @@ def test_inverse_controller_meets_its_nominal_figure_on_the_triangle():
         assert record.success
 
 
+def test_inverse_controller_holds_its_targets_under_20_percent_mismatch():
+    """The issue's mismatch figure: with the nominal model on an env whose APAM geometry,
+    apex mass and time constants are 20 % larger, the final apex error stays within 3 mm
+    (measured on 20 seeds: 0.14 to 1.98 mm; without the velocity feedback and at the old
+    integral gain 2/s, 0.3 to 3.6 mm)."""
+    controller = InverseController(gym.make("apam_gym/Triangle-v0"))
+    result = evaluate(controller, "apam_gym/Triangle-v0", seeds=range(5), conditions=["mismatch +20%"])
+    assert [r.failure for r in result.records] == [None] * 5
+    assert max(r.final_error for r in result.records) <= 3e-3
+
+
+def test_inverse_controller_pulls_an_unreachable_aim_back_into_reach():
+    """An integral that would aim beyond the model's reach (here 45 mm straight up, past
+    the taut membranes) is pulled back onto the reachable part of the line to the target: the
+    model inverse then succeeds (no reason), the projection is reported, and the integral
+    shrinks with the aim (anti-windup)."""
+    env = gym.make("apam_gym/Triangle-v0")
+    observation, _ = env.reset(seed=0)
+    controller = InverseController(env)
+    controller.predict(observation, episode_start=np.array([True]))
+    controller._integral = np.array([0.0, 0.045])
+    controller.predict(observation)
+    assert controller.reason is None and controller.projected
+    assert 0 < controller._integral[1] < 0.04
+
+
 def test_inverse_controller_uses_only_the_model_and_the_observation():
     """The controller's actions depend on the observation alone (given its model): the
     same observation gives the same action whatever the simulator's state."""
@@ -124,8 +154,54 @@ def test_compare_runs_every_controller_on_the_same_episodes(tmp_path, capsys):
     main(["--episodes", "1", "--conditions", "nominal", "--plots", str(tmp_path / "c_")])
     out = capsys.readouterr().out
     assert "| inverse on `apam_gym/Triangle-v0`" in out and "| zero action on" in out
+    assert "| inverse: stiffness goal (N/m) |" in out and "| zero action: stiffness goal (N/m) |" in out
     assert (tmp_path / "c_trajectories.png").stat().st_size > 0
     assert (tmp_path / "c_error_vs_compute.png").stat().st_size > 0
+
+
+def test_stiffness_demonstration_deflects_by_load_over_stiffness():
+    """The paper's stiffness demonstration at a small load, against the linear spring: the
+    inverse controller holds the target at a low and a high goal, the command is then held
+    under 0.3 N, and the settled deflection is load / k_apex (measured within 3 % and 6 %;
+    the bound also catches an apex stiffness off by the 10 % the success test allows). The
+    stiffer goal deflects less, by the ratio of the goals."""
+    env_id = "apam_gym/Triangle-v0"
+    records = stiffness_demonstration(InverseController(gym.make(env_id)), env_id, goals=(130.0, 500.0), load=0.3)
+    for record in records:
+        assert record.apex_error <= 1e-3
+        assert record.stiffness == pytest.approx(record.goal, rel=0.05)
+        assert record.ratio == pytest.approx(1.0, abs=0.1)
+        assert not record.at_limit and not record.grounded
+    low, high = records
+    assert high.deflection < low.deflection
+    assert low.deflection / high.deflection == pytest.approx(high.stiffness / low.stiffness, rel=0.15)
+
+
+def test_paper_load_collapses_the_compliant_truss_and_not_the_stiff_one():
+    """The paper's Fig. 13 on the triangle: under the 7.5 N load, the command held, the
+    truss at the low goal (the task's 120 N/m) collapses onto the ground, and the truss at
+    the high goal (near the most the chamber limits allow there) stands, deflected by a
+    few times load / k (softening: measured 18.8 mm for 8.9 mm linear)."""
+    env_id = "apam_gym/Triangle-v0"
+    low, high = stiffness_demonstration(InverseController(gym.make(env_id)), env_id)
+    assert low.goal == 120.0 and high.goal > 5 * low.goal
+    assert low.grounded
+    assert not high.grounded and high.deflection < 0.3 * low.deflection
+
+
+def test_reach_counts_the_nominal_model_only_where_the_true_model_reaches():
+    from agents.compare import reach_markdown
+
+    def record(condition, seed, error):
+        return EpisodeRecord("x", condition, seed, 1, error, error, error, 0.0, True, 0.0, 0.0, None)
+
+    def evaluation(errors):
+        records = tuple(record("mismatch -20%", seed, e) for seed, e in enumerate(errors))
+        from apam_gym.evaluate import Summary
+        return Evaluation("x", records, (Summary.of("mismatch -20%", records),))
+
+    table = reach_markdown(evaluation([0.001, 0.004, 0.004, 0.002]), evaluation([0.001, 0.001, 0.01, 0.01]))
+    assert "| mismatch -20% | 4 | 2 | 2 | 1 of 2 |" in table
 
 
 def test_main_job_holds_the_target_with_the_stiffness_goal(capsys):
