@@ -46,9 +46,10 @@ length. ``regularisation_error`` reports the force this removes.
 
 Substeps: ``scene.substeps > 0`` fixes their number; ``0`` chooses them four times per
 env step (``World.substep_length``): ``h * omega_max <= STABILITY_MARGIN`` with
-``omega_max^2`` bounded by Gershgorin's theorem on the mass-normalised stiffness matrix
-(pymunk integrates with semi-implicit Euler, stable for ``h * omega < 2``), and short
-enough near a length limit that a member overshoots it by little. After an impact, a
+``omega_max^2`` bounded by the largest eigenvalue of the mass-normalised stiffness matrix
+assembled from each member's stiffness bounds (``World._omega_bound``; pymunk integrates
+with semi-implicit Euler, stable for ``h * omega < 2``), and short enough near a length
+limit that a member overshoots it by little. After an impact, a
 change of substep length first takes one substep of the old length (``World.step``).
 """
 
@@ -81,12 +82,13 @@ TAUT_MARGIN = 0.01
 # restitution of only 50/s * h to a contact (0.05 at h = 1 ms).
 JOINT_ERROR_BIAS = math.exp(-50.0)
 # h * omega_max of the adaptive substeps (semi-implicit Euler is stable below 2; omega_max
-# is Gershgorin's bound at the step's worst pressures, above the true frequency). Measured
-# on the accuracy bench's trajectory (adaptive RMS apex error, mm) and the random-action
-# triangle (substeps per step): 0.05 gave single 0.0021, triangle 0.0017, tower 0.038 at
-# 130 substeps; 0.2 gives 0.0054, 0.0032, 0.10 at 45 (tripod 0.0030); 0.5 gave triangle
-# 0.013, tower 0.24 at 31. The bound is 0.5 mm and 1 % of the motion: 0.2 keeps every scene
-# 5x inside it and takes a third of the substeps.
+# is a bound at the step's worst pressures, above the true frequency). Measured on the
+# accuracy bench's trajectory (adaptive RMS apex error, mm) and the random-action triangle
+# (substeps per step), with the Gershgorin bound this module had first: 0.05 gave single
+# 0.0021, triangle 0.0017, tower 0.038 at 130 substeps; 0.2 gave 0.0054, 0.0032, 0.10 at
+# 45 (tripod 0.0030); 0.5 gave triangle 0.013, tower 0.24 at 31. With the eigenvalue bound
+# (``_omega_bound``, 1.6x to 1.9x tighter), 0.2 gives 0.0115, 0.0084, 0.045 (tripod 0.0079)
+# at 24. The bound is 0.5 mm and 1 % of the motion: 0.2 keeps every scene 10x inside it.
 STABILITY_MARGIN = 0.2
 # Largest change of an APAM's length within one adaptive substep near a limit, as a
 # fraction of its stroke (26 um for the paper's 4-cell actuator): bounds how far a member
@@ -926,23 +928,61 @@ class World:
             geometry.append((L, dx / L, dy / L) if L > 0 else (0.0, 0.0, 0.0))
         return tensions, stiffnesses, geometry
 
-    def _omega_bound(self, stiffnesses: list[float]) -> float:
-        """Gershgorin: omega_max^2 <= max over free nodes of (sum of 2 k_i) / m."""
-        rate = [0.0] * len(self.scene.nodes)
-        for (a, b), k in zip(self._member_nodes, stiffnesses, strict=True):
-            rate[a] += 2 * k
-            rate[b] += 2 * k
-        return math.sqrt(max(rate[i] / self.scene.nodes[i].mass for i in self.free))
+    def _omega_bound(self, bounds: tuple[list[float], list[float], list[tuple[float, float, float]]]) -> float:
+        """A bound on the largest natural frequency (rad/s), from ``_step_bounds``.
 
-    def _stable_substep(self, stiffnesses: list[float]) -> float:
-        """Largest substep (s) the scheme is stable for, given per-member stiffness bounds.
+        Each member's tangent stiffness on its end is ``k u u^T + (T / L)(I - u u^T)``
+        with ``|k| <= K`` and ``|T| / L <= G`` (the bounds), so it lies between ``-B`` and
+        ``B`` for ``B = K u u^T + G (I - u u^T)``, and so does the assembled matrix (each
+        member's incidence pattern is positive semidefinite): ``omega_max^2 <= lambda_max
+        (M^-1/2 B M^-1/2)`` over the free nodes. One free node: the 2x2 eigenvalue in
+        closed form (no numpy on a handful of numbers); more: ``eigvalsh``. Over random
+        states it is 1.6x to 1.9x (median per scene) below the Gershgorin row sums
+        ``2 (K + G) / m`` it replaced and within 7 % of the largest frequency at the
+        step's pressures (tests/test_stress.py).
+        """
+        tensions, stiffnesses, geometry = bounds
+        if len(self.free) == 1:
+            node = self.free[0]
+            xx = xy = yy = 0.0
+            for (a, b), tension, stiffness, (length, ux, uy) in zip(self._member_nodes, tensions, stiffnesses,
+                                                                    geometry, strict=True):
+                if node not in (a, b):
+                    continue
+                geometric = tension / max(length, 1e-9)
+                axial = stiffness - geometric  # _step_bounds sums the two
+                xx += geometric + (axial - geometric) * ux * ux
+                xy += (axial - geometric) * ux * uy
+                yy += geometric + (axial - geometric) * uy * uy
+            inverse_mass = self._inverse_mass_list[node]
+            half_trace, half_gap = (xx + yy) / 2, (xx - yy) / 2
+            return math.sqrt(max(inverse_mass * (half_trace + math.hypot(half_gap, xy)), 0.0))
+        index = {node: 2 * i for i, node in enumerate(self.free)}
+        matrix = np.zeros((2 * len(self.free), 2 * len(self.free)))
+        for (a, b), tension, stiffness, (length, ux, uy) in zip(self._member_nodes, tensions, stiffnesses,
+                                                                geometry, strict=True):
+            geometric = tension / max(length, 1e-9)
+            u = np.array([ux, uy])
+            block = geometric * np.eye(2) + (stiffness - 2 * geometric) * np.outer(u, u)
+            for p, q, sign in ((a, a, 1.0), (b, b, 1.0), (a, b, -1.0), (b, a, -1.0)):
+                if p in index and q in index:
+                    matrix[index[p]:index[p] + 2, index[q]:index[q] + 2] += sign * block
+        scale = np.sqrt(np.repeat(self.inverse_masses[list(self.free)], 2))
+        return math.sqrt(max(float(np.linalg.eigvalsh(scale[:, None] * matrix * scale[None, :])[-1]), 0.0))
+
+    def _stable_substep(self, bounds: tuple[list[float], list[float], list[tuple[float, float, float]]],
+                        omega: float | None = None) -> float:
+        """Largest substep (s) the scheme is stable for, given the step's bounds
+        (``_step_bounds``).
 
         Undamped, the leapfrog is stable for ``h omega < 2``; overdamped (``c h / m >>
         1``, where the damping is integrated exactly), a node creeps at ``F / c``, which
         is forward Euler on ``c x' = -k x``, stable for ``h k / c < 2``. omega is bounded
-        above (Gershgorin, at the step's worst pressures), k / c by node sums; each limit
-        is taken at ``STABLE_FRACTION`` of 2.
+        above (``_omega_bound``, at the step's worst pressures), k / c by node sums; each
+        limit is taken at ``STABLE_FRACTION`` of 2. ``omega``: ``_omega_bound(bounds)`` if
+        the caller has it.
         """
+        stiffnesses = bounds[1]
         rate = [0.0] * len(self.scene.nodes)
         damping = [math.inf] * len(self.scene.nodes)
         for (a, b), k, c in zip(self._member_nodes, stiffnesses, self.damping.tolist(),
@@ -953,11 +993,12 @@ class World:
         creep = max(rate[i] / damping[i] if damping[i] > 0 else
                     (math.inf if rate[i] > 0 else 0.0) for i in self.free)
         limit = 2 * STABLE_FRACTION
-        return max(limit / max(self._omega_bound(stiffnesses), 1e-300), limit / max(creep, 1e-300))
+        omega = self._omega_bound(bounds) if omega is None else omega
+        return max(limit / max(omega, 1e-300), limit / max(creep, 1e-300))
 
     def omega_max(self, command: np.ndarray | None = None) -> float:
         """Bound on the largest natural frequency (rad/s) over the next step."""
-        return self._omega_bound(self._step_bounds(command, self._node_states()[0])[1])
+        return self._omega_bound(self._step_bounds(command, self._node_states()[0]))
 
     def substep_length(self, command: np.ndarray | None = None, span: float | None = None
                        ) -> float:
@@ -978,9 +1019,11 @@ class World:
         """``substep_length``, and the largest stable substep (``_stable_substep``)."""
         span = self.scene.time_step if span is None else span
         positions, velocities = self._node_states()
-        tensions, stiffnesses, geometry = self._step_bounds(command, positions)
-        stable = self._stable_substep(stiffnesses)
-        h = STABILITY_MARGIN / max(self._omega_bound(stiffnesses), 1e-12)
+        bounds = self._step_bounds(command, positions)
+        tensions, _, geometry = bounds
+        omega = self._omega_bound(bounds)
+        stable = self._stable_substep(bounds, omega)
+        h = STABILITY_MARGIN / max(omega, 1e-12)
         inverse_mass = self.inverse_masses.tolist()
         kicks = None
         if self._kick_step is not None and self._last_kick is not None:
@@ -1067,7 +1110,7 @@ class World:
                 cap = max(self.scene.max_substeps // chunks, 1)
                 substeps = min(max(math.ceil(span / wanted), 1), cap)
             else:
-                stable = self._stable_substep(self._step_bounds(command, self._node_states()[0])[1])
+                stable = self._stable_substep(self._step_bounds(command, self._node_states()[0]))
                 substeps = cap = self.scene.substeps
             h = span / substeps
             lengths = [h] * substeps

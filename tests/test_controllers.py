@@ -97,8 +97,8 @@ def test_inverse_pressures_hold_the_target_with_the_goal_stiffness():
 
 def test_inverse_controller_meets_its_nominal_figure_on_the_triangle():
     """The issue's figure on 5 seeded episodes of the default task: final apex error at most
-    1 mm and stiffness-goal error at most 5 % (measured on 20 seeds: 0.05 to 0.70 mm, 0 to
-    2.2 %)."""
+    1 mm and stiffness-goal error at most 5 % (measured on 20 seeds: 0.007 to 0.26 mm, at
+    most 2.2 %)."""
     controller = InverseController(gym.make("apam_gym/Triangle-v0"))
     result = evaluate(controller, "apam_gym/Triangle-v0", seeds=range(5))
     for record in result.records:
@@ -111,12 +111,35 @@ def test_inverse_controller_meets_its_nominal_figure_on_the_triangle():
 def test_inverse_controller_holds_its_targets_under_20_percent_mismatch():
     """The issue's mismatch figure: with the nominal model on an env whose APAM geometry,
     apex mass and time constants are 20 % larger, the final apex error stays within 3 mm
-    (measured on 20 seeds: 0.14 to 1.98 mm; without the velocity feedback and at the old
-    integral gain 2/s, 0.3 to 3.6 mm)."""
+    (measured on 20 seeds: 0.01 to 1.19 mm; with the aim integral alone at 2/s, 0.3 to
+    3.6 mm)."""
     controller = InverseController(gym.make("apam_gym/Triangle-v0"))
     result = evaluate(controller, "apam_gym/Triangle-v0", seeds=range(5), conditions=["mismatch +20%"])
     assert [r.failure for r in result.records] == [None] * 5
     assert max(r.final_error for r in result.records) <= 3e-3
+
+
+def test_inverse_controller_holds_a_guided_apex_that_is_soft_along_its_guide():
+    """Single-v0's apex slides on a vertical guide; a stiffness goal along a load that is
+    mostly horizontal asks for an APAM stiffness under 1 N/m along the guide, where a
+    moved aim hardly changes the pressures. The feedback force acts through the tension
+    and holds the apex within the task's 5 mm anyway (measured on 20 seeds: at most
+    3.8 mm; feedback through the aim alone left 13.2 and 11.8 mm on seeds 0 and 3)."""
+    controller = InverseController(gym.make("apam_gym/Single-v0"))
+    result = evaluate(controller, "apam_gym/Single-v0", seeds=range(5))
+    assert max(r.final_error for r in result.records) <= 5e-3
+
+
+def test_inverse_controller_keeps_the_stiffness_direction_of_the_observed_load():
+    """The feedback force enters the model inverse as a load, but the stiffness goal's
+    direction is the observed load's, as the env measures it. Without a load (the paper's
+    200 g case) the direction is the task's default; taking it from the feedback force
+    turned it with every small correction and left a median stiffness-goal error of 18 %
+    (measured now: below 0.05 % on 20 seeds)."""
+    controller = InverseController(gym.make("apam_gym/Triangle-v0"))
+    result = evaluate(controller, "apam_gym/Triangle-v0", seeds=range(3), conditions=["paper mass 200 g"])
+    assert max(r.stiffness_error for r in result.records) <= 0.01
+    assert all(r.success for r in result.records)
 
 
 def test_inverse_controller_pulls_an_unreachable_aim_back_into_reach():

@@ -91,11 +91,12 @@ def test_scripted_trajectory_visits_the_extremes():
 
 
 # Adaptive RMS apex error on the bench's trajectory (python -m apam_gym.bench accuracy),
-# measured with its ground contacts: single 0.0054, triangle 0.0032, tripod 0.0030, tower
-# 0.10 mm (the README's tables). The project's bound is 1 % of the RMS displacement and
-# 0.5 mm; each scene is also held to 3x its measured error, so a regression by an order
-# of magnitude fails long before the bound.
-ADAPTIVE_ERROR_BOUND_MM = {"single": 0.016, "triangle": 0.0096, "tripod": 0.009, "tower": 0.3}
+# measured with its ground contacts: single 0.0115, triangle 0.0084, tripod 0.0079, tower
+# 0.045 mm (the README's tables; with the Gershgorin frequency bound, at about 5 % more
+# substeps: 0.0054, 0.0032, 0.0030, 0.10). The project's bound is 1 % of the RMS
+# displacement and 0.5 mm; each scene is also held to 3x its measured error, so a
+# regression by an order of magnitude fails long before the bound.
+ADAPTIVE_ERROR_BOUND_MM = {"single": 0.035, "triangle": 0.025, "tripod": 0.024, "tower": 0.14}
 # The vector env's world at its default (one substep length per scene, BatchWorld) on the
 # same trajectory: single 0.019, triangle 0.025, tripod 0.018, tower 0.099 mm; held to 3x,
 # and to the project's bound.

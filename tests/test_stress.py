@@ -932,3 +932,55 @@ def test_damping_dissipates_what_its_force_removes(env_id):
     assert lost > 1e-3  # the swing really decays
     assert lost == pytest.approx(ledger.damping_loss, rel=5e-4)
 
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_adaptive_frequency_bound_is_above_every_frequency_the_step_can_reach(env_id):
+    """``World.omega_max(command)``, which sets the adaptive substeps, is above the largest
+    natural frequency of the truss at the current geometry for every chamber pressure the
+    step can pass through: the corners of the box between the current pressures and the
+    command (the eigenvalues of M^-1 K, K the statics tangent stiffness at those
+    pressures). It is also tight: over random states its median is within 20 % of that
+    frequency (measured 1.00 to 1.07x) and 1.5x or more below the Gershgorin row sums it
+    replaced, 2 (K + G) / m per member end (measured 1.6 to 1.9x)."""
+    from apam_gym.statics import stiffness_matrix
+
+    env = gym.make(f"apam_gym/{env_id}-v0").unwrapped
+    world, rng = env.world, np.random.default_rng(3)
+    free = list(env.scene.free_nodes)
+    masses = np.repeat(world.masses[free], 2)
+    start = np.array([node.position for node in env.scene.nodes])
+    fixed = [i for i, node in enumerate(env.scene.nodes) if node.fixed]
+    ratios, tightness = [], []
+    for _ in range(60):
+        positions = start + rng.normal(0, 0.01, start.shape)
+        positions[fixed] = start[fixed]
+        now = rng.uniform(env.pneumatics.lower, env.pneumatics.upper)
+        command = rng.uniform(env.pneumatics.lower, env.pneumatics.upper)
+        world.set_state(positions, np.zeros_like(positions), now)
+        lengths = world.lengths()
+        if np.any(lengths < world.min_lengths) or np.any(lengths > world.max_lengths):
+            continue
+        bound = world.omega_max(command)
+        largest = 0.0
+        for inner in (now[:, 0], command[:, 0]):
+            for outer in (now[:, 1], command[:, 1]):
+                world.pressures = np.column_stack([inner, outer])
+                tension, stiffness = world.tensions_and_stiffnesses(lengths)
+                K = stiffness_matrix(positions, world.members, free, stiffness, tension)
+                omega = np.sqrt(np.max(np.abs(np.linalg.eigvalsh(K / np.sqrt(np.outer(masses, masses))))))
+                largest = max(largest, float(omega))
+        world.pressures = now
+        _, stiffnesses, _ = world._step_bounds(command, positions.tolist())
+        rate = np.zeros(len(env.scene.nodes))
+        for (a, b), k in zip(world.members.tolist(), stiffnesses, strict=True):
+            rate[a] += 2 * k
+            rate[b] += 2 * k
+        gershgorin = math.sqrt(max(rate[i] / env.scene.nodes[i].mass for i in free))
+        assert largest <= bound * (1 + 1e-9)
+        assert bound <= gershgorin * (1 + 1e-9)
+        ratios.append(gershgorin / bound)
+        tightness.append(bound / largest)
+    assert len(ratios) >= 20
+    assert np.median(ratios) >= 1.5
+    assert np.median(tightness) <= 1.2
