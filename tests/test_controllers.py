@@ -97,8 +97,8 @@ def test_inverse_pressures_hold_the_target_with_the_goal_stiffness():
 
 def test_inverse_controller_meets_its_nominal_figure_on_the_triangle():
     """The issue's figure on 5 seeded episodes of the default task: final apex error at most
-    1 mm and stiffness-goal error at most 5 % (measured on 20 seeds: 0.007 to 0.26 mm, at
-    most 2.2 %)."""
+    1 mm and stiffness-goal error at most 5 % (measured on 20 seeds: at most 0.25 mm and
+    1.2 %)."""
     controller = InverseController(gym.make("apam_gym/Triangle-v0"))
     result = evaluate(controller, "apam_gym/Triangle-v0", seeds=range(5))
     for record in result.records:
@@ -111,7 +111,7 @@ def test_inverse_controller_meets_its_nominal_figure_on_the_triangle():
 def test_inverse_controller_holds_its_targets_under_20_percent_mismatch():
     """The issue's mismatch figure: with the nominal model on an env whose APAM geometry,
     apex mass and time constants are 20 % larger, the final apex error stays within 3 mm
-    (measured on 20 seeds: 0.01 to 1.19 mm; with the aim integral alone at 2/s, 0.3 to
+    (measured on 20 seeds: at most 1.06 mm; with the aim integral alone at 2/s, 0.3 to
     3.6 mm)."""
     controller = InverseController(gym.make("apam_gym/Triangle-v0"))
     result = evaluate(controller, "apam_gym/Triangle-v0", seeds=range(5), conditions=["mismatch +20%"])
@@ -124,7 +124,7 @@ def test_inverse_controller_holds_a_guided_apex_that_is_soft_along_its_guide():
     mostly horizontal asks for an APAM stiffness under 1 N/m along the guide, where a
     moved aim hardly changes the pressures. The feedback force acts through the tension
     and holds the apex within the task's 5 mm anyway (measured on 20 seeds: at most
-    3.8 mm; feedback through the aim alone left 13.2 and 11.8 mm on seeds 0 and 3)."""
+    4.3 mm; feedback through the aim alone left 13.2 and 11.8 mm on seeds 0 and 3)."""
     controller = InverseController(gym.make("apam_gym/Single-v0"))
     result = evaluate(controller, "apam_gym/Single-v0", seeds=range(5))
     assert max(r.final_error for r in result.records) <= 5e-3
@@ -185,7 +185,7 @@ def test_compare_runs_every_controller_on_the_same_episodes(tmp_path, capsys):
 def test_stiffness_demonstration_deflects_by_load_over_stiffness():
     """The paper's stiffness demonstration at a small load, against the linear spring: the
     inverse controller holds the target at a low and a high goal, the command is then held
-    under 0.3 N, and the settled deflection is load / k_apex (measured within 3 % and 6 %;
+    under 0.3 N, and the settled deflection is load / k_apex (measured within 6 % and 1 %;
     the bound also catches an apex stiffness off by the 10 % the success test allows). The
     stiffer goal deflects less, by the ratio of the goals."""
     env_id = "apam_gym/Triangle-v0"
@@ -204,7 +204,7 @@ def test_paper_load_collapses_the_compliant_truss_and_not_the_stiff_one():
     """The paper's Fig. 13 on the triangle: under the 7.5 N load, the command held, the
     truss at the low goal (the task's 120 N/m) collapses onto the ground, and the truss at
     the high goal (near the most the chamber limits allow there) stands, deflected by a
-    few times load / k (softening: measured 18.8 mm for 8.9 mm linear)."""
+    little more than load / k (softening: measured 12.5 mm for 9.7 mm linear)."""
     env_id = "apam_gym/Triangle-v0"
     low, high = stiffness_demonstration(InverseController(gym.make(env_id)), env_id)
     assert low.goal == 120.0 and high.goal > 5 * low.goal

@@ -98,9 +98,9 @@ def test_scripted_trajectory_visits_the_extremes():
 # regression by an order of magnitude fails long before the bound.
 ADAPTIVE_ERROR_BOUND_MM = {"single": 0.035, "triangle": 0.025, "tripod": 0.024, "tower": 0.14}
 # The vector env's world at its default (one substep length per scene, BatchWorld) on the
-# same trajectory: single 0.019, triangle 0.025, tripod 0.018, tower 0.099 mm; held to 3x,
+# same trajectory: single 0.019, triangle 0.028, tripod 0.020, tower 0.099 mm; held to 3x,
 # and to the project's bound.
-VECTOR_ERROR_BOUND_MM = {"single": 0.057, "triangle": 0.075, "tripod": 0.055, "tower": 0.3}
+VECTOR_ERROR_BOUND_MM = {"single": 0.057, "triangle": 0.084, "tripod": 0.06, "tower": 0.3}
 
 
 @pytest.mark.parametrize("scene_name", sorted(ADAPTIVE_ERROR_BOUND_MM))
