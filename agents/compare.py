@@ -70,6 +70,7 @@ def true_model_evaluation(env_id: str, seeds: Sequence[int], conditions: Sequenc
     for condition in conditions:
         env = gym.make(env_id, **CONDITIONS[condition].kwargs_for(env_id))
         result = evaluate(InverseController(env), env_id, seeds, [condition])
+        env.close()
         records += result.records
         summaries += result.summaries
     return Evaluation(env_id, tuple(records), tuple(summaries))

@@ -24,12 +24,15 @@ observation: never the simulator's state or ``info``. Each action:
    through the tensions, so it keeps its authority where the apex is soft along the
    error, as on a guide whose stiffness goal lies across it), and an integral on the
    observed log stiffness error ``ln(k_apex / k_goal)``; the integrals hold while a
-   command is clipped (anti-windup) and are bounded. The feedback force changes the
-   commanded pressures, not the passive apex stiffness the env measures.
+   command is clipped (anti-windup) and are bounded, and the stiffness integral only
+   unwinds while the goal it corrects lies beyond the achievable range. The feedback
+   force changes the commanded pressures, not the passive apex stiffness the env
+   measures.
 
 Where the request cannot be met it keeps the position before the stiffness and says so:
-``projected`` (the goal or a pressure was moved onto a limit, or the aim pulled back) and
-``reason`` (the target itself is out of the model's reach) after each ``predict``.
+``projected`` (the goal as the stiffness integral corrected it, or a pressure, was moved
+onto a limit, or the aim pulled back) and ``reason`` (the target itself is out of the
+model's reach) after each ``predict``.
 """
 
 from __future__ import annotations
@@ -149,10 +152,13 @@ class InverseController:
             self._integral = _bounded(self._integral + self.integral_gain * self.time_step * error, INTEGRAL_LIMIT)
             self._force_integral = _bounded(self._force_integral + self.force_integral_gain * self.time_step * error,
                                             FORCE_INTEGRAL_LIMIT)
-            if log_error is not None and not self.projected:
-                self._log_goal_correction = min(max(
-                    self._log_goal_correction - self.stiffness_gain * self.time_step * log_error,
-                    -STIFFNESS_LIMIT), STIFFNESS_LIMIT)
+            if log_error is not None:
+                corrected = min(max(self._log_goal_correction - self.stiffness_gain * self.time_step * log_error,
+                                    -STIFFNESS_LIMIT), STIFFNESS_LIMIT)
+                # a goal moved onto the achievable range's end: only unwind (toward the
+                # env's goal), or a correction that overshot the range would stay there
+                if not self.projected or abs(corrected) < abs(self._log_goal_correction):
+                    self._log_goal_correction = corrected
         return self.pneumatics.action_from_command(clipped).astype(np.float32), state
 
     def _met(self, target: np.ndarray, aim_offset: np.ndarray, load: np.ndarray, push: np.ndarray,

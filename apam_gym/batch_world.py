@@ -154,6 +154,8 @@ def _single_node_omega_bound(scene: Scene, member_models, lower: np.ndarray, upp
         xx += g + (k - g) * ux * ux
         xy += (k - g) * ux * uy
         yy += g + (k - g) * uy * uy
+    if not np.any(valid):
+        raise ValueError(f"scene {scene.name!r}: no position of its free node puts every member within its limits")
     largest = (xx + yy) / 2 + np.hypot((xx - yy) / 2, xy)
     return math.sqrt(_GRID_MARGIN * float(np.max(largest[valid])) / scene.nodes[node].mass)
 

@@ -243,6 +243,9 @@ PAPER_LOAD = 7.5  # N
 # An apex within this height of the ground rests on it (m): the simulator keeps a resting
 # node within 0.1 mm of its ground (tests/test_stress.py::test_issue_cases_stay_on_the_ground).
 GROUND_SLACK = 1e-3
+# make kwargs the demonstration sets itself
+_DEMONSTRATION_KWARGS = {"target", "stiffness_direction", "stiffness_goal", "stiffness_goal_value", "load",
+                         "load_force", "load_step_time", "max_episode_steps"}
 
 
 @dataclass(frozen=True)
@@ -290,7 +293,7 @@ def _demonstration_goals(env: Any, target: np.ndarray, inset: float = 0.05) -> t
     from apam_gym.feasibility import Truss, achievable_apex_stiffness
 
     truss = Truss.from_scene(env.scene, env.model.members)
-    found = achievable_apex_stiffness(truss, target, np.zeros(2), np.array(env.model.task.stiffness_direction))
+    found = achievable_apex_stiffness(truss, target, np.zeros(2), np.array([0.0, -1.0]))
     if not (found.feasible and 0 < found.low < found.high < math.inf):
         raise ValueError(f"no finite apex stiffness range at the target {target.tolist()} "
                          f"({found.reason or 'held rigidly'}): pass goals")
@@ -305,7 +308,10 @@ def stiffness_demonstration(policy: Policy, env_id: str, goals: Sequence[float] 
     """The paper's stiffness demonstration on ``env_id``: per goal, ``policy`` holds the
     apex on the task's fixed target (``target_offset`` from the start) with that stiffness
     goal and no load for ``hold_time`` s; then its last command is held while ``load`` N
-    pushes the apex down for ``loaded_time`` s.
+    pushes the apex down for ``loaded_time`` s. The stiffness is the apex's along the
+    load (straight down) before it is applied; the deflection its settled displacement
+    along the load. ``env_kwargs`` go to every ``gym.make``, but for the ones the
+    demonstration sets itself (target, load, goal and its direction, episode length).
 
     ``goals`` (N/m): default a low and a high goal: the low end of the task's goal range
     (``Scene.stiffness_goals``), and 5 % (of the log range) inside the upper end of the
@@ -319,26 +325,34 @@ def stiffness_demonstration(policy: Policy, env_id: str, goals: Sequence[float] 
     for name, value in (("hold_time", hold_time), ("loaded_time", loaded_time)):
         if not (math.isfinite(value) and 0 < value <= 1e4):
             raise ValueError(f"{name} must be in (0, 1e4] s, got {value!r}")
-    probe = gym.make(env_id, **{**env_kwargs, "target": "fixed"})
-    if goals is None:
-        goals = _demonstration_goals(probe.unwrapped, probe.reset(seed=seed)[1]["target"])
-    time_step = probe.unwrapped.scene.time_step
-    probe.close()
+    taken = sorted(set(env_kwargs) & _DEMONSTRATION_KWARGS)
+    if taken:
+        raise ValueError(f"stiffness_demonstration sets {taken} itself; pass the others only")
+    env_kwargs = {**env_kwargs, "target": "fixed", "stiffness_direction": (0.0, -1.0)}  # along the load
+    probe = gym.make(env_id, **env_kwargs)
+    try:
+        time_step = probe.unwrapped.scene.time_step
+        if goals is None:
+            goals = _demonstration_goals(probe.unwrapped, probe.reset(seed=seed)[1]["target"])
+    finally:
+        probe.close()
     hold_steps, loaded_steps = max(1, round(hold_time / time_step)), max(1, round(loaded_time / time_step))
     records = []
     for goal in goals:
         env = gym.make(env_id, max_episode_steps=hold_steps + loaded_steps + 1,
-                       **{**env_kwargs, "target": "fixed", "stiffness_goal": "constant",
-                          "stiffness_goal_value": float(goal), "load": "step", "load_force": (0.0, -float(load)),
+                       **{**env_kwargs, "stiffness_goal": "constant", "stiffness_goal_value": float(goal),
+                          "load": "step", "load_force": (0.0, -float(load)),
                           "load_step_time": hold_steps * time_step})
-        before, after = _run_to_rest(policy, env, seed, hold_steps, loaded_steps)
+        try:
+            before, after = _run_to_rest(policy, env, seed, hold_steps, loaded_steps)
+        finally:
+            env.close()
         world = env.unwrapped.world
         lengths = after["lengths"]
         slack = LIMIT_FRACTION * (world.max_lengths - world.min_lengths)  # as for the pressures
         at_limit = bool(np.any((lengths <= world.min_lengths + slack) | (lengths >= world.max_lengths - slack)))
         ground = env.unwrapped.scene.ground
         grounded = ground is not None and bool(after["apex_position"][1] <= ground + GROUND_SLACK)
-        env.close()
         stiffness = float(before["apex_stiffness"])
         records.append(DeflectionRecord(
             env_id, float(goal), stiffness, float(before["apex_error"]), float(load),

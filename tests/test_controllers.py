@@ -41,6 +41,8 @@ def test_evaluate_rejects_a_wrong_shaped_or_non_finite_action():
         stiffness_demonstration(Constant(np.zeros(4)), "apam_gym/Triangle-v0", load=-7.5)
     with pytest.raises(ValueError, match=r"hold_time must be in \(0, 1e4\] s"):
         stiffness_demonstration(Constant(np.zeros(4)), "apam_gym/Triangle-v0", hold_time=0.0)
+    with pytest.raises(ValueError, match=r"sets \['load_force'\] itself"):
+        stiffness_demonstration(Constant(np.zeros(4)), "apam_gym/Triangle-v0", load_force=(0.0, -1.0))
 
 
 def test_every_policy_meets_the_same_seeded_episodes():
@@ -140,6 +142,24 @@ def test_inverse_controller_keeps_the_stiffness_direction_of_the_observed_load()
     result = evaluate(controller, "apam_gym/Triangle-v0", seeds=range(3), conditions=["paper mass 200 g"])
     assert max(r.stiffness_error for r in result.records) <= 0.01
     assert all(r.success for r in result.records)
+
+
+def test_stiffness_integral_unwinds_from_beyond_the_achievable_range():
+    """A stiffness correction that has carried the goal past the top of what the chamber
+    limits allow (800 N/m asked, 31 to 920 N/m achievable at the fixed target, the
+    correction at 0.9 ln 2) must unwind once the measured stiffness is too high. Frozen
+    while the goal was projected, it stayed there and left the apex 15 % too stiff."""
+    env = gym.make("apam_gym/Triangle-v0", target="fixed", load="none", stiffness_goal="constant",
+                   stiffness_goal_value=800.0)
+    controller = InverseController(env)
+    observation, info = env.reset(seed=0)
+    controller.predict(observation, episode_start=np.array([True]))
+    controller._log_goal_correction = 0.9 * math.log(2.0)
+    for _ in range(150):  # measured: within 0.03 % after 140 steps (3 s)
+        action, _ = controller.predict(observation)
+        observation, _, _, _, info = env.step(action)
+    assert abs(info["apex_stiffness"] / 800.0 - 1.0) <= 0.02
+    assert info["apex_error"] <= 1e-3
 
 
 def test_inverse_controller_pulls_an_unreachable_aim_back_into_reach():
