@@ -890,5 +890,5 @@ class BatchWorld:
         for k, (positions, start_pressures) in enumerate(zip(self.step_start[0], self.start_pressures,
                                                              strict=True)):
             t.pressures = start_pressures
-            out[k] = h > t._stable_substep(t._step_bounds(command[k], positions.tolist()))
+            out[k] = h > t.stable_substep_from(command[k], positions.tolist())
         return out

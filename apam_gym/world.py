@@ -67,7 +67,7 @@ from apam_gym import pymunk_state
 from apam_gym.actuator import Apam
 from apam_gym.pneumatics import Pneumatics, relax_pressures
 from apam_gym.scene import Scene
-from apam_gym.statics import apex_stiffness, constraint_matrix, jacobian, member_geometry
+from apam_gym.statics import apex_stiffness, constraint_matrix, jacobian, member_geometry, stiffness_matrix
 
 __all__ = ["Contacts", "MemberModel", "StepReport", "World", "add_ground", "exponential_damping",
            "member_model"]
@@ -928,8 +928,10 @@ class World:
             geometry.append((L, dx / L, dy / L) if L > 0 else (0.0, 0.0, 0.0))
         return tensions, stiffnesses, geometry
 
-    def _omega_bound(self, bounds: tuple[list[float], list[float], list[tuple[float, float, float]]]) -> float:
-        """A bound on the largest natural frequency (rad/s), from ``_step_bounds``.
+    def _omega_bound(self, bounds: tuple[list[float], list[float], list[tuple[float, float, float]]],
+                     positions: list) -> float:
+        """A bound on the largest natural frequency (rad/s), from ``_step_bounds`` at
+        ``positions``.
 
         Each member's tangent stiffness on its end is ``k u u^T + (T / L)(I - u u^T)``
         with ``|k| <= K`` and ``|T| / L <= G`` (the bounds), so it lies between ``-B`` and
@@ -957,21 +959,15 @@ class World:
             inverse_mass = self._inverse_mass_list[node]
             half_trace, half_gap = (xx + yy) / 2, (xx - yy) / 2
             return math.sqrt(max(inverse_mass * (half_trace + math.hypot(half_gap, xy)), 0.0))
-        index = {node: 2 * i for i, node in enumerate(self.free)}
-        matrix = np.zeros((2 * len(self.free), 2 * len(self.free)))
-        for (a, b), tension, stiffness, (length, ux, uy) in zip(self._member_nodes, tensions, stiffnesses,
-                                                                geometry, strict=True):
-            geometric = tension / max(length, 1e-9)
-            u = np.array([ux, uy])
-            block = geometric * np.eye(2) + (stiffness - 2 * geometric) * np.outer(u, u)
-            for p, q, sign in ((a, a, 1.0), (b, b, 1.0), (a, b, -1.0), (b, a, -1.0)):
-                if p in index and q in index:
-                    matrix[index[p]:index[p] + 2, index[q]:index[q] + 2] += sign * block
+        # the statics assembly, with the bounds K as axial stiffness and |T| as tension (T / L = G)
+        geometric = np.array(tensions) / np.maximum([length for length, _, _ in geometry], 1e-9)
+        matrix = stiffness_matrix(np.asarray(positions, dtype=float), self.members, self.free,
+                                  np.array(stiffnesses) - geometric, np.array(tensions))
         scale = np.sqrt(np.repeat(self.inverse_masses[list(self.free)], 2))
         return math.sqrt(max(float(np.linalg.eigvalsh(scale[:, None] * matrix * scale[None, :])[-1]), 0.0))
 
     def _stable_substep(self, bounds: tuple[list[float], list[float], list[tuple[float, float, float]]],
-                        omega: float | None = None) -> float:
+                        omega: float) -> float:
         """Largest substep (s) the scheme is stable for, given the step's bounds
         (``_step_bounds``).
 
@@ -979,8 +975,8 @@ class World:
         1``, where the damping is integrated exactly), a node creeps at ``F / c``, which
         is forward Euler on ``c x' = -k x``, stable for ``h k / c < 2``. omega is bounded
         above (``_omega_bound``, at the step's worst pressures), k / c by node sums; each
-        limit is taken at ``STABLE_FRACTION`` of 2. ``omega``: ``_omega_bound(bounds)`` if
-        the caller has it.
+        limit is taken at ``STABLE_FRACTION`` of 2. ``omega``: ``_omega_bound`` of the same
+        bounds.
         """
         stiffnesses = bounds[1]
         rate = [0.0] * len(self.scene.nodes)
@@ -993,12 +989,17 @@ class World:
         creep = max(rate[i] / damping[i] if damping[i] > 0 else
                     (math.inf if rate[i] > 0 else 0.0) for i in self.free)
         limit = 2 * STABLE_FRACTION
-        omega = self._omega_bound(bounds) if omega is None else omega
         return max(limit / max(omega, 1e-300), limit / max(creep, 1e-300))
+
+    def stable_substep_from(self, command: np.ndarray | None, positions: list) -> float:
+        """``_stable_substep`` for the step from ``positions`` toward ``command``."""
+        bounds = self._step_bounds(command, positions)
+        return self._stable_substep(bounds, self._omega_bound(bounds, positions))
 
     def omega_max(self, command: np.ndarray | None = None) -> float:
         """Bound on the largest natural frequency (rad/s) over the next step."""
-        return self._omega_bound(self._step_bounds(command, self._node_states()[0]))
+        positions = self._node_states()[0]
+        return self._omega_bound(self._step_bounds(command, positions), positions)
 
     def substep_length(self, command: np.ndarray | None = None, span: float | None = None
                        ) -> float:
@@ -1021,7 +1022,7 @@ class World:
         positions, velocities = self._node_states()
         bounds = self._step_bounds(command, positions)
         tensions, _, geometry = bounds
-        omega = self._omega_bound(bounds)
+        omega = self._omega_bound(bounds, positions)
         stable = self._stable_substep(bounds, omega)
         h = STABILITY_MARGIN / max(omega, 1e-12)
         inverse_mass = self.inverse_masses.tolist()
@@ -1110,7 +1111,7 @@ class World:
                 cap = max(self.scene.max_substeps // chunks, 1)
                 substeps = min(max(math.ceil(span / wanted), 1), cap)
             else:
-                stable = self._stable_substep(self._step_bounds(command, self._node_states()[0]))
+                stable = self.stable_substep_from(command, self._node_states()[0])
                 substeps = cap = self.scene.substeps
             h = span / substeps
             lengths = [h] * substeps
