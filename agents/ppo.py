@@ -1,7 +1,7 @@
 """PPO baselines (stable-baselines3) on the native vector env: ``python -m agents.ppo``.
 
     python -m agents.ppo --env apam_gym/Triangle-v0 --seed 0            # train, save
-    python -m agents.ppo --env apam_gym/Triangle-v0 --resume agents/models/Triangle-v0/checkpoints/ppo_...zip
+    python -m agents.ppo --env apam_gym/Triangle-v0 --resume agents/models/Triangle-v0/checkpoints/ppo_500000_steps.zip
 
 Hyperparameters come from ``configs/ppo/apam_gym.yml`` (rl-baselines3-zoo's layout, keyed
 by env id). Training runs on ``n_envs`` trusses of the native vector env through the SB3
@@ -12,6 +12,17 @@ and a progress bar where tqdm and rich are installed; it prints its steps per se
 output directory gets ``model.zip``, ``vecnormalize.pkl`` and ``training.json`` (the exact
 command, seed, steps and wall time).
 
+What makes the default task learnable in 1M steps (Triangle-v0, 1M steps, seed 0, success
+over 20 seeded episodes): with SB3's initialisation and the task's own reward, 5 %; with
+the config's ``callback: agents.ppo.StartAtRest`` alone (a new policy's mean action is the
+env's starting command, so exploration starts from the standing truss instead of the zero
+action, which drops it onto its ground and cost the first ~350k steps), 25 % (evaluation
+callback, 8 episodes); with it and a training stiffness weight of 3 (the config's
+``env_kwargs``; evaluation keeps the task's 0.5), 70 % to 80 % (the shipped run and a
+single-threaded one: torch's float order differs). Under the task's weight the policy
+holds the truss about 70 % too stiff, the cheap way to resist the loads; its failures are
+now stiffness errors of 15 to 25 % with the apex on target.
+
 ``PPOPolicy(directory)`` loads a trained model with its normalisation statistics as a
 policy for ``apam_gym.evaluate``. SB3 model files and the statistics are pickles: load
 only files you trust.
@@ -20,6 +31,7 @@ only files you trust.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import platform
 import sys
@@ -29,23 +41,37 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 import yaml
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 import apam_gym  # noqa: F401  (registers the ids)
+from apam_gym.env import start_pressures
 from apam_gym.sb3 import make_sb3_vec_env
 
-__all__ = ["CONFIG", "PPOPolicy", "load_hyperparameters", "main", "train"]
+__all__ = ["CONFIG", "PPOPolicy", "StartAtRest", "load_hyperparameters", "main", "start_policy_at_rest", "train"]
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "ppo" / "apam_gym.yml"
 MODELS = Path(__file__).resolve().parent / "models"
+CHECKPOINT_PREFIX = "ppo"
 # keys of the zoo's layout that are not PPO's own arguments
-_ZOO_KEYS = {"n_envs", "n_timesteps", "policy", "normalize", "env_kwargs"}
+ZOO_KEYS = {"n_envs", "n_timesteps", "policy", "normalize", "env_kwargs", "callback"}
+
+
+def linear_schedule(initial: float) -> Any:
+    """The zoo's ``lin_<value>``: from ``initial`` at the start to 0 at the end of training
+    (SB3 calls a schedule with the progress remaining, 1 -> 0)."""
+    def schedule(progress_remaining: float) -> float:
+        return progress_remaining * initial
+
+    return schedule
 
 
 def load_hyperparameters(env_id: str, path: Path = CONFIG) -> dict[str, Any]:
-    """The zoo-layout entry of ``env_id``, with ``policy_kwargs`` evaluated as the zoo does."""
-    import torch
-
+    """The zoo-layout entry of ``env_id``, with ``policy_kwargs`` evaluated and
+    ``lin_<value>`` schedules built as the zoo does."""
     with open(path) as stream:
         table = yaml.safe_load(stream)
     if env_id not in table:
@@ -55,7 +81,72 @@ def load_hyperparameters(env_id: str, path: Path = CONFIG) -> dict[str, Any]:
         entry["policy_kwargs"] = eval(entry["policy_kwargs"], {"dict": dict, "nn": torch.nn})  # the zoo's format
     if isinstance(entry.get("normalize"), str):
         entry["normalize"] = eval(entry["normalize"], {})
+    for key in ("learning_rate", "clip_range", "clip_range_vf"):
+        value = entry.get(key)
+        if isinstance(value, str):
+            if not value.startswith("lin_"):
+                raise ValueError(f"{key} must be a number or lin_<number>, got {value!r}")
+            entry[key] = linear_schedule(float(value[len("lin_"):]))
     return entry
+
+
+def start_policy_at_rest(model: Any, pneumatics: Any) -> None:
+    """Make a policy's mean action the env's starting command (``start_pressures``).
+
+    SB3 initialises the action head with weights of scale 0.01 and a zero bias, so a new
+    policy commands about the zero action: the middle of every chamber's range, which
+    drops the trusses onto their ground (85 mm and more from any target); PPO then spends
+    a few hundred thousand steps finding out how to lift them. With the bias at the
+    starting command, the first rollouts explore around the standing robot.
+    """
+    bias = model.policy.action_net.bias
+    action = pneumatics.action_from_command(start_pressures(pneumatics))
+    with torch.no_grad():
+        bias.copy_(torch.as_tensor(action, dtype=bias.dtype))
+
+
+class StartAtRest(BaseCallback):
+    """``start_policy_at_rest`` as a callback, for the config's ``callback`` key (which
+    rl-baselines3-zoo reads too): a policy that has not trained yet starts at the standing
+    command; a resumed one is left as it is."""
+
+    def _on_training_start(self) -> None:
+        if self.model.num_timesteps == 0:
+            start_policy_at_rest(self.model, self.training_env.get_attr("pneumatics", indices=[0])[0])
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def config_callbacks(entry: dict[str, Any]) -> list[BaseCallback]:
+    """The callbacks a config entry names under ``callback``, as rl-baselines3-zoo builds
+    them: a fully qualified class name, or a list of names or ``{name: kwargs}``."""
+    names = entry.get("callback") or []
+    callbacks = []
+    for name in names if isinstance(names, list) else [names]:
+        kwargs: dict[str, Any] = {}
+        if isinstance(name, dict):
+            if len(name) != 1:
+                raise ValueError(f"a callback entry must be one class name with its kwargs, got {name!r}")
+            (name, kwargs), = name.items()
+        module, _, attribute = name.rpartition(".")
+        if not module:
+            raise ValueError(f"callback must be a fully qualified class name (module.Class), got {name!r}")
+        callbacks.append(getattr(importlib.import_module(module), attribute)(**(kwargs or {})))
+    return callbacks
+
+
+def checkpoint_statistics(checkpoint: Path) -> Path:
+    """The normalisation statistics CheckpointCallback saved with ``checkpoint``
+    (``ppo_<n>_steps.zip`` -> ``ppo_vecnormalize_<n>_steps.pkl``); a resumed model needs
+    the statistics it was trained with, so a missing file is an error."""
+    prefix = CHECKPOINT_PREFIX + "_"
+    if not (checkpoint.name.startswith(prefix) and checkpoint.suffix == ".zip"):
+        raise ValueError(f"--resume takes a checkpoint {prefix}<n>_steps.zip, got {checkpoint}")
+    stats = checkpoint.with_name(checkpoint.name.replace(prefix, prefix + "vecnormalize_", 1)).with_suffix(".pkl")
+    if not stats.exists():
+        raise FileNotFoundError(f"no normalisation statistics {stats} next to the checkpoint {checkpoint}")
+    return stats
 
 
 def _progress_bar_available() -> bool:
@@ -72,10 +163,6 @@ def train(env_id: str, seed: int = 0, timesteps: int | None = None, out: Path | 
           config: Path = CONFIG, verbose: int = 0) -> dict[str, Any]:
     """Train PPO on ``env_id`` (module docstring); returns the facts written to
     ``training.json``."""
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
-
     entry = load_hyperparameters(env_id, config)
     n_envs = int(entry["n_envs"])
     timesteps = int(entry["n_timesteps"]) if timesteps is None else int(timesteps)
@@ -88,10 +175,10 @@ def train(env_id: str, seed: int = 0, timesteps: int | None = None, out: Path | 
     train_env.seed(seed)
     eval_env = VecMonitor(make_sb3_vec_env(env_id, num_envs=min(n_envs, 8)))
     eval_env.seed(seed + 10_000)
-    kwargs = {k: v for k, v in entry.items() if k not in _ZOO_KEYS}
+    kwargs = {k: v for k, v in entry.items() if k not in ZOO_KEYS}
     if resume is not None:
-        stats = Path(resume).with_name(Path(resume).name.replace("ppo_", "ppo_vecnormalize_").replace(".zip", ".pkl"))
-        train_env = VecNormalize.load(str(stats), train_env) if stats.exists() else VecNormalize(train_env, **normalize)
+        stats = checkpoint_statistics(Path(resume))
+        train_env = VecNormalize.load(str(stats), train_env)
         model = PPO.load(str(resume), env=train_env, device="cpu")
     else:
         train_env = VecNormalize(train_env, gamma=kwargs.get("gamma", 0.99), **normalize)
@@ -102,7 +189,8 @@ def train(env_id: str, seed: int = 0, timesteps: int | None = None, out: Path | 
         EvalCallback(eval_env, n_eval_episodes=8, eval_freq=max(eval_freq // n_envs, 1),
                      best_model_save_path=str(out / "best"), log_path=str(out / "eval"), verbose=0),
         CheckpointCallback(save_freq=max(eval_freq // n_envs, 1), save_path=str(out / "checkpoints"),
-                           save_vecnormalize=True),
+                           name_prefix=CHECKPOINT_PREFIX, save_vecnormalize=True),
+        *config_callbacks(entry),
     ]
     started = time.perf_counter()
     model.learn(timesteps, callback=callbacks, progress_bar=_progress_bar_available(),
@@ -128,8 +216,6 @@ class PPOPolicy:
     Loading unpickles both: only load files you trust."""
 
     def __init__(self, directory: str | Path) -> None:
-        from stable_baselines3 import PPO
-
         directory = Path(directory)
         self.model = PPO.load(str(directory / "model.zip"), device="cpu")
         import pickle

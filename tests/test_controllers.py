@@ -256,6 +256,37 @@ def test_main_job_holds_the_target_with_the_stiffness_goal(capsys):
     assert final <= 1.0  # mm, the model inverse at steady state (measured 0.33 mm)
 
 
+def test_the_ppo_config_is_a_valid_zoo_config(tmp_path):
+    """Every entry of configs/ppo/apam_gym.yml has the zoo's keys or PPO's own arguments
+    (a misspelt one would reach PPO as an error only at training time), its callbacks
+    build, and its env_kwargs are options the env accepts; a ``lin_`` schedule goes from
+    its value to 0 as the zoo's does, anything else is refused."""
+    import inspect
+
+    import yaml
+    from stable_baselines3 import PPO
+
+    from agents.ppo import CONFIG, ZOO_KEYS, StartAtRest, config_callbacks, load_hyperparameters
+
+    arguments = set(inspect.signature(PPO.__init__).parameters) - {"self", "env"}
+    with open(CONFIG) as stream:
+        ids = list(yaml.safe_load(stream))
+    assert {"apam_gym/Single-v0", "apam_gym/Triangle-v0"} <= set(ids)
+    for env_id in ids:
+        entry = load_hyperparameters(env_id)
+        assert set(entry) - ZOO_KEYS <= arguments, env_id
+        assert [type(c) for c in config_callbacks(entry)] == [StartAtRest]
+        gym.make(env_id, **entry.get("env_kwargs", {})).close()
+    (tmp_path / "lin.yml").write_text("apam_gym/Single-v0: {learning_rate: lin_0.001, clip_range: 0.2}\n")
+    schedule = load_hyperparameters("apam_gym/Single-v0", tmp_path / "lin.yml")["learning_rate"]
+    assert (schedule(1.0), schedule(0.25), schedule(0.0)) == (0.001, 0.00025, 0.0)
+    (tmp_path / "bad.yml").write_text("apam_gym/Single-v0: {learning_rate: exp_0.001}\n")
+    with pytest.raises(ValueError, match="learning_rate must be a number or lin_"):
+        load_hyperparameters("apam_gym/Single-v0", tmp_path / "bad.yml")
+    with pytest.raises(ValueError, match="fully qualified"):
+        config_callbacks({"callback": "StartAtRest"})
+
+
 def test_training_script_runs_end_to_end(tmp_path):
     """agents/ppo.py trains 2,048 steps on the native vector env, with its evaluation and
     checkpoint callbacks, writes the model, the normalisation statistics and the facts of
@@ -266,9 +297,66 @@ def test_training_script_runs_end_to_end(tmp_path):
     assert facts["timesteps"] == 2048 and facts["wall_seconds"] > 0
     for name in ("model.zip", "vecnormalize.pkl", "training.json"):
         assert (tmp_path / name).stat().st_size > 0
-    assert any((tmp_path / "checkpoints").iterdir())
+    checkpoints = sorted((tmp_path / "checkpoints").glob("ppo_*_steps.zip"))
+    assert checkpoints
+    statistics = checkpoints[-1].with_name(checkpoints[-1].name.replace("ppo_", "ppo_vecnormalize_"))
+    statistics = statistics.with_suffix(".pkl")
     result = evaluate(PPOPolicy(tmp_path), "apam_gym/Single-v0", seeds=[0])
     assert result.records[0].steps == 200
+    # resumed from a checkpoint, training goes on with the statistics saved with it (fresh
+    # ones would have counted only the resumed run's 1,024 steps and one reset)
+    import pickle
+
+    with open(statistics, "rb") as stream:
+        counted = pickle.load(stream).obs_rms.count
+    assert counted >= 1024
+    resumed = train("apam_gym/Single-v0", seed=1, timesteps=1024, out=tmp_path / "resumed",
+                    resume=checkpoints[-1], eval_freq=1024)
+    assert resumed["timesteps"] == 1024
+    with open(tmp_path / "resumed" / "vecnormalize.pkl", "rb") as stream:
+        assert pickle.load(stream).obs_rms.count >= counted + 1024
+    with pytest.raises(ValueError, match="checkpoint"):
+        train("apam_gym/Single-v0", timesteps=64, out=tmp_path / "bad", resume=tmp_path / "model.zip")
+
+
+def test_a_new_policy_starts_at_the_standing_command():
+    """``start_policy_at_rest`` sets a fresh PPO policy's mean action to the env's starting
+    command, so its first rollouts hold the triangle up near its start; SB3's own
+    initialisation (a zero action-head bias) commands about the zero action, which drops
+    the truss onto its ground (the zero action's final error is 85 mm and more)."""
+    from stable_baselines3 import PPO
+
+    from agents.ppo import start_policy_at_rest
+    from apam_gym.env import start_pressures
+
+    env_id = "apam_gym/Triangle-v0"
+    env = gym.make(env_id)
+    pneumatics = env.unwrapped.model.pneumatics
+    standing = pneumatics.action_from_command(start_pressures(pneumatics))
+    finals = {}
+    for at_rest in (False, True):
+        model = PPO("MlpPolicy", env, seed=0, device="cpu")
+        if at_rest:
+            start_policy_at_rest(model, pneumatics)
+        observation, _ = env.reset(seed=3)
+        action, _ = model.predict(observation, deterministic=True)
+        if at_rest:  # the head's weights are of scale 0.01: measured within 0.006 of the bias
+            np.testing.assert_allclose(action, standing, atol=0.02)
+        result = evaluate(model, env_id, seeds=[3])
+        finals[at_rest] = result.records[0].final_error
+    # the config's callback does the same for a policy that has not trained, and leaves a
+    # resumed one alone
+    from agents.ppo import StartAtRest
+
+    for timesteps, expected in ((0, standing), (64, np.zeros_like(standing))):
+        model = PPO("MlpPolicy", env, seed=0, device="cpu")
+        model.num_timesteps = timesteps
+        callback = StartAtRest()
+        callback.init_callback(model)
+        callback.on_training_start({}, {})
+        np.testing.assert_allclose(model.policy.action_net.bias.detach().numpy(), expected, atol=1e-7)
+    assert finals[False] > 0.06  # m: on the ground (measured 85 to 91 mm)
+    assert finals[True] < 0.04  # m: standing under the loads (measured 17 to 29 mm)
 
 
 SHIPPED = sorted(p for p in (Path(__file__).resolve().parents[1] / "agents" / "models").glob("*-v0")
@@ -279,7 +367,9 @@ SHIPPED = sorted(p for p in (Path(__file__).resolve().parents[1] / "agents" / "m
 def test_shipped_ppo_models_beat_the_zero_action(directory):
     """Each shipped PPO model loads with its statistics and tracks the target better than
     the zero action on 5 seeded episodes (the zero action's RMSE is 85 mm and more: the
-    truss sags onto its limits)."""
+    truss sags onto its limits). The triangle's model also meets the task on most of them
+    (4 of 5 measured, 70 % of the comparison's 20): a model that no longer does, or an env
+    change that breaks it, fails here."""
     from agents.compare import ZeroAction
     from agents.ppo import PPOPolicy
 
@@ -287,3 +377,5 @@ def test_shipped_ppo_models_beat_the_zero_action(directory):
     ppo = evaluate(PPOPolicy(directory), env_id, seeds=range(5))
     zero = evaluate(ZeroAction(gym.make(env_id)), env_id, seeds=range(5))
     assert ppo.summaries[0].tracking_rmse < 0.5 * zero.summaries[0].tracking_rmse
+    if directory.name == "Triangle-v0":
+        assert sum(record.success for record in ppo.records) >= 3
