@@ -167,15 +167,18 @@ class InverseController:
         force (the aim ``target + s aim_offset`` under ``load - s push``) the model can meet
         (bisection), and s; sets ``projected`` (or ``reason`` if not even s = 0 can be
         met: the bare target is out of the model's reach)."""
-        met, unmet = 0.0, 1.0
+        met, unmet, desired, projected = 0.0, 1.0, None, False
         for _ in range(_BACKOFF_STEPS):
             middle = (met + unmet) / 2
-            self.pressures_for(target + middle * aim_offset, load - middle * push, goal, direction)
+            pressures = self.pressures_for(target + middle * aim_offset, load - middle * push, goal, direction)
             if self.reason is None:
-                met = middle
+                met, desired, projected = middle, pressures, self.projected
             else:
                 unmet = middle
-        desired = self.pressures_for(target + met * aim_offset, load - met * push, goal, direction)
+        if desired is None:  # not even the smallest fraction tried: the bare target (s = 0)
+            desired = self.pressures_for(target + met * aim_offset, load - met * push, goal, direction)
+        else:  # the last fraction met, as the inverse found it
+            self.projected, self.reason = projected, None
         self.projected = self.projected or self.reason is None
         return desired, met
 

@@ -291,7 +291,7 @@ def test_training_script_runs_end_to_end(tmp_path):
     """agents/ppo.py trains 2,048 steps on the native vector env, with its evaluation and
     checkpoint callbacks, writes the model, the normalisation statistics and the facts of
     the run, and the result loads as a policy for evaluate."""
-    from agents.ppo import PPOPolicy, train
+    from agents.ppo import PPOPolicy, checkpoint_statistics, train
 
     facts = train("apam_gym/Single-v0", seed=1, timesteps=2048, out=tmp_path, eval_freq=1024)
     assert facts["timesteps"] == 2048 and facts["wall_seconds"] > 0
@@ -299,8 +299,7 @@ def test_training_script_runs_end_to_end(tmp_path):
         assert (tmp_path / name).stat().st_size > 0
     checkpoints = sorted((tmp_path / "checkpoints").glob("ppo_*_steps.zip"))
     assert checkpoints
-    statistics = checkpoints[-1].with_name(checkpoints[-1].name.replace("ppo_", "ppo_vecnormalize_"))
-    statistics = statistics.with_suffix(".pkl")
+    statistics = checkpoint_statistics(checkpoints[-1])  # saved beside it, or an error
     result = evaluate(PPOPolicy(tmp_path), "apam_gym/Single-v0", seeds=[0])
     assert result.records[0].steps == 200
     # resumed from a checkpoint, training goes on with the statistics saved with it (fresh
@@ -326,7 +325,7 @@ def test_a_new_policy_starts_at_the_standing_command():
     the truss onto its ground (the zero action's final error is 85 mm and more)."""
     from stable_baselines3 import PPO
 
-    from agents.ppo import start_policy_at_rest
+    from agents.ppo import StartAtRest, start_policy_at_rest
     from apam_gym.env import start_pressures
 
     env_id = "apam_gym/Triangle-v0"
@@ -346,8 +345,6 @@ def test_a_new_policy_starts_at_the_standing_command():
         finals[at_rest] = result.records[0].final_error
     # the config's callback does the same for a policy that has not trained, and leaves a
     # resumed one alone
-    from agents.ppo import StartAtRest
-
     for timesteps, expected in ((0, standing), (64, np.zeros_like(standing))):
         model = PPO("MlpPolicy", env, seed=0, device="cpu")
         model.num_timesteps = timesteps
