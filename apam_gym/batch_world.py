@@ -41,6 +41,7 @@ truss's own origin.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pymunk
@@ -50,6 +51,7 @@ from apam_gym import pymunk_state
 from apam_gym.pneumatics import Pneumatics, relax_pressures
 from apam_gym.scene import Scene
 from apam_gym.statics import HELD_TOLERANCE
+from apam_gym.substep import MODEL_FIELDS, member_forces
 from apam_gym.world import (
     CONTACT_FRACTION,
     IMPACT_FLOOR,
@@ -60,14 +62,14 @@ from apam_gym.world import (
     PROJECTION_SLACK,
     REACTION_TOLERANCE,
     SERIES_NORM,
-    SOLVER_ITERATIONS,
     TAUT_MARGIN,
     WORKSPACE,
     World,
     add_ground,
 )
 
-__all__ = ["BATCH_STABILITY", "RIGID_BATCH_STABILITY", "TRUSS_SPACING", "BatchWorld", "scene_omega_bound"]
+__all__ = ["BATCH_SOLVER_ITERATIONS", "BATCH_STABILITY", "RIGID_BATCH_STABILITY", "TRUSS_SPACING", "BatchWorld",
+           "scene_omega_bound"]
 
 # h * omega_scene of the batch's default substeps (the leapfrog is stable below 2), and of a
 # scene with rigid members, whose pin joints make the scheme first order. On the accuracy
@@ -78,6 +80,12 @@ __all__ = ["BATCH_STABILITY", "RIGID_BATCH_STABILITY", "TRUSS_SPACING", "BatchWo
 # bound of 0.5 mm.
 BATCH_STABILITY = 1.5
 RIGID_BATCH_STABILITY = 0.5
+# pymunk's solver iterations in the batch's space (World takes world.SOLVER_ITERATIONS = 20).
+# Each iteration visits every joint of every truss, which made them 40 % of a substep at
+# 256 trusses; on the accuracy bench's trajectory the vector env's RMS apex error was the
+# same at 10 as at 20 (single 0.019, triangle 0.028, tripod 0.020 mm; tower 0.102 against
+# 0.099), at 4 up to 3.5x larger (tower 0.34 mm).
+BATCH_SOLVER_ITERATIONS = 10
 # Distance (m) between the origins of neighbouring trusses of a batch: far beyond the
 # reach of any of them (the shipped strokes are 13 cm), so their node circles never share
 # a bounding box.
@@ -182,17 +190,50 @@ def scene_omega_bound(scene: Scene, member_models, lower: np.ndarray, upper: np.
     return math.sqrt(max(rate[i] for i in scene.free_nodes))
 
 
-def _phi_chi(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``world._phi_chi`` over an array (x >= 0): Taylor series below 0.1, else closed forms."""
-    small = x < 0.1
-    safe = np.where(small, 1.0, x)
-    decay = np.exp(-safe)
-    phi_series = 1 - x / 2 * (1 - x / 3 * (1 - x / 4 * (1 - x / 5 * (1 - x / 6 * (1 - x / 7 * (1 - x / 8))))))
-    chi_series = 0.5 * (1 - x / 3 * (1 - x / 4 * (1 - x / 5 * (1 - x / 6 * (1 - x / 7 * (1 - x / 8
-                                                                                        * (1 - x / 9)))))))
-    phi = np.where(small, phi_series, (1.0 - decay) / safe)
-    chi = np.where(small, chi_series, (safe - 1.0 + decay) / (safe * safe))
-    return phi, chi
+@dataclass(frozen=True)
+class _SubstepConstants:
+    """A scene's constants as ``substep``'s compiled functions take them (arrays)."""
+
+    member_a: np.ndarray  # (n,) end nodes of every APAM
+    member_b: np.ndarray
+    member_group: np.ndarray  # (n,) row of its MemberModel in the model tables
+    model_scalars: np.ndarray  # (models, len(MODEL_FIELDS))
+    model_values: np.ndarray  # (models, intervals + 1) dV/dl table
+    model_tangents: np.ndarray
+    limit_a: np.ndarray  # (limits,) the projected lengths: APAMs, then rigid members
+    limit_b: np.ndarray
+    limit_low: np.ndarray
+    limit_high: np.ndarray
+    limit_precision: np.ndarray
+    guides: np.ndarray  # (nodes, 2) a guided node's unit direction (zero elsewhere)
+    guided: np.ndarray  # (nodes,) bool
+    ground_nodes: np.ndarray  # (F or 0,) the ground's projection
+    ground_heights: np.ndarray
+    ground_precision: np.ndarray
+
+
+def _substep_constants(world: World, models: list, member_group: np.ndarray) -> _SubstepConstants:
+    """``world``'s members, models, limits, guides and ground packed for ``substep``."""
+    scalars = [[model.apam.radius, model.apam.membrane_length, model._u0, model._du,
+                model.intervals, model._taut_cell_length, model._taut_slope, model._taut_curvature,
+                model._area, model._cells] for model in models]
+    assert len(scalars[0]) == len(MODEL_FIELDS)
+    limits = np.array([limit[:2] for limit in world._projected], dtype=np.int64).reshape(-1, 2)
+    bounds = np.array([limit[2:] for limit in world._projected], dtype=float).reshape(-1, 3)
+    guides = np.zeros((len(world.scene.nodes), 2))
+    guided = np.zeros(len(world.scene.nodes), dtype=bool)
+    for node, direction in world._guide_of.items():
+        guides[node], guided[node] = direction, True
+    ground = np.array(world._ground_projected, dtype=float).reshape(-1, 3)
+    return _SubstepConstants(
+        member_a=world.members[:, 0].astype(np.int64), member_b=world.members[:, 1].astype(np.int64),
+        member_group=member_group, model_scalars=np.array(scalars, dtype=float),
+        model_values=np.array([model._value_array for model in models]),
+        model_tangents=np.array([model._tangent_array for model in models]),
+        limit_a=limits[:, 0].copy(), limit_b=limits[:, 1].copy(), limit_low=bounds[:, 0].copy(),
+        limit_high=bounds[:, 1].copy(), limit_precision=bounds[:, 2].copy(), guides=guides, guided=guided,
+        ground_nodes=ground[:, 0].astype(np.int64), ground_heights=ground[:, 1].copy(),
+        ground_precision=ground[:, 2].copy())
 
 
 class BatchWorld:
@@ -241,7 +282,11 @@ class BatchWorld:
         self._last_kick = np.zeros((N, F, 2))
         self._fresh = np.ones(N, dtype=bool)
         self._substep_length: float | None = None  # of the last substep taken
-        self._previous: tuple[np.ndarray, float, np.ndarray] | None = None
+        # the last damped substep's velocities, length and damping tensions (None: none yet)
+        self._previous_velocities = np.zeros_like(self.positions)
+        self._previous_damping = np.zeros((N, n))
+        self._previous_h: float | None = None
+        self._overshoot = np.zeros(N, dtype=bool)
         self.load = np.zeros((N, 2))
         self._frozen = np.zeros(N, dtype=bool)
 
@@ -257,17 +302,10 @@ class BatchWorld:
         self._pair_i = np.array([p[0] for p in pairs], dtype=int)
         self._pair_j = np.array([p[1] for p in pairs], dtype=int)
         self._pair_weight = np.array([p[2] for p in pairs], dtype=float)
-        n = len(self.members)
-        # one-hot (pairs, n) of each pair's first and second member: sums over pairs as
-        # small matrix products
-        self._pair_first = np.zeros((len(pairs), n))
-        self._pair_second = np.zeros((len(pairs), n))
-        self._pair_first[np.arange(len(pairs)), self._pair_i] = 1.0
-        self._pair_second[np.arange(len(pairs)), self._pair_j] = 1.0
         slack = PROJECTION_SLACK * (t.max_lengths - t.min_lengths)
         self._low_slack, self._high_slack = t.min_lengths - slack, t.max_lengths + slack
-        if self.scene.ground is not None:
-            self._ground_slack = self.scene.ground - PROJECTION_SLACK * np.array(t._ground_scale)
+        self._ground_slack = (np.zeros(len(self.free)) if self.scene.ground is None
+                              else self.scene.ground - PROJECTION_SLACK * np.array(t._ground_scale))
 
     def _build_models(self) -> None:
         """Members grouped by their MemberModel (one group when all APAMs are alike)."""
@@ -275,12 +313,16 @@ class BatchWorld:
         for i, model in enumerate(self.member_models):
             groups.setdefault(id(model), (model, []))[1].append(i)
         self._model_groups = tuple((model, np.array(index)) for model, index in groups.values())
+        member_group = np.zeros(len(self.members), dtype=np.int64)
+        for group, (_, index) in enumerate(self._model_groups):
+            member_group[index] = group
+        self._kernel = _substep_constants(self.template, [model for model, _ in self._model_groups], member_group)
 
     def _build_space(self) -> None:
         scene, N = self.scene, self.num_trusses
         space = pymunk.Space()
         space.gravity = tuple(self.gravity)
-        space.iterations = SOLVER_ITERATIONS
+        space.iterations = BATCH_SOLVER_ITERATIONS
         static = space.static_body
         columns = math.ceil(math.sqrt(N))
         self.origins = np.array([(TRUSS_SPACING * (k % columns), TRUSS_SPACING * (k // columns))
@@ -350,6 +392,9 @@ class BatchWorld:
         self._write_forces = np.zeros((len(native), 2))
         self._forces_buffer = pb.Buffer()
         self._forces_buffer.set_float_buf(self._write_forces)
+        self._write_positions = self._write_state[:, :2].copy()
+        self._positions_buffer = pb.Buffer()
+        self._positions_buffer.set_float_buf(self._write_positions)
         self._state_buffer = pb.Buffer()
         self._state_buffer.set_float_buf(self._write_state)
         self._callback_errors: list[BaseException] = []
@@ -397,8 +442,7 @@ class BatchWorld:
         self._fresh[trusses] = True
         self._kick_valid[trusses] = False
         self._frozen[trusses] = False
-        if self._previous is not None:
-            self._previous[2][trusses] = 0.0  # no damping history
+        self._previous_damping[trusses] = 0.0  # no damping history
 
     def lengths(self, positions: np.ndarray | None = None) -> np.ndarray:
         """(N, n) APAM lengths (m)."""
@@ -591,106 +635,27 @@ class BatchWorld:
 
     def _apply_forces(self) -> None:
         """Every truss's member forces at the substep's new positions, written as body
-        forces (the module docstring). Component arrays (N, nodes): the hot path."""
-        h = self._substep_h
-        positions, velocities = self._read_state()
-        if not (np.isfinite(positions).all() and np.isfinite(velocities).all()):
-            frozen = ~(np.isfinite(positions).all(axis=(1, 2)) & np.isfinite(velocities).all(axis=(1, 2)))
-            self._frozen |= frozen
-            positions[frozen] = self.step_start[0][frozen][:, self.free]
-            velocities[frozen] = 0.0
-        P, V = self.positions, self.velocities
-        P[:, self.free] = positions
-        V[:, self.free] = velocities
-        a, b = self.members[:, 0], self.members[:, 1]
-        X, Y = P[..., 0], P[..., 1]
-        dx, dy = X[:, b] - X[:, a], Y[:, b] - Y[:, a]
-        L = np.sqrt(dx * dx + dy * dy)
-        inverse = 1.0 / np.where(L > 0, L, 1.0)
-        ux, uy = dx * inverse, dy * inverse
-        T = self.tensions(L, self._substep_pressures)
-        self._overshoot = ((L < self._low_slack) | (L > self._high_slack)).any(axis=1)
-        if self.scene.ground is not None:
-            self._overshoot |= (positions[..., 1] < self._ground_slack).any(axis=1)
+        forces (the module docstring): ``substep.member_forces``, the hot path."""
+        self._read.clear()
+        pb.get_space_bodies(self.space, _STATE, self._read)
+        records = np.frombuffer(self._read.float_buf(), dtype=float, count=4 * self._record_count).reshape(-1, 4)
+        previous = self._previous_h is not None
+        fresh = self._fresh_substep is not None
+        c = self._kernel
+        member_forces(
+            records, self._rows, self.origins, self.free, c.member_a, c.member_b, c.member_group, c.model_scalars,
+            c.model_values, c.model_tangents, self._substep_pressures, self.load, self._apex_free,
+            self._low_slack, self._high_slack, self._ground_slack, self.scene.ground is not None, self._damped,
+            self._damping, self._root_damping, self._w_diagonal, self._pair_i, self._pair_j, self._pair_weight,
+            self._external, self._substep_h, self._previous_velocities, self._previous_h if previous else 1.0,
+            self._previous_damping, previous, self._fresh_substep if fresh else self._fresh, fresh,
+            IMPACT_RATIO, IMPACT_FLOOR, SERIES_NORM, self._frozen, self.step_start[0], c.limit_a, c.limit_b,
+            c.limit_low, c.limit_high, c.limit_precision, self.template.inverse_masses, c.guides, c.guided,
+            c.ground_nodes, c.ground_heights, c.ground_precision, PROJECTION_ITERATIONS, self.positions,
+            self.velocities, self._write_forces, self._overshoot, self._write_positions)
         if self._damped:
-            T = T + self._damping_tensions(h, V, ux, uy, T)
-        fx = (T * ux) @ self._incidence.T
-        fy = (T * uy) @ self._incidence.T
-        fx[:, self._apex_free] += self.load[:, 0]
-        fy[:, self._apex_free] += self.load[:, 1]
-        if self._frozen.any():
-            fx[self._frozen] = 0.0
-            fy[self._frozen] = 0.0
-        forces = self._write_forces
-        forces[self._rows, 0] = fx.ravel()
-        forces[self._rows, 1] = fy.ravel()
+            self._previous_h = self._substep_h
         pb.set_space_bodies(self.space, pb.BodyFields.FORCE, self._forces_buffer)
-        self._velocities_at_forces = velocities
-
-    def _pair_sum(self, values_at_j: np.ndarray, values_at_i: np.ndarray) -> np.ndarray:
-        """(N, n): per member i the sum over its pairs (i, j) of ``values_at_j`` and over
-        its pairs (j, i) of ``values_at_i`` (both (N, pairs))."""
-        return values_at_j @ self._pair_first + values_at_i @ self._pair_second
-
-    def _damping_tensions(self, h: float, V: np.ndarray, ux: np.ndarray, uy: np.ndarray,
-                          T: np.ndarray) -> np.ndarray:
-        """The exactly integrated damping tensions (N, n): World._member_forces, vectorised."""
-        a, b = self.members[:, 0], self.members[:, 1]
-        w, c, root = self._w_diagonal, self._damping, self._root_damping
-        ex, ey = self._external_x, self._external_y
-        VX, VY = V[..., 0], V[..., 1]
-        rates = ux * (VX[:, b] - VX[:, a]) + uy * (VY[:, b] - VY[:, a])
-        free = ux * (ex[:, b] - ex[:, a]) + uy * (ey[:, b] - ey[:, a]) - w * T
-        pi, pj = self._pair_i, self._pair_j
-        paired = len(pi) > 0
-        if paired:
-            W_ij = (ux[:, pi] * ux[:, pj] + uy[:, pi] * uy[:, pj]) * self._pair_weight
-            free = free - self._pair_sum(W_ij * T[:, pj], W_ij * T[:, pi])
-        accelerations = free
-        previous = self._previous
-        if previous is not None:
-            velocities_before, h_before, damping_before = previous
-            wd = w * damping_before
-            if paired:
-                wd = wd + self._pair_sum(W_ij * damping_before[:, pj], W_ij * damping_before[:, pi])
-            KX, KY = VX - velocities_before[..., 0], VY - velocities_before[..., 1]
-            measured = (ux * (KX[:, b] - KX[:, a]) + uy * (KY[:, b] - KY[:, a])) / h_before + wd
-            smooth = (np.abs(measured - free) <= IMPACT_RATIO * np.abs(free) + IMPACT_FLOOR).all(axis=1)
-            if self._fresh_substep is not None:
-                smooth &= ~self._fresh_substep
-            accelerations = np.where(smooth[:, None], measured, free)
-        x = root * rates
-        y = h * root * accelerations
-        diagonal = h * c * w
-        if not paired:  # S is diagonal: phi and chi elementwise
-            phi, chi = _phi_chi(diagonal)
-            damping = phi * x + chi * y
-        else:
-            off = h * root[pi] * root[pj] * W_ij
-
-            def times_s(v: np.ndarray) -> np.ndarray:
-                return diagonal * v + self._pair_sum(off * v[:, pj], off * v[:, pi])
-
-            inner = times_s(x / 6 + y / 24)
-            outer = times_s(x / 2 + y / 6 - inner)
-            damping = x + y / 2 - outer
-            row_sums = diagonal + self._pair_sum(np.abs(off), np.abs(off))
-            series = row_sums.max(axis=1) <= SERIES_NORM
-            if not series.all():
-                k = np.flatnonzero(~series)
-                n = len(w)
-                S = np.zeros((len(k), n, n))
-                S[:, np.arange(n), np.arange(n)] = diagonal
-                S[:, pi, pj] = off[k]
-                S[:, pj, pi] = off[k]
-                values, vectors = np.linalg.eigh(S)
-                phi, chi = _phi_chi(np.maximum(values, 0.0))
-                rotated_x = np.einsum("kji,kj->ki", vectors, x[k])
-                rotated_y = np.einsum("kji,kj->ki", vectors, y[k])
-                damping[k] = np.einsum("kij,kj->ki", vectors, phi * rotated_x + chi * rotated_y)
-        damping = root * damping
-        self._previous = (V.copy(), h, damping)
-        return damping
 
     def step(self, command: np.ndarray, load: np.ndarray, pneumatics: Pneumatics
              ) -> tuple[int, list[str | None]]:
@@ -710,7 +675,7 @@ class BatchWorld:
         external = np.zeros_like(self.positions)
         external[:, self.free] = self.gravity
         external[:, self.apex] += self.load / self.template.masses[self.apex]
-        self._external_x, self._external_y = external[..., 0].copy(), external[..., 1].copy()
+        self._external = external
         if self._substep_length is not None and self._substep_length != h:
             self._shift_velocities((h - self._substep_length) / 2 / self._substep_length)
         self._start_fresh(h)
@@ -721,21 +686,21 @@ class BatchWorld:
             self._substep_h = h
             self._substep_pressures = schedule[j]
             self._fresh_substep = self._fresh if j == 0 else None
-            self._overshoot = np.zeros(self.num_trusses, dtype=bool)
             self.space.step(h)
             if self._callback_errors:
                 error = self._callback_errors.pop()
                 self._callback_errors.clear()
                 raise RuntimeError("the batch's force callback failed inside pymunk") from error
+            if self._overshoot.any():  # the callback's projection onto the limits
+                pb.set_space_bodies(self.space, pb.BodyFields.POSITION, self._positions_buffer)
             if self._frozen.any():
                 self._hold_frozen()
-            if self._overshoot.any():
-                self._project(self._overshoot)
         self._fresh[:] = False
         self._substep_length = h
         self.pressures = np.array(schedule[-1])
+        velocities_at_forces = self.velocities[:, self.free]  # the last substep's, before its kick
         self._sync()
-        self._record_kick(self._velocities_at_forces)
+        self._record_kick(velocities_at_forces)
         reasons = self.check()
         if self.scene.substeps > 0:
             for k in np.flatnonzero(self._unstable(command, h)).tolist():
@@ -797,62 +762,6 @@ class BatchWorld:
         positions, velocities = self._read_state()
         velocities += fraction * np.where(self._kick_valid[:, None, None], self._last_kick, 0.0)
         self._write(positions, velocities)
-
-    def _project(self, trusses: np.ndarray) -> None:
-        """World._project_onto_limits for the trusses in the mask, vectorised over them."""
-        positions, velocities = self._read_state()
-        P = self.positions.copy()
-        P[:, self.free] = positions
-        k = np.flatnonzero(trusses)
-        X = P[k]
-        w = self.template.inverse_masses
-        guide_of = self.template._guide_of
-        for _ in range(PROJECTION_ITERATIONS):
-            worst = 0.0
-            for a, b, low, high, precision in self.template._projected:
-                d = X[:, b] - X[:, a]
-                L = np.hypot(d[:, 0], d[:, 1])
-                excess = np.minimum(L - low, 0.0) + np.maximum(L - high, 0.0)
-                active = (np.abs(excess) > precision) & (L > 0)
-                if not active.any():
-                    continue
-                worst = max(worst, float(np.max(np.abs(excess[active]) - precision)))
-                if a not in guide_of and b not in guide_of:
-                    # gradients -u at a, +u at b, |u| = 1: the step is -excess / (w_a + w_b)
-                    # along them, i.e. coef * d with coef = -excess / ((w_a + w_b) L)
-                    coef = np.where(active, -excess / ((w[a] + w[b]) * np.where(L > 0, L, 1.0)), 0.0)
-                    if w[a] > 0:
-                        X[:, a] -= (coef * w[a])[:, None] * d
-                    if w[b] > 0:
-                        X[:, b] += (coef * w[b])[:, None] * d
-                    continue
-                u = d / np.where(L > 0, L, 1.0)[:, None]
-                gradients = []
-                for node, sign in ((a, -1.0), (b, 1.0)):
-                    g = sign * u
-                    if node in guide_of:
-                        direction = np.array(guide_of[node])
-                        g = (g @ direction)[:, None] * direction
-                    gradients.append((node, g))
-                weight = sum(w[node] * np.sum(g * g, axis=1) for node, g in gradients)
-                scale = np.where(active & (weight > 0), -excess / np.where(weight > 0, weight, 1.0), 0.0)
-                for node, g in gradients:
-                    X[:, node] += (scale * w[node])[:, None] * g
-            for node, ground, precision in self.template._ground_projected:
-                excess = X[:, node, 1] - ground
-                active = excess < -precision
-                if not active.any():
-                    continue
-                worst = max(worst, float(np.max(-excess[active] - precision)))
-                gx, gy = guide_of.get(node, (0.0, 1.0))
-                if gy == 0.0:
-                    continue
-                X[:, node, 0] -= np.where(active, excess * gx / gy, 0.0)
-                X[:, node, 1] -= np.where(active, excess, 0.0)
-            if worst == 0.0:
-                break
-        P[k] = X
-        self._write(P[:, self.free], velocities)
 
     # -- checks ------------------------------------------------------------------------
     def check(self) -> list[str | None]:

@@ -1,0 +1,329 @@
+"""The batched world's per-substep physics, compiled with numba: member forces and the
+projection onto the limits for every truss of a batch in one call each.
+
+Pure physics (numpy and numba, no pymunk): ``BatchWorld`` (apam_gym/batch_world.py)
+hands these functions pymunk.batch's records of every body and the scene's constants as
+arrays. They compute what ``World._member_forces`` and ``World._project_onto_limits``
+compute (apam_gym/world.py), truss by truss in scalar code: numpy on arrays of a few
+members per truss spent most of a substep in call overhead (about 3 us per truss-substep
+at 256 trusses, against pymunk's own 0.6).
+
+Records are ``(bodies, 4)`` rows ``(x, y, vx, vy)`` in pymunk's native body order; row
+``rows[k * F + j]`` is the ``j``-th free node of truss ``k``, at ``origins[k]`` in the
+shared space. Positions in ``positions``/``velocities`` ``(N, nodes, 2)`` are relative
+to each truss's origin.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["MODEL_FIELDS", "member_forces"]
+
+# The columns of a member model's scalar row (``BatchWorld``'s packing of a MemberModel):
+# its table's grid (u0, du, intervals), the taut extension, the contact regime's
+# geometry and the area and cells of its tension.
+MODEL_FIELDS = ("radius", "membrane_length", "u0", "du", "intervals", "taut_cell_length", "taut_slope",
+                "taut_curvature", "area", "cells")
+# world.py's IMPACT_RATIO, IMPACT_FLOOR and SERIES_NORM arrive as arguments: numba freezes
+# globals at compile time, and the cache would keep a changed value.
+
+
+@njit(cache=True, error_model="numpy")
+def _phi_chi(x):
+    """``world._phi_chi``: ``(1 - e^-x) / x`` and ``(x - 1 + e^-x) / x^2`` for x >= 0."""
+    if x < 0.1:
+        phi = 1 - x / 2 * (1 - x / 3 * (1 - x / 4 * (1 - x / 5 * (1 - x / 6 * (1 - x / 7 * (1 - x / 8))))))
+        chi = 0.5 * (1 - x / 3 * (1 - x / 4 * (1 - x / 5 * (1 - x / 6 * (1 - x / 7 * (1 - x / 8 * (1 - x / 9)))))))
+        return phi, chi
+    decay = math.exp(-x)
+    return (1.0 - decay) / x, (x - 1.0 + decay) / (x * x)
+
+
+@njit(cache=True, error_model="numpy")
+def _cell_slope(l, g, model_scalars, model_values, model_tangents):
+    """``MemberModel.cell_slope``'s dV/dl of model row ``g`` at cell length ``l``: the
+    contact regime's closed form, the Hermite table of the free arc, the linear taut
+    extension. (Rows are indexed, not sliced: a slice is a reference-counted view.)"""
+    R, L0 = model_scalars[g, 0], model_scalars[g, 1]
+    if l <= 2 * L0 / math.pi:
+        return math.pi / 4 * (-2 * l * l + (L0 - 2 * R) * math.pi * l + 4 * R * L0 - L0 * L0)
+    taut = model_scalars[g, 5]
+    if l >= taut:
+        return model_scalars[g, 6] + model_scalars[g, 7] * (l - taut)
+    u0, du, intervals = model_scalars[g, 2], model_scalars[g, 3], int(model_scalars[g, 4])
+    u = math.sqrt(min(max((L0 - l) / L0, u0 * u0), 1.0))
+    x = (u - u0) / du
+    i = min(int(x), intervals - 1)
+    t = x - i
+    t2 = t * t
+    t3 = t2 * t
+    return ((2 * t3 - 3 * t2 + 1) * model_values[g, i] + (t3 - 2 * t2 + t) * model_tangents[g, i]
+            + (-2 * t3 + 3 * t2) * model_values[g, i + 1] + (t3 - t2) * model_tangents[g, i + 1])
+
+
+@njit(cache=True, error_model="numpy")
+def member_forces(records, rows, origins, free_nodes, member_a, member_b, member_group, model_scalars,
+                  model_values, model_tangents, pressures, load, apex_free, low_slack, high_slack,
+                  ground_slack, has_ground, damped, damping, root_damping, w_diagonal, pair_i, pair_j,
+                  pair_weight, external, h, previous_velocities, previous_h, previous_damping, has_previous,
+                  fresh, use_fresh, impact_ratio, impact_floor, series_norm, frozen, start_positions,
+                  limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides, guided,
+                  ground_nodes, ground_heights, ground_precision, projection_iterations, positions, velocities,
+                  forces, overshoot, projected):
+    """Every truss's member forces at the substep's new positions (``BatchWorld``'s
+    callback; ``World._member_forces`` per truss).
+
+    Reads the free nodes' state from ``records`` into ``positions``/``velocities``; a
+    truss with a non-finite state is marked ``frozen`` and read as its step's start at
+    rest. Per member: the model tension at ``pressures`` (N, n, 2), plus, where the scene
+    is damped, the exactly integrated damping tension over the substep ``h`` (its
+    elongation acceleration measured from the last substep's kick, ``previous_*``, unless
+    the kick departs from the free one by more than ``impact_ratio`` times it plus
+    ``impact_floor``, or the truss is ``fresh``); ``S = h c^1/2 W c^1/2`` enters
+    elementwise without member pairs, by its series to S^2 where every row sum is at most
+    ``series_norm``, else by its eigen-decomposition. Writes every free node's force
+    (tensions, the apex ``load``; zero on a frozen truss) into ``forces`` (bodies, 2),
+    marks ``overshoot`` where a member is beyond its slack-widened limits or a node below
+    the ground's, and leaves the velocities and damping tensions in ``previous_*`` for
+    the next substep. Writes into ``projected`` (bodies, 2) every free node's position at
+    the end of the substep (pymunk moves none after this call), projected onto the limits
+    (``_project_truss``) where its truss overshot: the caller writes them back after the
+    substep when any truss did."""
+    N, nodes = positions.shape[0], positions.shape[1]
+    F, n, pairs = free_nodes.shape[0], member_a.shape[0], pair_i.shape[0]
+    free_of = np.full(nodes, -1)
+    for j in range(F):
+        free_of[free_nodes[j]] = j
+    ux, uy, T = np.empty(n), np.empty(n), np.empty(n)
+    accelerations, x, y, inner, outer, out = (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
+                                             np.empty(n))
+    W = np.empty(pairs)
+    X = np.empty((nodes, 2))
+    # without pairs S is diagonal and the same for every truss: phi and chi once per call
+    phi_diagonal, chi_diagonal = np.empty(n), np.empty(n)
+    for i in range(n):
+        phi_diagonal[i], chi_diagonal[i] = _phi_chi(h * damping[i] * w_diagonal[i])
+    for k in range(N):
+        finite = True
+        for j in range(F):
+            r = rows[k * F + j]
+            for c in range(4):
+                if not math.isfinite(records[r, c]):
+                    finite = False
+        if not finite:
+            frozen[k] = True
+        for j in range(F):
+            node, r = free_nodes[j], rows[k * F + j]
+            if finite:
+                positions[k, node, 0] = records[r, 0] - origins[k, 0]
+                positions[k, node, 1] = records[r, 1] - origins[k, 1]
+                velocities[k, node, 0] = records[r, 2]
+                velocities[k, node, 1] = records[r, 3]
+            else:
+                positions[k, node, 0] = start_positions[k, node, 0]
+                positions[k, node, 1] = start_positions[k, node, 1]
+                velocities[k, node, 0] = 0.0
+                velocities[k, node, 1] = 0.0
+        beyond = False
+        for i in range(n):
+            a, b = member_a[i], member_b[i]
+            dx = positions[k, b, 0] - positions[k, a, 0]
+            dy = positions[k, b, 1] - positions[k, a, 1]
+            L = math.sqrt(dx * dx + dy * dy)
+            inverse = 1.0 / L if L > 0 else 1.0
+            ux[i], uy[i] = dx * inverse, dy * inverse
+            g = member_group[i]
+            slope = _cell_slope(L / model_scalars[g, 9], g, model_scalars, model_values, model_tangents)
+            p_in, p_out = pressures[k, i, 0], pressures[k, i, 1]
+            T[i] = -p_in * model_scalars[g, 8] + min(p_in - p_out, 0.0) * slope
+            if L < low_slack[i] or L > high_slack[i]:
+                beyond = True
+        if has_ground:
+            for j in range(F):
+                if positions[k, free_nodes[j], 1] < ground_slack[j]:
+                    beyond = True
+        overshoot[k] = beyond
+        # pymunk moves no position after the callback: the end of the substep's positions
+        # are these, projected where a limit was passed (step() writes them back)
+        for node in range(nodes):
+            X[node, 0], X[node, 1] = positions[k, node, 0], positions[k, node, 1]
+        if beyond:
+            _project_truss(X, limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides,
+                           guided, ground_nodes, ground_heights, ground_precision, projection_iterations)
+        for j in range(F):
+            r = rows[k * F + j]
+            projected[r, 0] = X[free_nodes[j], 0] + origins[k, 0]
+            projected[r, 1] = X[free_nodes[j], 1] + origins[k, 1]
+        if damped:
+            for p in range(pairs):
+                i, m = pair_i[p], pair_j[p]
+                W[p] = (ux[i] * ux[m] + uy[i] * uy[m]) * pair_weight[p]
+            for i in range(n):
+                a, b = member_a[i], member_b[i]
+                rate = (ux[i] * (velocities[k, b, 0] - velocities[k, a, 0])
+                        + uy[i] * (velocities[k, b, 1] - velocities[k, a, 1]))
+                x[i] = root_damping[i] * rate
+                accelerations[i] = (ux[i] * (external[k, b, 0] - external[k, a, 0])
+                                    + uy[i] * (external[k, b, 1] - external[k, a, 1]) - w_diagonal[i] * T[i])
+            for p in range(pairs):
+                i, m = pair_i[p], pair_j[p]
+                accelerations[i] -= W[p] * T[m]
+                accelerations[m] -= W[p] * T[i]
+            if has_previous:
+                # out: the measured elongation accelerations
+                for i in range(n):
+                    a, b = member_a[i], member_b[i]
+                    kx_b = velocities[k, b, 0] - previous_velocities[k, b, 0]
+                    kx_a = velocities[k, a, 0] - previous_velocities[k, a, 0]
+                    ky_b = velocities[k, b, 1] - previous_velocities[k, b, 1]
+                    ky_a = velocities[k, a, 1] - previous_velocities[k, a, 1]
+                    out[i] = ((ux[i] * (kx_b - kx_a) + uy[i] * (ky_b - ky_a)) / previous_h
+                              + w_diagonal[i] * previous_damping[k, i])
+                for p in range(pairs):
+                    i, m = pair_i[p], pair_j[p]
+                    out[i] += W[p] * previous_damping[k, m]
+                    out[m] += W[p] * previous_damping[k, i]
+                smooth = not (use_fresh and fresh[k])
+                for i in range(n):
+                    if abs(out[i] - accelerations[i]) > impact_ratio * abs(accelerations[i]) + impact_floor:
+                        smooth = False
+                if smooth:
+                    for i in range(n):
+                        accelerations[i] = out[i]
+            for i in range(n):
+                y[i] = h * root_damping[i] * accelerations[i]
+            if pairs == 0:
+                for i in range(n):
+                    out[i] = phi_diagonal[i] * x[i] + chi_diagonal[i] * y[i]
+            else:
+                largest = 0.0
+                for i in range(n):
+                    inner[i] = h * damping[i] * w_diagonal[i]  # the row sums of |S|
+                for p in range(pairs):
+                    off = abs(h * root_damping[pair_i[p]] * root_damping[pair_j[p]] * W[p])
+                    inner[pair_i[p]] += off
+                    inner[pair_j[p]] += off
+                for i in range(n):
+                    largest = max(largest, inner[i])
+                if largest <= series_norm:
+                    # x + y/2 - S (x/2 + y/6 - S (x/6 + y/24))
+                    for i in range(n):
+                        out[i] = x[i] / 6 + y[i] / 24
+                    _times_s(h, damping, root_damping, w_diagonal, pair_i, pair_j, W, out, inner)
+                    for i in range(n):
+                        out[i] = x[i] / 2 + y[i] / 6 - inner[i]
+                    _times_s(h, damping, root_damping, w_diagonal, pair_i, pair_j, W, out, outer)
+                    for i in range(n):
+                        out[i] = x[i] + y[i] / 2 - outer[i]
+                else:
+                    S = np.zeros((n, n))
+                    for i in range(n):
+                        S[i, i] = h * damping[i] * w_diagonal[i]
+                    for p in range(pairs):
+                        off = h * root_damping[pair_i[p]] * root_damping[pair_j[p]] * W[p]
+                        S[pair_i[p], pair_j[p]] = off
+                        S[pair_j[p], pair_i[p]] = off
+                    eigenvalues, vectors = np.linalg.eigh(S)
+                    for i in range(n):
+                        out[i] = 0.0
+                    for e in range(n):
+                        phi, chi = _phi_chi(max(eigenvalues[e], 0.0))
+                        along_x, along_y = 0.0, 0.0
+                        for i in range(n):
+                            along_x += vectors[i, e] * x[i]
+                            along_y += vectors[i, e] * y[i]
+                        weight = phi * along_x + chi * along_y
+                        for i in range(n):
+                            out[i] += vectors[i, e] * weight
+            for i in range(n):
+                tension = root_damping[i] * out[i]
+                previous_damping[k, i] = tension
+                T[i] += tension
+            for node in range(nodes):
+                previous_velocities[k, node, 0] = velocities[k, node, 0]
+                previous_velocities[k, node, 1] = velocities[k, node, 1]
+        for j in range(F):
+            r = rows[k * F + j]
+            forces[r, 0] = 0.0
+            forces[r, 1] = 0.0
+        if frozen[k]:
+            continue
+        for i in range(n):
+            # a member's tension pulls its end a toward b (+T u) and b toward a
+            ja, jb = free_of[member_a[i]], free_of[member_b[i]]
+            if ja >= 0:
+                forces[rows[k * F + ja], 0] += T[i] * ux[i]
+                forces[rows[k * F + ja], 1] += T[i] * uy[i]
+            if jb >= 0:
+                forces[rows[k * F + jb], 0] -= T[i] * ux[i]
+                forces[rows[k * F + jb], 1] -= T[i] * uy[i]
+        r = rows[k * F + apex_free]
+        forces[r, 0] += load[k, 0]
+        forces[r, 1] += load[k, 1]
+
+
+@njit(cache=True, error_model="numpy")
+def _times_s(h, damping, root_damping, w_diagonal, pair_i, pair_j, W, v, result):
+    """``result = S v`` with ``S = h c^1/2 W c^1/2`` from its diagonal and its pairs."""
+    for i in range(v.shape[0]):
+        result[i] = h * damping[i] * w_diagonal[i] * v[i]
+    for p in range(pair_i.shape[0]):
+        i, m = pair_i[p], pair_j[p]
+        off = h * root_damping[i] * root_damping[m] * W[p]
+        result[i] += off * v[m]
+        result[m] += off * v[i]
+
+
+@njit(cache=True, error_model="numpy")
+def _project_truss(X, limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides, guided,
+                   ground_nodes, ground_heights, ground_precision, iterations):
+    """``World._project_onto_limits`` on one truss's node positions ``X`` (nodes, 2), in
+    place: Gauss-Seidel sweeps of mass-weighted projections of every limited length
+    (``limit_*``: the APAM limits, then the rigid members at their built length) and of
+    the free nodes onto the ground, a ``guided`` node moving along its guide (``guides``
+    (nodes, 2)) only, until nothing is beyond its limit by more than its precision or
+    ``iterations`` sweeps."""
+    for _ in range(iterations):
+        worst = 0.0
+        for q in range(limit_a.shape[0]):
+            a, b = limit_a[q], limit_b[q]
+            dx, dy = X[b, 0] - X[a, 0], X[b, 1] - X[a, 1]
+            L = math.sqrt(dx * dx + dy * dy)
+            excess = L - limit_high[q] if L > limit_high[q] else (L - limit_low[q] if L < limit_low[q] else 0.0)
+            if abs(excess) <= limit_precision[q] or L == 0:
+                continue
+            worst = max(worst, abs(excess) - limit_precision[q])
+            ux, uy = dx / L, dy / L
+            # gradients of L: -u at a, +u at b; along the guide for a guided node
+            gax, gay, gbx, gby = -ux, -uy, ux, uy
+            if guided[a]:
+                along = gax * guides[a, 0] + gay * guides[a, 1]
+                gax, gay = along * guides[a, 0], along * guides[a, 1]
+            if guided[b]:
+                along = gbx * guides[b, 0] + gby * guides[b, 1]
+                gbx, gby = along * guides[b, 0], along * guides[b, 1]
+            weight = inverse_masses[a] * (gax * gax + gay * gay) + inverse_masses[b] * (gbx * gbx + gby * gby)
+            if weight <= 0:
+                continue
+            step_a, step_b = -excess * inverse_masses[a] / weight, -excess * inverse_masses[b] / weight
+            X[a, 0] += step_a * gax
+            X[a, 1] += step_a * gay
+            X[b, 0] += step_b * gbx
+            X[b, 1] += step_b * gby
+        for q in range(ground_nodes.shape[0]):
+            node = ground_nodes[q]
+            excess = X[node, 1] - ground_heights[q]
+            if excess >= -ground_precision[q]:
+                continue
+            worst = max(worst, -excess - ground_precision[q])
+            gx, gy = (guides[node, 0], guides[node, 1]) if guided[node] else (0.0, 1.0)
+            if gy == 0.0:
+                continue
+            X[node, 0] -= excess * gx / gy
+            X[node, 1] -= excess
+        if worst == 0.0:
+            break
