@@ -9,13 +9,15 @@ projection of a member found beyond a limit back onto it. What differs is how th
 forces reach pymunk and how long a substep is:
 
 - **One callback per substep for the whole batch.** A single zero-stiffness
-  ``DampedSpring`` carries a force callback that, at its first call in a substep, reads
-  every body's position and velocity with ``pymunk.batch``, computes every truss's member
-  forces in numpy and writes them as body forces. pymunk's step runs its constraints'
+  ``DampedSpring`` carries a force callback that reads every body's position and
+  velocity with ``pymunk.batch``, computes every truss's member forces in one compiled
+  call (``substep.member_forces``) and writes them as body forces. pymunk's step runs its constraints'
   pre-step (where the callback is called) after the position update and before the
   velocity update, which applies those forces in the same substep: the forces are
   evaluated at the new positions, as ``World``'s per-member callbacks evaluate them, and
-  the scheme is the same leapfrog.
+  the scheme is the same leapfrog. pymunk moves no position after that callback, so the
+  same call also projects an overshooting truss onto its limits, and ``step`` writes
+  those positions back once the substep is done.
 - **One substep length for the batch, fixed per scene.** ``substeps = 0`` (the default)
   takes ``ceil(time_step * omega_scene / BATCH_STABILITY)`` equal substeps per env step
   (``RIGID_BATCH_STABILITY`` with rigid members),
