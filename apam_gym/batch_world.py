@@ -73,14 +73,16 @@ from apam_gym.world import (
 __all__ = ["BATCH_SOLVER_ITERATIONS", "BATCH_STABILITY", "RIGID_BATCH_STABILITY", "TRUSS_SPACING", "BatchWorld",
            "scene_omega_bound"]
 
-# h * omega_scene of the batch's default substeps (the leapfrog is stable below 2), and of a
-# scene with rigid members, whose pin joints make the scheme first order. On the accuracy
+# h * omega_scene of the batch's default substeps (the leapfrog is stable below 2, and
+# omega_scene bounds the frequency of every state, so every truss stays below 1.8), and of
+# a scene with rigid members, whose pin joints make the scheme first order. On the accuracy
 # bench's trajectory (python -m apam_gym.bench accuracy, the "vector env" rows), RMS apex
-# error: 1.5 gives single 0.019, triangle 0.025, tripod 0.018 mm (1.0: 0.008, 0.013, 0.015
-# at 1.5x the substeps); the tower's contact-rich rocking took 0.52 mm at 1.0 and 8.6 mm
-# at 0.75 but 0.13 to 0.24 mm at every margin from 0.45 to 0.6 (0.10 at 0.5), against the
-# bound of 0.5 mm.
-BATCH_STABILITY = 1.5
+# error: 1.8 gives single 0.018, triangle 0.041, tripod 0.056 mm at 19, 24 and 23 substeps
+# (1.5: 0.019, 0.028, 0.020 at 22, 29, 27; 1.95: 0.026, 0.048, 0.074; 1.0: 0.008, 0.013,
+# 0.015 at 1.5x the substeps of 1.5), against the bound of 0.5 mm; the tower's
+# contact-rich rocking took 0.52 mm at 1.0 and 8.6 mm at 0.75 but 0.13 to 0.24 mm at every
+# margin from 0.45 to 0.6 (0.10 at 0.5).
+BATCH_STABILITY = 1.8
 RIGID_BATCH_STABILITY = 0.5
 # pymunk's solver iterations in the batch's space (World takes world.SOLVER_ITERATIONS = 20).
 # Each iteration visits every joint of every truss, which made them 40 % of a substep at
@@ -395,6 +397,16 @@ class BatchWorld:
         self._forces_buffer = pb.Buffer()
         self._forces_buffer.set_float_buf(self._write_forces)
         self._write_positions = self._write_state[:, :2].copy()
+        self._landed = np.zeros(len(native), dtype=bool)
+        # per record, the guide of its node (zero and False for the static body and
+        # unguided nodes)
+        self._row_guides = np.zeros((len(native), 2))
+        self._row_guided = np.zeros(len(native), dtype=bool)
+        guide_of = self.template._guide_of
+        for j, node in enumerate(self.free.tolist()):
+            if node in guide_of:
+                self._row_guides[rows[j::len(self.free)]] = guide_of[node]
+                self._row_guided[rows[j::len(self.free)]] = True
         self._positions_buffer = pb.Buffer()
         self._positions_buffer.set_float_buf(self._write_positions)
         self._state_buffer = pb.Buffer()
@@ -654,7 +666,7 @@ class BatchWorld:
             IMPACT_RATIO, IMPACT_FLOOR, SERIES_NORM, self._frozen, self.step_start[0], c.limit_a, c.limit_b,
             c.limit_low, c.limit_high, c.limit_precision, self.template.inverse_masses, c.guides, c.guided,
             c.ground_nodes, c.ground_heights, c.ground_precision, PROJECTION_ITERATIONS, self.positions,
-            self.velocities, self._write_forces, self._overshoot, self._write_positions)
+            self.velocities, self._write_forces, self._overshoot, self._write_positions, self._landed)
         if self._damped:
             self._previous_h = self._substep_h
         pb.set_space_bodies(self.space, pb.BodyFields.FORCE, self._forces_buffer)
@@ -693,7 +705,9 @@ class BatchWorld:
                 error = self._callback_errors.pop()
                 self._callback_errors.clear()
                 raise RuntimeError("the batch's force callback failed inside pymunk") from error
-            if self._overshoot.any():  # the callback's projection onto the limits
+            if self._landed.any():
+                self._land()
+            elif self._overshoot.any():  # the callback's projection onto the limits
                 pb.set_space_bodies(self.space, pb.BodyFields.POSITION, self._positions_buffer)
             if self._frozen.any():
                 self._hold_frozen()
@@ -709,6 +723,28 @@ class BatchWorld:
                 reasons[k] = reasons[k] or (
                     f"substeps = {substeps} is too few to integrate this step stably")
         return substeps, reasons
+
+    def _land(self) -> None:
+        """The callback's projected positions, and a perfectly inelastic impact for every
+        node it found below the ground (``landed``): its velocity into the ground stops (a
+        guided node's along its guide). pymunk's contact stops such a node itself unless
+        the node's centre passed the ground segment's line within the substep (a landing
+        faster than ``NODE_RADIUS`` per substep): the contact's normal then turns over and
+        the node would fall on, held at the ground by the projection alone."""
+        self._read.clear()
+        pb.get_space_bodies(self.space, _STATE, self._read)
+        state = self._write_state
+        state[:] = np.frombuffer(self._read.float_buf(), dtype=float, count=4 * self._record_count).reshape(-1, 4)
+        state[:, :2] = self._write_positions
+        rows = np.flatnonzero(self._landed)
+        velocity = state[rows, 2:]
+        guide = self._row_guides[rows]
+        along = np.sum(velocity * guide, axis=1)
+        guided = self._row_guided[rows]
+        into = np.where(guided, along * guide[:, 1] < 0, velocity[:, 1] < 0)
+        stopped = np.where(guided[:, None], 0.0, np.column_stack([velocity[:, 0], np.zeros(len(rows))]))
+        state[rows, 2:] = np.where(into[:, None], stopped, velocity)
+        pb.set_space_bodies(self.space, _STATE, self._state_buffer)
 
     def _hold_frozen(self) -> None:
         positions, velocities = self._read_state()

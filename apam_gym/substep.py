@@ -73,7 +73,7 @@ def member_forces(records, rows, origins, free_nodes, member_a, member_b, member
                   fresh, use_fresh, impact_ratio, impact_floor, series_norm, frozen, start_positions,
                   limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides, guided,
                   ground_nodes, ground_heights, ground_precision, projection_iterations, positions, velocities,
-                  forces, overshoot, projected):
+                  forces, overshoot, projected, landed):
     """Every truss's member forces at the substep's new positions (``BatchWorld``'s
     callback; ``World._member_forces`` per truss).
 
@@ -92,7 +92,10 @@ def member_forces(records, rows, origins, free_nodes, member_a, member_b, member
     the next substep. Writes into ``projected`` (bodies, 2) every free node's position at
     the end of the substep (pymunk moves none after this call), projected onto the limits
     (``_project_truss``) where its truss overshot: the caller writes them back after the
-    substep when any truss did."""
+    substep when any truss did. ``landed`` (bodies,) marks the nodes found below the
+    ground's slack: pymunk's contact can miss a node that moved past the ground segment's
+    line within the substep (its normal turns over), and the caller stops their motion
+    into the ground (``BatchWorld._land``)."""
     N, nodes = positions.shape[0], positions.shape[1]
     F, n, pairs = free_nodes.shape[0], member_a.shape[0], pair_i.shape[0]
     free_of = np.full(nodes, -1)
@@ -144,7 +147,9 @@ def member_forces(records, rows, origins, free_nodes, member_a, member_b, member
                 beyond = True
         if has_ground:
             for j in range(F):
-                if positions[k, free_nodes[j], 1] < ground_slack[j]:
+                below = positions[k, free_nodes[j], 1] < ground_slack[j]
+                landed[rows[k * F + j]] = below
+                if below:
                     beyond = True
         overshoot[k] = beyond
         # pymunk moves no position after the callback: the end of the substep's positions

@@ -502,6 +502,58 @@ def test_bang_bang_1000_steps(env_id):
         assert min(run.lowest) <= env.scene.ground + 1e-9
 
 
+def _finite_info(info: dict) -> bool:
+    """Every number in a vector env's info is finite (``apex_stiffness`` may be +inf)."""
+    for key, value in info.items():
+        if isinstance(value, dict):
+            if not _finite_info(value):
+                return False
+            continue
+        array = np.asarray(value)
+        if array.dtype.kind not in "fiu":
+            continue
+        if key == "apex_stiffness":
+            array = np.where(array == np.inf, 0.0, array)
+        if not np.all(np.isfinite(array)):
+            return False
+    return True
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_bang_bang_on_the_vector_env(env_id):
+    """The bang-bang soak on the native vector env: 8 trusses, random corners of the
+    action box every step for 500 steps (10 s simulated, with the autoresets of 200-step
+    episodes), at the batch's fixed substeps. No NaN or inf in any observation, reward
+    or info number, no numerical failure, every length within ``LENGTH_TOLERANCE`` of
+    its stroke of its limits and no node below the ground by more; and the run is
+    violent: members reach both limits, a scene with a ground lands on it."""
+    envs = gym.make_vec(f"apam_gym/{env_id}-v0", num_envs=8)
+    world = envs.unwrapped.world
+    scene = envs.unwrapped.scene
+    observation, info = envs.reset(seed=1)
+    rng = np.random.default_rng(1)
+    low, high = world.min_lengths, world.max_lengths
+    stroke = high - low
+    reached_low = reached_high = landed = False
+    for _ in range(500):
+        action = rng.choice([-1.0, 1.0], size=envs.action_space.shape)
+        observation, reward, _, _, info = envs.step(action)
+        assert np.all(np.isfinite(observation)) and np.all(np.isfinite(reward))
+        assert _finite_info(info)
+        assert not info["numerical_failure"].any(), info.get("failure_reason")
+        lengths = world.lengths()
+        assert np.all(lengths >= low - LENGTH_TOLERANCE * stroke)
+        assert np.all(lengths <= high + LENGTH_TOLERANCE * stroke)
+        reached_low |= bool(np.any(lengths <= low + 1e-3 * stroke))
+        reached_high |= bool(np.any(lengths >= high - 1e-3 * stroke))
+        if scene.ground is not None:
+            heights = world.positions[:, scene.free_nodes, 1]
+            assert np.all(heights >= scene.ground - LENGTH_TOLERANCE * stroke.min())
+            landed |= bool(np.any(heights <= scene.ground + 1e-9))
+    assert reached_low and reached_high
+    assert landed or scene.ground is None
+
+
 # -- pressures -----------------------------------------------------------------------------
 
 def _inner_for_rest_length(apam: Apam, p_out: float, inner_max: float, fraction: float) -> float:

@@ -10,7 +10,7 @@ from gymnasium.vector import AutoresetMode
 import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym.batch_world import BatchWorld, scene_omega_bound
 from apam_gym.env import ApamEnv, start_pressures
-from apam_gym.world import World
+from apam_gym.world import NODE_RADIUS, World
 
 SCENES = ("single", "triangle", "tripod", "tower")
 IDS = tuple(f"apam_gym/{name}-v0" for name in ("Single", "Triangle", "Tripod", "Tower"))
@@ -187,6 +187,37 @@ def test_autoreset(mode):
         observation, reward, _terminated, truncated, info = env.step(action)
         assert np.all(reward == 0.0) and not truncated.any()
         assert np.allclose(observation[:, :2], 0.0)
+
+
+def test_a_fast_landing_stops_on_the_ground():
+    """A node arriving at the ground faster than ``NODE_RADIUS`` per substep passes the
+    line of pymunk's ground segment within one substep, where the contact's normal turns
+    over and pymunk no longer stops it: the batch stops it as the ground's perfectly
+    inelastic impact. Before, the projection held such a node at the ground while its
+    velocity kept growing (measured here: 3.6 m/s down at landing, 3.8, 4.0, 4.2 after
+    each 20 ms step; on Triangle-v0 at 1.8 h omega a 2.3 m/s landing reached 6.8 m/s in
+    0.6 s, and the observation with it). One truss lands at 3 radii per substep, the
+    other is dropped from the same 1.5 mm at rest; after three steps both rest on the
+    ground (measured: velocity 0, a micrometre deep), their vertical speed below 1 mm/s
+    and their depth within a thousandth of the stroke."""
+    env = ApamEnv("triangle")
+    world = BatchWorld(env.scene, 2)
+    positions, velocities, pressures = _start(env, 2)
+    h = env.scene.time_step / world.substeps_per_step()
+    apex = env.scene.apex
+    speed = 3 * NODE_RADIUS / h
+    positions[:, apex, 1] = env.scene.ground + 0.5 * speed * h  # half a substep above it
+    velocities[0, apex, 1] = -speed
+    # the members at rest length and soft, so that gravity and the landing decide
+    pressures[:, :, 0] = 0.0
+    pressures[:, :, 1] = 0.0
+    world.set_state(np.arange(2), positions, velocities, pressures)
+    command = pressures.copy()
+    for _ in range(3):
+        _, reasons = world.step(command, np.zeros((2, 2)), env.pneumatics)
+        assert reasons == [None, None]
+    assert np.all(np.abs(world.velocities[:, apex, 1]) < 1e-3)
+    assert np.all(world.positions[:, apex, 1] >= env.scene.ground - 1e-3 * world.stroke.min())
 
 
 def test_a_failing_truss_is_truncated_alone():
