@@ -50,10 +50,11 @@ import pymunk
 import pymunk.batch as pb
 
 from apam_gym import pymunk_state
+from apam_gym.batch_statics import apex_stiffnesses
 from apam_gym.pneumatics import Pneumatics, relax_pressures
 from apam_gym.scene import Scene
 from apam_gym.statics import HELD_TOLERANCE
-from apam_gym.substep import MODEL_FIELDS, member_forces
+from apam_gym.substep import MODEL_FIELDS, member_forces, model_tensions
 from apam_gym.world import (
     CONTACT_FRACTION,
     IMPACT_FLOOR,
@@ -214,6 +215,9 @@ class _SubstepConstants:
     ground_nodes: np.ndarray  # (F or 0,) the ground's projection
     ground_heights: np.ndarray
     ground_precision: np.ndarray
+    rigid_a: np.ndarray  # (rigid,) end nodes of every rigid member
+    rigid_b: np.ndarray
+    guide_nodes: np.ndarray  # (guides,) in World.guides' order
 
 
 def _substep_constants(world: World, models: list, member_group: np.ndarray) -> _SubstepConstants:
@@ -237,7 +241,9 @@ def _substep_constants(world: World, models: list, member_group: np.ndarray) -> 
         limit_a=limits[:, 0].copy(), limit_b=limits[:, 1].copy(), limit_low=bounds[:, 0].copy(),
         limit_high=bounds[:, 1].copy(), limit_precision=bounds[:, 2].copy(), guides=guides, guided=guided,
         ground_nodes=ground[:, 0].astype(np.int64), ground_heights=ground[:, 1].copy(),
-        ground_precision=ground[:, 2].copy())
+        ground_precision=ground[:, 2].copy(), rigid_a=world.rigid[:, 0].astype(np.int64),
+        rigid_b=world.rigid[:, 1].astype(np.int64),
+        guide_nodes=np.array([node for node, _ in world.guides], dtype=np.int64))
 
 
 class BatchWorld:
@@ -465,161 +471,48 @@ class BatchWorld:
         return np.hypot(delta[..., 0], delta[..., 1])
 
     def tensions(self, lengths: np.ndarray, pressures: np.ndarray) -> np.ndarray:
-        """(N, n) model tensions (N) at lengths (N, n) and pressures (N, n, 2)."""
-        out = np.empty_like(lengths)
-        for model, index in self._model_groups:
-            out[:, index] = model.tensions(lengths[:, index], pressures[:, index, 0], pressures[:, index, 1])
-        return out
+        """(M, n) model tensions (N) at lengths (M, n) and pressures (M, n, 2)."""
+        return self.tensions_and_stiffnesses(lengths, pressures)[0]
 
     def tensions_and_stiffnesses(self, lengths: np.ndarray, pressures: np.ndarray
                                  ) -> tuple[np.ndarray, np.ndarray]:
-        """(N, n) model tensions (N) and axial stiffnesses (N/m)."""
+        """(M, n) model tensions (N) and axial stiffnesses (N/m): ``MemberModel``'s, in
+        one compiled pass (``substep.model_tensions``)."""
+        lengths = np.ascontiguousarray(lengths, dtype=float)
         tensions, stiffnesses = np.empty_like(lengths), np.empty_like(lengths)
-        for model, index in self._model_groups:
-            tensions[:, index], stiffnesses[:, index] = model.tensions_and_stiffnesses(
-                lengths[:, index], pressures[:, index, 0], pressures[:, index, 1])
+        c = self._kernel
+        model_tensions(lengths, np.ascontiguousarray(pressures, dtype=float), c.member_group, c.model_scalars,
+                       c.model_values, c.model_tangents, tensions, stiffnesses)
         return tensions, stiffnesses
 
     def apex_stiffness(self, directions: np.ndarray) -> np.ndarray:
         """(N,) model apex stiffness (N/m) of every truss along its unit direction (N, 2).
 
-        ``World.apex_stiffness`` solved for all trusses at once, step by step the same:
-        the contact candidates (an APAM within ``CONTACT_FRACTION`` of its stroke of a
-        limit, a node as near the ground), their reactions with the rigid members' and
-        guides' from the least-squares statics (here the normal equations, rows of
-        non-candidates masked out), the active set dropping the most wrong contact of each
-        truss until every reaction holds; then the tangent stiffness with the held
-        members' total and the rigid members' tensions, and the compliance along the
-        direction under the held constraints (a KKT solve; ``inf`` where the constraints
-        alone hold the apex along it). A truss whose constraints the normal equations
-        cannot separate (dependent contacts, a mechanism) is left to the World, one by one.
+        ``World.apex_stiffness`` for all trusses in one compiled call, step by step the
+        same (``batch_statics.apex_stiffnesses``): the contact candidates, their reactions
+        with the rigid members' and guides' from the least-squares statics (here the
+        normal equations, rows of non-candidates masked out), the active set dropping the
+        most wrong contact until every reaction holds; then the tangent stiffness and the
+        compliance along the direction under the held constraints (``inf`` where the
+        constraints alone hold the apex along it). A truss whose constraints the normal
+        equations cannot separate (dependent contacts, a mechanism: an exactly singular
+        system) is left to the World.
         """
-        return self._apex_stiffness_of(np.arange(self.num_trusses), np.asarray(directions, dtype=float))
-
-    def _apex_stiffness_of(self, trusses: np.ndarray, directions: np.ndarray) -> np.ndarray:
-        """``apex_stiffness`` of some trusses: together, or, where a singular one stops the
-        batched solve, in halves until it is found and passed to the World."""
-        try:
-            return self._apex_stiffness(trusses, directions)
-        except np.linalg.LinAlgError:
-            if len(trusses) == 1:
-                k = int(trusses[0])
-                return np.array([self.template.apex_stiffness_at(self.positions[k], self.pressures[k],
-                                                                 self.load[k], directions[0])])
-            half = len(trusses) // 2
-            return np.concatenate([self._apex_stiffness_of(trusses[:half], directions[:half]),
-                                   self._apex_stiffness_of(trusses[half:], directions[half:])])
-
-    def _apex_stiffness(self, trusses: np.ndarray, directions: np.ndarray) -> np.ndarray:
-        P, pressures = self.positions[trusses], self.pressures[trusses]
-        M, F, n = len(trusses), len(self.free), len(self.members)
-        d = 2 * F
-        lengths = self.lengths(P)
-        tension, stiffness = self.tensions_and_stiffnesses(lengths, pressures)
-        dof = {node: 2 * j for j, node in enumerate(self.free.tolist())}
-        eye = np.eye(2)
-
-        def unit_vectors(pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            delta = P[:, pairs[:, 1]] - P[:, pairs[:, 0]]
-            L = np.hypot(delta[..., 0], delta[..., 1])
-            return L, delta / L[..., None]
-
-        def jacobian_row(a: int, b: int, unit: np.ndarray) -> np.ndarray:
-            row = np.zeros((M, d))
-            if b in dof:
-                row[:, dof[b]:dof[b] + 2] += unit
-            if a in dof:
-                row[:, dof[a]:dof[a] + 2] -= unit
-            return row
-
-        _, units = unit_vectors(self.members)
-        rigid_lengths, rigid_units = unit_vectors(self.rigid)
-        # constraint rows: rigid members, APAMs (held on a limit), guides, ground nodes
-        rows = [jacobian_row(a, b, rigid_units[:, r]) for r, (a, b) in enumerate(self.rigid.tolist())]
-        rows += [jacobian_row(a, b, units[:, i]) for i, (a, b) in enumerate(self.members.tolist())]
-        for node, direction in self.template.guides:
-            row = np.zeros((M, d))
-            row[:, dof[node]:dof[node] + 2] = (-direction[1], direction[0])
-            rows.append(row)
-        grounded = self.scene.ground is not None
-        if grounded:
-            for node in self.free.tolist():
-                row = np.zeros((M, d))
-                row[:, dof[node] + 1] = 1.0
-                rows.append(row)
-        C = np.stack(rows, axis=1)  # (M, R, d)
-        R, r = C.shape[1], len(self.rigid)
-        members_at, guides_at = r, r + n
-        ground_at = guides_at + len(self.template.guides)
-        margin = CONTACT_FRACTION * self.stroke
-        taut = lengths >= self.max_lengths - margin
-        collapsed = lengths <= self.min_lengths + margin
-        active = np.ones((M, R), dtype=bool)
-        active[:, members_at:guides_at] = taut | collapsed
-        # signed reaction > 0 where a contact holds: taut pulls (+), a disk stack pushes
-        # (-), the ground pushes up (its row's multiplier negative)
-        sign = np.zeros((M, R))
-        sign[:, members_at:guides_at] = np.where(taut, 1.0, -1.0)
-        if grounded:
-            active[:, ground_at:] = P[:, self.free, 1] <= self.scene.ground + CONTACT_FRACTION * self._ground_scale
-            sign[:, ground_at:] = -1.0
-        unilateral = sign != 0
-        weights = self.template.gravity_forces()[self.free]
-        external = np.repeat(weights[None], M, axis=0)
-        external[:, self._apex_free] += self.load[trusses]
-        f = (external + self._incidence @ (tension[..., None] * units)).reshape(M, d)
-        force_scale = np.maximum(np.abs(external).max(axis=(1, 2)), np.abs(tension).max(axis=1, initial=0.0))
-        threshold = REACTION_TOLERANCE * force_scale
-        rank = np.arange(R)
-        while True:
-            Ca = C * active[..., None]
-            A = Ca @ Ca.transpose(0, 2, 1)
-            A[:, rank, rank] += ~active
-            reactions = np.linalg.solve(A, (Ca @ f[..., None]))[..., 0]
-            signed = np.where(active & unilateral, sign * reactions, np.inf)
-            worst = signed.argmin(axis=1)
-            wrong = signed[np.arange(M), worst] <= threshold
-            if not wrong.any():
-                break
-            active[np.flatnonzero(wrong), worst[wrong]] = False
-        # the tangent stiffness: APAMs with their total tension (model plus the limit's
-        # reaction where held), rigid members' geometric stiffness from their tensions
-        total = tension + np.where(active[:, members_at:guides_at], reactions[:, members_at:guides_at], 0.0)
-        K = np.zeros((M, d, d))
-
-        def add(a: int, b: int, block: np.ndarray) -> None:
-            for p, sp in ((a, -1.0), (b, 1.0)):
-                for q, sq in ((a, -1.0), (b, 1.0)):
-                    if p in dof and q in dof:
-                        K[:, dof[p]:dof[p] + 2, dof[q]:dof[q] + 2] += sp * sq * block
-
-        outer = units[..., :, None] * units[..., None, :]
-        for i, (a, b) in enumerate(self.members.tolist()):
-            add(a, b, stiffness[:, i, None, None] * outer[:, i]
-                + (total[:, i] / lengths[:, i])[:, None, None] * (eye - outer[:, i]))
-        rigid_outer = rigid_units[..., :, None] * rigid_units[..., None, :]
-        for k, (a, b) in enumerate(self.rigid.tolist()):
-            add(a, b, (reactions[:, k] / rigid_lengths[:, k])[:, None, None] * (eye - rigid_outer[:, k]))
-        # the compliance under the held constraints: [[K, Ca^T], [Ca, -I_inactive]]
-        Ca = C * active[..., None]
-        system = np.zeros((M, d + R, d + R))
-        system[:, :d, :d] = K
-        system[:, :d, d:] = Ca.transpose(0, 2, 1)
-        system[:, d:, :d] = Ca
-        system[:, d + rank, d + rank] = -(~active).astype(float)
-        load = np.zeros((M, d))
-        load[:, 2 * self._apex_free:2 * self._apex_free + 2] = directions
-        right = np.concatenate([load, np.zeros((M, R))], axis=1)
-        displacement = np.linalg.solve(system, right[..., None])[..., 0][:, :d]
-        compliance = np.sum(load * displacement, axis=1)
-        # held: the load lies in the constraints' row space (its part on the free motions,
-        # ``load - projection``, below HELD_TOLERANCE of it)
-        A = Ca @ Ca.transpose(0, 2, 1)
-        A[:, rank, rank] += ~active
-        projection = (Ca.transpose(0, 2, 1) @ np.linalg.solve(A, Ca @ load[..., None]))[..., 0]
-        held = np.linalg.norm(load - projection, axis=1) <= HELD_TOLERANCE * np.linalg.norm(load, axis=1)
-        with np.errstate(divide="ignore"):
-            return np.where(held, math.inf, 1.0 / compliance)
+        directions = np.ascontiguousarray(directions, dtype=float)
+        c, t = self._kernel, self.template
+        stiffness = np.empty(self.num_trusses)
+        singular = np.zeros(self.num_trusses, dtype=bool)
+        guides = np.array([direction for _, direction in t.guides], dtype=float).reshape(-1, 2)
+        apex_stiffnesses(
+            self.positions, self.pressures, np.ascontiguousarray(self.load), directions, self.free, self._apex_free,
+            c.member_a, c.member_b, c.member_group, c.model_scalars, c.model_values, c.model_tangents,
+            self.min_lengths, self.max_lengths, c.rigid_a, c.rigid_b, c.guide_nodes, guides,
+            self.scene.ground is not None, 0.0 if self.scene.ground is None else float(self.scene.ground),
+            self._ground_scale, t.gravity_forces()[self.free], CONTACT_FRACTION, REACTION_TOLERANCE,
+            HELD_TOLERANCE, stiffness, singular)
+        for k in np.flatnonzero(singular).tolist():
+            stiffness[k] = t.apex_stiffness_at(self.positions[k], self.pressures[k], self.load[k], directions[k])
+        return stiffness
 
     def substeps_per_step(self) -> int:
         """The batch's substeps per env step (the module docstring)."""

@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["MODEL_FIELDS", "member_forces"]
+__all__ = ["MODEL_FIELDS", "cell_slope_and_curvature", "member_forces", "model_tensions"]
 
 # The columns of a member model's scalar row (``BatchWorld``'s packing of a MemberModel):
 # its table's grid (u0, du, intervals), the taut extension, the contact regime's
@@ -63,6 +63,46 @@ def _cell_slope(l, g, model_scalars, model_values, model_tangents):
     t3 = t2 * t
     return ((2 * t3 - 3 * t2 + 1) * model_values[g, i] + (t3 - 2 * t2 + t) * model_tangents[g, i]
             + (-2 * t3 + 3 * t2) * model_values[g, i + 1] + (t3 - t2) * model_tangents[g, i + 1])
+
+
+@njit(cache=True, error_model="numpy")
+def cell_slope_and_curvature(l, g, model_scalars, model_values, model_tangents):
+    """``MemberModel.cell_slope`` of model row ``g``: (dV/dl, d2V/dl2) at cell length ``l``."""
+    R, L0 = model_scalars[g, 0], model_scalars[g, 1]
+    if l <= 2 * L0 / math.pi:
+        return (math.pi / 4 * (-2 * l * l + (L0 - 2 * R) * math.pi * l + 4 * R * L0 - L0 * L0),
+                math.pi / 4 * (math.pi * L0 - 4 * l - 2 * math.pi * R))
+    taut = model_scalars[g, 5]
+    if l >= taut:
+        return model_scalars[g, 6] + model_scalars[g, 7] * (l - taut), model_scalars[g, 7]
+    u0, du, intervals = model_scalars[g, 2], model_scalars[g, 3], int(model_scalars[g, 4])
+    u = math.sqrt(min(max((L0 - l) / L0, u0 * u0), 1.0))
+    x = (u - u0) / du
+    i = min(int(x), intervals - 1)
+    t = x - i
+    t2 = t * t
+    t3 = t2 * t
+    f0, f1, m0, m1 = model_values[g, i], model_values[g, i + 1], model_tangents[g, i], model_tangents[g, i + 1]
+    value = (2 * t3 - 3 * t2 + 1) * f0 + (t3 - 2 * t2 + t) * m0 + (-2 * t3 + 3 * t2) * f1 + (t3 - t2) * m1
+    derivative = (6 * t2 - 6 * t) * (f0 - f1) + (3 * t2 - 4 * t + 1) * m0 + (3 * t2 - 2 * t) * m1
+    # dt/dl = (du/dl) / du, du/dl = -1 / (2 u L0)
+    return value, derivative / (du * -2 * u * L0)
+
+
+@njit(cache=True, error_model="numpy")
+def model_tensions(lengths, pressures, member_group, model_scalars, model_values, model_tangents, tensions,
+                   stiffnesses):
+    """``MemberModel.tensions_and_stiffnesses`` over (M, n) lengths and (M, n, 2)
+    pressures: tensions (N) and axial stiffnesses (N/m) into the two outputs."""
+    for k in range(lengths.shape[0]):
+        for i in range(lengths.shape[1]):
+            g = member_group[i]
+            slope, curvature = cell_slope_and_curvature(lengths[k, i] / model_scalars[g, 9], g, model_scalars,
+                                                        model_values, model_tangents)
+            p_in, p_out = pressures[k, i, 0], pressures[k, i, 1]
+            gap = min(p_in - p_out, 0.0)
+            tensions[k, i] = -p_in * model_scalars[g, 8] + gap * slope
+            stiffnesses[k, i] = gap * curvature / model_scalars[g, 9]
 
 
 @njit(cache=True, error_model="numpy")

@@ -113,6 +113,7 @@ class ApamVectorEnv(VectorEnv):
         self._loads = np.zeros((num_envs, 2))
         self._done = np.zeros(num_envs, dtype=bool)
         self._starts = np.zeros((num_envs, 2))
+        self._targets = np.zeros((num_envs, 2))
 
     # -- reset -------------------------------------------------------------------------
     def _reset_trusses(self, trusses: np.ndarray) -> None:
@@ -127,6 +128,7 @@ class ApamVectorEnv(VectorEnv):
         for k in trusses.tolist():
             self.tasks[k].reset(self.np_random, apex_start)
             self._loads[k] = self.tasks[k].load(0)
+            self._targets[k] = self.tasks[k].target(0)  # fixed over the episode unless moving
         self._steps[trusses] = 0
         self._previous_action[trusses] = self.pneumatics.action_from_command(pressures)
         self._starts[trusses] = apex_start
@@ -193,7 +195,10 @@ class ApamVectorEnv(VectorEnv):
     def _observe(self, substeps: np.ndarray, reasons: list[str | None], actions: np.ndarray):
         world, config, scene = self.world, self.task_config, self.scene
         apex = world.positions[:, scene.apex]
-        target = np.array([task.target(int(step)) for task, step in zip(self.tasks, self._steps, strict=True)])
+        if config.target == "moving":
+            self._targets = np.array([task.target(int(step)) for task, step in zip(self.tasks, self._steps,
+                                                                                  strict=True)])
+        target = self._targets.copy()
         lengths = world.lengths()
         tensions, _ = world.tensions_and_stiffnesses(lengths, world.pressures)
         directions = stiffness_direction(self._loads, config.stiffness_direction)

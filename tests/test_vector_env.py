@@ -58,9 +58,11 @@ def test_batch_world_follows_the_world(scene):
 
 @pytest.mark.parametrize("scene", SCENES)
 def test_batched_apex_stiffness_is_the_worlds(scene):
-    """The batched apex stiffness (the trusses without contacts solved together) equals
-    World.apex_stiffness_at truss by truss, in random states under random loads and
-    directions: to 1e-10 relative (measured 1e-13), inf where the World says inf."""
+    """The batched apex stiffness (one compiled pass over the trusses, its own linear
+    algebra) equals World.apex_stiffness_at (numpy and scipy) truss by truss, in random
+    states under random loads and directions: to 1e-10 relative (measured 1.5e-12 on the
+    single, 6e-14 to 6e-13 elsewhere), inf where the World says inf (54, 3, 119 and 0 of
+    240 states: guides and contacts)."""
     env = ApamEnv(scene)
     count = 16
     batch = BatchWorld(env.scene, count)
