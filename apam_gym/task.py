@@ -246,6 +246,12 @@ class Task:
         self._random_load = np.zeros(2)
         self._load_block = None
 
+    @property
+    def hold_steps(self) -> int:
+        """Env steps each random load is held (``load_hold`` in steps): a new one is drawn
+        at every step that is a multiple of it."""
+        return self._hold_steps
+
     def target(self, step: int) -> np.ndarray:
         """Apex target (m) at env step ``step``."""
         if self.config.target != "moving":

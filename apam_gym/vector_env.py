@@ -151,8 +151,7 @@ class ApamVectorEnv(VectorEnv):
         clipped = np.clip(actions, -1.0, 1.0)
         next_step = self.autoreset_mode is AutoresetMode.NEXT_STEP
         restarting = np.flatnonzero(self._done) if next_step else np.zeros(0, dtype=int)
-        for k, task in enumerate(self.tasks):
-            self._loads[k] = task.load(int(self._steps[k]))
+        self._update_loads()
         substeps, reasons = self.world.step(commands, self._loads, self.pneumatics)
         failed = np.array([reason is not None for reason in reasons])
         if failed.any():  # their state is their step's start, as the single env restores it
@@ -190,6 +189,20 @@ class ApamVectorEnv(VectorEnv):
             info["_final_info"] = truncated.copy()
         self._done = truncated.copy()
         return observation, reward, terminated, truncated, info
+
+    def _update_loads(self) -> None:
+        """Every truss's load for its coming step. Only those that can change are asked
+        for (in truss order, so the random draws are the same): none and constant loads
+        hold from the reset, a random one changes at multiples of its hold steps."""
+        load = self.task_config.load
+        if load in ("none", "constant"):
+            return
+        if load == "random":
+            due = np.flatnonzero(self._steps % self.tasks[0].hold_steps == 0).tolist()
+        else:
+            due = range(self.num_envs)
+        for k in due:
+            self._loads[k] = self.tasks[k].load(int(self._steps[k]))
 
     # -- observation, reward and info ----------------------------------------------------
     def _observe(self, substeps: np.ndarray, reasons: list[str | None], actions: np.ndarray):
