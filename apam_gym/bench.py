@@ -41,10 +41,11 @@ from apam_gym.actuator import Apam
 from apam_gym.batch_world import BatchWorld
 from apam_gym.env import ApamEnv, start_pressures
 from apam_gym.feasibility import FeasibilityGrid, Truss, feasibility_grid
+from apam_gym.member_model import TAUT_MARGIN, member_model
 from apam_gym.pneumatics import Pneumatics
 from apam_gym.reference import ReferenceChatterError, ReferenceSimulation
 from apam_gym.scene import Scene, available_scenes
-from apam_gym.world import TAUT_MARGIN, World, member_model
+from apam_gym.world import World
 
 __all__ = ["AccuracyRow", "ConvergenceRow", "ReferenceRow", "accuracy_rows", "adaptive_comparison",
            "convergence_rows", "main", "reference_rows", "scripted_commands"]

@@ -40,7 +40,7 @@ interval, and the lowest and highest values found over a scan of the multiple bo
 achievable range. ``feasibility_grid`` evaluates it over a grid of targets and loads.
 
 Members are any objects with ``tension_and_stiffness(length, p_in, p_out)``: the env's
-``world.MemberModel`` (what the simulation applies and the env's stiffness reports:
+``member_model.MemberModel`` (what the simulation applies and the env's stiffness reports:
 ``env.unwrapped.model.members``) or the exact ``actuator.Apam``; below the member
 model's ``taut_length`` the two agree to 1e-12 in V' and 2e-9 in V'' (its table).
 """

@@ -1,7 +1,7 @@
 """An independent high-accuracy integration of the truss equations (no pymunk).
 
 The reference integrates the same equations as the simulator: point masses, APAM
-tensions from the same model code (``world.MemberModel``, including its documented
+tensions from the same model code (``member_model.MemberModel``, including its documented
 regularisation near the taut length), viscous axial damping, gravity, the apex load,
 first-order chamber pressures (exact exponentials between env steps), rigid members and
 guides as bilateral constraints, and the length limits and the scene's ground (a
@@ -30,9 +30,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from apam_gym.member_model import TAUT_MARGIN, member_model
 from apam_gym.pneumatics import Pneumatics, relax_pressures
 from apam_gym.scene import Scene
-from apam_gym.world import TAUT_MARGIN, member_model
 
 __all__ = ["ReferenceChatterError", "ReferenceResult", "ReferenceSimulation"]
 

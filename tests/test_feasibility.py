@@ -34,11 +34,11 @@ from apam_gym.feasibility import (
     tension_coefficients,
     tension_interval,
 )
+from apam_gym.member_model import member_model
 from apam_gym.pneumatics import material_limits
 from apam_gym.scene import load_scene
 from apam_gym.statics import apex_stiffness
 from apam_gym.task import stiffness_direction
-from apam_gym.world import member_model
 
 NAMES = ("Single", "Triangle", "Tripod", "Tower")
 SCENES = ("single", "triangle", "tripod", "tower")

@@ -6,6 +6,8 @@ damping off and pressures held), and the simulator against the reference.
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from dataclasses import replace
 
 import numpy as np
@@ -261,3 +263,15 @@ def test_reference_rejects_bad_tolerances():
                             ({"atol": float("nan")}, "atol")):
         with pytest.raises(ValueError, match=field):
             ReferenceSimulation(env.scene, env.pneumatics, **settings)
+
+
+def test_the_reference_and_the_pure_physics_need_no_pymunk():
+    """The reference integrator and the pure physics modules (docs/architecture.md) import
+    without pymunk: the reference is an independent check of the pymunk worlds, and the
+    member model, statics and the batch's compiled kernels are shared by both."""
+    modules = ["reference", "member_model", "actuator", "membrane", "pneumatics", "statics", "feasibility",
+               "task", "substep", "batch_statics"]
+    code = ("import sys\n" + "".join(f"import apam_gym.{name}\n" for name in modules)
+            + "print('pymunk' in sys.modules)\n")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "False"
