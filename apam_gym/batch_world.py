@@ -54,7 +54,7 @@ from apam_gym.batch_statics import apex_stiffnesses
 from apam_gym.pneumatics import Pneumatics, relax_pressures
 from apam_gym.scene import Scene
 from apam_gym.statics import HELD_TOLERANCE
-from apam_gym.substep import MODEL_FIELDS, member_forces, model_tensions
+from apam_gym.substep import MODEL_FIELDS, member_forces, model_tensions, record_kicks, truss_checks
 from apam_gym.world import (
     CONTACT_FRACTION,
     IMPACT_FLOOR,
@@ -670,23 +670,13 @@ class BatchWorld:
 
     def _record_kick(self, before: np.ndarray) -> None:
         """The last substep's kick per truss, unless a contact made it an impact
-        (World._record_kick's test, vectorised)."""
-        velocities = self.velocities[:, self.free]
-        kick = velocities - before
-        self._last_kick = kick
-        lengths = self.lengths()
-        outside = (lengths < self.min_lengths) | (lengths > self.max_lengths)
+        (World._record_kick's test: ``substep.record_kicks``)."""
+        c = self._kernel
         landing = self._substep_length * (IMPACT_RATIO * float(np.hypot(*self.gravity)) + IMPACT_FLOOR)
-        full_kick = np.zeros_like(self.positions)
-        full_kick[:, self.free] = kick
-        delta = self.positions[:, self.members[:, 1]] - self.positions[:, self.members[:, 0]]
-        along = np.einsum("knd,knd->kn", delta, full_kick[:, self.members[:, 1]] - full_kick[:, self.members[:, 0]])
-        along = along / np.where(lengths > 0, lengths, 1.0)
-        impact = (outside & (np.abs(along) > landing)).any(axis=1)
-        if self.scene.ground is not None:
-            on = self.positions[:, self.free, 1] <= self.scene.ground
-            impact |= (on & (np.abs(kick[..., 1]) > landing)).any(axis=1)
-        self._kick_valid = ~impact
+        record_kicks(self.positions, self.velocities, np.ascontiguousarray(before), self.free, c.member_a,
+                     c.member_b, self.min_lengths, self.max_lengths, self.scene.ground is not None,
+                     0.0 if self.scene.ground is None else float(self.scene.ground), landing, self._last_kick,
+                     self._kick_valid)
 
     def _shift_velocities(self, fraction: float) -> None:
         """v += fraction * (last kick) for trusses whose last kick was smooth."""
@@ -697,17 +687,15 @@ class BatchWorld:
     # -- checks ------------------------------------------------------------------------
     def check(self) -> list[str | None]:
         """Per truss, why its state cannot go on (World._check's reasons), or None."""
-        positions, velocities = self.positions, self.velocities
-        reasons: list[str | None] = [None] * self.num_trusses
-        finite = np.isfinite(positions).all(axis=(1, 2)) & np.isfinite(velocities).all(axis=(1, 2))
-        far = np.abs(np.where(np.isfinite(positions), positions, 0.0)).max(axis=(1, 2)) > WORKSPACE
-        lengths = self.lengths()
-        beyond = np.maximum(lengths - self.max_lengths, self.min_lengths - lengths) / self.stroke
-        beyond = np.maximum(np.nan_to_num(beyond, nan=0.0).max(axis=1), 0.0)
-        below = np.zeros(self.num_trusses)
-        if self.scene.ground is not None:
-            depth = (self.scene.ground - positions[:, self.free, 1]) / self._ground_scale
-            below = np.maximum(np.nan_to_num(depth, nan=0.0).max(axis=1), 0.0)
+        N = self.num_trusses
+        finite, far = np.empty(N, dtype=bool), np.empty(N, dtype=bool)
+        beyond, below = np.empty(N), np.empty(N)
+        c = self._kernel
+        truss_checks(self.positions, self.velocities, self.free, c.member_a, c.member_b, self.min_lengths,
+                     self.max_lengths, self.scene.ground is not None,
+                     0.0 if self.scene.ground is None else float(self.scene.ground), self._ground_scale, WORKSPACE,
+                     finite, far, beyond, below)
+        reasons: list[str | None] = [None] * N
         for k in np.flatnonzero(~finite | self._frozen | far | (beyond > LIMIT_TOLERANCE)
                                 | (below > LIMIT_TOLERANCE)).tolist():
             if not finite[k] or self._frozen[k]:

@@ -21,7 +21,8 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["MODEL_FIELDS", "cell_slope_and_curvature", "member_forces", "model_tensions"]
+__all__ = ["MODEL_FIELDS", "cell_slope_and_curvature", "member_forces", "model_tensions", "record_kicks",
+           "truss_checks"]
 
 # The columns of a member model's scalar row (``BatchWorld``'s packing of a MemberModel):
 # its table's grid (u0, du, intervals), the taut extension, the contact regime's
@@ -372,3 +373,66 @@ def _project_truss(X, limit_a, limit_b, limit_low, limit_high, limit_precision, 
             X[node, 1] -= excess
         if worst == 0.0:
             break
+
+
+@njit(cache=True, error_model="numpy")
+def record_kicks(positions, velocities, velocities_at_forces, free_nodes, member_a, member_b, min_lengths,
+                 max_lengths, has_ground, ground, landing, kicks, kick_valid):
+    """The last substep's kick of every truss's free nodes (``velocities`` after it minus
+    ``velocities_at_forces`` (N, F, 2) before it) into ``kicks``, and ``kick_valid``
+    unless it was an impact (``World._record_kick``'s test): a member beyond a limit
+    whose elongation rate the kick changed by more than ``landing``, or a node on the
+    ground whose vertical velocity it did."""
+    N, nodes = positions.shape[0], positions.shape[1]
+    F, n = free_nodes.shape[0], member_a.shape[0]
+    full = np.zeros((nodes, 2))
+    for k in range(N):
+        for j in range(F):
+            node = free_nodes[j]
+            kicks[k, j, 0] = velocities[k, node, 0] - velocities_at_forces[k, j, 0]
+            kicks[k, j, 1] = velocities[k, node, 1] - velocities_at_forces[k, j, 1]
+            full[node, 0], full[node, 1] = kicks[k, j, 0], kicks[k, j, 1]
+        impact = False
+        for i in range(n):
+            a, b = member_a[i], member_b[i]
+            dx, dy = positions[k, b, 0] - positions[k, a, 0], positions[k, b, 1] - positions[k, a, 1]
+            L = math.sqrt(dx * dx + dy * dy)
+            if L < min_lengths[i] or L > max_lengths[i]:
+                along = (dx * (full[b, 0] - full[a, 0]) + dy * (full[b, 1] - full[a, 1])) / (L if L > 0 else 1.0)
+                if abs(along) > landing:
+                    impact = True
+        if has_ground:
+            for j in range(F):
+                if positions[k, free_nodes[j], 1] <= ground and abs(kicks[k, j, 1]) > landing:
+                    impact = True
+        kick_valid[k] = not impact
+
+
+@njit(cache=True, error_model="numpy")
+def truss_checks(positions, velocities, free_nodes, member_a, member_b, min_lengths, max_lengths, has_ground,
+                 ground, ground_scale, workspace, finite, far, beyond, below):
+    """Per truss, what ``BatchWorld.check`` names: a finite state, a node beyond the
+    ``workspace`` (m), the largest excess of a length beyond its limits in units of its
+    stroke and of a free node below the ground in units of its ``ground_scale`` (both
+    0 when within; non-finite lengths count as within, the finiteness says it)."""
+    N, nodes = positions.shape[0], positions.shape[1]
+    for k in range(N):
+        finite[k], far[k], beyond[k], below[k] = True, False, 0.0, 0.0
+        for node in range(nodes):
+            for c in range(2):
+                if not (math.isfinite(positions[k, node, c]) and math.isfinite(velocities[k, node, c])):
+                    finite[k] = False
+                elif abs(positions[k, node, c]) > workspace:
+                    far[k] = True
+        for i in range(member_a.shape[0]):
+            a, b = member_a[i], member_b[i]
+            dx, dy = positions[k, b, 0] - positions[k, a, 0], positions[k, b, 1] - positions[k, a, 1]
+            L = math.sqrt(dx * dx + dy * dy)
+            excess = max(L - max_lengths[i], min_lengths[i] - L) / (max_lengths[i] - min_lengths[i])
+            if math.isfinite(excess) and excess > beyond[k]:
+                beyond[k] = excess
+        if has_ground:
+            for j in range(free_nodes.shape[0]):
+                depth = (ground - positions[k, free_nodes[j], 1]) / ground_scale[j]
+                if math.isfinite(depth) and depth > below[k]:
+                    below[k] = depth
