@@ -299,6 +299,7 @@ class BatchWorld:
         self._overshoot = np.zeros(N, dtype=bool)
         self.load = np.zeros((N, 2))
         self._frozen = np.zeros(N, dtype=bool)
+        self._build_force_arguments()
 
     # -- construction ------------------------------------------------------------------
     def _build_damping(self, t: World) -> None:
@@ -327,6 +328,21 @@ class BatchWorld:
         for group, (_, index) in enumerate(self._model_groups):
             member_group[index] = group
         self._kernel = _substep_constants(self.template, [model for model, _ in self._model_groups], member_group)
+
+    def _build_force_arguments(self) -> None:
+        """``substep.member_forces``'s arguments that stay the same objects for the batch's
+        life (constants and state arrays updated in place), prepared once: the callback
+        runs every substep."""
+        c, t = self._kernel, self.template
+        self._force_arguments = (
+            self._rows, self.origins, self.free, c.member_a, c.member_b, c.member_group, c.model_scalars,
+            c.model_values, c.model_tangents, self._apex_free, self._low_slack, self._high_slack,
+            self._ground_slack, self.scene.ground is not None, self._damped, self._damping, self._root_damping,
+            self._w_diagonal, self._pair_i, self._pair_j, self._pair_weight, IMPACT_RATIO, IMPACT_FLOOR,
+            SERIES_NORM, c.limit_a, c.limit_b, c.limit_low, c.limit_high, c.limit_precision, t.inverse_masses,
+            c.guides, c.guided, c.ground_nodes, c.ground_heights, c.ground_precision, PROJECTION_ITERATIONS,
+            self._fresh, self._frozen, self._previous_velocities, self._previous_damping, self.positions,
+            self.velocities, self._write_forces, self._overshoot, self._write_positions, self._landed)
 
     def _build_space(self) -> None:
         scene, N = self.scene, self.num_trusses
@@ -547,19 +563,9 @@ class BatchWorld:
         pb.get_space_bodies(self.space, _STATE, self._read)
         records = np.frombuffer(self._read.float_buf(), dtype=float, count=4 * self._record_count).reshape(-1, 4)
         previous = self._previous_h is not None
-        fresh = self._fresh_substep is not None
-        c = self._kernel
-        member_forces(
-            records, self._rows, self.origins, self.free, c.member_a, c.member_b, c.member_group, c.model_scalars,
-            c.model_values, c.model_tangents, self._substep_pressures, self.load, self._apex_free,
-            self._low_slack, self._high_slack, self._ground_slack, self.scene.ground is not None, self._damped,
-            self._damping, self._root_damping, self._w_diagonal, self._pair_i, self._pair_j, self._pair_weight,
-            self._external, self._substep_h, self._previous_velocities, self._previous_h if previous else 1.0,
-            self._previous_damping, previous, self._fresh_substep if fresh else self._fresh, fresh,
-            IMPACT_RATIO, IMPACT_FLOOR, SERIES_NORM, self._frozen, self.step_start[0], c.limit_a, c.limit_b,
-            c.limit_low, c.limit_high, c.limit_precision, self.template.inverse_masses, c.guides, c.guided,
-            c.ground_nodes, c.ground_heights, c.ground_precision, PROJECTION_ITERATIONS, self.positions,
-            self.velocities, self._write_forces, self._overshoot, self._write_positions, self._landed)
+        member_forces(records, self._substep_pressures, self.load, self._external, self._substep_h,
+                      self._previous_h if previous else 1.0, previous, self._fresh_substep is not None,
+                      self.step_start[0], *self._force_arguments)
         if self._damped:
             self._previous_h = self._substep_h
         pb.set_space_bodies(self.space, pb.BodyFields.FORCE, self._forces_buffer)

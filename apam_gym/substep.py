@@ -107,14 +107,14 @@ def model_tensions(lengths, pressures, member_group, model_scalars, model_values
 
 
 @njit(cache=True, error_model="numpy")
-def member_forces(records, rows, origins, free_nodes, member_a, member_b, member_group, model_scalars,
-                  model_values, model_tangents, pressures, load, apex_free, low_slack, high_slack,
-                  ground_slack, has_ground, damped, damping, root_damping, w_diagonal, pair_i, pair_j,
-                  pair_weight, external, h, previous_velocities, previous_h, previous_damping, has_previous,
-                  fresh, use_fresh, impact_ratio, impact_floor, series_norm, frozen, start_positions,
+def member_forces(records, pressures, load, external, h, previous_h, has_previous, use_fresh, start_positions,
+                  rows, origins, free_nodes, member_a, member_b, member_group, model_scalars, model_values,
+                  model_tangents, apex_free, low_slack, high_slack, ground_slack, has_ground, damped, damping,
+                  root_damping, w_diagonal, pair_i, pair_j, pair_weight, impact_ratio, impact_floor, series_norm,
                   limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides, guided,
-                  ground_nodes, ground_heights, ground_precision, projection_iterations, positions, velocities,
-                  forces, overshoot, projected, landed):
+                  ground_nodes, ground_heights, ground_precision, projection_iterations, fresh, frozen,
+                  previous_velocities, previous_damping, positions, velocities, forces, overshoot, projected,
+                  landed):
     """Every truss's member forces at the substep's new positions (``BatchWorld``'s
     callback; ``World._member_forces`` per truss).
 
@@ -130,7 +130,9 @@ def member_forces(records, rows, origins, free_nodes, member_a, member_b, member
     (tensions, the apex ``load``; zero on a frozen truss) into ``forces`` (bodies, 2),
     marks ``overshoot`` where a member is beyond its slack-widened limits or a node below
     the ground's, and leaves the velocities and damping tensions in ``previous_*`` for
-    the next substep. Writes into ``projected`` (bodies, 2) every free node's position at
+    the next substep. (The arguments from ``rows`` on are the batch's constants and its
+    persistent state arrays: ``BatchWorld`` passes them as one prepared tuple.) Writes
+    into ``projected`` (bodies, 2) every free node's position at
     the end of the substep (pymunk moves none after this call), projected onto the limits
     (``_project_truss``) where its truss overshot: the caller writes them back after the
     substep when any truss did. ``landed`` (bodies,) marks the nodes found below the
