@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -168,6 +170,36 @@ def test_vector_truss_observation_matches_the_single_env():
     # of the observation's order-one scale, against changes of order 0.1 per step
     assert np.max(np.abs(vector_obs[0] - single_obs)) <= 1e-3
     assert abs(vector_reward[0] - single_reward) <= 1e-2
+
+
+@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("num_envs", [1, 4])
+def test_vector_env_follows_the_single_envs_trajectories(env_id, num_envs):
+    """The vector env's trusses and single envs, on the same seeds and random actions
+    (150 steps, limits and ground in play), move their apex alike. One truss with the
+    default task seeded as the single env is (the two draw targets, loads and goals from
+    the generator in the same order); four with a fixed task, each its own actions.
+    Not bit-exact: both integrate the same equations, the single env with adaptive
+    substeps and the vector env at its fixed per scene, so they differ by their
+    integration errors, which the accuracy bench bounds by 0.5 mm RMS each. Measured RMS
+    difference 0.005 to 0.095 mm (the largest: the tower's four trusses, with spikes to
+    2.3 mm where a limit is met a substep apart); the bound 0.25 mm. A wrong load,
+    damping, force sign or body order moves the apex by millimetres."""
+    kwargs = {} if num_envs == 1 else {"target": "fixed", "load": "constant", "stiffness_goal": "constant"}
+    vector = gym.make_vec(env_id, num_envs=num_envs, **kwargs)
+    singles = [gym.make(env_id, **kwargs) for _ in range(num_envs)]
+    vector.reset(seed=3)
+    for single in singles:
+        single.reset(seed=3)
+    rng = np.random.default_rng(7)
+    differences = []
+    for _ in range(150):
+        actions = rng.uniform(-1, 1, size=(num_envs, *singles[0].action_space.shape)).astype(np.float32)
+        _, _, _, _, info = vector.step(actions)
+        for k, single in enumerate(singles):
+            *_, single_info = single.step(actions[k])
+            differences.append(np.hypot(*(info["apex_position"][k] - single_info["apex_position"])))
+    assert math.sqrt(np.mean(np.square(differences))) <= 0.25e-3
 
 
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
