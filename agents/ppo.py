@@ -160,9 +160,14 @@ def _progress_bar_available() -> bool:
 
 def train(env_id: str, seed: int = 0, timesteps: int | None = None, out: Path | None = None,
           resume: Path | None = None, tensorboard: str | None = None, eval_freq: int = 50_000,
-          config: Path = CONFIG, verbose: int = 0) -> dict[str, Any]:
+          config: Path = CONFIG, verbose: int = 0, threads: int = 1) -> dict[str, Any]:
     """Train PPO on ``env_id`` (module docstring); returns the facts written to
-    ``training.json``."""
+    ``training.json``. ``threads``: torch's threads. One by default: networks this small
+    gain nothing from more, and a fixed count fixes the float order of the updates, so a
+    seed gives the same model on any machine (it changed the result between runs before)."""
+    if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
+        raise ValueError(f"threads must be an integer >= 1, got {threads!r}")
+    torch.set_num_threads(threads)
     entry = load_hyperparameters(env_id, config)
     n_envs = int(entry["n_envs"])
     timesteps = int(entry["n_timesteps"]) if timesteps is None else int(timesteps)
@@ -201,7 +206,7 @@ def train(env_id: str, seed: int = 0, timesteps: int | None = None, out: Path | 
     facts = {
         "command": "python -m agents.ppo " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("ppo.py")
         else f"agents.ppo.train({env_id!r}, seed={seed}, timesteps={timesteps})",
-        "env_id": env_id, "seed": seed, "timesteps": timesteps, "n_envs": n_envs,
+        "env_id": env_id, "seed": seed, "timesteps": timesteps, "n_envs": n_envs, "torch_threads": threads,
         "wall_seconds": round(wall, 1), "steps_per_second": round(timesteps / wall, 1),
         "machine": f"{platform.machine()}, {platform.python_version()}",
     }
@@ -241,9 +246,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--tensorboard", help="tensorboard log directory")
     parser.add_argument("--eval-freq", type=int, default=50_000, help="steps between evaluations")
     parser.add_argument("--conf-file", type=Path, default=CONFIG)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (train's docstring)")
     args = parser.parse_args(argv)
     train(args.env, args.seed, args.timesteps, args.out, args.resume, args.tensorboard, args.eval_freq,
-          args.conf_file)
+          args.conf_file, threads=args.threads)
 
 
 if __name__ == "__main__":
