@@ -18,10 +18,10 @@ the config's ``callback: agents.ppo.StartAtRest`` alone (a new policy's mean act
 env's starting command, so exploration starts from the standing truss instead of the zero
 action, which drops it onto its ground and cost the first ~350k steps), 25 % (evaluation
 callback, 8 episodes); with it and a training stiffness weight of 3 (the config's
-``env_kwargs``; evaluation keeps the task's 0.5), 70 % to 80 % (the shipped run and a
-single-threaded one: torch's float order differs). Under the task's weight the policy
-holds the truss about 70 % too stiff, the cheap way to resist the loads; its failures are
-now stiffness errors of 15 to 25 % with the apex on target.
+``env_kwargs``; evaluation keeps the task's 0.5), 90 % on this simulator with one torch
+thread (the shipped model; 70 % to 80 % before, with two threads, whose float order
+changed the result from run to run). Under the task's weight the policy holds the truss
+about 70 % too stiff, the cheap way to resist the loads.
 
 ``PPOPolicy(directory)`` loads a trained model with its normalisation statistics as a
 policy for ``apam_gym.evaluate``. SB3 model files and the statistics are pickles: load
