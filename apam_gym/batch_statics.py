@@ -57,14 +57,19 @@ def _solve(A, b, out):
 
 
 @njit(cache=True, error_model="numpy")
-def _normal_solve(C, active, rhs, out):
-    """``out = (Ca Ca^T + I_inactive)^-1 rhs`` with ``Ca`` the active rows of ``C``."""
+def _multipliers(C, active, v, out):
+    """The least-squares multipliers of ``v`` (d,) on the active rows ``Ca`` of ``C``:
+    ``out = (Ca Ca^T + I_inactive)^-1 Ca v`` (zero on inactive rows); False where that
+    system is exactly singular."""
     R, d = C.shape
     A = np.zeros((R, R))
+    rhs = np.zeros(R)
     for p in range(R):
         if not active[p]:
             A[p, p] = 1.0
             continue
+        for e in range(d):
+            rhs[p] += C[p, e] * v[e]
         for q in range(R):
             if active[q]:
                 total = 0.0
@@ -96,11 +101,11 @@ def apex_stiffnesses(positions, pressures, load, directions, free_nodes, apex_fr
     sign = np.zeros(R)
     lengths, ux, uy, tension, axial = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     rigid_lengths, rux, ruy = np.empty(r), np.empty(r), np.empty(r)
-    f, Cf, reactions = np.empty(d), np.empty(R), np.empty(R)
+    f, reactions = np.empty(d), np.empty(R)
     K = np.zeros((d, d))
     system = np.zeros((d + R, d + R))
     right, solution = np.zeros(d + R), np.empty(d + R)
-    direction_load, Cl, multipliers = np.zeros(d), np.empty(R), np.empty(R)
+    direction_load, multipliers = np.zeros(d), np.empty(R)
     for k in range(N):
         C[:, :] = 0.0
         for i in range(n):
@@ -175,13 +180,7 @@ def apex_stiffnesses(positions, pressures, load, directions, free_nodes, apex_fr
         threshold = reaction_tolerance * scale
         singular[k] = False
         while True:
-            for row in range(R):
-                total = 0.0
-                if active[row]:
-                    for e in range(d):
-                        total += C[row, e] * f[e]
-                Cf[row] = total
-            if not _normal_solve(C, active, Cf, reactions):
+            if not _multipliers(C, active, f, reactions):
                 singular[k] = True
                 break
             worst, lowest = -1, math.inf
@@ -242,13 +241,7 @@ def apex_stiffnesses(positions, pressures, load, directions, free_nodes, apex_fr
             compliance += direction_load[e] * solution[e]
         # held: the load lies in the constraints' row space (its part on the free
         # motions, ``load - projection``, below held_tolerance of it)
-        for row in range(R):
-            total = 0.0
-            if active[row]:
-                for e in range(d):
-                    total += C[row, e] * direction_load[e]
-            Cl[row] = total
-        if not _normal_solve(C, active, Cl, multipliers):
+        if not _multipliers(C, active, direction_load, multipliers):
             singular[k] = True
             continue
         residual, norm = 0.0, 0.0

@@ -21,8 +21,15 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["MODEL_FIELDS", "cell_slope_and_curvature", "member_forces", "model_tensions", "record_kicks",
-           "truss_checks"]
+__all__ = [
+    "MODEL_FIELDS",
+    "cell_slope_and_curvature",
+    "member_forces",
+    "model_tensions",
+    "phi_chi",
+    "record_kicks",
+    "truss_checks",
+]
 
 # The columns of a member model's scalar row (``BatchWorld``'s packing of a MemberModel):
 # its table's grid (u0, du, intervals), the taut extension, the contact regime's
@@ -34,8 +41,10 @@ MODEL_FIELDS = ("radius", "membrane_length", "u0", "du", "intervals", "taut_cell
 
 
 @njit(cache=True, error_model="numpy")
-def _phi_chi(x):
-    """``world._phi_chi``: ``(1 - e^-x) / x`` and ``(x - 1 + e^-x) / x^2`` for x >= 0."""
+def phi_chi(x):
+    """``phi(x) = (1 - e^-x) / x`` and ``chi(x) = (x - 1 + e^-x) / x^2`` for x >= 0 (the exact
+    damping's functions, world.py's docstring). Below 0.1, where the closed forms cancel,
+    their Taylor series to x^7 (Horner): the omitted terms are below 3e-14 relative."""
     if x < 0.1:
         phi = 1 - x / 2 * (1 - x / 3 * (1 - x / 4 * (1 - x / 5 * (1 - x / 6 * (1 - x / 7 * (1 - x / 8))))))
         chi = 0.5 * (1 - x / 3 * (1 - x / 4 * (1 - x / 5 * (1 - x / 6 * (1 - x / 7 * (1 - x / 8 * (1 - x / 9)))))))
@@ -45,30 +54,10 @@ def _phi_chi(x):
 
 
 @njit(cache=True, error_model="numpy")
-def _cell_slope(l, g, model_scalars, model_values, model_tangents):
-    """``MemberModel.cell_slope``'s dV/dl of model row ``g`` at cell length ``l``: the
-    contact regime's closed form, the Hermite table of the free arc, the linear taut
-    extension. (Rows are indexed, not sliced: a slice is a reference-counted view.)"""
-    R, L0 = model_scalars[g, 0], model_scalars[g, 1]
-    if l <= 2 * L0 / math.pi:
-        return math.pi / 4 * (-2 * l * l + (L0 - 2 * R) * math.pi * l + 4 * R * L0 - L0 * L0)
-    taut = model_scalars[g, 5]
-    if l >= taut:
-        return model_scalars[g, 6] + model_scalars[g, 7] * (l - taut)
-    u0, du, intervals = model_scalars[g, 2], model_scalars[g, 3], int(model_scalars[g, 4])
-    u = math.sqrt(min(max((L0 - l) / L0, u0 * u0), 1.0))
-    x = (u - u0) / du
-    i = min(int(x), intervals - 1)
-    t = x - i
-    t2 = t * t
-    t3 = t2 * t
-    return ((2 * t3 - 3 * t2 + 1) * model_values[g, i] + (t3 - 2 * t2 + t) * model_tangents[g, i]
-            + (-2 * t3 + 3 * t2) * model_values[g, i + 1] + (t3 - t2) * model_tangents[g, i + 1])
-
-
-@njit(cache=True, error_model="numpy")
 def cell_slope_and_curvature(l, g, model_scalars, model_values, model_tangents):
-    """``MemberModel.cell_slope`` of model row ``g``: (dV/dl, d2V/dl2) at cell length ``l``."""
+    """``MemberModel.cell_slope`` of model row ``g``: (dV/dl, d2V/dl2) at cell length ``l``:
+    the contact regime's closed form, the Hermite table of the free arc, the linear taut
+    extension. (Rows are indexed, not sliced: a slice is a reference-counted view.)"""
     R, L0 = model_scalars[g, 0], model_scalars[g, 1]
     if l <= 2 * L0 / math.pi:
         return (math.pi / 4 * (-2 * l * l + (L0 - 2 * R) * math.pi * l + 4 * R * L0 - L0 * L0),
@@ -152,7 +141,7 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
     # without pairs S is diagonal and the same for every truss: phi and chi once per call
     phi_diagonal, chi_diagonal = np.empty(n), np.empty(n)
     for i in range(n):
-        phi_diagonal[i], chi_diagonal[i] = _phi_chi(h * damping[i] * w_diagonal[i])
+        phi_diagonal[i], chi_diagonal[i] = phi_chi(h * damping[i] * w_diagonal[i])
     for k in range(N):
         finite = True
         for j in range(F):
@@ -183,7 +172,8 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
             inverse = 1.0 / L if L > 0 else 1.0
             ux[i], uy[i] = dx * inverse, dy * inverse
             g = member_group[i]
-            slope = _cell_slope(L / model_scalars[g, 9], g, model_scalars, model_values, model_tangents)
+            slope, _ = cell_slope_and_curvature(L / model_scalars[g, 9], g, model_scalars, model_values,
+                                                model_tangents)
             p_in, p_out = pressures[k, i, 0], pressures[k, i, 1]
             T[i] = -p_in * model_scalars[g, 8] + min(p_in - p_out, 0.0) * slope
             if L < low_slack[i] or L > high_slack[i]:
@@ -279,7 +269,7 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
                     for i in range(n):
                         out[i] = 0.0
                     for e in range(n):
-                        phi, chi = _phi_chi(max(eigenvalues[e], 0.0))
+                        phi, chi = phi_chi(max(eigenvalues[e], 0.0))
                         along_x, along_y = 0.0, 0.0
                         for i in range(n):
                             along_x += vectors[i, e] * x[i]

@@ -64,6 +64,7 @@ from apam_gym.member_model import TAUT_MARGIN, MemberModel, member_model
 from apam_gym.pneumatics import Pneumatics, relax_pressures
 from apam_gym.scene import Scene
 from apam_gym.statics import apex_stiffness, constraint_matrix, jacobian, member_geometry, stiffness_matrix
+from apam_gym.substep import phi_chi as _phi_chi
 
 # MemberModel, member_model and TAUT_MARGIN live in apam_gym.member_model (pure numpy)
 __all__ = ["TAUT_MARGIN", "Contacts", "MemberModel", "StepReport", "World", "add_ground", "exponential_damping",
@@ -160,20 +161,6 @@ WORKSPACE = 100.0
 # A node held on the ground is, for the statics and the stiffness, a node on a horizontal
 # guide (constraint_matrix's row for it is the ground's normal).
 _GROUND_GUIDE = np.array([1.0, 0.0])
-
-
-def _phi_chi(x: float) -> tuple[float, float]:
-    """``phi(x) = (1 - e^-x) / x`` and ``chi(x) = (x - 1 + e^-x) / x^2`` for x >= 0.
-
-    Below 0.1, where the closed forms cancel, their Taylor series to x^7 (Horner): the
-    omitted terms are below 3e-14 relative.
-    """
-    if x < 0.1:
-        phi = 1 - x / 2 * (1 - x / 3 * (1 - x / 4 * (1 - x / 5 * (1 - x / 6 * (1 - x / 7 * (1 - x / 8))))))
-        chi = 0.5 * (1 - x / 3 * (1 - x / 4 * (1 - x / 5 * (1 - x / 6 * (1 - x / 7 * (1 - x / 8 * (1 - x / 9)))))))
-        return phi, chi
-    decay = math.exp(-x)
-    return (1.0 - decay) / x, (x - 1.0 + decay) / (x * x)
 
 
 def _series_damping(diagonal: list[float], off_diagonal: list[tuple[int, int, float]],
