@@ -99,6 +99,7 @@ _SAMPLES = 4001  # lengths per member on which scene_omega_bound takes the model
 _GRID = 401  # lattice points per axis of a single free node's positions (scene_omega_bound)
 _GRID_MARGIN = 1.05  # on omega^2, for member directions between lattice points
 _STATE = pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
+_ROTATION = pb.BodyFields.ANGLE | pb.BodyFields.ANGULAR_VELOCITY
 
 
 def _member_tables(scene: Scene, member_models, lower: np.ndarray, upper: np.ndarray
@@ -419,6 +420,9 @@ class BatchWorld:
         self._forces_buffer = pb.Buffer()
         self._forces_buffer.set_float_buf(self._write_forces)
         self._write_positions = self._write_state[:, :2].copy()
+        self._rotations = np.zeros((len(native), 2))  # every body's angle and spin: zero
+        self._rotation_buffer = pb.Buffer()
+        self._rotation_buffer.set_float_buf(self._rotations)
         self._landed = np.zeros(len(native), dtype=bool)
         # per record, the guide of its node (zero and False for the static body and
         # unguided nodes)
@@ -446,7 +450,13 @@ class BatchWorld:
         return records[..., :2] - self.origins[:, None, :], records[..., 2:]
 
     def _write(self, positions: np.ndarray, velocities: np.ndarray) -> None:
-        """Write (N, F, 2) free-node positions and velocities into pymunk."""
+        """Write (N, F, 2) free-node positions and velocities into pymunk.
+
+        Every body's angle and spin are zeroed first: node bodies never turn (infinite
+        moment), but a truss that blew up leaves NaN in them through its joints'
+        impulses, and pymunk places a body through its rotation, so a NaN angle would
+        keep the written position NaN (the frozen truss could never be restored)."""
+        pb.set_space_bodies(self.space, _ROTATION, self._rotation_buffer)
         state = np.concatenate([positions + self.origins[:, None, :], velocities], axis=2)
         self._write_state[self._rows] = state.reshape(-1, 4)
         pb.set_space_bodies(self.space, _STATE, self._state_buffer)
@@ -670,8 +680,13 @@ class BatchWorld:
             j = int(np.flatnonzero(self.free == i)[0])
             d = np.asarray(direction, dtype=float)
             acceleration[:, j] = (acceleration[:, j] @ d)[:, None] * d
+        # a truss whose forces are non-finite is frozen with its velocities as they are:
+        # a NaN written into the shared space would reach the static body, and through
+        # its joints every other truss
+        broken = ~np.isfinite(acceleration).all(axis=(1, 2))
+        self._frozen[np.flatnonzero(fresh)[broken]] = True
         positions, velocities = self._read_state()
-        velocities[fresh] += h / 2 * acceleration
+        velocities[fresh] += h / 2 * np.where(broken[:, None, None], 0.0, acceleration)
         self._write(positions, velocities)
 
     def _record_kick(self, before: np.ndarray) -> None:

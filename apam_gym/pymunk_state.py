@@ -145,7 +145,8 @@ def _joint(constraint: pymunk.Constraint) -> tuple[Any, int, int]:
         magnitude = abs(words[index])
     else:  # cpvlength
         magnitude = math.sqrt(words[index] * words[index] + words[index + 1] * words[index + 1])
-    _check(magnitude == constraint.impulse, f"{name} accumulated impulse")
+    # NaN alike: a truss that blew up leaves NaN impulses, which a reset then clears
+    _check(_same(magnitude, constraint.impulse), f"{name} accumulated impulse")
     return words, index, size
 
 

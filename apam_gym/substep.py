@@ -109,7 +109,8 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
 
     Reads the free nodes' state from ``records`` into ``positions``/``velocities``; a
     truss with a non-finite state is marked ``frozen`` and read as its step's start at
-    rest. Per member: the model tension at ``pressures`` (N, n, 2), plus, where the scene
+    rest; a truss whose tensions or load are not finite is marked ``frozen`` too, its
+    forces left zero. Per member: the model tension at ``pressures`` (N, n, 2), plus, where the scene
     is damped, the exactly integrated damping tension over the substep ``h`` (its
     elongation acceleration measured from the last substep's kick, ``previous_*``, unless
     the kick departs from the free one by more than ``impact_ratio`` times it plus
@@ -288,6 +289,13 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
             r = rows[k * F + j]
             forces[r, 0] = 0.0
             forces[r, 1] = 0.0
+        # non-finite forces freeze the truss: in the shared space a NaN impulse reaches the
+        # static body, and through its joints every other truss
+        for i in range(n):
+            if not math.isfinite(T[i]):
+                frozen[k] = True
+        if not (math.isfinite(load[k, 0]) and math.isfinite(load[k, 1])):
+            frozen[k] = True
         if frozen[k]:
             continue
         for i in range(n):

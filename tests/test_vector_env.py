@@ -254,14 +254,19 @@ def test_a_fast_landing_stops_on_the_ground():
     assert np.all(world.positions[:, apex, 1] >= env.scene.ground - 1e-3 * world.stroke.min())
 
 
-def test_a_failing_truss_is_truncated_alone():
-    """A truss that fails (here: its model forces turn NaN) is truncated with its reason and
-    restarted; the others continue exactly as in a batch without the failure, and no NaN
-    leaves the env."""
-    env = gym.make_vec("apam_gym/Triangle-v0", num_envs=3, target="fixed", load="none",
-                       stiffness_goal="none")
-    calm = gym.make_vec("apam_gym/Triangle-v0", num_envs=3, target="fixed", load="none",
-                        stiffness_goal="none")
+@pytest.mark.parametrize("env_id", IDS)
+def test_a_failing_truss_is_truncated_alone(env_id):
+    """A truss that fails (here: its start kick's model forces turn NaN) is truncated with
+    its reason and restarted; the others continue exactly as in a batch without the
+    failure, no NaN leaves the env, and the restarted truss goes on stepping. Two ways
+    this failed before: on Single-v0 the NaN velocities reached the static body through
+    the guide's groove joint, and from it every truss; on the tower the joints' NaN
+    impulses reached the bodies' angles, through which pymunk places a body, so the
+    truss could not be restored."""
+
+    kwargs = {"target": "fixed", "load": "none", "stiffness_goal": "none"}
+    env = gym.make_vec(env_id, num_envs=3, **kwargs)
+    calm = gym.make_vec(env_id, num_envs=3, **kwargs)
     env.reset(seed=0)
     calm.reset(seed=0)
     world = env.unwrapped.world
@@ -273,7 +278,7 @@ def test_a_failing_truss_is_truncated_alone():
         return out
 
     world.tensions = poisoned
-    action = np.full((3, 4), 0.2)
+    action = np.full((3, *env.single_action_space.shape), 0.2)
     observation, _, _, truncated, info = env.step(action)
     expected, *_ = calm.step(action)
     assert truncated.tolist() == [False, True, False]
@@ -281,6 +286,37 @@ def test_a_failing_truss_is_truncated_alone():
     assert "non-finite" in info["failure_reason"][1]
     assert np.array_equal(observation[[0, 2]], expected[[0, 2]])
     assert np.all(np.isfinite(observation))
+    world.tensions = tensions
+    for _ in range(5):  # truss 1 restarts (NEXT_STEP) and steps on
+        observation, _, _, truncated, info = env.step(action)
+        expected, *_ = calm.step(action)
+        assert not info["numerical_failure"].any()
+        assert np.all(np.isfinite(observation))
+        assert np.array_equal(observation[[0, 2]], expected[[0, 2]])
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_non_finite_forces_freeze_their_truss_alone(scene):
+    """Forces that turn non-finite inside a substep (here: a NaN apex load on truss 1, as
+    a model gone non-finite would give) freeze that truss at its step's start instead of entering the shared space,
+    where a NaN impulse reaches the static body and every other truss: truss 1 is
+    reported, the others move exactly as in a batch without it."""
+    env = ApamEnv(scene)
+    batch, calm = BatchWorld(env.scene, 3), BatchWorld(env.scene, 3)
+    for world in (batch, calm):
+        world.set_state(np.arange(3), *_start(env, 3))
+    command = np.repeat(start_pressures(env.pneumatics)[None], 3, axis=0)
+    for world in (batch, calm):  # a step at rest, so that no truss is fresh
+        world.step(command, np.zeros((3, 2)), env.pneumatics)
+    start = batch.positions[1].copy()
+    load = np.zeros((3, 2))
+    load[1] = np.nan
+    _, reasons = batch.step(command, load, env.pneumatics)
+    _, calm_reasons = calm.step(command, np.zeros((3, 2)), env.pneumatics)
+    assert reasons[1] == "non-finite node state" and reasons[0] is None and reasons[2] is None
+    assert calm_reasons == [None, None, None]
+    assert np.array_equal(batch.positions[[0, 2]], calm.positions[[0, 2]])
+    assert np.array_equal(batch.positions[1], start)
 
 
 def test_sb3_adapter_reports_truncation_for_bootstrapping():
