@@ -1,12 +1,13 @@
-"""The batched world's per-substep physics, compiled with numba: member forces and the
-projection onto the limits for every truss of a batch in one call each.
+"""The batched world's per-substep physics, compiled with numba: every truss's member
+forces and projection onto the limits in one call per substep, and the model tensions,
+the kick record and the failure checks of a step.
 
 Pure physics (numpy and numba, no pymunk): ``BatchWorld`` (apam_gym/batch_world.py)
 hands these functions pymunk.batch's records of every body and the scene's constants as
-arrays. They compute what ``World._member_forces`` and ``World._project_onto_limits``
-compute (apam_gym/world.py), truss by truss in scalar code: numpy on arrays of a few
-members per truss spent most of a substep in call overhead (about 3 us per truss-substep
-at 256 trusses, against pymunk's own 0.6).
+arrays. They compute what ``World._member_forces``, ``World._project_onto_limits``,
+``World._record_kick`` and ``World._check`` compute (apam_gym/world.py), truss by truss
+in scalar code: numpy on arrays of a few members per truss spent most of a substep in
+call overhead (the README's Throughput section has the before and after).
 
 Records are ``(bodies, 4)`` rows ``(x, y, vx, vy)`` in pymunk's native body order; row
 ``rows[k * F + j]`` is the ``j``-th free node of truss ``k``, at ``origins[k]`` in the
