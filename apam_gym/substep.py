@@ -59,6 +59,8 @@ def cell_slope_and_curvature(l, g, model_scalars, model_values, model_tangents):
     """``MemberModel.cell_slope`` of model row ``g``: (dV/dl, d2V/dl2) at cell length ``l``:
     the contact regime's closed form, the Hermite table of the free arc, the linear taut
     extension. (Rows are indexed, not sliced: a slice is a reference-counted view.)"""
+    if math.isnan(l):  # no regime holds it, and the table index of NaN is undefined
+        return math.nan, math.nan
     R, L0 = model_scalars[g, 0], model_scalars[g, 1]
     if l <= 2 * L0 / math.pi:
         return (math.pi / 4 * (-2 * l * l + (L0 - 2 * R) * math.pi * l + 4 * R * L0 - L0 * L0),
