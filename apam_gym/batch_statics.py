@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit
 
-from apam_gym.substep import cell_slope_and_curvature
+from apam_gym.substep import tension_and_stiffness
 
 __all__ = ["apex_stiffnesses"]
 
@@ -113,13 +113,8 @@ def apex_stiffnesses(positions, pressures, load, directions, free_nodes, apex_fr
             dx, dy = positions[k, b, 0] - positions[k, a, 0], positions[k, b, 1] - positions[k, a, 1]
             L = math.sqrt(dx * dx + dy * dy)
             lengths[i], ux[i], uy[i] = L, dx / L, dy / L
-            g = member_group[i]
-            slope, curvature = cell_slope_and_curvature(L / model_scalars[g, 9], g, model_scalars, model_values,
-                                                        model_tangents)
-            p_in, p_out = pressures[k, i, 0], pressures[k, i, 1]
-            gap = min(p_in - p_out, 0.0)
-            tension[i] = -p_in * model_scalars[g, 8] + gap * slope
-            axial[i] = gap * curvature / model_scalars[g, 9]
+            tension[i], axial[i] = tension_and_stiffness(L, pressures[k, i, 0], pressures[k, i, 1], member_group[i],
+                                                         model_scalars, model_values, model_tangents)
         for q in range(r):
             a, b = rigid_a[q], rigid_b[q]
             dx, dy = positions[k, b, 0] - positions[k, a, 0], positions[k, b, 1] - positions[k, a, 1]

@@ -29,6 +29,7 @@ __all__ = [
     "model_tensions",
     "phi_chi",
     "record_kicks",
+    "tension_and_stiffness",
     "truss_checks",
 ]
 
@@ -83,19 +84,25 @@ def cell_slope_and_curvature(l, g, model_scalars, model_values, model_tangents):
 
 
 @njit(cache=True, error_model="numpy")
+def tension_and_stiffness(length, p_in, p_out, g, model_scalars, model_values, model_tangents):
+    """``MemberModel.tension_and_stiffness`` of model row ``g``: the tension (N) and axial
+    stiffness (N/m) at ``length`` (m) and chamber pressures (Pa)."""
+    cells = model_scalars[g, 9]
+    slope, curvature = cell_slope_and_curvature(length / cells, g, model_scalars, model_values, model_tangents)
+    gap = min(p_in - p_out, 0.0)
+    return -p_in * model_scalars[g, 8] + gap * slope, gap * curvature / cells
+
+
+@njit(cache=True, error_model="numpy")
 def model_tensions(lengths, pressures, member_group, model_scalars, model_values, model_tangents, tensions,
                    stiffnesses):
     """``MemberModel.tensions_and_stiffnesses`` over (M, n) lengths and (M, n, 2)
     pressures: tensions (N) and axial stiffnesses (N/m) into the two outputs."""
     for k in range(lengths.shape[0]):
         for i in range(lengths.shape[1]):
-            g = member_group[i]
-            slope, curvature = cell_slope_and_curvature(lengths[k, i] / model_scalars[g, 9], g, model_scalars,
-                                                        model_values, model_tangents)
-            p_in, p_out = pressures[k, i, 0], pressures[k, i, 1]
-            gap = min(p_in - p_out, 0.0)
-            tensions[k, i] = -p_in * model_scalars[g, 8] + gap * slope
-            stiffnesses[k, i] = gap * curvature / model_scalars[g, 9]
+            tensions[k, i], stiffnesses[k, i] = tension_and_stiffness(
+                lengths[k, i], pressures[k, i, 0], pressures[k, i, 1], member_group[i], model_scalars,
+                model_values, model_tangents)
 
 
 @njit(cache=True, error_model="numpy")
@@ -175,6 +182,8 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
             L = math.sqrt(dx * dx + dy * dy)
             inverse = 1.0 / L if L > 0 else 1.0
             ux[i], uy[i] = dx * inverse, dy * inverse
+            # tension_and_stiffness's tension alone: computing the unused stiffness here
+            # made the whole call about 1.6x slower
             g = member_group[i]
             slope, _ = cell_slope_and_curvature(L / model_scalars[g, 9], g, model_scalars, model_values,
                                                 model_tangents)
