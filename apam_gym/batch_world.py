@@ -219,6 +219,10 @@ class _SubstepConstants:
     rigid_a: np.ndarray  # (rigid,) end nodes of every rigid member
     rigid_b: np.ndarray
     guide_nodes: np.ndarray  # (guides,) in World.guides' order
+    guide_directions: np.ndarray  # (guides, 2) their unit directions
+    weights: np.ndarray  # (F, 2) every free node's weight (N)
+    has_ground: bool
+    ground_height: float  # (m; 0 without a ground)
 
 
 def _substep_constants(world: World, models: list, member_group: np.ndarray) -> _SubstepConstants:
@@ -244,7 +248,10 @@ def _substep_constants(world: World, models: list, member_group: np.ndarray) -> 
         ground_nodes=ground[:, 0].astype(np.int64), ground_heights=ground[:, 1].copy(),
         ground_precision=ground[:, 2].copy(), rigid_a=world.rigid[:, 0].astype(np.int64),
         rigid_b=world.rigid[:, 1].astype(np.int64),
-        guide_nodes=np.array([node for node, _ in world.guides], dtype=np.int64))
+        guide_nodes=np.array([node for node, _ in world.guides], dtype=np.int64),
+        guide_directions=np.array([direction for _, direction in world.guides], dtype=float).reshape(-1, 2),
+        weights=world.gravity_forces()[np.asarray(world.free, dtype=int)], has_ground=world.scene.ground is not None,
+        ground_height=0.0 if world.scene.ground is None else float(world.scene.ground))
 
 
 class BatchWorld:
@@ -338,7 +345,7 @@ class BatchWorld:
         self._force_arguments = (
             self._rows, self.origins, self.free, c.member_a, c.member_b, c.member_group, c.model_scalars,
             c.model_values, c.model_tangents, self._apex_free, self._low_slack, self._high_slack,
-            self._ground_slack, self.scene.ground is not None, self._damped, self._damping, self._root_damping,
+            self._ground_slack, c.has_ground, self._damped, self._damping, self._root_damping,
             self._w_diagonal, self._pair_i, self._pair_j, self._pair_weight, IMPACT_RATIO, IMPACT_FLOOR,
             SERIES_NORM, c.limit_a, c.limit_b, c.limit_low, c.limit_high, c.limit_precision, t.inverse_masses,
             c.guides, c.guided, c.ground_nodes, c.ground_heights, c.ground_precision, PROJECTION_ITERATIONS,
@@ -441,12 +448,16 @@ class BatchWorld:
         self._substep_pressures = np.zeros((N, len(self.members), 2))
 
     # -- state -------------------------------------------------------------------------
-    def _read_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """(N, F, 2) positions (relative to each origin) and velocities of the free nodes."""
+    def _records(self) -> np.ndarray:
+        """Every body's ``(x, y, vx, vy)`` in pymunk's native order, as pymunk.batch reads
+        them: a view of the read buffer, valid until the next read."""
         self._read.clear()
         pb.get_space_bodies(self.space, _STATE, self._read)
-        records = np.frombuffer(self._read.float_buf(), dtype=float, count=4 * self._record_count)
-        records = records.reshape(-1, 4)[self._rows].reshape(self.num_trusses, -1, 4)
+        return np.frombuffer(self._read.float_buf(), dtype=float, count=4 * self._record_count).reshape(-1, 4)
+
+    def _read_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N, F, 2) positions (relative to each origin) and velocities of the free nodes."""
+        records = self._records()[self._rows].reshape(self.num_trusses, -1, 4)
         return records[..., :2] - self.origins[:, None, :], records[..., 2:]
 
     def _write(self, positions: np.ndarray, velocities: np.ndarray) -> None:
@@ -528,13 +539,11 @@ class BatchWorld:
         c, t = self._kernel, self.template
         stiffness = np.empty(self.num_trusses)
         singular = np.zeros(self.num_trusses, dtype=bool)
-        guides = np.array([direction for _, direction in t.guides], dtype=float).reshape(-1, 2)
         apex_stiffnesses(
             self.positions, self.pressures, np.ascontiguousarray(self.load), directions, self.free, self._apex_free,
             c.member_a, c.member_b, c.member_group, c.model_scalars, c.model_values, c.model_tangents,
-            self.min_lengths, self.max_lengths, c.rigid_a, c.rigid_b, c.guide_nodes, guides,
-            self.scene.ground is not None, 0.0 if self.scene.ground is None else float(self.scene.ground),
-            self._ground_scale, t.gravity_forces()[self.free], CONTACT_FRACTION, REACTION_TOLERANCE,
+            self.min_lengths, self.max_lengths, c.rigid_a, c.rigid_b, c.guide_nodes, c.guide_directions,
+            c.has_ground, c.ground_height, self._ground_scale, c.weights, CONTACT_FRACTION, REACTION_TOLERANCE,
             HELD_TOLERANCE, stiffness, singular)
         for k in np.flatnonzero(singular).tolist():
             stiffness[k] = t.apex_stiffness_at(self.positions[k], self.pressures[k], self.load[k], directions[k])
@@ -569,11 +578,8 @@ class BatchWorld:
     def _apply_forces(self) -> None:
         """Every truss's member forces at the substep's new positions, written as body
         forces (the module docstring): ``substep.member_forces``, the hot path."""
-        self._read.clear()
-        pb.get_space_bodies(self.space, _STATE, self._read)
-        records = np.frombuffer(self._read.float_buf(), dtype=float, count=4 * self._record_count).reshape(-1, 4)
         previous = self._previous_h is not None
-        member_forces(records, self._substep_pressures, self.load, self._external, self._substep_h,
+        member_forces(self._records(), self._substep_pressures, self.load, self._external, self._substep_h,
                       self._previous_h if previous else 1.0, previous, self._fresh_substep is not None,
                       self.step_start[0], *self._force_arguments)
         if self._damped:
@@ -640,10 +646,8 @@ class BatchWorld:
         the node's centre passed the ground segment's line within the substep (a landing
         faster than ``NODE_RADIUS`` per substep): the contact's normal then turns over and
         the node would fall on, held at the ground by the projection alone."""
-        self._read.clear()
-        pb.get_space_bodies(self.space, _STATE, self._read)
         state = self._write_state
-        state[:] = np.frombuffer(self._read.float_buf(), dtype=float, count=4 * self._record_count).reshape(-1, 4)
+        state[:] = self._records()
         state[:, :2] = self._write_positions
         rows = np.flatnonzero(self._landed)
         velocity = state[rows, 2:]
@@ -695,9 +699,8 @@ class BatchWorld:
         c = self._kernel
         landing = self._substep_length * (IMPACT_RATIO * float(np.hypot(*self.gravity)) + IMPACT_FLOOR)
         record_kicks(self.positions, self.velocities, np.ascontiguousarray(before), self.free, c.member_a,
-                     c.member_b, self.min_lengths, self.max_lengths, self.scene.ground is not None,
-                     0.0 if self.scene.ground is None else float(self.scene.ground), landing, self._last_kick,
-                     self._kick_valid)
+                     c.member_b, self.min_lengths, self.max_lengths, c.has_ground, c.ground_height, landing,
+                     self._last_kick, self._kick_valid)
 
     def _shift_velocities(self, fraction: float) -> None:
         """v += fraction * (last kick) for trusses whose last kick was smooth."""
@@ -713,9 +716,8 @@ class BatchWorld:
         beyond, below = np.empty(N), np.empty(N)
         c = self._kernel
         truss_checks(self.positions, self.velocities, self.free, c.member_a, c.member_b, self.min_lengths,
-                     self.max_lengths, self.scene.ground is not None,
-                     0.0 if self.scene.ground is None else float(self.scene.ground), self._ground_scale, WORKSPACE,
-                     finite, far, beyond, below)
+                     self.max_lengths, c.has_ground, c.ground_height, self._ground_scale, WORKSPACE, finite, far,
+                     beyond, below)
         reasons: list[str | None] = [None] * N
         for k in np.flatnonzero(~finite | self._frozen | far | (beyond > LIMIT_TOLERANCE)
                                 | (below > LIMIT_TOLERANCE)).tolist():
