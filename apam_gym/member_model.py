@@ -71,7 +71,7 @@ class MemberModel:
         tangents = curvature * (-2 * u * L0) * du  # d(dV/dl)/du * du: Hermite tangents
         object.__setattr__(self, "_values", slope.tolist())
         object.__setattr__(self, "_tangents", tangents.tolist())
-        # the same table as arrays, for the batched evaluation (cell_slopes)
+        # the same table as arrays: cell_slopes, and the batch's compiled kernels
         object.__setattr__(self, "_value_array", slope)
         object.__setattr__(self, "_tangent_array", tangents)
         object.__setattr__(self, "_taut_cell_length", float(cell_length[0]))
@@ -107,7 +107,7 @@ class MemberModel:
 
     def cell_slopes(self, l: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``cell_slope`` over an array of cell lengths (m): the same table, the same
-        regimes, vectorised (the batched world's hot path)."""
+        regimes, vectorised (the batch's frequency bound, ``scene_omega_bound``)."""
         R, L0 = self.apam.radius, self.apam.membrane_length
         contact_slope = math.pi / 4 * (-2 * l * l + (L0 - 2 * R) * math.pi * l + 4 * R * L0 - L0 * L0)
         contact_curvature = math.pi / 4 * (math.pi * L0 - 4 * l - 2 * math.pi * R)
@@ -125,18 +125,6 @@ class MemberModel:
         curvature = np.where(taut, self._taut_curvature, arc_curvature)
         contact = l <= 2 * L0 / math.pi
         return (np.where(contact, contact_slope, slope), np.where(contact, contact_curvature, curvature))
-
-    def tensions(self, length: np.ndarray, p_in: np.ndarray, p_out: np.ndarray) -> np.ndarray:
-        """``tension`` over arrays (broadcast): N at lengths (m) and pressures (Pa)."""
-        slope, _ = self.cell_slopes(length / self._cells)
-        return -p_in * self._area + np.minimum(p_in - p_out, 0.0) * slope
-
-    def tensions_and_stiffnesses(self, length: np.ndarray, p_in: np.ndarray, p_out: np.ndarray
-                                 ) -> tuple[np.ndarray, np.ndarray]:
-        """``tension_and_stiffness`` over arrays (broadcast)."""
-        slope, curvature = self.cell_slopes(length / self._cells)
-        gap = np.minimum(p_in - p_out, 0.0)
-        return -p_in * self._area + gap * slope, gap * curvature / self._cells
 
     def tension(self, length: float, p_in: float, p_out: float) -> float:
         """Tension (N) at actuator length ``length`` (m); the pymunk callbacks' hot path."""
