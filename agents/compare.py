@@ -152,7 +152,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m agents.compare", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", action="append", help="env id(s) (default: apam_gym/Triangle-v0)")
-    parser.add_argument("--episodes", type=int, default=20, help="seeded episodes per condition (seeds 0..N-1)")
+    parser.add_argument("--episodes", type=int, default=20, help="seeded episodes per condition")
+    parser.add_argument("--first-seed", type=int, default=0, help="the first episode's seed (then +1 each)")
     parser.add_argument("--conditions", default=",".join(CONDITIONS),
                         help=f"comma-separated, from: {', '.join(CONDITIONS)}")
     parser.add_argument("--plots", default="compare_", help="prefix of the PNGs ('' for none)")
@@ -161,17 +162,20 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--no-demonstration", action="store_true", help="skip the stiffness demonstration")
     args = parser.parse_args(argv)
     env_ids = args.env or ["apam_gym/Triangle-v0"]
+    if args.episodes < 1 or args.first_seed < 0:
+        parser.error(f"--episodes must be >= 1 and --first-seed >= 0, got {args.episodes} and {args.first_seed}")
+    seeds = range(args.first_seed, args.first_seed + args.episodes)
     conditions = [c.strip() for c in args.conditions.split(",") if c.strip()]
     results: dict[str, dict[str, Evaluation]] = {}
     for env_id in env_ids:
         results[env_id] = {}
         for name, make in _controllers(env_id).items():
-            result = evaluate(make(gym.make(env_id)), env_id, range(args.episodes), conditions)
+            result = evaluate(make(gym.make(env_id)), env_id, seeds, conditions)
             results[env_id][name] = result
             print(result.markdown(name), end="\n\n", flush=True)
         mismatched = [c for c in conditions if c.startswith("mismatch")]
         if mismatched and not args.no_true_model and "inverse" in results[env_id]:
-            truth = true_model_evaluation(env_id, range(args.episodes), mismatched)
+            truth = true_model_evaluation(env_id, seeds, mismatched)
             print(truth.markdown("inverse, true model"), end="\n\n")
             print(f"Reach under mismatch on `{env_id}`:\n\n" + reach_markdown(results[env_id]["inverse"], truth),
                   end="\n\n", flush=True)

@@ -12,20 +12,28 @@ and a progress bar where tqdm and rich are installed; it prints its steps per se
 output directory gets ``model.zip``, ``vecnormalize.pkl`` and ``training.json`` (the exact
 command, seed, steps and wall time).
 
-What makes the default task learnable in 1M steps (Triangle-v0, 1M steps, seed 0, success
-over 20 seeded episodes): with SB3's initialisation and the task's own reward, 5 %; with
-the config's ``callback: agents.ppo.StartAtRest`` alone (a new policy's mean action is the
-env's starting command, so exploration starts from the standing truss instead of the zero
-action, which drops it onto its ground and cost the first ~350k steps), 25 % (evaluation
-callback, 8 episodes); with it and a training stiffness weight of 3 (the config's
-``env_kwargs``; evaluation keeps the task's 0.5), 90 % on this simulator with one torch
-thread (the shipped model; 70 % to 80 % before, with two threads, whose float order
-changed the result from run to run). Under the task's weight the policy holds the truss
-about 70 % too stiff, the cheap way to resist the loads.
+What makes the default task learnable in 1M steps (seed 0, success over 20 seeded
+episodes, the README has the history):
+- a pressure-rate layer, the config's ``vec_env_wrapper``
+  ``apam_gym.sb3.PressureRateVecEnv``. The policy moves a held command, both chambers
+  of an APAM together or its gap ``p_out - p_in`` by a factor, and observes it. A zero
+  action holds the command, which starts at the standing one. The axial stiffness is
+  proportional to the gap, so the second action moves ln(stiffness), the scale of the
+  observation's stiffness error. Single-v0's APAM holds its 200 g with a few kPa, in a
+  band about 3 % of the inner chamber's range wide, and a load nearly across its guide
+  asks for a gap of a few Pa. Under absolute actions PPO learned position or stiffness
+  there but not both: 0 % to 5 % (Triangle-v0 90 %, Tripod-v0 10 %);
+- gamma 0.9 (0.98 before): every 0.5 s a new random load makes the future beyond the
+  current one noise. On Single-v0 with the layer (a gap moved in Pa, not by a factor),
+  gamma 0.98 / 0.95 / 0.9 gave 35 % / 45 % / 65 %;
+- a training stiffness weight of 3 (the config's ``env_kwargs``; evaluation keeps the
+  task's 0.5). Under the task's weight the policy holds the truss too stiff, the cheap
+  way to resist the loads.
+Training uses one torch thread: a fixed float order makes a seed's model repeatable.
 
 ``PPOPolicy(directory)`` loads a trained model with its normalisation statistics as a
-policy for ``apam_gym.evaluate``. SB3 model files and the statistics are pickles: load
-only files you trust.
+policy for ``apam_gym.evaluate`` (with its command layer, when ``training.json`` names
+one). SB3 model files and the statistics are pickles: load only files you trust.
 """
 
 from __future__ import annotations
@@ -40,24 +48,24 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 import yaml
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
-from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
 import apam_gym  # noqa: F401  (registers the ids)
-from apam_gym.env import start_pressures
-from apam_gym.sb3 import make_sb3_vec_env
+from apam_gym.sb3 import PressureRateCommand, PressureRateVecEnv, make_sb3_vec_env
 
-__all__ = ["CONFIG", "PPOPolicy", "StartAtRest", "load_hyperparameters", "main", "start_policy_at_rest", "train"]
+__all__ = ["CONFIG", "PPOPolicy", "config_callbacks", "load_hyperparameters", "main", "train", "wrap_vec_env"]
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "ppo" / "apam_gym.yml"
 MODELS = Path(__file__).resolve().parent / "models"
 CHECKPOINT_PREFIX = "ppo"
 # keys of the zoo's layout that are not PPO's own arguments
-ZOO_KEYS = {"n_envs", "n_timesteps", "policy", "normalize", "env_kwargs", "callback"}
+ZOO_KEYS = {"n_envs", "n_timesteps", "policy", "normalize", "env_kwargs", "callback", "vec_env_wrapper"}
 
 
 def linear_schedule(initial: float) -> Any:
@@ -90,50 +98,35 @@ def load_hyperparameters(env_id: str, path: Path = CONFIG) -> dict[str, Any]:
     return entry
 
 
-def start_policy_at_rest(model: Any, pneumatics: Any) -> None:
-    """Make a policy's mean action the env's starting command (``start_pressures``).
-
-    SB3 initialises the action head with weights of scale 0.01 and a zero bias, so a new
-    policy commands about the zero action: the middle of every chamber's range, which
-    drops the trusses onto their ground (85 mm and more from any target); PPO then spends
-    a few hundred thousand steps finding out how to lift them. With the bias at the
-    starting command, the first rollouts explore around the standing robot.
-    """
-    bias = model.policy.action_net.bias
-    action = pneumatics.action_from_command(start_pressures(pneumatics))
-    with torch.no_grad():
-        bias.copy_(torch.as_tensor(action, dtype=bias.dtype))
-
-
-class StartAtRest(BaseCallback):
-    """``start_policy_at_rest`` as a callback, for the config's ``callback`` key (which
-    rl-baselines3-zoo reads too): a policy that has not trained yet starts at the standing
-    command; a resumed one is left as it is."""
-
-    def _on_training_start(self) -> None:
-        if self.model.num_timesteps == 0:
-            start_policy_at_rest(self.model, self.training_env.get_attr("pneumatics", indices=[0])[0])
-
-    def _on_step(self) -> bool:
-        return True
-
-
-def config_callbacks(entry: dict[str, Any]) -> list[BaseCallback]:
-    """The callbacks a config entry names under ``callback``, as rl-baselines3-zoo builds
-    them: a fully qualified class name, or a list of names or ``{name: kwargs}``."""
-    names = entry.get("callback") or []
-    callbacks = []
-    for name in names if isinstance(names, list) else [names]:
+def _named_classes(names: Any, key: str) -> list[tuple[Any, dict[str, Any]]]:
+    """The classes a config entry names under ``key``, as rl-baselines3-zoo reads them: a
+    fully qualified class name, or a list of names or ``{name: kwargs}``; with their kwargs."""
+    classes = []
+    for name in (names or []) if isinstance(names, list) else [names] if names else []:
         kwargs: dict[str, Any] = {}
         if isinstance(name, dict):
             if len(name) != 1:
-                raise ValueError(f"a callback entry must be one class name with its kwargs, got {name!r}")
+                raise ValueError(f"a {key} entry must be one class name with its kwargs, got {name!r}")
             (name, kwargs), = name.items()
         module, _, attribute = name.rpartition(".")
         if not module:
-            raise ValueError(f"callback must be a fully qualified class name (module.Class), got {name!r}")
-        callbacks.append(getattr(importlib.import_module(module), attribute)(**(kwargs or {})))
-    return callbacks
+            raise ValueError(f"{key} must be a fully qualified class name (module.Class), got {name!r}")
+        classes.append((getattr(importlib.import_module(module), attribute), dict(kwargs or {})))
+    return classes
+
+
+def config_callbacks(entry: dict[str, Any]) -> list[BaseCallback]:
+    """The callbacks a config entry names under ``callback``, built as rl-baselines3-zoo
+    builds them."""
+    return [cls(**kwargs) for cls, kwargs in _named_classes(entry.get("callback"), "callback")]
+
+
+def wrap_vec_env(venv: VecEnv, wrappers: Any) -> VecEnv:
+    """``venv`` inside the VecEnvWrappers a config entry names under ``vec_env_wrapper``
+    (the zoo's key and format), the first innermost."""
+    for cls, kwargs in _named_classes(wrappers, "vec_env_wrapper"):
+        venv = cls(venv, **kwargs)
+    return venv
 
 
 def checkpoint_statistics(checkpoint: Path) -> Path:
@@ -176,9 +169,10 @@ def train(env_id: str, seed: int = 0, timesteps: int | None = None, out: Path | 
     normalize = entry.get("normalize") or {}
     normalize = {"norm_obs": True, "norm_reward": True} if normalize is True else dict(normalize)
     env_kwargs = dict(entry.get("env_kwargs") or {})  # the zoo's key: the training env only
-    train_env = VecMonitor(make_sb3_vec_env(env_id, num_envs=n_envs, **env_kwargs))
+    wrappers = entry.get("vec_env_wrapper")
+    train_env = wrap_vec_env(VecMonitor(make_sb3_vec_env(env_id, num_envs=n_envs, **env_kwargs)), wrappers)
     train_env.seed(seed)
-    eval_env = VecMonitor(make_sb3_vec_env(env_id, num_envs=min(n_envs, 8)))
+    eval_env = wrap_vec_env(VecMonitor(make_sb3_vec_env(env_id, num_envs=min(n_envs, 8))), wrappers)
     eval_env.seed(seed + 10_000)
     kwargs = {k: v for k, v in entry.items() if k not in ZOO_KEYS}
     if resume is not None:
@@ -207,6 +201,7 @@ def train(env_id: str, seed: int = 0, timesteps: int | None = None, out: Path | 
         "command": "python -m agents.ppo " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("ppo.py")
         else f"agents.ppo.train({env_id!r}, seed={seed}, timesteps={timesteps})",
         "env_id": env_id, "seed": seed, "timesteps": timesteps, "n_envs": n_envs, "torch_threads": threads,
+        "vec_env_wrapper": wrappers,
         "wall_seconds": round(wall, 1), "steps_per_second": round(timesteps / wall, 1),
         "machine": f"{platform.machine()}, {platform.python_version()}",
     }
@@ -218,7 +213,11 @@ def train(env_id: str, seed: int = 0, timesteps: int | None = None, out: Path | 
 
 class PPOPolicy:
     """A trained model and its normalisation statistics as a policy (``predict``).
-    Loading unpickles both: only load files you trust."""
+    Loading unpickles both: only load files you trust.
+
+    A model trained inside ``PressureRateVecEnv`` (its ``training.json`` says so) gets the
+    same command layer here: ``predict`` keeps the command as the policy's ``state``,
+    restarts it at each ``episode_start`` and returns it as the env's action."""
 
     def __init__(self, directory: str | Path) -> None:
         directory = Path(directory)
@@ -227,12 +226,28 @@ class PPOPolicy:
 
         with open(directory / "vecnormalize.pkl", "rb") as stream:
             self.statistics = pickle.load(stream)  # a VecNormalize without its venv
+        facts = json.loads((directory / "training.json").read_text())
+        self.layer: PressureRateCommand | None = None
+        for cls, kwargs in _named_classes(facts.get("vec_env_wrapper"), "vec_env_wrapper"):
+            if cls is not PressureRateVecEnv:
+                raise ValueError(f"PPOPolicy cannot apply the vec_env_wrapper {cls.__name__} of {directory}")
+            pneumatics = gym.make(facts["env_id"]).unwrapped.pneumatics
+            self.layer = PressureRateCommand(pneumatics, **kwargs)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        normalised = self.statistics.normalize_obs(np.asarray(observation, dtype=np.float32))
-        action, state = self.model.predict(normalised, state=state, episode_start=episode_start,
-                                           deterministic=deterministic)
-        return action, state
+        observation = np.asarray(observation, dtype=np.float32)
+        if self.layer is None:
+            normalised = self.statistics.normalize_obs(observation)
+            return self.model.predict(normalised, state=state, episode_start=episode_start,
+                                      deterministic=deterministic)
+        batch = observation.reshape(-1, observation.shape[-1])
+        command = np.repeat(self.layer.start[None], len(batch), axis=0) if state is None else np.array(state)
+        if episode_start is not None:
+            command[np.asarray(episode_start, dtype=bool).reshape(-1)] = self.layer.start
+        normalised = self.statistics.normalize_obs(np.concatenate([batch, command], axis=1).astype(np.float32))
+        action, _ = self.model.predict(normalised, deterministic=deterministic)
+        command = self.layer.advance(command, action)
+        return command.reshape(*observation.shape[:-1], -1).copy(), command
 
 
 def main(argv: Sequence[str] | None = None) -> None:

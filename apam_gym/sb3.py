@@ -24,21 +24,31 @@ module ``apam_gym.zoo`` sets the hook when imported, so that
     python -m rl_zoo3.train --gym-packages apam_gym.zoo --algo ppo --env apam_gym/Triangle-v0
 
 trains on the native vector env.
+
+``PressureRateVecEnv`` (the zoo's ``vec_env_wrapper``) makes a policy's action a rate
+of the chamber pressures in the APAM's antagonistic coordinates (``PressureRateCommand``):
+the policy moves a command that the wrapper holds, and observes it. A policy of this kind
+integrates its action, so it holds a steady state with a zero action, and its two
+actions per APAM act mostly on length and on stiffness.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
+from apam_gym.env import start_pressures
+from apam_gym.pneumatics import Pneumatics
 from apam_gym.vector_env import ApamVectorEnv
 
-__all__ = ["FactoryVecEnv", "SB3VecEnv", "make_sb3_vec_env"]
+__all__ = ["FactoryVecEnv", "PressureRateCommand", "PressureRateVecEnv", "SB3VecEnv", "make_sb3_vec_env"]
 
 # per-truss info keys copied into SB3's per-env info dicts
 _INFO_KEYS = ("is_success", "apex_error", "apex_stiffness", "numerical_failure")
@@ -141,3 +151,95 @@ def make_sb3_vec_env(env_id: str, num_envs: int, **kwargs: Any) -> SB3VecEnv:
     env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
                        autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
     return SB3VecEnv(env)
+
+
+class PressureRateCommand:
+    """The command layer of a rate policy: its action moves a held command.
+
+    Each APAM's action pair ``(a_0, a_1)``, clipped to [-1, 1], moves the command each env
+    step in the APAM's antagonistic coordinates:
+    - ``a_0`` moves both chambers by ``rate * a_0`` Pa, which keeps the gap ``p_out - p_in``;
+    - ``a_1`` scales the gap by ``exp(gap_rate * a_1)`` (the outer chamber moves).
+
+    At a given length the member's axial stiffness is proportional to the gap
+    (``MemberModel.tension_and_stiffness``), so ``a_1`` moves the stiffness's logarithm,
+    the scale of the observation's ``ln(k_apex / k_goal)``. A logarithm also spans the
+    gaps the task needs, from a few Pa to the chamber range: a load nearly across the
+    single APAM's guide asks for an axial stiffness under 1 N/m. ``a_0`` acts mostly on
+    length. The gap stays at least ``GAP_FLOOR`` (1 Pa), so it can always grow again (a
+    gap the chamber limits closed counts as the floor).
+
+    The command stays within the chamber limits. It is held in the env's action units
+    ([-1, 1] per chamber, ``Pneumatics.command_from_action``) and starts each episode at
+    the env's starting command (``start_pressures``).
+
+    Arguments: ``pneumatics``, the env's; ``rate`` in Pa per env step; ``gap_rate``, the
+    largest change of the gap's natural logarithm per env step.
+    """
+
+    GAP_FLOOR = 1.0  # Pa
+
+    def __init__(self, pneumatics: Pneumatics, rate: float, gap_rate: float) -> None:
+        for name, value, high, unit in (("rate", rate, math.inf, "Pa per env step"),
+                                        ("gap_rate", gap_rate, 10.0, "per env step")):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (0 < value <= high):
+                raise ValueError(f"{name} must be a number in (0, {high:g}] ({unit}), got {value!r}")
+        self.rate, self.gap_rate = float(rate), float(gap_rate)
+        self.pneumatics = pneumatics
+        self.n = pneumatics.n
+        self.start = pneumatics.action_from_command(start_pressures(pneumatics)).ravel()
+
+    def advance(self, command: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """The command ``(..., 2 n)`` one env step after ``command`` under ``action``."""
+        action = np.asarray(action, dtype=float)
+        if action.shape[-1:] != (2 * self.n,):
+            raise ValueError(f"action must have 2 n = {2 * self.n} entries per env, got shape {action.shape}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action must be finite, got {action!r}")
+        pairs = np.clip(action, -1.0, 1.0).reshape(*action.shape[:-1], self.n, 2)
+        pascals = self.pneumatics.command_from_action(command)
+        inner = pascals[..., 0] + self.rate * pairs[..., 0]
+        gap = np.maximum(pascals[..., 1] - pascals[..., 0], self.GAP_FLOOR) * np.exp(self.gap_rate * pairs[..., 1])
+        gap = np.maximum(gap, self.GAP_FLOOR)
+        return self.pneumatics.action_from_command(np.stack([inner, inner + gap], axis=-1))
+
+
+class PressureRateVecEnv(VecEnvWrapper):
+    """An SB3 vec env of apam_gym whose actions are pressure rates (``PressureRateCommand``).
+
+    The wrapper holds every env's command and steps the env with it. It appends the
+    command to the observation (2 n entries in [-1, 1]), and to ``terminal_observation``
+    (the command of the episode's last step). An env whose episode ends starts again
+    at the starting command. Usable as rl-baselines3-zoo's ``vec_env_wrapper``:
+    ``{apam_gym.sb3.PressureRateVecEnv: {rate: 1000.0, gap_rate: 0.5}}``.
+    """
+
+    def __init__(self, venv: VecEnv, rate: float, gap_rate: float) -> None:
+        self.layer = PressureRateCommand(venv.get_attr("pneumatics", indices=[0])[0], rate, gap_rate)
+        size = self.layer.start.size
+        inner = venv.observation_space
+        observation_space = spaces.Box(np.concatenate([inner.low, -np.ones(size)]).astype(np.float32),
+                                       np.concatenate([inner.high, np.ones(size)]).astype(np.float32),
+                                       dtype=np.float32)
+        super().__init__(venv, observation_space=observation_space)
+        self.commands = np.repeat(self.layer.start[None], venv.num_envs, axis=0)
+
+    def _observe(self, observation: np.ndarray) -> np.ndarray:
+        return np.concatenate([observation, self.commands], axis=1).astype(np.float32)
+
+    def reset(self) -> np.ndarray:
+        observation = self.venv.reset()
+        self.commands[:] = self.layer.start
+        return self._observe(observation)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self.commands = self.layer.advance(self.commands, actions)
+        self.venv.step_async(self.commands)
+
+    def step_wait(self):
+        observation, reward, done, infos = self.venv.step_wait()
+        for k in np.flatnonzero(done).tolist():
+            infos[k]["terminal_observation"] = np.concatenate(
+                [infos[k]["terminal_observation"], self.commands[k]]).astype(np.float32)
+            self.commands[k] = self.layer.start
+        return self._observe(observation), reward, done, infos

@@ -194,9 +194,14 @@ def test_inverse_controller_uses_only_the_model_and_the_observation():
 def test_compare_runs_every_controller_on_the_same_episodes(tmp_path, capsys):
     from agents.compare import main
 
-    main(["--episodes", "1", "--conditions", "nominal", "--plots", str(tmp_path / "c_")])
+    from agents.compare import ZeroAction
+
+    main(["--episodes", "1", "--first-seed", "3", "--conditions", "nominal", "--plots", str(tmp_path / "c_")])
     out = capsys.readouterr().out
     assert "| inverse on `apam_gym/Triangle-v0`" in out and "| zero action on" in out
+    # the episode of seed 3: the zero action's row but for its compute time
+    alone = evaluate(ZeroAction(gym.make("apam_gym/Triangle-v0")), "apam_gym/Triangle-v0", seeds=[3])
+    assert alone.markdown("zero action").splitlines()[2].rsplit("|", 2)[0] in out
     assert "| inverse: stiffness goal (N/m) |" in out and "| zero action: stiffness goal (N/m) |" in out
     assert (tmp_path / "c_trajectories.png").stat().st_size > 0
     assert (tmp_path / "c_error_vs_compute.png").stat().st_size > 0
@@ -260,13 +265,15 @@ def test_the_ppo_config_is_a_valid_zoo_config(tmp_path):
     """Every entry of configs/ppo/apam_gym.yml has the zoo's keys or PPO's own arguments
     (a misspelt one would reach PPO as an error only at training time), its callbacks
     build, and its env_kwargs are options the env accepts; a ``lin_`` schedule goes from
-    its value to 0 as the zoo's does, anything else is refused."""
+    its value to 0 as the zoo's does, anything else is refused; its vec_env_wrappers wrap
+    the id's vec env."""
     import inspect
 
     import yaml
     from stable_baselines3 import PPO
 
-    from agents.ppo import CONFIG, ZOO_KEYS, StartAtRest, config_callbacks, load_hyperparameters
+    from agents.ppo import CONFIG, ZOO_KEYS, config_callbacks, load_hyperparameters, wrap_vec_env
+    from apam_gym.sb3 import make_sb3_vec_env
 
     arguments = set(inspect.signature(PPO.__init__).parameters) - {"self", "env"}
     with open(CONFIG) as stream:
@@ -275,8 +282,11 @@ def test_the_ppo_config_is_a_valid_zoo_config(tmp_path):
     for env_id in ids:
         entry = load_hyperparameters(env_id)
         assert set(entry) - ZOO_KEYS <= arguments, env_id
-        assert [type(c) for c in config_callbacks(entry)] == [StartAtRest]
-        gym.make(env_id, **entry.get("env_kwargs", {})).close()
+        config_callbacks(entry)
+        venv = wrap_vec_env(make_sb3_vec_env(env_id, num_envs=1, **entry.get("env_kwargs", {})),
+                            entry.get("vec_env_wrapper"))
+        venv.reset()
+        venv.close()
     (tmp_path / "lin.yml").write_text("apam_gym/Single-v0: {learning_rate: lin_0.001, clip_range: 0.2}\n")
     schedule = load_hyperparameters("apam_gym/Single-v0", tmp_path / "lin.yml")["learning_rate"]
     assert (schedule(1.0), schedule(0.25), schedule(0.0)) == (0.001, 0.00025, 0.0)
@@ -284,17 +294,21 @@ def test_the_ppo_config_is_a_valid_zoo_config(tmp_path):
     with pytest.raises(ValueError, match="learning_rate must be a number or lin_"):
         load_hyperparameters("apam_gym/Single-v0", tmp_path / "bad.yml")
     with pytest.raises(ValueError, match="fully qualified"):
-        config_callbacks({"callback": "StartAtRest"})
+        config_callbacks({"callback": "EvalCallback"})
 
 
 def test_training_script_runs_end_to_end(tmp_path):
     """agents/ppo.py trains 2,048 steps on the native vector env, with its evaluation and
-    checkpoint callbacks, writes the model, the normalisation statistics and the facts of
-    the run, and the result loads as a policy for evaluate."""
+    checkpoint callbacks and the config's vec_env_wrapper, writes the model, the
+    normalisation statistics and the facts of the run, and the result loads as a policy
+    for evaluate."""
     from agents.ppo import PPOPolicy, checkpoint_statistics, train
 
     facts = train("apam_gym/Single-v0", seed=1, timesteps=2048, out=tmp_path, eval_freq=1024)
     assert facts["timesteps"] == 2048 and facts["wall_seconds"] > 0
+    # the config's pressure-rate layer, recorded for PPOPolicy (which must rebuild it: the
+    # model's observation has the held command appended)
+    assert list(facts["vec_env_wrapper"][0]) == ["apam_gym.sb3.PressureRateVecEnv"]
     for name in ("model.zip", "vecnormalize.pkl", "training.json"):
         assert (tmp_path / name).stat().st_size > 0
     checkpoints = sorted((tmp_path / "checkpoints").glob("ppo_*_steps.zip"))
@@ -318,55 +332,17 @@ def test_training_script_runs_end_to_end(tmp_path):
         train("apam_gym/Single-v0", timesteps=64, out=tmp_path / "bad", resume=tmp_path / "model.zip")
 
 
-def test_a_new_policy_starts_at_the_standing_command():
-    """``start_policy_at_rest`` sets a fresh PPO policy's mean action to the env's starting
-    command, so its first rollouts hold the triangle up near its start; SB3's own
-    initialisation (a zero action-head bias) commands about the zero action, which drops
-    the truss onto its ground (the zero action's final error is 85 mm and more)."""
-    from stable_baselines3 import PPO
-
-    from agents.ppo import StartAtRest, start_policy_at_rest
-    from apam_gym.env import start_pressures
-
-    env_id = "apam_gym/Triangle-v0"
-    env = gym.make(env_id)
-    pneumatics = env.unwrapped.model.pneumatics
-    standing = pneumatics.action_from_command(start_pressures(pneumatics))
-    finals = {}
-    for at_rest in (False, True):
-        model = PPO("MlpPolicy", env, seed=0, device="cpu")
-        if at_rest:
-            start_policy_at_rest(model, pneumatics)
-        observation, _ = env.reset(seed=3)
-        action, _ = model.predict(observation, deterministic=True)
-        if at_rest:  # the head's weights are of scale 0.01: measured within 0.006 of the bias
-            np.testing.assert_allclose(action, standing, atol=0.02)
-        result = evaluate(model, env_id, seeds=[3])
-        finals[at_rest] = result.records[0].final_error
-    # the config's callback does the same for a policy that has not trained, and leaves a
-    # resumed one alone
-    for timesteps, expected in ((0, standing), (64, np.zeros_like(standing))):
-        model = PPO("MlpPolicy", env, seed=0, device="cpu")
-        model.num_timesteps = timesteps
-        callback = StartAtRest()
-        callback.init_callback(model)
-        callback.on_training_start({}, {})
-        np.testing.assert_allclose(model.policy.action_net.bias.detach().numpy(), expected, atol=1e-7)
-    assert finals[False] > 0.06  # m: on the ground (measured 85 to 91 mm)
-    assert finals[True] < 0.04  # m: standing under the loads (measured 17 to 29 mm)
-
-
 SHIPPED = sorted(p for p in (Path(__file__).resolve().parents[1] / "agents" / "models").glob("*-v0")
                  if (p / "model.zip").exists())
 
 
 @pytest.mark.parametrize("directory", SHIPPED, ids=[p.name for p in SHIPPED])
 def test_shipped_ppo_models_beat_the_zero_action(directory):
-    """Each shipped PPO model loads with its statistics and tracks the target better than
-    the zero action on 5 seeded episodes (the zero action's RMSE is 85 mm and more: the
-    truss sags onto its limits). The triangle's model also meets the task on most of them
-    (4 of 5 measured, 70 % of the comparison's 20): a model that no longer does, or an env
-    change that breaks it, fails here."""
+    """Each shipped PPO model loads with its statistics (and its command layer, where it
+    was trained with one) and tracks the target better than the zero action on 5 seeded
+    episodes (the zero action's RMSE is about 80 mm or more: the truss sags onto its limits).
+    Each also meets the task on most of them (80 % to 95 % of the comparison's 20): a
+    model that no longer does, or an env change that breaks it, fails here."""
     from agents.compare import ZeroAction
     from agents.ppo import PPOPolicy
 
@@ -374,5 +350,4 @@ def test_shipped_ppo_models_beat_the_zero_action(directory):
     ppo = evaluate(PPOPolicy(directory), env_id, seeds=range(5))
     zero = evaluate(ZeroAction(gym.make(env_id)), env_id, seeds=range(5))
     assert ppo.summaries[0].tracking_rmse < 0.5 * zero.summaries[0].tracking_rmse
-    if directory.name == "Triangle-v0":
-        assert sum(record.success for record in ppo.records) >= 3
+    assert sum(record.success for record in ppo.records) >= 3

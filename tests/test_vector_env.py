@@ -362,3 +362,69 @@ def test_factory_vec_env_takes_sb3s_vec_env_class_call():
     assert done.all()
     assert [info["episode"]["l"] for info in infos] == [200] * 3
     assert np.allclose([info["episode"]["r"] for info in infos], total, rtol=1e-6)
+
+
+def test_pressure_rate_command_moves_shift_and_gap():
+    """A rate action moves the held command as stated: ``a_0`` both chambers by ``rate`` Pa
+    (the gap kept), ``a_1`` the gap by the factor ``exp(gap_rate a_1)`` (the inner chamber
+    kept); the command stops at the chamber limits, actions beyond [-1, 1] count as +-1,
+    a gap shrunk onto the floor grows again, and bad input raises."""
+    from apam_gym.sb3 import PressureRateCommand
+
+    pneumatics = gym.make("apam_gym/Triangle-v0").unwrapped.pneumatics
+    layer = PressureRateCommand(pneumatics, rate=700.0, gap_rate=0.3)
+    start = layer.start
+    pascals = pneumatics.command_from_action(start)  # p_in 0, p_out 10 kPa: a gap of 10 kPa
+    gap = pascals[:, 1] - pascals[:, 0]
+    assert np.array_equal(layer.advance(start, np.zeros(4)), start)
+    moved = pneumatics.command_from_action(layer.advance(start, np.array([1.0, 0.0, -1.0, 0.5])))
+    np.testing.assert_allclose(moved[:, 0] - pascals[:, 0], [700.0, -700.0], atol=1e-9)
+    np.testing.assert_allclose(moved[:, 1] - moved[:, 0], gap * np.exp([0.0, 0.15]), rtol=1e-12)
+    clipped = pneumatics.command_from_action(layer.advance(start, np.array([0.0, -4.0, 0.0, 0.0])))
+    np.testing.assert_allclose(clipped[0], [0.0, gap[0] * np.exp(-0.3)], atol=1e-9)
+    command = start
+    for _ in range(200):  # 140 kPa down, the gap onto its floor: every chamber on its lower limit
+        command = layer.advance(command, -np.ones(4))
+    assert np.array_equal(pneumatics.command_from_action(command), np.broadcast_to(pneumatics.lower, (2, 2)))
+    command = start
+    for _ in range(60):  # the gap onto its 1 Pa floor (10 kPa * exp(-18))
+        command = layer.advance(command, np.array([0.0, -1.0, 0.0, 0.0]))
+    floor = pneumatics.command_from_action(command)[0]
+    assert floor[1] - floor[0] == pytest.approx(1.0, rel=1e-6)
+    grown = pneumatics.command_from_action(layer.advance(command, np.array([0.0, 1.0, 0.0, 0.0])))[0]
+    assert grown[1] - grown[0] == pytest.approx(np.exp(0.3), rel=1e-6)
+    for name, bad in (("rate", 0.0), ("rate", -1.0), ("rate", math.nan), ("gap_rate", 11.0), ("gap_rate", True)):
+        with pytest.raises(ValueError, match=rf"{name} must be a number in \(0, "):
+            PressureRateCommand(pneumatics, **{"rate": 1.0, "gap_rate": 0.1, name: bad})
+    with pytest.raises(ValueError, match="finite"):
+        layer.advance(start, np.array([np.nan, 0.0, 0.0, 0.0]))
+    with pytest.raises(ValueError, match=r"2 n = 4 entries"):
+        layer.advance(start, np.zeros(3))
+
+
+def test_pressure_rate_vec_env_holds_observes_and_restarts_its_commands():
+    """``PressureRateVecEnv`` steps the env with the command it holds (the chambers settle
+    on it under zero actions), appends it to the observation and to the terminal
+    observation, and restarts an ended episode at the starting command."""
+    from apam_gym.sb3 import PressureRateVecEnv, make_sb3_vec_env
+
+    venv = PressureRateVecEnv(make_sb3_vec_env("apam_gym/Single-v0", num_envs=2, max_episode_steps=30),
+                              rate=2000.0, gap_rate=0.5)
+    venv.seed(0)
+    first = venv.reset()
+    inner = venv.venv.observation_space.shape[0]
+    assert first.shape == (2, inner + 2)
+    np.testing.assert_allclose(first[:, inner:], np.repeat(venv.layer.start[None], 2, axis=0), rtol=1e-6)
+    observation, _, done, _ = venv.step(np.array([[1.0, 0.0], [0.0, -1.0]]))
+    command = venv.commands.copy()
+    np.testing.assert_allclose(observation[:, inner:], command, rtol=1e-6)
+    for _ in range(28):  # 0.56 s = 11 time constants of the chambers: exp(-11) of the step
+        observation, _, done, infos = venv.step(np.zeros((2, 2)))
+    assert not done.any()
+    pressures = observation[:, 6:8]  # the observation's chamber rows, in action units
+    np.testing.assert_allclose(pressures, command, atol=1e-4)
+    observation, _, done, infos = venv.step(np.zeros((2, 2)))
+    assert done.all()
+    for k in range(2):
+        np.testing.assert_allclose(infos[k]["terminal_observation"][inner:], command[k], rtol=1e-6)
+    np.testing.assert_allclose(observation[:, inner:], np.repeat(venv.layer.start[None], 2, axis=0), rtol=1e-6)
