@@ -95,9 +95,10 @@ def _trajectory(controller_name: str, env_id: str, seed: int) -> tuple[np.ndarra
     env = gym.make(env_id)
     policy = CONTROLLERS[controller_name](env)
     observation, info = env.reset(seed=seed)
-    apex, target, start = [info["apex_position"]], [info["target"]], True
+    apex, target, start, state = [info["apex_position"]], [info["target"]], True, None
     while True:
-        action, _ = policy.predict(observation, episode_start=np.array([start]))
+        # the state goes back in: a rate policy's held command is its state (PPOPolicy)
+        action, state = policy.predict(observation, state=state, episode_start=np.array([start]))
         start = False
         observation, _, terminated, truncated, info = env.step(action)
         apex.append(info["apex_position"])
@@ -185,7 +186,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                 records = stiffness_demonstration(make(gym.make(env_id)), env_id)
                 print(deflection_markdown(records, name), end="\n\n", flush=True)
     if args.plots:
-        for path in _plots(results, env_ids, 0, args.plots):
+        for path in _plots(results, env_ids, args.first_seed, args.plots):
             print(f"plot written to {path}")
 
 

@@ -17,15 +17,15 @@ episodes, the README has the history):
 - a pressure-rate layer, the config's ``vec_env_wrapper``
   ``apam_gym.sb3.PressureRateVecEnv``. The policy moves a held command, both chambers
   of an APAM together or its gap ``p_out - p_in`` by a factor, and observes it. A zero
-  action holds the command, which starts at the standing one. The axial stiffness is
-  proportional to the gap, so the second action moves ln(stiffness), the scale of the
-  observation's stiffness error. Single-v0's APAM holds its 200 g with a few kPa, in a
-  band about 3 % of the inner chamber's range wide, and a load nearly across its guide
-  asks for a gap of a few Pa. Under absolute actions PPO learned position or stiffness
-  there but not both: 0 % to 5 % (Triangle-v0 90 %, Tripod-v0 10 %);
+  action holds the command, which starts at the standing one. At a given length the
+  axial stiffness is proportional to the gap, so the second action moves
+  ln(stiffness), the scale of the observation's stiffness error. Single-v0's APAM holds
+  its 200 g with a few kPa, in a band about 3 % of the inner chamber's range wide, and a
+  load nearly across its guide asks for a gap of a few Pa. Under absolute actions PPO
+  learned position or stiffness there but not both: 0 % to 5 % (Triangle-v0 90 %,
+  Tripod-v0 10 %);
 - gamma 0.9 (0.98 before): every 0.5 s a new random load makes the future beyond the
-  current one noise. On Single-v0 with the layer (a gap moved in Pa, not by a factor),
-  gamma 0.98 / 0.95 / 0.9 gave 35 % / 45 % / 65 %;
+  current one noise;
 - a training stiffness weight of 3 (the config's ``env_kwargs``; evaluation keeps the
   task's 0.5). Under the task's weight the policy holds the truss too stiff, the cheap
   way to resist the loads.
@@ -217,7 +217,9 @@ class PPOPolicy:
 
     A model trained inside ``PressureRateVecEnv`` (its ``training.json`` says so) gets the
     same command layer here: ``predict`` keeps the command as the policy's ``state``,
-    restarts it at each ``episode_start`` and returns it as the env's action."""
+    restarts it at each ``episode_start`` and returns it as the env's action. Callers
+    must pass the returned state back in, as SB3's recurrent policies require; a
+    directory without ``training.json`` has no layer."""
 
     def __init__(self, directory: str | Path) -> None:
         directory = Path(directory)
@@ -226,13 +228,15 @@ class PPOPolicy:
 
         with open(directory / "vecnormalize.pkl", "rb") as stream:
             self.statistics = pickle.load(stream)  # a VecNormalize without its venv
-        facts = json.loads((directory / "training.json").read_text())
+        facts_file = directory / "training.json"
+        facts = json.loads(facts_file.read_text()) if facts_file.exists() else {}
         self.layer: PressureRateCommand | None = None
         for cls, kwargs in _named_classes(facts.get("vec_env_wrapper"), "vec_env_wrapper"):
             if cls is not PressureRateVecEnv:
                 raise ValueError(f"PPOPolicy cannot apply the vec_env_wrapper {cls.__name__} of {directory}")
-            pneumatics = gym.make(facts["env_id"]).unwrapped.pneumatics
-            self.layer = PressureRateCommand(pneumatics, **kwargs)
+            env = gym.make(facts["env_id"])
+            self.layer = PressureRateCommand(env.unwrapped.pneumatics, **kwargs)
+            env.close()
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         observation = np.asarray(observation, dtype=np.float32)

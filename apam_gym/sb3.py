@@ -161,17 +161,19 @@ class PressureRateCommand:
     - ``a_0`` moves both chambers by ``rate * a_0`` Pa, which keeps the gap ``p_out - p_in``;
     - ``a_1`` scales the gap by ``exp(gap_rate * a_1)`` (the outer chamber moves).
 
-    At a given length the member's axial stiffness is proportional to the gap
-    (``MemberModel.tension_and_stiffness``), so ``a_1`` moves the stiffness's logarithm,
-    the scale of the observation's ``ln(k_apex / k_goal)``. A logarithm also spans the
-    gaps the task needs, from a few Pa to the chamber range: a load nearly across the
-    single APAM's guide asks for an axial stiffness under 1 N/m. ``a_0`` acts mostly on
-    length. The gap stays at least ``GAP_FLOOR`` (1 Pa), so it can always grow again (a
-    gap the chamber limits closed counts as the floor).
+    At a given length the member's axial stiffness is proportional to the gap while
+    ``p_out > p_in``, and 0 otherwise (``MemberModel.tension_and_stiffness``). So ``a_1``
+    moves the stiffness's logarithm, the scale of the observation's
+    ``ln(k_apex / k_goal)``. A logarithm also spans the gaps the task needs, from a few Pa
+    to the chamber range: a load nearly across the single APAM's guide asks for an axial
+    stiffness under 1 N/m. ``a_0`` acts mostly on length. The gap stays at least
+    ``GAP_FLOOR`` (1 Pa), so it can always grow again (a gap the chamber limits closed
+    counts as the floor).
 
     The command stays within the chamber limits. It is held in the env's action units
     ([-1, 1] per chamber, ``Pneumatics.command_from_action``) and starts each episode at
-    the env's starting command (``start_pressures``).
+    the env's starting command (``start_pressures``; with ``reset_noise`` the chambers
+    start elsewhere, and move toward that command).
 
     Arguments: ``pneumatics``, the env's; ``rate`` in Pa per env step; ``gap_rate``, the
     largest change of the gap's natural logarithm per env step.

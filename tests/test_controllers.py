@@ -192,9 +192,7 @@ def test_inverse_controller_uses_only_the_model_and_the_observation():
 
 
 def test_compare_runs_every_controller_on_the_same_episodes(tmp_path, capsys):
-    from agents.compare import main
-
-    from agents.compare import ZeroAction
+    from agents.compare import ZeroAction, main
 
     main(["--episodes", "1", "--first-seed", "3", "--conditions", "nominal", "--plots", str(tmp_path / "c_")])
     out = capsys.readouterr().out
@@ -273,7 +271,7 @@ def test_the_ppo_config_is_a_valid_zoo_config(tmp_path):
     from stable_baselines3 import PPO
 
     from agents.ppo import CONFIG, ZOO_KEYS, config_callbacks, load_hyperparameters, wrap_vec_env
-    from apam_gym.sb3 import make_sb3_vec_env
+    from apam_gym.sb3 import PressureRateVecEnv, make_sb3_vec_env
 
     arguments = set(inspect.signature(PPO.__init__).parameters) - {"self", "env"}
     with open(CONFIG) as stream:
@@ -282,10 +280,11 @@ def test_the_ppo_config_is_a_valid_zoo_config(tmp_path):
     for env_id in ids:
         entry = load_hyperparameters(env_id)
         assert set(entry) - ZOO_KEYS <= arguments, env_id
-        config_callbacks(entry)
-        venv = wrap_vec_env(make_sb3_vec_env(env_id, num_envs=1, **entry.get("env_kwargs", {})),
-                            entry.get("vec_env_wrapper"))
-        venv.reset()
+        config_callbacks(entry)  # builds, or raises
+        inner = make_sb3_vec_env(env_id, num_envs=1, **entry.get("env_kwargs", {}))
+        venv = wrap_vec_env(inner, entry.get("vec_env_wrapper"))
+        assert isinstance(venv, PressureRateVecEnv), env_id
+        assert venv.reset().shape == (1, inner.observation_space.shape[0] + inner.action_space.shape[0])
         venv.close()
     (tmp_path / "lin.yml").write_text("apam_gym/Single-v0: {learning_rate: lin_0.001, clip_range: 0.2}\n")
     schedule = load_hyperparameters("apam_gym/Single-v0", tmp_path / "lin.yml")["learning_rate"]
@@ -340,9 +339,10 @@ SHIPPED = sorted(p for p in (Path(__file__).resolve().parents[1] / "agents" / "m
 def test_shipped_ppo_models_beat_the_zero_action(directory):
     """Each shipped PPO model loads with its statistics (and its command layer, where it
     was trained with one) and tracks the target better than the zero action on 5 seeded
-    episodes (the zero action's RMSE is about 80 mm or more: the truss sags onto its limits).
-    Each also meets the task on most of them (80 % to 95 % of the comparison's 20): a
-    model that no longer does, or an env change that breaks it, fails here."""
+    episodes (the zero action's RMSE is 72 to 87 mm in the comparison: the truss sags onto
+    its limits). Each also meets the task on most of them (95 % to 100 % of the
+    comparison's 20): a model that no longer does, or an env change that breaks it, fails
+    here."""
     from agents.compare import ZeroAction
     from agents.ppo import PPOPolicy
 
@@ -351,3 +351,42 @@ def test_shipped_ppo_models_beat_the_zero_action(directory):
     zero = evaluate(ZeroAction(gym.make(env_id)), env_id, seeds=range(5))
     assert ppo.summaries[0].tracking_rmse < 0.5 * zero.summaries[0].tracking_rmse
     assert sum(record.success for record in ppo.records) >= 3
+
+
+def test_ppo_policy_applies_the_models_command_layer():
+    """``PPOPolicy`` on a model trained inside ``PressureRateVecEnv`` commands what the
+    training stack (VecNormalize over the layer, the model's action) applies, step by
+    step on the same observations and across an episode's end (the command restarts at
+    ``episode_start``); the state handed in is not changed."""
+    import json
+
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.ppo import MODELS, PPOPolicy, wrap_vec_env
+    from apam_gym.sb3 import make_sb3_vec_env
+
+    directory = MODELS / "Triangle-v0"
+    policy = PPOPolicy(directory)
+    assert policy.layer is not None
+    wrappers = json.loads((directory / "training.json").read_text())["vec_env_wrapper"]
+    layered = wrap_vec_env(make_sb3_vec_env("apam_gym/Triangle-v0", num_envs=1, max_episode_steps=4), wrappers)
+    stack = VecNormalize.load(str(directory / "vecnormalize.pkl"), layered)
+    stack.training, stack.norm_reward = False, False
+    stack.seed(5)
+    normalised = stack.reset()
+    inner = layered.venv.observation_space.shape[0]
+    state, start, ends = None, True, 0
+    for _ in range(7):
+        action, _ = policy.model.predict(normalised, deterministic=True)
+        raw = stack.get_original_obs()[0, :inner]
+        handed = None if state is None else np.array(state)
+        command, state_out = policy.predict(raw, state=state, episode_start=np.array([start]))
+        if state is not None:
+            np.testing.assert_array_equal(state, handed)
+        stack.step_async(action)
+        applied = layered.commands[0].copy()
+        normalised, _, done, _ = stack.step_wait()
+        np.testing.assert_allclose(command, applied, rtol=1e-12, atol=1e-12)
+        state, start = state_out, bool(done[0])
+        ends += int(done[0])
+    assert ends == 1

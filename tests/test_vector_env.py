@@ -405,7 +405,11 @@ def test_pressure_rate_command_moves_shift_and_gap():
 def test_pressure_rate_vec_env_holds_observes_and_restarts_its_commands():
     """``PressureRateVecEnv`` steps the env with the command it holds (the chambers settle
     on it under zero actions), appends it to the observation and to the terminal
-    observation, and restarts an ended episode at the starting command."""
+    observation (the command of the last step), and restarts an ended episode, and only
+    that one, at the starting command. Two envs whose episodes end on different steps,
+    random actions throughout, the commands followed by ``PressureRateCommand`` itself."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
     from apam_gym.sb3 import PressureRateVecEnv, make_sb3_vec_env
 
     venv = PressureRateVecEnv(make_sb3_vec_env("apam_gym/Single-v0", num_envs=2, max_episode_steps=30),
@@ -415,16 +419,31 @@ def test_pressure_rate_vec_env_holds_observes_and_restarts_its_commands():
     inner = venv.venv.observation_space.shape[0]
     assert first.shape == (2, inner + 2)
     np.testing.assert_allclose(first[:, inner:], np.repeat(venv.layer.start[None], 2, axis=0), rtol=1e-6)
-    observation, _, done, _ = venv.step(np.array([[1.0, 0.0], [0.0, -1.0]]))
+    venv.step(np.array([[1.0, 0.0], [0.0, -1.0]]))
     command = venv.commands.copy()
-    np.testing.assert_allclose(observation[:, inner:], command, rtol=1e-6)
     for _ in range(28):  # 0.56 s = 11 time constants of the chambers: exp(-11) of the step
-        observation, _, done, infos = venv.step(np.zeros((2, 2)))
+        observation, _, done, _ = venv.step(np.zeros((2, 2)))
     assert not done.any()
-    pressures = observation[:, 6:8]  # the observation's chamber rows, in action units
+    pressures = observation[:, 6:8]  # the observation's chamber rows (the env's docstring), in action units
     np.testing.assert_allclose(pressures, command, atol=1e-4)
-    observation, _, done, infos = venv.step(np.zeros((2, 2)))
-    assert done.all()
-    for k in range(2):
-        np.testing.assert_allclose(infos[k]["terminal_observation"][inner:], command[k], rtol=1e-6)
-    np.testing.assert_allclose(observation[:, inner:], np.repeat(venv.layer.start[None], 2, axis=0), rtol=1e-6)
+
+    lengths = (5, 8)
+    venv = PressureRateVecEnv(DummyVecEnv([lambda n=n: gym.make("apam_gym/Single-v0", max_episode_steps=n)
+                                           for n in lengths]), rate=1500.0, gap_rate=0.4)
+    venv.seed(1)
+    observation = venv.reset()
+    rng = np.random.default_rng(0)
+    expected = np.repeat(venv.layer.start[None], 2, axis=0)
+    ends = np.zeros(2, dtype=int)
+    for step in range(1, 18):
+        actions = rng.uniform(-1.0, 1.0, size=(2, 2))
+        expected = venv.layer.advance(expected, actions)
+        observation, _, done, infos = venv.step(actions)
+        for k in range(2):
+            if done[k]:
+                ends[k] += 1
+                assert step % lengths[k] == 0
+                np.testing.assert_allclose(infos[k]["terminal_observation"][inner:], expected[k], rtol=1e-6)
+                expected[k] = venv.layer.start
+            np.testing.assert_allclose(observation[k, inner:], expected[k], rtol=1e-6)
+    assert ends.tolist() == [3, 2]

@@ -7,7 +7,7 @@
 #   key): each step the policy moves a held command, both chambers of an APAM together
 #   (rate, Pa per step) or its gap p_out - p_in by a factor (gap_rate, the gap's logarithm
 #   per step), and observes it. A zero action holds the command, which starts at the
-#   standing one; the axial stiffness is proportional to the gap, and a load nearly across
+#   standing one; at a given length the axial stiffness is proportional to the gap, and a load nearly across
 #   the single APAM's guide asks for a gap of a few Pa;
 # - gamma 0.9: a new random load every 0.5 s makes the future beyond the current one noise;
 # - env_kwargs (the training env only; evaluation keeps the task's own reward): a
