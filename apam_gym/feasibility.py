@@ -67,6 +67,7 @@ __all__ = [
     "InversePressures",
     "InverseStatics",
     "StiffnessInterval",
+    "TensionState",
     "Truss",
     "achievable_apex_stiffness",
     "apex_stiffness_interval",
@@ -415,7 +416,9 @@ class ApexStiffness:
     feasible); ``lengths`` (n,) of the configuration; ``tensions`` (n,) and
     ``rigid_tensions`` (r,) at the witness (the least-norm tensions plus the self-stress
     multiple that gives the highest stiffness); ``intervals`` the members' stiffness
-    intervals there; ``positions`` the configuration.
+    intervals there; ``positions`` the configuration; ``candidates`` every feasible
+    tension state scanned (the witness among them), each with its own range
+    (``TensionState``): a goal near ``low`` needs a state other than the witness.
     """
 
     low: float
@@ -426,10 +429,30 @@ class ApexStiffness:
     tensions: np.ndarray
     rigid_tensions: np.ndarray
     intervals: tuple[StiffnessInterval, ...]
+    candidates: tuple[TensionState, ...] = ()
 
     @property
     def feasible(self) -> bool:
         return self.reason is None
+
+
+@dataclass(frozen=True)
+class TensionState:
+    """One state of the member tensions that holds a target under a load (the least-norm
+    tensions plus a multiple of the self-stress), with the apex stiffness range its
+    members' stiffness intervals give (N/m)."""
+
+    low: float
+    high: float
+    tensions: np.ndarray
+    rigid_tensions: np.ndarray
+    intervals: tuple[StiffnessInterval, ...]
+
+    def log_margin(self, stiffness: float) -> float:
+        """How far inside this state's range ``stiffness`` lies, in ln(N/m): positive
+        inside (the distance to the nearer end), negative outside (minus the distance)."""
+        above_low = math.inf if self.low <= 0 else math.log(stiffness / self.low)
+        return min(above_low, math.log(self.high / stiffness))
 
 
 def _stress_range(truss: Truss, lengths: np.ndarray, statics: InverseStatics
@@ -485,8 +508,8 @@ def achievable_apex_stiffness(truss: Truss, target: np.ndarray, load: np.ndarray
     statics = inverse_statics(truss, positions, load)
 
     def result(low, high, reason, tensions=statics.tensions, rigid=statics.rigid_tensions,
-               intervals=()):
-        return ApexStiffness(low, high, reason, positions, lengths, tensions, rigid, intervals)
+               intervals=(), states=()):
+        return ApexStiffness(low, high, reason, positions, lengths, tensions, rigid, intervals, states)
 
     nan = math.nan
     outside = (lengths < truss.min_lengths) | (lengths > truss.max_lengths)
@@ -504,19 +527,20 @@ def achievable_apex_stiffness(truss: Truss, target: np.ndarray, load: np.ndarray
             stress = statics.self_stress[0]
             candidates += [(statics.tensions + m * stress[:n], statics.rigid_tensions + m * stress[n:])
                            for m in np.linspace(span[0], span[1], SELF_STRESS_SAMPLES)]
-    best, low, reason = None, math.inf, None
+    best, low, reason, states = None, math.inf, None, []
     for tensions, rigid in candidates:
         found, why = _at_tensions(truss, config, tensions, rigid, direction)
         if found is None:
             reason = reason or why
             continue
+        states.append(TensionState(found[0], found[1], tensions, rigid, found[2]))
         low = min(low, found[0])
         if best is None or found[1] > best[0][1]:
             best = (found, tensions, rigid)
     if best is None:
         return result(nan, nan, reason)
     (_, high, intervals), tensions, rigid = best
-    return result(low, high, None, tensions, rigid, intervals)
+    return result(low, high, None, tensions, rigid, intervals, tuple(states))
 
 
 # -- the model inverse: pressures for a target, a load and a stiffness goal -----------
@@ -544,9 +568,10 @@ def inverse_pressures(truss: Truss, target: np.ndarray, load: np.ndarray, direct
     """The model inverse: inverse kinematics to ``target``, inverse statics under gravity
     and ``load``, the apex stiffness range the chamber limits allow there
     (``achievable_apex_stiffness``), the ``goal`` along ``direction`` projected into it
-    (without a goal, the geometric middle of the range), every APAM's axial stiffness on
-    the segment between its extremes that gives it (the apex stiffness grows along it:
-    bisection), and each APAM's pressures for its length, tension and stiffness
+    (without a goal, the geometric middle of the range), the tension state whose own
+    range holds it deepest (over-actuated: the self-stress multiple, ``TensionState``),
+    every APAM's axial stiffness on the segment between its extremes that gives it there
+    (the apex stiffness grows along it: bisection), and each APAM's pressures for its length, tension and stiffness
     (``StiffnessInterval.pressures``, the 2x2 inverse of ``Apam.pressures_for``).
 
     Infeasible (a length beyond a limit, a tension the limits cannot give): position
@@ -571,9 +596,15 @@ def inverse_pressures(truss: Truss, target: np.ndarray, load: np.ndarray, direct
         wanted = math.sqrt(low * high) if goal is None else float(goal)
         projected = not low <= wanted <= high
         wanted = min(max(wanted, low), high)
-    k_min = np.array([interval.k_min for interval in found.intervals])
-    k_max = np.array([interval.k_max for interval in found.intervals])
-    tensions = np.concatenate([found.tensions, found.rigid_tensions])
+    # the tension state whose own range holds the goal deepest (in ln): over-actuated, a
+    # low goal needs less antagonism than the witness of the highest stiffness
+    state = TensionState(found.low, found.high, found.tensions, found.rigid_tensions, found.intervals)
+    if math.isfinite(wanted) and found.candidates:
+        state = max(found.candidates, key=lambda c: c.log_margin(wanted))
+    intervals = state.intervals
+    k_min = np.array([interval.k_min for interval in intervals])
+    k_max = np.array([interval.k_max for interval in intervals])
+    tensions = np.concatenate([state.tensions, state.rigid_tensions])
 
     def apex_stiffness(t: float) -> float:
         try:
@@ -593,7 +624,7 @@ def inverse_pressures(truss: Truss, target: np.ndarray, load: np.ndarray, direct
             hi = middle
     stiffness = k_min + (lo + hi) / 2 * (k_max - k_min)
     pressures = np.array([interval.pressures(min(max(k, interval.k_min), interval.k_max))
-                          for interval, k in zip(found.intervals, stiffness, strict=True)])
+                          for interval, k in zip(intervals, stiffness, strict=True)])
     return InversePressures(pressures, apex_stiffness((lo + hi) / 2), projected, None)
 
 

@@ -388,3 +388,33 @@ def test_settled_simulation_at_the_chains_pressures_is_at_the_target_with_that_s
     assert info["apex_stiffness"] == pytest.approx(goal, rel=1e-10)
     assert env.world.apex_stiffness(e) == info["apex_stiffness"]
     assert info["is_success"] is True
+
+
+@pytest.mark.parametrize("offset, load", [((-0.00198, 0.00584), (-0.678, 2.101)), ((0.0, 0.0), (0.0, -3.0)),
+                                          ((0.014, -0.014), (2.4, 1.8))])
+def test_inverse_pressures_meet_every_goal_of_the_tripods_range(offset, load):
+    """Over-actuated, the model inverse picks the tension state (a multiple of the
+    tripod's self-stress) whose own range holds the goal: goals across the achievable
+    range at a target and load come out as asked (to 1e-9 relative; measured 3e-11), not
+    projected, within the chamber limits, and the World's apex stiffness at those
+    pressures and the inverse kinematics' positions (its own statics) is the same.
+    The witness state alone (that of the highest stiffness, which the inverse used
+    before) cannot go near the range's low end: the first case is the last step of
+    Tripod-v0's seed 0, where it was asked for 107 N/m and gave 1042."""
+    from apam_gym.feasibility import inverse_pressures
+
+    env = gym.make("apam_gym/Tripod-v0").unwrapped
+    truss = Truss.from_scene(env.scene, env.model.members)
+    target = np.array(env.scene.nodes[env.scene.apex].position) + np.array(offset)
+    load = np.array(load)
+    direction = stiffness_direction(load, (0.0, 1.0))
+    achievable = achievable_apex_stiffness(truss, target, load, direction)
+    witness = max(achievable.candidates, key=lambda state: state.high)
+    assert witness.high == achievable.high and witness.low > 10 * achievable.low
+    positions = inverse_kinematics(truss, target)
+    for goal in np.geomspace(1.01 * achievable.low, achievable.high / 1.01, 9):
+        found = inverse_pressures(truss, target, load, direction, goal)
+        assert not found.projected and found.reason is None
+        assert found.stiffness == pytest.approx(goal, rel=1e-9)
+        assert np.all(found.pressures >= env.pneumatics.lower) and np.all(found.pressures <= env.pneumatics.upper)
+        assert env.world.apex_stiffness_at(positions, found.pressures, load, direction) == pytest.approx(goal, rel=1e-9)
