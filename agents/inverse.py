@@ -30,9 +30,10 @@ observation: never the simulator's state or ``info``. Each action:
    measures.
 
 Where the request cannot be met it keeps the position before the stiffness and says so:
-``projected`` (the goal as the stiffness integral corrected it, or a pressure, was moved
-onto a limit, or the aim pulled back) and ``reason`` (the target itself is out of the
-model's reach) after each ``predict``.
+``projected`` (the goal as the stiffness integral corrected it was moved onto the end
+of the achievable range, or lay between the ranges of the tripod's tension states, or
+the aim was pulled back; a command clipped by the lag compensation is not reported) and
+``reason`` (the target itself is out of the model's reach) after each ``predict``.
 """
 
 from __future__ import annotations

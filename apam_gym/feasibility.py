@@ -450,7 +450,8 @@ class TensionState:
 
     def log_margin(self, stiffness: float) -> float:
         """How far inside this state's range ``stiffness`` lies, in ln(N/m): positive
-        inside (the distance to the nearer end), negative outside (minus the distance)."""
+        inside (the distance to the nearer end), negative outside (minus the distance);
+        a range whose low end is not positive has no lower bound."""
         above_low = math.inf if self.low <= 0 else math.log(stiffness / self.low)
         return min(above_low, math.log(self.high / stiffness))
 
@@ -571,7 +572,8 @@ def inverse_pressures(truss: Truss, target: np.ndarray, load: np.ndarray, direct
     (without a goal, the geometric middle of the range), the tension state whose own
     range holds it deepest (over-actuated: the self-stress multiple, ``TensionState``),
     every APAM's axial stiffness on the segment between its extremes that gives it there
-    (the apex stiffness grows along it: bisection), and each APAM's pressures for its length, tension and stiffness
+    (bisection on the part where the truss is stable, its tangent stiffness positive
+    definite: the apex stiffness grows along it), and each APAM's pressures for its length, tension and stiffness
     (``StiffnessInterval.pressures``, the 2x2 inverse of ``Apam.pressures_for``).
 
     Infeasible (a length beyond a limit, a tension the limits cannot give): position
@@ -601,15 +603,19 @@ def inverse_pressures(truss: Truss, target: np.ndarray, load: np.ndarray, direct
     state = TensionState(found.low, found.high, found.tensions, found.rigid_tensions, found.intervals)
     if math.isfinite(wanted) and found.candidates:
         state = max(found.candidates, key=lambda c: c.log_margin(wanted))
+        projected = projected or state.log_margin(wanted) < 0  # between the states' ranges
     intervals = state.intervals
     k_min = np.array([interval.k_min for interval in intervals])
     k_max = np.array([interval.k_max for interval in intervals])
     tensions = np.concatenate([state.tensions, state.rigid_tensions])
 
     def apex_stiffness(t: float) -> float:
-        try:
-            return config.apex_stiffness(k_min + t * (k_max - k_min), tensions, direction)
-        except np.linalg.LinAlgError:  # singular: not stiff enough yet
+        stiffness = k_min + t * (k_max - k_min)
+        try:  # below the state's stable end the tangent stiffness is indefinite (or
+            # singular): not stiff enough yet, whatever 1 / (a^T K^-1 a) would say
+            np.linalg.cholesky(config.reduced_stiffness(stiffness, tensions))
+            return config.apex_stiffness(stiffness, tensions, direction)
+        except np.linalg.LinAlgError:
             return -math.inf
 
     lo, hi = 0.0, 1.0

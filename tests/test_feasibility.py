@@ -391,13 +391,16 @@ def test_settled_simulation_at_the_chains_pressures_is_at_the_target_with_that_s
 
 
 @pytest.mark.parametrize("offset, load", [((-0.00198, 0.00584), (-0.678, 2.101)), ((0.0, 0.0), (0.0, -3.0)),
-                                          ((0.014, -0.014), (2.4, 1.8))])
+                                          ((0.014, -0.014), (2.4, 1.8)), ((0.0031, -0.0139), (0.19, -1.62))])
 def test_inverse_pressures_meet_every_goal_of_the_tripods_range(offset, load):
     """Over-actuated, the model inverse picks the tension state (a multiple of the
     tripod's self-stress) whose own range holds the goal: goals across the achievable
     range at a target and load come out as asked (to 1e-9 relative; measured 3e-11), not
-    projected, within the chamber limits, and the World's apex stiffness at those
-    pressures and the inverse kinematics' positions (its own statics) is the same.
+    projected, within the chamber limits, stable (the tangent stiffness from the member
+    model at those pressures positive definite on the constraints: the last case's
+    states have an unstable stretch below their low end, where 1 / (a^T K^-1 a) is
+    positive too), and the World's apex stiffness at those pressures and the inverse
+    kinematics' positions (its own statics) is the same.
     The witness state alone (that of the highest stiffness, which the inverse used
     before) cannot go near the range's low end: the first case is the last step of
     Tripod-v0's seed 0, where it was asked for 107 N/m and gave 1042."""
@@ -412,9 +415,16 @@ def test_inverse_pressures_meet_every_goal_of_the_tripods_range(offset, load):
     witness = max(achievable.candidates, key=lambda state: state.high)
     assert witness.high == achievable.high and witness.low > 10 * achievable.low
     positions = inverse_kinematics(truss, target)
-    for goal in np.geomspace(1.01 * achievable.low, achievable.high / 1.01, 9):
+    config = configuration(truss, positions)
+    # from 1e-2 of the top at least: the last case's range starts 1e-9 of the segment
+    # above a singular point (1.5e-5 N/m), where the bisection's 2^-40 of the segment is
+    # not 1e-9 of the stiffness
+    for goal in np.geomspace(max(1.01 * achievable.low, 1e-2 * achievable.high), achievable.high / 1.01, 25):
         found = inverse_pressures(truss, target, load, direction, goal)
         assert not found.projected and found.reason is None
         assert found.stiffness == pytest.approx(goal, rel=1e-9)
+        tension, stiffness = np.array([model.tension_and_stiffness(length, *p) for model, length, p
+                                       in zip(truss.members, config.lengths, found.pressures, strict=True)]).T
+        assert np.linalg.eigvalsh(config.reduced_stiffness(stiffness, tension)).min() > 0
         assert np.all(found.pressures >= env.pneumatics.lower) and np.all(found.pressures <= env.pneumatics.upper)
         assert env.world.apex_stiffness_at(positions, found.pressures, load, direction) == pytest.approx(goal, rel=1e-9)
