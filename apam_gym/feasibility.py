@@ -440,13 +440,14 @@ class ApexStiffness:
 class TensionState:
     """One state of the member tensions that holds a target under a load (the least-norm
     tensions plus a multiple of the self-stress), with the apex stiffness range its
-    members' stiffness intervals give (N/m)."""
+    members' stiffness intervals give (N/m, ``apex_stiffness_interval``)."""
 
     low: float
     high: float
     tensions: np.ndarray
     rigid_tensions: np.ndarray
     intervals: tuple[StiffnessInterval, ...]
+    t_low: float  # where ``low`` is on the segment k_min -> k_max: the truss is stable above
 
     def log_margin(self, stiffness: float) -> float:
         """How far inside this state's range ``stiffness`` lies, in ln(N/m): positive
@@ -470,7 +471,7 @@ def _stress_range(truss: Truss, lengths: np.ndarray, statics: InverseStatics
 
 
 def _at_tensions(truss: Truss, config: Configuration, tensions: np.ndarray,
-                 rigid_tensions: np.ndarray, direction: np.ndarray):
+                 rigid_tensions: np.ndarray, direction: np.ndarray) -> tuple[TensionState | None, str | None]:
     intervals = []
     for i, (model, L, T) in enumerate(zip(truss.members, config.lengths, tensions, strict=True)):
         interval = stiffness_interval(model, L, T, truss.lower[i], truss.upper[i])
@@ -483,7 +484,8 @@ def _at_tensions(truss: Truss, config: Configuration, tensions: np.ndarray,
                                     k_min, k_max, direction)
     if found is None:
         return None, "the truss is unstable at every stiffness the limits allow"
-    return (found[0], found[1], tuple(intervals)), None
+    low, high, t_low = found
+    return TensionState(low, high, tensions, rigid_tensions, tuple(intervals), t_low), None
 
 
 def achievable_apex_stiffness(truss: Truss, target: np.ndarray, load: np.ndarray,
@@ -528,20 +530,23 @@ def achievable_apex_stiffness(truss: Truss, target: np.ndarray, load: np.ndarray
             stress = statics.self_stress[0]
             candidates += [(statics.tensions + m * stress[:n], statics.rigid_tensions + m * stress[n:])
                            for m in np.linspace(span[0], span[1], SELF_STRESS_SAMPLES)]
-    best, low, reason, states = None, math.inf, None, []
+    reason, states = None, []
     for tensions, rigid in candidates:
-        found, why = _at_tensions(truss, config, tensions, rigid, direction)
-        if found is None:
+        state, why = _at_tensions(truss, config, tensions, rigid, direction)
+        if state is None:
             reason = reason or why
-            continue
-        states.append(TensionState(found[0], found[1], tensions, rigid, found[2]))
-        low = min(low, found[0])
-        if best is None or found[1] > best[0][1]:
-            best = (found, tensions, rigid)
-    if best is None:
+        else:
+            states.append(state)
+    if not states:
         return result(nan, nan, reason)
-    (_, high, intervals), tensions, rigid = best
-    return result(low, high, None, tensions, rigid, intervals, tuple(states))
+    witness = _witness(states)
+    return result(min(state.low for state in states), witness.high, None, witness.tensions, witness.rigid_tensions,
+                  witness.intervals, tuple(states))
+
+
+def _witness(states: Sequence[TensionState]) -> TensionState:
+    """The state of the highest stiffness (the first of equals)."""
+    return max(states, key=lambda state: state.high)
 
 
 # -- the model inverse: pressures for a target, a load and a stiffness goal -----------
@@ -572,8 +577,8 @@ def inverse_pressures(truss: Truss, target: np.ndarray, load: np.ndarray, direct
     (without a goal, the geometric middle of the range), the tension state whose own
     range holds it deepest (over-actuated: the self-stress multiple, ``TensionState``),
     every APAM's axial stiffness on the segment between its extremes that gives it there
-    (bisection on the part where the truss is stable, its tangent stiffness positive
-    definite: the apex stiffness grows along it), and each APAM's pressures for its length, tension and stiffness
+    (bisection from the state's stable end, ``TensionState.t_low``: the apex stiffness
+    grows along it), and each APAM's pressures for its length, tension and stiffness
     (``StiffnessInterval.pressures``, the 2x2 inverse of ``Apam.pressures_for``).
 
     Infeasible (a length beyond a limit, a tension the limits cannot give): position
@@ -600,25 +605,25 @@ def inverse_pressures(truss: Truss, target: np.ndarray, load: np.ndarray, direct
         wanted = min(max(wanted, low), high)
     # the tension state whose own range holds the goal deepest (in ln): over-actuated, a
     # low goal needs less antagonism than the witness of the highest stiffness
-    state = TensionState(found.low, found.high, found.tensions, found.rigid_tensions, found.intervals)
-    if math.isfinite(wanted) and found.candidates:
+    if math.isfinite(wanted):
         state = max(found.candidates, key=lambda c: c.log_margin(wanted))
         projected = projected or state.log_margin(wanted) < 0  # between the states' ranges
+    else:
+        state = _witness(found.candidates)
     intervals = state.intervals
     k_min = np.array([interval.k_min for interval in intervals])
     k_max = np.array([interval.k_max for interval in intervals])
     tensions = np.concatenate([state.tensions, state.rigid_tensions])
 
     def apex_stiffness(t: float) -> float:
-        stiffness = k_min + t * (k_max - k_min)
-        try:  # below the state's stable end the tangent stiffness is indefinite (or
-            # singular): not stiff enough yet, whatever 1 / (a^T K^-1 a) would say
-            np.linalg.cholesky(config.reduced_stiffness(stiffness, tensions))
-            return config.apex_stiffness(stiffness, tensions, direction)
-        except np.linalg.LinAlgError:
+        try:
+            return config.apex_stiffness(k_min + t * (k_max - k_min), tensions, direction)
+        except np.linalg.LinAlgError:  # singular: not stiff enough yet
             return -math.inf
 
-    lo, hi = 0.0, 1.0
+    # from the state's stable end: below it the tangent stiffness is indefinite, where
+    # 1 / (a^T K^-1 a) can be positive all the same
+    lo, hi = state.t_low, 1.0
     if math.isinf(wanted):
         lo = hi = 0.5
     for _ in range(BISECTION_STEPS if lo < hi else 0):
