@@ -101,8 +101,10 @@ def load_hyperparameters(env_id: str, path: Path = CONFIG) -> dict[str, Any]:
 def _named_classes(names: Any, key: str) -> list[tuple[Any, dict[str, Any]]]:
     """The classes a config entry names under ``key``, as rl-baselines3-zoo reads them: a
     fully qualified class name, or a list of names or ``{name: kwargs}``; with their kwargs."""
+    if not names:
+        return []
     classes = []
-    for name in (names or []) if isinstance(names, list) else [names] if names else []:
+    for name in names if isinstance(names, list) else [names]:
         kwargs: dict[str, Any] = {}
         if isinstance(name, dict):
             if len(name) != 1:
@@ -248,7 +250,7 @@ class PPOPolicy:
         command = np.repeat(self.layer.start[None], len(batch), axis=0) if state is None else np.array(state)
         if episode_start is not None:
             command[np.asarray(episode_start, dtype=bool).reshape(-1)] = self.layer.start
-        normalised = self.statistics.normalize_obs(np.concatenate([batch, command], axis=1).astype(np.float32))
+        normalised = self.statistics.normalize_obs(self.layer.observe(batch, command))
         action, _ = self.model.predict(normalised, deterministic=deterministic)
         command = self.layer.advance(command, action)
         return command.reshape(*observation.shape[:-1], -1).copy(), command

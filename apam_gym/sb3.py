@@ -191,6 +191,10 @@ class PressureRateCommand:
         self.n = pneumatics.n
         self.start = pneumatics.action_from_command(start_pressures(pneumatics)).ravel()
 
+    def observe(self, observation: np.ndarray, command: np.ndarray) -> np.ndarray:
+        """The policy's observation ``(..., d + 2 n)``, float32: the env's, then the command."""
+        return np.concatenate([observation, command], axis=-1).astype(np.float32)
+
     def advance(self, command: np.ndarray, action: np.ndarray) -> np.ndarray:
         """The command ``(..., 2 n)`` one env step after ``command`` under ``action``."""
         action = np.asarray(action, dtype=float)
@@ -226,13 +230,10 @@ class PressureRateVecEnv(VecEnvWrapper):
         super().__init__(venv, observation_space=observation_space)
         self.commands = np.repeat(self.layer.start[None], venv.num_envs, axis=0)
 
-    def _observe(self, observation: np.ndarray) -> np.ndarray:
-        return np.concatenate([observation, self.commands], axis=1).astype(np.float32)
-
     def reset(self) -> np.ndarray:
         observation = self.venv.reset()
         self.commands[:] = self.layer.start
-        return self._observe(observation)
+        return self.layer.observe(observation, self.commands)
 
     def step_async(self, actions: np.ndarray) -> None:
         self.commands = self.layer.advance(self.commands, actions)
@@ -241,7 +242,6 @@ class PressureRateVecEnv(VecEnvWrapper):
     def step_wait(self):
         observation, reward, done, infos = self.venv.step_wait()
         for k in np.flatnonzero(done).tolist():
-            infos[k]["terminal_observation"] = np.concatenate(
-                [infos[k]["terminal_observation"], self.commands[k]]).astype(np.float32)
+            infos[k]["terminal_observation"] = self.layer.observe(infos[k]["terminal_observation"], self.commands[k])
             self.commands[k] = self.layer.start
-        return self._observe(observation), reward, done, infos
+        return self.layer.observe(observation, self.commands), reward, done, infos
