@@ -8,16 +8,18 @@ guides, the ground as a static segment and a circle on every free node, and the
 projection of a member found beyond a limit back onto it. What differs is how the member
 forces reach pymunk and how long a substep is:
 
-- **One callback per substep for the whole batch.** A single zero-stiffness
-  ``DampedSpring`` carries a force callback that reads every body's position and
-  velocity with ``pymunk.batch``, computes every truss's member forces in one compiled
-  call (``substep.member_forces``) and writes them as body forces. pymunk's step runs its constraints'
-  pre-step (where the callback is called) after the position update and before the
-  velocity update, which applies those forces in the same substep: the forces are
-  evaluated at the new positions, as ``World``'s per-member callbacks evaluate them, and
-  the scheme is the same leapfrog. pymunk moves no position after that callback, so the
-  same call also projects an overshooting truss onto its limits, and ``step`` writes
-  those positions back once the substep is done.
+- **One compiled loop per env step for the whole batch** (``_substeps``). Before each of
+  pymunk's substeps it reads every node body's position, velocity and contact bias
+  velocity in place (``apam_gym.chipmunk``), computes the positions pymunk's position
+  update is about to reach, every truss's member forces there in one compiled call
+  (``substep.member_forces``), and writes them as body forces; then it calls
+  ``cpSpaceStep`` itself. pymunk moves every body first and sums the body forces into
+  the velocities after its constraints' pre-step, so the forces are evaluated at the
+  new positions, as ``World``'s per-member callbacks evaluate them, and the scheme is
+  the same leapfrog: bit for bit what a force callback inside pymunk's step gives
+  (tests/test_vector_env.py), without a Python call per substep. pymunk moves no
+  position after that, so the same call also projects an overshooting truss onto its
+  limits, and the loop writes those positions back once the substep is done.
 - **One substep length for the batch, fixed per scene.** ``substeps = 0`` (the default)
   takes ``ceil(time_step * omega_scene / BATCH_STABILITY)`` equal substeps per env step
   (``RIGID_BATCH_STABILITY`` with rigid members),
@@ -47,14 +49,14 @@ from dataclasses import dataclass
 
 import numpy as np
 import pymunk
-import pymunk.batch as pb
 
-from apam_gym import pymunk_state
+from apam_gym import chipmunk, pymunk_state
 from apam_gym.batch_statics import apex_stiffnesses
 from apam_gym.pneumatics import Pneumatics, relax_pressures
 from apam_gym.scene import Scene
 from apam_gym.statics import HELD_TOLERANCE
 from apam_gym.substep import MODEL_FIELDS, member_forces, model_tensions, record_kicks, truss_checks
+from numba import njit
 from apam_gym.world import (
     CONTACT_FRACTION,
     IMPACT_FLOOR,
@@ -98,8 +100,6 @@ TRUSS_SPACING = 2.0
 _SAMPLES = 4001  # lengths per member on which scene_omega_bound takes the model's maximum
 _GRID = 401  # lattice points per axis of a single free node's positions (scene_omega_bound)
 _GRID_MARGIN = 1.05  # on omega^2, for member directions between lattice points
-_STATE = pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
-_ROTATION = pb.BodyFields.ANGLE | pb.BodyFields.ANGULAR_VELOCITY
 
 
 def _member_tables(scene: Scene, member_models, lower: np.ndarray, upper: np.ndarray
@@ -339,8 +339,8 @@ class BatchWorld:
 
     def _build_force_arguments(self) -> None:
         """``substep.member_forces``'s arguments that stay the same objects for the batch's
-        life (constants and state arrays updated in place), prepared once: the callback
-        runs every substep."""
+        life (constants and state arrays updated in place), prepared once for the compiled
+        loop, which calls it every substep."""
         c, t = self._kernel, self.template
         self._force_arguments = (
             self._rows, self.origins, self.free, c.member_a, c.member_b, c.member_group, c.model_scalars,
@@ -397,80 +397,41 @@ class BatchWorld:
                            (origin[0] - TRUSS_SPACING / 2, origin[0] + TRUSS_SPACING / 2))
             self._bodies.append(list(bodies.values()))
             self._joints.append(joints)
-        # the one callback of a substep: a spring of no stiffness between the static body
-        # and the first node, whose force function computes the batch's forces
-        spring = pymunk.DampedSpring(static, self._bodies[0][0], (0.0, 0.0), (0.0, 0.0), 0.0, 0.0, 0.0)
-        spring.force_func = self._callback
-        space.add(spring)
         self.space = space
-        # pymunk.batch lists every body of the space in its native order, the static body
-        # too once something is attached to it: rows[i] is the record of the i-th node
-        # body in truss-major order; writes carry the static body's record unchanged
-        ids = pb.Buffer()
-        pb.get_space_bodies(space, pb.BodyFields.BODY_ID, ids)
-        native = list(memoryview(ids.int_buf()).cast("P"))
-        where = {body.id: k * len(self.free) + j
-                 for k, bodies in enumerate(self._bodies) for j, body in enumerate(bodies)}
-        rows = np.full(N * len(self.free), -1, dtype=int)
-        for record, body_id in enumerate(native):
-            if body_id in where:
-                rows[where[body_id]] = record
-        if (rows < 0).any() or len(native) - len(where) not in (0, 1):
-            raise RuntimeError("pymunk.batch did not list every node body once")
-        self._rows = rows
-        self._read = pb.Buffer()
-        self._record_count = len(native)
-        pb.get_space_bodies(space, _STATE, self._read)
-        initial = np.frombuffer(self._read.float_buf(), dtype=float, count=4 * len(native))
-        self._write_state = initial.reshape(-1, 4).copy()
-        self._write_forces = np.zeros((len(native), 2))
-        self._forces_buffer = pb.Buffer()
-        self._forces_buffer.set_float_buf(self._write_forces)
-        self._write_positions = self._write_state[:, :2].copy()
-        self._rotations = np.zeros((len(native), 2))  # every body's angle and spin: zero
-        self._rotation_buffer = pb.Buffer()
-        self._rotation_buffer.set_float_buf(self._rotations)
-        self._landed = np.zeros(len(native), dtype=bool)
-        # per record, the guide of its node (zero and False for the static body and
-        # unguided nodes)
-        self._row_guides = np.zeros((len(native), 2))
-        self._row_guided = np.zeros(len(native), dtype=bool)
+        # every node body's cpBody, truss-major (record k * F + j: free node j of truss k):
+        # the compiled substep loop reads and writes them in place (apam_gym.chipmunk)
+        chipmunk.check_layout()
+        self._body_addresses = chipmunk.body_addresses([body for bodies in self._bodies for body in bodies])
+        self._space_address = chipmunk.address(space._space)
+        self._step_address = chipmunk.space_step_address()
+        R = len(self._body_addresses)
+        self._rows = np.arange(R)
+        self._state = np.zeros((R, 4))  # (x, y, vx, vy) of every node body, read or to write
+        self._substep_records = np.zeros((R, 4))
+        self._write_forces = np.zeros((R, 2))
+        self._write_positions = np.zeros((R, 2))
+        self._landed = np.zeros(R, dtype=bool)
+        # per record, the guide of its node (zero and False for unguided nodes)
+        self._row_guides = np.zeros((R, 2))
+        self._row_guided = np.zeros(R, dtype=bool)
         guide_of = self.template._guide_of
         for j, node in enumerate(self.free.tolist()):
             if node in guide_of:
-                self._row_guides[rows[j::len(self.free)]] = guide_of[node]
-                self._row_guided[rows[j::len(self.free)]] = True
-        self._positions_buffer = pb.Buffer()
-        self._positions_buffer.set_float_buf(self._write_positions)
-        self._state_buffer = pb.Buffer()
-        self._state_buffer.set_float_buf(self._write_state)
-        self._callback_errors: list[BaseException] = []
-        self._substep_pressures = np.zeros((N, len(self.members), 2))
+                self._row_guides[j::len(self.free)] = guide_of[node]
+                self._row_guided[j::len(self.free)] = True
 
     # -- state -------------------------------------------------------------------------
-    def _records(self) -> np.ndarray:
-        """Every body's ``(x, y, vx, vy)`` in pymunk's native order, as pymunk.batch reads
-        them: a view of the read buffer, valid until the next read."""
-        self._read.clear()
-        pb.get_space_bodies(self.space, _STATE, self._read)
-        return np.frombuffer(self._read.float_buf(), dtype=float, count=4 * self._record_count).reshape(-1, 4)
-
     def _read_state(self) -> tuple[np.ndarray, np.ndarray]:
         """(N, F, 2) positions (relative to each origin) and velocities of the free nodes."""
-        records = self._records()[self._rows].reshape(self.num_trusses, -1, 4)
-        return records[..., :2] - self.origins[:, None, :], records[..., 2:]
+        chipmunk.read_bodies(self._body_addresses, self._state)
+        records = self._state.reshape(self.num_trusses, -1, 4)
+        return records[..., :2] - self.origins[:, None, :], records[..., 2:].copy()
 
     def _write(self, positions: np.ndarray, velocities: np.ndarray) -> None:
-        """Write (N, F, 2) free-node positions and velocities into pymunk.
-
-        Every body's angle and spin are zeroed first: node bodies never turn (infinite
-        moment), but a truss that blew up leaves NaN in them through its joints'
-        impulses, and pymunk places a body through its rotation, so a NaN angle would
-        keep the written position NaN (the frozen truss could never be restored)."""
-        pb.set_space_bodies(self.space, _ROTATION, self._rotation_buffer)
+        """Write (N, F, 2) free-node positions and velocities into pymunk, every body's
+        angle and spin zeroed (``chipmunk.write_bodies``)."""
         state = np.concatenate([positions + self.origins[:, None, :], velocities], axis=2)
-        self._write_state[self._rows] = state.reshape(-1, 4)
-        pb.set_space_bodies(self.space, _STATE, self._state_buffer)
+        chipmunk.write_bodies(self._body_addresses, np.ascontiguousarray(state.reshape(-1, 4)))
 
     def _sync(self) -> None:
         """The full (N, nodes, 2) state arrays from pymunk."""
@@ -566,26 +527,6 @@ class BatchWorld:
         return np.array([lim.lower for lim in limits]), np.array([lim.upper for lim in limits])
 
     # -- stepping ----------------------------------------------------------------------
-    def _callback(self, spring: pymunk.DampedSpring, distance: float) -> float:
-        """The substep's force computation (module docstring); errors are kept for step()
-        to raise (pymunk would print and swallow them)."""
-        try:
-            self._apply_forces()
-        except BaseException as error:
-            self._callback_errors.append(error)
-        return 0.0
-
-    def _apply_forces(self) -> None:
-        """Every truss's member forces at the substep's new positions, written as body
-        forces (the module docstring): ``substep.member_forces``, the hot path."""
-        previous = self._previous_h is not None
-        member_forces(self._records(), self._substep_pressures, self.load, self._external, self._substep_h,
-                      self._previous_h if previous else 1.0, previous, self._fresh_substep is not None,
-                      self.step_start[0], *self._force_arguments)
-        if self._damped:
-            self._previous_h = self._substep_h
-        pb.set_space_bodies(self.space, pb.BodyFields.FORCE, self._forces_buffer)
-
     def step(self, command: np.ndarray, load: np.ndarray, pneumatics: Pneumatics
              ) -> tuple[int, list[str | None]]:
         """One env step of every truss toward ``command`` (N, n, 2) Pa under apex
@@ -604,28 +545,17 @@ class BatchWorld:
         external = np.zeros_like(self.positions)
         external[:, self.free] = self.gravity
         external[:, self.apex] += self.load / self.template.masses[self.apex]
-        self._external = external
         if self._substep_length is not None and self._substep_length != h:
             self._shift_velocities((h - self._substep_length) / 2 / self._substep_length)
         self._start_fresh(h)
         ends = (np.arange(1, substeps + 1) * h)[:, None, None, None]
         ends[-1] = span
         schedule = relax_pressures(self.pressures[None], command[None], ends, pneumatics.time_constant)
-        for j in range(substeps):
-            self._substep_h = h
-            self._substep_pressures = schedule[j]
-            self._fresh_substep = self._fresh if j == 0 else None
-            self.space.step(h)
-            if self._callback_errors:
-                error = self._callback_errors.pop()
-                self._callback_errors.clear()
-                raise RuntimeError("the batch's force callback failed inside pymunk") from error
-            if self._landed.any():
-                self._land()
-            elif self._overshoot.any():  # the callback's projection onto the limits
-                pb.set_space_bodies(self.space, pb.BodyFields.POSITION, self._positions_buffer)
-            if self._frozen.any():
-                self._hold_frozen()
+        previous_h = -1.0 if self._previous_h is None else self._previous_h
+        previous_h = _substeps(self._step_address, self._space_address, self._body_addresses, substeps, h,
+                               schedule, self.load, external, previous_h, self.step_start[0],
+                               self._substep_records, self._row_guides, self._row_guided, self._force_arguments)
+        self._previous_h = None if previous_h < 0 else previous_h
         self._fresh[:] = False
         self._substep_length = h
         self.pressures = np.array(schedule[-1])
@@ -638,33 +568,6 @@ class BatchWorld:
                 reasons[k] = reasons[k] or (
                     f"substeps = {substeps} is too few to integrate this step stably")
         return substeps, reasons
-
-    def _land(self) -> None:
-        """The callback's projected positions, and a perfectly inelastic impact for every
-        node it found below the ground (``landed``): its velocity into the ground stops (a
-        guided node's along its guide). pymunk's contact stops such a node itself unless
-        the node's centre passed the ground segment's line within the substep (a landing
-        faster than ``NODE_RADIUS`` per substep): the contact's normal then turns over and
-        the node would fall on, held at the ground by the projection alone."""
-        state = self._write_state
-        state[:] = self._records()
-        state[:, :2] = self._write_positions
-        rows = np.flatnonzero(self._landed)
-        velocity = state[rows, 2:]
-        guide = self._row_guides[rows]
-        along = np.sum(velocity * guide, axis=1)
-        guided = self._row_guided[rows]
-        into = np.where(guided, along * guide[:, 1] < 0, velocity[:, 1] < 0)
-        stopped = np.where(guided[:, None], 0.0, np.column_stack([velocity[:, 0], np.zeros(len(rows))]))
-        state[rows, 2:] = np.where(into[:, None], stopped, velocity)
-        pb.set_space_bodies(self.space, _STATE, self._state_buffer)
-
-    def _hold_frozen(self) -> None:
-        positions, velocities = self._read_state()
-        frozen = self._frozen
-        positions[frozen] = self.step_start[0][frozen][:, self.free]
-        velocities[frozen] = 0.0
-        self._write(positions, velocities)
 
     def _start_fresh(self, h: float) -> None:
         """Trusses placed anew start from true velocities: give them the leapfrog's half
@@ -743,3 +646,78 @@ class BatchWorld:
             t.pressures = start_pressures
             out[k] = h > t.stable_substep_from(command[k], positions.tolist())
         return out
+
+
+@njit(cache=True, error_model="numpy")
+def _substeps(step_address, space_address, bodies, substeps, h, schedule, load, external, previous_h,
+              start_positions, records, row_guides, row_guided, force_arguments):
+    """One env step of the batch: ``substeps`` of pymunk's steps of length ``h``, the
+    member forces of each computed at its new positions (``substep.member_forces``, the
+    pressures ``schedule[j]``), in compiled code throughout.
+
+    pymunk's step moves every body first (``p += (v + v_bias) h``, cpBodyUpdatePosition)
+    and sums the body forces into the velocities after its constraints' pre-step, so the
+    forces written before the step at the positions it is about to reach are the forces
+    of the leapfrog at the new positions; pymunk moves no position after that, so a truss
+    projected onto its limits (``member_forces``'s ``projected``) is written back after the
+    step. A node found below the ground's slack (``landed``) gets the ground's inelastic
+    impact: its velocity into the ground stops, a guided node's along its guide (pymunk's
+    contact misses a node whose centre passed the ground segment's line within the
+    substep, where the contact's normal turns over). A truss ``member_forces`` froze is
+    held at its step's start, at rest. Returns the damping history's substep length
+    (``previous_h``; negative: none)."""
+    (rows, origins, free_nodes, member_a, member_b, member_group, model_scalars, model_values, model_tangents,
+     apex_free, low_slack, high_slack, ground_slack, has_ground, damped, damping, root_damping, w_diagonal, pair_i,
+     pair_j, pair_weight, impact_ratio, impact_floor, series_norm, limit_a, limit_b, limit_low, limit_high,
+     limit_precision, inverse_masses, guides, guided, ground_nodes, ground_heights, ground_precision,
+     projection_iterations, fresh, frozen, previous_velocities, previous_damping, positions, velocities, forces,
+     overshoot, projected, landed) = force_arguments
+    R, F = bodies.shape[0], free_nodes.shape[0]
+    for j in range(substeps):
+        for r in range(R):
+            where = bodies[r]
+            vx, vy = chipmunk.load(where + chipmunk.VELOCITY), chipmunk.load(where + chipmunk.VELOCITY + 8)
+            records[r, 0] = chipmunk.load(where + chipmunk.POSITION) + (
+                vx + chipmunk.load(where + chipmunk.VELOCITY_BIAS)) * h
+            records[r, 1] = chipmunk.load(where + chipmunk.POSITION + 8) + (
+                vy + chipmunk.load(where + chipmunk.VELOCITY_BIAS + 8)) * h
+            records[r, 2], records[r, 3] = vx, vy
+        has_previous = previous_h > 0
+        history_h = previous_h if has_previous else 1.0
+        first = j == 0
+        member_forces(records, schedule[j], load, external, h, history_h, has_previous, first, start_positions, rows, origins, free_nodes, member_a, member_b,
+                      member_group, model_scalars, model_values, model_tangents, apex_free, low_slack, high_slack,
+                      ground_slack, has_ground, damped, damping, root_damping, w_diagonal, pair_i, pair_j,
+                      pair_weight, impact_ratio, impact_floor, series_norm, limit_a, limit_b, limit_low, limit_high,
+                      limit_precision, inverse_masses, guides, guided, ground_nodes, ground_heights,
+                      ground_precision, projection_iterations, fresh, frozen, previous_velocities,
+                      previous_damping, positions, velocities, forces, overshoot, projected, landed)
+        if damped:
+            previous_h = h
+        for r in range(R):
+            chipmunk.store(bodies[r] + chipmunk.FORCE, forces[r, 0])
+            chipmunk.store(bodies[r] + chipmunk.FORCE + 8, forces[r, 1])
+        chipmunk.space_step(step_address, space_address, h)
+        if landed.any() or overshoot.any():
+            for r in range(R):
+                where = bodies[r]
+                chipmunk.place_body(where, projected[r, 0], projected[r, 1])
+                if landed[r]:
+                    vx, vy = chipmunk.load(where + chipmunk.VELOCITY), chipmunk.load(where + chipmunk.VELOCITY + 8)
+                    if row_guided[r]:
+                        along = vx * row_guides[r, 0] + vy * row_guides[r, 1]
+                        if along * row_guides[r, 1] < 0:
+                            vx, vy = 0.0, 0.0
+                    elif vy < 0:
+                        vy = 0.0
+                    chipmunk.store(where + chipmunk.VELOCITY, vx)
+                    chipmunk.store(where + chipmunk.VELOCITY + 8, vy)
+        for k in range(frozen.shape[0]):
+            if frozen[k]:
+                for f in range(F):
+                    node, r = free_nodes[f], k * F + f
+                    records[r, 0] = start_positions[k, node, 0] + origins[k, 0]
+                    records[r, 1] = start_positions[k, node, 1] + origins[k, 1]
+                    records[r, 2], records[r, 3] = 0.0, 0.0
+                chipmunk.write_bodies(bodies[k * F:(k + 1) * F], records[k * F:(k + 1) * F])
+    return previous_h

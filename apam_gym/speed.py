@@ -212,12 +212,9 @@ class VectorEnvRow:
 def batched_floor_steps_per_second(env, steps: int, repeats: int, seed: int = 0) -> float:
     """Env steps per second of bare pymunk on the vector env's space: the same bodies,
     joints and ground of every truss, each APAM a built-in ``DampedSpring`` set to the
-    model's tangent at random pressures once per env step (the batch's force callback
-    removed), at the batch's substeps."""
+    model's tangent at random pressures once per env step, at the batch's substeps."""
     world = env.unwrapped.world
     space = world.space
-    callback = next(c for c in space.constraints if isinstance(c, pymunk.DampedSpring))
-    space.remove(callback)
     springs = []
     n = len(world.members)
     for joints in world._joints:

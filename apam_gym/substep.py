@@ -3,14 +3,14 @@ forces and projection onto the limits in one call per substep, and the model ten
 the kick record and the failure checks of a step.
 
 Pure physics (numpy and numba, no pymunk): ``BatchWorld`` (apam_gym/batch_world.py)
-hands these functions pymunk.batch's records of every body and the scene's constants as
-arrays. They compute what ``World._member_forces``, ``World._project_onto_limits``,
+hands these functions the records of every node body (read from pymunk by its compiled
+substep loop) and the scene's constants as arrays. They compute what ``World._member_forces``, ``World._project_onto_limits``,
 ``World._record_kick`` and ``World._check`` compute (apam_gym/world.py), truss by truss
 in scalar code: numpy on arrays of a few members per truss spent most of a substep in
 call overhead (the README's Throughput section has the before and after).
 
-Records are ``(bodies, 4)`` rows ``(x, y, vx, vy)`` in pymunk's native body order; row
-``rows[k * F + j]`` is the ``j``-th free node of truss ``k``, at ``origins[k]`` in the
+Records are ``(bodies, 4)`` rows ``(x, y, vx, vy)``; row ``rows[k * F + j]`` is the
+``j``-th free node of truss ``k``, at ``origins[k]`` in the
 shared space. Positions in ``positions``/``velocities`` ``(N, nodes, 2)`` are relative
 to each truss's origin.
 """
@@ -115,7 +115,7 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
                   previous_velocities, previous_damping, positions, velocities, forces, overshoot, projected,
                   landed):
     """Every truss's member forces at the substep's new positions (``BatchWorld``'s
-    callback; ``World._member_forces`` per truss).
+    substep loop; ``World._member_forces`` per truss).
 
     Reads the free nodes' state from ``records`` into ``positions``/``velocities``; a
     truss with a non-finite state is marked ``frozen`` and read as its step's start at
@@ -138,7 +138,7 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
     substep when any truss did. ``landed`` (bodies,) marks the nodes found below the
     ground's slack: pymunk's contact can miss a node that moved past the ground segment's
     line within the substep (its normal turns over), and the caller stops their motion
-    into the ground (``BatchWorld._land``)."""
+    into the ground (``batch_world._substeps``)."""
     N, nodes = positions.shape[0], positions.shape[1]
     F, n, pairs = free_nodes.shape[0], member_a.shape[0], pair_i.shape[0]
     free_of = np.full(nodes, -1)
@@ -198,7 +198,7 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
                 if below:
                     beyond = True
         overshoot[k] = beyond
-        # pymunk moves no position after the callback: the end of the substep's positions
+        # pymunk moves no position after its position update: the end of the substep's positions
         # are these, projected where a limit was passed (step() writes them back)
         for node in range(nodes):
             X[node, 0], X[node, 1] = positions[k, node, 0], positions[k, node, 1]

@@ -6,6 +6,7 @@ import math
 
 import gymnasium as gym
 import numpy as np
+import pymunk
 import pytest
 from gymnasium.vector import AutoresetMode
 
@@ -252,6 +253,139 @@ def test_a_fast_landing_stops_on_the_ground():
         assert reasons == [None, None]
     assert np.all(np.abs(world.velocities[:, apex, 1]) < 1e-3)
     assert np.all(world.positions[:, apex, 1] >= env.scene.ground - 1e-3 * world.stroke.min())
+
+
+def test_chipmunk_layout_is_proved_on_the_running_pymunk():
+    """The cpBody offsets the compiled loop uses read back what pymunk's API set on the
+    installed pymunk, and the check refuses a layout off by one field for each of them
+    (two fields swapped, or an offset 8 or 16 bytes away), naming the field: a pymunk whose
+    structs moved would otherwise be misread silently."""
+    from apam_gym import chipmunk
+    offsets = {"position": chipmunk.POSITION, "velocity": chipmunk.VELOCITY, "force": chipmunk.FORCE,
+               "angle": chipmunk.ANGLE, "velocity bias": chipmunk.VELOCITY_BIAS}
+    assert chipmunk.layout_mismatches(offsets) == []
+    chipmunk.check_layout()
+    for name in offsets:
+        for shift in (-16, -8, 8, 16):
+            wrong = dict(offsets, **{name: offsets[name] + shift})
+            mismatches = chipmunk.layout_mismatches(wrong)
+            assert any(m.startswith(f"{name} at {offsets[name] + shift}") for m in mismatches), (name, shift)
+
+
+def _substeps_through_pymunks_api(world: BatchWorld, used: dict[str, int]):
+    """``batch_world._substeps`` done with pymunk's own API, the way the batch did it
+    before its loop was compiled: ``Space.step`` per substep, the member forces computed
+    in a force callback (a zero spring's, which pymunk calls after its position update)
+    from the positions pymunk reports and set as ``Body.force``; the projection, the
+    landing and the frozen trusses written back through ``Body.position`` and
+    ``Body.velocity``. ``used`` counts the branches taken."""
+    from apam_gym.substep import member_forces
+    bodies = [body for truss in world._bodies for body in truss]
+    spring = pymunk.DampedSpring(world.space.static_body, bodies[0], (0.0, 0.0), (0.0, 0.0), 0.0, 0.0, 0.0)
+    world.space.add(spring)
+    errors = []
+
+    def run(step_address, space_address, addresses, substeps, h, schedule, load, external, previous_h,
+            start_positions, records, row_guides, row_guided, arguments):
+        origins, free, damped, frozen = arguments[1], arguments[2], arguments[14], arguments[37]
+        forces, overshoot, projected, landed = arguments[42:46]
+        history = {"h": previous_h, "substep": 0}
+
+        def force(_, distance):
+            try:
+                for r, body in enumerate(bodies):
+                    records[r] = (*body.position, *body.velocity)
+                j, ph = history["substep"], history["h"]
+                member_forces(records, schedule[j], load, external, h, ph if ph > 0 else 1.0, ph > 0, j == 0,
+                              start_positions, *arguments)
+                if damped:
+                    history["h"] = h
+                for r, body in enumerate(bodies):
+                    body.force = tuple(forces[r])
+            except BaseException as error:  # pymunk would swallow it
+                errors.append(error)
+            return 0.0
+
+        spring.force_func = force
+        for j in range(substeps):
+            history["substep"] = j
+            world.space.step(h)
+            assert not errors, errors
+            if landed.any() or overshoot.any():
+                used["projected"] += 1
+                for r, body in enumerate(bodies):
+                    body.position = tuple(projected[r])
+                    if landed[r]:
+                        used["landed"] += 1
+                        vx, vy = body.velocity
+                        if row_guided[r]:
+                            if (vx * row_guides[r, 0] + vy * row_guides[r, 1]) * row_guides[r, 1] < 0:
+                                vx, vy = 0.0, 0.0
+                        elif vy < 0:
+                            vy = 0.0
+                        body.velocity = (vx, vy)
+            F = len(free)
+            for k in np.flatnonzero(frozen).tolist():
+                used["frozen"] += 1
+                for f, node in enumerate(free.tolist()):
+                    body = bodies[k * F + f]
+                    body.angle, body.angular_velocity = 0.0, 0.0
+                    body.position = tuple(start_positions[k, node] + origins[k])
+                    body.velocity = (0.0, 0.0)
+        return history["h"]
+
+    return run
+
+
+def test_compiled_substeps_are_pymunks_own_steps(monkeypatch):
+    """The batch's compiled substep loop (``chipmunk``: pymunk's bodies read and written in
+    place, ``cpSpaceStep`` called from compiled code, the forces written before the step
+    at the positions pymunk's position update is about to reach) gives bit for bit the
+    trajectories of pymunk's own ``Space.step`` with the same forces set from a force
+    callback after that update. On every id, two batches of three trusses with the same
+    seeded random actions; the reference must take the projection branch and the frozen
+    branch (a truss given a NaN load) and land a fast node, so that each write path is
+    compared. An offset off by one field, a force one substep late, or a position written
+    without its transform differs at the first contact."""
+    import apam_gym.batch_world as batch_world
+    used = {"projected": 0, "landed": 0, "frozen": 0}
+    compiled = batch_world._substeps
+    for env_id in IDS:
+        trajectories = []
+        for through_api in (False, True):
+            env = gym.make_vec(env_id, num_envs=3)
+            world = env.unwrapped.world
+            monkeypatch.setattr(batch_world, "_substeps",
+                                _substeps_through_pymunks_api(world, used) if through_api else compiled)
+            observations, _ = env.reset(seed=11)
+            env.action_space.seed(12)
+            rows = [observations]
+            for step in range(30 if "Tower" in env_id else 80):
+                if step == 20:
+                    env.unwrapped._loads[1] = np.nan  # freezes truss 1 for this step
+                observations, rewards, *_ = env.step(env.action_space.sample())
+                rows += [observations, rewards[:, None]]
+            trajectories.append(np.concatenate(rows, axis=1))
+            env.close()
+        # equal_nan: truss 1's observation carries the NaN load it was given
+        assert np.array_equal(trajectories[0], trajectories[1], equal_nan=True), env_id
+    # a fast landing (test_a_fast_landing_stops_on_the_ground's), both ways
+    env = ApamEnv("triangle")
+    ends = []
+    for through_api in (False, True):
+        world = BatchWorld(env.scene, 2)
+        monkeypatch.setattr(batch_world, "_substeps",
+                            _substeps_through_pymunks_api(world, used) if through_api else compiled)
+        positions, velocities, pressures = _start(env, 2)
+        h = env.scene.time_step / world.substeps_per_step()
+        positions[:, env.scene.apex, 1] = env.scene.ground + 1.5 * NODE_RADIUS
+        velocities[0, env.scene.apex, 1] = -3 * NODE_RADIUS / h
+        world.set_state(np.arange(2), positions, velocities, pressures)
+        for _ in range(3):
+            world.step(pressures, np.zeros((2, 2)), env.pneumatics)
+        ends.append(np.concatenate([world.positions, world.velocities]))
+    assert np.array_equal(ends[0], ends[1])
+    assert used["projected"] > 0 and used["landed"] > 0 and used["frozen"] > 0, used
 
 
 @pytest.mark.parametrize("env_id", IDS)

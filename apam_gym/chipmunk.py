@@ -1,0 +1,199 @@
+"""pymunk's bodies and its step from compiled code: the batch's substep loop without Python.
+
+``BatchWorld`` steps its space many times per env step, and between two of pymunk's steps
+it reads every body, computes every member force and writes them back. Through Python
+(``pymunk.batch`` and a force callback) those calls cost far more than the physics at
+small batches: about 15 us per substep at one truss, against about 1 us for pymunk's own
+step. This module lets a numba function do it all: it reads and writes the fields of
+pymunk's ``cpBody`` structs in place and calls ``cpSpaceStep`` through its address.
+
+Munk2D (the Chipmunk2D that pymunk 7 is built on) declares its structs private and pymunk
+exposes them as opaque, so the field offsets below are Munk2D's ``chipmunk_structs.h``
+and ``check_layout`` proves them on the running pymunk before any use: it writes every
+field through pymunk's API and reads it back from memory, and it checks the one field no
+API sets, the contact solver's bias velocity, through a contact's correction (see there).
+A pymunk whose layout differs is refused with an error, never misread.
+
+The compiled side sees plain integers: the address of ``cpSpaceStep``, of the space and of
+every body. ``load``, ``store`` and ``space_step`` are numba intrinsics that turn them into
+memory accesses and a call, so the functions that use them can be cached.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+from pymunk._chipmunk_cffi import ffi, lib
+
+__all__ = ["ANGLE", "FORCE", "POSITION", "TRANSFORM", "VELOCITY", "VELOCITY_BIAS", "address", "body_addresses",
+           "check_layout", "load", "read_bodies", "space_step", "space_step_address", "store", "write_bodies"]
+
+# Byte offsets of cpBody's fields (Munk2D's chipmunk_structs.h: two function pointers,
+# then m, m_inv, i, i_inv, cog, p, v, f, a, w, t, transform, userData, v_bias, w_bias).
+POSITION = 64  # cpVect p
+VELOCITY = 80  # cpVect v
+FORCE = 96  # cpVect f: summed into the velocity update, cleared after it
+ANGLE = 112  # cpFloat a, then w (angular velocity) at 120
+ANGULAR_VELOCITY = 120
+TRANSFORM = 136  # cpTransform (a, b, c, d, tx, ty): body.position reads tx, ty
+VELOCITY_BIAS = 192  # cpVect v_bias: the contacts' position correction, spent by the next step
+
+
+@intrinsic
+def load(typingctx, where):
+    """The float64 at address ``where`` (an integer)."""
+    def codegen(context, builder, signature, args):
+        return builder.load(builder.inttoptr(args[0], ir.DoubleType().as_pointer()))
+    return types.float64(types.int64), codegen
+
+
+@intrinsic
+def store(typingctx, where, value):
+    """Write the float64 ``value`` at address ``where``."""
+    def codegen(context, builder, signature, args):
+        builder.store(args[1], builder.inttoptr(args[0], ir.DoubleType().as_pointer()))
+        return context.get_dummy_value()
+    return types.void(types.int64, types.float64), codegen
+
+
+@intrinsic
+def space_step(typingctx, function, space, dt):
+    """Call ``cpSpaceStep(space, dt)`` through the function's address."""
+    def codegen(context, builder, signature, args):
+        pointer = ir.IntType(8).as_pointer()
+        step_type = ir.FunctionType(ir.VoidType(), [pointer, ir.DoubleType()])
+        builder.call(builder.inttoptr(args[0], step_type.as_pointer()),
+                     [builder.inttoptr(args[1], pointer), args[2]])
+        return context.get_dummy_value()
+    return types.void(types.int64, types.int64, types.float64), codegen
+
+
+def address(pointer) -> int:
+    """The address a cffi pointer holds, as an integer."""
+    return int(ffi.cast("uintptr_t", pointer))
+
+
+def space_step_address() -> int:
+    return address(ffi.addressof(lib, "cpSpaceStep"))
+
+
+def body_addresses(bodies) -> np.ndarray:
+    """(R,) int64 addresses of the cpBody structs behind pymunk bodies."""
+    return np.array([address(body._body) for body in bodies], dtype=np.int64)
+
+
+@njit(cache=True)
+def read_bodies(bodies, out):
+    """``out[r] = (x, y, vx, vy)`` of body ``bodies[r]``."""
+    for r in range(bodies.shape[0]):
+        where = bodies[r]
+        out[r, 0] = load(where + POSITION)
+        out[r, 1] = load(where + POSITION + 8)
+        out[r, 2] = load(where + VELOCITY)
+        out[r, 3] = load(where + VELOCITY + 8)
+
+
+@njit(cache=True)
+def place_body(where, x, y):
+    """A body's position, as ``cpBodySetPosition`` sets it for a body whose centre of
+    gravity is its origin and whose angle is zero: ``p`` and the transform's translation."""
+    store(where + POSITION, x)
+    store(where + POSITION + 8, y)
+    store(where + TRANSFORM + 32, x)
+    store(where + TRANSFORM + 40, y)
+
+
+@njit(cache=True)
+def write_bodies(bodies, state):
+    """Body ``bodies[r]`` to position ``state[r, :2]`` and velocity ``state[r, 2:]``, its
+    angle and spin zeroed (the nodes never turn; a truss that blew up leaves NaN in them
+    through its joints' impulses, and pymunk places a body through its rotation)."""
+    for r in range(bodies.shape[0]):
+        where = bodies[r]
+        store(where + ANGLE, 0.0)
+        store(where + ANGULAR_VELOCITY, 0.0)
+        store(where + TRANSFORM, 1.0)
+        store(where + TRANSFORM + 8, 0.0)
+        store(where + TRANSFORM + 16, 0.0)
+        store(where + TRANSFORM + 24, 1.0)
+        place_body(where, state[r, 0], state[r, 1])
+        store(where + VELOCITY, state[r, 2])
+        store(where + VELOCITY + 8, state[r, 3])
+
+
+@njit(cache=True)
+def _read_field(where, offset, out):
+    out[0] = load(where + offset)
+    out[1] = load(where + offset + 8)
+
+
+_checked: bool = False
+
+
+def check_layout() -> None:
+    """Prove the offsets on the running pymunk (once per process), or raise RuntimeError
+    naming every field that does not read back (``layout_mismatches``)."""
+    global _checked
+    if _checked:
+        return
+    mismatches = layout_mismatches({"position": POSITION, "velocity": VELOCITY, "force": FORCE, "angle": ANGLE,
+                                    "velocity bias": VELOCITY_BIAS})
+    if mismatches:
+        raise RuntimeError(f"pymunk {pymunk.version} lays out its bodies differently from what "
+                           f"apam_gym.chipmunk knows: " + "; ".join(mismatches))
+    _checked = True
+
+
+def layout_mismatches(offsets: dict[str, int]) -> list[str]:
+    """What does not read back at ``offsets`` (byte offsets of cpBody's position,
+    velocity, force, angle and velocity bias), an empty list where all do.
+
+    Every field set through pymunk's API must read back from memory at its offset (the
+    angle's pair: angle and angular velocity), and a state written by ``write_bodies``
+    must read back through the API. The bias velocity has no API: a circle pressed into a
+    static segment deeper than the space's ``collision_slop`` gets one from its contact's
+    correction, and the next step must move the body by exactly ``(v + v_bias) dt``
+    (cpBodyUpdatePosition), the prediction the batch's compiled loop makes."""
+    space = pymunk.Space()
+    space.gravity = (0.0, 0.0)
+    body = pymunk.Body(2.0, math.inf)
+    body.position = (0.25, -1.5)
+    body.velocity = (0.5, -0.75)
+    body.force = (3.0, 4.0)
+    body.angle = 0.125
+    body.angular_velocity = -0.625
+    circle = pymunk.Circle(body, 0.3)
+    ground = pymunk.Segment(space.static_body, (-1.0, -1.55), (1.0, -1.55), 0.0)
+    space.add(body, circle, ground)
+    where = address(body._body)
+    pair = np.empty(2)
+    mismatches = []
+    for name, expected in (("position", body.position), ("velocity", body.velocity), ("force", body.force),
+                           ("angle", (body.angle, body.angular_velocity))):
+        _read_field(where, offsets[name], pair)
+        if tuple(pair) != tuple(expected):
+            mismatches.append(f"{name} at {offsets[name]}: read {tuple(pair.tolist())}, "
+                              f"pymunk has {tuple(expected)}")
+    body.angle = 0.0
+    body.angular_velocity = 0.0
+    body.force = (0.0, 0.0)
+    write_bodies(np.array([where], dtype=np.int64), np.array([[0.0, -1.5, 0.0, 0.0]]))
+    if tuple(body.position) != (0.0, -1.5) or tuple(body.velocity) != (0.0, 0.0):
+        mismatches.append(f"a written state read back as {tuple(body.position)}, {tuple(body.velocity)}")
+    dt = 0.01
+    space.step(dt)  # the circle overlaps the segment by 25 cm, past collision_slop: a bias
+    _read_field(where, offsets["velocity bias"], pair)
+    bias = pair.copy()
+    p, v = np.array(body.position), np.array(body.velocity)
+    space.step(dt)
+    moved = tuple((np.array(body.position) - p).tolist())
+    expected = tuple(((p + (v + bias) * dt) - p).tolist())
+    if not bias[1] > 0 or moved != expected:
+        mismatches.append(f"velocity bias at {offsets['velocity bias']}: read {tuple(bias.tolist())}, the step "
+                          f"moved the body by {moved}, (v + v_bias) dt is {expected}")
+    return mismatches
