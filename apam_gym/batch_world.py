@@ -52,7 +52,7 @@ import pymunk
 
 from apam_gym import chipmunk, pymunk_state
 from apam_gym.batch_statics import apex_stiffnesses
-from apam_gym.pneumatics import Pneumatics, relax_pressures
+from apam_gym.pneumatics import Pneumatics
 from apam_gym.scene import Scene
 from apam_gym.statics import HELD_TOLERANCE
 from apam_gym.substep import MODEL_FIELDS, member_forces, model_tensions, record_kicks, truss_checks
@@ -307,6 +307,10 @@ class BatchWorld:
         self._overshoot = np.zeros(N, dtype=bool)
         self.load = np.zeros((N, 2))
         self._frozen = np.zeros(N, dtype=bool)
+        self._substep_pressures = np.zeros_like(self.pressures)  # the compiled loop's, per substep
+        self._gravity_accelerations = np.zeros_like(self.positions)  # of every free node
+        self._gravity_accelerations[:, self.free] = self.gravity
+        self._decay_key: tuple | None = None
         self._build_force_arguments()
 
     # -- construction ------------------------------------------------------------------
@@ -527,6 +531,22 @@ class BatchWorld:
         return np.array([lim.lower for lim in limits]), np.array([lim.upper for lim in limits])
 
     # -- stepping ----------------------------------------------------------------------
+    def _decays(self, substeps: int, h: float, time_constant: np.ndarray) -> np.ndarray:
+        """(substeps, n, 2) ``relax_pressures``'s factors ``exp(-t_j / tau)`` at every
+        substep's end ``t_j`` (the last one the step's end exactly), per chamber: the
+        pressures of substep j are ``command + (start - command) * decay[j]``, computed in
+        the compiled loop. Kept for the last (substeps, h, tau)."""
+        key = (substeps, h, time_constant.tobytes())
+        if self._decay_key != key:
+            ends = (np.arange(1, substeps + 1) * h)[:, None, None]
+            ends[-1] = self.scene.time_step
+            instantaneous = time_constant == 0
+            with np.errstate(over="ignore", under="ignore"):  # the right limits (relax_pressures)
+                self._decay = np.where(instantaneous, 0.0,
+                                       np.exp(-ends / np.where(instantaneous, 1.0, time_constant)))
+            self._decay_key = key
+        return self._decay
+
     def step(self, command: np.ndarray, load: np.ndarray, pneumatics: Pneumatics
              ) -> tuple[int, list[str | None]]:
         """One env step of every truss toward ``command`` (N, n, 2) Pa under apex
@@ -542,23 +562,20 @@ class BatchWorld:
         self.step_start = (self.positions.copy(), self.velocities.copy())
         self.start_pressures = self.pressures.copy()
         self._frozen[:] = False
-        external = np.zeros_like(self.positions)
-        external[:, self.free] = self.gravity
+        external = self._gravity_accelerations.copy()  # and the apex load's
         external[:, self.apex] += self.load / self.template.masses[self.apex]
         if self._substep_length is not None and self._substep_length != h:
             self._shift_velocities((h - self._substep_length) / 2 / self._substep_length)
         self._start_fresh(h)
-        ends = (np.arange(1, substeps + 1) * h)[:, None, None, None]
-        ends[-1] = span
-        schedule = relax_pressures(self.pressures[None], command[None], ends, pneumatics.time_constant)
         previous_h = -1.0 if self._previous_h is None else self._previous_h
         previous_h = _substeps(self._step_address, self._space_address, self._body_addresses, substeps, h,
-                               schedule, self.load, external, previous_h, self.step_start[0],
+                               self.start_pressures, command, self._decays(substeps, h, pneumatics.time_constant),
+                               self._substep_pressures, self.load, external, previous_h, self.step_start[0],
                                self._substep_records, self._row_guides, self._row_guided, self._force_arguments)
         self._previous_h = None if previous_h < 0 else previous_h
         self._fresh[:] = False
         self._substep_length = h
-        self.pressures = np.array(schedule[-1])
+        self.pressures = self._substep_pressures.copy()  # the last substep's: the step's end
         velocities_at_forces = self.velocities[:, self.free]  # the last substep's, before its kick
         self._sync()
         self._record_kick(velocities_at_forces)
@@ -649,11 +666,13 @@ class BatchWorld:
 
 
 @njit(cache=True, error_model="numpy")
-def _substeps(step_address, space_address, bodies, substeps, h, schedule, load, external, previous_h,
-              start_positions, records, row_guides, row_guided, force_arguments):
+def _substeps(step_address, space_address, bodies, substeps, h, start_pressures, command, decay, pressures, load,
+              external, previous_h, start_positions, records, row_guides, row_guided, force_arguments):
     """One env step of the batch: ``substeps`` of pymunk's steps of length ``h``, the
-    member forces of each computed at its new positions (``substep.member_forces``, the
-    pressures ``schedule[j]``), in compiled code throughout.
+    member forces of each computed at its new positions (``substep.member_forces``), in
+    compiled code throughout. The chambers relax exactly toward ``command`` from
+    ``start_pressures`` (``relax_pressures``, its factors ``decay``): each substep applies
+    the pressures of its end time, left in ``pressures`` (N, n, 2).
 
     pymunk's step moves every body first (``p += (v + v_bias) h``, cpBodyUpdatePosition)
     and sums the body forces into the velocities after its constraints' pre-step, so the
@@ -673,7 +692,14 @@ def _substeps(step_address, space_address, bodies, substeps, h, schedule, load, 
      projection_iterations, fresh, frozen, previous_velocities, previous_damping, positions, velocities, forces,
      overshoot, projected, landed) = force_arguments
     R, F = bodies.shape[0], free_nodes.shape[0]
+    N, n = command.shape[0], command.shape[1]
     for j in range(substeps):
+        for k in range(N):
+            for i in range(n):
+                for c in range(2):
+                    start, goal = start_pressures[k, i, c], command[k, i, c]
+                    relaxed = goal + (start - goal) * decay[j, i, c]
+                    pressures[k, i, c] = min(max(relaxed, min(start, goal)), max(start, goal))
         for r in range(R):
             where = bodies[r]
             vx, vy = chipmunk.load(where + chipmunk.VELOCITY), chipmunk.load(where + chipmunk.VELOCITY + 8)
@@ -685,8 +711,8 @@ def _substeps(step_address, space_address, bodies, substeps, h, schedule, load, 
         has_previous = previous_h > 0
         history_h = previous_h if has_previous else 1.0
         first = j == 0
-        member_forces(records, schedule[j], load, external, h, history_h, has_previous, first, start_positions, rows, origins, free_nodes, member_a, member_b,
-                      member_group, model_scalars, model_values, model_tangents, apex_free, low_slack, high_slack,
+        member_forces(records, pressures, load, external, h, history_h, has_previous, first, start_positions,
+                      rows, origins, free_nodes, member_a, member_b, member_group, model_scalars, model_values, model_tangents, apex_free, low_slack, high_slack,
                       ground_slack, has_ground, damped, damping, root_damping, w_diagonal, pair_i, pair_j,
                       pair_weight, impact_ratio, impact_floor, series_norm, limit_a, limit_b, limit_low, limit_high,
                       limit_precision, inverse_masses, guides, guided, ground_nodes, ground_heights,

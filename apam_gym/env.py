@@ -14,7 +14,7 @@ from gymnasium import spaces
 
 from apam_gym import statics
 from apam_gym.actuator import Apam
-from apam_gym.pneumatics import Pneumatics
+from apam_gym.pneumatics import Pneumatics, clamp
 from apam_gym.scene import SCENE_OVERRIDES, Scene, load_scene
 from apam_gym.task import STIFFNESS_CEILING, STIFFNESS_FLOOR, Task, TaskConfig
 from apam_gym.world import MemberModel, World
@@ -59,8 +59,8 @@ def observation_rows(pneumatics: Pneumatics, apex: np.ndarray, apex_start: np.nd
         rows.append(load / LOAD_SCALE)
     if stiffness_goal is not None:
         goal = np.asarray(stiffness_goal, dtype=float)
-        clipped = np.clip(apex_stiffness, STIFFNESS_FLOOR, STIFFNESS_CEILING)
-        rows.append(np.stack([np.log(goal / STIFFNESS_SCALE), np.log(clipped / goal)], axis=-1))
+        clipped = clamp(apex_stiffness, STIFFNESS_FLOOR, STIFFNESS_CEILING)
+        rows.append(np.log(np.stack([goal / STIFFNESS_SCALE, clipped / goal], axis=-1)))
     return rows
 
 

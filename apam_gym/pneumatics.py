@@ -45,6 +45,7 @@ __all__ = [
     "ChamberLimits",
     "Pneumatics",
     "material_limits",
+    "clamp",
     "relax_pressures",
 ]
 
@@ -122,6 +123,13 @@ def material_limits(name: str) -> ChamberLimits:
         raise ValueError(
             f"unknown material {name!r}, known materials: {', '.join(sorted(MATERIALS))}"
         ) from None
+
+
+def clamp(value: ArrayLike, lower: ArrayLike, upper: ArrayLike) -> np.ndarray:
+    """``np.clip(value, lower, upper)`` as np.clip defines it, ``minimum(maximum(value,
+    lower), upper)``, without np.clip's argument handling, which costs more than the
+    clipping on the few entries of an env step."""
+    return np.minimum(np.maximum(value, lower), upper)
 
 
 def relax_pressures(
@@ -272,7 +280,7 @@ class Pneumatics:
         This is where commands outside a chamber's limits are clipped to them.
         """
         command = self._pressure_array("command", command)
-        return np.clip(command, self.lower, self.upper)
+        return clamp(command, self.lower, self.upper)
 
     def command_from_action(self, action: ArrayLike) -> np.ndarray:
         """Commanded pressures ``(..., n, 2)`` (Pa) from an action in ``[-1, 1]^(2 n)``.
@@ -288,13 +296,12 @@ class Pneumatics:
                 f"action must have 2 n = {2 * self.n} entries ordered [p_in_0, p_out_0, "
                 f"p_in_1, p_out_1, ...], got shape {action.shape}"
             )
-        if not np.all(np.isfinite(action)):
+        if not np.isfinite(action).all():  # (the method: this runs every env step)
             raise ValueError(f"action must be finite, got {action!r}")
-        fraction = (np.clip(action, -1.0, 1.0) + 1.0) / 2.0
+        fraction = (clamp(action, -1.0, 1.0) + 1.0) / 2.0
         fraction = fraction.reshape((*action.shape[:-1], self.n, 2))
         # This form hits both ends exactly; the clip removes rounding in between.
-        return np.clip((1.0 - fraction) * self.lower + fraction * self.upper,
-                       self.lower, self.upper)
+        return clamp((1.0 - fraction) * self.lower + fraction * self.upper, self.lower, self.upper)
 
     def action_from_command(self, command: ArrayLike) -> np.ndarray:
         """The action ``(..., 2 n)`` in ``[-1, 1]`` that commands ``command`` after clipping.
@@ -303,7 +310,7 @@ class Pneumatics:
         """
         command = self.clip(command)
         action = 2.0 * (command - self.lower) / (self.upper - self.lower) - 1.0
-        action = np.clip(action, -1.0, 1.0)
+        action = clamp(action, -1.0, 1.0)
         return action.reshape((*command.shape[:-2], 2 * self.n))
 
     def step(self, pressure: ArrayLike, command: ArrayLike, dt: float) -> np.ndarray:
@@ -337,6 +344,6 @@ class Pneumatics:
                 f"{name} must have shape (n, 2) = ({self.n}, 2), columns [p_in, p_out], got "
                 f"shape {array.shape}"
             )
-        if not np.all(np.isfinite(array)):
+        if not np.isfinite(array).all():
             raise ValueError(f"{name} must be finite (Pa), got {array!r}")
         return array

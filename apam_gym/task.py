@@ -182,7 +182,8 @@ def reward_terms(config: TaskConfig, apex: ArrayLike, target: ArrayLike, apex_st
     if stiffness_goal is not None:
         terms["stiffness"] = -config.stiffness_weight * log_stiffness_errors(apex_stiffness, stiffness_goal)
     change = np.asarray(action, dtype=float) - previous_action
-    terms["smoothness"] = -config.smoothness_weight * np.mean(change * change, axis=-1)
+    # the mean over the action's entries (as np.mean computes it, without its overhead)
+    terms["smoothness"] = -config.smoothness_weight * ((change * change).sum(axis=-1) / change.shape[-1])
     return terms
 
 

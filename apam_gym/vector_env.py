@@ -16,6 +16,7 @@ from gymnasium.vector.utils import batch_space
 from apam_gym import task as task_module
 from apam_gym.batch_world import BatchWorld
 from apam_gym.env import ApamEnv, observation_rows, reset_pressures
+from apam_gym.pneumatics import clamp
 from apam_gym.task import Task, stiffness_direction
 
 __all__ = ["ApamVectorEnv"]
@@ -148,7 +149,7 @@ class ApamVectorEnv(VectorEnv):
     def step(self, actions):
         actions = np.asarray(actions, dtype=float).reshape(self.num_envs, -1)
         commands = self.pneumatics.command_from_action(actions)  # raises on NaN
-        clipped = np.clip(actions, -1.0, 1.0)
+        clipped = clamp(actions, -1.0, 1.0)
         next_step = self.autoreset_mode is AutoresetMode.NEXT_STEP
         restarting = np.flatnonzero(self._done) if next_step else np.zeros(0, dtype=int)
         self._update_loads()
@@ -238,9 +239,10 @@ class ApamVectorEnv(VectorEnv):
         if failed.any():
             info["failure_reason"] = np.array([reason or "" for reason in reasons], dtype=object)
             info["_failure_reason"] = failed.copy()
+        every = np.ones(self.num_envs, dtype=bool)  # every truss has the key: its mask
         for key in list(info):
             if not key.startswith("_") and f"_{key}" not in info:
-                info[f"_{key}"] = np.ones(self.num_envs, dtype=bool)
+                info[f"_{key}"] = every.copy()
         rows = observation_rows(self.pneumatics, apex, self._starts, world.velocities[:, scene.apex], target,
                                 world.pressures, lengths, world.min_lengths, world.max_lengths,
                                 self._loads if config.has_load else None, goals, k_apex)
@@ -248,7 +250,7 @@ class ApamVectorEnv(VectorEnv):
         terms = task_module.reward_terms(config, apex, target, k_apex, goals, actions,
                                          self._previous_action)
         info["reward_terms"] = {name: value.copy() for name, value in terms.items()}
-        info["_reward_terms"] = np.ones(self.num_envs, dtype=bool)
+        info["_reward_terms"] = every.copy()
         return observation, info, terms
 
     def close_extras(self, **kwargs: Any) -> None:

@@ -13,6 +13,7 @@ from gymnasium.vector import AutoresetMode
 import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym.batch_world import BatchWorld, scene_omega_bound
 from apam_gym.env import ApamEnv, start_pressures
+from apam_gym.pneumatics import relax_pressures
 from apam_gym.world import NODE_RADIUS, World
 
 SCENES = ("single", "triangle", "tripod", "tower")
@@ -272,9 +273,10 @@ def test_chipmunk_layout_is_proved_on_the_running_pymunk():
             assert any(m.startswith(f"{name} at {offsets[name] + shift}") for m in mismatches), (name, shift)
 
 
-def _substeps_through_pymunks_api(world: BatchWorld, used: dict[str, int]):
+def _substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, used: dict[str, int]):
     """``batch_world._substeps`` done with pymunk's own API, the way the batch did it
-    before its loop was compiled: ``Space.step`` per substep, the member forces computed
+    before its loop was compiled: the pressure schedule from ``relax_pressures``,
+    ``Space.step`` per substep, the member forces computed
     in a force callback (a zero spring's, which pymunk calls after its position update)
     from the positions pymunk reports and set as ``Body.force``; the projection, the
     landing and the frozen trusses written back through ``Body.position`` and
@@ -285,8 +287,11 @@ def _substeps_through_pymunks_api(world: BatchWorld, used: dict[str, int]):
     world.space.add(spring)
     errors = []
 
-    def run(step_address, space_address, addresses, substeps, h, schedule, load, external, previous_h,
-            start_positions, records, row_guides, row_guided, arguments):
+    def run(step_address, space_address, addresses, substeps, h, start_pressures, command, decay, pressures, load,
+            external, previous_h, start_positions, records, row_guides, row_guided, arguments):
+        ends = (np.arange(1, substeps + 1) * h)[:, None, None, None]
+        ends[-1] = world.scene.time_step
+        schedule = relax_pressures(start_pressures[None], command[None], ends, time_constant)
         origins, free, damped, frozen = arguments[1], arguments[2], arguments[14], arguments[37]
         forces, overshoot, projected, landed = arguments[42:46]
         history = {"h": previous_h, "substep": 0}
@@ -296,7 +301,7 @@ def _substeps_through_pymunks_api(world: BatchWorld, used: dict[str, int]):
                 for r, body in enumerate(bodies):
                     records[r] = (*body.position, *body.velocity)
                 j, ph = history["substep"], history["h"]
-                member_forces(records, schedule[j], load, external, h, ph if ph > 0 else 1.0, ph > 0, j == 0,
+                member_forces(records, pressures, load, external, h, ph if ph > 0 else 1.0, ph > 0, j == 0,
                               start_positions, *arguments)
                 if damped:
                     history["h"] = h
@@ -308,6 +313,7 @@ def _substeps_through_pymunks_api(world: BatchWorld, used: dict[str, int]):
 
         spring.force_func = force
         for j in range(substeps):
+            pressures[:] = schedule[j]
             history["substep"] = j
             world.space.step(h)
             assert not errors, errors
@@ -342,7 +348,8 @@ def test_compiled_substeps_are_pymunks_own_steps(monkeypatch):
     place, ``cpSpaceStep`` called from compiled code, the forces written before the step
     at the positions pymunk's position update is about to reach) gives bit for bit the
     trajectories of pymunk's own ``Space.step`` with the same forces set from a force
-    callback after that update. On every id, two batches of three trusses with the same
+    callback after that update, and the chamber pressures of every substep are
+    ``relax_pressures``'s. On every id, two batches of three trusses with the same
     seeded random actions; the reference must take the projection branch and the frozen
     branch (a truss given a NaN load) and land a fast node, so that each write path is
     compared. An offset off by one field, a force one substep late, or a position written
@@ -356,7 +363,8 @@ def test_compiled_substeps_are_pymunks_own_steps(monkeypatch):
             env = gym.make_vec(env_id, num_envs=3)
             world = env.unwrapped.world
             monkeypatch.setattr(batch_world, "_substeps",
-                                _substeps_through_pymunks_api(world, used) if through_api else compiled)
+                                _substeps_through_pymunks_api(world, env.unwrapped.pneumatics.time_constant, used)
+                                if through_api else compiled)
             observations, _ = env.reset(seed=11)
             env.action_space.seed(12)
             rows = [observations]
@@ -375,7 +383,8 @@ def test_compiled_substeps_are_pymunks_own_steps(monkeypatch):
     for through_api in (False, True):
         world = BatchWorld(env.scene, 2)
         monkeypatch.setattr(batch_world, "_substeps",
-                            _substeps_through_pymunks_api(world, used) if through_api else compiled)
+                            _substeps_through_pymunks_api(world, env.pneumatics.time_constant, used)
+                            if through_api else compiled)
         positions, velocities, pressures = _start(env, 2)
         h = env.scene.time_step / world.substeps_per_step()
         positions[:, env.scene.apex, 1] = env.scene.ground + 1.5 * NODE_RADIUS
