@@ -28,13 +28,15 @@ import pymunk
 from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
-from pymunk._chipmunk_cffi import ffi, lib
+from pymunk._chipmunk import ffi, lib
 
-__all__ = ["ANGLE", "FORCE", "POSITION", "TRANSFORM", "VELOCITY", "VELOCITY_BIAS", "address", "body_addresses",
+__all__ = ["ANGLE", "ANGULAR_VELOCITY", "FORCE", "MASS", "POSITION", "TRANSFORM", "VELOCITY", "VELOCITY_BIAS", "address", "body_addresses",
            "check_layout", "load", "read_bodies", "space_step", "space_step_address", "store", "write_bodies"]
 
-# Byte offsets of cpBody's fields (Munk2D's chipmunk_structs.h: two function pointers,
-# then m, m_inv, i, i_inv, cog, p, v, f, a, w, t, transform, userData, v_bias, w_bias).
+# Byte offsets of cpBody's fields (Munk2D's chipmunk_structs.h, 64-bit, double precision:
+# two function pointers, then m, m_inv, i, i_inv, cog, p, v, f, a, w, t, transform,
+# userData, v_bias, w_bias). apam_gym.pymunk_state reads the same struct at these.
+MASS = 16  # cpFloat m
 POSITION = 64  # cpVect p
 VELOCITY = 80  # cpVect v
 FORCE = 96  # cpVect f: summed into the velocity update, cleared after it

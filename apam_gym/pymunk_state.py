@@ -41,6 +41,8 @@ from typing import Any
 import pymunk
 from pymunk._chipmunk import ffi, lib
 
+from apam_gym import chipmunk
+
 __all__ = ["LayoutError", "clear_warm_starts", "restore", "save"]
 
 
@@ -65,9 +67,10 @@ _SLIDE = {"anchor_a": _HEADER, "anchor_b": _HEADER + 2, "min": _HEADER + 4,
 # bias
 _GROOVE = {"groove_a": _HEADER + 2, "groove_b": _HEADER + 4, "anchor_b": _HEADER + 6,
            "accumulated": _HEADER + 19}
-# struct cpBody: velocity_func, position_func, m 2, m_inv, i, i_inv, cog (6-7), p 8-9,
-# v 10-11, f, a 14, w 15, t, transform (17-22), userData, v_bias 24-25, w_bias 26
-_BODY_MASS, _BODY_POSITION, _BODY_VELOCITY, _BODY_ANGLE, _BODY_BIAS = 2, 8, 10, 14, 24
+# struct cpBody: apam_gym.chipmunk's byte offsets (the one statement of its layout), in words
+_BODY_MASS, _BODY_POSITION, _BODY_VELOCITY, _BODY_ANGLE, _BODY_BIAS = (
+    offset // 8 for offset in (chipmunk.MASS, chipmunk.POSITION, chipmunk.VELOCITY, chipmunk.ANGLE,
+                               chipmunk.VELOCITY_BIAS))
 # struct cpSpace: iterations (int) 0, gravity 1-2, damping 3, idleSpeedThreshold 4,
 # sleepTimeThreshold 5, collisionSlop 6, collisionBias 7, collisionPersistence (uint) 8,
 # userData 9, stamp (uint) 10, curr_dt 11, dynamicBodies 12, staticBodies, rousedBodies,
