@@ -49,6 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pymunk
+from numba import njit
 
 from apam_gym import chipmunk, pymunk_state
 from apam_gym.batch_statics import apex_stiffnesses
@@ -56,7 +57,6 @@ from apam_gym.pneumatics import Pneumatics
 from apam_gym.scene import Scene
 from apam_gym.statics import HELD_TOLERANCE
 from apam_gym.substep import MODEL_FIELDS, member_forces, model_tensions, record_kicks, truss_checks
-from numba import njit
 from apam_gym.world import (
     CONTACT_FRACTION,
     IMPACT_FLOOR,
@@ -69,12 +69,13 @@ from apam_gym.world import (
     SERIES_NORM,
     TAUT_MARGIN,
     WORKSPACE,
+    StepReport,
     World,
     add_ground,
 )
 
 __all__ = ["BATCH_SOLVER_ITERATIONS", "BATCH_STABILITY", "RIGID_BATCH_STABILITY", "TRUSS_SPACING", "BatchWorld",
-           "scene_omega_bound"]
+           "BatchedWorld", "scene_omega_bound"]
 
 # h * omega_scene of the batch's default substeps (the leapfrog is stable below 2, and
 # omega_scene bounds the frequency of every state, so every truss stays below 1.8), and of
@@ -100,6 +101,9 @@ TRUSS_SPACING = 2.0
 _SAMPLES = 4001  # lengths per member on which scene_omega_bound takes the model's maximum
 _GRID = 401  # lattice points per axis of a single free node's positions (scene_omega_bound)
 _GRID_MARGIN = 1.05  # on omega^2, for member directions between lattice points
+# the default substeps per (scene, taut margin): scene_omega_bound takes milliseconds, and
+# the single env builds its world at every reset
+_DEFAULT_SUBSTEPS: dict[tuple[Scene, float], int] = {}
 
 
 def _member_tables(scene: Scene, member_models, lower: np.ndarray, upper: np.ndarray
@@ -262,12 +266,17 @@ class BatchWorld:
     advances every truss one env step toward its commanded pressures under its apex load.
     """
 
-    def __init__(self, scene: Scene, num_trusses: int, *, taut_margin: float = TAUT_MARGIN) -> None:
+    def __init__(self, scene: Scene, num_trusses: int, *, taut_margin: float = TAUT_MARGIN,
+                 template: World | None = None) -> None:
+        """``template``: the World of the scene whose model, tables and statics the batch
+        uses (built here if None; ``BatchedWorld`` passes itself)."""
         if not isinstance(num_trusses, int) or isinstance(num_trusses, bool) or num_trusses < 1:
             raise ValueError(f"num_trusses must be an integer >= 1, got {num_trusses!r}")
         self.scene = scene
         self.num_trusses = N = num_trusses
-        self.template = World(scene, taut_margin=taut_margin)  # statics, stiffness, checks
+        self.taut_margin = taut_margin
+        # statics, stiffness, checks
+        self.template = World(scene, taut_margin=taut_margin) if template is None else template
         t = self.template
         self.members, self.rigid, self.free = t.members, t.rigid, np.array(t.free, dtype=int)
         self.member_models = t.member_models
@@ -281,17 +290,6 @@ class BatchWorld:
         self.apex = scene.apex
         self._apex_free = int(np.flatnonzero(self.free == scene.apex)[0])
         self.gravity = np.zeros(2) if scene.gravity is None else np.array(scene.gravity, dtype=float)
-        masses = t.masses[self.free]
-        self._free_inverse_mass = 1.0 / masses
-        # member-node incidence over the free nodes: a member's tension pulls its end a
-        # toward b (+T u at a) and b toward a (-T u at b)
-        self._incidence = np.zeros((F, n))
-        free_index = {node: j for j, node in enumerate(self.free.tolist())}
-        for i, (a, b) in enumerate(self.members.tolist()):
-            if a in free_index:
-                self._incidence[free_index[a], i] += 1.0
-            if b in free_index:
-                self._incidence[free_index[b], i] -= 1.0
         self._ground_scale = np.array(t._ground_scale)
         self._build_damping(t)
         self._build_models()
@@ -311,7 +309,14 @@ class BatchWorld:
         self._gravity_accelerations = np.zeros_like(self.positions)  # of every free node
         self._gravity_accelerations[:, self.free] = self.gravity
         self._decay_key: tuple | None = None
+        self._default_substeps: int | None = None
+        # the substep loop (``_substeps``); the tests put pymunk's own stepping in its place
+        # (a Python loop of Space.step, which they can observe substep by substep)
+        self._run_substeps = _substeps
         self._build_force_arguments()
+        c = self._kernel
+        self._kick_constants = (self.min_lengths, self.max_lengths, c.ground_height,
+                                IMPACT_RATIO * float(np.hypot(*self.gravity)) + IMPACT_FLOOR)
 
     # -- construction ------------------------------------------------------------------
     def _build_damping(self, t: World) -> None:
@@ -466,6 +471,30 @@ class BatchWorld:
         self._frozen[trusses] = False
         self._previous_damping[trusses] = 0.0  # no damping history
 
+    # arrays of the batch's state between steps (beyond pymunk's), restored in place: the
+    # compiled loop's prepared arguments hold them
+    _STATE_ARRAYS = ("positions", "velocities", "pressures", "load", "_kick_valid", "_last_kick", "_fresh",
+                     "_frozen", "_overshoot", "_previous_velocities", "_previous_damping")
+
+    def dynamic_state(self) -> dict:
+        """Everything the batch carries from one step to the next, as plain data: its
+        state arrays, its leapfrog's last substep lengths and pymunk's solver state
+        (``pymunk_state.save``: warm starts, bias velocities, contacts). A batch built
+        anew from the same scene continues bit for bit after ``restore_dynamic_state``."""
+        self._sync()
+        state = {name: getattr(self, name).copy() for name in self._STATE_ARRAYS}
+        state["substep_lengths"] = (self._substep_length, self._previous_h)
+        state["solver"] = pymunk_state.save(self.space)
+        return state
+
+    def restore_dynamic_state(self, state: dict) -> None:
+        """Take up ``dynamic_state``'s state (of a batch of the same scene and size)."""
+        for name in self._STATE_ARRAYS:
+            getattr(self, name)[...] = state[name]
+        self._substep_length, self._previous_h = state["substep_lengths"]
+        self._write(self.positions[:, self.free], self.velocities[:, self.free])
+        pymunk_state.restore(self.space, state["solver"])
+
     def lengths(self, positions: np.ndarray | None = None) -> np.ndarray:
         """(N, n) APAM lengths (m)."""
         positions = self.positions if positions is None else positions
@@ -518,12 +547,16 @@ class BatchWorld:
         """The batch's substeps per env step (the module docstring)."""
         if self.scene.substeps > 0:
             return self.scene.substeps
-        if not hasattr(self, "_default_substeps"):
+        if self._default_substeps is not None:
+            return self._default_substeps
+        key = (self.scene, self.taut_margin)  # (hashing a scene takes microseconds)
+        if key not in _DEFAULT_SUBSTEPS:
             # the frequency bound alone suffices for stability (World._stable_substep also
             # accepts an overdamped node's creep criterion, which only ever allows more)
             omega = scene_omega_bound(self.scene, self.member_models, *self._chamber_limits())
             margin = RIGID_BATCH_STABILITY if len(self.rigid) else BATCH_STABILITY
-            self._default_substeps = max(math.ceil(self.scene.time_step * omega / margin), 1)
+            _DEFAULT_SUBSTEPS[key] = max(math.ceil(self.scene.time_step * omega / margin), 1)
+        self._default_substeps = _DEFAULT_SUBSTEPS[key]
         return self._default_substeps
 
     def _chamber_limits(self) -> tuple[np.ndarray, np.ndarray]:
@@ -566,12 +599,13 @@ class BatchWorld:
         external[:, self.apex] += self.load / self.template.masses[self.apex]
         if self._substep_length is not None and self._substep_length != h:
             self._shift_velocities((h - self._substep_length) / 2 / self._substep_length)
-        self._start_fresh(h)
         previous_h = -1.0 if self._previous_h is None else self._previous_h
-        previous_h = _substeps(self._step_address, self._space_address, self._body_addresses, substeps, h,
-                               self.start_pressures, command, self._decays(substeps, h, pneumatics.time_constant),
-                               self._substep_pressures, self.load, external, previous_h, self.step_start[0],
-                               self._substep_records, self._row_guides, self._row_guided, self._force_arguments)
+        previous_h = self._run_substeps(self._step_address, self._space_address, self._body_addresses, substeps, h,
+                                        self.start_pressures, command,
+                                        self._decays(substeps, h, pneumatics.time_constant),
+                                        self._substep_pressures, self.load, external, previous_h,
+                                        self.step_start[0], self._substep_records, self._row_guides,
+                                        self._row_guided, self._kick_constants, self._force_arguments)
         self._previous_h = None if previous_h < 0 else previous_h
         self._fresh[:] = False
         self._substep_length = h
@@ -585,33 +619,6 @@ class BatchWorld:
                 reasons[k] = reasons[k] or (
                     f"substeps = {substeps} is too few to integrate this step stably")
         return substeps, reasons
-
-    def _start_fresh(self, h: float) -> None:
-        """Trusses placed anew start from true velocities: give them the leapfrog's half
-        kick of the free forces, ``v(h/2) = v(0) + h/2 a(0)`` (a guided node along its guide)."""
-        fresh = self._fresh
-        if not fresh.any():
-            return
-        P = self.positions[fresh]
-        lengths = self.lengths(P)
-        delta = P[:, self.members[:, 1]] - P[:, self.members[:, 0]]
-        units = delta / np.where(lengths > 0, lengths, 1.0)[..., None]
-        T = self.tensions(lengths, self.pressures[fresh])
-        force = self._incidence @ (T[..., None] * units)
-        force[:, self._apex_free] += self.load[fresh]
-        acceleration = force * self._free_inverse_mass[None, :, None] + self.gravity
-        for i, direction in self.template.guides:
-            j = int(np.flatnonzero(self.free == i)[0])
-            d = np.asarray(direction, dtype=float)
-            acceleration[:, j] = (acceleration[:, j] @ d)[:, None] * d
-        # a truss whose forces are non-finite is frozen with its velocities as they are:
-        # a NaN written into the shared space would reach the static body, and through
-        # its joints every other truss
-        broken = ~np.isfinite(acceleration).all(axis=(1, 2))
-        self._frozen[np.flatnonzero(fresh)[broken]] = True
-        positions, velocities = self._read_state()
-        velocities[fresh] += h / 2 * np.where(broken[:, None, None], 0.0, acceleration)
-        self._write(positions, velocities)
 
     def _record_kick(self, before: np.ndarray) -> None:
         """The last substep's kick per truss, unless a contact made it an impact
@@ -667,7 +674,8 @@ class BatchWorld:
 
 @njit(cache=True, error_model="numpy")
 def _substeps(step_address, space_address, bodies, substeps, h, start_pressures, command, decay, pressures, load,
-              external, previous_h, start_positions, records, row_guides, row_guided, force_arguments):
+              external, previous_h, start_positions, records, row_guides, row_guided, kick_constants,
+              force_arguments):
     """One env step of the batch: ``substeps`` of pymunk's steps of length ``h``, the
     member forces of each computed at its new positions (``substep.member_forces``), in
     compiled code throughout. The chambers relax exactly toward ``command`` from
@@ -683,14 +691,17 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
     impact: its velocity into the ground stops, a guided node's along its guide (pymunk's
     contact misses a node whose centre passed the ground segment's line within the
     substep, where the contact's normal turns over). A truss ``member_forces`` froze is
-    held at its step's start, at rest. Returns the damping history's substep length
-    (``previous_h``; negative: none)."""
+    held at its step's start, at rest. A truss placed anew (``fresh``) takes its first
+    substep from its true velocities and then gets the leapfrog's missing half kick
+    (``_start_leapfrog``, ``World._start_leapfrog``'s). Returns the damping history's
+    substep length (``previous_h``; negative: none)."""
     (rows, origins, free_nodes, member_a, member_b, member_group, model_scalars, model_values, model_tangents,
      apex_free, low_slack, high_slack, ground_slack, has_ground, damped, damping, root_damping, w_diagonal, pair_i,
      pair_j, pair_weight, impact_ratio, impact_floor, series_norm, limit_a, limit_b, limit_low, limit_high,
      limit_precision, inverse_masses, guides, guided, ground_nodes, ground_heights, ground_precision,
      projection_iterations, fresh, frozen, previous_velocities, previous_damping, positions, velocities, forces,
      overshoot, projected, landed) = force_arguments
+    min_lengths, max_lengths, ground_height, impact_acceleration = kick_constants
     R, F = bodies.shape[0], free_nodes.shape[0]
     N, n = command.shape[0], command.shape[1]
     for j in range(substeps):
@@ -712,12 +723,13 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
         history_h = previous_h if has_previous else 1.0
         first = j == 0
         member_forces(records, pressures, load, external, h, history_h, has_previous, first, start_positions,
-                      rows, origins, free_nodes, member_a, member_b, member_group, model_scalars, model_values, model_tangents, apex_free, low_slack, high_slack,
-                      ground_slack, has_ground, damped, damping, root_damping, w_diagonal, pair_i, pair_j,
-                      pair_weight, impact_ratio, impact_floor, series_norm, limit_a, limit_b, limit_low, limit_high,
-                      limit_precision, inverse_masses, guides, guided, ground_nodes, ground_heights,
-                      ground_precision, projection_iterations, fresh, frozen, previous_velocities,
-                      previous_damping, positions, velocities, forces, overshoot, projected, landed)
+                      rows, origins, free_nodes, member_a, member_b, member_group, model_scalars, model_values,
+                      model_tangents, apex_free, low_slack, high_slack, ground_slack, has_ground, damped, damping,
+                      root_damping, w_diagonal, pair_i, pair_j, pair_weight, impact_ratio, impact_floor,
+                      series_norm, limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides,
+                      guided, ground_nodes, ground_heights, ground_precision, projection_iterations, fresh, frozen,
+                      previous_velocities, previous_damping, positions, velocities, forces, overshoot, projected,
+                      landed)
         if damped:
             previous_h = h
         for r in range(R):
@@ -746,4 +758,132 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
                     records[r, 1] = start_positions[k, node, 1] + origins[k, 1]
                     records[r, 2], records[r, 3] = 0.0, 0.0
                 chipmunk.write_bodies(bodies[k * F:(k + 1) * F], records[k * F:(k + 1) * F])
+        if j == 0:
+            for k in range(N):
+                if fresh[k] and not frozen[k]:
+                    _start_leapfrog(bodies[k * F:(k + 1) * F], origins[k], velocities[k], free_nodes, member_a,
+                                    member_b, min_lengths, max_lengths, has_ground, ground_height,
+                                    h * impact_acceleration, h, positions[k].copy())
     return previous_h
+
+
+@njit(cache=True, error_model="numpy")
+def _start_leapfrog(bodies, origin, velocities_before, free_nodes, member_a, member_b, min_lengths, max_lengths,
+                    has_ground, ground_height, landing, h, X):
+    """After a truss's first substep, taken from its true velocities (``velocities_before``,
+    nodes x 2): add the leapfrog's missing half kick, ``h kick / 2`` to the positions and
+    ``kick / 2`` to the velocities, where the kick is the substep's velocity change with
+    the member damping integrated exactly in it (``World._start_leapfrog``). A kick that
+    was an impact (``substep.record_kicks``'s test: a member beyond a limit or a node on
+    the ground whose kick along it exceeds ``landing``) is left as it is. (An undamped
+    half kick of the free forces instead throws an overdamped light node at ``h F / 2 m``,
+    where it should creep at ``F / c``.) ``X`` (nodes x 2) is scratch holding the fixed
+    nodes' positions."""
+    F, n = free_nodes.shape[0], member_a.shape[0]
+    kicks = np.zeros_like(X)
+    for f in range(F):
+        node, where = free_nodes[f], bodies[f]
+        X[node, 0] = chipmunk.load(where + chipmunk.POSITION) - origin[0]
+        X[node, 1] = chipmunk.load(where + chipmunk.POSITION + 8) - origin[1]
+        kicks[node, 0] = chipmunk.load(where + chipmunk.VELOCITY) - velocities_before[node, 0]
+        kicks[node, 1] = chipmunk.load(where + chipmunk.VELOCITY + 8) - velocities_before[node, 1]
+    for i in range(n):
+        a, b = member_a[i], member_b[i]
+        dx, dy = X[b, 0] - X[a, 0], X[b, 1] - X[a, 1]
+        L = math.sqrt(dx * dx + dy * dy)
+        if (L < min_lengths[i] or L > max_lengths[i]) and L > 0:
+            if abs((dx * (kicks[b, 0] - kicks[a, 0]) + dy * (kicks[b, 1] - kicks[a, 1])) / L) > landing:
+                return
+    if has_ground:
+        for f in range(F):
+            if X[free_nodes[f], 1] <= ground_height and abs(kicks[free_nodes[f], 1]) > landing:
+                return
+    for f in range(F):
+        node, where = free_nodes[f], bodies[f]
+        chipmunk.place_body(where, chipmunk.load(where + chipmunk.POSITION) + h * kicks[node, 0] / 2,
+                            chipmunk.load(where + chipmunk.POSITION + 8) + h * kicks[node, 1] / 2)
+        chipmunk.store(where + chipmunk.VELOCITY, chipmunk.load(where + chipmunk.VELOCITY) + kicks[node, 0] / 2)
+        chipmunk.store(where + chipmunk.VELOCITY + 8,
+                       chipmunk.load(where + chipmunk.VELOCITY + 8) + kicks[node, 1] / 2)
+
+
+class BatchedWorld(World):
+    """One truss with ``World``'s interface, stepped as a ``BatchWorld`` of one: the
+    single env's world.
+
+    The model, the tables and the statics are World's (``lengths``,
+    ``tensions_and_stiffnesses``, ``contacts``, ``apex_stiffness``...), on this truss's
+    state; the dynamics are the batch's (its fixed substeps per scene, ``substeps = 0``
+    meaning the scene's default, and its compiled substep loop), so the single env and
+    every truss of the vector env integrate alike, bit for bit from the same state.
+    ``World`` itself, with its adaptive substeps, stays the accuracy bench's and the
+    tests' second integrator of the same equations. ``space`` is the batch's.
+    """
+
+    def _build(self) -> None:
+        self._build_tables()
+        self.batch = BatchWorld(self.scene, 1, taut_margin=self.taut_margin, template=self)
+        self.space = self.batch.space
+
+    def positions(self) -> np.ndarray:
+        """(nodes, 2) node positions (m)."""
+        return self.batch.positions[0].copy()
+
+    def velocities(self) -> np.ndarray:
+        """(nodes, 2) node velocities (m/s); zero for grounded nodes."""
+        return self.batch.velocities[0].copy()
+
+    def set_state(self, positions: np.ndarray, velocities: np.ndarray, pressures: np.ndarray) -> None:
+        """Place the nodes and set the chamber pressures (fixed nodes keep their place): a
+        fresh start of the leapfrog, the joints' warm starts cleared."""
+        self.pressures = np.array(pressures, dtype=float).reshape(-1, 2)
+        self.batch.set_state(np.zeros(1, dtype=int), np.asarray(positions, dtype=float)[None],
+                             np.asarray(velocities, dtype=float)[None], self.pressures[None])
+
+    def step(self, command: np.ndarray, pneumatics: Pneumatics) -> StepReport:
+        """One env step toward ``command`` (n, 2) Pa under ``external_force``
+        (``BatchWorld.step``); the failure, if any, is the batch's reason."""
+        substeps, reasons = self.batch.step(np.asarray(command, dtype=float)[None],
+                                            np.asarray(self.external_force, dtype=float)[None], pneumatics)
+        self.pressures = self.batch.pressures[0].copy()
+        return StepReport(substeps, reasons[0])
+
+    def substeps_per_step(self) -> int:
+        return self.batch.substeps_per_step()
+
+    # the queries of every env step, answered by the batch's compiled code (the vector
+    # env's): World's to rounding (tests/test_vector_env.py), at a fraction of the cost
+    def lengths(self, positions: np.ndarray | None = None) -> np.ndarray:
+        """(n,) APAM member lengths (m)."""
+        return self.batch.lengths(None if positions is None else np.asarray(positions, dtype=float)[None])[0]
+
+    def tensions_and_stiffnesses(self, lengths: np.ndarray | None = None, pressures: np.ndarray | None = None
+                                 ) -> tuple[np.ndarray, np.ndarray]:
+        """(n,) tensions (N) and axial stiffnesses (N/m) as the simulation applies them."""
+        lengths = self.lengths() if lengths is None else np.asarray(lengths, dtype=float)
+        pressures = self.pressures if pressures is None else np.asarray(pressures, dtype=float)
+        tensions, stiffnesses = self.batch.tensions_and_stiffnesses(lengths[None], pressures[None])
+        return tensions[0], stiffnesses[0]
+
+    def apex_stiffness(self, direction: np.ndarray) -> float:
+        """World.apex_stiffness at the current state (``BatchWorld.apex_stiffness``)."""
+        self.batch.load[0] = self.external_force
+        return float(self.batch.apex_stiffness(np.asarray(direction, dtype=float).reshape(1, 2))[0])
+
+    def __getstate__(self) -> dict:
+        state = {name: value for name, value in self.__dict__.items() if name in _WORLD_STATE}
+        state["batch"] = self.batch.dynamic_state()
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        batch = state.pop("batch")
+        self.__dict__.update(state)
+        self._build()
+        self.batch.restore_dynamic_state(batch)
+
+
+# what a BatchedWorld pickles of its World attributes: the scene's constants and its
+# state; the tables and the batch are rebuilt from the scene
+_WORLD_STATE = frozenset({"scene", "members", "_member_nodes", "rigid", "free", "taut_margin", "member_models",
+                          "min_lengths", "max_lengths", "damping", "masses", "inverse_masses", "guides",
+                          "pressures", "external_force"})

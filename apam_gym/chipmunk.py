@@ -30,8 +30,9 @@ from numba import njit, types
 from numba.extending import intrinsic
 from pymunk._chipmunk import ffi, lib
 
-__all__ = ["ANGLE", "ANGULAR_VELOCITY", "FORCE", "MASS", "POSITION", "TRANSFORM", "VELOCITY", "VELOCITY_BIAS", "address", "body_addresses",
-           "check_layout", "load", "read_bodies", "space_step", "space_step_address", "store", "write_bodies"]
+__all__ = ["ANGLE", "ANGULAR_VELOCITY", "FORCE", "MASS", "POSITION", "TRANSFORM", "VELOCITY", "VELOCITY_BIAS",
+           "address", "body_addresses", "check_layout", "layout_mismatches", "load", "place_body", "read_bodies",
+           "space_step", "space_step_address", "store", "write_bodies"]
 
 # Byte offsets of cpBody's fields (Munk2D's chipmunk_structs.h, 64-bit, double precision:
 # two function pointers, then m, m_inv, i, i_inv, cog, p, v, f, a, w, t, transform,

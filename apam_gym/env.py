@@ -1,4 +1,5 @@
-"""The Gymnasium environment: a World (the robot) and a Task, glued together."""
+"""The Gymnasium environment: the robot's world (the batch engine's BatchedWorld, or the adaptive
+World) and a Task, glued together."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from gymnasium import spaces
 
 from apam_gym import statics
 from apam_gym.actuator import Apam
+from apam_gym.batch_world import BatchedWorld
 from apam_gym.pneumatics import Pneumatics, clamp
 from apam_gym.scene import SCENE_OVERRIDES, Scene, load_scene
 from apam_gym.task import STIFFNESS_CEILING, STIFFNESS_FLOOR, Task, TaskConfig
@@ -28,6 +30,9 @@ LOAD_SCALE = 10.0  # N
 STIFFNESS_SCALE = 300.0  # N/m
 
 _SCENE_OPTIONS = SCENE_OVERRIDES
+# the worlds the single env can step with (its ``integrator`` kwarg): the vector env's
+# engine, one truss of it, and World's adaptive substeps
+INTEGRATORS: dict[str, type[World]] = {"batch": BatchedWorld, "adaptive": World}
 _TASK_OPTIONS = {f.name for f in dataclasses.fields(TaskConfig)}
 
 
@@ -189,14 +194,26 @@ class ApamEnv(gym.Env):
     | `reset_noise`      | starting pressure spread, fraction of each chamber range  | 0.0           |
     | `gravity`          | gravity vector (m/s^2) or None                            | scene's       |
     | `time_step`        | env step (s)                                              | 0.02          |
-    | `substeps`         | pymunk steps per env step, 0 = adaptive                   | 0             |
-    | `max_substeps`     | ceiling of the adaptive substeps                          | 2000          |
+    | `integrator`       | `"batch"` or `"adaptive"` (see below)                     | `"batch"`     |
+    | `substeps`         | pymunk steps per env step, 0 = the integrator's own       | 0             |
+    | `max_substeps`     | ceiling of the adaptive substeps (`"adaptive"` only)      | 2000          |
     | `apex_mass`        | apex node mass (kg)                                       | 0.2           |
     | actuator fields    | `radius`, `membrane_length`, `cells`, `min_cell_length`,  | scene's       |
     |                    | `material`, `inner_min`, `inner_max`, `outer_max`,        |               |
     |                    | `tau_inner`, `tau_outer`, `damping` (every APAM)          |               |
 
     An unknown kwarg raises ValueError listing the allowed ones.
+
+    `integrator="batch"` steps the truss as one truss of the vector env
+    (`apam_gym.batch_world.BatchedWorld`): a fixed substep length per scene from a bound on
+    the stiffness any state of the scene can reach (`substeps=0`), pymunk's step and the
+    member forces run from compiled code, so that a single env and a truss of
+    `gym.make_vec` follow the same trajectory bit for bit. `integrator="adaptive"` is
+    `apam_gym.world.World`: substeps chosen at every quarter step from the step's own
+    stiffness bound and shortened where a member or node nears a limit (`max_substeps`
+    caps them), with per-member force callbacks in Python: about 8x slower, and the
+    smaller integration error at contacts (both within the accuracy bench's bound:
+    `python -m apam_gym.bench accuracy`).
 
     The task defaults are TaskConfig's (`target="random"`, `load="random"` with
     `load_random_max=3.0` N, `stiffness_goal="random"`) with the `stiffness_goal_range` its
@@ -211,7 +228,9 @@ class ApamEnv(gym.Env):
     * v0: initial release; the default task is the full task (random loads and stiffness
       goal); the triangle, tripod and tower stand on a ground; an apex on a guide gets
       its targets on the guide; `info["apex_stiffness"]` counts members held on a length
-      limit, and the ground, as the constraints they are.
+      limit, and the ground, as the constraints they are; the default integrator is the
+      vector env's (`integrator="batch"`; the adaptive World stays as
+      `integrator="adaptive"`).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
@@ -222,14 +241,17 @@ class ApamEnv(gym.Env):
         render_mode: str | None = None,
         observation_mode: str = "flat",
         reset_noise: float = 0.0,
+        integrator: str = "batch",
         **options: Any,
     ) -> None:
         unknown = set(options) - _SCENE_OPTIONS - _TASK_OPTIONS
         if unknown:
             raise ValueError(
                 f"unknown option(s) {sorted(unknown)}; allowed: scene, render_mode, "
-                f"observation_mode, reset_noise, {sorted(_SCENE_OPTIONS | _TASK_OPTIONS)}"
+                f"observation_mode, reset_noise, integrator, {sorted(_SCENE_OPTIONS | _TASK_OPTIONS)}"
             )
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {sorted(INTEGRATORS)}, got {integrator!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
@@ -254,7 +276,8 @@ class ApamEnv(gym.Env):
         self.pneumatics = Pneumatics.from_limits(
             [s.limits for s in specs], [s.tau_inner for s in specs], [s.tau_outer for s in specs]
         )
-        self.world = World(self.scene)
+        self.integrator = integrator
+        self.world = INTEGRATORS[integrator](self.scene)
         self.model = EnvModel(self.scene, self.scene.apam_models, self.pneumatics,
                               self.world.member_models, self.task_config)
         self.task = Task(self.task_config, self.scene.time_step,
@@ -285,7 +308,8 @@ class ApamEnv(gym.Env):
     # -- gymnasium API -----------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        self.world = World(self.scene)  # a fresh space: pymunk keeps solver warm starts
+        # a fresh space: pymunk keeps solver warm starts and contacts from step to step
+        self.world = INTEGRATORS[self.integrator](self.scene)
         pressures = reset_pressures(self.pneumatics, self.reset_noise, self.np_random)
         positions = np.array([node.position for node in self.scene.nodes])
         self.world.set_state(positions, np.zeros_like(positions), pressures)
@@ -303,7 +327,7 @@ class ApamEnv(gym.Env):
     def step(self, action):
         action = np.asarray(action, dtype=float)
         command = self.pneumatics.command_from_action(action)  # raises on NaN
-        clipped = np.clip(action, -1.0, 1.0)
+        clipped = clamp(action, -1.0, 1.0)
         self._load = self.task.load(self._step)
         self.world.external_force = self._load
         last_good = (self.world.positions(), self.world.velocities(), self.world.pressures)

@@ -44,8 +44,8 @@ __all__ = [
     "VACUUM_PA",
     "ChamberLimits",
     "Pneumatics",
-    "material_limits",
     "clamp",
+    "material_limits",
     "relax_pressures",
 ]
 

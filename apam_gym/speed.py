@@ -26,7 +26,7 @@ import numpy as np
 import pymunk
 
 from apam_gym.env import ApamEnv
-from apam_gym.world import JOINT_ERROR_BIAS, SOLVER_ITERATIONS, add_ground
+from apam_gym.world import JOINT_ERROR_BIAS, add_ground
 
 __all__ = ["VECTOR_SIZES", "SingleEnvRow", "TrainingShare", "VectorEnvRow", "batched_floor_steps_per_second",
            "floor_steps_per_second", "format_single_env_table", "format_vector_env_table", "plot_vector_rows",
@@ -81,7 +81,7 @@ def _bare_space(env: ApamEnv) -> tuple[pymunk.Space, list[pymunk.DampedSpring]]:
     space = pymunk.Space()
     if scene.gravity is not None:
         space.gravity = scene.gravity
-    space.iterations = SOLVER_ITERATIONS
+    space.iterations = world.space.iterations  # the env's world's solver setting
     bodies: list[pymunk.Body | None] = []
     for node in scene.nodes:
         body = None

@@ -302,6 +302,19 @@ class World:
 
     # -- construction ------------------------------------------------------------------
     def _build(self) -> None:
+        """The constant tables (``_build_tables``) and the pymunk space."""
+        self._build_tables()
+        self._build_space()
+
+    def _build_tables(self) -> None:
+        """The constants of the member forces, the projection and the statics, which
+        depend on the scene alone (``BatchedWorld`` builds these without World's space)."""
+        self._inverse_mass_list = self.inverse_masses.tolist()
+        self._damped = bool(np.any(self.damping > 0))
+        self._damping_couplings()
+        self._limit_tables()
+
+    def _build_space(self) -> None:
         scene = self.scene
         space = pymunk.Space()
         if scene.gravity is not None:
@@ -358,10 +371,6 @@ class World:
         if scene.ground is not None:
             add_ground(space, self._free_bodies, scene.ground)
         self.space = space
-        self._inverse_mass_list = self.inverse_masses.tolist()
-        self._damped = bool(np.any(self.damping > 0))
-        self._damping_couplings()
-        self._limit_tables()
         self._substep_accelerations = self._external_accelerations((0.0, 0.0))
         # Leapfrog bookkeeping: the last substep (None: velocities are true velocities)
         # and the velocity change of the last substep of each body.

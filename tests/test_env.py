@@ -874,20 +874,29 @@ def test_out_of_range_actions_are_clipped_to_the_box():
         _assert_same(a, b)
 
 
-def test_a_state_that_cannot_be_integrated_ends_the_episode(monkeypatch):
-    env = gym.make("apam_gym/Triangle-v0")
+@pytest.mark.parametrize("integrator", ["batch", "adaptive"])
+def test_a_state_that_cannot_be_integrated_ends_the_episode(monkeypatch, integrator):
+    """pymunk's stepping turns every body's position NaN: the step is truncated as a
+    numerical failure with its reason, the env keeps its last good state and finite
+    values, and a reset starts cleanly."""
+    env = gym.make("apam_gym/Triangle-v0", integrator=integrator)
     u = env.unwrapped
     env.reset(seed=0)
     env.step(env.action_space.sample())
     before = u.world.positions()
-    real_step = u.world.space.step
 
-    def poisoned(dt):
-        real_step(dt)
-        for body in u.world.space.bodies:
-            body.position = (math.nan, math.nan)
+    def poison(step):
+        def poisoned(*args):
+            result = step(*args)
+            for body in u.world.space.bodies:
+                body.position = (math.nan, math.nan)
+            return result
+        return poisoned
 
-    monkeypatch.setattr(u.world.space, "step", poisoned)
+    if integrator == "batch":  # the compiled substep loop, whole
+        monkeypatch.setattr(u.world.batch, "_run_substeps", poison(u.world.batch._run_substeps))
+    else:  # each of pymunk's steps
+        monkeypatch.setattr(u.world.space, "step", poison(u.world.space.step))
     observation, reward, terminated, truncated, info = env.step(env.action_space.sample())
     assert truncated is True and terminated is False
     assert info["numerical_failure"] is True and isinstance(info["failure_reason"], str)
@@ -1447,7 +1456,11 @@ def test_an_infinite_apex_stiffness_keeps_the_observation_finite_and_costs_the_c
         observation, reward, _, truncated, info = env.step(np.array([-1.0, 0.0], dtype=np.float32))
     u = env.unwrapped
     assert not truncated and u.world.contacts().members == (0,)
-    assert info["lengths"][0] == pytest.approx(u.world.min_lengths[0], abs=1e-9)
+    # on its disk stack: the batch's fixed substeps hold a member pressed onto a limit
+    # within micrometres of it (measured 4.6 um of the 13 cm stroke; the adaptive World's
+    # shorter substeps there, 1e-9 m), far inside the contact band of CONTACT_FRACTION
+    stroke = u.world.max_lengths[0] - u.world.min_lengths[0]
+    assert info["lengths"][0] == pytest.approx(u.world.min_lengths[0], abs=1e-4 * stroke)
     assert info["apex_stiffness"] == math.inf
     assert info["apex_error"] < u.task_config.success_distance and info["is_success"] is False
     weight = u.task_config.stiffness_weight

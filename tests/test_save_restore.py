@@ -81,16 +81,26 @@ def test_copies_continue_bit_exactly(env_id):
     actions = _limit_actions(env, BEFORE + AFTER, seed=1)
     for action in actions[:BEFORE]:
         env.step(action)
+
+    def in_play(warm: dict[str, float]) -> bool:
+        """Warm starts in play: a length limit holding a member, the guide (Single) and
+        the rigid member (Tower) carrying load, a node on the ground (a cached contact)."""
+        return (warm["SlideJoint"] > 0 and (warm.get("GrooveJoint", 1.0) > 0) and (warm.get("PinJoint", 1.0) > 0)
+                and (env.unwrapped.scene.ground is None or warm["arbiters"] > 0))
+
+    # the copy is taken with warm starts in play: at the first step from BEFORE on that
+    # has them (the last block before it extends every member onto its taut limit; on the
+    # batch engine the triangle's limits carry impulses again from step 93)
+    start = BEFORE
+    while not in_play(_warm_starts(env.unwrapped.world)) and start < BEFORE + 60:
+        env.step(actions[start])
+        start += 1
     warm = _warm_starts(env.unwrapped.world)
-    # the copy is taken with warm starts in play: a length limit holding a member, the
-    # guide (Single) and the rigid member (Tower) carrying load
-    assert warm["SlideJoint"] > 0, warm
+    assert in_play(warm), warm
     if env_id.endswith("Single-v0"):
-        assert warm["GrooveJoint"] > 0, warm
+        assert "GrooveJoint" in warm
     if env_id.endswith("Tower-v0"):
-        assert warm["PinJoint"] > 0, warm
-    if env.unwrapped.scene.ground is not None:  # and a node on the ground (a cached contact)
-        assert warm["arbiters"] > 0, warm
+        assert "PinJoint" in warm
     copies = {
         "pickle": pickle.loads(pickle.dumps(env)),
         "deepcopy": copy.deepcopy(env),
@@ -98,7 +108,7 @@ def test_copies_continue_bit_exactly(env_id):
         "deepcopy of unwrapped": copy.deepcopy(env.unwrapped),
     }
     limits_hit = 0
-    for k, action in enumerate(actions[BEFORE:]):
+    for k, action in enumerate(actions[start:]):
         expected = env.step(action)
         world = env.unwrapped.world
         lengths = world.lengths()

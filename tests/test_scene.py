@@ -87,9 +87,13 @@ def test_make_overrides_reach_the_scene_and_the_world():
     assert env.unwrapped.world.masses[scene.apex] == 0.5
     assert all(m.actuator.damping == 3.0 and m.actuator.cells == 5 for m in scene.apams)
     assert scene.time_step == 0.01
-    # the world integrates the damping itself (pymunk's spring damping is off)
+    # the worlds integrate the damping themselves (pymunk's spring damping is off): the
+    # batch engine applies the member forces as body forces, with no spring; the
+    # adaptive World's springs carry no damping
     assert list(env.unwrapped.world.damping) == [3.0, 3.0]
-    springs = [c for c in env.unwrapped.world.space.constraints if hasattr(c, "damping")]
+    assert not [c for c in env.unwrapped.world.space.constraints if hasattr(c, "damping")]
+    adaptive = gym.make("apam_gym/Triangle-v0", damping=3.0, integrator="adaptive").unwrapped.world
+    springs = [c for c in adaptive.space.constraints if hasattr(c, "damping")]
     assert len(springs) == 2 and all(s.damping == 0.0 for s in springs)
     assert all(a.cells == 5 for a in env.unwrapped.model.apams)
     # the registered scene itself is untouched

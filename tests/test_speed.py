@@ -1,8 +1,8 @@
 """The speed bench's floor is the env's truss in bare pymunk (python -m apam_gym.bench speed).
 
 Timings themselves are not tested (they are the bench's output); what is tested is that the
-floor measures the same truss: the same bodies, joints and contact shapes as the World,
-stepped at the substeps it is told.
+floor measures the same truss: the same bodies, joints and contact shapes as the env's
+world, stepped at the substeps it is told.
 """
 
 from __future__ import annotations
@@ -28,7 +28,11 @@ def test_floor_builds_the_worlds_truss(name):
     env = gym.make(f"apam_gym/{name}-v0").unwrapped
     env.reset(seed=0)
     space, springs = _bare_space(env)
-    assert _kinds(space) == _kinds(env.world.space)
+    # the world's joints and shapes, and a built-in spring per APAM (where the batch engine
+    # applies its member forces as body forces, the adaptive World through springs)
+    world_kinds = {kind: count for kind, count in _kinds(env.world.space).items() if kind != "DampedSpring"}
+    assert _kinds(space) == {**world_kinds, "DampedSpring": len(env.scene.apams)}
+    assert space.iterations == env.world.space.iterations
     assert len(space.bodies) == len(env.world.space.bodies) == len(env.scene.free_nodes)
     np.testing.assert_array_equal([b.mass for b in space.bodies],
                                   [env.scene.nodes[i].mass for i in env.scene.free_nodes])

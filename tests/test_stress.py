@@ -44,10 +44,12 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from pymunk_substeps import substeps_through_pymunks_api
 from scipy.optimize import brentq
 
 import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym.actuator import VACUUM_PA, Apam
+from apam_gym.batch_world import BatchedWorld
 from apam_gym.env import ApamEnv
 from apam_gym.pneumatics import MATERIALS
 from apam_gym.scene import scene_from_dict
@@ -185,18 +187,18 @@ class EnergyLedger:
 
         def substep(h: float) -> None:
             if self.track_damping:
-                before = world.velocities()
+                before = self._state()[1]
             space_step(h)
-            positions = world.positions()
+            positions, velocities = self._state()
             if self.track_damping:
-                synchronous = (before + world.velocities()) / 2
+                synchronous = (before + velocities) / 2
                 delta = positions[self.members[:, 1]] - positions[self.members[:, 0]]
                 units = delta / np.hypot(delta[:, 0], delta[:, 1])[:, None]
                 rates = np.sum(units * (synchronous[self.members[:, 1]] - synchronous[self.members[:, 0]]),
                                axis=1)
                 self.damping_loss += h * float(np.sum(self.damping * rates**2))
             lengths = self._lengths(positions)
-            pressures = world._substep_pressures
+            pressures = self._substep_pressures()
             # the work of the pressure change at fixed lengths: U is linear in p_in and g
             excess = self._volume(lengths) - self.volume_low
             for i, ((p_in, p_out), (q_in, q_out)) in enumerate(zip(pressures, self.pressures, strict=True)):
@@ -220,8 +222,45 @@ class EnergyLedger:
                     for k in give_start.keys() | give_end.keys()), ENERGY_RTOL * flow))
             return report
 
+        if isinstance(world, BatchedWorld):  # its substeps through pymunk's own step, observable
+            world.batch._run_substeps = substeps_through_pymunks_api(world.batch, self.env.pneumatics.time_constant)
         world.space.step = substep
         world.step = step
+
+    # the world's state within a step and its leapfrog's last substep: World's own, or the
+    # truss of a BatchedWorld's batch (the single env's default world), read from pymunk
+    def _state(self) -> tuple[np.ndarray, np.ndarray]:
+        world = self.world
+        if not isinstance(world, BatchedWorld):
+            return world.positions(), world.velocities()
+        free_positions, free_velocities = world.batch._read_state()
+        positions, velocities = world.positions(), np.zeros_like(world.positions())
+        positions[list(world.free)], velocities[list(world.free)] = free_positions[0], free_velocities[0]
+        return positions, velocities
+
+    def _substep_pressures(self) -> list:
+        world = self.world
+        return (world.batch._substep_pressures[0].tolist() if isinstance(world, BatchedWorld)
+                else world._substep_pressures)
+
+    def _substep_length(self) -> float:
+        world = self.world
+        if not isinstance(world, BatchedWorld):
+            return world._substep_length
+        return world.batch._substep_length or 0.0
+
+    def _free_bodies(self) -> list:
+        world = self.world
+        return world.batch._bodies[0] if isinstance(world, BatchedWorld) else world._free_bodies
+
+    def _last_kick(self):
+        """The last substep's velocity change per free node, or None (an impact, a fresh start)."""
+        world = self.world
+        if isinstance(world, BatchedWorld):
+            batch = world.batch
+            valid = batch._substep_length is not None and batch._kick_valid[0]
+            return batch._last_kick[0].tolist() if valid else None
+        return world._last_kick if world._kick_step is not None else None
 
     def _exact_volume(self, lengths: np.ndarray) -> np.ndarray:
         """V_out of every member, interpolated in a table of the exact model's values at
@@ -260,7 +299,7 @@ class EnergyLedger:
         """(force, depth) of every length limit and ground contact acting (the class
         docstring), by ("limit", member) or ("ground", node)."""
         world = self.world
-        h = world._substep_length
+        h = self._substep_length()
         if h <= 0:
             return {}
         delta = positions[self.members[:, 1]] - positions[self.members[:, 0]]
@@ -276,7 +315,7 @@ class EnergyLedger:
                 give["limit", i] = (joint.impulse / h + tension, L - high)
         ground = self.env.scene.ground
         if ground is not None:
-            for node, body in zip(world.free, world._free_bodies, strict=True):
+            for node, body in zip(world.free, self._free_bodies(), strict=True):
                 d = ground - positions[node, 1]
                 if d > 0:
                     arbiters = []
@@ -291,8 +330,8 @@ class EnergyLedger:
         an impact, where the velocities are taken as they are)."""
         world = self.world
         velocities = world.velocities()
-        kick = world._last_kick
-        if world._kick_step is not None and kick is not None:
+        kick = self._last_kick()
+        if kick is not None:
             for node, (kx, ky) in zip(world.free, kick, strict=True):
                 velocities[node] -= (kx / 2, ky / 2)
         return velocities
@@ -451,9 +490,12 @@ def run_episode(env, steps: int, policy: Policy, *, seed: int = 0,
     return run
 
 
-def make(env_id: str, **kwargs) -> ApamEnv:
-    """The registered env, unwrapped (no TimeLimit, no checker), with overrides."""
-    return gym.make(f"apam_gym/{env_id}-v0", **kwargs).unwrapped
+def make(env_id: str, integrator: str = "adaptive", **kwargs) -> ApamEnv:
+    """The registered env, unwrapped (no TimeLimit, no checker), with overrides, on World's
+    adaptive substeps unless told otherwise: the energy balance holds the adaptive World
+    to ``ENERGY_RTOL``. The batch engine (``integrator="batch"``, gym.make's default and
+    the vector env's) runs the same extremes in ``test_extremes_on_the_batch_engine``."""
+    return gym.make(f"apam_gym/{env_id}-v0", integrator=integrator, **kwargs).unwrapped
 
 
 def bang_bang(env, seed: int) -> Policy:
@@ -552,6 +594,36 @@ def test_bang_bang_on_the_vector_env(env_id):
             landed |= bool(np.any(heights <= scene.ground + 1e-9))
     assert reached_low and reached_high
     assert landed or scene.ground is None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("case", ["bang_bang", "vacuum", "taut", "light", "load"])
+def test_extremes_on_the_batch_engine(env_id, case):
+    """The stress cases on the batch engine (gym.make's default world, one truss of the
+    vector env's): bang-bang for 1,000 steps, full vacuum inside with full pressure
+    outside (the collapse), the largest pressure difference with the members near taut,
+    a 1 g apex under bang-bang, a 500 N apex load; every step checked as ``run_episode``
+    checks (no NaN, lengths and ground within ``LENGTH_TOLERANCE``, pressures within
+    their limits), never a numerical failure. Not the energy balance: the batch's fixed
+    substeps (h omega up to ``BATCH_STABILITY``) leave per-step energy errors of a few
+    per cent of a step's energy flow where a member meets its taut limit (World at the
+    same fixed count shows the same: measured 3.0x ``ENERGY_RTOL``'s allowance on
+    Single-v0 for both, 0.01x at four times the substeps); the accuracy bench bounds
+    what that does to the trajectory."""
+    options = {"vacuum": {"inner_min": VACUUM_PA}, "light": {"apex_mass": 0.001},
+               "load": {"load": "constant", "load_force": (0.0, -500.0)}}.get(case, {})
+    env = make(env_id, integrator="batch", **options)
+    if case in ("bang_bang", "light", "load"):
+        policy = bang_bang(env, seed=2)
+    elif case == "vacuum":
+        policy = constant(actions_for(env, VACUUM_PA, env.pneumatics.upper[0, 1]))
+    else:  # taut: inner at its maximum, outer vented (the taut membrane), then the largest gap
+        high = actions_for(env, env.pneumatics.upper[0, 0], 0.0)
+        gap = actions_for(env, env.pneumatics.lower[0, 0], env.pneumatics.upper[0, 1])
+        policy = lambda t: high if (t // 25) % 2 == 0 else gap  # noqa: E731
+    run = run_episode(env, 1_000 if case == "bang_bang" else 300, policy, seed=2, energy=False)
+    assert run.failure is None
 
 
 # -- pressures -----------------------------------------------------------------------------
@@ -997,7 +1069,7 @@ def test_adaptive_frequency_bound_is_above_every_frequency_the_step_can_reach(en
     replaced, 2 (K + G) / m per member end (measured 1.6 to 1.9x)."""
     from apam_gym.statics import stiffness_matrix
 
-    env = gym.make(f"apam_gym/{env_id}-v0").unwrapped
+    env = make(env_id)
     world, rng = env.world, np.random.default_rng(3)
     free = list(env.scene.free_nodes)
     masses = np.repeat(world.masses[free], 2)

@@ -6,14 +6,13 @@ import math
 
 import gymnasium as gym
 import numpy as np
-import pymunk
 import pytest
 from gymnasium.vector import AutoresetMode
+from pymunk_substeps import substeps_through_pymunks_api
 
 import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym.batch_world import BatchWorld, scene_omega_bound
 from apam_gym.env import ApamEnv, start_pressures
-from apam_gym.pneumatics import relax_pressures
 from apam_gym.world import NODE_RADIUS, World
 
 SCENES = ("single", "triangle", "tripod", "tower")
@@ -176,20 +175,49 @@ def test_vector_truss_observation_matches_the_single_env():
 
 @pytest.mark.parametrize("env_id", IDS)
 @pytest.mark.parametrize("num_envs", [1, 4])
-def test_vector_env_follows_the_single_envs_trajectories(env_id, num_envs):
-    """The vector env's trusses and single envs, on the same seeds and random actions
-    (150 steps, limits and ground in play), move their apex alike. One truss with the
+def test_vector_env_is_the_single_env_bit_for_bit(env_id, num_envs):
+    """The vector env's trusses and single envs (their default integrator, the batch
+    engine), on the same seeds and random actions for 150 steps (limits and ground in
+    play), give the same observations, rewards and infos bit for bit. One truss with the
     default task seeded as the single env is (the two draw targets, loads and goals from
-    the generator in the same order); four with a fixed task, each its own actions.
-    Not bit-exact: both integrate the same equations, the single env with adaptive
-    substeps and the vector env at its fixed per scene, so they differ by their
-    integration errors, which the accuracy bench bounds by 0.5 mm RMS each. Measured RMS
-    difference 0.005 to 0.095 mm (the largest: the tower's four trusses, with spikes to
-    2.3 mm where a limit is met a substep apart); the bound 0.25 mm. A wrong load,
-    damping, force sign or body order moves the apex by millimetres."""
+    the generator in the same order); four with a fixed task, each its own actions: the
+    first truss sits at the space's origin as the single env's does and matches bit for
+    bit; the others sit elsewhere in the shared space, where pymunk's coordinates round
+    differently, and follow their single envs' apex to 1e-6 m (test_batch_world_follows_
+    the_world measured 1e-7 m at worst, a node resting on the ground)."""
     kwargs = {} if num_envs == 1 else {"target": "fixed", "load": "constant", "stiffness_goal": "constant"}
     vector = gym.make_vec(env_id, num_envs=num_envs, **kwargs)
     singles = [gym.make(env_id, **kwargs) for _ in range(num_envs)]
+    vector.reset(seed=3)
+    for single in singles:
+        single.reset(seed=3)
+    rng = np.random.default_rng(7)
+    for _ in range(150):
+        actions = rng.uniform(-1, 1, size=(num_envs, *singles[0].action_space.shape)).astype(np.float32)
+        observations, rewards, _, _, info = vector.step(actions)
+        for k, single in enumerate(singles):
+            observation, reward, *_, single_info = single.step(actions[k])
+            if k == 0:
+                assert np.array_equal(observations[0], observation) and rewards[0] == reward
+                assert np.array_equal(info["pressures"][0], single_info["pressures"])
+            assert np.max(np.abs(info["apex_position"][k] - single_info["apex_position"])) <= 1e-6
+            assert info["substeps"][k] == single_info["substeps"]
+
+
+@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("num_envs", [1, 4])
+def test_vector_env_follows_the_adaptive_single_env(env_id, num_envs):
+    """The vector env's trusses and single envs on World's adaptive substeps
+    (``integrator="adaptive"``), on the same seeds and random actions (150 steps, limits
+    and ground in play), move their apex alike: two integrators of the same equations,
+    which differ by their integration errors (the accuracy bench bounds each by 0.5 mm
+    RMS). Measured RMS difference 0.005 to 0.095 mm (the largest: the tower's four
+    trusses, with spikes to 2.3 mm where a limit is met a substep apart); the bound
+    0.25 mm. A wrong load, damping, force sign or body order moves the apex by
+    millimetres."""
+    kwargs = {} if num_envs == 1 else {"target": "fixed", "load": "constant", "stiffness_goal": "constant"}
+    vector = gym.make_vec(env_id, num_envs=num_envs, **kwargs)
+    singles = [gym.make(env_id, integrator="adaptive", **kwargs) for _ in range(num_envs)]
     vector.reset(seed=3)
     for single in singles:
         single.reset(seed=3)
@@ -273,77 +301,7 @@ def test_chipmunk_layout_is_proved_on_the_running_pymunk():
             assert any(m.startswith(f"{name} at {offsets[name] + shift}") for m in mismatches), (name, shift)
 
 
-def _substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, used: dict[str, int]):
-    """``batch_world._substeps`` done with pymunk's own API, the way the batch did it
-    before its loop was compiled: the pressure schedule from ``relax_pressures``,
-    ``Space.step`` per substep, the member forces computed
-    in a force callback (a zero spring's, which pymunk calls after its position update)
-    from the positions pymunk reports and set as ``Body.force``; the projection, the
-    landing and the frozen trusses written back through ``Body.position`` and
-    ``Body.velocity``. ``used`` counts the branches taken."""
-    from apam_gym.substep import member_forces
-    bodies = [body for truss in world._bodies for body in truss]
-    spring = pymunk.DampedSpring(world.space.static_body, bodies[0], (0.0, 0.0), (0.0, 0.0), 0.0, 0.0, 0.0)
-    world.space.add(spring)
-    errors = []
-
-    def run(step_address, space_address, addresses, substeps, h, start_pressures, command, decay, pressures, load,
-            external, previous_h, start_positions, records, row_guides, row_guided, arguments):
-        ends = (np.arange(1, substeps + 1) * h)[:, None, None, None]
-        ends[-1] = world.scene.time_step
-        schedule = relax_pressures(start_pressures[None], command[None], ends, time_constant)
-        origins, free, damped, frozen = arguments[1], arguments[2], arguments[14], arguments[37]
-        forces, overshoot, projected, landed = arguments[42:46]
-        history = {"h": previous_h, "substep": 0}
-
-        def force(_, distance):
-            try:
-                for r, body in enumerate(bodies):
-                    records[r] = (*body.position, *body.velocity)
-                j, ph = history["substep"], history["h"]
-                member_forces(records, pressures, load, external, h, ph if ph > 0 else 1.0, ph > 0, j == 0,
-                              start_positions, *arguments)
-                if damped:
-                    history["h"] = h
-                for r, body in enumerate(bodies):
-                    body.force = tuple(forces[r])
-            except BaseException as error:  # pymunk would swallow it
-                errors.append(error)
-            return 0.0
-
-        spring.force_func = force
-        for j in range(substeps):
-            pressures[:] = schedule[j]
-            history["substep"] = j
-            world.space.step(h)
-            assert not errors, errors
-            if landed.any() or overshoot.any():
-                used["projected"] += 1
-                for r, body in enumerate(bodies):
-                    body.position = tuple(projected[r])
-                    if landed[r]:
-                        used["landed"] += 1
-                        vx, vy = body.velocity
-                        if row_guided[r]:
-                            if (vx * row_guides[r, 0] + vy * row_guides[r, 1]) * row_guides[r, 1] < 0:
-                                vx, vy = 0.0, 0.0
-                        elif vy < 0:
-                            vy = 0.0
-                        body.velocity = (vx, vy)
-            F = len(free)
-            for k in np.flatnonzero(frozen).tolist():
-                used["frozen"] += 1
-                for f, node in enumerate(free.tolist()):
-                    body = bodies[k * F + f]
-                    body.angle, body.angular_velocity = 0.0, 0.0
-                    body.position = tuple(start_positions[k, node] + origins[k])
-                    body.velocity = (0.0, 0.0)
-        return history["h"]
-
-    return run
-
-
-def test_compiled_substeps_are_pymunks_own_steps(monkeypatch):
+def test_compiled_substeps_are_pymunks_own_steps():
     """The batch's compiled substep loop (``chipmunk``: pymunk's bodies read and written in
     place, ``cpSpaceStep`` called from compiled code, the forces written before the step
     at the positions pymunk's position update is about to reach) gives bit for bit the
@@ -354,17 +312,15 @@ def test_compiled_substeps_are_pymunks_own_steps(monkeypatch):
     branch (a truss given a NaN load) and land a fast node, so that each write path is
     compared. An offset off by one field, a force one substep late, or a position written
     without its transform differs at the first contact."""
-    import apam_gym.batch_world as batch_world
     used = {"projected": 0, "landed": 0, "frozen": 0}
-    compiled = batch_world._substeps
     for env_id in IDS:
         trajectories = []
         for through_api in (False, True):
             env = gym.make_vec(env_id, num_envs=3)
             world = env.unwrapped.world
-            monkeypatch.setattr(batch_world, "_substeps",
-                                _substeps_through_pymunks_api(world, env.unwrapped.pneumatics.time_constant, used)
-                                if through_api else compiled)
+            if through_api:
+                world._run_substeps = substeps_through_pymunks_api(world, env.unwrapped.pneumatics.time_constant,
+                                                                   used)
             observations, _ = env.reset(seed=11)
             env.action_space.seed(12)
             rows = [observations]
@@ -382,9 +338,8 @@ def test_compiled_substeps_are_pymunks_own_steps(monkeypatch):
     ends = []
     for through_api in (False, True):
         world = BatchWorld(env.scene, 2)
-        monkeypatch.setattr(batch_world, "_substeps",
-                            _substeps_through_pymunks_api(world, env.pneumatics.time_constant, used)
-                            if through_api else compiled)
+        if through_api:
+            world._run_substeps = substeps_through_pymunks_api(world, env.pneumatics.time_constant, used)
         positions, velocities, pressures = _start(env, 2)
         h = env.scene.time_step / world.substeps_per_step()
         positions[:, env.scene.apex, 1] = env.scene.ground + 1.5 * NODE_RADIUS
@@ -399,8 +354,8 @@ def test_compiled_substeps_are_pymunks_own_steps(monkeypatch):
 
 @pytest.mark.parametrize("env_id", IDS)
 def test_a_failing_truss_is_truncated_alone(env_id):
-    """A truss that fails (here: its start kick's model forces turn NaN) is truncated with
-    its reason and restarted; the others continue exactly as in a batch without the
+    """A truss that fails (here: its apex load turns NaN for a step, so that its member
+    forces would) is truncated with its reason and restarted; the others continue exactly as in a batch without the
     failure, no NaN leaves the env, and the restarted truss goes on stepping. Two ways
     this failed before: on Single-v0 the NaN velocities reached the static body through
     the guide's groove joint, and from it every truss; on the tower the joints' NaN
@@ -412,15 +367,7 @@ def test_a_failing_truss_is_truncated_alone(env_id):
     calm = gym.make_vec(env_id, num_envs=3, **kwargs)
     env.reset(seed=0)
     calm.reset(seed=0)
-    world = env.unwrapped.world
-    tensions = world.tensions
-
-    def poisoned(lengths, pressures):  # the model turns non-finite for truss 1
-        out = tensions(lengths, pressures)
-        out[1] = np.nan
-        return out
-
-    world.tensions = poisoned
+    env.unwrapped._loads[1] = np.nan  # (no load task: nothing draws it anew)
     action = np.full((3, *env.single_action_space.shape), 0.2)
     observation, _, _, truncated, info = env.step(action)
     expected, *_ = calm.step(action)
@@ -429,7 +376,6 @@ def test_a_failing_truss_is_truncated_alone(env_id):
     assert "non-finite" in info["failure_reason"][1]
     assert np.array_equal(observation[[0, 2]], expected[[0, 2]])
     assert np.all(np.isfinite(observation))
-    world.tensions = tensions
     for _ in range(5):  # truss 1 restarts (NEXT_STEP) and steps on
         observation, _, _, truncated, info = env.step(action)
         expected, *_ = calm.step(action)

@@ -1,0 +1,109 @@
+"""The batch's substep loop through pymunk's own API: the reference the compiled loop
+(``batch_world._substeps``) is held to bit for bit (tests/test_vector_env.py), and the
+loop the stress suite's energy ledger observes substep by substep (tests/test_stress.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pymunk
+
+from apam_gym.batch_world import BatchWorld
+from apam_gym.pneumatics import relax_pressures
+from apam_gym.substep import member_forces
+
+
+def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, used: dict[str, int] | None = None):
+    """``batch_world._substeps`` done with pymunk's own API, the way the batch did it
+    before its loop was compiled: the pressure schedule from ``relax_pressures``,
+    ``Space.step`` per substep, the member forces computed
+    in a force callback (a zero spring's, which pymunk calls after its position update)
+    from the positions pymunk reports and set as ``Body.force``; the projection, the
+    landing and the frozen trusses written back through ``Body.position`` and
+    ``Body.velocity``. ``used`` counts the branches taken. Install it as the batch's
+    ``_run_substeps``; every substep is then one call of ``world.space.step``, which a
+    test can wrap to observe it."""
+    used = {"projected": 0, "landed": 0, "frozen": 0} if used is None else used
+    bodies = [body for truss in world._bodies for body in truss]
+    spring = pymunk.DampedSpring(world.space.static_body, bodies[0], (0.0, 0.0), (0.0, 0.0), 0.0, 0.0, 0.0)
+    world.space.add(spring)
+    errors = []
+
+    def run(step_address, space_address, addresses, substeps, h, start_pressures, command, decay, pressures, load,
+            external, previous_h, start_positions, records, row_guides, row_guided, kick_constants, arguments):
+        ends = (np.arange(1, substeps + 1) * h)[:, None, None, None]
+        ends[-1] = world.scene.time_step
+        schedule = relax_pressures(start_pressures[None], command[None], ends, time_constant)
+        origins, free, damped, fresh, frozen = arguments[1], arguments[2], arguments[14], arguments[36], arguments[37]
+        member_a, member_b, velocities = arguments[3], arguments[4], arguments[41]
+        min_lengths, max_lengths, ground_height, impact_acceleration = kick_constants
+        has_ground = arguments[13]
+        forces, overshoot, projected, landed = arguments[42:46]
+        history = {"h": previous_h, "substep": 0}
+
+        def force(_, distance):
+            try:
+                for r, body in enumerate(bodies):
+                    records[r] = (*body.position, *body.velocity)
+                j, ph = history["substep"], history["h"]
+                member_forces(records, pressures, load, external, h, ph if ph > 0 else 1.0, ph > 0, j == 0,
+                              start_positions, *arguments)
+                if damped:
+                    history["h"] = h
+                for r, body in enumerate(bodies):
+                    body.force = tuple(forces[r])
+            except BaseException as error:  # pymunk would swallow it
+                errors.append(error)
+            return 0.0
+
+        spring.force_func = force
+        for j in range(substeps):
+            pressures[:] = schedule[j]
+            history["substep"] = j
+            world.space.step(h)
+            assert not errors, errors
+            if landed.any() or overshoot.any():
+                used["projected"] += 1
+                for r, body in enumerate(bodies):
+                    body.position = tuple(projected[r])
+                    if landed[r]:
+                        used["landed"] += 1
+                        vx, vy = body.velocity
+                        if row_guided[r]:
+                            if (vx * row_guides[r, 0] + vy * row_guides[r, 1]) * row_guides[r, 1] < 0:
+                                vx, vy = 0.0, 0.0
+                        elif vy < 0:
+                            vy = 0.0
+                        body.velocity = (vx, vy)
+            F = len(free)
+            for k in np.flatnonzero(frozen).tolist():
+                used["frozen"] += 1
+                for f, node in enumerate(free.tolist()):
+                    body = bodies[k * F + f]
+                    body.angle, body.angular_velocity = 0.0, 0.0
+                    body.position = tuple(start_positions[k, node] + origins[k])
+                    body.velocity = (0.0, 0.0)
+            if j == 0:  # World._start_leapfrog for the trusses placed anew
+                for k in np.flatnonzero(fresh & ~frozen).tolist():
+                    mine = bodies[k * F:(k + 1) * F]
+                    X = world.positions[k].copy()
+                    kicks = np.zeros_like(X)
+                    for node, body in zip(free.tolist(), mine, strict=True):
+                        X[node] = np.array(body.position) - origins[k]
+                        kicks[node] = np.array(body.velocity) - velocities[k, node]
+                    landing = h * impact_acceleration
+                    delta = X[member_b] - X[member_a]
+                    L = np.hypot(delta[:, 0], delta[:, 1])
+                    along = np.abs(np.sum(delta * (kicks[member_b] - kicks[member_a]), axis=1)) / np.where(L > 0, L, 1)
+                    outside = ((L < min_lengths) | (L > max_lengths)) & (L > 0)
+                    grounded = (X[free, 1] <= ground_height) & (np.abs(kicks[free, 1]) > landing)
+                    if np.any(outside & (along > landing)) or (has_ground and np.any(grounded)):
+                        continue
+                    used["started"] = used.get("started", 0) + 1
+                    for node, body in zip(free.tolist(), mine, strict=True):
+                        x, y = body.position
+                        body.position = (x + h * kicks[node, 0] / 2, y + h * kicks[node, 1] / 2)
+                        vx, vy = body.velocity
+                        body.velocity = (vx + kicks[node, 0] / 2, vy + kicks[node, 1] / 2)
+        return history["h"]
+
+    return run
