@@ -444,9 +444,7 @@ class BatchWorld:
 
     def _sync(self) -> None:
         """The full (N, nodes, 2) state arrays from pymunk."""
-        free_positions, free_velocities = self._read_state()
-        self.positions[:, self.free] = free_positions
-        self.velocities[:, self.free] = free_velocities
+        _read_trusses(self._body_addresses, self.origins, self.free, self.positions, self.velocities)
 
     def set_state(self, trusses: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
                   pressures: np.ndarray) -> None:
@@ -642,10 +640,12 @@ class BatchWorld:
         finite, far = np.empty(N, dtype=bool), np.empty(N, dtype=bool)
         beyond, below = np.empty(N), np.empty(N)
         c = self._kernel
-        truss_checks(self.positions, self.velocities, self.free, c.member_a, c.member_b, self.min_lengths,
-                     self.max_lengths, c.has_ground, c.ground_height, self._ground_scale, WORKSPACE, finite, far,
-                     beyond, below)
+        failing = truss_checks(self.positions, self.velocities, self.free, c.member_a, c.member_b, self.min_lengths,
+                               self.max_lengths, c.has_ground, c.ground_height, self._ground_scale, WORKSPACE,
+                               self._frozen, LIMIT_TOLERANCE, finite, far, beyond, below)
         reasons: list[str | None] = [None] * N
+        if failing == 0:
+            return reasons
         for k in np.flatnonzero(~finite | self._frozen | far | (beyond > LIMIT_TOLERANCE)
                                 | (below > LIMIT_TOLERANCE)).tolist():
             if not finite[k] or self._frozen[k]:
@@ -765,6 +765,20 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
                                     member_b, min_lengths, max_lengths, has_ground, ground_height,
                                     h * impact_acceleration, h, positions[k].copy())
     return previous_h
+
+
+@njit(cache=True)
+def _read_trusses(bodies, origins, free_nodes, positions, velocities):
+    """Every truss's free-node positions (relative to its origin) and velocities from its
+    bodies (truss-major) into ``positions`` and ``velocities`` (N, nodes, 2)."""
+    F = free_nodes.shape[0]
+    for k in range(positions.shape[0]):
+        for f in range(F):
+            where, node = bodies[k * F + f], free_nodes[f]
+            positions[k, node, 0] = chipmunk.load(where + chipmunk.POSITION) - origins[k, 0]
+            positions[k, node, 1] = chipmunk.load(where + chipmunk.POSITION + 8) - origins[k, 1]
+            velocities[k, node, 0] = chipmunk.load(where + chipmunk.VELOCITY)
+            velocities[k, node, 1] = chipmunk.load(where + chipmunk.VELOCITY + 8)
 
 
 @njit(cache=True, error_model="numpy")

@@ -423,12 +423,14 @@ def record_kicks(positions, velocities, velocities_at_forces, free_nodes, member
 
 @njit(cache=True, error_model="numpy")
 def truss_checks(positions, velocities, free_nodes, member_a, member_b, min_lengths, max_lengths, has_ground,
-                 ground, ground_scale, workspace, finite, far, beyond, below):
+                 ground, ground_scale, workspace, frozen, tolerance, finite, far, beyond, below):
     """Per truss, what ``BatchWorld.check`` names: a finite state, a node beyond the
     ``workspace`` (m), the largest excess of a length beyond its limits in units of its
     stroke and of a free node below the ground in units of its ``ground_scale`` (both
-    0 when within; non-finite lengths count as within, the finiteness says it)."""
+    0 when within; non-finite lengths count as within, the finiteness says it). Returns
+    how many trusses fail: not finite, ``frozen``, far, or beyond ``tolerance``."""
     N, nodes = positions.shape[0], positions.shape[1]
+    failing = 0
     for k in range(N):
         finite[k], far[k], beyond[k], below[k] = True, False, 0.0, 0.0
         for node in range(nodes):
@@ -449,3 +451,6 @@ def truss_checks(positions, velocities, free_nodes, member_a, member_b, min_leng
                 depth = (ground - positions[k, free_nodes[j], 1]) / ground_scale[j]
                 if math.isfinite(depth) and depth > below[k]:
                     below[k] = depth
+        if not finite[k] or frozen[k] or far[k] or beyond[k] > tolerance or below[k] > tolerance:
+            failing += 1
+    return failing
