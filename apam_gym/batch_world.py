@@ -35,6 +35,18 @@ forces reach pymunk and how long a substep is:
   the shared space never sees a NaN, and reported failed; ``check`` names the failures of
   the others (a limit's joint or the ground given way, the workspace left), as
   ``World._check`` does.
+- **A truss placed anew starts as World does**: its first substep from its true
+  velocities, then the leapfrog's missing half kick from that substep's measured kick,
+  the member damping integrated exactly in it (``_start_leapfrog``).
+
+``BatchedWorld`` is one truss of this engine with World's interface: the single env's
+world (``ApamEnv(integrator="batch")``, the default).
+
+numba caches the compiled functions by their own file: ``_substeps`` calls
+``substep.member_forces`` and reads ``chipmunk``'s offsets, and a cached copy does not
+notice when those files change. After editing them in a checkout, delete
+``apam_gym/__pycache__``'s numba files; tests/test_vector_env.py's comparison of the
+compiled loop with pymunk's own API fails on a stale cache.
 
 Trusses sit on a grid ``TRUSS_SPACING`` apart (pymunk's broad phase would otherwise
 pair every node circle with every other: they share one collision group, which never
@@ -485,6 +497,18 @@ class BatchWorld:
         state["solver"] = pymunk_state.save(self.space)
         return state
 
+    def __getstate__(self) -> dict:
+        """A copy is a new batch of the same scene in the same state: pymunk's space and the
+        addresses of its bodies, which the compiled loop writes through, are rebuilt."""
+        if self.template.__class__ is not World:
+            raise TypeError("a BatchWorld serving a BatchedWorld is copied through the BatchedWorld")
+        return {"scene": self.scene, "num_trusses": self.num_trusses, "taut_margin": self.taut_margin,
+                "state": self.dynamic_state()}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["scene"], state["num_trusses"], taut_margin=state["taut_margin"])
+        self.restore_dynamic_state(state["state"])
+
     def restore_dynamic_state(self, state: dict) -> None:
         """Take up ``dynamic_state``'s state (of a batch of the same scene and size)."""
         for name in self._STATE_ARRAYS:
@@ -585,7 +609,7 @@ class BatchWorld:
         go on (``check``; with a fixed ``substeps``, also a substep too long for the
         stability of its step), or None: such a truss must be placed anew."""
         command = pneumatics.clip(command)
-        self.load = np.asarray(load, dtype=float).reshape(self.num_trusses, 2)
+        self.load = np.array(load, dtype=float).reshape(self.num_trusses, 2)  # (a copy: kept over the step)
         substeps = self.substeps_per_step()
         span = self.scene.time_step
         h = span / substeps
@@ -667,8 +691,7 @@ class BatchWorld:
         out = np.zeros(self.num_trusses, dtype=bool)
         for k, (positions, start_pressures) in enumerate(zip(self.step_start[0], self.start_pressures,
                                                              strict=True)):
-            t.pressures = start_pressures
-            out[k] = h > t.stable_substep_from(command[k], positions.tolist())
+            out[k] = h > t.stable_substep_from(command[k], positions.tolist(), start_pressures)
         return out
 
 
@@ -839,6 +862,16 @@ class BatchedWorld(World):
         self.batch = BatchWorld(self.scene, 1, taut_margin=self.taut_margin, template=self)
         self.space = self.batch.space
 
+    @property
+    def pressures(self) -> np.ndarray:
+        """(n, 2) chamber pressures (Pa): the batch's, which it steps (a view)."""
+        return self.batch.pressures[0]
+
+    @pressures.setter
+    def pressures(self, value: np.ndarray) -> None:
+        if "batch" in self.__dict__:  # (World.__init__ sets zeros before the batch exists)
+            self.batch.pressures[0] = np.asarray(value, dtype=float).reshape(-1, 2)
+
     def positions(self) -> np.ndarray:
         """(nodes, 2) node positions (m)."""
         return self.batch.positions[0].copy()
@@ -847,19 +880,23 @@ class BatchedWorld(World):
         """(nodes, 2) node velocities (m/s); zero for grounded nodes."""
         return self.batch.velocities[0].copy()
 
+    def _node_states(self) -> tuple[list, list]:
+        """World's (x, y) pairs of every node, for its bounds (``omega_max``,
+        ``substep_length``: what the adaptive integrator would choose here)."""
+        return self.batch.positions[0].tolist(), self.batch.velocities[0].tolist()
+
     def set_state(self, positions: np.ndarray, velocities: np.ndarray, pressures: np.ndarray) -> None:
         """Place the nodes and set the chamber pressures (fixed nodes keep their place): a
         fresh start of the leapfrog, the joints' warm starts cleared."""
-        self.pressures = np.array(pressures, dtype=float).reshape(-1, 2)
         self.batch.set_state(np.zeros(1, dtype=int), np.asarray(positions, dtype=float)[None],
-                             np.asarray(velocities, dtype=float)[None], self.pressures[None])
+                             np.asarray(velocities, dtype=float)[None],
+                             np.asarray(pressures, dtype=float).reshape(1, -1, 2))
 
     def step(self, command: np.ndarray, pneumatics: Pneumatics) -> StepReport:
         """One env step toward ``command`` (n, 2) Pa under ``external_force``
         (``BatchWorld.step``); the failure, if any, is the batch's reason."""
         substeps, reasons = self.batch.step(np.asarray(command, dtype=float)[None],
                                             np.asarray(self.external_force, dtype=float)[None], pneumatics)
-        self.pressures = self.batch.pressures[0].copy()
         return StepReport(substeps, reasons[0])
 
     def substeps_per_step(self) -> int:
@@ -896,8 +933,8 @@ class BatchedWorld(World):
         self.batch.restore_dynamic_state(batch)
 
 
-# what a BatchedWorld pickles of its World attributes: the scene's constants and its
-# state; the tables and the batch are rebuilt from the scene
+# what a BatchedWorld pickles of its World attributes: the scene's constants and the apex
+# load; the tables and the batch are rebuilt from the scene, the batch's state restored
 _WORLD_STATE = frozenset({"scene", "members", "_member_nodes", "rigid", "free", "taut_margin", "member_models",
                           "min_lengths", "max_lengths", "damping", "masses", "inverse_masses", "guides",
-                          "pressures", "external_force"})
+                          "external_force"})

@@ -30,9 +30,28 @@ from numba import njit, types
 from numba.extending import intrinsic
 from pymunk._chipmunk import ffi, lib
 
-__all__ = ["ANGLE", "ANGULAR_VELOCITY", "FORCE", "MASS", "POSITION", "TRANSFORM", "VELOCITY", "VELOCITY_BIAS",
-           "address", "body_addresses", "check_layout", "layout_mismatches", "load", "place_body", "read_bodies",
-           "space_step", "space_step_address", "store", "write_bodies"]
+__all__ = [
+    "ANGLE",
+    "ANGULAR_VELOCITY",
+    "FORCE",
+    "LAYOUT",
+    "MASS",
+    "POSITION",
+    "TRANSFORM",
+    "VELOCITY",
+    "VELOCITY_BIAS",
+    "address",
+    "body_addresses",
+    "check_layout",
+    "layout_mismatches",
+    "load",
+    "place_body",
+    "read_bodies",
+    "space_step",
+    "space_step_address",
+    "store",
+    "write_bodies",
+]
 
 # Byte offsets of cpBody's fields (Munk2D's chipmunk_structs.h, 64-bit, double precision:
 # two function pointers, then m, m_inv, i, i_inv, cog, p, v, f, a, w, t, transform,
@@ -136,6 +155,9 @@ def _read_field(where, offset, out):
 
 
 _checked: bool = False
+# every offset above, by the name layout_mismatches checks it under
+LAYOUT = {"mass": MASS, "position": POSITION, "velocity": VELOCITY, "force": FORCE, "angle": ANGLE,
+          "transform": TRANSFORM, "velocity bias": VELOCITY_BIAS}
 
 
 def check_layout() -> None:
@@ -144,8 +166,7 @@ def check_layout() -> None:
     global _checked
     if _checked:
         return
-    mismatches = layout_mismatches({"position": POSITION, "velocity": VELOCITY, "force": FORCE, "angle": ANGLE,
-                                    "velocity bias": VELOCITY_BIAS})
+    mismatches = layout_mismatches(LAYOUT)
     if mismatches:
         raise RuntimeError(f"pymunk {pymunk.version} lays out its bodies differently from what "
                            f"apam_gym.chipmunk knows: " + "; ".join(mismatches))
@@ -153,15 +174,17 @@ def check_layout() -> None:
 
 
 def layout_mismatches(offsets: dict[str, int]) -> list[str]:
-    """What does not read back at ``offsets`` (byte offsets of cpBody's position,
-    velocity, force, angle and velocity bias), an empty list where all do.
+    """What does not read back at ``offsets`` (byte offsets of cpBody's fields by name, as
+    in ``LAYOUT``), an empty list where all do.
 
     Every field set through pymunk's API must read back from memory at its offset (the
-    angle's pair: angle and angular velocity), and a state written by ``write_bodies``
-    must read back through the API. The bias velocity has no API: a circle pressed into a
-    static segment deeper than the space's ``collision_slop`` gets one from its contact's
-    correction, and the next step must move the body by exactly ``(v + v_bias) dt``
-    (cpBodyUpdatePosition), the prediction the batch's compiled loop makes."""
+    mass's pair: mass and inverse; the angle's: angle and angular velocity; the
+    transform's rotation and translation, which pymunk derives from angle and position),
+    and a state written by ``write_bodies`` must read back through the API. The bias
+    velocity has no API: a circle pressed into a static segment deeper than the space's
+    ``collision_slop`` gets one from its contact's correction, and the next step must
+    move the body by exactly ``(v + v_bias) dt`` (cpBodyUpdatePosition), the prediction
+    the batch's compiled loop makes."""
     space = pymunk.Space()
     space.gravity = (0.0, 0.0)
     body = pymunk.Body(2.0, math.inf)
@@ -176,11 +199,16 @@ def layout_mismatches(offsets: dict[str, int]) -> list[str]:
     where = address(body._body)
     pair = np.empty(2)
     mismatches = []
-    for name, expected in (("position", body.position), ("velocity", body.velocity), ("force", body.force),
-                           ("angle", (body.angle, body.angular_velocity))):
-        _read_field(where, offsets[name], pair)
-        if tuple(pair) != tuple(expected):
-            mismatches.append(f"{name} at {offsets[name]}: read {tuple(pair.tolist())}, "
+    rotation = (math.cos(body.angle), math.sin(body.angle))
+    for name, shift, expected in (
+            ("mass", 0, (body.mass, 1.0 / body.mass)), ("position", 0, body.position),
+            ("velocity", 0, body.velocity), ("force", 0, body.force),
+            ("angle", 0, (body.angle, body.angular_velocity)),
+            ("transform", 0, rotation), ("transform", 16, (-rotation[1], rotation[0])),  # a, b; c, d
+            ("transform", 32, body.position)):  # tx, ty: what cpBodyGetPosition reads
+        _read_field(where, offsets[name] + shift, pair)
+        if tuple(pair.tolist()) != tuple(expected):
+            mismatches.append(f"{name} at {offsets[name]}: read {tuple(pair.tolist())} at +{shift}, "
                               f"pymunk has {tuple(expected)}")
     body.angle = 0.0
     body.angular_velocity = 0.0

@@ -59,15 +59,29 @@ def _rate(run, steps: int, repeats: int) -> float:
     return statistics.median(rates)
 
 
+# random actions drawn before the timing and taken in turn: Gymnasium's Box.sample costs
+# about 30 us a call, a tenth of an env step, which is no part of the env
+_ACTION_POOL = 1024
+
+
+def _action_pool(space: gym.Space, seed: int) -> list:
+    space.seed(seed)
+    return [space.sample() for _ in range(_ACTION_POOL)]
+
+
 def _random_stepper(env: gym.Env, seed: int):
-    """A function running ``steps`` env steps of random actions, resetting on truncation."""
-    env.action_space.seed(seed)
+    """A function running ``steps`` env steps of random actions (``_action_pool``),
+    resetting on truncation."""
+    actions = _action_pool(env.action_space, seed)
     env.reset(seed=seed)
     substeps: list[int] = []
+    taken = [0]
 
     def run(steps: int) -> None:
         for _ in range(steps):
-            _, _, terminated, truncated, info = env.step(env.action_space.sample())
+            action = actions[taken[0] % _ACTION_POOL]
+            taken[0] += 1
+            _, _, terminated, truncated, info = env.step(action)
             substeps.append(info["substeps"])
             if terminated or truncated:
                 env.reset()
@@ -249,14 +263,16 @@ def batched_floor_steps_per_second(env, steps: int, repeats: int, seed: int = 0)
 def vector_env_row(env_id: str, num_envs: int, steps: int = 100, repeats: int = 3, seed: int = 0) -> VectorEnvRow:
     """Throughput of ``gym.make_vec(env_id, num_envs)`` with random actions, and its floor."""
     env = gym.make_vec(env_id, num_envs=num_envs)
-    env.action_space.seed(seed)
+    actions = _action_pool(env.action_space, seed)
     env.reset(seed=seed)
     info: dict = {}
+    taken = [0]
 
     def run(count: int) -> None:
         nonlocal info
         for _ in range(count):
-            info = env.step(env.action_space.sample())[4]
+            info = env.step(actions[taken[0] % _ACTION_POOL])[4]
+            taken[0] += 1
 
     run(5)
     rate = _rate(run, steps, repeats) * num_envs

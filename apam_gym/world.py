@@ -751,17 +751,18 @@ class World:
                 velocities.append(body.velocity)
         return positions, velocities
 
-    def _step_bounds(self, command: np.ndarray | None, positions: list
+    def _step_bounds(self, command: np.ndarray | None, positions: list, pressures: np.ndarray | None = None
                      ) -> tuple[list[float], list[float], list[tuple[float, float, float]]]:
-        """Per member: bounds over the next step on |tension| and on |stiffness| + |T| / L,
-        and (L, unit vector) now. Scalar code: these run at every adaptive chunk, on a
-        handful of members, where numpy's per-call cost would dominate.
+        """Per member: bounds over the next step (from ``pressures``, default the world's) on
+        |tension| and on |stiffness| + |T| / L, and (L, unit vector) now. Scalar code:
+        these run at every adaptive chunk, on a handful of members, where numpy's
+        per-call cost would dominate.
 
         Tension is ``-p_in A + g dV/dl`` and stiffness ``g d2V/dl2 / cells`` with
         ``g = min(p_in - p_out, 0)``; the chambers move monotonically from their pressures
         toward the command, so |p_in| and |g| are bounded by the corners of that box.
         """
-        now = self.pressures.tolist()
+        now = (self.pressures if pressures is None else np.asarray(pressures, dtype=float)).tolist()
         target = now if command is None else np.asarray(command, dtype=float).tolist()
         tensions, stiffnesses, geometry = [], [], []
         for (a, b), model, (p_in, p_out), (c_in, c_out) in zip(
@@ -840,9 +841,11 @@ class World:
         limit = 2 * STABLE_FRACTION
         return max(limit / max(omega, 1e-300), limit / max(creep, 1e-300))
 
-    def stable_substep_from(self, command: np.ndarray | None, positions: list) -> float:
-        """``_stable_substep`` for the step from ``positions`` toward ``command``."""
-        bounds = self._step_bounds(command, positions)
+    def stable_substep_from(self, command: np.ndarray | None, positions: list,
+                            pressures: np.ndarray | None = None) -> float:
+        """``_stable_substep`` for the step from ``positions`` and ``pressures`` (default:
+        the world's) toward ``command``."""
+        bounds = self._step_bounds(command, positions, pressures)
         return self._stable_substep(bounds, self._omega_bound(bounds, positions))
 
     def omega_max(self, command: np.ndarray | None = None) -> float:

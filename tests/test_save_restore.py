@@ -71,12 +71,16 @@ def _warm_starts(world) -> dict[str, float]:
 
 
 # a minute or more each for the trusses (5 envs x 250 steps), so collected first (conftest.py)
-@pytest.mark.parametrize("env_id", [i if "Single" in i else pytest.param(i, marks=pytest.mark.slow)
-                                    for i in IDS])
-def test_copies_continue_bit_exactly(env_id):
+@pytest.mark.parametrize(("env_id", "integrator"),
+                         [(i, "batch") if "Single" in i else pytest.param(i, "batch", marks=pytest.mark.slow)
+                          for i in IDS] + [("apam_gym/Single-v0", "adaptive"),
+                                           pytest.param("apam_gym/Tower-v0", "adaptive", marks=pytest.mark.slow)])
+def test_copies_continue_bit_exactly(env_id, integrator):
+    """On both integrators: the batch engine's copy rebuilds its space and restores its
+    dynamic state (``BatchWorld.dynamic_state``), World's its own (``pymunk_state``)."""
     # (one step more than the run: the wrapped copies are not truncated where the
     # unwrapped ones are not)
-    env = gym.make(env_id, load="random", max_episode_steps=BEFORE + AFTER + 1)
+    env = gym.make(env_id, load="random", max_episode_steps=BEFORE + AFTER + 1, integrator=integrator)
     env.reset(seed=0)
     actions = _limit_actions(env, BEFORE + AFTER, seed=1)
     for action in actions[:BEFORE]:

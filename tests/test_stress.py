@@ -744,20 +744,23 @@ def _push_creep(env, steps: int) -> tuple[np.ndarray, float]:
 
 
 @pytest.mark.parametrize("options", [{"max_substeps": 4}, {"max_substeps": 40}, {},
-                                     {"substeps": 2}, {"substeps": 10}],
-                         ids=["cap-4", "cap-40", "adaptive", "fixed-2", "fixed-10"])
+                                     {"substeps": 2}, {"substeps": 10},
+                                     {"integrator": "batch"}, {"integrator": "batch", "substeps": 2}],
+                         ids=["cap-4", "cap-40", "adaptive", "fixed-2", "fixed-10", "batch", "batch-fixed-2"])
 def test_overdamped_light_node_creeps_at_force_over_damping(options):
     """A 1 g node on its guide, c = 5 N s/m (m / c = 0.2 ms, so c h / m = 25 at one substep
     per 5 ms), pushed by a constant force F = p A with no stiffness and no gravity:
     y(t) = y0 + (F / c) (t - (m / c) (1 - exp(-c t / m))), whatever the substep cap or
-    count. pymunk's own spring damping, which also damps the kick it applies, froze such a
-    node. The creep speed from the second step on is F / c to 1e-6; the offset is the start-up
+    count, on either integrator. pymunk's own spring damping, which also damps the kick it
+    applies, froze such a node; the batch's old start, an undamped half kick of the free
+    force, threw it at 0.4 m/s onto its limit. The creep speed from the second step on is
+    F / c to 1e-6; the offset is the start-up
     transient, which a substep h longer than m / c cannot resolve: at most the inertial lag
     (F / c)(m / c) plus one substep of creep, (F / c) h. A frozen node is off by the whole
     travel, 500 lags."""
     m, c = 0.001, 5.0
-    env = make("Single", apex_mass=m, damping=c, gravity=None, tau_inner=0.0, tau_outer=0.0,
-               load="none", **options)
+    env = make("Single", **{"apex_mass": m, "damping": c, "gravity": None, "tau_inner": 0.0, "tau_outer": 0.0,
+                            "load": "none", **options})
     y0 = env.scene.nodes[env.scene.apex].position[1]
     apex, p = _push_creep(env, 10)
     force = p * env.scene.apam_models[0].area
@@ -767,13 +770,16 @@ def test_overdamped_light_node_creeps_at_force_over_damping(options):
     np.testing.assert_allclose(apex[:, 0], 0.0, atol=1e-12)
     speed = np.diff(apex[1:, 1]) / env.scene.time_step  # from the second step on
     np.testing.assert_allclose(speed, force / c, rtol=1e-6)
-    # the longest substep: a fixed count's, or the adaptive mode's (it takes at least one per chunk)
-    substep = env.scene.time_step / options.get("substeps", ADAPTIVE_CHUNKS)
+    # the longest substep: a fixed count's, the batch's default, or the adaptive mode's (it
+    # takes at least one per chunk)
+    count = env.world.substeps_per_step() if options.get("integrator") == "batch" else ADAPTIVE_CHUNKS
+    substep = env.scene.time_step / options.get("substeps", count)
     assert np.max(np.abs(apex[:, 1] - exact)) <= lag + force / c * substep
     assert exact[-1] - y0 > 500 * lag  # it creeps far
 
 
-def test_overdamped_light_triangle_apex_creeps_along_the_overdamped_flow():
+@pytest.mark.parametrize("integrator", ["adaptive", "batch"])
+def test_overdamped_light_triangle_apex_creeps_along_the_overdamped_flow(integrator):
     """The coupled case, two damped members on one 1 g node (the damping's eigen-
     decomposition path: c h / m up to 20): with equal pressures p in every chamber each
     member pushes with -p A and has no stiffness, and the apex follows the overdamped flow
@@ -783,7 +789,7 @@ def test_overdamped_light_triangle_apex_creeps_along_the_overdamped_flow():
     from scipy.integrate import solve_ivp
 
     m, c = 0.001, 5.0
-    env = make("Triangle", apex_mass=m, damping=c, gravity=None, tau_inner=0.0,
+    env = make("Triangle", integrator=integrator, apex_mass=m, damping=c, gravity=None, tau_inner=0.0,
                tau_outer=0.0, max_substeps=40, load="none")
     scene = env.scene
     bases = [np.array(scene.nodes[member.nodes[0]].position) for member in scene.apams]

@@ -284,14 +284,69 @@ def test_a_fast_landing_stops_on_the_ground():
     assert np.all(world.positions[:, apex, 1] >= env.scene.ground - 1e-3 * world.stroke.min())
 
 
+@pytest.mark.parametrize("scene", SCENES)
+def test_batched_world_answers_as_a_world_in_the_same_state(scene):
+    """The single env's world (``BatchedWorld``) answers World's questions about its state
+    as a World placed in the same state does, after random steps under a random load:
+    positions, lengths and tensions exactly; the apex stiffness (the batch's compiled
+    statics) to 1e-10 relative; ``omega_max`` and ``contacts`` exactly (World's own code on
+    this state). Setting ``pressures`` sets what it steps from."""
+    env = ApamEnv(scene)
+    world = env.world
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        world.external_force = rng.uniform(-2.0, 2.0, size=2)
+        world.step(env.pneumatics.command_from_action(rng.uniform(-1, 1, size=2 * env.pneumatics.n)),
+                   env.pneumatics)
+    twin = World(env.scene)
+    twin.set_state(world.positions(), world.velocities(), world.pressures)
+    twin.external_force = world.external_force
+    assert np.array_equal(world.lengths(), twin.lengths())
+    assert np.array_equal(world.tensions_and_stiffnesses()[0], twin.tensions_and_stiffnesses()[0])
+    for angle in rng.uniform(0, 2 * np.pi, 4):
+        direction = np.array([np.cos(angle), np.sin(angle)])
+        mine, expected = world.apex_stiffness(direction), twin.apex_stiffness(direction)
+        assert mine == expected if np.isinf(expected) else abs(mine - expected) <= 1e-10 * abs(expected)
+    command = env.pneumatics.command_from_action(np.zeros(2 * env.pneumatics.n))
+    assert world.omega_max(command) == twin.omega_max(command)
+    assert world.contacts().members == twin.contacts().members
+    world.pressures = env.pneumatics.lower.copy()
+    assert np.array_equal(world.batch.pressures[0], env.pneumatics.lower)
+
+
+@pytest.mark.parametrize("copy_with", ["pickle", "deepcopy"])
+def test_a_copied_vector_env_steps_its_own_space_alike(copy_with):
+    """A copy of the vector env rebuilds its pymunk space (the compiled loop writes through
+    the addresses of its bodies, which a plain copy would share with the original) and
+    restores the batch's state: it continues bit for bit with the original on the same
+    actions, and stepping one leaves the other as it was."""
+    import copy
+    import pickle
+    env = gym.make_vec("apam_gym/Tripod-v0", num_envs=3)
+    env.reset(seed=2)
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        env.step(rng.uniform(-1, 1, size=env.action_space.shape))
+    other = pickle.loads(pickle.dumps(env)) if copy_with == "pickle" else copy.deepcopy(env)
+    assert other.unwrapped.world._space_address != env.unwrapped.world._space_address
+    held = other.unwrapped.world.positions.copy()
+    action = rng.uniform(-1, 1, size=env.action_space.shape)
+    env.step(action)
+    other.unwrapped.world._sync()
+    assert np.array_equal(other.unwrapped.world.positions, held)
+    expected = env.step(action)[0]
+    other.step(action)
+    assert np.array_equal(other.step(action)[0], expected)
+
+
 def test_chipmunk_layout_is_proved_on_the_running_pymunk():
     """The cpBody offsets the compiled loop uses read back what pymunk's API set on the
     installed pymunk, and the check refuses a layout off by one field for each of them
     (two fields swapped, or an offset 8 or 16 bytes away), naming the field: a pymunk whose
     structs moved would otherwise be misread silently."""
     from apam_gym import chipmunk
-    offsets = {"position": chipmunk.POSITION, "velocity": chipmunk.VELOCITY, "force": chipmunk.FORCE,
-               "angle": chipmunk.ANGLE, "velocity bias": chipmunk.VELOCITY_BIAS}
+    offsets = chipmunk.LAYOUT
+    assert set(offsets) == {"mass", "position", "velocity", "force", "angle", "transform", "velocity bias"}
     assert chipmunk.layout_mismatches(offsets) == []
     chipmunk.check_layout()
     for name in offsets:
