@@ -363,6 +363,9 @@ class BatchWorld:
         life (constants and state arrays updated in place), prepared once for the compiled
         loop, which calls it every substep."""
         c, t = self._kernel, self.template
+        n = len(self.members)
+        free_of = np.full(len(self.start_positions), -1, dtype=np.int64)  # a node's index among the free ones
+        free_of[self.free] = np.arange(len(self.free))
         self._force_arguments = (
             self._rows, self.origins, self.free, c.member_a, c.member_b, c.member_group, c.model_scalars,
             c.model_values, c.model_tangents, self._apex_free, self._low_slack, self._high_slack,
@@ -371,7 +374,8 @@ class BatchWorld:
             SERIES_NORM, c.limit_a, c.limit_b, c.limit_low, c.limit_high, c.limit_precision, t.inverse_masses,
             c.guides, c.guided, c.ground_nodes, c.ground_heights, c.ground_precision, PROJECTION_ITERATIONS,
             self._fresh, self._frozen, self._previous_velocities, self._previous_damping, self.positions,
-            self.velocities, self._write_forces, self._overshoot, self._write_positions, self._landed)
+            self.velocities, self._write_forces, self._overshoot, self._write_positions, self._landed,
+            free_of, np.empty((11, n)), np.empty(len(self._pair_i)), np.empty((len(self.start_positions), 2)))
 
     def _build_space(self) -> None:
         scene, N = self.scene, self.num_trusses
@@ -723,7 +727,7 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
      pair_j, pair_weight, impact_ratio, impact_floor, series_norm, limit_a, limit_b, limit_low, limit_high,
      limit_precision, inverse_masses, guides, guided, ground_nodes, ground_heights, ground_precision,
      projection_iterations, fresh, frozen, previous_velocities, previous_damping, positions, velocities, forces,
-     overshoot, projected, landed) = force_arguments
+     overshoot, projected, landed, free_of, work, W, X) = force_arguments
     min_lengths, max_lengths, ground_height, impact_acceleration = kick_constants
     R, F = bodies.shape[0], free_nodes.shape[0]
     N, n = command.shape[0], command.shape[1]
@@ -752,7 +756,7 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
                       series_norm, limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides,
                       guided, ground_nodes, ground_heights, ground_precision, projection_iterations, fresh, frozen,
                       previous_velocities, previous_damping, positions, velocities, forces, overshoot, projected,
-                      landed)
+                      landed, free_of, work, W, X)
         if damped:
             previous_h = h
         for r in range(R):

@@ -114,7 +114,7 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
                   limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides, guided,
                   ground_nodes, ground_heights, ground_precision, projection_iterations, fresh, frozen,
                   previous_velocities, previous_damping, positions, velocities, forces, overshoot, projected,
-                  landed):
+                  landed, free_of, work, W, X):
     """Every truss's member forces at the substep's new positions (``BatchWorld``'s
     substep loop; ``World._member_forces`` per truss).
 
@@ -139,19 +139,14 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
     substep when any truss did. ``landed`` (bodies,) marks the nodes found below the
     ground's slack: pymunk's contact can miss a node that moved past the ground segment's
     line within the substep (its normal turns over), and the caller stops their motion
-    into the ground (``batch_world._substeps``)."""
+    into the ground (``batch_world._substeps``). ``free_of`` (nodes,) is every node's index
+    among the free nodes (-1 for a fixed one); ``work`` (11, n), ``W`` (pairs,) and ``X``
+    (nodes, 2) are scratch, allocated once by the caller: this runs every substep."""
     N, nodes = positions.shape[0], positions.shape[1]
     F, n, pairs = free_nodes.shape[0], member_a.shape[0], pair_i.shape[0]
-    free_of = np.full(nodes, -1)
-    for j in range(F):
-        free_of[free_nodes[j]] = j
-    ux, uy, T = np.empty(n), np.empty(n), np.empty(n)
-    accelerations, x, y, inner, outer, out = (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
-                                             np.empty(n))
-    W = np.empty(pairs)
-    X = np.empty((nodes, 2))
+    ux, uy, T, accelerations, x, y = work[0], work[1], work[2], work[3], work[4], work[5]
+    inner, outer, out, phi_diagonal, chi_diagonal = work[6], work[7], work[8], work[9], work[10]
     # without pairs S is diagonal and the same for every truss: phi and chi once per call
-    phi_diagonal, chi_diagonal = np.empty(n), np.empty(n)
     for i in range(n):
         phi_diagonal[i], chi_diagonal[i] = phi_chi(h * damping[i] * w_diagonal[i])
     for k in range(N):
