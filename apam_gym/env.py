@@ -211,7 +211,8 @@ class ApamEnv(gym.Env):
     `gym.make_vec` follow the same trajectory bit for bit. `integrator="adaptive"` is
     `apam_gym.world.World`: substeps chosen at every quarter step from the step's own
     stiffness bound and shortened where a member or node nears a limit (`max_substeps`
-    caps them), with per-member force callbacks in Python: about 8x slower, and the
+    caps them), with per-member force callbacks in Python: 9x to 50x slower on the
+    shipped scenes (`python -m apam_gym.bench speed`), and the
     smaller integration error at contacts (both within the accuracy bench's bound:
     `python -m apam_gym.bench accuracy`).
 
