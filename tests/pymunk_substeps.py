@@ -1,6 +1,5 @@
 """The batch's substep loop through pymunk's own API: the reference the compiled loop
-(``batch_world._substeps``) is held to bit for bit (tests/test_vector_env.py), and the
-loop the stress suite's energy ledger observes substep by substep (tests/test_stress.py)."""
+(``batch_world._substeps``) is held to bit for bit (tests/test_vector_env.py)."""
 
 from __future__ import annotations
 
@@ -20,8 +19,7 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
     from the positions pymunk reports and set as ``Body.force``; the projection, the
     landing and the frozen trusses written back through ``Body.position`` and
     ``Body.velocity``. ``used`` counts the branches taken. Install it as the batch's
-    ``_run_substeps``; every substep is then one call of ``world.space.step``, which a
-    test can wrap to observe it."""
+    ``_run_substeps``."""
     used = {"projected": 0, "landed": 0, "frozen": 0} if used is None else used
     bodies = [body for truss in world._bodies for body in truss]
     spring = pymunk.DampedSpring(world.space.static_body, bodies[0], (0.0, 0.0), (0.0, 0.0), 0.0, 0.0, 0.0)

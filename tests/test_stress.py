@@ -44,12 +44,10 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from pymunk_substeps import substeps_through_pymunks_api
 from scipy.optimize import brentq
 
 import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym.actuator import VACUUM_PA, Apam
-from apam_gym.batch_world import BatchedWorld
 from apam_gym.env import ApamEnv
 from apam_gym.pneumatics import MATERIALS
 from apam_gym.scene import scene_from_dict
@@ -162,6 +160,7 @@ class EnergyLedger:
         world = self.env.world
         if world is self.world:
             return
+        assert hasattr(world, "_free_bodies"), "the ledger observes World's substeps: integrator='adaptive'"
         self.world = world
         scene = self.env.scene
         self.apams = scene.apam_models
@@ -222,45 +221,26 @@ class EnergyLedger:
                     for k in give_start.keys() | give_end.keys()), ENERGY_RTOL * flow))
             return report
 
-        if isinstance(world, BatchedWorld):  # its substeps through pymunk's own step, observable
-            world.batch._run_substeps = substeps_through_pymunks_api(world.batch, self.env.pneumatics.time_constant)
         world.space.step = substep
         world.step = step
 
-    # the world's state within a step and its leapfrog's last substep: World's own, or the
-    # truss of a BatchedWorld's batch (the single env's default world), read from pymunk
+    # World's state within a step and its leapfrog's last substep (the ledger holds the
+    # adaptive World: ``make``)
     def _state(self) -> tuple[np.ndarray, np.ndarray]:
-        world = self.world
-        if not isinstance(world, BatchedWorld):
-            return world.positions(), world.velocities()
-        free_positions, free_velocities = world.batch._read_state()
-        positions, velocities = world.positions(), np.zeros_like(world.positions())
-        positions[list(world.free)], velocities[list(world.free)] = free_positions[0], free_velocities[0]
-        return positions, velocities
+        return self.world.positions(), self.world.velocities()
 
     def _substep_pressures(self) -> list:
-        world = self.world
-        return (world.batch._substep_pressures[0].tolist() if isinstance(world, BatchedWorld)
-                else world._substep_pressures)
+        return self.world._substep_pressures
 
     def _substep_length(self) -> float:
-        world = self.world
-        if not isinstance(world, BatchedWorld):
-            return world._substep_length
-        return world.batch._substep_length or 0.0
+        return self.world._substep_length
 
     def _free_bodies(self) -> list:
-        world = self.world
-        return world.batch._bodies[0] if isinstance(world, BatchedWorld) else world._free_bodies
+        return self.world._free_bodies
 
     def _last_kick(self):
         """The last substep's velocity change per free node, or None (an impact, a fresh start)."""
-        world = self.world
-        if isinstance(world, BatchedWorld):
-            batch = world.batch
-            valid = batch._substep_length is not None and batch._kick_valid[0]
-            return batch._last_kick[0].tolist() if valid else None
-        return world._last_kick if world._kick_step is not None else None
+        return self.world._last_kick if self.world._kick_step is not None else None
 
     def _exact_volume(self, lengths: np.ndarray) -> np.ndarray:
         """V_out of every member, interpolated in a table of the exact model's values at
@@ -857,18 +837,20 @@ def _every_direction_finite(env) -> None:
         assert math.isfinite(k) or (k == math.inf and constrained), (angle, k)
 
 
+@pytest.mark.parametrize("integrator", ["adaptive", "batch"])
 @pytest.mark.parametrize("gravity", [None, (0.0, -9.81)])
 @pytest.mark.parametrize("policy", ["hold", "bang_bang"])
-def test_apex_collinear_with_base(tmp_path, gravity, policy):
+def test_apex_collinear_with_base(tmp_path, gravity, policy, integrator):
     """The apex on the line of its base nodes (members 0.1 m, the truss flat): K loses
-    rank along the normal unless the members are in tension."""
+    rank along the normal unless the members are in tension. On both integrators (the
+    energy balance on the adaptive one, which the ledger holds)."""
     path = write_scene(tmp_path, "flat", _triangle_nodes((0.0, 0.0), half_width=0.1),
                        TRIANGLE_APAMS, gravity)
-    env = ApamEnv(scene=path)
+    env = ApamEnv(scene=path, integrator=integrator)
     env.reset(seed=0)
     _every_direction_finite(env)
     chosen = constant(np.zeros(4)) if policy == "hold" else bang_bang(env, seed=7)
-    run_episode(env, 80, chosen, seed=0)
+    run_episode(env, 80, chosen, seed=0, energy=integrator == "adaptive")
     _every_direction_finite(env)
 
 
@@ -930,18 +912,20 @@ def test_issue_cases_stay_on_the_ground():
     assert heights.min() > -1e-4
 
 
+@pytest.mark.parametrize("integrator", ["adaptive", "batch"])
 @pytest.mark.parametrize("case", ["hanging", "upward_gravity"])
 @pytest.mark.parametrize("policy", ["hold", "bang_bang"])
-def test_inverted_triangle(tmp_path, case, policy):
-    """The inverted truss: the apex below its base (hanging), or gravity reversed."""
+def test_inverted_triangle(tmp_path, case, policy, integrator):
+    """The inverted truss: the apex below its base (hanging), or gravity reversed; on both
+    integrators (the energy balance on the adaptive one)."""
     if case == "hanging":
         path = write_scene(tmp_path, "hanging", _triangle_nodes((0.0, -0.085)), TRIANGLE_APAMS)
     else:
         path = write_scene(tmp_path, "upward", _triangle_nodes((0.0, 0.085)), TRIANGLE_APAMS,
                            gravity=(0.0, 9.81))
-    env = ApamEnv(scene=path)
+    env = ApamEnv(scene=path, integrator=integrator)
     chosen = constant(np.zeros(4)) if policy == "hold" else bang_bang(env, seed=8)
-    run_episode(env, 80, chosen)
+    run_episode(env, 80, chosen, energy=integrator == "adaptive")
     _every_direction_finite(env)
 
 
