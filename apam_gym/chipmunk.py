@@ -3,9 +3,10 @@
 ``BatchWorld`` steps its space many times per env step, and between two of pymunk's steps
 it reads every body, computes every member force and writes them back. Through Python
 (``pymunk.batch`` and a force callback) those calls cost far more than the physics at
-small batches: about 15 us per substep at one truss, against about 1 us for pymunk's own
-step. This module lets a numba function do it all: it reads and writes the fields of
-pymunk's ``cpBody`` structs in place and calls ``cpSpaceStep`` through its address.
+small batches (``python -m apam_gym.bench speed``: 30 us per truss-substep at one truss
+that way, 10 us with this module). This module lets a numba function do it all: it
+reads and writes the fields of pymunk's ``cpBody`` structs in place and calls
+``cpSpaceStep`` through its address.
 
 Munk2D (the Chipmunk2D that pymunk 7 is built on) declares its structs private and pymunk
 exposes them as opaque, so the field offsets below are Munk2D's ``chipmunk_structs.h``
