@@ -65,10 +65,17 @@ from numba import njit
 
 from apam_gym import chipmunk, pymunk_state
 from apam_gym.batch_statics import apex_stiffnesses
-from apam_gym.pneumatics import Pneumatics
+from apam_gym.pneumatics import Pneumatics, relaxation_factors
 from apam_gym.scene import Scene
 from apam_gym.statics import HELD_TOLERANCE
-from apam_gym.substep import MODEL_FIELDS, member_forces, model_tensions, record_kicks, truss_checks
+from apam_gym.substep import (
+    MODEL_FIELDS,
+    kick_was_impact,
+    member_forces,
+    model_tensions,
+    record_kicks,
+    truss_checks,
+)
 from apam_gym.world import (
     CONTACT_FRACTION,
     IMPACT_FLOOR,
@@ -431,7 +438,6 @@ class BatchWorld:
         self._step_address = chipmunk.space_step_address()
         R = len(self._body_addresses)
         self._rows = np.arange(R)
-        self._state = np.zeros((R, 4))  # (x, y, vx, vy) of every node body, read or to write
         self._substep_records = np.zeros((R, 4))
         self._write_forces = np.zeros((R, 2))
         self._write_positions = np.zeros((R, 2))
@@ -446,12 +452,6 @@ class BatchWorld:
                 self._row_guided[j::len(self.free)] = True
 
     # -- state -------------------------------------------------------------------------
-    def _read_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """(N, F, 2) positions (relative to each origin) and velocities of the free nodes."""
-        chipmunk.read_bodies(self._body_addresses, self._state)
-        records = self._state.reshape(self.num_trusses, -1, 4)
-        return records[..., :2] - self.origins[:, None, :], records[..., 2:].copy()
-
     def _write(self, positions: np.ndarray, velocities: np.ndarray) -> None:
         """Write (N, F, 2) free-node positions and velocities into pymunk, every body's
         angle and spin zeroed (``chipmunk.write_bodies``)."""
@@ -599,10 +599,7 @@ class BatchWorld:
         if self._decay_key != key:
             ends = (np.arange(1, substeps + 1) * h)[:, None, None]
             ends[-1] = self.scene.time_step
-            instantaneous = time_constant == 0
-            with np.errstate(over="ignore", under="ignore"):  # the right limits (relax_pressures)
-                self._decay = np.where(instantaneous, 0.0,
-                                       np.exp(-ends / np.where(instantaneous, 1.0, time_constant)))
+            self._decay = relaxation_factors(ends, time_constant)
             self._decay_key = key
         return self._decay
 
@@ -656,10 +653,10 @@ class BatchWorld:
                      self._last_kick, self._kick_valid)
 
     def _shift_velocities(self, fraction: float) -> None:
-        """v += fraction * (last kick) for trusses whose last kick was smooth."""
-        positions, velocities = self._read_state()
-        velocities += fraction * np.where(self._kick_valid[:, None, None], self._last_kick, 0.0)
-        self._write(positions, velocities)
+        """v += fraction * (last kick) for trusses whose last kick was smooth (on the state
+        ``step`` has just read)."""
+        shift = fraction * np.where(self._kick_valid[:, None, None], self._last_kick, 0.0)
+        self._write(self.positions[:, self.free], self.velocities[:, self.free] + shift)
 
     # -- checks ------------------------------------------------------------------------
     def check(self) -> list[str | None]:
@@ -815,12 +812,11 @@ def _start_leapfrog(bodies, origin, velocities_before, free_nodes, member_a, mem
     nodes x 2): add the leapfrog's missing half kick, ``h kick / 2`` to the positions and
     ``kick / 2`` to the velocities, where the kick is the substep's velocity change with
     the member damping integrated exactly in it (``World._start_leapfrog``). A kick that
-    was an impact (``substep.record_kicks``'s test: a member beyond a limit or a node on
-    the ground whose kick along it exceeds ``landing``) is left as it is. (An undamped
+    was an impact (``substep.kick_was_impact``) is left as it is. (An undamped
     half kick of the free forces instead throws an overdamped light node at ``h F / 2 m``,
     where it should creep at ``F / c``.) ``X`` (nodes x 2) is scratch holding the fixed
     nodes' positions."""
-    F, n = free_nodes.shape[0], member_a.shape[0]
+    F = free_nodes.shape[0]
     kicks = np.zeros_like(X)
     for f in range(F):
         node, where = free_nodes[f], bodies[f]
@@ -828,17 +824,9 @@ def _start_leapfrog(bodies, origin, velocities_before, free_nodes, member_a, mem
         X[node, 1] = chipmunk.load(where + chipmunk.POSITION + 8) - origin[1]
         kicks[node, 0] = chipmunk.load(where + chipmunk.VELOCITY) - velocities_before[node, 0]
         kicks[node, 1] = chipmunk.load(where + chipmunk.VELOCITY + 8) - velocities_before[node, 1]
-    for i in range(n):
-        a, b = member_a[i], member_b[i]
-        dx, dy = X[b, 0] - X[a, 0], X[b, 1] - X[a, 1]
-        L = math.sqrt(dx * dx + dy * dy)
-        if (L < min_lengths[i] or L > max_lengths[i]) and L > 0:
-            if abs((dx * (kicks[b, 0] - kicks[a, 0]) + dy * (kicks[b, 1] - kicks[a, 1])) / L) > landing:
-                return
-    if has_ground:
-        for f in range(F):
-            if X[free_nodes[f], 1] <= ground_height and abs(kicks[free_nodes[f], 1]) > landing:
-                return
+    if kick_was_impact(X, kicks, free_nodes, member_a, member_b, min_lengths, max_lengths, has_ground,
+                       ground_height, landing):
+        return
     for f in range(F):
         node, where = free_nodes[f], bodies[f]
         chipmunk.place_body(where, chipmunk.load(where + chipmunk.POSITION) + h * kicks[node, 0] / 2,

@@ -47,7 +47,6 @@ __all__ = [
     "layout_mismatches",
     "load",
     "place_body",
-    "read_bodies",
     "space_step",
     "space_step_address",
     "store",
@@ -108,17 +107,6 @@ def space_step_address() -> int:
 def body_addresses(bodies) -> np.ndarray:
     """(R,) int64 addresses of the cpBody structs behind pymunk bodies."""
     return np.array([address(body._body) for body in bodies], dtype=np.int64)
-
-
-@njit(cache=True)
-def read_bodies(bodies, out):
-    """``out[r] = (x, y, vx, vy)`` of body ``bodies[r]``."""
-    for r in range(bodies.shape[0]):
-        where = bodies[r]
-        out[r, 0] = load(where + POSITION)
-        out[r, 1] = load(where + POSITION + 8)
-        out[r, 2] = load(where + VELOCITY)
-        out[r, 3] = load(where + VELOCITY + 8)
 
 
 @njit(cache=True)

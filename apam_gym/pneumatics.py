@@ -47,6 +47,7 @@ __all__ = [
     "clamp",
     "material_limits",
     "relax_pressures",
+    "relaxation_factors",
 ]
 
 _CHAMBERS = ("p_in", "p_out")
@@ -132,6 +133,17 @@ def clamp(value: ArrayLike, lower: ArrayLike, upper: ArrayLike) -> np.ndarray:
     return np.minimum(np.maximum(value, lower), upper)
 
 
+def relaxation_factors(dt: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """``exp(-dt / tau)``, the fraction of ``pressure - command`` left after ``dt`` (s) of
+    first-order response (``relax_pressures``); 0 for ``tau = 0``, an instantaneous supply.
+    Broadcasts; no validation (``relax_pressures`` checks its arguments)."""
+    instantaneous = tau == 0
+    # dt / tau overflows to inf for subnormal tau and exp underflows to 0 for large ratios:
+    # both are the correct limits, so those floating-point conditions are not warnings here.
+    with np.errstate(over="ignore", under="ignore"):
+        return np.where(instantaneous, 0.0, np.exp(-dt / np.where(instantaneous, 1.0, tau)))
+
+
 def relax_pressures(
     pressure: ArrayLike, command: ArrayLike, dt: ArrayLike, tau: ArrayLike
 ) -> np.ndarray | float:
@@ -155,11 +167,8 @@ def relax_pressures(
         raise ValueError(f"dt must be finite and >= 0 (s), got {dt!r}")
     if not (np.isfinite(tau) & (tau >= 0)).all():
         raise ValueError(f"tau must be finite and >= 0 (s), got {tau!r}")
-    instantaneous = tau == 0
-    # dt / tau overflows to inf for subnormal tau and exp underflows to 0 for large ratios:
-    # both are the correct limits, so those floating-point conditions are not warnings here.
+    decay = relaxation_factors(dt, tau)
     with np.errstate(over="ignore", under="ignore"):
-        decay = np.where(instantaneous, 0.0, np.exp(-dt / np.where(instantaneous, 1.0, tau)))
         relaxed = command + (pressure - command) * decay
     relaxed = np.clip(relaxed, np.minimum(pressure, command), np.maximum(pressure, command))
     return float(relaxed) if relaxed.ndim == 0 else relaxed

@@ -15,10 +15,11 @@ median over repeats of:
 
 from __future__ import annotations
 
+import itertools
 import math
 import statistics
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -64,9 +65,10 @@ def _rate(run, steps: int, repeats: int) -> float:
 _ACTION_POOL = 1024
 
 
-def _action_pool(space: gym.Space, seed: int) -> list:
+def _action_pool(space: gym.Space, seed: int) -> Iterator:
+    """``_ACTION_POOL`` seeded samples of ``space``, taken in turn without end."""
     space.seed(seed)
-    return [space.sample() for _ in range(_ACTION_POOL)]
+    return itertools.cycle([space.sample() for _ in range(_ACTION_POOL)])
 
 
 def _random_stepper(env: gym.Env, seed: int):
@@ -75,13 +77,10 @@ def _random_stepper(env: gym.Env, seed: int):
     actions = _action_pool(env.action_space, seed)
     env.reset(seed=seed)
     substeps: list[int] = []
-    taken = [0]
 
     def run(steps: int) -> None:
         for _ in range(steps):
-            action = actions[taken[0] % _ACTION_POOL]
-            taken[0] += 1
-            _, _, terminated, truncated, info = env.step(action)
+            _, _, terminated, truncated, info = env.step(next(actions))
             substeps.append(info["substeps"])
             if terminated or truncated:
                 env.reset()
@@ -266,13 +265,11 @@ def vector_env_row(env_id: str, num_envs: int, steps: int = 100, repeats: int = 
     actions = _action_pool(env.action_space, seed)
     env.reset(seed=seed)
     info: dict = {}
-    taken = [0]
 
     def run(count: int) -> None:
         nonlocal info
         for _ in range(count):
-            info = env.step(actions[taken[0] % _ACTION_POOL])[4]
-            taken[0] += 1
+            info = env.step(next(actions))[4]
 
     run(5)
     rate = _rate(run, steps, repeats) * num_envs

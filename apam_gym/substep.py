@@ -26,6 +26,7 @@ from numba import njit
 __all__ = [
     "MODEL_FIELDS",
     "cell_slope_and_curvature",
+    "kick_was_impact",
     "member_forces",
     "model_tensions",
     "phi_chi",
@@ -392,7 +393,7 @@ def record_kicks(positions, velocities, velocities_at_forces, free_nodes, member
     whose elongation rate the kick changed by more than ``landing``, or a node on the
     ground whose vertical velocity it did."""
     N, nodes = positions.shape[0], positions.shape[1]
-    F, n = free_nodes.shape[0], member_a.shape[0]
+    F = free_nodes.shape[0]
     full = np.zeros((nodes, 2))
     for k in range(N):
         for j in range(F):
@@ -400,20 +401,30 @@ def record_kicks(positions, velocities, velocities_at_forces, free_nodes, member
             kicks[k, j, 0] = velocities[k, node, 0] - velocities_at_forces[k, j, 0]
             kicks[k, j, 1] = velocities[k, node, 1] - velocities_at_forces[k, j, 1]
             full[node, 0], full[node, 1] = kicks[k, j, 0], kicks[k, j, 1]
-        impact = False
-        for i in range(n):
-            a, b = member_a[i], member_b[i]
-            dx, dy = positions[k, b, 0] - positions[k, a, 0], positions[k, b, 1] - positions[k, a, 1]
-            L = math.sqrt(dx * dx + dy * dy)
-            if L < min_lengths[i] or L > max_lengths[i]:
-                along = (dx * (full[b, 0] - full[a, 0]) + dy * (full[b, 1] - full[a, 1])) / (L if L > 0 else 1.0)
-                if abs(along) > landing:
-                    impact = True
-        if has_ground:
-            for j in range(F):
-                if positions[k, free_nodes[j], 1] <= ground and abs(kicks[k, j, 1]) > landing:
-                    impact = True
-        kick_valid[k] = not impact
+        kick_valid[k] = not kick_was_impact(positions[k], full, free_nodes, member_a, member_b, min_lengths,
+                                            max_lengths, has_ground, ground, landing)
+
+
+@njit(cache=True, error_model="numpy")
+def kick_was_impact(X, kick, free_nodes, member_a, member_b, min_lengths, max_lengths, has_ground, ground,
+                    landing):
+    """Whether one truss's substep kick ``kick`` (nodes, 2; zero at fixed nodes), at the
+    node positions ``X`` (nodes, 2) after it, was an impact (``World._record_kick``'s
+    test): a member beyond a limit whose elongation rate it changed by more than
+    ``landing``, or a node on the ground whose vertical velocity it did."""
+    for i in range(member_a.shape[0]):
+        a, b = member_a[i], member_b[i]
+        dx, dy = X[b, 0] - X[a, 0], X[b, 1] - X[a, 1]
+        L = math.sqrt(dx * dx + dy * dy)
+        if L < min_lengths[i] or L > max_lengths[i]:
+            along = (dx * (kick[b, 0] - kick[a, 0]) + dy * (kick[b, 1] - kick[a, 1])) / (L if L > 0 else 1.0)
+            if abs(along) > landing:
+                return True
+    if has_ground:
+        for j in range(free_nodes.shape[0]):
+            if X[free_nodes[j], 1] <= ground and abs(kick[free_nodes[j], 1]) > landing:
+                return True
+    return False
 
 
 @njit(cache=True, error_model="numpy")
