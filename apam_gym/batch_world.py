@@ -70,8 +70,10 @@ from apam_gym.scene import Scene
 from apam_gym.statics import HELD_TOLERANCE
 from apam_gym.substep import (
     MODEL_FIELDS,
+    ForceArguments,
     kick_was_impact,
     member_forces,
+    member_lengths,
     model_tensions,
     record_kicks,
     truss_checks,
@@ -336,6 +338,11 @@ class BatchWorld:
         c = self._kernel
         self._kick_constants = (self.min_lengths, self.max_lengths, c.ground_height,
                                 IMPACT_RATIO * float(np.hypot(*self.gravity)) + IMPACT_FLOOR)
+        # truss_checks' arguments after the truss's tables: its constants, the frozen marks
+        # and its outputs (finite, far, beyond, below), kept for _reasons
+        self._check_arguments = (self._ground_scale, WORKSPACE, self._frozen, LIMIT_TOLERANCE,
+                                 np.empty(N, dtype=bool), np.empty(N, dtype=bool), np.empty(N), np.empty(N))
+        self._velocities_at_forces = np.zeros((N, F, 2))  # _finish_step's scratch
 
     # -- construction ------------------------------------------------------------------
     def _build_damping(self, t: World) -> None:
@@ -373,7 +380,7 @@ class BatchWorld:
         n = len(self.members)
         free_of = np.full(len(self.start_positions), -1, dtype=np.int64)  # a node's index among the free ones
         free_of[self.free] = np.arange(len(self.free))
-        self._force_arguments = (
+        self._force_arguments = ForceArguments(
             self._rows, self.origins, self.free, c.member_a, c.member_b, c.member_group, c.model_scalars,
             c.model_values, c.model_tangents, self._apex_free, self._low_slack, self._high_slack,
             self._ground_slack, c.has_ground, self._damped, self._damping, self._root_damping,
@@ -523,9 +530,10 @@ class BatchWorld:
 
     def lengths(self, positions: np.ndarray | None = None) -> np.ndarray:
         """(N, n) APAM lengths (m)."""
-        positions = self.positions if positions is None else positions
-        delta = positions[:, self.members[:, 1]] - positions[:, self.members[:, 0]]
-        return np.hypot(delta[..., 0], delta[..., 1])
+        positions = self.positions if positions is None else np.ascontiguousarray(positions, dtype=float)
+        lengths = np.empty((positions.shape[0], len(self.members)))
+        member_lengths(positions, self._kernel.member_a, self._kernel.member_b, lengths)
+        return lengths
 
     def tensions(self, lengths: np.ndarray, pressures: np.ndarray) -> np.ndarray:
         """(M, n) model tensions (N) at lengths (M, n) and pressures (M, n, 2)."""
@@ -633,24 +641,18 @@ class BatchWorld:
         self._fresh[:] = False
         self._substep_length = h
         self.pressures = self._substep_pressures.copy()  # the last substep's: the step's end
-        velocities_at_forces = self.velocities[:, self.free]  # the last substep's, before its kick
-        self._sync()
-        self._record_kick(velocities_at_forces)
-        reasons = self.check()
+        c = self._kernel
+        landing = h * self._kick_constants[3]
+        failing = _finish_step(self._body_addresses, self.origins, self.free, self.positions, self.velocities,
+                               self._velocities_at_forces, c.member_a, c.member_b, self.min_lengths,
+                               self.max_lengths, c.has_ground, c.ground_height, landing, self._last_kick,
+                               self._kick_valid, *self._check_arguments)
+        reasons = self._reasons(failing)
         if self.scene.substeps > 0:
             for k in np.flatnonzero(self._unstable(command, h)).tolist():
                 reasons[k] = reasons[k] or (
                     f"substeps = {substeps} is too few to integrate this step stably")
         return substeps, reasons
-
-    def _record_kick(self, before: np.ndarray) -> None:
-        """The last substep's kick per truss, unless a contact made it an impact
-        (World._record_kick's test: ``substep.record_kicks``)."""
-        c = self._kernel
-        landing = self._substep_length * (IMPACT_RATIO * float(np.hypot(*self.gravity)) + IMPACT_FLOOR)
-        record_kicks(self.positions, self.velocities, np.ascontiguousarray(before), self.free, c.member_a,
-                     c.member_b, self.min_lengths, self.max_lengths, c.has_ground, c.ground_height, landing,
-                     self._last_kick, self._kick_valid)
 
     def _shift_velocities(self, fraction: float) -> None:
         """v += fraction * (last kick) for trusses whose last kick was smooth (on the state
@@ -661,16 +663,18 @@ class BatchWorld:
     # -- checks ------------------------------------------------------------------------
     def check(self) -> list[str | None]:
         """Per truss, why its state cannot go on (World._check's reasons), or None."""
-        N = self.num_trusses
-        finite, far = np.empty(N, dtype=bool), np.empty(N, dtype=bool)
-        beyond, below = np.empty(N), np.empty(N)
         c = self._kernel
-        failing = truss_checks(self.positions, self.velocities, self.free, c.member_a, c.member_b, self.min_lengths,
-                               self.max_lengths, c.has_ground, c.ground_height, self._ground_scale, WORKSPACE,
-                               self._frozen, LIMIT_TOLERANCE, finite, far, beyond, below)
-        reasons: list[str | None] = [None] * N
+        return self._reasons(truss_checks(self.positions, self.velocities, self.free, c.member_a, c.member_b,
+                                          self.min_lengths, self.max_lengths, c.has_ground, c.ground_height,
+                                          *self._check_arguments))
+
+    def _reasons(self, failing: int) -> list[str | None]:
+        """``check``'s reasons from ``truss_checks``'s results (``_check_arguments``) and its
+        count of failing trusses."""
+        reasons: list[str | None] = [None] * self.num_trusses
         if failing == 0:
             return reasons
+        finite, far, beyond, below = self._check_arguments[-4:]
         for k in np.flatnonzero(~finite | self._frozen | far | (beyond > LIMIT_TOLERANCE)
                                 | (below > LIMIT_TOLERANCE)).tolist():
             if not finite[k] or self._frozen[k]:
@@ -719,12 +723,11 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
     substep from its true velocities and then gets the leapfrog's missing half kick
     (``_start_leapfrog``, ``World._start_leapfrog``'s). Returns the damping history's
     substep length (``previous_h``; negative: none)."""
-    (rows, origins, free_nodes, member_a, member_b, member_group, model_scalars, model_values, model_tangents,
-     apex_free, low_slack, high_slack, ground_slack, has_ground, damped, damping, root_damping, w_diagonal, pair_i,
-     pair_j, pair_weight, impact_ratio, impact_floor, series_norm, limit_a, limit_b, limit_low, limit_high,
-     limit_precision, inverse_masses, guides, guided, ground_nodes, ground_heights, ground_precision,
-     projection_iterations, fresh, frozen, previous_velocities, previous_damping, positions, velocities, forces,
-     overshoot, projected, landed, free_of, work, W, X) = force_arguments
+    a = force_arguments  # (named once here: a reference-counted read per use in the loop)
+    origins, free_nodes, member_a, member_b, has_ground, damped = (a.origins, a.free_nodes, a.member_a, a.member_b,
+                                                                   a.has_ground, a.damped)
+    fresh, frozen, positions, velocities = a.fresh, a.frozen, a.positions, a.velocities
+    forces, overshoot, projected, landed = a.forces, a.overshoot, a.projected, a.landed
     min_lengths, max_lengths, ground_height, impact_acceleration = kick_constants
     R, F = bodies.shape[0], free_nodes.shape[0]
     N, n = command.shape[0], command.shape[1]
@@ -747,13 +750,7 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
         history_h = previous_h if has_previous else 1.0
         first = j == 0
         member_forces(records, pressures, load, external, h, history_h, has_previous, first, start_positions,
-                      rows, origins, free_nodes, member_a, member_b, member_group, model_scalars, model_values,
-                      model_tangents, apex_free, low_slack, high_slack, ground_slack, has_ground, damped, damping,
-                      root_damping, w_diagonal, pair_i, pair_j, pair_weight, impact_ratio, impact_floor,
-                      series_norm, limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides,
-                      guided, ground_nodes, ground_heights, ground_precision, projection_iterations, fresh, frozen,
-                      previous_velocities, previous_damping, positions, velocities, forces, overshoot, projected,
-                      landed, free_of, work, W, X)
+                      force_arguments)
         if damped:
             previous_h = h
         for r in range(R):
@@ -789,6 +786,28 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
                                     member_b, min_lengths, max_lengths, has_ground, ground_height,
                                     h * impact_acceleration, h, positions[k].copy())
     return previous_h
+
+
+@njit(cache=True, error_model="numpy")
+def _finish_step(bodies, origins, free_nodes, positions, velocities, velocities_at_forces, member_a, member_b,
+                 min_lengths, max_lengths, has_ground, ground_height, landing, kicks, kick_valid, ground_scale,
+                 workspace, frozen, tolerance, finite, far, beyond, below):
+    """The end of an env step, in one compiled call: every truss's state read from its
+    bodies into ``positions``/``velocities`` (which held the last substep's, before its
+    kick: ``velocities_at_forces`` is scratch), that substep's kick recorded
+    (``record_kicks``) and the checks run (``truss_checks``, whose count of failing trusses
+    it returns)."""
+    F = free_nodes.shape[0]
+    for k in range(positions.shape[0]):
+        for f in range(F):
+            velocities_at_forces[k, f, 0] = velocities[k, free_nodes[f], 0]
+            velocities_at_forces[k, f, 1] = velocities[k, free_nodes[f], 1]
+    _read_trusses(bodies, origins, free_nodes, positions, velocities)
+    record_kicks(positions, velocities, velocities_at_forces, free_nodes, member_a, member_b, min_lengths,
+                 max_lengths, has_ground, ground_height, landing, kicks, kick_valid)
+    return truss_checks(positions, velocities, free_nodes, member_a, member_b, min_lengths, max_lengths,
+                        has_ground, ground_height, ground_scale, workspace, frozen, tolerance, finite, far,
+                        beyond, below)
 
 
 @njit(cache=True)

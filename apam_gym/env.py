@@ -16,6 +16,7 @@ from gymnasium import spaces
 from apam_gym import statics
 from apam_gym.actuator import Apam
 from apam_gym.batch_world import BatchedWorld
+from apam_gym.observation import POSITION_SCALE, STIFFNESS_SCALE, TARGET_COLUMNS, flat_observations
 from apam_gym.pneumatics import Pneumatics, clamp
 from apam_gym.scene import SCENE_OVERRIDES, Scene, load_scene
 from apam_gym.task import STIFFNESS_CEILING, STIFFNESS_FLOOR, Task, TaskConfig
@@ -23,11 +24,6 @@ from apam_gym.world import MemberModel, World
 
 __all__ = ["ApamEnv", "ApamGoalEnv", "EnvModel", "make_env", "start_pressures"]
 
-# Observation scales: every entry of the observation is of order one.
-POSITION_SCALE = 0.05  # m
-VELOCITY_SCALE = 0.5  # m/s
-LOAD_SCALE = 10.0  # N
-STIFFNESS_SCALE = 300.0  # N/m
 
 _SCENE_OPTIONS = SCENE_OVERRIDES
 # the worlds the single env can step with (its ``integrator`` kwarg): the vector env's
@@ -48,25 +44,6 @@ def reset_pressures(pneumatics: Pneumatics, reset_noise: float, rng: np.random.G
         spread = reset_noise * (pneumatics.upper - pneumatics.lower) / 2
         pressures = pneumatics.clip(pressures + rng.uniform(-1.0, 1.0, size=pressures.shape) * spread)
     return pressures
-
-
-def observation_rows(pneumatics: Pneumatics, apex: np.ndarray, apex_start: np.ndarray,
-                     apex_velocity: np.ndarray, target: np.ndarray, pressures: np.ndarray,
-                     lengths: np.ndarray, min_lengths: np.ndarray, max_lengths: np.ndarray,
-                     load: np.ndarray | None, stiffness_goal: Any, apex_stiffness: Any) -> list[np.ndarray]:
-    """The flat observation's rows in order (the env's docstring table), for one truss or
-    a batch (leading axis); the target row is ``rows[2]`` (the goal mode leaves it out).
-    ``load`` None without loads, ``stiffness_goal`` None without a goal."""
-    rows = [(apex - apex_start) / POSITION_SCALE, apex_velocity / VELOCITY_SCALE,
-            (target - apex) / POSITION_SCALE, pneumatics.action_from_command(pressures),
-            2 * (lengths - min_lengths) / (max_lengths - min_lengths) - 1]
-    if load is not None:
-        rows.append(load / LOAD_SCALE)
-    if stiffness_goal is not None:
-        goal = np.asarray(stiffness_goal, dtype=float)
-        clipped = clamp(apex_stiffness, STIFFNESS_FLOOR, STIFFNESS_CEILING)
-        rows.append(np.log(np.stack([goal / STIFFNESS_SCALE, clipped / goal], axis=-1)))
-    return rows
 
 
 def start_pressures(pneumatics: Pneumatics) -> np.ndarray:
@@ -378,11 +355,13 @@ class ApamEnv(gym.Env):
             info["stiffness_goal"] = float(task.stiffness_goal)
         info["is_success"] = task.is_success(apex, target, k_apex)
 
-        rows = observation_rows(self.pneumatics, apex, task.start, world.velocities()[scene.apex], target,
-                                world.pressures, lengths, world.min_lengths, world.max_lengths,
-                                self._load if self.task_config.has_load else None, task.stiffness_goal, k_apex)
+        goal = None if task.stiffness_goal is None else np.array([task.stiffness_goal])
+        flat = flat_observations(self.pneumatics, apex[None], task.start[None], world.velocities()[None, scene.apex],
+                                 target[None], world.pressures[None], lengths[None], world.min_lengths,
+                                 world.max_lengths, self._load[None] if self.task_config.has_load else None, goal,
+                                 np.array([k_apex]))[0]
         if self.observation_mode == "flat":
-            observation = np.concatenate(rows)
+            observation = flat
         else:
             achieved = [apex / POSITION_SCALE]
             desired = [target / POSITION_SCALE]
@@ -391,7 +370,7 @@ class ApamEnv(gym.Env):
                                           / STIFFNESS_SCALE)])
                 desired.append([math.log(task.stiffness_goal / STIFFNESS_SCALE)])
             observation = {
-                "observation": np.concatenate(rows[:2] + rows[3:]),
+                "observation": np.delete(flat, TARGET_COLUMNS),
                 "achieved_goal": np.concatenate(achieved),
                 "desired_goal": np.concatenate(desired),
             }

@@ -35,6 +35,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike
 
 from apam_gym.actuator import VACUUM_PA
@@ -131,6 +132,25 @@ def clamp(value: ArrayLike, lower: ArrayLike, upper: ArrayLike) -> np.ndarray:
     lower), upper)``, without np.clip's argument handling, which costs more than the
     clipping on the few entries of an env step."""
     return np.minimum(np.maximum(value, lower), upper)
+
+
+@njit(cache=True)
+def _commands_from_actions(actions, lower, upper, commands):
+    """``Pneumatics.command_from_action`` of (M, 2 n) actions into (M, n, 2) commands:
+    each entry clipped to [-1, 1] and mapped linearly onto its chamber's range, in a form
+    that hits both ends exactly, then clipped into the range (which removes rounding in
+    between). Returns False, leaving the commands undefined, if an action is not finite."""
+    for k in range(actions.shape[0]):
+        for j in range(actions.shape[1]):
+            if not math.isfinite(actions[k, j]):
+                return False
+    for k in range(actions.shape[0]):
+        for i in range(lower.shape[0]):
+            for c in range(2):
+                fraction = (min(max(actions[k, 2 * i + c], -1.0), 1.0) + 1.0) / 2.0
+                value = (1.0 - fraction) * lower[i, c] + fraction * upper[i, c]
+                commands[k, i, c] = min(max(value, lower[i, c]), upper[i, c])
+    return True
 
 
 def relaxation_factors(dt: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -305,12 +325,12 @@ class Pneumatics:
                 f"action must have 2 n = {2 * self.n} entries ordered [p_in_0, p_out_0, "
                 f"p_in_1, p_out_1, ...], got shape {action.shape}"
             )
-        if not np.isfinite(action).all():  # (the method: this runs every env step)
+        command = np.empty((*action.shape[:-1], self.n, 2))
+        # (one compiled pass: this runs every env step)
+        if not _commands_from_actions(action.reshape(-1, 2 * self.n), self.lower, self.upper,
+                                      command.reshape(-1, self.n, 2)):
             raise ValueError(f"action must be finite, got {action!r}")
-        fraction = (clamp(action, -1.0, 1.0) + 1.0) / 2.0
-        fraction = fraction.reshape((*action.shape[:-1], self.n, 2))
-        # This form hits both ends exactly; the clip removes rounding in between.
-        return clamp((1.0 - fraction) * self.lower + fraction * self.upper, self.lower, self.upper)
+        return command
 
     def action_from_command(self, command: ArrayLike) -> np.ndarray:
         """The action ``(..., 2 n)`` in ``[-1, 1]`` that commands ``command`` after clipping.

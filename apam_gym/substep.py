@@ -19,15 +19,18 @@ to each truss's origin.
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
 
 __all__ = [
     "MODEL_FIELDS",
+    "ForceArguments",
     "cell_slope_and_curvature",
     "kick_was_impact",
     "member_forces",
+    "member_lengths",
     "model_tensions",
     "phi_chi",
     "record_kicks",
@@ -42,6 +45,18 @@ MODEL_FIELDS = ("radius", "membrane_length", "u0", "du", "intervals", "taut_cell
                 "taut_curvature", "area", "cells")
 # world.py's IMPACT_RATIO, IMPACT_FLOOR and SERIES_NORM arrive as arguments: numba freezes
 # globals at compile time, and the cache would keep a changed value.
+
+
+# member_forces' last argument: the batch's constants and persistent state arrays, prepared
+# once (BatchWorld._build_force_arguments); the compiled loop reads some by name
+ForceArguments = namedtuple("ForceArguments", [
+    "rows", "origins", "free_nodes", "member_a", "member_b", "member_group", "model_scalars", "model_values",
+    "model_tangents", "apex_free", "low_slack", "high_slack", "ground_slack", "has_ground", "damped",
+    "damping", "root_damping", "w_diagonal", "pair_i", "pair_j", "pair_weight", "impact_ratio", "impact_floor",
+    "series_norm", "limit_a", "limit_b", "limit_low", "limit_high", "limit_precision", "inverse_masses",
+    "guides", "guided", "ground_nodes", "ground_heights", "ground_precision", "projection_iterations", "fresh",
+    "frozen", "previous_velocities", "previous_damping", "positions", "velocities", "forces", "overshoot",
+    "projected", "landed", "free_of", "work", "W", "X"])
 
 
 @njit(cache=True, error_model="numpy")
@@ -96,6 +111,16 @@ def tension_and_stiffness(length, p_in, p_out, g, model_scalars, model_values, m
 
 
 @njit(cache=True, error_model="numpy")
+def member_lengths(positions, member_a, member_b, lengths):
+    """(M, n) lengths (m) of the members ``member_a[i]``-``member_b[i]`` at node
+    positions (M, nodes, 2), into ``lengths``."""
+    for k in range(positions.shape[0]):
+        for i in range(member_a.shape[0]):
+            a, b = member_a[i], member_b[i]
+            lengths[k, i] = math.hypot(positions[k, b, 0] - positions[k, a, 0], positions[k, b, 1] - positions[k, a, 1])
+
+
+@njit(cache=True, error_model="numpy")
 def model_tensions(lengths, pressures, member_group, model_scalars, model_values, model_tangents, tensions,
                    stiffnesses):
     """``MemberModel.tensions_and_stiffnesses`` over (M, n) lengths and (M, n, 2)
@@ -109,13 +134,7 @@ def model_tensions(lengths, pressures, member_group, model_scalars, model_values
 
 @njit(cache=True, error_model="numpy")
 def member_forces(records, pressures, load, external, h, previous_h, has_previous, use_fresh, start_positions,
-                  rows, origins, free_nodes, member_a, member_b, member_group, model_scalars, model_values,
-                  model_tangents, apex_free, low_slack, high_slack, ground_slack, has_ground, damped, damping,
-                  root_damping, w_diagonal, pair_i, pair_j, pair_weight, impact_ratio, impact_floor, series_norm,
-                  limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides, guided,
-                  ground_nodes, ground_heights, ground_precision, projection_iterations, fresh, frozen,
-                  previous_velocities, previous_damping, positions, velocities, forces, overshoot, projected,
-                  landed, free_of, work, W, X):
+                  arguments):
     """Every truss's member forces at the substep's new positions (``BatchWorld``'s
     substep loop; ``World._member_forces`` per truss).
 
@@ -132,8 +151,10 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
     (tensions, the apex ``load``; zero on a frozen truss) into ``forces`` (bodies, 2),
     marks ``overshoot`` where a member is beyond its slack-widened limits or a node below
     the ground's, and leaves the velocities and damping tensions in ``previous_*`` for
-    the next substep. (The arguments from ``rows`` on are the batch's constants and its
-    persistent state arrays: ``BatchWorld`` passes them as one prepared tuple.) Writes
+    the next substep. ``arguments`` is the tuple of the batch's constants and its
+    persistent state arrays, from ``rows`` on, that ``BatchWorld`` prepares once (a call
+    of more than 30 arguments goes through a tuple numba builds at every call, with a
+    reference count taken on every array: at one truss that cost more than the forces). Writes
     into ``projected`` (bodies, 2) every free node's position at
     the end of the substep (pymunk moves none after this call), projected onto the limits
     (``_project_truss``) where its truss overshot: the caller writes them back after the
@@ -143,6 +164,12 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
     into the ground (``batch_world._substeps``). ``free_of`` (nodes,) is every node's index
     among the free nodes (-1 for a fixed one); ``work`` (11, n), ``W`` (pairs,) and ``X``
     (nodes, 2) are scratch, allocated once by the caller: this runs every substep."""
+    (rows, origins, free_nodes, member_a, member_b, member_group, model_scalars, model_values, model_tangents,
+     apex_free, low_slack, high_slack, ground_slack, has_ground, damped, damping, root_damping, w_diagonal, pair_i,
+     pair_j, pair_weight, impact_ratio, impact_floor, series_norm, limit_a, limit_b, limit_low, limit_high,
+     limit_precision, inverse_masses, guides, guided, ground_nodes, ground_heights, ground_precision,
+     projection_iterations, fresh, frozen, previous_velocities, previous_damping, positions, velocities, forces,
+     overshoot, projected, landed, free_of, work, W, X) = arguments
     N, nodes = positions.shape[0], positions.shape[1]
     F, n, pairs = free_nodes.shape[0], member_a.shape[0], pair_i.shape[0]
     ux, uy, T, accelerations, x, y = work[0], work[1], work[2], work[3], work[4], work[5]

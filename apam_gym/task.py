@@ -17,6 +17,7 @@ holding the apex rigidly along the direction).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -157,18 +158,27 @@ def stiffness_direction(load: ArrayLike, default: Sequence[float]) -> np.ndarray
     """The task's unit direction of the apex stiffness: the load's, else ``default``;
     for one load (2,) or a batch (..., 2)."""
     load = np.asarray(load, dtype=float)
-    e = np.asarray(default, dtype=float)
+    norm = np.hypot(load[..., 0], load[..., 1])
+    if load.ndim == 1:  # one load (every env step of the single env): no masks
+        return load / norm if norm > 0 else _unit(tuple(default))
+    norm = norm[..., None]
+    return np.where(norm > 0, load / np.where(norm > 0, norm, 1.0), _unit(tuple(default)))
+
+
+@functools.lru_cache(maxsize=64)
+def _unit(direction: tuple[float, ...]) -> np.ndarray:
+    e = np.asarray(direction, dtype=float)
     e = e / np.hypot(e[0], e[1])
-    norm = np.hypot(load[..., 0], load[..., 1])[..., None]
-    return np.where(norm > 0, load / np.where(norm > 0, norm, 1.0), e)
+    e.flags.writeable = False  # (shared by every call)
+    return e
 
 
 def log_stiffness_errors(apex_stiffness: ArrayLike, goal: ArrayLike) -> np.ndarray:
     """|ln(k / k_goal)| capped at ln 1000, also for k <= 0 and k = inf; broadcasts."""
     k = np.asarray(apex_stiffness, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        error = np.abs(np.log(np.where(k > 0, k, 1.0) / goal))
-    return np.where((k > 0) & np.isfinite(error), np.minimum(error, _LOG_STIFFNESS_CAP), _LOG_STIFFNESS_CAP)
+    # for a goal > 0 the quotient is > 0 or inf, whose log (inf) the cap takes: no warning
+    error = np.abs(np.log(np.where(k > 0, k, 1.0) / goal))
+    return np.where((k > 0) & (error < _LOG_STIFFNESS_CAP), error, _LOG_STIFFNESS_CAP)
 
 
 def reward_terms(config: TaskConfig, apex: ArrayLike, target: ArrayLike, apex_stiffness: ArrayLike,
@@ -195,8 +205,8 @@ def is_success(config: TaskConfig, apex: ArrayLike, target: ArrayLike, apex_stif
     close = np.hypot(error[..., 0], error[..., 1]) <= config.success_distance
     if stiffness_goal is None:
         return close
-    with np.errstate(invalid="ignore"):
-        ratio = np.abs(np.asarray(apex_stiffness, dtype=float) / stiffness_goal - 1.0)
+    # (k = inf gives inf, a NaN gives False: neither warns for a goal > 0)
+    ratio = np.abs(np.asarray(apex_stiffness, dtype=float) / stiffness_goal - 1.0)
     return close & (ratio <= config.success_stiffness_ratio)
 
 

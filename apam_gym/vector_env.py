@@ -15,7 +15,8 @@ from gymnasium.vector.utils import batch_space
 
 from apam_gym import task as task_module
 from apam_gym.batch_world import BatchWorld
-from apam_gym.env import ApamEnv, observation_rows, reset_pressures
+from apam_gym.env import ApamEnv, reset_pressures
+from apam_gym.observation import flat_observations
 from apam_gym.pneumatics import clamp
 from apam_gym.task import Task, stiffness_direction
 
@@ -243,10 +244,9 @@ class ApamVectorEnv(VectorEnv):
         for key in list(info):
             if not key.startswith("_") and f"_{key}" not in info:
                 info[f"_{key}"] = every.copy()
-        rows = observation_rows(self.pneumatics, apex, self._starts, world.velocities[:, scene.apex], target,
-                                world.pressures, lengths, world.min_lengths, world.max_lengths,
-                                self._loads if config.has_load else None, goals, k_apex)
-        observation = np.concatenate(rows, axis=1)
+        observation = flat_observations(self.pneumatics, apex, self._starts, world.velocities[:, scene.apex], target,
+                                        world.pressures, lengths, world.min_lengths, world.max_lengths,
+                                        self._loads if config.has_load else None, goals, k_apex)
         terms = task_module.reward_terms(config, apex, target, k_apex, goals, actions,
                                          self._previous_action)
         info["reward_terms"] = {name: value.copy() for name, value in terms.items()}

@@ -31,11 +31,12 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
         ends = (np.arange(1, substeps + 1) * h)[:, None, None, None]
         ends[-1] = world.scene.time_step
         schedule = relax_pressures(start_pressures[None], command[None], ends, time_constant)
-        origins, free, damped, fresh, frozen = arguments[1], arguments[2], arguments[14], arguments[36], arguments[37]
-        member_a, member_b, velocities = arguments[3], arguments[4], arguments[41]
+        a = arguments
+        origins, free, damped, fresh, frozen = a.origins, a.free_nodes, a.damped, a.fresh, a.frozen
+        member_a, member_b, velocities = a.member_a, a.member_b, a.velocities
         min_lengths, max_lengths, ground_height, impact_acceleration = kick_constants
-        has_ground = arguments[13]
-        forces, overshoot, projected, landed = arguments[42:46]
+        has_ground = a.has_ground
+        forces, overshoot, projected, landed = a.forces, a.overshoot, a.projected, a.landed
         history = {"h": previous_h, "substep": 0}
 
         def force(_, distance):
@@ -44,7 +45,7 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
                     records[r] = (*body.position, *body.velocity)
                 j, ph = history["substep"], history["h"]
                 member_forces(records, pressures, load, external, h, ph if ph > 0 else 1.0, ph > 0, j == 0,
-                              start_positions, *arguments)
+                              start_positions, arguments)
                 if damped:
                     history["h"] = h
                 for r, body in enumerate(bodies):

@@ -1,0 +1,85 @@
+"""The flat observation of every env, built in one compiled pass.
+
+The single env (``ApamEnv``), its goal mode and the vector env all take their observation
+from ``flat_observations``: one row per truss, in the order of the env docstring's table,
+
+    (apex - apex_start) / POSITION_SCALE, apex_velocity / VELOCITY_SCALE,
+    (target - apex) / POSITION_SCALE, the chambers' pressures as actions,
+    the lengths mapped onto [-1, 1] between their limits,
+    [load / LOAD_SCALE], [ln(goal / STIFFNESS_SCALE), ln(clip(k_apex) / goal)]
+
+(the load row with a load, the last two with a stiffness goal). An env step builds one,
+so the rows are written by a numba kernel rather than by some twenty numpy calls on
+arrays of two to ten entries, each of which costs more than its arithmetic.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from apam_gym.pneumatics import Pneumatics
+from apam_gym.task import STIFFNESS_CEILING, STIFFNESS_FLOOR
+
+__all__ = ["LOAD_SCALE", "POSITION_SCALE", "STIFFNESS_SCALE", "TARGET_COLUMNS", "VELOCITY_SCALE",
+           "flat_observations"]
+
+POSITION_SCALE = 0.05  # m
+VELOCITY_SCALE = 0.5  # m/s
+LOAD_SCALE = 10.0  # N
+STIFFNESS_SCALE = 300.0  # N/m
+# the columns of the target row, which the goal mode's observation leaves out
+TARGET_COLUMNS = slice(4, 6)
+
+
+def flat_observations(pneumatics: Pneumatics, apex: np.ndarray, apex_start: np.ndarray,
+                      apex_velocity: np.ndarray, target: np.ndarray, pressures: np.ndarray,
+                      lengths: np.ndarray, min_lengths: np.ndarray, max_lengths: np.ndarray,
+                      load: np.ndarray | None, stiffness_goal: np.ndarray | None,
+                      apex_stiffness: np.ndarray) -> np.ndarray:
+    """(M, 6 + 3 n [+ 2] [+ 2]) observations of M trusses (the module docstring): apex,
+    apex_start, apex_velocity, target and load (M, 2), pressures (M, n, 2) within the
+    chamber limits, lengths (M, n), stiffness_goal and apex_stiffness (M,); ``load`` None
+    without loads, ``stiffness_goal`` None without a goal."""
+    M, n = lengths.shape
+    width = 6 + 3 * n + (load is not None) * 2 + (stiffness_goal is not None) * 2
+    out = np.empty((M, width))
+    _write_observations(out, apex, apex_start, apex_velocity, target, pressures, pneumatics.lower,
+                        pneumatics.upper, lengths, min_lengths, max_lengths,
+                        apex if load is None else load, load is not None,
+                        apex_stiffness if stiffness_goal is None else stiffness_goal, stiffness_goal is not None,
+                        apex_stiffness, POSITION_SCALE, VELOCITY_SCALE, LOAD_SCALE, STIFFNESS_SCALE, STIFFNESS_FLOOR,
+                        STIFFNESS_CEILING)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _write_observations(out, apex, apex_start, apex_velocity, target, pressures, lower, upper, lengths,
+                        min_lengths, max_lengths, load, has_load, goal, has_goal, apex_stiffness, position_scale,
+                        velocity_scale, load_scale, stiffness_scale, floor, ceiling):
+    """``flat_observations``' rows into ``out``. The pressures' row is
+    ``Pneumatics.action_from_command``'s arithmetic: clipped into the limits, mapped onto
+    [-1, 1] and clipped to it."""
+    n = lengths.shape[1]
+    for k in range(out.shape[0]):
+        for c in range(2):
+            out[k, c] = (apex[k, c] - apex_start[k, c]) / position_scale
+            out[k, 2 + c] = apex_velocity[k, c] / velocity_scale
+            out[k, 4 + c] = (target[k, c] - apex[k, c]) / position_scale
+        for i in range(n):
+            for c in range(2):
+                command = min(max(pressures[k, i, c], lower[i, c]), upper[i, c])
+                action = 2.0 * (command - lower[i, c]) / (upper[i, c] - lower[i, c]) - 1.0
+                out[k, 6 + 2 * i + c] = min(max(action, -1.0), 1.0)
+            out[k, 6 + 2 * n + i] = 2 * (lengths[k, i] - min_lengths[i]) / (max_lengths[i] - min_lengths[i]) - 1
+        column = 6 + 3 * n
+        if has_load:
+            out[k, column] = load[k, 0] / load_scale
+            out[k, column + 1] = load[k, 1] / load_scale
+            column += 2
+        if has_goal:
+            clipped = min(max(apex_stiffness[k], floor), ceiling)
+            out[k, column] = math.log(goal[k] / stiffness_scale)
+            out[k, column + 1] = math.log(clipped / goal[k])
