@@ -456,6 +456,24 @@ def test_flat_observation_follows_the_documented_table():
                                atol=1e-12)
 
 
+@pytest.mark.parametrize("env_id", ["apam_gym/Single-v0", "apam_gym/Tripod-v0"])
+def test_goal_mode_observation_is_the_flat_one_without_its_target_row(env_id):
+    """The goal mode's "observation" is the flat observation with the target row (entries
+    4 and 5) left out, the rest in order, bit for bit: both modes step the same truss for
+    the same seed and actions. Catches the goal mode cutting the wrong entries (or the
+    load or goal rows) out of the shared builder's row."""
+    flat, goal = gym.make(env_id), gym.make(env_id, observation_mode="goal")
+    observations = [(flat.reset(seed=4)[0], goal.reset(seed=4)[0])]
+    for action in _actions(flat, 8, seed=4):
+        observations.append((flat.step(action)[0], goal.step(action)[0]))
+    n = _n(env_id)
+    for one, other in observations:
+        assert one.shape == (6 + 3 * n + 4,) and other["observation"].shape == (4 + 3 * n + 4,)
+        np.testing.assert_array_equal(other["observation"], np.concatenate([one[:4], one[6:]]))
+        # the target row the goal mode leaves out is in its goals ((t - a) / 0.05 to rounding)
+        np.testing.assert_allclose(other["desired_goal"][:2] - other["achieved_goal"][:2], one[4:6], atol=1e-12)
+
+
 @pytest.mark.parametrize("env_id", IDS)
 def test_goal_mode_compute_reward_follows_the_reward_formulas(env_id):
     """compute_reward against the documented formulas computed here from info and the
