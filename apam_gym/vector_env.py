@@ -116,6 +116,7 @@ class ApamVectorEnv(VectorEnv):
         self._done = np.zeros(num_envs, dtype=bool)
         self._starts = np.zeros((num_envs, 2))
         self._targets = np.zeros((num_envs, 2))
+        self._goals = np.zeros(num_envs)  # every truss's stiffness goal (with a goal)
 
     # -- reset -------------------------------------------------------------------------
     def _reset_trusses(self, trusses: np.ndarray) -> None:
@@ -131,6 +132,8 @@ class ApamVectorEnv(VectorEnv):
             self.tasks[k].reset(self.np_random, apex_start)
             self._loads[k] = self.tasks[k].load(0)
             self._targets[k] = self.tasks[k].target(0)  # fixed over the episode unless moving
+            if self.task_config.has_stiffness_goal:
+                self._goals[k] = self.tasks[k].stiffness_goal
         self._steps[trusses] = 0
         self._previous_action[trusses] = self.pneumatics.action_from_command(pressures)
         self._starts[trusses] = apex_start
@@ -155,7 +158,7 @@ class ApamVectorEnv(VectorEnv):
         restarting = np.flatnonzero(self._done) if next_step else np.zeros(0, dtype=int)
         self._update_loads()
         substeps, reasons = self.world.step(commands, self._loads, self.pneumatics)
-        failed = np.array([reason is not None for reason in reasons])
+        failed = np.array([reason is not None for reason in reasons], dtype=bool)
         if failed.any():  # their state is their step's start, as the single env restores it
             k = np.flatnonzero(failed)
             start_positions, start_velocities = self.world.step_start
@@ -218,10 +221,9 @@ class ApamVectorEnv(VectorEnv):
         tensions, _ = world.tensions_and_stiffnesses(lengths, world.pressures)
         directions = stiffness_direction(self._loads, config.stiffness_direction)
         k_apex = world.apex_stiffness(directions)
-        goals = (np.array([task.stiffness_goal for task in self.tasks])
-                 if config.has_stiffness_goal else None)
+        goals = self._goals.copy() if config.has_stiffness_goal else None
         error = apex - target
-        failed = np.array([reason is not None for reason in reasons])
+        failed = np.array([reason is not None for reason in reasons], dtype=bool)
         info: dict[str, Any] = {
             "apex_position": apex.copy(),
             "target": target,
