@@ -43,8 +43,9 @@ forces reach pymunk and how long a substep is:
 world (``ApamEnv(integrator="batch")``, the default).
 
 numba caches the compiled functions by their own file: ``_substeps`` calls
-``substep.member_forces`` and reads ``chipmunk``'s offsets, and a cached copy does not
-notice when those files change. After editing them in a checkout, delete
+``substep.member_forces`` and reads ``chipmunk``'s offsets, ``_finish_step`` calls
+``substep``'s ``record_kicks`` and ``truss_checks``, and a cached copy does not notice
+when those files change. After editing them in a checkout, delete
 ``apam_gym/__pycache__``'s numba files; tests/test_vector_env.py's comparison of the
 compiled loop with pymunk's own API fails on a stale cache.
 
@@ -530,7 +531,13 @@ class BatchWorld:
 
     def lengths(self, positions: np.ndarray | None = None) -> np.ndarray:
         """(N, n) APAM lengths (m)."""
-        positions = self.positions if positions is None else np.ascontiguousarray(positions, dtype=float)
+        if positions is None:
+            positions = self.positions
+        else:
+            positions = np.ascontiguousarray(positions, dtype=float)
+            if positions.ndim != 3 or positions.shape[1:] != self.positions.shape[1:]:
+                raise ValueError(f"positions must have shape (M, nodes, 2) = (M, {self.positions.shape[1]}, 2), "
+                                 f"got {positions.shape}")
         lengths = np.empty((positions.shape[0], len(self.members)))
         member_lengths(positions, self._kernel.member_a, self._kernel.member_b, lengths)
         return lengths

@@ -355,7 +355,7 @@ class ApamEnv(gym.Env):
             info["stiffness_goal"] = float(task.stiffness_goal)
         info["is_success"] = task.is_success(apex, target, k_apex)
 
-        goal = None if task.stiffness_goal is None else np.array([task.stiffness_goal])
+        goal = None if task.stiffness_goal is None else np.array([task.stiffness_goal], dtype=float)
         flat = flat_observations(self.pneumatics, apex[None], task.start[None], world.velocities()[None, scene.apex],
                                  target[None], world.pressures[None], lengths[None], world.min_lengths,
                                  world.max_lengths, self._load[None] if self.task_config.has_load else None, goal,
@@ -370,7 +370,7 @@ class ApamEnv(gym.Env):
                                           / STIFFNESS_SCALE)])
                 desired.append([math.log(task.stiffness_goal / STIFFNESS_SCALE)])
             observation = {
-                "observation": np.delete(flat, TARGET_COLUMNS),
+                "observation": np.concatenate((flat[:TARGET_COLUMNS.start], flat[TARGET_COLUMNS.stop:])),
                 "achieved_goal": np.concatenate(achieved),
                 "desired_goal": np.concatenate(desired),
             }

@@ -10,7 +10,9 @@ from ``flat_observations``: one row per truss, in the order of the env docstring
 
 (the load row with a load, the last two with a stiffness goal). An env step builds one,
 so the rows are written by a numba kernel rather than by some twenty numpy calls on
-arrays of two to ten entries, each of which costs more than its arithmetic.
+arrays of two to ten entries, each of which costs more than its arithmetic. (Its
+logarithms are the C library's, which numpy's vectorised log on an AVX-512 machine can
+differ from in the last bit.)
 """
 
 from __future__ import annotations

@@ -1,8 +1,9 @@
 """Chamber pressure dynamics: commanded pressures, their limits, and first-order response.
 
-Pure physics (numpy only). Pressures are gauge pressures in pascal, time in seconds. An
-APAM has two chambers, inner and outer; arrays of pressures for ``n`` actuators have
-shape ``(n, 2)`` ordered ``[p_in, p_out]`` per row.
+Pure physics (numpy; the action map of every env step compiled with numba). Pressures
+are gauge pressures in pascal, time in seconds. An APAM has two chambers, inner and
+outer; arrays of pressures for ``n`` actuators have shape ``(n, 2)`` ordered
+``[p_in, p_out]`` per row.
 
 Each chamber follows its commanded pressure ``p_cmd`` with first-order dynamics::
 
@@ -134,7 +135,7 @@ def clamp(value: ArrayLike, lower: ArrayLike, upper: ArrayLike) -> np.ndarray:
     return np.minimum(np.maximum(value, lower), upper)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _commands_from_actions(actions, lower, upper, commands):
     """``Pneumatics.command_from_action`` of (M, 2 n) actions into (M, n, 2) commands:
     each entry clipped to [-1, 1] and mapped linearly onto its chamber's range, in a form

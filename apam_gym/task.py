@@ -35,6 +35,7 @@ LOADS = ("none", "constant", "step", "random")
 STIFFNESS_GOALS = ("none", "constant", "random")
 
 _LOG_STIFFNESS_CAP = math.log(1000.0)
+_SMALLEST_NORMAL = float(np.finfo(float).tiny)
 # The goal observation (ApamEnv's goal mode) floors a non-positive apex stiffness here
 # (N/m), and goals start 1000x above it, so such a state costs the full ln 1000 cap in the
 # flat and the goal rewards alike.
@@ -160,9 +161,9 @@ def stiffness_direction(load: ArrayLike, default: Sequence[float]) -> np.ndarray
     load = np.asarray(load, dtype=float)
     norm = np.hypot(load[..., 0], load[..., 1])
     if load.ndim == 1:  # one load (every env step of the single env): no masks
-        return load / norm if norm > 0 else _unit(tuple(default))
+        return load / norm if norm > 0 else _unit(tuple(default)).copy()
     norm = norm[..., None]
-    return np.where(norm > 0, load / np.where(norm > 0, norm, 1.0), _unit(tuple(default)))
+    return np.where(norm > 0, load / np.where(norm > 0, norm, 1.0), _unit(tuple(default)))  # (a new array)
 
 
 @functools.lru_cache(maxsize=64)
@@ -176,8 +177,9 @@ def _unit(direction: tuple[float, ...]) -> np.ndarray:
 def log_stiffness_errors(apex_stiffness: ArrayLike, goal: ArrayLike) -> np.ndarray:
     """|ln(k / k_goal)| capped at ln 1000, also for k <= 0 and k = inf; broadcasts."""
     k = np.asarray(apex_stiffness, dtype=float)
-    # for a goal > 0 the quotient is > 0 or inf, whose log (inf) the cap takes: no warning
-    error = np.abs(np.log(np.where(k > 0, k, 1.0) / goal))
+    # for a finite goal > 0 the quotient is >= 0 or inf; raised to the smallest normal float,
+    # whose log (-708) is beyond the cap as log(0) was, its log never warns
+    error = np.abs(np.log(np.maximum(np.where(k > 0, k, 1.0) / goal, _SMALLEST_NORMAL)))
     return np.where((k > 0) & (error < _LOG_STIFFNESS_CAP), error, _LOG_STIFFNESS_CAP)
 
 

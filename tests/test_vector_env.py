@@ -86,6 +86,24 @@ def test_batched_apex_stiffness_is_the_worlds(scene):
                 assert abs(stiffness[k] - expected) <= 1e-10 * abs(expected)
 
 
+def test_batched_lengths_are_the_member_distances_and_refuse_a_wrong_shape():
+    """BatchWorld.lengths (compiled) against the distances computed here from the node
+    positions the caller gives, to rounding (math.hypot against numpy's: 1e-15 m); a
+    positions array of the wrong shape is refused naming the shape, where the compiled
+    loop would read past its end."""
+    env = ApamEnv("tower")
+    batch = BatchWorld(env.scene, 3)
+    shape = (5, *batch.start_positions.shape)
+    positions = batch.start_positions[None] + np.random.default_rng(2).normal(0, 0.01, shape)
+    lengths = batch.lengths(positions)
+    a, b = batch.members[:, 0], batch.members[:, 1]
+    np.testing.assert_allclose(lengths, np.linalg.norm(positions[:, b] - positions[:, a], axis=2), rtol=0,
+                               atol=1e-15)
+    for wrong in (positions[:, :-1], positions[0], positions[..., :1]):
+        with pytest.raises(ValueError, match=r"positions must have shape \(M, nodes, 2\)"):
+            batch.lengths(wrong)
+
+
 @pytest.mark.parametrize("scene", SCENES)
 def test_scene_omega_bound_bounds_the_stiffest_state(scene):
     """The scene's frequency bound is above the largest natural frequency of the truss in
