@@ -382,7 +382,7 @@ class BatchWorld:
         free_of = np.full(len(self.start_positions), -1, dtype=np.int64)  # a node's index among the free ones
         free_of[self.free] = np.arange(len(self.free))
         self._force_arguments = ForceArguments(
-            self._rows, self.origins, self.free, c.member_a, c.member_b, c.member_group, c.model_scalars,
+            self.origins, self.free, c.member_a, c.member_b, c.member_group, c.model_scalars,
             c.model_values, c.model_tangents, self._apex_free, self._low_slack, self._high_slack,
             self._ground_slack, c.has_ground, self._damped, self._damping, self._root_damping,
             self._w_diagonal, self._pair_i, self._pair_j, self._pair_weight, IMPACT_RATIO, IMPACT_FLOOR,
@@ -445,7 +445,6 @@ class BatchWorld:
         self._space_address = chipmunk.address(space._space)
         self._step_address = chipmunk.space_step_address()
         R = len(self._body_addresses)
-        self._rows = np.arange(R)
         self._substep_records = np.zeros((R, 4))
         self._write_forces = np.zeros((R, 2))
         self._write_positions = np.zeros((R, 2))

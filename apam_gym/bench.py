@@ -503,7 +503,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     commands.add_parser("feasibility", help="apex stiffness the chamber limits allow, per id, "
                                           "against its stiffness goal range")
     speed = commands.add_parser("speed", help="env steps per second against the bare-pymunk floor")
-    speed.add_argument("--steps", type=int, default=200, help="timed env steps per repeat")
+    speed.add_argument("--steps", type=int, default=1000,
+                       help="timed env steps per repeat of a single env (a vector env: a twentieth, at least 10)")
     speed.add_argument("--repeats", type=int, default=3, help="timed repeats (median)")
     speed.add_argument("--plot", default="speed.png", help="PNG of vector env steps/s against trusses")
     speed.add_argument("--train-steps", type=int, default=32_768,
@@ -539,7 +540,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         vector_rows = []
         for env_id in ids:
             for size in VECTOR_SIZES:
-                vector_rows.append(vector_env_row(env_id, size, max(args.steps // 4, 10), args.repeats))
+                vector_rows.append(vector_env_row(env_id, size, max(args.steps // 20, 10), args.repeats))
         print(format_vector_env_table(vector_rows), end="\n\n", flush=True)
         plot_vector_rows(vector_rows, args.plot)
         print(f"plot written to {args.plot}\n")

@@ -10,7 +10,7 @@ substep loop) and the scene's constants as arrays. They compute what
 in scalar code: numpy on arrays of a few members per truss spent most of a substep in
 call overhead (the README's Throughput section has the before and after).
 
-Records are ``(bodies, 4)`` rows ``(x, y, vx, vy)``; row ``rows[k * F + j]`` is the
+Records are ``(bodies, 4)`` rows ``(x, y, vx, vy)``; row ``k * F + j`` is the
 ``j``-th free node of truss ``k``, at ``origins[k]`` in the
 shared space. Positions in ``positions``/``velocities`` ``(N, nodes, 2)`` are relative
 to each truss's origin.
@@ -50,7 +50,7 @@ MODEL_FIELDS = ("radius", "membrane_length", "u0", "du", "intervals", "taut_cell
 # member_forces' last argument: the batch's constants and persistent state arrays, prepared
 # once (BatchWorld._build_force_arguments); the compiled loop reads some by name
 ForceArguments = namedtuple("ForceArguments", [
-    "rows", "origins", "free_nodes", "member_a", "member_b", "member_group", "model_scalars", "model_values",
+    "origins", "free_nodes", "member_a", "member_b", "member_group", "model_scalars", "model_values",
     "model_tangents", "apex_free", "low_slack", "high_slack", "ground_slack", "has_ground", "damped",
     "damping", "root_damping", "w_diagonal", "pair_i", "pair_j", "pair_weight", "impact_ratio", "impact_floor",
     "series_norm", "limit_a", "limit_b", "limit_low", "limit_high", "limit_precision", "inverse_masses",
@@ -151,10 +151,10 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
     (tensions, the apex ``load``; zero on a frozen truss) into ``forces`` (bodies, 2),
     marks ``overshoot`` where a member is beyond its slack-widened limits or a node below
     the ground's, and leaves the velocities and damping tensions in ``previous_*`` for
-    the next substep. ``arguments`` is the tuple of the batch's constants and its
-    persistent state arrays, from ``rows`` on, that ``BatchWorld`` prepares once (a call
-    of more than 30 arguments goes through a tuple numba builds at every call, with a
-    reference count taken on every array: at one truss that cost more than the forces). Writes
+    the next substep. ``arguments`` (a ``ForceArguments``) holds the batch's constants and
+    its persistent state arrays, prepared once by ``BatchWorld`` (a call of more than 30
+    arguments goes through a tuple numba builds at every call, with a reference count
+    taken on every array: at one truss that cost more than the forces). Writes
     into ``projected`` (bodies, 2) every free node's position at
     the end of the substep (pymunk moves none after this call), projected onto the limits
     (``_project_truss``) where its truss overshot: the caller writes them back after the
@@ -164,7 +164,7 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
     into the ground (``batch_world._substeps``). ``free_of`` (nodes,) is every node's index
     among the free nodes (-1 for a fixed one); ``work`` (11, n), ``W`` (pairs,) and ``X``
     (nodes, 2) are scratch, allocated once by the caller: this runs every substep."""
-    (rows, origins, free_nodes, member_a, member_b, member_group, model_scalars, model_values, model_tangents,
+    (origins, free_nodes, member_a, member_b, member_group, model_scalars, model_values, model_tangents,
      apex_free, low_slack, high_slack, ground_slack, has_ground, damped, damping, root_damping, w_diagonal, pair_i,
      pair_j, pair_weight, impact_ratio, impact_floor, series_norm, limit_a, limit_b, limit_low, limit_high,
      limit_precision, inverse_masses, guides, guided, ground_nodes, ground_heights, ground_precision,
@@ -180,14 +180,14 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
     for k in range(N):
         finite = True
         for j in range(F):
-            r = rows[k * F + j]
+            r = k * F + j
             for c in range(4):
                 if not math.isfinite(records[r, c]):
                     finite = False
         if not finite:
             frozen[k] = True
         for j in range(F):
-            node, r = free_nodes[j], rows[k * F + j]
+            node, r = free_nodes[j], k * F + j
             if finite:
                 positions[k, node, 0] = records[r, 0] - origins[k, 0]
                 positions[k, node, 1] = records[r, 1] - origins[k, 1]
@@ -218,7 +218,7 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
         if has_ground:
             for j in range(F):
                 below = positions[k, free_nodes[j], 1] < ground_slack[j]
-                landed[rows[k * F + j]] = below
+                landed[k * F + j] = below
                 if below:
                     beyond = True
         overshoot[k] = beyond
@@ -230,7 +230,7 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
             _project_truss(X, limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides,
                            guided, ground_nodes, ground_heights, ground_precision, projection_iterations)
         for j in range(F):
-            r = rows[k * F + j]
+            r = k * F + j
             projected[r, 0] = X[free_nodes[j], 0] + origins[k, 0]
             projected[r, 1] = X[free_nodes[j], 1] + origins[k, 1]
         if damped:
@@ -322,7 +322,7 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
                 previous_velocities[k, node, 0] = velocities[k, node, 0]
                 previous_velocities[k, node, 1] = velocities[k, node, 1]
         for j in range(F):
-            r = rows[k * F + j]
+            r = k * F + j
             forces[r, 0] = 0.0
             forces[r, 1] = 0.0
         # non-finite forces freeze the truss: in the shared space a NaN impulse reaches the
@@ -338,12 +338,12 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
             # a member's tension pulls its end a toward b (+T u) and b toward a
             ja, jb = free_of[member_a[i]], free_of[member_b[i]]
             if ja >= 0:
-                forces[rows[k * F + ja], 0] += T[i] * ux[i]
-                forces[rows[k * F + ja], 1] += T[i] * uy[i]
+                forces[k * F + ja, 0] += T[i] * ux[i]
+                forces[k * F + ja, 1] += T[i] * uy[i]
             if jb >= 0:
-                forces[rows[k * F + jb], 0] -= T[i] * ux[i]
-                forces[rows[k * F + jb], 1] -= T[i] * uy[i]
-        r = rows[k * F + apex_free]
+                forces[k * F + jb, 0] -= T[i] * ux[i]
+                forces[k * F + jb, 1] -= T[i] * uy[i]
+        r = k * F + apex_free
         forces[r, 0] += load[k, 0]
         forces[r, 1] += load[k, 1]
 
