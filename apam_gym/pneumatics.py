@@ -154,6 +154,20 @@ def _commands_from_actions(actions, lower, upper, commands):
     return True
 
 
+@njit(cache=True, error_model="numpy")
+def _clip_commands(commands, lower, upper, clipped):
+    """``Pneumatics.clip`` of (M, n, 2) commands into ``clipped``: ``minimum(maximum(c,
+    lower), upper)`` per chamber. Returns False, leaving ``clipped`` undefined, if a
+    command is not finite."""
+    for k in range(commands.shape[0]):
+        for i in range(commands.shape[1]):
+            for c in range(2):
+                if not math.isfinite(commands[k, i, c]):
+                    return False
+                clipped[k, i, c] = min(max(commands[k, i, c], lower[i, c]), upper[i, c])
+    return True
+
+
 def relaxation_factors(dt: np.ndarray, tau: np.ndarray) -> np.ndarray:
     """``exp(-dt / tau)``, the fraction of ``pressure - command`` left after ``dt`` (s) of
     first-order response (``relax_pressures``); 0 for ``tau = 0``, an instantaneous supply.
@@ -309,8 +323,13 @@ class Pneumatics:
 
         This is where commands outside a chamber's limits are clipped to them.
         """
-        command = self._pressure_array("command", command)
-        return clamp(command, self.lower, self.upper)
+        command = self._pressure_array("command", command, finite=False)
+        clipped = np.empty(command.shape)
+        # (one compiled pass, which also tells a non-finite entry: this runs every env step)
+        if not _clip_commands(command.reshape(-1, self.n, 2), self.lower, self.upper,
+                              clipped.reshape(-1, self.n, 2)):
+            raise ValueError(f"command must be finite (Pa), got {command!r}")
+        return clipped
 
     def command_from_action(self, action: ArrayLike) -> np.ndarray:
         """Commanded pressures ``(..., n, 2)`` (Pa) from an action in ``[-1, 1]^(2 n)``.
@@ -367,13 +386,13 @@ class Pneumatics:
         return hash((self.n, *((array + 0.0).tobytes() for array in arrays)))
 
     # -- helpers -----------------------------------------------------------------------
-    def _pressure_array(self, name: str, value: ArrayLike) -> np.ndarray:
+    def _pressure_array(self, name: str, value: ArrayLike, finite: bool = True) -> np.ndarray:
         array = np.asarray(value, dtype=float)
         if array.ndim < 2 or array.shape[-2:] != (self.n, 2):
             raise ValueError(
                 f"{name} must have shape (n, 2) = ({self.n}, 2), columns [p_in, p_out], got "
                 f"shape {array.shape}"
             )
-        if not np.isfinite(array).all():
+        if finite and not np.isfinite(array).all():
             raise ValueError(f"{name} must be finite (Pa), got {array!r}")
         return array

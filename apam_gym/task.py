@@ -11,7 +11,9 @@ Reward per step, a sum of named terms (returned in ``info["reward_terms"]``):
 
 so the reward is at most 0. A non-positive apex stiffness (a mechanism, or an unstable
 configuration) counts as the ``ln 1000`` cap, and so does an infinite one (constraints
-holding the apex rigidly along the direction).
+holding the apex rigidly along the direction). ``reward_terms`` and ``is_success`` compute
+them for a whole batch of trusses in one compiled pass (numba): every env step asks for
+them, and numpy's calls on a few entries cost more than the arithmetic.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike
 
 __all__ = ["LOADS", "SMALLEST_STIFFNESS_GOAL", "STIFFNESS_CEILING", "STIFFNESS_FLOOR", "STIFFNESS_GOALS",
@@ -176,40 +179,98 @@ def _unit(direction: tuple[float, ...]) -> np.ndarray:
 
 def log_stiffness_errors(apex_stiffness: ArrayLike, goal: ArrayLike) -> np.ndarray:
     """|ln(k / k_goal)| capped at ln 1000, also for k <= 0 and k = inf; broadcasts."""
-    k = np.asarray(apex_stiffness, dtype=float)
-    # for a finite goal > 0 the quotient is >= 0 or inf; raised to the smallest normal float,
-    # whose log (-708) is beyond the cap as log(0) was, its log never warns
-    error = np.abs(np.log(np.maximum(np.where(k > 0, k, 1.0) / goal, _SMALLEST_NORMAL)))
-    return np.where((k > 0) & (error < _LOG_STIFFNESS_CAP), error, _LOG_STIFFNESS_CAP)
+    shape, (k, goal) = _rows((apex_stiffness, 0), (goal, 0))
+    errors = np.empty(len(k))
+    _capped_log_errors(k, goal, _LOG_STIFFNESS_CAP, _SMALLEST_NORMAL, errors)
+    return errors.reshape(shape)
 
 
 def reward_terms(config: TaskConfig, apex: ArrayLike, target: ArrayLike, apex_stiffness: ArrayLike,
                  stiffness_goal: ArrayLike | None, action: ArrayLike, previous_action: ArrayLike
                  ) -> dict[str, np.ndarray]:
     """The named reward terms (module docstring) over a batch: positions (..., 2), stiffness
-    and goal (...), actions (..., 2 n); the one source of the reward of every env."""
-    error = np.asarray(apex, dtype=float) - target
-    terms = {"position": -config.position_weight * np.hypot(error[..., 0], error[..., 1])
-             / config.position_scale}
-    if stiffness_goal is not None:
-        terms["stiffness"] = -config.stiffness_weight * log_stiffness_errors(apex_stiffness, stiffness_goal)
-    change = np.asarray(action, dtype=float) - previous_action
-    # the mean over the action's entries (as np.mean computes it, without its overhead)
-    terms["smoothness"] = -config.smoothness_weight * ((change * change).sum(axis=-1) / change.shape[-1])
+    and goal (...), actions (..., 2 n), broadcast; the one source of the reward of every
+    env, computed for the whole batch in one compiled pass (``_reward_rows``)."""
+    has_goal = stiffness_goal is not None
+    shape, (apex, target, stiffness, goal, action, previous) = _rows(
+        (apex, 1), (target, 1), (apex_stiffness, 0), (stiffness_goal if has_goal else 1.0, 0), (action, 1),
+        (previous_action, 1))
+    position, stiffness_term, smoothness = np.empty((3, len(stiffness)))
+    _reward_rows(apex, target, stiffness, goal, has_goal, action, previous, config.position_weight,
+                 config.position_scale, config.stiffness_weight, config.smoothness_weight, _LOG_STIFFNESS_CAP,
+                 _SMALLEST_NORMAL, position, stiffness_term, smoothness)
+    terms = {"position": position.reshape(shape)}
+    if has_goal:
+        terms["stiffness"] = stiffness_term.reshape(shape)
+    terms["smoothness"] = smoothness.reshape(shape)
     return terms
 
 
 def is_success(config: TaskConfig, apex: ArrayLike, target: ArrayLike, apex_stiffness: ArrayLike,
                stiffness_goal: ArrayLike | None) -> np.ndarray:
     """Within ``success_distance`` of the target (and ``success_stiffness_ratio`` of the
-    goal, with one), over a batch."""
-    error = np.asarray(apex, dtype=float) - target
-    close = np.hypot(error[..., 0], error[..., 1]) <= config.success_distance
-    if stiffness_goal is None:
-        return close
-    # (k = inf gives inf, a NaN gives False: neither warns for a goal > 0)
-    ratio = np.abs(np.asarray(apex_stiffness, dtype=float) / stiffness_goal - 1.0)
-    return close & (ratio <= config.success_stiffness_ratio)
+    goal, with one), over a batch (broadcast)."""
+    has_goal = stiffness_goal is not None
+    shape, (apex, target, stiffness, goal) = _rows((apex, 1), (target, 1), (apex_stiffness, 0),
+                                                   (stiffness_goal if has_goal else 1.0, 0))
+    success = np.empty(len(stiffness), dtype=bool)
+    _success_rows(apex, target, stiffness, goal, has_goal, config.success_distance,
+                  config.success_stiffness_ratio, success)
+    return success.reshape(shape)
+
+
+def _rows(*arrays: tuple[ArrayLike, int]) -> tuple[tuple[int, ...], list[np.ndarray]]:
+    """The batch shape of ``(array, trailing axes)`` pairs broadcast together, and each
+    array as C-contiguous float rows over the flattened batch: (M,) or (M, trailing)."""
+    arrays_ = [(np.asarray(a, dtype=float), trailing) for a, trailing in arrays]
+    shapes = [a.shape[:a.ndim - trailing] for a, trailing in arrays_]
+    shape = shapes[0] if all(other == shapes[0] for other in shapes) else np.broadcast_shapes(*shapes)
+    rows = []
+    for a, trailing in arrays_:
+        if a.shape[:a.ndim - trailing] != shape:
+            a = np.broadcast_to(a, shape + a.shape[a.ndim - trailing:])
+        rows.append(np.ascontiguousarray(a.reshape((-1, *a.shape[len(shape):]))))
+    return shape, rows
+
+
+@njit(cache=True, error_model="numpy")
+def _reward_rows(apex, target, stiffness, goal, has_goal, action, previous, position_weight, position_scale,
+                 stiffness_weight, smoothness_weight, cap, smallest, position, stiffness_term, smoothness):
+    """``reward_terms``' three terms of every row (the module docstring's formulas)."""
+    n = action.shape[1]
+    for m in range(apex.shape[0]):
+        distance = math.hypot(apex[m, 0] - target[m, 0], apex[m, 1] - target[m, 1])
+        position[m] = -position_weight * distance / position_scale
+        if has_goal:
+            stiffness_term[m] = -stiffness_weight * _capped_log_error(stiffness[m], goal[m], cap, smallest)
+        total = 0.0
+        for j in range(n):
+            change = action[m, j] - previous[m, j]
+            total += change * change
+        smoothness[m] = -smoothness_weight * (total / n)
+
+
+@njit(cache=True, error_model="numpy")
+def _capped_log_error(k, goal, cap, smallest):
+    """|ln(k / goal)| capped at ``cap``; k <= 0, inf or NaN costs the cap. For a finite
+    goal > 0 the quotient is >= 0 or inf, and raised to the ``smallest`` normal float
+    (whose log is beyond the cap, as log 0 was) its log never warns."""
+    error = abs(math.log(max((k if k > 0 else 1.0) / goal, smallest)))
+    return error if k > 0 and error < cap else cap
+
+
+@njit(cache=True, error_model="numpy")
+def _capped_log_errors(k, goal, cap, smallest, errors):
+    for m in range(k.shape[0]):
+        errors[m] = _capped_log_error(k[m], goal[m], cap, smallest)
+
+
+@njit(cache=True, error_model="numpy")
+def _success_rows(apex, target, stiffness, goal, has_goal, distance, ratio, success):
+    """``is_success`` of every row: a NaN stiffness is no success."""
+    for m in range(apex.shape[0]):
+        close = math.hypot(apex[m, 0] - target[m, 0], apex[m, 1] - target[m, 1]) <= distance
+        success[m] = close and (not has_goal or abs(stiffness[m] / goal[m] - 1.0) <= ratio)
 
 
 class Task:
