@@ -114,7 +114,7 @@ RIGID_BATCH_STABILITY = 0.5
 # Each iteration visits every joint and contact of every truss: at 64 triangles pymunk took
 # 0.43 us of a truss-substep at 10 iterations, 0.21 us at one. On the accuracy bench's
 # trajectory (python -m apam_gym.bench accuracy, the "vector env" rows) the RMS apex error
-# was the same at 20 as at 10 (tower 0.102 against 0.099 mm, the others within 2 %), and
+# was the same at 10 as at 20 (tower 0.102 against 0.099 mm, the others within 2 %), and
 # at 7 as at 10 (single 0.0183, triangle 0.0410 against 0.0406, tripod 0.0563, tower 0.1035
 # against 0.1024 mm); at 5 the triangle's was 13 % larger, at 4 up to 3.5x (tower 0.34 mm).
 BATCH_SOLVER_ITERATIONS = 7

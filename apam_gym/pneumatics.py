@@ -1,6 +1,6 @@
 """Chamber pressure dynamics: commanded pressures, their limits, and first-order response.
 
-Pure physics (numpy; the action map of every env step compiled with numba). Pressures
+Pure physics (numpy; the action map and the clip of every env step compiled with numba). Pressures
 are gauge pressures in pascal, time in seconds. An APAM has two chambers, inner and
 outer; arrays of pressures for ``n`` actuators have shape ``(n, 2)`` ordered
 ``[p_in, p_out]`` per row.
@@ -156,15 +156,18 @@ def _commands_from_actions(actions, lower, upper, commands):
 
 @njit(cache=True, error_model="numpy")
 def _clip_commands(commands, lower, upper, clipped):
-    """``Pneumatics.clip`` of (M, n, 2) commands into ``clipped``: ``minimum(maximum(c,
-    lower), upper)`` per chamber. Returns False, leaving ``clipped`` undefined, if a
-    command is not finite."""
+    """``Pneumatics.clip`` of (M, n, 2) commands into ``clipped``: numpy's
+    ``minimum(maximum(c, lower), upper)`` per chamber, ties to the bound as numpy's (so
+    -0.0 against a bound of 0.0 gives 0.0). Returns False, leaving ``clipped`` undefined,
+    if a command is not finite."""
     for k in range(commands.shape[0]):
         for i in range(commands.shape[1]):
             for c in range(2):
-                if not math.isfinite(commands[k, i, c]):
+                value = commands[k, i, c]
+                if not math.isfinite(value):
                     return False
-                clipped[k, i, c] = min(max(commands[k, i, c], lower[i, c]), upper[i, c])
+                value = value if value > lower[i, c] else lower[i, c]
+                clipped[k, i, c] = value if value < upper[i, c] else upper[i, c]
     return True
 
 

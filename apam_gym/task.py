@@ -179,7 +179,7 @@ def _unit(direction: tuple[float, ...]) -> np.ndarray:
 
 def log_stiffness_errors(apex_stiffness: ArrayLike, goal: ArrayLike) -> np.ndarray:
     """|ln(k / k_goal)| capped at ln 1000, also for k <= 0 and k = inf; broadcasts."""
-    shape, (k, goal) = _rows((apex_stiffness, 0), (goal, 0))
+    shape, (k, goal) = _rows((apex_stiffness, ()), (goal, ()))
     errors = np.empty(len(k))
     _capped_log_errors(k, goal, _LOG_STIFFNESS_CAP, _SMALLEST_NORMAL, errors)
     return errors.reshape(shape)
@@ -189,47 +189,56 @@ def reward_terms(config: TaskConfig, apex: ArrayLike, target: ArrayLike, apex_st
                  stiffness_goal: ArrayLike | None, action: ArrayLike, previous_action: ArrayLike
                  ) -> dict[str, np.ndarray]:
     """The named reward terms (module docstring) over a batch: positions (..., 2), stiffness
-    and goal (...), actions (..., 2 n), broadcast; the one source of the reward of every
+    and goal (...), actions (..., 2 n), broadcast together (numpy's rules; every term has
+    the batch's shape, a numpy float for one truss); the one source of the reward of every
     env, computed for the whole batch in one compiled pass (``_reward_rows``)."""
     has_goal = stiffness_goal is not None
-    shape, (apex, target, stiffness, goal, action, previous) = _rows(
-        (apex, 1), (target, 1), (apex_stiffness, 0), (stiffness_goal if has_goal else 1.0, 0), (action, 1),
-        (previous_action, 1))
-    position, stiffness_term, smoothness = np.empty((3, len(stiffness)))
+    width = np.shape(action)[-1:]
+    shape, (apex, target, action, previous, *stiffness_and_goal) = _rows(
+        (apex, (2,)), (target, (2,)), (action, width), (previous_action, width),
+        *([(apex_stiffness, ()), (stiffness_goal, ())] if has_goal else []))
+    stiffness, goal = stiffness_and_goal if has_goal else (np.empty(0), np.empty(0))
+    position, stiffness_term, smoothness = np.empty((3, len(apex)))
     _reward_rows(apex, target, stiffness, goal, has_goal, action, previous, config.position_weight,
                  config.position_scale, config.stiffness_weight, config.smoothness_weight, _LOG_STIFFNESS_CAP,
                  _SMALLEST_NORMAL, position, stiffness_term, smoothness)
-    terms = {"position": position.reshape(shape)}
+    terms = {"position": position.reshape(shape)[()]}
     if has_goal:
-        terms["stiffness"] = stiffness_term.reshape(shape)
-    terms["smoothness"] = smoothness.reshape(shape)
+        terms["stiffness"] = stiffness_term.reshape(shape)[()]
+    terms["smoothness"] = smoothness.reshape(shape)[()]
     return terms
 
 
 def is_success(config: TaskConfig, apex: ArrayLike, target: ArrayLike, apex_stiffness: ArrayLike,
                stiffness_goal: ArrayLike | None) -> np.ndarray:
     """Within ``success_distance`` of the target (and ``success_stiffness_ratio`` of the
-    goal, with one), over a batch (broadcast)."""
+    goal, with one), over a batch (broadcast as ``reward_terms``; a numpy bool for one)."""
     has_goal = stiffness_goal is not None
-    shape, (apex, target, stiffness, goal) = _rows((apex, 1), (target, 1), (apex_stiffness, 0),
-                                                   (stiffness_goal if has_goal else 1.0, 0))
-    success = np.empty(len(stiffness), dtype=bool)
+    shape, (apex, target, *stiffness_and_goal) = _rows(
+        (apex, (2,)), (target, (2,)), *([(apex_stiffness, ()), (stiffness_goal, ())] if has_goal else []))
+    stiffness, goal = stiffness_and_goal if has_goal else (np.empty(0), np.empty(0))
+    success = np.empty(len(apex), dtype=bool)
     _success_rows(apex, target, stiffness, goal, has_goal, config.success_distance,
                   config.success_stiffness_ratio, success)
-    return success.reshape(shape)
+    return success.reshape(shape)[()]
 
 
-def _rows(*arrays: tuple[ArrayLike, int]) -> tuple[tuple[int, ...], list[np.ndarray]]:
-    """The batch shape of ``(array, trailing axes)`` pairs broadcast together, and each
-    array as C-contiguous float rows over the flattened batch: (M,) or (M, trailing)."""
-    arrays_ = [(np.asarray(a, dtype=float), trailing) for a, trailing in arrays]
-    shapes = [a.shape[:a.ndim - trailing] for a, trailing in arrays_]
-    shape = shapes[0] if all(other == shapes[0] for other in shapes) else np.broadcast_shapes(*shapes)
+def _rows(*arrays: tuple[ArrayLike, tuple[int, ...]]) -> tuple[tuple[int, ...], list[np.ndarray]]:
+    """``(array, row shape)`` pairs broadcast together by numpy's rules, each array to
+    ``batch + row shape`` (a ValueError where they do not broadcast): the batch shape,
+    and every array as writable, C-contiguous float rows over the flattened batch, (M,)
+    or (M, *row shape), which the compiled kernels index without bounds checks."""
+    arrays_ = [(np.asarray(a, dtype=float), row) for a, row in arrays]
+    batches = [a.shape[:max(a.ndim - len(row), 0)] for a, row in arrays_]
+    shape = batches[0] if all(batch == batches[0] for batch in batches) else np.broadcast_shapes(*batches)
     rows = []
-    for a, trailing in arrays_:
-        if a.shape[:a.ndim - trailing] != shape:
-            a = np.broadcast_to(a, shape + a.shape[a.ndim - trailing:])
-        rows.append(np.ascontiguousarray(a.reshape((-1, *a.shape[len(shape):]))))
+    for a, row in arrays_:
+        if a.shape != shape + row:
+            a = np.broadcast_to(a, shape + row)  # (raises where the shapes do not broadcast)
+        a = a.reshape((-1, *row))
+        if not (a.flags.c_contiguous and a.flags.writeable):  # (one compiled variant for all)
+            a = np.array(a, order="C")
+        rows.append(a)
     return shape, rows
 
 

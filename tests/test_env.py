@@ -100,6 +100,55 @@ def _reward_formula(config: TaskConfig, apex, target, k_apex: float, k_goal: flo
     return terms
 
 
+def test_batched_reward_terms_and_success_broadcast_as_numpy():
+    """task.reward_terms and task.is_success (compiled over flattened rows) against
+    _reward_formula and the documented success test truss by truss, for inputs numpy
+    would broadcast: one target and one previous action against a batch, a (M, 1)
+    previous action, a 2-D batch, an empty one; to rounding (1e-15 relative); one truss
+    gives numpy scalars; shapes numpy cannot broadcast raise. Catches the rows read past
+    their ends (the kernels check no bounds), a term of the wrong truss, the batch's
+    shape lost."""
+    from apam_gym.task import is_success, reward_terms
+
+    config = TaskConfig()
+    rng = np.random.default_rng(11)
+    apex, target = rng.normal(0, 0.004, (3, 4, 2)), rng.normal(0, 0.004, (3, 4, 2))
+    k, goal = rng.uniform(95, 125, (3, 4)), rng.uniform(100, 120, (3, 4))
+    k[0, :3] = [0.0, np.inf, -5.0]
+    action, previous = rng.uniform(-1, 1, (3, 4, 6)), rng.uniform(-1, 1, (3, 4, 6))
+    cases = {
+        "batch": (apex, target, k, goal, action, previous),
+        "one target, one previous action": (apex, target[0, 0], k, goal, action, previous[0, 0]),
+        "(M, 1) previous action": (apex, target, k, goal, action, previous[..., :1]),
+        "no goal": (apex, target, k, None, action, previous),
+        "empty": (apex[:0], target[:0], k[:0], goal[:0], action[:0], previous[:0]),
+    }
+    for name, (a, t, stiffness, g, act, prev) in cases.items():
+        terms = reward_terms(config, a, t, stiffness, g, act, prev)
+        success = is_success(config, a, t, stiffness, g)
+        batch = np.shape(a)[:-1]
+        assert success.shape == batch and success.dtype == bool, name
+        # every input as its truss's own row, broadcast here by numpy
+        t, prev = np.broadcast_to(t, a.shape), np.broadcast_to(prev, act.shape)
+        for index in np.ndindex(batch):
+            goal_here = None if g is None else float(g[index])
+            expected = _reward_formula(config, a[index], t[index], float(stiffness[index]), goal_here, act[index],
+                                       prev[index])
+            assert set(terms) == set(expected), name
+            for key, value in expected.items():
+                assert terms[key][index] == pytest.approx(value, rel=1e-15, abs=1e-15), (name, key, index)
+            close = math.dist(a[index], t[index]) <= config.success_distance
+            held = goal_here is None or abs(float(stiffness[index]) / goal_here - 1.0) <= config.success_stiffness_ratio
+            assert success[index] == (close and held), (name, index)
+    one = reward_terms(config, apex[0, 0], target[0, 0], k[0, 3], goal[0, 3], action[0, 0], previous[0, 0])
+    assert all(isinstance(value, np.float64) for value in one.values())
+    assert isinstance(is_success(config, apex[0, 0], target[0, 0], k[0, 3], goal[0, 3]), np.bool_)
+    for bad in ((apex, target, k, goal, action, previous[..., :5]),  # 5 previous entries for 6
+                (np.repeat(apex[..., :1], 3, axis=-1), target, k, goal, action, previous)):  # 3 coordinates
+        with pytest.raises(ValueError, match="broadcast"):
+            reward_terms(config, *bad)
+
+
 @pytest.fixture(autouse=True)
 def _headless_sdl(monkeypatch):
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
