@@ -581,8 +581,9 @@ class BatchWorld:
             self.min_lengths, self.max_lengths, c.rigid_a, c.rigid_b, c.guide_nodes, c.guide_directions,
             c.has_ground, c.ground_height, self._ground_scale, c.weights, CONTACT_FRACTION, REACTION_TOLERANCE,
             HELD_TOLERANCE, stiffness, singular)
-        for k in np.flatnonzero(singular).tolist():
-            stiffness[k] = t.apex_stiffness_at(self.positions[k], self.pressures[k], self.load[k], directions[k])
+        if singular.any():
+            for k in np.flatnonzero(singular).tolist():
+                stiffness[k] = t.apex_stiffness_at(self.positions[k], self.pressures[k], self.load[k], directions[k])
         return stiffness
 
     def substeps_per_step(self) -> int:

@@ -338,14 +338,14 @@ class ApamEnv(gym.Env):
         tensions, _ = world.tensions_and_stiffnesses(lengths)
         direction = task.stiffness_direction(self._load)
         k_apex = world.apex_stiffness(direction)
-        info: dict[str, Any] = {
+        info: dict[str, Any] = {  # (positions, target, lengths and tensions are new arrays)
             "apex_position": apex.copy(),
-            "target": target.copy(),
+            "target": target,
             "apex_error": float(np.hypot(*(apex - target))),
             "apex_stiffness": float(k_apex),
             "pressures": world.pressures.copy(),
-            "lengths": lengths.copy(),
-            "tensions": tensions.copy(),
+            "lengths": lengths,
+            "tensions": tensions,
             "load": self._load.copy(),
             "substeps": int(substeps),
             "reward_terms": {},
