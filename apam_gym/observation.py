@@ -12,7 +12,9 @@ from ``flat_observations``: one row per truss, in the order of the env docstring
 so the rows are written by a numba kernel rather than by some twenty numpy calls on
 arrays of two to ten entries, each of which costs more than its arithmetic. (Its
 logarithms are the C library's, which numpy's vectorised log on an AVX-512 machine can
-differ from in the last bit.)
+differ from in the last bit.) The kernel calls ``pneumatics.chamber_action``: numba's
+cache of it does not notice a change to pneumatics.py (delete ``apam_gym/__pycache__``'s
+numba files after editing it; tests/test_env.py's table test fails on a stale cache).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import math
 import numpy as np
 from numba import njit
 
-from apam_gym.pneumatics import Pneumatics
+from apam_gym.pneumatics import Pneumatics, chamber_action
 from apam_gym.task import STIFFNESS_CEILING, STIFFNESS_FLOOR
 
 __all__ = ["LOAD_SCALE", "POSITION_SCALE", "STIFFNESS_SCALE", "TARGET_COLUMNS", "VELOCITY_SCALE",
@@ -62,8 +64,7 @@ def _write_observations(out, apex, apex_start, apex_velocity, target, pressures,
                         min_lengths, max_lengths, load, has_load, goal, has_goal, apex_stiffness, position_scale,
                         velocity_scale, load_scale, stiffness_scale, floor, ceiling):
     """``flat_observations``' rows into ``out``. The pressures' row is
-    ``Pneumatics.action_from_command``'s arithmetic: clipped into the limits, mapped onto
-    [-1, 1] and clipped to it."""
+    ``Pneumatics.action_from_command``'s, chamber by chamber (``chamber_action``)."""
     n = lengths.shape[1]
     for k in range(out.shape[0]):
         for c in range(2):
@@ -72,9 +73,7 @@ def _write_observations(out, apex, apex_start, apex_velocity, target, pressures,
             out[k, 4 + c] = (target[k, c] - apex[k, c]) / position_scale
         for i in range(n):
             for c in range(2):
-                command = min(max(pressures[k, i, c], lower[i, c]), upper[i, c])
-                action = 2.0 * (command - lower[i, c]) / (upper[i, c] - lower[i, c]) - 1.0
-                out[k, 6 + 2 * i + c] = min(max(action, -1.0), 1.0)
+                out[k, 6 + 2 * i + c] = chamber_action(pressures[k, i, c], lower[i, c], upper[i, c])
             out[k, 6 + 2 * n + i] = 2 * (lengths[k, i] - min_lengths[i]) / (max_lengths[i] - min_lengths[i]) - 1
         column = 6 + 3 * n
         if has_load:

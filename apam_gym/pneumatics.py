@@ -46,6 +46,7 @@ __all__ = [
     "VACUUM_PA",
     "ChamberLimits",
     "Pneumatics",
+    "chamber_action",
     "clamp",
     "material_limits",
     "relax_pressures",
@@ -152,6 +153,28 @@ def _commands_from_actions(actions, lower, upper, commands):
                 value = (1.0 - fraction) * lower[i, c] + fraction * upper[i, c]
                 commands[k, i, c] = min(max(value, lower[i, c]), upper[i, c])
     return True
+
+
+@njit(cache=True, error_model="numpy")
+def chamber_action(command, lower, upper):
+    """One chamber's action in [-1, 1] for a command (Pa) (``Pneumatics.action_from_command``
+    entry by entry): the command clipped into ``[lower, upper]``, mapped linearly onto
+    [-1, 1] and clipped to it (which removes rounding). Ties go to the bound, as numpy's
+    ``minimum``/``maximum`` give them."""
+    command = command if command > lower else lower
+    command = command if command < upper else upper
+    action = 2.0 * (command - lower) / (upper - lower) - 1.0
+    action = action if action > -1.0 else -1.0
+    return action if action < 1.0 else 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def _actions_from_commands(commands, lower, upper, actions):
+    """``chamber_action`` of (M, n, 2) finite commands into (M, 2 n) actions."""
+    for k in range(commands.shape[0]):
+        for i in range(commands.shape[1]):
+            for c in range(2):
+                actions[k, 2 * i + c] = chamber_action(commands[k, i, c], lower[i, c], upper[i, c])
 
 
 @njit(cache=True, error_model="numpy")
@@ -360,10 +383,11 @@ class Pneumatics:
 
         The inverse of `command_from_action`, for controllers that compute pressures.
         """
-        command = self.clip(command)
-        action = 2.0 * (command - self.lower) / (self.upper - self.lower) - 1.0
-        action = clamp(action, -1.0, 1.0)
-        return action.reshape((*command.shape[:-2], 2 * self.n))
+        command = self.clip(command)  # (validated: shape, finite)
+        action = np.empty((*command.shape[:-2], 2 * self.n))
+        _actions_from_commands(command.reshape(-1, self.n, 2), self.lower, self.upper,
+                               action.reshape(-1, 2 * self.n))
+        return action
 
     def step(self, pressure: ArrayLike, command: ArrayLike, dt: float) -> np.ndarray:
         """Pressures ``(..., n, 2)`` (Pa) after ``dt`` (s) of first-order response.
