@@ -8,8 +8,11 @@ normal equations of the held constraints), dropping the most wrong contact until
 unilateral reaction holds; then the tangent stiffness (the APAMs with their total
 tension, the rigid members' geometric stiffness from their tensions) and the compliance
 along the direction under the held constraints, a KKT solve; ``inf`` where the
-constraints alone hold the apex along it. A truss whose constraints the normal equations
-cannot separate (an exactly singular system) is reported for the World to solve.
+constraints alone hold the apex along it. Where those systems are exactly singular
+(dependent constraints; a mechanism, such as an APAM of zero axial stiffness), the truss
+takes ``World``'s own formulation instead: the reactions as the least-squares (minimum
+norm) solution of the statics, the compliance on the null space of the held constraints
+(``statics.directional_stiffness``; 0 for a mechanism). Every truss is answered here.
 """
 
 from __future__ import annotations
@@ -60,7 +63,7 @@ def _solve(A, b, out):
 def _multipliers(C, active, v, out):
     """The least-squares multipliers of ``v`` (d,) on the active rows ``Ca`` of ``C``:
     ``out = (Ca Ca^T + I_inactive)^-1 Ca v`` (zero on inactive rows); False where that
-    system is exactly singular."""
+    system is exactly singular (``_minimum_norm_multipliers`` then)."""
     R, d = C.shape
     A = np.zeros((R, R))
     rhs = np.zeros(R)
@@ -80,12 +83,84 @@ def _multipliers(C, active, v, out):
 
 
 @njit(cache=True, error_model="numpy")
+def _active_rows(C, active):
+    """The active rows of ``C`` (a new array)."""
+    count = 0
+    for row in range(C.shape[0]):
+        if active[row]:
+            count += 1
+    rows = np.empty((count, C.shape[1]))
+    count = 0
+    for row in range(C.shape[0]):
+        if active[row]:
+            rows[count] = C[row]
+            count += 1
+    return rows
+
+
+@njit(cache=True, error_model="numpy")
+def _minimum_norm_multipliers(C, active, v, out):
+    """``_multipliers`` where the active rows depend on each other: the least-squares,
+    minimum-norm solution of ``Ca^T out = v`` (LAPACK's gelsd, as ``World.contacts``
+    takes it with numpy), zero on inactive rows."""
+    rows = _active_rows(C, active)
+    out[:] = 0.0
+    if rows.shape[0] == 0:
+        return
+    solution = np.linalg.lstsq(np.ascontiguousarray(rows.T), v.copy())[0]
+    count = 0
+    for row in range(C.shape[0]):
+        if active[row]:
+            out[row] = solution[count]
+            count += 1
+
+
+@njit(cache=True, error_model="numpy")
+def _reduced_stiffness(K, C, active, load, held_tolerance):
+    """The stiffness along ``load`` (d,: the unit direction on the apex's two degrees of
+    freedom) on the null space of the active rows of ``C``, step by step
+    ``statics.directional_stiffness``: the rows normalised, their null space from the
+    SVD at scipy's ``null_space`` tolerance, ``inf`` where the constraints alone hold the
+    load, 0 for a mechanism (the reduced stiffness does not resist it)."""
+    d = K.shape[0]
+    rows = _active_rows(C, active)
+    kept = 0
+    for p in range(rows.shape[0]):
+        norm = math.sqrt(np.sum(rows[p] ** 2))
+        if norm > 0:
+            rows[kept] = rows[p] / norm
+            kept += 1
+    if kept == 0:
+        free_motions = np.eye(d)
+    else:
+        _, s, vh = np.linalg.svd(rows[:kept], full_matrices=True)
+        tolerance = np.max(s) * np.finfo(np.float64).eps * max(kept, d)
+        rank = 0
+        for value in s:
+            if value > tolerance:
+                rank += 1
+        free_motions = np.ascontiguousarray(vh[rank:].T)
+    reduced_load = free_motions.T @ load
+    load_norm = math.sqrt(np.sum(reduced_load ** 2))
+    if load_norm <= held_tolerance * math.sqrt(np.sum(load ** 2)):
+        return math.inf
+    reduced = free_motions.T @ K @ free_motions
+    scale = max(np.max(np.abs(reduced)) if reduced.size else 0.0, 1e-300)
+    solution = np.linalg.lstsq(reduced / scale, reduced_load, 1e-13)[0] / scale
+    residual = math.sqrt(np.sum((reduced @ solution - reduced_load) ** 2))
+    compliance = np.sum(reduced_load * solution)
+    if residual > 1e-6 * load_norm or compliance == 0.0:
+        return 0.0
+    return 1.0 / compliance
+
+
+@njit(cache=True, error_model="numpy")
 def apex_stiffnesses(positions, pressures, load, directions, free_nodes, apex_free, member_a, member_b,
                      member_group, model_scalars, model_values, model_tangents, min_lengths, max_lengths,
                      rigid_a, rigid_b, guide_nodes, guide_directions, has_ground, ground, ground_scale, weights,
-                     contact_fraction, reaction_tolerance, held_tolerance, stiffness, singular):
+                     contact_fraction, reaction_tolerance, held_tolerance, stiffness):
     """Every truss's apex stiffness (N/m) along its unit direction into ``stiffness``
-    (module docstring); ``singular`` marks the trusses left to the World."""
+    (module docstring)."""
     N, nodes = positions.shape[0], positions.shape[1]
     F, n, r = free_nodes.shape[0], member_a.shape[0], rigid_a.shape[0]
     G = guide_nodes.shape[0]
@@ -173,11 +248,9 @@ def apex_stiffnesses(positions, pressures, load, directions, free_nodes, apex_fr
                 f[dof[b]] -= tension[i] * ux[i]
                 f[dof[b] + 1] -= tension[i] * uy[i]
         threshold = reaction_tolerance * scale
-        singular[k] = False
         while True:
             if not _multipliers(C, active, f, reactions):
-                singular[k] = True
-                break
+                _minimum_norm_multipliers(C, active, f, reactions)
             worst, lowest = -1, math.inf
             for row in range(R):
                 if active[row] and sign[row] != 0.0 and sign[row] * reactions[row] < lowest:
@@ -185,8 +258,6 @@ def apex_stiffnesses(positions, pressures, load, directions, free_nodes, apex_fr
             if worst < 0 or lowest > threshold:
                 break
             active[worst] = False
-        if singular[k]:
-            continue
         # the tangent stiffness: APAMs with their total tension (model plus the limit's
         # reaction where held), rigid members' geometric stiffness from their tensions
         K[:, :] = 0.0
@@ -229,7 +300,7 @@ def apex_stiffnesses(positions, pressures, load, directions, free_nodes, apex_fr
         for e in range(d):
             right[e] = direction_load[e]
         if not _solve(system, right, solution):
-            singular[k] = True
+            stiffness[k] = _reduced_stiffness(K, C, active, direction_load, held_tolerance)
             continue
         compliance = 0.0
         for e in range(d):
@@ -237,7 +308,7 @@ def apex_stiffnesses(positions, pressures, load, directions, free_nodes, apex_fr
         # held: the load lies in the constraints' row space (its part on the free
         # motions, ``load - projection``, below held_tolerance of it)
         if not _multipliers(C, active, direction_load, multipliers):
-            singular[k] = True
+            stiffness[k] = _reduced_stiffness(K, C, active, direction_load, held_tolerance)
             continue
         residual, norm = 0.0, 0.0
         for e in range(d):

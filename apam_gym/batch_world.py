@@ -567,23 +567,18 @@ class BatchWorld:
         normal equations, rows of non-candidates masked out), the active set dropping the
         most wrong contact until every reaction holds; then the tangent stiffness and the
         compliance along the direction under the held constraints (``inf`` where the
-        constraints alone hold the apex along it). A truss whose constraints the normal
-        equations cannot separate (dependent contacts, a mechanism: an exactly singular
-        system) is left to the World.
+        constraints alone hold the apex along it). Where those systems are exactly singular
+        (dependent contacts, a mechanism), World's least-squares and null-space forms.
         """
         directions = np.ascontiguousarray(directions, dtype=float)
-        c, t = self._kernel, self.template
+        c = self._kernel
         stiffness = np.empty(self.num_trusses)
-        singular = np.zeros(self.num_trusses, dtype=bool)
         apex_stiffnesses(
             self.positions, self.pressures, np.ascontiguousarray(self.load), directions, self.free, self._apex_free,
             c.member_a, c.member_b, c.member_group, c.model_scalars, c.model_values, c.model_tangents,
             self.min_lengths, self.max_lengths, c.rigid_a, c.rigid_b, c.guide_nodes, c.guide_directions,
             c.has_ground, c.ground_height, self._ground_scale, c.weights, CONTACT_FRACTION, REACTION_TOLERANCE,
-            HELD_TOLERANCE, stiffness, singular)
-        if singular.any():
-            for k in np.flatnonzero(singular).tolist():
-                stiffness[k] = t.apex_stiffness_at(self.positions[k], self.pressures[k], self.load[k], directions[k])
+            HELD_TOLERANCE, stiffness)
         return stiffness
 
     def substeps_per_step(self) -> int:

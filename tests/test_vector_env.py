@@ -63,27 +63,36 @@ def test_batch_world_follows_the_world(scene):
 def test_batched_apex_stiffness_is_the_worlds(scene):
     """The batched apex stiffness (one compiled pass over the trusses, its own linear
     algebra) equals World.apex_stiffness_at (numpy and scipy) truss by truss, in random
-    states under random loads and directions: to 1e-10 relative (measured 1.5e-12 on the
-    single, 6e-14 to 6e-13 elsewhere), inf where the World says inf (54, 3, 119 and 0 of
-    240 states: guides and contacts)."""
+    states under random loads and directions, half the trusses driven bang-bang (onto
+    their limits, and the single's APAM to zero axial stiffness: a mechanism, whose
+    singular system the compiled code solves in World's null-space form): to 1e-10
+    relative (measured 2.2e-11 on the single, 1e-12 on the triangle, 4e-13 on the tripod,
+    5e-11 on the tower), exactly inf or 0 where the World says so (single: 158 inf and
+    12 mechanisms of 480 states; triangle 40 inf, tripod 217, tower none)."""
     env = ApamEnv(scene)
     count = 16
     batch = BatchWorld(env.scene, count)
     batch.set_state(np.arange(count), *_start(env, count))
     rng = np.random.default_rng(5)
-    for _ in range(15):
-        command = env.pneumatics.command_from_action(rng.uniform(-1, 1, size=(count, 2 * env.pneumatics.n)))
-        batch.step(command, rng.uniform(-3, 3, size=(count, 2)), env.pneumatics)
+    mechanisms = 0
+    for _ in range(30):
+        action = rng.uniform(-1, 1, size=(count, 2 * env.pneumatics.n))
+        action[: count // 2] = np.sign(action[: count // 2])
+        batch.step(env.pneumatics.command_from_action(action), rng.uniform(-3, 3, size=(count, 2)),
+                   env.pneumatics)
         angle = rng.uniform(0, 2 * np.pi, count)
         directions = np.column_stack([np.cos(angle), np.sin(angle)])
         stiffness = batch.apex_stiffness(directions)
         for k in range(count):
             expected = batch.template.apex_stiffness_at(batch.positions[k], batch.pressures[k],
                                                         batch.load[k], directions[k])
-            if np.isinf(expected):
+            if np.isinf(expected) or expected == 0.0:
                 assert stiffness[k] == expected
+                mechanisms += expected == 0.0
             else:
                 assert abs(stiffness[k] - expected) <= 1e-10 * abs(expected)
+    if scene == "single":  # the singular systems were met, not only the regular ones
+        assert mechanisms >= 5
 
 
 def test_batched_lengths_are_the_member_distances_and_refuse_a_wrong_shape():
