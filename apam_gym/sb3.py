@@ -78,17 +78,20 @@ class SB3VecEnv(VecEnv):
     def step_wait(self):
         observation, reward, terminated, truncated, info = self.env.step(self._actions)
         done = terminated | truncated
-        infos: list[dict[str, Any]] = [
-            {key: info[key][k] for key in _INFO_KEYS if key in info} for k in range(self.num_envs)]
+        # per env, the info keys' entries as Python scalars (one tolist per key: indexing
+        # numpy arrays env by env cost more than the rest of the adapter)
+        keys = [key for key in _INFO_KEYS if key in info]
+        columns = zip(*(info[key].tolist() for key in keys), strict=True) if keys else [()] * self.num_envs
+        infos: list[dict[str, Any]] = [dict(zip(keys, values, strict=True)) for values in columns]
         if done.any():
             final = info.get("final_obs")
+            final_info = info.get("final_info", {})
             for k in np.flatnonzero(done).tolist():
                 infos[k]["TimeLimit.truncated"] = bool(truncated[k] and not terminated[k])
                 infos[k]["terminal_observation"] = np.asarray(final[k], dtype=np.float32)
-                final_info = info.get("final_info", {})
                 for key in _INFO_KEYS:
                     if key in final_info:
-                        infos[k][key] = final_info[key][k]
+                        infos[k][key] = final_info[key][k].item()
         return observation.astype(np.float32), reward.astype(np.float32), done, infos
 
     def close(self) -> None:

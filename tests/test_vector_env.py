@@ -513,6 +513,33 @@ def test_sb3_adapter_reports_truncation_for_bootstrapping():
     assert len(model.ep_info_buffer) > 0
 
 
+def test_sb3_adapter_infos_are_the_vector_envs_per_truss():
+    """Each env's info from the SB3 adapter holds that truss's entries of the vector env's
+    info (of ``final_info`` where its episode ended in the step), as Python scalars."""
+    from apam_gym.sb3 import make_sb3_vec_env
+
+    venv = make_sb3_vec_env("apam_gym/Triangle-v0", num_envs=5, max_episode_steps=4)
+    venv.seed(1)
+    venv.reset()
+    returned = []
+    step = venv.env.step
+
+    def recording_step(actions):
+        result = step(actions)
+        returned.append(result[4])
+        return result
+
+    venv.env.step = recording_step
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        _, _, done, infos = venv.step(rng.uniform(-1, 1, size=(5, 4)))
+        for k in range(5):
+            source = returned[-1]["final_info"] if done[k] else returned[-1]
+            for key in ("is_success", "apex_error", "apex_stiffness", "numerical_failure"):
+                assert infos[k][key] == source[key][k] and type(infos[k][key]) in (bool, float)
+    assert done.all()
+
+
 def test_factory_vec_env_takes_sb3s_vec_env_class_call():
     """SB3's make_vec_env (as rl-baselines3-zoo calls it through default_vec_env_cls) with
     FactoryVecEnv builds one native vector env of the id's trusses, with the kwargs given,
