@@ -116,12 +116,13 @@ def _minimum_norm_multipliers(C, active, v, out):
 
 
 @njit(cache=True, error_model="numpy")
-def _reduced_stiffness(K, C, active, load, held_tolerance):
+def _reduced_stiffness(K, C, active, load, held_tolerance, rcond, mechanism_residual):
     """The stiffness along ``load`` (d,: the unit direction on the apex's two degrees of
     freedom) on the null space of the active rows of ``C``, step by step
     ``statics.directional_stiffness``: the rows normalised, their null space from the
     SVD at scipy's ``null_space`` tolerance, ``inf`` where the constraints alone hold the
-    load, 0 for a mechanism (the reduced stiffness does not resist it)."""
+    load, 0 for a mechanism (the reduced stiffness does not resist it), at its tolerances
+    (``statics.HELD_TOLERANCE``, ``REDUCED_RCOND``, ``MECHANISM_RESIDUAL``)."""
     d = K.shape[0]
     rows = _active_rows(C, active)
     kept = 0
@@ -146,10 +147,10 @@ def _reduced_stiffness(K, C, active, load, held_tolerance):
         return math.inf
     reduced = free_motions.T @ K @ free_motions
     scale = max(np.max(np.abs(reduced)) if reduced.size else 0.0, 1e-300)
-    solution = np.linalg.lstsq(reduced / scale, reduced_load, 1e-13)[0] / scale
+    solution = np.linalg.lstsq(reduced / scale, reduced_load, rcond)[0] / scale
     residual = math.sqrt(np.sum((reduced @ solution - reduced_load) ** 2))
     compliance = np.sum(reduced_load * solution)
-    if residual > 1e-6 * load_norm or compliance == 0.0:
+    if residual > mechanism_residual * load_norm or compliance == 0.0:
         return 0.0
     return 1.0 / compliance
 
@@ -158,7 +159,8 @@ def _reduced_stiffness(K, C, active, load, held_tolerance):
 def apex_stiffnesses(positions, pressures, load, directions, free_nodes, apex_free, member_a, member_b,
                      member_group, model_scalars, model_values, model_tangents, min_lengths, max_lengths,
                      rigid_a, rigid_b, guide_nodes, guide_directions, has_ground, ground, ground_scale, weights,
-                     contact_fraction, reaction_tolerance, held_tolerance, stiffness):
+                     contact_fraction, reaction_tolerance, held_tolerance, reduced_rcond, mechanism_residual,
+                     stiffness):
     """Every truss's apex stiffness (N/m) along its unit direction into ``stiffness``
     (module docstring)."""
     N, nodes = positions.shape[0], positions.shape[1]
@@ -300,7 +302,8 @@ def apex_stiffnesses(positions, pressures, load, directions, free_nodes, apex_fr
         for e in range(d):
             right[e] = direction_load[e]
         if not _solve(system, right, solution):
-            stiffness[k] = _reduced_stiffness(K, C, active, direction_load, held_tolerance)
+            stiffness[k] = _reduced_stiffness(K, C, active, direction_load, held_tolerance, reduced_rcond,
+                                              mechanism_residual)
             continue
         compliance = 0.0
         for e in range(d):
@@ -308,7 +311,8 @@ def apex_stiffnesses(positions, pressures, load, directions, free_nodes, apex_fr
         # held: the load lies in the constraints' row space (its part on the free
         # motions, ``load - projection``, below held_tolerance of it)
         if not _multipliers(C, active, direction_load, multipliers):
-            stiffness[k] = _reduced_stiffness(K, C, active, direction_load, held_tolerance)
+            stiffness[k] = _reduced_stiffness(K, C, active, direction_load, held_tolerance, reduced_rcond,
+                                              mechanism_residual)
             continue
         residual, norm = 0.0, 0.0
         for e in range(d):

@@ -68,7 +68,7 @@ from apam_gym import chipmunk, pymunk_state
 from apam_gym.batch_statics import apex_stiffnesses
 from apam_gym.pneumatics import Pneumatics, relaxation_factors
 from apam_gym.scene import Scene
-from apam_gym.statics import HELD_TOLERANCE
+from apam_gym.statics import HELD_TOLERANCE, MECHANISM_RESIDUAL, REDUCED_RCOND
 from apam_gym.substep import (
     MODEL_FIELDS,
     ForceArguments,
@@ -578,7 +578,7 @@ class BatchWorld:
             c.member_a, c.member_b, c.member_group, c.model_scalars, c.model_values, c.model_tangents,
             self.min_lengths, self.max_lengths, c.rigid_a, c.rigid_b, c.guide_nodes, c.guide_directions,
             c.has_ground, c.ground_height, self._ground_scale, c.weights, CONTACT_FRACTION, REACTION_TOLERANCE,
-            HELD_TOLERANCE, stiffness)
+            HELD_TOLERANCE, REDUCED_RCOND, MECHANISM_RESIDUAL, stiffness)
         return stiffness
 
     def substeps_per_step(self) -> int:

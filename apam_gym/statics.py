@@ -44,6 +44,11 @@ __all__ = [
 # free part of 1e-8 would have a stiffness 1e16 times that of its free motion, rigid for
 # any purpose in double precision.
 HELD_TOLERANCE = 1e-8
+# directional_stiffness's solve of the reduced stiffness: singular values below this
+# fraction of the largest count as zero (lstsq's rcond), and a residual above this fraction
+# of the reduced load means K does not resist it (a mechanism, stiffness 0)
+REDUCED_RCOND = 1e-13
+MECHANISM_RESIDUAL = 1e-6
 
 
 def member_geometry(positions: np.ndarray, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -157,10 +162,10 @@ def directional_stiffness(
         return math.inf  # the constraints alone hold the apex along e
     reduced = free_motions.T @ K @ free_motions
     scale = max(float(np.max(np.abs(reduced), initial=0.0)), 1e-300)
-    solution = np.linalg.lstsq(reduced / scale, reduced_load, rcond=1e-13)[0] / scale
+    solution = np.linalg.lstsq(reduced / scale, reduced_load, rcond=REDUCED_RCOND)[0] / scale
     residual = np.linalg.norm(reduced @ solution - reduced_load)
     compliance = float(reduced_load @ solution)
-    if residual > 1e-6 * np.linalg.norm(reduced_load) or compliance == 0.0:
+    if residual > MECHANISM_RESIDUAL * np.linalg.norm(reduced_load) or compliance == 0.0:
         return 0.0  # the load direction is not resisted: a mechanism
     return 1.0 / compliance
 
