@@ -146,7 +146,7 @@ class ApamVectorEnv(VectorEnv):
         self.world.load = self._loads.copy()
         self._done[:] = False
         observation, info, _ = self._observe(np.zeros(self.num_envs, dtype=int), [None] * self.num_envs,
-                                             self._previous_action)
+                                             np.zeros(self.num_envs, dtype=bool), self._previous_action)
         return observation, info
 
     # -- step --------------------------------------------------------------------------
@@ -170,7 +170,7 @@ class ApamVectorEnv(VectorEnv):
             for k in restarting.tolist():
                 reasons[k] = None
         self.world.load = self._loads.copy()
-        observation, info, terms = self._observe(np.full(self.num_envs, substeps), reasons, clipped)
+        observation, info, terms = self._observe(np.full(self.num_envs, substeps), reasons, failed, clipped)
         reward = sum(terms.values())
         kept = np.ones(self.num_envs, dtype=bool)
         kept[restarting] = False
@@ -186,7 +186,7 @@ class ApamVectorEnv(VectorEnv):
             final_observation = observation
             self._reset_trusses(ended)
             self.world.load = self._loads.copy()
-            observation, info, _ = self._observe(np.full(self.num_envs, substeps), reasons, clipped)
+            observation, info, _ = self._observe(np.full(self.num_envs, substeps), reasons, failed, clipped)
             info["final_obs"] = np.array([final_observation[k] if truncated[k] else None
                                           for k in range(self.num_envs)], dtype=object)
             info["_final_obs"] = truncated.copy()
@@ -210,7 +210,10 @@ class ApamVectorEnv(VectorEnv):
             self._loads[k] = self.tasks[k].load(int(self._steps[k]))
 
     # -- observation, reward and info ----------------------------------------------------
-    def _observe(self, substeps: np.ndarray, reasons: list[str | None], actions: np.ndarray):
+    def _observe(self, substeps: np.ndarray, reasons: list[str | None], failed: np.ndarray,
+                 actions: np.ndarray):
+        """Observation, info and reward terms of every truss; ``failed`` (N,) marks the
+        trusses whose ``reasons`` entry is not None."""
         world, config, scene = self.world, self.task_config, self.scene
         apex = world.positions[:, scene.apex]
         if config.target == "moving":
@@ -223,7 +226,6 @@ class ApamVectorEnv(VectorEnv):
         k_apex = world.apex_stiffness(directions)
         goals = self._goals.copy() if config.has_stiffness_goal else None
         error = apex - target
-        failed = np.array([reason is not None for reason in reasons], dtype=bool)
         info: dict[str, Any] = {
             "apex_position": apex.copy(),
             "target": target,
@@ -234,7 +236,7 @@ class ApamVectorEnv(VectorEnv):
             "tensions": tensions,
             "load": self._loads.copy(),
             "substeps": np.asarray(substeps, dtype=int),
-            "numerical_failure": failed,
+            "numerical_failure": failed.copy(),  # (step goes on using failed)
             "is_success": task_module.is_success(config, apex, target, k_apex, goals),
         }
         if goals is not None:
