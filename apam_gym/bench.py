@@ -526,12 +526,14 @@ def main(argv: Sequence[str] | None = None) -> None:
         from apam_gym import ENVIRONMENTS
         from apam_gym.speed import (
             VECTOR_SIZES,
+            format_breakdown_table,
             format_single_env_table,
             format_vector_env_table,
             plot_vector_rows,
             single_env_row,
             training_share,
             vector_env_row,
+            vector_step_breakdown,
         )
 
         ids = [f"apam_gym/{name}-v0" for name in ENVIRONMENTS]
@@ -544,6 +546,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         print(format_vector_env_table(vector_rows), end="\n\n", flush=True)
         plot_vector_rows(vector_rows, args.plot)
         print(f"plot written to {args.plot}\n")
+        print(format_breakdown_table([vector_step_breakdown(env_id, 64, max(args.steps // 5, 10))
+                                      for env_id in ids]), end="\n\n", flush=True)
         if args.train_steps > 0:
             for env_id in ("apam_gym/Single-v0", "apam_gym/Triangle-v0"):
                 share = training_share(env_id, timesteps=args.train_steps)

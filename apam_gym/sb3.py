@@ -50,7 +50,8 @@ from apam_gym.vector_env import ApamVectorEnv
 
 __all__ = ["FactoryVecEnv", "PressureRateCommand", "PressureRateVecEnv", "SB3VecEnv", "make_sb3_vec_env"]
 
-# per-truss info keys copied into SB3's per-env info dicts
+# per-truss info keys copied into SB3's per-env info dicts (every step's info has them;
+# SB3VecEnv.step_wait writes them in this order)
 _INFO_KEYS = ("is_success", "apex_error", "apex_stiffness", "numerical_failure")
 
 
@@ -78,11 +79,13 @@ class SB3VecEnv(VecEnv):
     def step_wait(self):
         observation, reward, terminated, truncated, info = self.env.step(self._actions)
         done = terminated | truncated
-        # per env, the info keys' entries as Python scalars (one tolist per key: indexing
-        # numpy arrays env by env cost more than the rest of the adapter)
-        keys = [key for key in _INFO_KEYS if key in info]
-        columns = zip(*(info[key].tolist() for key in keys), strict=True) if keys else [()] * self.num_envs
-        infos: list[dict[str, Any]] = [dict(zip(keys, values, strict=True)) for values in columns]
+        # per env, the info keys' entries as Python scalars: one tolist per key (indexing
+        # numpy arrays env by env cost more than the rest of the adapter) and a dict display
+        # per env (dict(zip(keys, values)) took 2.7x as long at 64 envs)
+        success, error, stiffness, failure = (info[key].tolist() for key in _INFO_KEYS)
+        infos: list[dict[str, Any]] = [
+            {"is_success": s, "apex_error": e, "apex_stiffness": k, "numerical_failure": f}
+            for s, e, k, f in zip(success, error, stiffness, failure, strict=True)]
         if done.any():
             final = info.get("final_obs")
             final_info = info.get("final_info", {})

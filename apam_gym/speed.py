@@ -10,7 +10,11 @@ median over repeats of:
   stiffness of the model's tangent at the current length and pressures, the member's
   damping), stepped the same number of substeps. Everything the env does beyond that
   (the model's tensions at every substep, the exact damping, the adaptive substeps, the
-  pressures, the observation, the reward) is its overhead: the ratio of the two rates.
+  pressures, the observation, the reward) is its overhead: the ratio of the two rates;
+* the native vector env at ``VECTOR_SIZES`` trusses against its batched floor;
+* where a vector step's time goes (``StepBreakdown``): pymunk's steps, the member forces,
+  the apex statics and the Python around them, and the rate pymunk's steps alone allow;
+* the env's share of an SB3 PPO run's wall time (``training_share``).
 """
 
 from __future__ import annotations
@@ -25,13 +29,16 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 import pymunk
+from numba import njit
 
 from apam_gym.env import ApamEnv
+from apam_gym.substep import member_forces
 from apam_gym.world import JOINT_ERROR_BIAS, add_ground
 
-__all__ = ["VECTOR_SIZES", "SingleEnvRow", "TrainingShare", "VectorEnvRow", "batched_floor_steps_per_second",
-           "floor_steps_per_second", "format_single_env_table", "format_vector_env_table", "plot_vector_rows",
-           "single_env_row", "training_share", "vector_env_row"]
+__all__ = ["VECTOR_SIZES", "SingleEnvRow", "StepBreakdown", "TrainingShare", "VectorEnvRow",
+           "batched_floor_steps_per_second", "floor_steps_per_second", "format_breakdown_table",
+           "format_single_env_table", "format_vector_env_table", "plot_vector_rows", "single_env_row",
+           "training_share", "vector_env_row", "vector_step_breakdown"]
 
 
 @dataclass(frozen=True)
@@ -333,6 +340,123 @@ def training_share(env_id: str, num_envs: int = 64, timesteps: int = 32_768, see
     model.learn(timesteps)
     wall = time.perf_counter() - started
     return TrainingShare(env_id, num_envs, timesteps, wall, spent[0])
+
+
+# -- where a vector step's time goes --------------------------------------------------------
+
+@dataclass(frozen=True)
+class StepBreakdown:
+    """Microseconds per vector step of the SB3 adapter of the native vector env (what PPO
+    times as the env), and their parts: the compiled substep loop (pymunk's steps, the
+    member forces, the loop's reads and writes of the bodies), the member forces alone,
+    the apex statics; the rest is Python and the compiled calls' dispatch (the step's
+    bookkeeping, observation, reward, info and the adapter's per-env infos)."""
+
+    env_id: str
+    num_envs: int
+    substeps: int
+    step_us: float
+    loop_us: float
+    member_forces_us: float
+    statics_us: float
+
+    @property
+    def pymunk_us(self) -> float:
+        """The loop without the member forces: pymunk's steps and the body reads and writes."""
+        return self.loop_us - self.member_forces_us
+
+    @property
+    def python_us(self) -> float:
+        return self.step_us - self.loop_us - self.statics_us
+
+    @property
+    def pymunk_ceiling_steps_per_second(self) -> float:
+        """The env's steps per second if everything but ``pymunk_us`` took no time."""
+        return self.num_envs * 1e6 / self.pymunk_us
+
+
+@njit(cache=True)
+def _member_forces_substeps(substeps, records, pressures, load, external, h, start_positions, arguments):
+    """``substep.member_forces`` as the substep loop calls it, ``substeps`` times. (numba's
+    cache of this function keeps the member_forces it was compiled with: after editing
+    substep.py, delete apam_gym/__pycache__'s numba files, as batch_world's docstring says.)"""
+    for _ in range(substeps):
+        member_forces(records, pressures, load, external, h, h, True, False, start_positions, arguments)
+
+
+def _member_forces_seconds(world, substeps: int, repeats: int) -> float:
+    """Seconds of one env step's member forces (``substeps`` calls) at the batch's
+    current state, the minimum over ``repeats``: on copies of every array they write, so
+    the batch goes on as if never asked."""
+    arguments = type(world._force_arguments)(*[np.copy(value) if isinstance(value, np.ndarray) else value
+                                               for value in world._force_arguments])
+    external = world._gravity_accelerations.copy()
+    external[:, world.apex] += world.load / world.template.masses[world.apex]
+    call = (world._substep_records.copy(), world._substep_pressures.copy(), world.load.copy(), external,
+            world.scene.time_step / substeps, world.step_start[0].copy(), arguments)
+    _member_forces_substeps(1, *call)  # (compiled, or read from numba's cache, once)
+    timings = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        _member_forces_substeps(substeps, *call)
+        timings.append(time.perf_counter() - start)
+    return min(timings)
+
+
+def vector_step_breakdown(env_id: str, num_envs: int = 64, steps: int = 200, seed: int = 0) -> StepBreakdown:
+    """``StepBreakdown`` of ``steps`` adapter steps of random actions after a warm-up: the
+    substep loop and the statics timed around their calls in the step, the member forces
+    re-run after each step on copies of the batch's state."""
+    from apam_gym.sb3 import make_sb3_vec_env
+
+    venv = make_sb3_vec_env(env_id, num_envs=num_envs)
+    venv.seed(seed)
+    venv.reset()
+    world = venv.env.world
+    spent = {"loop": 0.0, "statics": 0.0}
+
+    def timed(name: str, function):
+        def call(*args):
+            start = time.perf_counter()
+            result = function(*args)
+            spent[name] += time.perf_counter() - start
+            return result
+        return call
+
+    world._run_substeps = timed("loop", world._run_substeps)
+    world.apex_stiffness = timed("statics", world.apex_stiffness)
+    substeps = world.substeps_per_step()
+    space = venv.action_space
+    space.seed(seed)
+    actions = [np.array([space.sample() for _ in range(num_envs)]) for _ in range(64)]
+    for action in actions[:10]:  # warm-up
+        venv.step(action)
+    spent.update(loop=0.0, statics=0.0)
+    total = forces = 0.0
+    for j in range(steps):
+        start = time.perf_counter()
+        venv.step(actions[j % len(actions)])
+        total += time.perf_counter() - start
+        forces += _member_forces_seconds(world, substeps, repeats=1)
+    per_step = 1e6 / steps
+    return StepBreakdown(env_id, num_envs, substeps, total * per_step, spent["loop"] * per_step,
+                         forces * per_step, spent["statics"] * per_step)
+
+
+def format_breakdown_table(rows: Sequence[StepBreakdown]) -> str:
+    lines = [
+        "| env id | trusses | substeps | step us | substep loop us | of it member forces us | of it pymunk us "
+        "| apex statics us | Python us | pymunk-only ceiling steps/s |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for row in rows:
+        lines.append(
+            f"| `{row.env_id}` | {row.num_envs} | {row.substeps} | {row.step_us:,.0f} | "
+            f"{row.loop_us:,.0f} ({100 * row.loop_us / row.step_us:.0f} %) | {row.member_forces_us:,.0f} | "
+            f"{row.pymunk_us:,.0f} ({100 * row.pymunk_us / row.step_us:.0f} %) | {row.statics_us:,.0f} | "
+            f"{row.python_us:,.0f} ({100 * row.python_us / row.step_us:.0f} %) | "
+            f"{row.pymunk_ceiling_steps_per_second:,.0f} |")
+    return "\n".join(lines)
 
 
 def plot_vector_rows(rows: Sequence[VectorEnvRow], path: str) -> None:

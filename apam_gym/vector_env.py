@@ -113,6 +113,9 @@ class ApamVectorEnv(VectorEnv):
         self._steps = np.zeros(num_envs, dtype=int)
         self._previous_action = np.zeros((num_envs, 2 * n))
         self._loads = np.zeros((num_envs, 2))
+        # every truss's unit direction of the apex stiffness (stiffness_direction), set
+        # where its load is: a load holds over many steps
+        self._directions = np.zeros((num_envs, 2))
         self._done = np.zeros(num_envs, dtype=bool)
         self._starts = np.zeros((num_envs, 2))
         self._targets = np.zeros((num_envs, 2))
@@ -134,6 +137,7 @@ class ApamVectorEnv(VectorEnv):
             self._targets[k] = self.tasks[k].target(0)  # fixed over the episode unless moving
             if self.task_config.has_stiffness_goal:
                 self._goals[k] = self.tasks[k].stiffness_goal
+        self._directions[trusses] = stiffness_direction(self._loads[trusses], self.task_config.stiffness_direction)
         self._steps[trusses] = 0
         self._previous_action[trusses] = self.pneumatics.action_from_command(pressures)
         self._starts[trusses] = apex_start
@@ -203,11 +207,14 @@ class ApamVectorEnv(VectorEnv):
         if load in ("none", "constant"):
             return
         if load == "random":
-            due = np.flatnonzero(self._steps % self.tasks[0].hold_steps == 0).tolist()
+            due = np.flatnonzero(self._steps % self.tasks[0].hold_steps == 0)
         else:
-            due = range(self.num_envs)
-        for k in due:
+            due = np.arange(self.num_envs)
+        if due.size == 0:
+            return
+        for k in due.tolist():
             self._loads[k] = self.tasks[k].load(int(self._steps[k]))
+        self._directions[due] = stiffness_direction(self._loads[due], self.task_config.stiffness_direction)
 
     # -- observation, reward and info ----------------------------------------------------
     def _observe(self, substeps: np.ndarray, reasons: list[str | None], failed: np.ndarray,
@@ -222,8 +229,7 @@ class ApamVectorEnv(VectorEnv):
         target = self._targets.copy()
         lengths = world.lengths()
         tensions, _ = world.tensions_and_stiffnesses(lengths, world.pressures)
-        directions = stiffness_direction(self._loads, config.stiffness_direction)
-        k_apex = world.apex_stiffness(directions)
+        k_apex = world.apex_stiffness(self._directions)
         goals = self._goals.copy() if config.has_stiffness_goal else None
         error = apex - target
         info: dict[str, Any] = {

@@ -13,7 +13,13 @@ import pymunk
 import pytest
 
 import apam_gym
-from apam_gym.speed import _bare_space, format_single_env_table, single_env_row
+from apam_gym.speed import (
+    _bare_space,
+    format_breakdown_table,
+    format_single_env_table,
+    single_env_row,
+    vector_step_breakdown,
+)
 
 
 def _kinds(space: pymunk.Space) -> dict[str, int]:
@@ -47,3 +53,35 @@ def test_speed_row_reports_the_envs_substeps():
     assert row.overhead == row.floor_steps_per_second / row.unwrapped_steps_per_second
     table = format_single_env_table([row])
     assert "apam_gym/Single-v0" in table and table.count("\n") == 2
+
+
+def test_breakdown_leaves_the_batch_as_it_was():
+    """The breakdown re-runs the member forces after each step: on copies, so the batch's
+    trajectory is bit for bit that of a batch never asked (a write into the batch's own
+    damping history or positions would change the next step)."""
+    from apam_gym.sb3 import make_sb3_vec_env
+    from apam_gym.speed import _member_forces_seconds
+
+    def trajectory(asked: bool) -> list[np.ndarray]:
+        venv = make_sb3_vec_env("apam_gym/Triangle-v0", num_envs=3)
+        venv.seed(4)
+        observations = [venv.reset()]
+        rng = np.random.default_rng(0)
+        for _ in range(12):
+            observations.append(venv.step(rng.uniform(-1, 1, (3, 4)).astype(np.float32))[0])
+            if asked:
+                _member_forces_seconds(venv.env.world, venv.env.world.substeps_per_step(), repeats=2)
+        return observations
+
+    for plain, asked in zip(trajectory(False), trajectory(True), strict=True):
+        np.testing.assert_array_equal(plain, asked)
+
+
+def test_breakdown_parts_lie_within_the_step():
+    row = vector_step_breakdown("apam_gym/Triangle-v0", num_envs=4, steps=10)
+    # the timers sit where they should: each part measured, and within what holds it
+    assert 0 < row.member_forces_us < row.loop_us < row.step_us
+    assert 0 < row.statics_us < row.step_us - row.loop_us
+    assert row.pymunk_us > 0
+    table = format_breakdown_table([row])
+    assert "apam_gym/Triangle-v0" in table and table.count("\n") == 2
