@@ -451,6 +451,10 @@ def test_other_invalid_arguments() -> None:
 def test_solver_failure_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
     import apam_gym.membrane as membrane
 
+    # the contact onset is solved once per geometry and kept (lru_cache): solved here, at the
+    # module's node budget, so that the failure below is the cell's whatever ran before in
+    # this process (an xdist worker that had not solved it failed at the onset instead)
+    contact_onset(radius=R, membrane_length=L0)
     monkeypatch.setattr(membrane, "_MAX_NODES", 150)  # too few for tol = 1e-10
     assert issubclass(MembraneSolveError, ValueError)
     with pytest.raises(MembraneSolveError, match=r"did not converge for cell_length = 0\.03 m"):
