@@ -630,8 +630,7 @@ class BatchWorld:
         self.step_start = (self.positions.copy(), self.velocities.copy())
         self.start_pressures = self.pressures.copy()
         self._frozen[:] = False
-        external = self._gravity_accelerations.copy()  # and the apex load's
-        external[:, self.apex] += self.load / self.template.masses[self.apex]
+        external = self._external_accelerations()
         if self._substep_length is not None and self._substep_length != h:
             self._shift_velocities((h - self._substep_length) / 2 / self._substep_length)
         previous_h = -1.0 if self._previous_h is None else self._previous_h
@@ -657,6 +656,12 @@ class BatchWorld:
                 reasons[k] = reasons[k] or (
                     f"substeps = {substeps} is too few to integrate this step stably")
         return substeps, reasons
+
+    def _external_accelerations(self) -> np.ndarray:
+        """(N, nodes, 2) every node's acceleration from gravity and the apex ``load``."""
+        external = self._gravity_accelerations.copy()
+        external[:, self.apex] += self.load / self.template.masses[self.apex]
+        return external
 
     def _shift_velocities(self, fraction: float) -> None:
         """v += fraction * (last kick) for trusses whose last kick was smooth (on the state

@@ -67,6 +67,16 @@ def _rate(run, steps: int, repeats: int) -> float:
     return statistics.median(rates)
 
 
+def _timed(function, spent: dict[str, float], name: str):
+    """``function``, adding the seconds of every call to ``spent[name]``."""
+    def call(*args):
+        start = time.perf_counter()
+        result = function(*args)
+        spent[name] += time.perf_counter() - start
+        return result
+    return call
+
+
 # random actions drawn before the timing and taken in turn: Gymnasium's Box.sample costs
 # about 30 us a call, a tenth of an env step, which is no part of the env
 _ACTION_POOL = 1024
@@ -324,22 +334,14 @@ def training_share(env_id: str, num_envs: int = 64, timesteps: int = 32_768, see
     from apam_gym.sb3 import make_sb3_vec_env
 
     venv = make_sb3_vec_env(env_id, num_envs=num_envs)
-    spent = [0.0]
-    step_wait = venv.step_wait
-
-    def timed_step_wait():
-        started = time.perf_counter()
-        result = step_wait()
-        spent[0] += time.perf_counter() - started
-        return result
-
-    venv.step_wait = timed_step_wait
+    spent = {"env": 0.0}
+    venv.step_wait = _timed(venv.step_wait, spent, "env")
     model = PPO("MlpPolicy", VecNormalize(VecMonitor(venv)), n_steps=max(2048 // num_envs, 8),
                 batch_size=256, seed=seed, device="cpu")
     started = time.perf_counter()
     model.learn(timesteps)
     wall = time.perf_counter() - started
-    return TrainingShare(env_id, num_envs, timesteps, wall, spent[0])
+    return TrainingShare(env_id, num_envs, timesteps, wall, spent["env"])
 
 
 # -- where a vector step's time goes --------------------------------------------------------
@@ -387,14 +389,13 @@ def _member_forces_substeps(substeps, records, pressures, load, external, h, sta
 def _member_forces_seconds(world, substeps: int, repeats: int) -> float:
     """Seconds of one env step's member forces (``substeps`` calls) at the batch's
     current state, the minimum over ``repeats``: on copies of every array they write, so
-    the batch goes on as if never asked."""
+    the batch goes on as if never asked. (The first call in a process also compiles them,
+    or reads numba's cache.)"""
     arguments = type(world._force_arguments)(*[np.copy(value) if isinstance(value, np.ndarray) else value
                                                for value in world._force_arguments])
-    external = world._gravity_accelerations.copy()
-    external[:, world.apex] += world.load / world.template.masses[world.apex]
-    call = (world._substep_records.copy(), world._substep_pressures.copy(), world.load.copy(), external,
-            world.scene.time_step / substeps, world.step_start[0].copy(), arguments)
-    _member_forces_substeps(1, *call)  # (compiled, or read from numba's cache, once)
+    call = (world._substep_records.copy(), world._substep_pressures.copy(), world.load.copy(),
+            world._external_accelerations(), world.scene.time_step / substeps, world.step_start[0].copy(),
+            arguments)
     timings = []
     for _ in range(repeats):
         start = time.perf_counter()
@@ -414,23 +415,15 @@ def vector_step_breakdown(env_id: str, num_envs: int = 64, steps: int = 200, see
     venv.reset()
     world = venv.env.world
     spent = {"loop": 0.0, "statics": 0.0}
-
-    def timed(name: str, function):
-        def call(*args):
-            start = time.perf_counter()
-            result = function(*args)
-            spent[name] += time.perf_counter() - start
-            return result
-        return call
-
-    world._run_substeps = timed("loop", world._run_substeps)
-    world.apex_stiffness = timed("statics", world.apex_stiffness)
+    world._run_substeps = _timed(world._run_substeps, spent, "loop")
+    world.apex_stiffness = _timed(world.apex_stiffness, spent, "statics")
     substeps = world.substeps_per_step()
     space = venv.action_space
     space.seed(seed)
     actions = [np.array([space.sample() for _ in range(num_envs)]) for _ in range(64)]
     for action in actions[:10]:  # warm-up
         venv.step(action)
+    _member_forces_seconds(world, substeps, repeats=1)  # (compiled, or read from numba's cache)
     spent.update(loop=0.0, statics=0.0)
     total = forces = 0.0
     for j in range(steps):
