@@ -20,6 +20,16 @@ forces reach pymunk and how long a substep is:
   (tests/test_vector_env.py), without a Python call per substep. pymunk moves no
   position after that, so the same call also projects an overshooting truss onto its
   limits, and the loop writes those positions back once the substep is done.
+- **An idle length limit is left out of pymunk's step.** A member's ``SlideJoint`` acts
+  only while its length is outside its limits: inside them pymunk's pre-step zeroes its
+  impulse and direction, and its impulses are then exactly zero, yet pymunk still pays
+  its pre-step (a ``pow`` among it) and its solver iterations every substep. The loop
+  hands pymunk's step an array of the space's constraints without every member joint
+  that was inside its limits at the last substep and will be inside them, by more than
+  ``IDLE_MARGIN`` of its stroke, at the positions this substep's pre-step reads
+  (``_select_joints``): the step does the same arithmetic on every body, in the same
+  order, as with all of them (tests/test_vector_env.py holds the loop to pymunk's own
+  API bit for bit). Random actions leave 1.3 % of the triangle's members at a limit.
 - **One substep length for the batch, fixed per scene.** ``substeps = 0`` (the default)
   takes ``ceil(time_step * omega_scene / BATCH_STABILITY)`` equal substeps per env step
   (``RIGID_BATCH_STABILITY`` with rigid members),
@@ -59,6 +69,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pymunk
@@ -96,8 +107,8 @@ from apam_gym.world import (
     add_ground,
 )
 
-__all__ = ["BATCH_SOLVER_ITERATIONS", "BATCH_STABILITY", "RIGID_BATCH_STABILITY", "TRUSS_SPACING", "BatchWorld",
-           "BatchedWorld", "scene_omega_bound"]
+__all__ = ["BATCH_SOLVER_ITERATIONS", "BATCH_STABILITY", "IDLE_MARGIN", "RIGID_BATCH_STABILITY", "TRUSS_SPACING",
+           "BatchWorld", "BatchedWorld", "LimitJoints", "scene_omega_bound"]
 
 # h * omega_scene of the batch's default substeps (the leapfrog is stable below 2, and
 # omega_scene bounds the frequency of every state, so every truss stays below 1.8), and of
@@ -122,6 +133,11 @@ BATCH_SOLVER_ITERATIONS = 7
 # reach of any of them (the shipped strokes are 13 cm), so their node circles never share
 # a bounding box.
 TRUSS_SPACING = 2.0
+# Fraction of a member's stroke inside each of its limits within which the loop counts its
+# SlideJoint idle (``_select_joints``). The loop's length of the joint differs from the one
+# pymunk's pre-step computes from the same positions by rounding alone, some 1e-17 m
+# (1e-16 of a stroke); 1e-9 of a 13 cm stroke is 0.13 nm.
+IDLE_MARGIN = 1e-9
 _SAMPLES = 4001  # lengths per member on which scene_omega_bound takes the model's maximum
 _GRID = 401  # lattice points per axis of a single free node's positions (scene_omega_bound)
 _GRID_MARGIN = 1.05  # on omega^2, for member directions between lattice points
@@ -280,6 +296,25 @@ def _substep_constants(world: World, models: list, member_group: np.ndarray) -> 
         guide_directions=np.array([direction for _, direction in world.guides], dtype=float).reshape(-1, 2),
         weights=world.gravity_forces()[np.asarray(world.free, dtype=int)], has_ground=world.scene.ground is not None,
         ground_height=0.0 if world.scene.ground is None else float(world.scene.ground))
+
+
+class LimitJoints(NamedTuple):
+    """The space's constraints as ``_select_joints`` hands them to pymunk's step: C of
+    them, in the order cpSpaceStep runs them (``chipmunk.space_constraints``)."""
+
+    slot: int  # address of the space's constraints pointer (chipmunk.SPACE_CONSTRAINTS)
+    header: int  # address of ``words``: the struct cpArray the loop points the space at
+    words: np.ndarray  # (2,) int64: num and max (int32 each), the address of ``elements``
+    elements: np.ndarray  # (C,) int64: the constraints pymunk's next step runs
+    addresses: np.ndarray  # (C,) int64: every constraint of the space
+    member: np.ndarray  # (C,) bool: a member's SlideJoint (the others always run)
+    record_a: np.ndarray  # (C,) int64: the body record of its first end, -1 for a fixed node
+    record_b: np.ndarray
+    anchor_a: np.ndarray  # (C, 2) a fixed end's position in the space
+    anchor_b: np.ndarray
+    inner_low: np.ndarray  # (C,) lengths (m) strictly between which it is idle
+    inner_high: np.ndarray
+    idle: np.ndarray  # (C,) bool: inside its limits at the last substep (scratch)
 
 
 class BatchWorld:
@@ -446,6 +481,7 @@ class BatchWorld:
         self._body_addresses = chipmunk.body_addresses([body for bodies in self._bodies for body in bodies])
         self._space_address = chipmunk.address(space._space)
         self._step_address = chipmunk.space_step_address()
+        self._limit_joints = self._build_limit_joints()
         R = len(self._body_addresses)
         self._substep_records = np.zeros((R, 4))
         self._write_forces = np.zeros((R, 2))
@@ -459,6 +495,37 @@ class BatchWorld:
             if node in guide_of:
                 self._row_guides[j::len(self.free)] = guide_of[node]
                 self._row_guided[j::len(self.free)] = True
+
+    def _build_limit_joints(self) -> LimitJoints:
+        """``_select_joints``'s table of the space's constraints."""
+        addresses = chipmunk.space_constraints(self.space)
+        C = len(addresses)
+        row_of = {int(address): row for row, address in enumerate(addresses.tolist())}
+        member = np.zeros(C, dtype=bool)
+        records = np.full((2, C), -1, dtype=np.int64)
+        anchors = np.zeros((2, C, 2))
+        inner = np.zeros((2, C))
+        F = len(self.free)
+        record_of = {node: j for j, node in enumerate(self.free.tolist())}
+        margin = IDLE_MARGIN * self.stroke
+        for k, joints in enumerate(self._joints):
+            for i, (ends, joint) in enumerate(zip(self.members.tolist(), joints[:len(self.members)], strict=True)):
+                row = row_of[chipmunk.address(joint._constraint)]
+                member[row] = True
+                for side, node in enumerate(ends):
+                    if node in record_of:
+                        records[side, row] = k * F + record_of[node]
+                    else:
+                        anchors[side, row] = self.origins[k] + self.start_positions[node]
+                inner[:, row] = self.min_lengths[i] + margin[i], self.max_lengths[i] - margin[i]
+        for bodies in self._bodies:  # a joint's end is its body's position: no centre of gravity off it
+            if any(tuple(body.center_of_gravity) != (0.0, 0.0) for body in bodies):
+                raise RuntimeError("a node body's centre of gravity is off its position")
+        elements = addresses.copy()
+        words = np.array([C | (C << 32), elements.ctypes.data], dtype=np.int64)
+        return LimitJoints(self._space_address + chipmunk.SPACE_CONSTRAINTS, words.ctypes.data, words, elements,
+                           addresses, member, records[0], records[1], anchors[0], anchors[1], inner[0], inner[1],
+                           np.zeros(C, dtype=bool))
 
     # -- state -------------------------------------------------------------------------
     def _write(self, positions: np.ndarray, velocities: np.ndarray) -> None:
@@ -639,7 +706,8 @@ class BatchWorld:
                                         self._decays(substeps, h, pneumatics.time_constant),
                                         self._substep_pressures, self.load, external, previous_h,
                                         self.step_start[0], self._substep_records, self._row_guides,
-                                        self._row_guided, self._kick_constants, self._force_arguments)
+                                        self._row_guided, self._kick_constants, self._force_arguments,
+                                        self._limit_joints)
         self._previous_h = None if previous_h < 0 else previous_h
         self._fresh[:] = False
         self._substep_length = h
@@ -712,7 +780,7 @@ class BatchWorld:
 @njit(cache=True, error_model="numpy")
 def _substeps(step_address, space_address, bodies, substeps, h, start_pressures, command, decay, pressures, load,
               external, previous_h, start_positions, records, row_guides, row_guided, kick_constants,
-              force_arguments):
+              force_arguments, limit_joints):
     """One env step of the batch: ``substeps`` of pymunk's steps of length ``h``, the
     member forces of each computed at its new positions (``substep.member_forces``), in
     compiled code throughout. The chambers relax exactly toward ``command`` from
@@ -730,8 +798,10 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
     substep, where the contact's normal turns over). A truss ``member_forces`` froze is
     held at its step's start, at rest. A truss placed anew (``fresh``) takes its first
     substep from its true velocities and then gets the leapfrog's missing half kick
-    (``_start_leapfrog``, ``World._start_leapfrog``'s). Returns the damping history's
-    substep length (``previous_h``; negative: none)."""
+    (``_start_leapfrog``, ``World._start_leapfrog``'s). Each step runs the space's
+    constraints without the idle member joints (``_select_joints``: the space points at
+    ``limit_joints``'s array for the loop, at its own again after it). Returns the damping
+    history's substep length (``previous_h``; negative: none)."""
     a = force_arguments  # (named once here: a reference-counted read per use in the loop)
     origins, free_nodes, member_a, member_b, has_ground, damped = (a.origins, a.free_nodes, a.member_a, a.member_b,
                                                                    a.has_ground, a.damped)
@@ -740,6 +810,9 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
     min_lengths, max_lengths, ground_height, impact_acceleration = kick_constants
     R, F = bodies.shape[0], free_nodes.shape[0]
     N, n = command.shape[0], command.shape[1]
+    own_constraints = chipmunk.load_word(limit_joints.slot)
+    chipmunk.store_word(limit_joints.slot, limit_joints.header)
+    limit_joints.idle[:] = False  # (a state written between steps may have moved any joint)
     for j in range(substeps):
         for k in range(N):
             for i in range(n):
@@ -765,6 +838,7 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
         for r in range(R):
             chipmunk.store(bodies[r] + chipmunk.FORCE, forces[r, 0])
             chipmunk.store(bodies[r] + chipmunk.FORCE + 8, forces[r, 1])
+        _select_joints(records, limit_joints)
         chipmunk.space_step(step_address, space_address, h)
         if landed.any() or overshoot.any():
             for r in range(R):
@@ -794,7 +868,34 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
                     _start_leapfrog(bodies[k * F:(k + 1) * F], origins[k], velocities[k], free_nodes, member_a,
                                     member_b, min_lengths, max_lengths, has_ground, ground_height,
                                     h * impact_acceleration, h, positions[k].copy())
+    chipmunk.store_word(limit_joints.slot, own_constraints)
     return previous_h
+
+
+@njit(cache=True)
+def _select_joints(records, joints):
+    """The constraints pymunk's coming step runs, into ``joints.elements`` in the space's
+    order: all but the idle member joints, those inside their limits by ``IDLE_MARGIN``
+    at ``records``' positions (what the step's pre-step will read) and at the last
+    substep's. Such a joint's last pre-step found it inside, so its impulse and direction
+    are zero and stay so; the pre-step it skips would find it inside again; with a zero
+    direction its cached impulse and its iterations apply nothing (SlideJoint's
+    ``applyImpulse`` returns at once)."""
+    count = 0
+    for c in range(joints.addresses.shape[0]):
+        run = True
+        if joints.member[c]:
+            a, b = joints.record_a[c], joints.record_b[c]
+            ax, ay = (records[a, 0], records[a, 1]) if a >= 0 else (joints.anchor_a[c, 0], joints.anchor_a[c, 1])
+            bx, by = (records[b, 0], records[b, 1]) if b >= 0 else (joints.anchor_b[c, 0], joints.anchor_b[c, 1])
+            length = math.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+            inside = joints.inner_low[c] < length < joints.inner_high[c]
+            run = not (inside and joints.idle[c])
+            joints.idle[c] = inside
+        if run:
+            joints.elements[count] = joints.addresses[c]
+            count += 1
+    joints.words[0] = count | (joints.addresses.shape[0] << 32)
 
 
 @njit(cache=True, error_model="numpy")

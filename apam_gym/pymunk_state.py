@@ -77,7 +77,7 @@ _BODY_MASS, _BODY_POSITION, _BODY_VELOCITY, _BODY_ANGLE, _BODY_BIAS = (
 # sleepingComponents, shapeIDCounter 16, staticShapes, dynamicShapes, constraints 19,
 # arbiters 20 (struct cpArray: int num, int max, void **arr)
 _SPACE_STAMP, _SPACE_DT, _SPACE_BODIES, _SPACE_IDS = 10, 11, 12, 16
-_SPACE_CONSTRAINTS, _SPACE_ARBITERS = 19, 20
+_SPACE_CONSTRAINTS, _SPACE_ARBITERS = chipmunk.SPACE_CONSTRAINTS // 8, 20
 # struct cpArbiter's value fields (declared in pymunk's cdef, so accessed by name; those
 # this pymunk declares); its contacts and shapes are saved apart
 _ARBITER_FIELDS = tuple(

@@ -27,7 +27,8 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
     errors = []
 
     def run(step_address, space_address, addresses, substeps, h, start_pressures, command, decay, pressures, load,
-            external, previous_h, start_positions, records, row_guides, row_guided, kick_constants, arguments):
+            external, previous_h, start_positions, records, row_guides, row_guided, kick_constants, arguments,
+            limit_joints):
         ends = (np.arange(1, substeps + 1) * h)[:, None, None, None]
         ends[-1] = world.scene.time_step
         schedule = relax_pressures(start_pressures[None], command[None], ends, time_constant)

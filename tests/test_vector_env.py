@@ -11,6 +11,7 @@ from gymnasium.vector import AutoresetMode
 from pymunk_substeps import substeps_through_pymunks_api
 
 import apam_gym  # noqa: F401  (registers the ids)
+from apam_gym import chipmunk, pymunk_state
 from apam_gym.batch_world import BatchWorld, scene_omega_bound
 from apam_gym.env import ApamEnv, start_pressures
 from apam_gym.world import NODE_RADIUS, World
@@ -371,7 +372,6 @@ def test_chipmunk_layout_is_proved_on_the_running_pymunk():
     installed pymunk, and the check refuses a layout off by one field for each of them
     (two fields swapped, or an offset 8 or 16 bytes away), naming the field: a pymunk whose
     structs moved would otherwise be misread silently."""
-    from apam_gym import chipmunk
     offsets = chipmunk.LAYOUT
     assert set(offsets) == {"mass", "position", "velocity", "force", "angle", "transform", "velocity bias"}
     assert chipmunk.layout_mismatches(offsets) == []
@@ -392,8 +392,10 @@ def test_compiled_substeps_are_pymunks_own_steps():
     ``relax_pressures``'s. On every id, two batches of three trusses with the same
     seeded random actions; the reference must take the projection branch and the frozen
     branch (a truss given a NaN load) and land a fast node, so that each write path is
-    compared. An offset off by one field, a force one substep late, or a position written
-    without its transform differs at the first contact."""
+    compared. An offset off by one field, a force one substep late, a position written
+    without its transform, or a member joint left out of a step it acts in (or out of the
+    pre-step that clears its impulse once it is idle: checked by making the loop skip
+    every joint found inside its limits) differs at the first contact."""
     used = {"projected": 0, "landed": 0, "frozen": 0}
     for env_id in IDS:
         trajectories = []
@@ -432,6 +434,35 @@ def test_compiled_substeps_are_pymunks_own_steps():
         ends.append(np.concatenate([world.positions, world.velocities]))
     assert np.array_equal(ends[0], ends[1])
     assert used["projected"] > 0 and used["landed"] > 0 and used["frozen"] > 0, used
+
+
+def test_idle_limit_joints_are_left_out_of_pymunks_step():
+    """The loop runs pymunk's step without the member joints that are idle (inside their
+    limits) and with those that act. Two triangles: one at rest at its start pressures,
+    mid-stroke; one driven by the accuracy bench's inflated beam (p_in maximum, p_out at
+    a quarter) onto its taut limits, where its joints hold its apex. After a step the
+    last substep's array holds the second's two joints alone; after the loop the space
+    holds its own array of all four again, which pymunk_state reads to save it."""
+    env = ApamEnv("triangle")
+    world = BatchWorld(env.scene, 2)
+    positions, velocities, pressures = _start(env, 2)
+    world.set_state(np.arange(2), positions, velocities, pressures)
+    joints = world._limit_joints
+    no_load = np.zeros((2, 2))
+    world.step(pressures, no_load, env.pneumatics)
+    assert joints.words[0] & 0xFFFFFFFF == 0
+    lower, upper = env.pneumatics.lower, env.pneumatics.upper
+    command = pressures.copy()
+    command[1, :, 0] = upper[:, 0]
+    command[1, :, 1] = lower[:, 1] + 0.25 * (upper[:, 1] - lower[:, 1])
+    for _ in range(10):
+        world.step(command, no_load, env.pneumatics)
+    assert np.max(world.lengths()[1] - world.max_lengths) > -1e-12  # on a taut limit
+    truss_1 = {chipmunk.address(joint._constraint) for joint in world._joints[1]}
+    assert joints.words[0] & 0xFFFFFFFF == 2
+    assert set(joints.elements[:2].tolist()) == truss_1
+    assert sorted(chipmunk.space_constraints(world.space).tolist()) == sorted(joints.addresses.tolist())
+    pymunk_state.save(world.space)
 
 
 @pytest.mark.parametrize("env_id", IDS)
