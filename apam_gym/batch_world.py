@@ -482,6 +482,10 @@ class BatchWorld:
         self._space_address = chipmunk.address(space._space)
         self._step_address = chipmunk.space_step_address()
         self._limit_joints = self._build_limit_joints()
+        # per truss, the addresses of its pymunk state a reset clears (its warm starts)
+        self._warm_starts = np.array([pymunk_state.warm_start_addresses(joints, bodies)
+                                      for joints, bodies in zip(self._joints, self._bodies, strict=True)],
+                                     dtype=np.int64)
         R = len(self._body_addresses)
         self._substep_records = np.zeros((R, 4))
         self._write_forces = np.zeros((R, 2))
@@ -554,8 +558,7 @@ class BatchWorld:
         self.velocities[trusses[:, None], self.free] = np.asarray(velocities)[:, self.free]
         self.pressures[trusses] = pressures
         self._write(self.positions[:, self.free], self.velocities[:, self.free])
-        for k in trusses.tolist():
-            pymunk_state.clear_warm_starts(self._joints[k], self._bodies[k])
+        chipmunk.clear_words(self._warm_starts[trusses])  # a fresh space's warm starts
         self._fresh[trusses] = True
         self._kick_valid[trusses] = False
         self._frozen[trusses] = False

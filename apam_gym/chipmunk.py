@@ -45,6 +45,7 @@ __all__ = [
     "address",
     "body_addresses",
     "check_layout",
+    "clear_words",
     "layout_mismatches",
     "load",
     "load_word",
@@ -176,6 +177,13 @@ def write_bodies(bodies, state):
         place_body(where, state[r, 0], state[r, 1])
         store(where + VELOCITY, state[r, 2])
         store(where + VELOCITY + 8, state[r, 3])
+
+
+@njit(cache=True)
+def clear_words(addresses):
+    """Zero the float64 at every address of ``addresses`` (any shape)."""
+    for where in addresses.ravel():
+        store(where, 0.0)
 
 
 @njit(cache=True)

@@ -43,7 +43,7 @@ from pymunk._chipmunk import ffi, lib
 
 from apam_gym import chipmunk
 
-__all__ = ["LayoutError", "clear_warm_starts", "restore", "save"]
+__all__ = ["LayoutError", "restore", "save", "warm_start_addresses"]
 
 
 class LayoutError(RuntimeError):
@@ -305,15 +305,18 @@ def restore(space: pymunk.Space, state: dict[str, Any]) -> None:
     arbiters[0] = state["active"]
 
 
-def clear_warm_starts(constraints: list[pymunk.Constraint], bodies: list[pymunk.Body]) -> None:
-    """Forget the joints' accumulated impulses and the bodies' bias velocities, as a fresh
-    space has them: for a truss of a batch placed anew (a reset) among others that go on,
-    whose joints would otherwise warm-start the new episode with the old one's impulses."""
+def warm_start_addresses(constraints: list[pymunk.Constraint], bodies: list[pymunk.Body]) -> list[int]:
+    """The addresses of the doubles that hold what a fresh space does not have: every
+    joint's accumulated impulse (its warm start) and every body's bias velocities
+    (``v_bias``, ``w_bias``), after checking each struct's layout. A batch zeroes a truss's
+    when it places the truss anew (a reset, ``chipmunk.clear_words``) among others that go
+    on, whose joints would otherwise warm-start the new episode with the old one's
+    impulses."""
+    addresses = []
     for constraint in constraints:
-        words, i, size = _joint(constraint)
-        for k in range(size):
-            words[i + k] = 0.0
+        words, index, size = _joint(constraint)
+        addresses += [_address(words + index + k) for k in range(size)]
     for body in bodies:
         words = _body(body)
-        for k in range(3):
-            words[_BODY_BIAS + k] = 0.0
+        addresses += [_address(words + _BODY_BIAS + k) for k in range(3)]
+    return addresses

@@ -13,7 +13,10 @@ so the reward is at most 0. A non-positive apex stiffness (a mechanism, or an un
 configuration) counts as the ``ln 1000`` cap, and so does an infinite one (constraints
 holding the apex rigidly along the direction). ``reward_terms`` and ``is_success`` compute
 them for a whole batch of trusses in one compiled pass (numba): every env step asks for
-them, and numpy's calls on a few entries cost more than the arithmetic.
+them, and numpy's calls on a few entries cost more than the arithmetic. They broadcast
+their arguments together; the envs, whose arrays are rows already, call
+``outcome_rows``, the same kernels without the broadcasting (which cost 10 us a call,
+more than the kernels).
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from numba import njit
 from numpy.typing import ArrayLike
 
 __all__ = ["LOADS", "SMALLEST_STIFFNESS_GOAL", "STIFFNESS_CEILING", "STIFFNESS_FLOOR", "STIFFNESS_GOALS",
-           "TARGETS", "Task", "TaskConfig", "is_success", "log_stiffness_errors", "reward_terms",
+           "TARGETS", "Task", "TaskConfig", "is_success", "log_stiffness_errors", "outcome_rows", "reward_terms",
            "stiffness_direction"]
 
 TARGETS = ("fixed", "random", "moving")
@@ -223,6 +226,41 @@ def is_success(config: TaskConfig, apex: ArrayLike, target: ArrayLike, apex_stif
     return success.reshape(shape)[()]
 
 
+def outcome_rows(config: TaskConfig, apex: np.ndarray, target: np.ndarray, apex_stiffness: np.ndarray,
+                 stiffness_goal: np.ndarray | None, action: np.ndarray | None, previous_action: np.ndarray | None,
+                 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """``reward_terms`` and ``is_success`` of M trusses given as rows, without the
+    broadcasting: apex and target (M, 2), apex stiffness and goal (M,) (goal None without
+    one), action and previous action (M, 2 n) float arrays; the actions None for the
+    success alone (the terms are then an empty dict). Returns the terms, (M,) each, and
+    the (M,) success, from the kernels the broadcasting functions run."""
+    M = apex.shape[0]
+    has_goal, has_action = stiffness_goal is not None, action is not None
+    if (apex.shape != (M, 2) or target.shape != (M, 2) or apex_stiffness.shape != (M,)
+            or (has_goal and stiffness_goal.shape != (M,))
+            or (has_action and (action.ndim != 2 or action.shape[0] != M or previous_action.shape != action.shape))):
+        raise ValueError(f"outcome_rows takes rows of M = {M} trusses: apex and target (M, 2), stiffness and goal "
+                         f"(M,), actions (M, 2 n); got {apex.shape}, {target.shape}, {apex_stiffness.shape}, "
+                         f"{None if stiffness_goal is None else stiffness_goal.shape}, "
+                         f"{None if action is None else action.shape}, "
+                         f"{None if previous_action is None else previous_action.shape}")
+    goal = stiffness_goal if has_goal else apex_stiffness  # (unread without a goal)
+    success = np.empty(M, dtype=bool)
+    _success_rows(apex, target, apex_stiffness, goal, has_goal, config.success_distance,
+                  config.success_stiffness_ratio, success)
+    if not has_action:
+        return {}, success
+    position, stiffness_term, smoothness = np.empty((3, M))
+    _reward_rows(apex, target, apex_stiffness, goal, has_goal, action, previous_action, config.position_weight,
+                 config.position_scale, config.stiffness_weight, config.smoothness_weight, _LOG_STIFFNESS_CAP,
+                 _SMALLEST_NORMAL, position, stiffness_term, smoothness)
+    terms = {"position": position}
+    if has_goal:
+        terms["stiffness"] = stiffness_term
+    terms["smoothness"] = smoothness
+    return terms, success
+
+
 def _rows(*arrays: tuple[ArrayLike, tuple[int, ...]]) -> tuple[tuple[int, ...], list[np.ndarray]]:
     """``(array, row shape)`` pairs broadcast together by numpy's rules, each array to
     ``batch + row shape`` (a ValueError where they do not broadcast): the batch shape,
@@ -380,13 +418,19 @@ class Task:
         action: np.ndarray, previous_action: np.ndarray,
     ) -> dict[str, float]:
         """This episode's named reward terms (``reward_terms``, the batched function)."""
-        terms = reward_terms(self.config, apex, target, apex_stiffness, self.stiffness_goal,
-                             action, previous_action)
-        return {name: float(value) for name, value in terms.items()}
+        terms, _ = outcome_rows(self.config, *self._rows(apex, target, apex_stiffness),
+                                np.asarray(action, dtype=float)[None], np.asarray(previous_action, dtype=float)[None])
+        return {name: float(value[0]) for name, value in terms.items()}
 
     def log_stiffness_error(self, apex_stiffness: float) -> float:
         """|ln(k / k_goal)|, capped at ln 1000 (also for k <= 0 and k = inf)."""
         return float(log_stiffness_errors(apex_stiffness, self.stiffness_goal))
 
     def is_success(self, apex: np.ndarray, target: np.ndarray, apex_stiffness: float) -> bool:
-        return bool(is_success(self.config, apex, target, apex_stiffness, self.stiffness_goal))
+        return bool(outcome_rows(self.config, *self._rows(apex, target, apex_stiffness), None, None)[1][0])
+
+    def _rows(self, apex: np.ndarray, target: np.ndarray, apex_stiffness: float) -> tuple:
+        """``outcome_rows``' apex, target, stiffness and goal rows of this one truss."""
+        goal = None if self.stiffness_goal is None else np.array([self.stiffness_goal], dtype=float)
+        return (np.asarray(apex, dtype=float)[None], np.asarray(target, dtype=float)[None],
+                np.array([apex_stiffness], dtype=float), goal)

@@ -162,7 +162,8 @@ class ApamVectorEnv(VectorEnv):
         restarting = np.flatnonzero(self._done) if next_step else np.zeros(0, dtype=int)
         self._update_loads()
         substeps, reasons = self.world.step(commands, self._loads, self.pneumatics)
-        failed = np.array([reason is not None for reason in reasons], dtype=bool)
+        failed = (np.zeros(self.num_envs, dtype=bool) if reasons.count(None) == self.num_envs
+                  else np.array([reason is not None for reason in reasons], dtype=bool))
         if failed.any():  # their state is their step's start, as the single env restores it
             k = np.flatnonzero(failed)
             start_positions, start_velocities = self.world.step_start
@@ -243,24 +244,21 @@ class ApamVectorEnv(VectorEnv):
             "load": self._loads.copy(),
             "substeps": np.asarray(substeps, dtype=int),
             "numerical_failure": failed.copy(),  # (step goes on using failed)
-            "is_success": task_module.is_success(config, apex, target, k_apex, goals),
         }
+        terms, info["is_success"] = task_module.outcome_rows(config, apex, target, k_apex, goals, actions,
+                                                             self._previous_action)
         if goals is not None:
             info["stiffness_goal"] = goals
         if failed.any():
             info["failure_reason"] = np.array([reason or "" for reason in reasons], dtype=object)
             info["_failure_reason"] = failed.copy()
-        every = np.ones(self.num_envs, dtype=bool)  # every truss has the key: its mask
-        for key in list(info):
-            if not key.startswith("_") and f"_{key}" not in info:
-                info[f"_{key}"] = every.copy()
+        unmasked = [f"_{key}" for key in info if key[0] != "_" and f"_{key}" not in info]
+        info.update(zip(unmasked, np.ones((len(unmasked), self.num_envs), dtype=bool), strict=True))  # all have them
         observation = flat_observations(self.pneumatics, apex, self._starts, world.velocities[:, scene.apex], target,
                                         world.pressures, lengths, world.min_lengths, world.max_lengths,
                                         self._loads if config.has_load else None, goals, k_apex)
-        terms = task_module.reward_terms(config, apex, target, k_apex, goals, actions,
-                                         self._previous_action)
         info["reward_terms"] = {name: value.copy() for name, value in terms.items()}
-        info["_reward_terms"] = every.copy()
+        info["_reward_terms"] = np.ones(self.num_envs, dtype=bool)
         return observation, info, terms
 
     def close_extras(self, **kwargs: Any) -> None:

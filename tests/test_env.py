@@ -149,6 +149,42 @@ def test_batched_reward_terms_and_success_broadcast_as_numpy():
             reward_terms(config, *bad)
 
 
+def test_outcome_rows_are_the_reward_and_success_of_each_row():
+    """task.outcome_rows (the envs' call: rows, no broadcasting) against _reward_formula and
+    the documented success test row by row (to 1e-15 relative), with and without a goal,
+    on strided rows as the vector env passes them (the apex column of its positions);
+    without actions it gives the success alone; rows of different lengths, or an action
+    row of another width than the previous one, raise a ValueError naming the shapes
+    (the kernels check no bounds: they would read past a short row)."""
+    from apam_gym.task import outcome_rows
+
+    config = TaskConfig()
+    rng = np.random.default_rng(12)
+    positions = rng.normal(0, 0.004, (5, 3, 2))  # (trusses, nodes, 2); the apex is node 2
+    apex, target = positions[:, 2], rng.normal(0, 0.004, (5, 2))
+    k, goal = rng.uniform(95, 125, 5), rng.uniform(100, 120, 5)
+    k[:3] = [0.0, np.inf, -5.0]
+    action, previous = rng.uniform(-1, 1, (5, 4)), rng.uniform(-1, 1, (5, 4))
+    for g in (goal, None):
+        terms, success = outcome_rows(config, apex, target, k, g, action, previous)
+        assert success.shape == (5,) and success.dtype == bool
+        for m in range(5):
+            goal_here = None if g is None else float(g[m])
+            expected = _reward_formula(config, apex[m], target[m], float(k[m]), goal_here, action[m], previous[m])
+            assert set(terms) == set(expected)
+            for key, value in expected.items():
+                assert terms[key][m] == pytest.approx(value, rel=1e-15, abs=1e-15), (key, m)
+            close = math.dist(apex[m], target[m]) <= config.success_distance
+            held = goal_here is None or abs(float(k[m]) / goal_here - 1.0) <= config.success_stiffness_ratio
+            assert success[m] == (close and held), m
+        alone, success_alone = outcome_rows(config, apex, target, k, g, None, None)
+        assert alone == {} and np.array_equal(success_alone, success)
+    for bad in ((apex, target[:4], k, goal, action, previous), (apex, target, k, goal[:4], action, previous),
+                (apex, target, k, goal, action, previous[:, :3])):
+        with pytest.raises(ValueError, match="rows of M = 5 trusses"):
+            outcome_rows(config, *bad)
+
+
 @pytest.fixture(autouse=True)
 def _headless_sdl(monkeypatch):
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")

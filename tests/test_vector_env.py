@@ -465,6 +465,38 @@ def test_idle_limit_joints_are_left_out_of_pymunks_step():
     pymunk_state.save(world.space)
 
 
+def test_a_truss_placed_anew_goes_on_as_in_a_fresh_space():
+    """``set_state`` clears a truss's pymunk history (its joints' accumulated impulses, its
+    bodies' bias velocities), so a truss placed anew among others continues bit for bit
+    as the same truss alone in a new space. The truss is placed where the history would
+    show: on the taut limits it was pushed onto, moving outward through one of them, so
+    its joints act at the first substep and would apply the impulses they held (without
+    the clearing its apex differs by 5e-20 m after a step)."""
+    env = ApamEnv("triangle")
+    old = BatchWorld(env.scene, 2)
+    positions, velocities, pressures = _start(env, 2)
+    old.set_state(np.arange(2), positions, velocities, pressures)
+    lower, upper = env.pneumatics.lower, env.pneumatics.upper
+    command = pressures.copy()
+    command[:, :, 0] = upper[:, 0]  # the accuracy bench's inflated beam: onto the taut limits
+    command[:, :, 1] = lower[:, 1] + 0.25 * (upper[:, 1] - lower[:, 1])
+    for _ in range(10):
+        old.step(command, np.zeros((2, 2)), env.pneumatics)
+    apex, (a, b) = env.scene.apex, old.members[1]
+    assert abs(old.lengths()[0, 1] - old.max_lengths[1]) < 1e-12  # on its taut limit
+    placed = (old.positions[:1].copy(), np.zeros_like(old.positions[:1]), old.pressures[:1].copy())
+    outward = placed[0][0, apex] - placed[0][0, a if b == apex else b]
+    placed[1][0, apex] = 0.05 * outward / np.linalg.norm(outward)
+    fresh = BatchWorld(env.scene, 1)
+    for world in (old, fresh):
+        world.set_state(np.array([0]), *placed)
+    for _ in range(3):
+        old.step(command, np.zeros((2, 2)), env.pneumatics)
+        fresh.step(command[:1], np.zeros((1, 2)), env.pneumatics)
+        assert np.array_equal(old.positions[0], fresh.positions[0])
+        assert np.array_equal(old.velocities[0], fresh.velocities[0])
+
+
 @pytest.mark.parametrize("env_id", IDS)
 def test_a_failing_truss_is_truncated_alone(env_id):
     """A truss that fails (here: its apex load turns NaN for a step, so that its member
