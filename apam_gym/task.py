@@ -403,9 +403,12 @@ class Task:
             block = step // self._hold_steps
             if block != self._load_block:  # a new hold period: uniform in the disk
                 self._load_block = block
-                magnitude = config.load_random_max * math.sqrt(self._rng.uniform())
-                angle = self._rng.uniform(0, 2 * math.pi)
-                self._random_load = magnitude * np.array([math.cos(angle), math.sin(angle)])
+                # the radius's and the angle's uniform draws in one call (the same two
+                # doubles, bit for bit, as rng.uniform() and rng.uniform(0, 2 pi))
+                radius_draw, angle_draw = self._rng.random(2).tolist()
+                magnitude = config.load_random_max * math.sqrt(radius_draw)
+                angle = 2 * math.pi * angle_draw
+                self._random_load = np.array([magnitude * math.cos(angle), magnitude * math.sin(angle)])
             return self._random_load.copy()
         return np.zeros(2)
 

@@ -213,8 +213,8 @@ class ApamVectorEnv(VectorEnv):
             due = np.arange(self.num_envs)
         if due.size == 0:
             return
-        for k in due.tolist():
-            self._loads[k] = self.tasks[k].load(int(self._steps[k]))
+        self._loads[due] = [self.tasks[k].load(step) for k, step in zip(due.tolist(), self._steps[due].tolist(),
+                                                                         strict=True)]
         self._directions[due] = stiffness_direction(self._loads[due], self.task_config.stiffness_direction)
 
     # -- observation, reward and info ----------------------------------------------------
