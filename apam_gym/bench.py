@@ -553,7 +553,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                 share = training_share(env_id, timesteps=args.train_steps)
                 print(f"SB3 PPO on {env_id}, {share.num_envs} trusses, {share.timesteps:,} steps: "
                       f"{share.wall_seconds:.1f} s wall ({share.timesteps / share.wall_seconds:,.0f} steps/s), "
-                      f"the env {share.env_seconds:.2f} s = {100 * share.env_share:.1f} %", flush=True)
+                      f"the env {share.env_seconds:.2f} s = {100 * share.env_share:.1f} %; on average "
+                      f"{share.grounded:.1f} of the {share.num_envs} trusses rested on their ground", flush=True)
     if args.command == "regularisation":
         print(regularisation_table())
     if args.command == "accuracy":

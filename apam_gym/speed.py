@@ -14,7 +14,9 @@ median over repeats of:
 * the native vector env at ``VECTOR_SIZES`` trusses against its batched floor;
 * where a vector step's time goes (``StepBreakdown``): pymunk's steps, the member forces,
   the apex statics and the Python around them, and the rate pymunk's steps alone allow;
-* the env's share of an SB3 PPO run's wall time (``training_share``).
+* the env's share of an SB3 PPO run's wall time (``training_share``), and how many of
+  its trusses rest on their ground there (``grounded_trusses``): a contact costs pymunk
+  more than anything else of an idle truss.
 """
 
 from __future__ import annotations
@@ -33,11 +35,12 @@ from numba import njit
 
 from apam_gym.env import ApamEnv
 from apam_gym.substep import member_forces
-from apam_gym.world import JOINT_ERROR_BIAS, add_ground
+from apam_gym.world import JOINT_ERROR_BIAS, NODE_RADIUS, add_ground
 
 __all__ = ["VECTOR_SIZES", "SingleEnvRow", "StepBreakdown", "TrainingShare", "VectorEnvRow",
            "batched_floor_steps_per_second", "floor_steps_per_second", "format_breakdown_table",
-           "format_single_env_table", "format_vector_env_table", "plot_vector_rows", "single_env_row",
+           "format_single_env_table", "format_vector_env_table", "grounded_trusses", "plot_vector_rows",
+           "single_env_row",
            "training_share", "vector_env_row", "vector_step_breakdown"]
 
 
@@ -318,16 +321,27 @@ class TrainingShare:
     timesteps: int
     wall_seconds: float
     env_seconds: float
+    grounded: float  # mean over the run's env steps of grounded_trusses
 
     @property
     def env_share(self) -> float:
         return self.env_seconds / self.wall_seconds
 
 
+def grounded_trusses(world) -> int:
+    """How many of a batch's trusses have a free node within ``NODE_RADIUS`` of their
+    ground (0 without one)."""
+    if world.scene.ground is None:
+        return 0
+    heights = world.positions[:, world.free, 1] - world.scene.ground
+    return int(np.count_nonzero(np.any(heights <= NODE_RADIUS, axis=1)))
+
+
 def training_share(env_id: str, num_envs: int = 64, timesteps: int = 32_768, seed: int = 0) -> TrainingShare:
     """Train SB3 PPO (its default hyperparameters but a rollout of 2048 steps over the
     batch and minibatches of 256) on the SB3 adapter of the native vector env, and time
-    the adapter's ``step_wait`` calls: the env's share of the run's wall time."""
+    the adapter's ``step_wait`` calls: the env's share of the run's wall time. Counts the
+    grounded trusses after every step, outside the timing."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
@@ -335,13 +349,20 @@ def training_share(env_id: str, num_envs: int = 64, timesteps: int = 32_768, see
 
     venv = make_sb3_vec_env(env_id, num_envs=num_envs)
     spent = {"env": 0.0}
-    venv.step_wait = _timed(venv.step_wait, spent, "env")
+    timed_step, grounded = _timed(venv.step_wait, spent, "env"), []
+
+    def step_wait():
+        result = timed_step()
+        grounded.append(grounded_trusses(venv.env.world))
+        return result
+
+    venv.step_wait = step_wait
     model = PPO("MlpPolicy", VecNormalize(VecMonitor(venv)), n_steps=max(2048 // num_envs, 8),
                 batch_size=256, seed=seed, device="cpu")
     started = time.perf_counter()
     model.learn(timesteps)
     wall = time.perf_counter() - started
-    return TrainingShare(env_id, num_envs, timesteps, wall, spent["env"])
+    return TrainingShare(env_id, num_envs, timesteps, wall, spent["env"], statistics.fmean(grounded))
 
 
 # -- where a vector step's time goes --------------------------------------------------------

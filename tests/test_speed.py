@@ -17,6 +17,7 @@ from apam_gym.speed import (
     _bare_space,
     format_breakdown_table,
     format_single_env_table,
+    grounded_trusses,
     single_env_row,
     vector_step_breakdown,
 )
@@ -85,3 +86,24 @@ def test_breakdown_parts_lie_within_the_step():
     assert row.pymunk_us > 0
     table = format_breakdown_table([row])
     assert "apam_gym/Triangle-v0" in table and table.count("\n") == 2
+
+
+def test_grounded_trusses_counts_the_trusses_on_their_ground():
+    """Of three triangles, the two whose apexes collapse onto the table (full vacuum
+    inside, nothing outside: the accuracy bench's collapse) count, the one left standing
+    at its start pressures does not; a scene without a ground has none."""
+    from apam_gym.batch_world import BatchWorld
+    from apam_gym.env import ApamEnv, start_pressures
+
+    env = ApamEnv("triangle")
+    world = BatchWorld(env.scene, 3)
+    start = np.repeat(start_pressures(env.pneumatics)[None], 3, axis=0)
+    positions = np.repeat(world.start_positions[None], 3, axis=0)
+    world.set_state(np.arange(3), positions, np.zeros_like(positions), start)
+    command = start.copy()
+    command[1:, :, 0], command[1:, :, 1] = env.pneumatics.lower[:, 0], 0.0
+    for _ in range(30):
+        world.step(command, np.zeros((3, 2)), env.pneumatics)
+    assert world.positions[0, env.scene.apex, 1] > 0.05  # standing
+    assert grounded_trusses(world) == 2
+    assert grounded_trusses(BatchWorld(ApamEnv("single").scene, 2)) == 0
