@@ -29,7 +29,7 @@ forces reach pymunk and how long a substep is:
   ``IDLE_MARGIN`` of its stroke, at the positions this substep's pre-step reads
   (``_select_joints``): the step does the same arithmetic on every body, in the same
   order, as with all of them (tests/test_vector_env.py holds the loop to pymunk's own
-  API bit for bit). Random actions leave 1.3 % of the triangle's members at a limit.
+  API bit for bit). Most member joints are idle most of the time.
 - **One substep length for the batch, fixed per scene.** ``substeps = 0`` (the default)
   takes ``ceil(time_step * omega_scene / BATCH_STABILITY)`` equal substeps per env step
   (``RIGID_BATCH_STABILITY`` with rigid members),
