@@ -53,7 +53,7 @@ forces reach pymunk and how long a substep is:
 world (``ApamEnv(integrator="batch")``, the default).
 
 numba caches the compiled functions by their own file: ``_substeps`` calls
-``substep.member_forces`` and reads ``chipmunk``'s offsets, ``_finish_step`` calls
+``substep.member_forces`` and ``chipmunk``'s intrinsics and reads its offsets, ``_finish_step`` calls
 ``substep``'s ``record_kicks`` and ``truss_checks``, and a cached copy does not notice
 when those files change. After editing them in a checkout, delete
 ``apam_gym/__pycache__``'s numba files; tests/test_vector_env.py's comparison of the
@@ -133,10 +133,11 @@ BATCH_SOLVER_ITERATIONS = 7
 # reach of any of them (the shipped strokes are 13 cm), so their node circles never share
 # a bounding box.
 TRUSS_SPACING = 2.0
-# Fraction of a member's stroke inside each of its limits within which the loop counts its
-# SlideJoint idle (``_select_joints``). The loop's length of the joint differs from the one
-# pymunk's pre-step computes from the same positions by rounding alone, some 1e-17 m
-# (1e-16 of a stroke); 1e-9 of a 13 cm stroke is 0.13 nm.
+# Fraction of a member's stroke next to each of its limits where the loop does not count
+# its SlideJoint idle (``_select_joints``): idle is strictly inside both limits by more than
+# this. The loop's length of the joint differs from the one pymunk's pre-step computes from
+# the same positions by rounding alone, some 1e-17 m (1e-16 of a stroke); 1e-9 of a 13 cm
+# stroke is 0.13 nm.
 IDLE_MARGIN = 1e-9
 _SAMPLES = 4001  # lengths per member on which scene_omega_bound takes the model's maximum
 _GRID = 401  # lattice points per axis of a single free node's positions (scene_omega_bound)
@@ -300,11 +301,13 @@ def _substep_constants(world: World, models: list, member_group: np.ndarray) -> 
 
 class LimitJoints(NamedTuple):
     """The space's constraints as ``_select_joints`` hands them to pymunk's step: C of
-    them, in the order cpSpaceStep runs them (``chipmunk.space_constraints``)."""
+    them, in the order cpSpaceStep runs them (``pymunk_state.constraint_array``)."""
 
-    slot: int  # address of the space's constraints pointer (chipmunk.SPACE_CONSTRAINTS)
+    slot: int  # address of the space's constraints pointer
+    own: int  # address of the space's own struct cpArray of them
     header: int  # address of ``words``: the struct cpArray the loop points the space at
-    words: np.ndarray  # (2,) int64: num and max (int32 each), the address of ``elements``
+    words: np.ndarray  # (2,) int64: num and max (two C ints, ``counts``), the address of ``elements``
+    counts: np.ndarray  # (2,) int32 view of words[0]: num and max
     elements: np.ndarray  # (C,) int64: the constraints pymunk's next step runs
     addresses: np.ndarray  # (C,) int64: every constraint of the space
     member: np.ndarray  # (C,) bool: a member's SlideJoint (the others always run)
@@ -434,6 +437,10 @@ class BatchWorld:
         space = pymunk.Space()
         space.gravity = tuple(self.gravity)
         space.iterations = BATCH_SOLVER_ITERATIONS
+        if hasattr(space, "solver_mode"):  # pymunk >= 7.4: its baseline contact solver, whatever its default
+            # (the accelerated one, which it may take in a step without constraints, as
+            # _select_joints can leave one, orders the contacts otherwise)
+            space.solver_mode = pymunk.SolverMode.BASELINE
         static = space.static_body
         columns = math.ceil(math.sqrt(N))
         self.origins = np.array([(TRUSS_SPACING * (k % columns), TRUSS_SPACING * (k // columns))
@@ -501,8 +508,11 @@ class BatchWorld:
                 self._row_guided[j::len(self.free)] = True
 
     def _build_limit_joints(self) -> LimitJoints:
-        """``_select_joints``'s table of the space's constraints."""
-        addresses = chipmunk.space_constraints(self.space)
+        """``_select_joints``'s table of the space's constraints. The batch builds every
+        one of them itself, without pre- or post-solve callbacks (a left-out joint's would
+        not run), and its space never sleeps (cpSpaceStep would then edit the array)."""
+        slot, own, addresses = pymunk_state.constraint_array(self.space)
+        addresses = np.array(addresses, dtype=np.int64)
         C = len(addresses)
         row_of = {int(address): row for row, address in enumerate(addresses.tolist())}
         member = np.zeros(C, dtype=bool)
@@ -526,10 +536,16 @@ class BatchWorld:
             if any(tuple(body.center_of_gravity) != (0.0, 0.0) for body in bodies):
                 raise RuntimeError("a node body's centre of gravity is off its position")
         elements = addresses.copy()
-        words = np.array([C | (C << 32), elements.ctypes.data], dtype=np.int64)
-        return LimitJoints(self._space_address + chipmunk.SPACE_CONSTRAINTS, words.ctypes.data, words, elements,
-                           addresses, member, records[0], records[1], anchors[0], anchors[1], inner[0], inner[1],
-                           np.zeros(C, dtype=bool))
+        words = np.array([0, elements.ctypes.data], dtype=np.int64)
+        counts = words[:1].view(np.int32)
+        counts[:] = C  # num and max
+        return LimitJoints(slot, own, words.ctypes.data, words, counts, elements, addresses, member, records[0],
+                           records[1], anchors[0], anchors[1], inner[0], inner[1], np.zeros(C, dtype=bool))
+
+    def _restore_constraints(self) -> None:
+        """Point the space at its own constraint array again (the loop does, unless it
+        raised)."""
+        chipmunk.set_word(self._limit_joints.slot, self._limit_joints.own)
 
     # -- state -------------------------------------------------------------------------
     def _write(self, positions: np.ndarray, velocities: np.ndarray) -> None:
@@ -704,13 +720,20 @@ class BatchWorld:
         if self._substep_length is not None and self._substep_length != h:
             self._shift_velocities((h - self._substep_length) / 2 / self._substep_length)
         previous_h = -1.0 if self._previous_h is None else self._previous_h
-        previous_h = self._run_substeps(self._step_address, self._space_address, self._body_addresses, substeps, h,
-                                        self.start_pressures, command,
-                                        self._decays(substeps, h, pneumatics.time_constant),
-                                        self._substep_pressures, self.load, external, previous_h,
-                                        self.step_start[0], self._substep_records, self._row_guides,
-                                        self._row_guided, self._kick_constants, self._force_arguments,
-                                        self._limit_joints)
+        if self.space.sleep_time_threshold != math.inf:
+            raise ValueError("a BatchWorld's space must not sleep (sleep_time_threshold must stay inf): "
+                             "its substep loop leaves idle joints out of pymunk's constraint array")
+        try:
+            previous_h = self._run_substeps(self._step_address, self._space_address, self._body_addresses, substeps,
+                                            h, self.start_pressures, command,
+                                            self._decays(substeps, h, pneumatics.time_constant),
+                                            self._substep_pressures, self.load, external, previous_h,
+                                            self.step_start[0], self._substep_records, self._row_guides,
+                                            self._row_guided, self._kick_constants, self._force_arguments,
+                                            self._limit_joints)
+        except BaseException:
+            self._restore_constraints()
+            raise
         self._previous_h = None if previous_h < 0 else previous_h
         self._fresh[:] = False
         self._substep_length = h
@@ -813,8 +836,13 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
     min_lengths, max_lengths, ground_height, impact_acceleration = kick_constants
     R, F = bodies.shape[0], free_nodes.shape[0]
     N, n = command.shape[0], command.shape[1]
-    own_constraints = chipmunk.load_word(limit_joints.slot)
-    chipmunk.store_word(limit_joints.slot, limit_joints.header)
+    # only a space as the batch built it: its own array in place, holding its C constraints
+    # (a constraint added since, such as the speed bench's springs, runs with all the others)
+    C = limit_joints.addresses.shape[0]
+    select = (chipmunk.load_word(limit_joints.slot) == limit_joints.own
+              and chipmunk.load_int(limit_joints.own) == C)
+    if select:
+        chipmunk.store_word(limit_joints.slot, limit_joints.header)
     limit_joints.idle[:] = False  # (a state written between steps may have moved any joint)
     for j in range(substeps):
         for k in range(N):
@@ -841,7 +869,8 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
         for r in range(R):
             chipmunk.store(bodies[r] + chipmunk.FORCE, forces[r, 0])
             chipmunk.store(bodies[r] + chipmunk.FORCE + 8, forces[r, 1])
-        _select_joints(records, limit_joints)
+        if select:
+            _select_joints(records, limit_joints)
         chipmunk.space_step(step_address, space_address, h)
         if landed.any() or overshoot.any():
             for r in range(R):
@@ -871,7 +900,8 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
                     _start_leapfrog(bodies[k * F:(k + 1) * F], origins[k], velocities[k], free_nodes, member_a,
                                     member_b, min_lengths, max_lengths, has_ground, ground_height,
                                     h * impact_acceleration, h, positions[k].copy())
-    chipmunk.store_word(limit_joints.slot, own_constraints)
+    if select:
+        chipmunk.store_word(limit_joints.slot, limit_joints.own)
     return previous_h
 
 
@@ -883,7 +913,14 @@ def _select_joints(records, joints):
     substep's. Such a joint's last pre-step found it inside, so its impulse and direction
     are zero and stay so; the pre-step it skips would find it inside again; with a zero
     direction its cached impulse and its iterations apply nothing (SlideJoint's
-    ``applyImpulse`` returns at once)."""
+    ``applyImpulse`` returns at once; its cached impulse adds +0.0 to the velocities,
+    which changes none but a -0.0, and a node's velocity is never -0.0 unless gravity
+    has a -0.0 component). What the skipped pre-step would have written besides (its
+    anchors, mass and bias) is written again by the next pre-step that runs it before
+    anything reads it, and ``pymunk_state`` saves only the impulse. The batch's joints
+    carry no pre- or post-solve callbacks and its space does not sleep
+    (``BatchWorld._build_limit_joints``), the two other things a left-out joint would
+    miss."""
     count = 0
     for c in range(joints.addresses.shape[0]):
         run = True
@@ -898,7 +935,7 @@ def _select_joints(records, joints):
         if run:
             joints.elements[count] = joints.addresses[c]
             count += 1
-    joints.words[0] = count | (joints.addresses.shape[0] << 32)
+    joints.counts[0] = count
 
 
 @njit(cache=True, error_model="numpy")

@@ -38,7 +38,6 @@ __all__ = [
     "LAYOUT",
     "MASS",
     "POSITION",
-    "SPACE_CONSTRAINTS",
     "TRANSFORM",
     "VELOCITY",
     "VELOCITY_BIAS",
@@ -48,9 +47,10 @@ __all__ = [
     "clear_words",
     "layout_mismatches",
     "load",
+    "load_int",
     "load_word",
     "place_body",
-    "space_constraints",
+    "set_word",
     "space_step",
     "space_step_address",
     "store",
@@ -69,11 +69,6 @@ ANGLE = 112  # cpFloat a, then w (angular velocity) at 120
 ANGULAR_VELOCITY = 120
 TRANSFORM = 136  # cpTransform (a, b, c, d, tx, ty): body.position reads tx, ty
 VELOCITY_BIAS = 192  # cpVect v_bias: the contacts' position correction, spent by the next step
-# Byte offset of cpSpace's constraints (a struct cpArray *: int num, int max, void **arr),
-# the array cpSpaceStep reads at its start and runs every constraint of: after iterations,
-# gravity, damping, five settings, userData, stamp, curr_dt, four body arrays,
-# shapeIDCounter, staticShapes and dynamicShapes (apam_gym.pymunk_state checks it).
-SPACE_CONSTRAINTS = 152
 
 
 @intrinsic
@@ -91,6 +86,15 @@ def store(typingctx, where, value):
         builder.store(args[1], builder.inttoptr(args[0], ir.DoubleType().as_pointer()))
         return context.get_dummy_value()
     return types.void(types.int64, types.float64), codegen
+
+
+@intrinsic
+def load_int(typingctx, where):
+    """The C int (int32) at address ``where``, as an int64."""
+    def codegen(context, builder, signature, args):
+        value = builder.load(builder.inttoptr(args[0], ir.IntType(32).as_pointer()))
+        return builder.sext(value, ir.IntType(64))
+    return types.int64(types.int64), codegen
 
 
 @intrinsic
@@ -127,23 +131,13 @@ def address(pointer) -> int:
     return int(ffi.cast("uintptr_t", pointer))
 
 
+def set_word(where: int, value: int) -> None:
+    """Write the pointer-sized ``value`` at address ``where``, from Python."""
+    ffi.cast("uintptr_t *", where)[0] = value
+
+
 def space_step_address() -> int:
     return address(ffi.addressof(lib, "cpSpaceStep"))
-
-
-def space_constraints(space: pymunk.Space) -> np.ndarray:
-    """(C,) int64 addresses of the space's cpConstraint structs in the order cpSpaceStep
-    runs them (its constraints array), after checking they are pymunk's constraints of
-    the space (RuntimeError if not: the array is not at ``SPACE_CONSTRAINTS``)."""
-    array = ffi.cast("uintptr_t *", space._space)[SPACE_CONSTRAINTS // 8]
-    num, size = ffi.cast("int *", array)[0], ffi.cast("int *", array)[1]
-    expected = sorted(address(constraint._constraint) for constraint in space.constraints)
-    elements = ffi.cast("uintptr_t **", array)[1] if 0 <= num <= size else None
-    found = [] if elements is None else [int(elements[i]) for i in range(num)]
-    if sorted(found) != expected:
-        raise RuntimeError(f"pymunk {pymunk.version} lays out its space differently from what apam_gym.chipmunk "
-                           f"knows: the array at byte {SPACE_CONSTRAINTS} does not hold the space's constraints")
-    return np.array(found, dtype=np.int64)
 
 
 def body_addresses(bodies) -> np.ndarray:

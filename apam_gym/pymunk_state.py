@@ -43,7 +43,7 @@ from pymunk._chipmunk import ffi, lib
 
 from apam_gym import chipmunk
 
-__all__ = ["LayoutError", "restore", "save", "warm_start_addresses"]
+__all__ = ["LayoutError", "constraint_array", "restore", "save", "warm_start_addresses"]
 
 
 class LayoutError(RuntimeError):
@@ -77,7 +77,7 @@ _BODY_MASS, _BODY_POSITION, _BODY_VELOCITY, _BODY_ANGLE, _BODY_BIAS = (
 # sleepingComponents, shapeIDCounter 16, staticShapes, dynamicShapes, constraints 19,
 # arbiters 20 (struct cpArray: int num, int max, void **arr)
 _SPACE_STAMP, _SPACE_DT, _SPACE_BODIES, _SPACE_IDS = 10, 11, 12, 16
-_SPACE_CONSTRAINTS, _SPACE_ARBITERS = chipmunk.SPACE_CONSTRAINTS // 8, 20
+_SPACE_CONSTRAINTS, _SPACE_ARBITERS = 19, 20
 # struct cpArbiter's value fields (declared in pymunk's cdef, so accessed by name; those
 # this pymunk declares); its contacts and shapes are saved apart
 _ARBITER_FIELDS = tuple(
@@ -191,6 +191,17 @@ def _space(space: pymunk.Space) -> tuple[Any, Any]:
     _check(sorted(_array(pointers[_SPACE_CONSTRAINTS])) == sorted(constraints),
            "the space's constraints")
     return words, pointers
+
+
+def constraint_array(space: pymunk.Space) -> tuple[int, int, list[int]]:
+    """Where the space keeps its constraints for cpSpaceStep, after checking its layout
+    (``_space``, which also checks the array holds pymunk's constraints of the space): the
+    address of its ``constraints`` pointer, the address of the struct cpArray it points
+    at, and the cpConstraint addresses in that array's order, the order cpSpaceStep runs
+    them in. (BatchWorld's substep loop points the space at an array of its own.)"""
+    _, pointers = _space(space)
+    return (_address(space._space) + 8 * _SPACE_CONSTRAINTS, int(pointers[_SPACE_CONSTRAINTS]),
+            _array(pointers[_SPACE_CONSTRAINTS]))
 
 
 def _cached_arbiters(space: pymunk.Space) -> list[Any]:

@@ -35,7 +35,7 @@ from numba import njit
 
 from apam_gym.env import ApamEnv
 from apam_gym.substep import member_forces
-from apam_gym.world import JOINT_ERROR_BIAS, NODE_RADIUS, add_ground
+from apam_gym.world import CONTACT_FRACTION, JOINT_ERROR_BIAS, add_ground
 
 __all__ = ["VECTOR_SIZES", "SingleEnvRow", "StepBreakdown", "TrainingShare", "VectorEnvRow",
            "batched_floor_steps_per_second", "floor_steps_per_second", "format_breakdown_table",
@@ -329,12 +329,13 @@ class TrainingShare:
 
 
 def grounded_trusses(world) -> int:
-    """How many of a batch's trusses have a free node within ``NODE_RADIUS`` of their
-    ground (0 without one)."""
+    """How many of a batch's trusses have a free node on their ground (0 without one): by
+    the statics' criterion, within ``CONTACT_FRACTION`` of the node's members' smallest
+    stroke of it or below (``World.contacts``: 0.13 mm on the shipped strokes)."""
     if world.scene.ground is None:
         return 0
     heights = world.positions[:, world.free, 1] - world.scene.ground
-    return int(np.count_nonzero(np.any(heights <= NODE_RADIUS, axis=1)))
+    return int(np.count_nonzero(np.any(heights <= CONTACT_FRACTION * world._ground_scale, axis=1)))
 
 
 def training_share(env_id: str, num_envs: int = 64, timesteps: int = 32_768, seed: int = 0) -> TrainingShare:

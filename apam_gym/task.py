@@ -234,8 +234,15 @@ def outcome_rows(config: TaskConfig, apex: np.ndarray, target: np.ndarray, apex_
     one), action and previous action (M, 2 n) float arrays; the actions None for the
     success alone (the terms are then an empty dict). Returns the terms, (M,) each, and
     the (M,) success, from the kernels the broadcasting functions run."""
-    M = apex.shape[0]
+    apex, target, apex_stiffness = (np.asarray(a, dtype=float) for a in (apex, target, apex_stiffness))
     has_goal, has_action = stiffness_goal is not None, action is not None
+    if has_action != (previous_action is not None):
+        raise ValueError("outcome_rows takes both actions or neither (the success alone)")
+    if has_goal:
+        stiffness_goal = np.asarray(stiffness_goal, dtype=float)
+    if has_action:
+        action, previous_action = np.asarray(action, dtype=float), np.asarray(previous_action, dtype=float)
+    M = apex.shape[0] if apex.ndim else -1
     if (apex.shape != (M, 2) or target.shape != (M, 2) or apex_stiffness.shape != (M,)
             or (has_goal and stiffness_goal.shape != (M,))
             or (has_action and (action.ndim != 2 or action.shape[0] != M or previous_action.shape != action.shape))):
@@ -420,8 +427,8 @@ class Task:
         self, apex: np.ndarray, target: np.ndarray, apex_stiffness: float,
         action: np.ndarray, previous_action: np.ndarray,
     ) -> dict[str, float]:
-        """This episode's named reward terms (``reward_terms``, the batched function)."""
-        terms, _ = outcome_rows(self.config, *self._rows(apex, target, apex_stiffness),
+        """This episode's named reward terms (``outcome_rows`` on this truss's row)."""
+        terms, _ = outcome_rows(self.config, *self._truss_rows(apex, target, apex_stiffness),
                                 np.asarray(action, dtype=float)[None], np.asarray(previous_action, dtype=float)[None])
         return {name: float(value[0]) for name, value in terms.items()}
 
@@ -430,9 +437,9 @@ class Task:
         return float(log_stiffness_errors(apex_stiffness, self.stiffness_goal))
 
     def is_success(self, apex: np.ndarray, target: np.ndarray, apex_stiffness: float) -> bool:
-        return bool(outcome_rows(self.config, *self._rows(apex, target, apex_stiffness), None, None)[1][0])
+        return bool(outcome_rows(self.config, *self._truss_rows(apex, target, apex_stiffness), None, None)[1][0])
 
-    def _rows(self, apex: np.ndarray, target: np.ndarray, apex_stiffness: float) -> tuple:
+    def _truss_rows(self, apex: np.ndarray, target: np.ndarray, apex_stiffness: float) -> tuple:
         """``outcome_rows``' apex, target, stiffness and goal rows of this one truss."""
         goal = None if self.stiffness_goal is None else np.array([self.stiffness_goal], dtype=float)
         return (np.asarray(apex, dtype=float)[None], np.asarray(target, dtype=float)[None],

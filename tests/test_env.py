@@ -153,10 +153,11 @@ def test_outcome_rows_are_the_reward_and_success_of_each_row():
     """task.outcome_rows (the envs' call: rows, no broadcasting) against _reward_formula and
     the documented success test row by row (to 1e-15 relative), with and without a goal,
     on strided rows as the vector env passes them (the apex column of its positions);
-    without actions it gives the success alone; rows of different lengths, or an action
-    row of another width than the previous one, raise a ValueError naming the shapes
-    (the kernels check no bounds: they would read past a short row)."""
-    from apam_gym.task import outcome_rows
+    without actions it gives the success alone; it equals reward_terms and is_success bit
+    for bit; rows of different lengths, or an action row of another width than the
+    previous one, raise a ValueError naming the shapes (the kernels check no bounds: they
+    would read past a short row), and so does one action without the other."""
+    from apam_gym.task import is_success, outcome_rows, reward_terms
 
     config = TaskConfig()
     rng = np.random.default_rng(12)
@@ -179,10 +180,16 @@ def test_outcome_rows_are_the_reward_and_success_of_each_row():
             assert success[m] == (close and held), m
         alone, success_alone = outcome_rows(config, apex, target, k, g, None, None)
         assert alone == {} and np.array_equal(success_alone, success)
+        # the broadcasting functions run the same kernels: equal bit for bit
+        broadcast = reward_terms(config, apex, target, k, g, action, previous)
+        assert all(np.array_equal(terms[key], broadcast[key]) for key in broadcast)
+        assert np.array_equal(success, is_success(config, apex, target, k, g))
     for bad in ((apex, target[:4], k, goal, action, previous), (apex, target, k, goal[:4], action, previous),
                 (apex, target, k, goal, action, previous[:, :3])):
         with pytest.raises(ValueError, match="rows of M = 5 trusses"):
             outcome_rows(config, *bad)
+    with pytest.raises(ValueError, match="both actions or neither"):
+        outcome_rows(config, apex, target, k, goal, action, None)
 
 
 @pytest.fixture(autouse=True)

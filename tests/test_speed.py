@@ -91,7 +91,8 @@ def test_breakdown_parts_lie_within_the_step():
 def test_grounded_trusses_counts_the_trusses_on_their_ground():
     """Of three triangles, the two whose apexes collapse onto the table (full vacuum
     inside, nothing outside: the accuracy bench's collapse) count, the one left standing
-    at its start pressures does not; a scene without a ground has none."""
+    at its start pressures does not, nor does an apex placed 0.5 mm above the table, but
+    one 0.1 mm above it does; a scene without a ground has none."""
     from apam_gym.batch_world import BatchWorld
     from apam_gym.env import ApamEnv, start_pressures
 
@@ -106,4 +107,10 @@ def test_grounded_trusses_counts_the_trusses_on_their_ground():
         world.step(command, np.zeros((3, 2)), env.pneumatics)
     assert world.positions[0, env.scene.apex, 1] > 0.05  # standing
     assert grounded_trusses(world) == 2
+    # the statics' criterion: within CONTACT_FRACTION of the stroke (0.13 mm) of the ground
+    for height, count in ((0.5e-3, 2), (0.1e-3, 3)):
+        placed = world.positions[:1].copy()
+        placed[0, env.scene.apex, 1] = env.scene.ground + height
+        world.set_state(np.array([0]), placed, np.zeros_like(placed), start[:1])
+        assert grounded_trusses(world) == count, height
     assert grounded_trusses(BatchWorld(ApamEnv("single").scene, 2)) == 0

@@ -5,7 +5,9 @@ from __future__ import annotations
 import math
 
 import gymnasium as gym
+import numba
 import numpy as np
+import pymunk
 import pytest
 from gymnasium.vector import AutoresetMode
 from pymunk_substeps import substeps_through_pymunks_api
@@ -450,7 +452,7 @@ def test_idle_limit_joints_are_left_out_of_pymunks_step():
     joints = world._limit_joints
     no_load = np.zeros((2, 2))
     world.step(pressures, no_load, env.pneumatics)
-    assert joints.words[0] & 0xFFFFFFFF == 0
+    assert joints.counts[0] == 0
     lower, upper = env.pneumatics.lower, env.pneumatics.upper
     command = pressures.copy()
     command[1, :, 0] = upper[:, 0]
@@ -459,10 +461,61 @@ def test_idle_limit_joints_are_left_out_of_pymunks_step():
         world.step(command, no_load, env.pneumatics)
     assert np.max(world.lengths()[1] - world.max_lengths) > -1e-12  # on a taut limit
     truss_1 = {chipmunk.address(joint._constraint) for joint in world._joints[1]}
-    assert joints.words[0] & 0xFFFFFFFF == 2
+    assert joints.counts[0] == 2
     assert set(joints.elements[:2].tolist()) == truss_1
-    assert sorted(chipmunk.space_constraints(world.space).tolist()) == sorted(joints.addresses.tolist())
+    _, own, constraints = pymunk_state.constraint_array(world.space)
+    assert own == joints.own and sorted(constraints) == sorted(joints.addresses.tolist())
     pymunk_state.save(world.space)
+
+
+def test_the_batch_loop_leaves_out_only_joints_that_act_on_nothing():
+    """Over random actions on every scene with members at their limits, every member joint
+    the last substep left out holds a zero impulse, which its next pre-step would find
+    (a left-out joint that acted would hold one). A constraint added to the batch's space
+    after it was built runs in every step: the loop then hands pymunk the space's own
+    array (a spring pulling one triangle's apex sideways moves it, the other stays on its
+    axis). And an error inside the loop leaves the space with its own array."""
+    for scene in SCENES:
+        env = ApamEnv(scene)
+        world = BatchWorld(env.scene, 4)
+        world.set_state(np.arange(4), *_start(env, 4))
+        rng = np.random.default_rng(3)
+        joints, left_out = world._limit_joints, 0
+        by_address = {chipmunk.address(j._constraint): j for truss in world._joints for j in truss}
+        for _ in range(40):
+            command = rng.uniform(env.pneumatics.lower, env.pneumatics.upper, size=(4, *env.pneumatics.lower.shape))
+            world.step(command, np.zeros((4, 2)), env.pneumatics)
+            ran = set(joints.elements[:joints.counts[0]].tolist())
+            for address in set(joints.addresses.tolist()) - ran:
+                assert by_address[address].impulse == 0.0, scene
+                left_out += 1
+        assert left_out > 0, scene
+    env = ApamEnv("triangle")
+    world = BatchWorld(env.scene, 2)
+    world.set_state(np.arange(2), *_start(env, 2))
+    apex = world._bodies[0][list(world.free).index(env.scene.apex)]
+    world.space.add(pymunk.DampedSpring(world.space.static_body, apex, (apex.position.x + 0.05, apex.position.y),
+                                        (0.0, 0.0), 0.0, 20.0, 0.0))
+    pressures = _start(env, 2)[2]
+    for _ in range(5):
+        world.step(pressures, np.zeros((2, 2)), env.pneumatics)
+    assert world.positions[0, env.scene.apex, 0] > 1e-3 and abs(world.positions[1, env.scene.apex, 0]) < 1e-12
+
+    def failing(*arguments):  # the loop raising after it pointed the space at its array
+        _point_at(arguments[-1].slot, arguments[-1].header)
+        raise RuntimeError("inside the loop")
+
+    world = BatchWorld(env.scene, 2)
+    world.set_state(np.arange(2), *_start(env, 2))
+    world._run_substeps = failing
+    with pytest.raises(RuntimeError, match="inside the loop"):
+        world.step(pressures, np.zeros((2, 2)), env.pneumatics)
+    assert pymunk_state.constraint_array(world.space)[1] == world._limit_joints.own
+
+
+@numba.njit
+def _point_at(slot, header):
+    chipmunk.store_word(slot, header)
 
 
 def test_a_truss_placed_anew_goes_on_as_in_a_fresh_space():
