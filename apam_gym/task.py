@@ -194,22 +194,16 @@ def reward_terms(config: TaskConfig, apex: ArrayLike, target: ArrayLike, apex_st
     """The named reward terms (module docstring) over a batch: positions (..., 2), stiffness
     and goal (...), actions (..., 2 n), broadcast together (numpy's rules; every term has
     the batch's shape, a numpy float for one truss); the one source of the reward of every
-    env, computed for the whole batch in one compiled pass (``_reward_rows``)."""
+    env, computed for the whole batch in one compiled pass (``_reward_rows``, through
+    ``_terms_of_rows`` as ``outcome_rows`` calls it)."""
     has_goal = stiffness_goal is not None
     width = np.shape(action)[-1:]
     shape, (apex, target, action, previous, *stiffness_and_goal) = _rows(
         (apex, (2,)), (target, (2,)), (action, width), (previous_action, width),
         *([(apex_stiffness, ()), (stiffness_goal, ())] if has_goal else []))
-    stiffness, goal = stiffness_and_goal if has_goal else (np.empty(0), np.empty(0))
-    position, stiffness_term, smoothness = np.empty((3, len(apex)))
-    _reward_rows(apex, target, stiffness, goal, has_goal, action, previous, config.position_weight,
-                 config.position_scale, config.stiffness_weight, config.smoothness_weight, _LOG_STIFFNESS_CAP,
-                 _SMALLEST_NORMAL, position, stiffness_term, smoothness)
-    terms = {"position": position.reshape(shape)[()]}
-    if has_goal:
-        terms["stiffness"] = stiffness_term.reshape(shape)[()]
-    terms["smoothness"] = smoothness.reshape(shape)[()]
-    return terms
+    stiffness, goal = stiffness_and_goal if has_goal else (np.empty(0), None)
+    terms = _terms_of_rows(config, apex, target, stiffness, goal, action, previous)
+    return {name: value.reshape(shape)[()] for name, value in terms.items()}
 
 
 def is_success(config: TaskConfig, apex: ArrayLike, target: ArrayLike, apex_stiffness: ArrayLike,
@@ -219,11 +213,8 @@ def is_success(config: TaskConfig, apex: ArrayLike, target: ArrayLike, apex_stif
     has_goal = stiffness_goal is not None
     shape, (apex, target, *stiffness_and_goal) = _rows(
         (apex, (2,)), (target, (2,)), *([(apex_stiffness, ()), (stiffness_goal, ())] if has_goal else []))
-    stiffness, goal = stiffness_and_goal if has_goal else (np.empty(0), np.empty(0))
-    success = np.empty(len(apex), dtype=bool)
-    _success_rows(apex, target, stiffness, goal, has_goal, config.success_distance,
-                  config.success_stiffness_ratio, success)
-    return success.reshape(shape)[()]
+    stiffness, goal = stiffness_and_goal if has_goal else (np.empty(0), None)
+    return _success_of_rows(config, apex, target, stiffness, goal).reshape(shape)[()]
 
 
 def outcome_rows(config: TaskConfig, apex: np.ndarray, target: np.ndarray, apex_stiffness: np.ndarray,
@@ -251,21 +242,36 @@ def outcome_rows(config: TaskConfig, apex: np.ndarray, target: np.ndarray, apex_
                          f"{None if stiffness_goal is None else stiffness_goal.shape}, "
                          f"{None if action is None else action.shape}, "
                          f"{None if previous_action is None else previous_action.shape}")
-    goal = stiffness_goal if has_goal else apex_stiffness  # (unread without a goal)
-    success = np.empty(M, dtype=bool)
-    _success_rows(apex, target, apex_stiffness, goal, has_goal, config.success_distance,
-                  config.success_stiffness_ratio, success)
+    success = _success_of_rows(config, apex, target, apex_stiffness, stiffness_goal)
     if not has_action:
         return {}, success
-    position, stiffness_term, smoothness = np.empty((3, M))
-    _reward_rows(apex, target, apex_stiffness, goal, has_goal, action, previous_action, config.position_weight,
-                 config.position_scale, config.stiffness_weight, config.smoothness_weight, _LOG_STIFFNESS_CAP,
-                 _SMALLEST_NORMAL, position, stiffness_term, smoothness)
+    return _terms_of_rows(config, apex, target, apex_stiffness, stiffness_goal, action, previous_action), success
+
+
+def _terms_of_rows(config: TaskConfig, apex: np.ndarray, target: np.ndarray, stiffness: np.ndarray,
+                   goal: np.ndarray | None, action: np.ndarray, previous: np.ndarray) -> dict[str, np.ndarray]:
+    """The reward terms (M,) of rows checked as ``outcome_rows`` checks them (stiffness
+    unread, and may be empty, without a goal): ``_reward_rows``' call."""
+    has_goal = goal is not None
+    position, stiffness_term, smoothness = np.empty((3, len(apex)))
+    _reward_rows(apex, target, stiffness, goal if has_goal else stiffness, has_goal, action, previous,
+                 config.position_weight, config.position_scale, config.stiffness_weight, config.smoothness_weight,
+                 _LOG_STIFFNESS_CAP, _SMALLEST_NORMAL, position, stiffness_term, smoothness)
     terms = {"position": position}
     if has_goal:
         terms["stiffness"] = stiffness_term
     terms["smoothness"] = smoothness
-    return terms, success
+    return terms
+
+
+def _success_of_rows(config: TaskConfig, apex: np.ndarray, target: np.ndarray, stiffness: np.ndarray,
+                     goal: np.ndarray | None) -> np.ndarray:
+    """``is_success`` (M,) of rows as ``_terms_of_rows`` takes them: ``_success_rows``' call."""
+    has_goal = goal is not None
+    success = np.empty(len(apex), dtype=bool)
+    _success_rows(apex, target, stiffness, goal if has_goal else stiffness, has_goal, config.success_distance,
+                  config.success_stiffness_ratio, success)
+    return success
 
 
 def _rows(*arrays: tuple[ArrayLike, tuple[int, ...]]) -> tuple[tuple[int, ...], list[np.ndarray]]:
