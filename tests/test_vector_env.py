@@ -22,6 +22,13 @@ SCENES = ("single", "triangle", "tripod", "tower")
 IDS = tuple(f"apam_gym/{name}-v0" for name in ("Single", "Triangle", "Tripod", "Tower"))
 
 
+def _inflated_beam(pneumatics) -> np.ndarray:
+    """(n, 2) the accuracy bench's inflated beam: p_in maximum, p_out at a quarter of its
+    range, which pushes every APAM onto its taut limit."""
+    lower, upper = pneumatics.lower, pneumatics.upper
+    return np.stack([upper[:, 0], lower[:, 1] + 0.25 * (upper[:, 1] - lower[:, 1])], axis=1)
+
+
 def _start(env: ApamEnv, count: int):
     positions = np.array([node.position for node in env.scene.nodes])
     return (np.repeat(positions[None], count, axis=0), np.zeros((count, *positions.shape)),
@@ -453,10 +460,8 @@ def test_idle_limit_joints_are_left_out_of_pymunks_step():
     no_load = np.zeros((2, 2))
     world.step(pressures, no_load, env.pneumatics)
     assert joints.counts[0] == 0
-    lower, upper = env.pneumatics.lower, env.pneumatics.upper
     command = pressures.copy()
-    command[1, :, 0] = upper[:, 0]
-    command[1, :, 1] = lower[:, 1] + 0.25 * (upper[:, 1] - lower[:, 1])
+    command[1] = _inflated_beam(env.pneumatics)
     for _ in range(10):
         world.step(command, no_load, env.pneumatics)
     assert np.max(world.lengths()[1] - world.max_lengths) > -1e-12  # on a taut limit
@@ -529,10 +534,7 @@ def test_a_truss_placed_anew_goes_on_as_in_a_fresh_space():
     old = BatchWorld(env.scene, 2)
     positions, velocities, pressures = _start(env, 2)
     old.set_state(np.arange(2), positions, velocities, pressures)
-    lower, upper = env.pneumatics.lower, env.pneumatics.upper
-    command = pressures.copy()
-    command[:, :, 0] = upper[:, 0]  # the accuracy bench's inflated beam: onto the taut limits
-    command[:, :, 1] = lower[:, 1] + 0.25 * (upper[:, 1] - lower[:, 1])
+    command = np.repeat(_inflated_beam(env.pneumatics)[None], 2, axis=0)  # onto the taut limits
     for _ in range(10):
         old.step(command, np.zeros((2, 2)), env.pneumatics)
     apex, (a, b) = env.scene.apex, old.members[1]
