@@ -297,7 +297,7 @@ class ApamEnv(gym.Env):
         self._previous_action = self.pneumatics.action_from_command(pressures)
         self._load = self.task.load(0)
         self.world.external_force = self._load
-        observation, info = self._observe(substeps=0)
+        observation, info, _ = self._observe(substeps=0)
         if self.render_mode == "human":
             self.render()
         return observation, info
@@ -313,8 +313,8 @@ class ApamEnv(gym.Env):
         if report.failure is not None:
             self.world.set_state(*last_good)
         self._step += 1
-        observation, info = self._observe(report.substeps)
-        terms = self._reward_terms(observation, info, clipped)
+        observation, info, task_terms = self._observe(report.substeps, clipped)
+        terms = self._reward_terms(observation, info, task_terms)
         self._previous_action = clipped
         info["reward_terms"] = terms
         info["numerical_failure"] = report.failure is not None
@@ -325,11 +325,13 @@ class ApamEnv(gym.Env):
         return observation, float(sum(terms.values())), False, report.failure is not None, info
 
     def _reward_terms(self, observation: Any, info: dict[str, Any],
-                      action: np.ndarray) -> dict[str, float]:
-        return self.task.reward_terms(info["apex_position"], info["target"],
-                                      info["apex_stiffness"], action, self._previous_action)
+                      task_terms: dict[str, float]) -> dict[str, float]:
+        """The step's reward terms, given the task's (``Task.reward_terms``)."""
+        return task_terms
 
-    def _observe(self, substeps: int) -> tuple[Any, dict[str, Any]]:
+    def _observe(self, substeps: int, action: np.ndarray | None = None) -> tuple[Any, dict[str, Any], dict]:
+        """Observation and info at the current state, and the task's reward terms for
+        ``action`` (clipped; after ``_previous_action``): an empty dict without one."""
         world, task, scene = self.world, self.task, self.scene
         positions = world.positions()
         apex = positions[scene.apex]
@@ -353,7 +355,10 @@ class ApamEnv(gym.Env):
         }
         if task.stiffness_goal is not None:
             info["stiffness_goal"] = float(task.stiffness_goal)
-        info["is_success"] = task.is_success(apex, target, k_apex)
+        if action is None:
+            terms, info["is_success"] = {}, task.is_success(apex, target, k_apex)
+        else:
+            terms, info["is_success"] = task.outcome(apex, target, k_apex, action, self._previous_action)
 
         goal = None if task.stiffness_goal is None else np.array([task.stiffness_goal], dtype=float)
         flat = flat_observations(self.pneumatics, apex[None], task.start[None], world.velocities()[None, scene.apex],
@@ -374,7 +379,7 @@ class ApamEnv(gym.Env):
                 "achieved_goal": np.concatenate(achieved),
                 "desired_goal": np.concatenate(desired),
             }
-        return observation, info
+        return observation, info, terms
 
     def render(self):
         if self.render_mode is None:
@@ -419,12 +424,10 @@ class ApamGoalEnv(ApamEnv):
         return terms
 
     def _reward_terms(self, observation: Any, info: dict[str, Any],
-                      action: np.ndarray) -> dict[str, float]:
+                      task_terms: dict[str, float]) -> dict[str, float]:
         terms = {name: float(value) for name, value in self._goal_terms(
             observation["achieved_goal"], observation["desired_goal"]).items()}
-        terms["smoothness"] = self.task.reward_terms(
-            info["apex_position"], info["target"], info["apex_stiffness"], action,
-            self._previous_action)["smoothness"]
+        terms["smoothness"] = task_terms["smoothness"]
         return terms
 
     def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray | float:

@@ -434,9 +434,18 @@ class Task:
         action: np.ndarray, previous_action: np.ndarray,
     ) -> dict[str, float]:
         """This episode's named reward terms (``outcome_rows`` on this truss's row)."""
-        terms, _ = outcome_rows(self.config, *self._truss_rows(apex, target, apex_stiffness),
-                                np.asarray(action, dtype=float)[None], np.asarray(previous_action, dtype=float)[None])
-        return {name: float(value[0]) for name, value in terms.items()}
+        return self.outcome(apex, target, apex_stiffness, action, previous_action)[0]
+
+    def outcome(
+        self, apex: np.ndarray, target: np.ndarray, apex_stiffness: float,
+        action: np.ndarray, previous_action: np.ndarray,
+    ) -> tuple[dict[str, float], bool]:
+        """``reward_terms`` and ``is_success`` together, from one ``outcome_rows`` call
+        (what an env step asks for)."""
+        terms, success = outcome_rows(self.config, *self._truss_rows(apex, target, apex_stiffness),
+                                      np.asarray(action, dtype=float)[None],
+                                      np.asarray(previous_action, dtype=float)[None])
+        return {name: float(value[0]) for name, value in terms.items()}, bool(success[0])
 
     def log_stiffness_error(self, apex_stiffness: float) -> float:
         """|ln(k / k_goal)|, capped at ln 1000 (also for k <= 0 and k = inf)."""
