@@ -554,7 +554,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                 print(f"SB3 PPO on {env_id}, {share.num_envs} trusses, {share.timesteps:,} steps: "
                       f"{share.wall_seconds:.1f} s wall ({share.timesteps / share.wall_seconds:,.0f} steps/s), "
                       f"the env {share.env_seconds:.2f} s = {100 * share.env_share:.1f} %; on average "
-                      f"{share.grounded:.1f} of the {share.num_envs} trusses rested on their ground", flush=True)
+                      f"{share.grounded:.1f} of the {share.num_envs} trusses rested on their ground (the warm-up "
+                      f"step before the run: {1e3 * share.first_step_seconds:.0f} ms)", flush=True)
     if args.command == "regularisation":
         print(regularisation_table())
     if args.command == "accuracy":

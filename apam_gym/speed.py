@@ -322,6 +322,7 @@ class TrainingShare:
     wall_seconds: float
     env_seconds: float
     grounded: float  # mean over the run's env steps of grounded_trusses
+    first_step_seconds: float  # the warm-up step before the run (numba's cache read), not in the run
 
     @property
     def env_share(self) -> float:
@@ -342,13 +343,23 @@ def training_share(env_id: str, num_envs: int = 64, timesteps: int = 32_768, see
     """Train SB3 PPO (its default hyperparameters but a rollout of 2048 steps over the
     batch and minibatches of 256) on the SB3 adapter of the native vector env, and time
     the adapter's ``step_wait`` calls: the env's share of the run's wall time. Counts the
-    grounded trusses after every step, outside the timing."""
+    grounded trusses after every step, outside the timing.
+
+    One step before the run warms the env up, as every other rate of the bench is taken
+    after a warm-up: a process's first step reads the compiled loop from numba's cache
+    (about 70 ms, a tenth of the env's time in a run of 32,768 steps, once in a run of
+    any length). It is reported, not counted: ``first_step_seconds``."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from apam_gym.sb3 import make_sb3_vec_env
 
     venv = make_sb3_vec_env(env_id, num_envs=num_envs)
+    venv.seed(seed)
+    venv.reset()
+    started = time.perf_counter()
+    venv.step(np.zeros((num_envs, *venv.action_space.shape), dtype=np.float32))
+    first_step = time.perf_counter() - started
     spent = {"env": 0.0}
     timed_step, grounded = _timed(venv.step_wait, spent, "env"), []
 
@@ -363,7 +374,7 @@ def training_share(env_id: str, num_envs: int = 64, timesteps: int = 32_768, see
     started = time.perf_counter()
     model.learn(timesteps)
     wall = time.perf_counter() - started
-    return TrainingShare(env_id, num_envs, timesteps, wall, spent["env"], statistics.fmean(grounded))
+    return TrainingShare(env_id, num_envs, timesteps, wall, spent["env"], statistics.fmean(grounded), first_step)
 
 
 # -- where a vector step's time goes --------------------------------------------------------
