@@ -6,9 +6,17 @@ Importing the package registers the environments with Gymnasium::
     env = gym.make("apam_gym:apam_gym/Triangle-v0")   # imports apam_gym for you
 """
 
+from pathlib import Path
+
 from gymnasium.envs.registration import register, registry
 
+from apam_gym.compiled_cache import clear_stale_caches
+
 __version__ = "0.1.0"
+
+# numba's cached machine code of a function that calls another module's compiled code
+# does not notice when that module changes: drop such caches before anything loads them
+clear_stale_caches(Path(__file__).parent)
 
 # id name -> (scene, max_episode_steps); one table, one registration loop. Every id's
 # default task is the full task of TaskConfig's defaults (random targets, random loads up

@@ -55,9 +55,8 @@ world (``ApamEnv(integrator="batch")``, the default).
 numba caches the compiled functions by their own file: ``_substeps`` calls
 ``substep.member_forces`` and ``chipmunk``'s intrinsics and reads its offsets, ``_finish_step`` calls
 ``substep``'s ``record_kicks`` and ``truss_checks``, and a cached copy does not notice
-when those files change. After editing them in a checkout, delete
-``apam_gym/__pycache__``'s numba files; tests/test_vector_env.py's comparison of the
-compiled loop with pymunk's own API fails on a stale cache.
+when those files change. Importing the package deletes such a copy
+(``apam_gym.compiled_cache``, whose ``COMPILED_DEPENDENCIES`` names those files).
 
 Trusses sit on a grid ``TRUSS_SPACING`` apart (pymunk's broad phase would otherwise
 pair every node circle with every other: they share one collision group, which never

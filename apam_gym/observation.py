@@ -12,9 +12,8 @@ from ``flat_observations``: one row per truss, in the order of the env docstring
 so the rows are written by a numba kernel rather than by some twenty numpy calls on
 arrays of two to ten entries, each of which costs more than its arithmetic. (Its
 logarithms are the C library's, which numpy's vectorised log on an AVX-512 machine can
-differ from in the last bit.) The kernel calls ``pneumatics.chamber_action``: numba's
-cache of it does not notice a change to pneumatics.py (delete ``apam_gym/__pycache__``'s
-numba files after editing it; tests/test_env.py's table test fails on a stale cache).
+differ from in the last bit.) The kernel calls ``pneumatics.chamber_action``, so its
+cache is dropped when pneumatics.py changes (``apam_gym.compiled_cache``).
 """
 
 from __future__ import annotations

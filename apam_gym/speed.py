@@ -412,9 +412,8 @@ class StepBreakdown:
 
 @njit(cache=True)
 def _member_forces_substeps(substeps, records, pressures, load, external, h, start_positions, arguments):
-    """``substep.member_forces`` as the substep loop calls it, ``substeps`` times. (numba's
-    cache of this function keeps the member_forces it was compiled with: after editing
-    substep.py, delete apam_gym/__pycache__'s numba files, as batch_world's docstring says.)"""
+    """``substep.member_forces`` as the substep loop calls it, ``substeps`` times (its
+    cache is dropped when substep.py changes: ``apam_gym.compiled_cache``)."""
     for _ in range(substeps):
         member_forces(records, pressures, load, external, h, h, True, False, start_positions, arguments)
 

@@ -1,0 +1,79 @@
+"""numba's on-disk cache of the package's compiled functions, kept in step with the
+sources they were compiled from.
+
+numba (``cache=True``) keys a cached function by its own source file alone: a function
+that calls a compiled function of another module keeps the machine code of that callee
+as it was when the cache was written, and a later edit of the callee's module goes
+unnoticed (``batch_world._substeps`` would go on stepping with the old
+``substep.member_forces``). ``COMPILED_DEPENDENCIES`` names, per module, the other
+modules whose compiled functions its own compiled functions call, directly or through
+others (tests/test_compiled_cache.py checks it against the sources); ``clear_stale_caches``, run when the package is
+imported, deletes a module's cache files when one of those modules changed since they
+were written, so that numba compiles them anew.
+
+It looks after the cache numba keeps next to the sources (``__pycache__``, as in a
+checkout). An installed package whose directory is not writable has its cache elsewhere
+(numba's user-wide directory or ``NUMBA_CACHE_DIR``), untouched here: its sources change
+only by a reinstall, which gives every source file a new time stamp, and numba then
+drops every cached function itself.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
+__all__ = ["COMPILED_DEPENDENCIES", "clear_stale_caches"]
+
+# module -> the package modules whose compiled functions its compiled functions call
+COMPILED_DEPENDENCIES: dict[str, tuple[str, ...]] = {
+    "batch_statics": ("substep",),
+    "batch_world": ("chipmunk", "substep"),
+    "observation": ("pneumatics",),
+    "speed": ("substep",),
+}
+_STAMP_SUFFIX = ".dependencies"  # a module's stamp: the digest of its dependencies' sources
+
+
+def _digest(package: Path, modules: tuple[str, ...]) -> str:
+    digest = hashlib.sha256()
+    for module in modules:
+        digest.update(module.encode() + b"\0" + (package / f"{module}.py").read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+def clear_stale_caches(package: Path, dependencies: Mapping[str, tuple[str, ...]] = COMPILED_DEPENDENCIES
+                       ) -> list[str]:
+    """Delete the cache files (``__pycache__/<module>.*.nbi`` and ``.nbc``) of every module
+    of ``package`` whose ``dependencies`` changed since they were written, or that has no
+    record of them (a cache from before this check), and record the dependencies' digest
+    for the cache numba writes next. Returns the modules whose caches it deleted.
+    Without a writable ``__pycache__`` it does nothing (the module docstring)."""
+    cache = package / "__pycache__"
+    try:
+        cache.mkdir(exist_ok=True)
+    except OSError:
+        return []
+    cleared = []
+    for module, needed in dependencies.items():
+        stamp = cache / f"{module}{_STAMP_SUFFIX}"
+        digest = _digest(package, needed)
+        try:
+            if stamp.read_text() == digest:
+                continue
+        except OSError:
+            pass  # no record yet
+        stale = [*cache.glob(f"{module}.*.nbi"), *cache.glob(f"{module}.*.nbc")]
+        try:
+            for path in stale:
+                path.unlink(missing_ok=True)
+            written = stamp.with_name(f"{stamp.name}.{os.getpid()}")
+            written.write_text(digest)
+            os.replace(written, stamp)  # (atomic: test workers import the package together)
+        except OSError:
+            continue
+        if stale:
+            cleared.append(module)
+    return cleared
