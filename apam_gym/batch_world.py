@@ -142,8 +142,10 @@ _SAMPLES = 4001  # lengths per member on which scene_omega_bound takes the model
 _GRID = 401  # lattice points per axis of a single free node's positions (scene_omega_bound)
 _GRID_MARGIN = 1.05  # on omega^2, for member directions between lattice points
 # the default substeps per (scene, taut margin): scene_omega_bound takes milliseconds, and
-# the single env builds its world at every reset
+# the single env builds its world at every reset. The last _DEFAULT_SUBSTEPS_KEPT scenes
+# are kept (a program that builds a new scene per episode must not grow it without bound).
 _DEFAULT_SUBSTEPS: dict[tuple[Scene, float], int] = {}
+_DEFAULT_SUBSTEPS_KEPT = 64
 
 
 def _member_tables(scene: Scene, member_models, lower: np.ndarray, upper: np.ndarray
@@ -678,6 +680,8 @@ class BatchWorld:
             # accepts an overdamped node's creep criterion, which only ever allows more)
             omega = scene_omega_bound(self.scene, self.member_models, *self._chamber_limits())
             margin = RIGID_BATCH_STABILITY if len(self.rigid) else BATCH_STABILITY
+            if len(_DEFAULT_SUBSTEPS) >= _DEFAULT_SUBSTEPS_KEPT:
+                del _DEFAULT_SUBSTEPS[next(iter(_DEFAULT_SUBSTEPS))]  # the oldest
             _DEFAULT_SUBSTEPS[key] = max(math.ceil(self.scene.time_step * omega / margin), 1)
         self._default_substeps = _DEFAULT_SUBSTEPS[key]
         return self._default_substeps

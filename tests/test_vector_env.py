@@ -16,7 +16,7 @@ import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym import chipmunk, pymunk_state
 from apam_gym.batch_world import BatchWorld, scene_omega_bound
 from apam_gym.env import ApamEnv, start_pressures
-from apam_gym.world import NODE_RADIUS, World
+from apam_gym.world import NODE_RADIUS, TAUT_MARGIN, World
 
 SCENES = ("single", "triangle", "tripod", "tower")
 IDS = tuple(f"apam_gym/{name}-v0" for name in ("Single", "Triangle", "Tripod", "Tower"))
@@ -165,6 +165,25 @@ def test_scene_omega_bound_bounds_the_stiffest_state(scene):
     assert largest <= bound
     if len(env.scene.free_nodes) == 1:
         assert bound <= 1.3 * largest
+
+
+def test_the_default_substeps_are_kept_for_a_bounded_number_of_scenes():
+    """Each scene's default substeps are computed once and kept, but only for the last
+    ``_DEFAULT_SUBSTEPS_KEPT`` scenes: a program building a new scene per episode does not
+    grow the table without bound, and a scene dropped from it gets its count anew."""
+    import dataclasses
+
+    from apam_gym import batch_world
+
+    base = ApamEnv("triangle").scene
+    expected = BatchWorld(base, 1).substeps_per_step()
+    kept = batch_world._DEFAULT_SUBSTEPS_KEPT
+    scenes = [dataclasses.replace(base, description=f"copy {i}") for i in range(kept + 5)]
+    for scene in scenes:
+        assert BatchWorld(scene, 1).substeps_per_step() == expected
+        assert len(batch_world._DEFAULT_SUBSTEPS) <= kept
+    assert (scenes[0], TAUT_MARGIN) not in batch_world._DEFAULT_SUBSTEPS  # (BatchWorld's default margin)
+    assert BatchWorld(scenes[0], 1).substeps_per_step() == expected
 
 
 @pytest.mark.parametrize("env_id", IDS)
