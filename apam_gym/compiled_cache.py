@@ -6,16 +6,22 @@ that calls a compiled function of another module keeps the machine code of that 
 as it was when the cache was written, and a later edit of the callee's module goes
 unnoticed (``batch_world._substeps`` would go on stepping with the old
 ``substep.member_forces``). ``COMPILED_DEPENDENCIES`` names, per module, the other
-modules whose compiled functions its own compiled functions call, directly or through
-others (tests/test_compiled_cache.py checks it against the sources); ``clear_stale_caches``, run when the package is
-imported, deletes a module's cache files when one of those modules changed since they
-were written, so that numba compiles them anew.
+modules whose compiled functions or values its own compiled functions use, directly or
+through others (tests/test_compiled_cache.py checks it against the sources and the
+compiled functions); ``clear_stale_caches``, run when the package is imported, deletes a
+module's cache files when one of those modules changed since they were written, so that
+numba compiles them anew.
 
-It looks after the cache numba keeps next to the sources (``__pycache__``, as in a
-checkout). An installed package whose directory is not writable has its cache elsewhere
-(numba's user-wide directory or ``NUMBA_CACHE_DIR``), untouched here: its sources change
-only by a reinstall, which gives every source file a new time stamp, and numba then
-drops every cached function itself.
+What it does not see:
+
+- a process that imported the package before the edit and compiles afterwards still
+  compiles, and caches, what it imported: restart such a process (a notebook's kernel, a
+  long run) after editing a compiled module;
+- a cache outside ``__pycache__``: with ``NUMBA_CACHE_DIR`` set, numba keeps the cache
+  there and the check does nothing; an installed package whose directory is not writable
+  has its cache in numba's user-wide directory, but its sources change only by a
+  reinstall, which gives every source file a new time stamp, and numba then drops every
+  cached function itself.
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ from pathlib import Path
 
 __all__ = ["COMPILED_DEPENDENCIES", "clear_stale_caches"]
 
-# module -> the package modules whose compiled functions its compiled functions call
+# module -> the package modules whose compiled functions or values its compiled functions use
 COMPILED_DEPENDENCIES: dict[str, tuple[str, ...]] = {
     "batch_statics": ("substep",),
     "batch_world": ("chipmunk", "substep"),
@@ -50,7 +56,11 @@ def clear_stale_caches(package: Path, dependencies: Mapping[str, tuple[str, ...]
     of ``package`` whose ``dependencies`` changed since they were written, or that has no
     record of them (a cache from before this check), and record the dependencies' digest
     for the cache numba writes next. Returns the modules whose caches it deleted.
-    Without a writable ``__pycache__`` it does nothing (the module docstring)."""
+    Without a writable ``__pycache__``, with ``NUMBA_CACHE_DIR`` set, or for a module
+    whose dependencies' sources cannot be read (an install without them), it leaves the
+    cache as it is (the module docstring): a failure here must not fail the import."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return []
     cache = package / "__pycache__"
     try:
         cache.mkdir(exist_ok=True)
@@ -59,21 +69,29 @@ def clear_stale_caches(package: Path, dependencies: Mapping[str, tuple[str, ...]
     cleared = []
     for module, needed in dependencies.items():
         stamp = cache / f"{module}{_STAMP_SUFFIX}"
-        digest = _digest(package, needed)
+        try:
+            digest = _digest(package, needed)
+        except OSError:
+            continue
         try:
             if stamp.read_text() == digest:
                 continue
-        except OSError:
-            pass  # no record yet
+        except (OSError, ValueError):  # no record yet, or not one this wrote
+            pass
         stale = [*cache.glob(f"{module}.*.nbi"), *cache.glob(f"{module}.*.nbc")]
+        written = stamp.with_name(f"{stamp.name}.{os.getpid()}")
         try:
             for path in stale:
                 path.unlink(missing_ok=True)
-            written = stamp.with_name(f"{stamp.name}.{os.getpid()}")
             written.write_text(digest)
             os.replace(written, stamp)  # (atomic: test workers import the package together)
         except OSError:
             continue
+        finally:
+            try:
+                written.unlink(missing_ok=True)  # (gone once replaced)
+            except OSError:
+                pass
         if stale:
             cleared.append(module)
     return cleared

@@ -1,11 +1,15 @@
 """numba's cache of the package's compiled functions follows the sources they call."""
 
 import ast
+import importlib
 import os
 import shutil
 import subprocess
 import sys
+import types
 from pathlib import Path
+
+from numba.core.dispatcher import Dispatcher
 
 import apam_gym
 from apam_gym.compiled_cache import COMPILED_DEPENDENCIES, clear_stale_caches
@@ -13,38 +17,77 @@ from apam_gym.compiled_cache import COMPILED_DEPENDENCIES, clear_stale_caches
 PACKAGE = Path(apam_gym.__file__).parent
 
 
-def _calls_into_other_modules(source: str) -> set[str]:
-    """The package modules whose names the ``njit`` functions of a module's source use:
-    functions imported from them (``from apam_gym.substep import member_forces``) or the
-    modules themselves (``from apam_gym import chipmunk``)."""
-    tree = ast.parse(source)
-    origin = {}
-    for node in tree.body:
-        if isinstance(node, ast.ImportFrom) and node.module == "apam_gym":
-            origin.update({alias.asname or alias.name: alias.name for alias in node.names})
-        elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("apam_gym."):
-            origin.update({alias.asname or alias.name: node.module.split(".")[1] for alias in node.names})
+def _imported_names(source: str, module: str) -> dict[str, str]:
+    """Name -> the package module it was imported from or is, for every import of a
+    package module in a module's source (absolute or relative, ``from`` or plain)."""
+    names = {}
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom):
+            base = "apam_gym" if node.level else (node.module or "")
+            path = f"{base}.{node.module}" if node.level and node.module else base
+            if path == "apam_gym":  # from apam_gym import chipmunk
+                names.update({alias.asname or alias.name: alias.name for alias in node.names})
+            elif path.startswith("apam_gym."):
+                names.update({alias.asname or alias.name: path.split(".")[1] for alias in node.names})
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name.startswith("apam_gym.") and alias.asname:
+                    names[alias.asname] = alias.name.split(".")[1]
+    names.pop(module, None)
+    return names
+
+
+def _code_names(code: types.CodeType) -> set[str]:
+    """The global and attribute names a function's code (and the code nested in it) reads."""
+    names = set(code.co_names)
+    for constant in code.co_consts:
+        if isinstance(constant, types.CodeType):
+            names |= _code_names(constant)
+    return names
+
+
+def _uses(module: types.ModuleType) -> set[str]:
+    """The other package modules whose compiled functions or values the compiled
+    functions (numba dispatchers) defined in ``module`` read: a dispatcher or a package
+    module found under one of their names, or a name imported from another package
+    module. (A module-level value computed from another module's, such as
+    ``CAP = log(task.CEILING)``, is not traced.)"""
+    stem = module.__name__.split(".")[1]
+    imported = _imported_names(Path(module.__file__).read_text(), stem)
     used = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.FunctionDef) and any("njit" in ast.unparse(d) for d in node.decorator_list):
-            used |= {origin[n.id] for n in ast.walk(node) if isinstance(n, ast.Name) and n.id in origin}
-    return used
+    for dispatcher in vars(module).values():
+        if not (isinstance(dispatcher, Dispatcher) and dispatcher.py_func.__module__ == module.__name__):
+            continue
+        for name in _code_names(dispatcher.py_func.__code__):
+            value = vars(module).get(name)
+            if isinstance(value, types.ModuleType) and value.__name__.startswith("apam_gym."):
+                used.add(value.__name__.split(".")[1])
+            elif isinstance(value, Dispatcher) and value.py_func.__module__ != module.__name__:
+                used.add(value.py_func.__module__.split(".")[1])
+            elif name in imported:
+                used.add(imported[name])
+    return used - {stem}
 
 
 def test_compiled_dependencies_name_every_module_a_compiled_function_calls_into():
-    """``COMPILED_DEPENDENCIES`` lists, for every module, each package module its compiled
-    functions reach, directly or through another module's compiled functions: a call added
-    without its entry would leave a stale cache in place."""
-    direct = {path.stem: _calls_into_other_modules(path.read_text()) for path in PACKAGE.glob("*.py")}
+    """``COMPILED_DEPENDENCIES`` lists, for every module, each package module whose
+    compiled functions or values its compiled functions reach, directly or through
+    another module's compiled functions: a call added without its entry would leave a
+    stale cache in place. Read off every numba dispatcher of the package, whatever the
+    decorator (``njit``, ``jit``, a call of either) or the import's form."""
+    sources = [path for path in PACKAGE.glob("*.py") if "numba" in path.read_text()]
+    direct = {path.stem: _uses(importlib.import_module(f"apam_gym.{path.stem}")) for path in sources}
     assert direct["batch_world"] >= {"substep", "chipmunk"}  # the scan sees the calls it must see
+    assert _imported_names("from .substep import f\nimport apam_gym.task as t\n", "x") == {"f": "substep",
+                                                                                        "t": "task"}
 
     def reach(module: str) -> set[str]:
-        found, todo = set(), list(direct[module])
+        found, todo = set(), list(direct.get(module, ()))
         while todo:
             other = todo.pop()
             if other not in found:
                 found.add(other)
-                todo += direct[other]
+                todo += direct.get(other, ())
         return found
 
     expected = {module: reach(module) for module in direct if reach(module)}
