@@ -54,7 +54,7 @@ world (``ApamEnv(integrator="batch")``, the default).
 
 numba caches the compiled functions by their own file: ``_substeps`` calls
 ``substep.member_forces`` and ``chipmunk``'s intrinsics and reads its offsets, ``_finish_step`` calls
-``substep``'s ``record_kicks`` and ``truss_checks``, and a cached copy does not notice
+``substep``'s ``record_kicks``, ``kick_was_impact`` and ``truss_checks``, and a cached copy does not notice
 when those files change. Importing the package deletes such a copy
 (``apam_gym.compiled_cache``, whose ``COMPILED_DEPENDENCIES`` names those files).
 
@@ -142,8 +142,9 @@ _SAMPLES = 4001  # lengths per member on which scene_omega_bound takes the model
 _GRID = 401  # lattice points per axis of a single free node's positions (scene_omega_bound)
 _GRID_MARGIN = 1.05  # on omega^2, for member directions between lattice points
 # the default substeps per (scene, taut margin): scene_omega_bound takes milliseconds, and
-# the single env builds its world at every reset. The last _DEFAULT_SUBSTEPS_KEPT scenes
-# are kept (a program that builds a new scene per episode must not grow it without bound).
+# the single env builds its world at every reset. The _DEFAULT_SUBSTEPS_KEPT scenes used
+# last are kept (a program that builds a new scene per episode must not grow it without
+# bound); a use moves a scene to the end of the dict's order.
 _DEFAULT_SUBSTEPS: dict[tuple[Scene, float], int] = {}
 _DEFAULT_SUBSTEPS_KEPT = 64
 
@@ -675,13 +676,15 @@ class BatchWorld:
         if self._default_substeps is not None:
             return self._default_substeps
         key = (self.scene, self.taut_margin)  # (hashing a scene takes microseconds)
-        if key not in _DEFAULT_SUBSTEPS:
+        if key in _DEFAULT_SUBSTEPS:
+            _DEFAULT_SUBSTEPS[key] = _DEFAULT_SUBSTEPS.pop(key)  # used last
+        else:
             # the frequency bound alone suffices for stability (World._stable_substep also
             # accepts an overdamped node's creep criterion, which only ever allows more)
             omega = scene_omega_bound(self.scene, self.member_models, *self._chamber_limits())
             margin = RIGID_BATCH_STABILITY if len(self.rigid) else BATCH_STABILITY
             if len(_DEFAULT_SUBSTEPS) >= _DEFAULT_SUBSTEPS_KEPT:
-                del _DEFAULT_SUBSTEPS[next(iter(_DEFAULT_SUBSTEPS))]  # the oldest
+                del _DEFAULT_SUBSTEPS[next(iter(_DEFAULT_SUBSTEPS))]  # the one used longest ago
             _DEFAULT_SUBSTEPS[key] = max(math.ceil(self.scene.time_step * omega / margin), 1)
         self._default_substeps = _DEFAULT_SUBSTEPS[key]
         return self._default_substeps

@@ -167,23 +167,34 @@ def test_scene_omega_bound_bounds_the_stiffest_state(scene):
         assert bound <= 1.3 * largest
 
 
-def test_the_default_substeps_are_kept_for_a_bounded_number_of_scenes():
-    """Each scene's default substeps are computed once and kept, but only for the last
-    ``_DEFAULT_SUBSTEPS_KEPT`` scenes: a program building a new scene per episode does not
-    grow the table without bound, and a scene dropped from it gets its count anew."""
+def test_the_default_substeps_are_kept_for_a_bounded_number_of_scenes(monkeypatch):
+    """Each scene's default substeps are computed once and kept, for the
+    ``_DEFAULT_SUBSTEPS_KEPT`` scenes used last: a program building a new scene per
+    episode does not grow the table without bound, a scene in use stays, and a scene
+    dropped from it gets its count anew."""
     import dataclasses
 
     from apam_gym import batch_world
 
     base = ApamEnv("triangle").scene
     expected = BatchWorld(base, 1).substeps_per_step()
+    computed = []
+
+    def counted(scene, *arguments):
+        computed.append(scene)
+        return scene_omega_bound(scene, *arguments)
+
+    monkeypatch.setattr(batch_world, "scene_omega_bound", counted)
     kept = batch_world._DEFAULT_SUBSTEPS_KEPT
     scenes = [dataclasses.replace(base, description=f"copy {i}") for i in range(kept + 5)]
     for scene in scenes:
         assert BatchWorld(scene, 1).substeps_per_step() == expected
+        assert BatchWorld(scenes[0], 1).substeps_per_step() == expected  # in use throughout
         assert len(batch_world._DEFAULT_SUBSTEPS) <= kept
-    assert (scenes[0], TAUT_MARGIN) not in batch_world._DEFAULT_SUBSTEPS  # (BatchWorld's default margin)
-    assert BatchWorld(scenes[0], 1).substeps_per_step() == expected
+    assert computed == scenes  # each once: the table was read, and scenes[0] stayed in it
+    assert (scenes[1], TAUT_MARGIN) not in batch_world._DEFAULT_SUBSTEPS  # (BatchWorld's default margin)
+    assert BatchWorld(scenes[1], 1).substeps_per_step() == expected
+    assert computed[-1] == scenes[1]
 
 
 @pytest.mark.parametrize("env_id", IDS)
