@@ -313,7 +313,7 @@ class ApamEnv(gym.Env):
         if report.failure is not None:
             self.world.set_state(*last_good)
         self._step += 1
-        observation, info, task_terms = self._observe(report.substeps, clipped)
+        observation, info, task_terms = self._observe(report.substeps, (clipped, self._previous_action))
         terms = self._reward_terms(observation, info, task_terms)
         self._previous_action = clipped
         info["reward_terms"] = terms
@@ -329,9 +329,11 @@ class ApamEnv(gym.Env):
         """The step's reward terms, given the task's (``Task.reward_terms``)."""
         return task_terms
 
-    def _observe(self, substeps: int, action: np.ndarray | None = None) -> tuple[Any, dict[str, Any], dict]:
+    def _observe(self, substeps: int, actions: tuple[np.ndarray, np.ndarray] | None = None
+                 ) -> tuple[Any, dict[str, Any], dict[str, float]]:
         """Observation and info at the current state, and the task's reward terms for
-        ``action`` (clipped; after ``_previous_action``): an empty dict without one."""
+        ``actions``, the step's clipped action and the one before it: an empty dict
+        without them (a reset)."""
         world, task, scene = self.world, self.task, self.scene
         positions = world.positions()
         apex = positions[scene.apex]
@@ -355,10 +357,10 @@ class ApamEnv(gym.Env):
         }
         if task.stiffness_goal is not None:
             info["stiffness_goal"] = float(task.stiffness_goal)
-        if action is None:
+        if actions is None:
             terms, info["is_success"] = {}, task.is_success(apex, target, k_apex)
         else:
-            terms, info["is_success"] = task.outcome(apex, target, k_apex, action, self._previous_action)
+            terms, info["is_success"] = task.outcome(apex, target, k_apex, *actions)
 
         goal = None if task.stiffness_goal is None else np.array([task.stiffness_goal], dtype=float)
         flat = flat_observations(self.pneumatics, apex[None], task.start[None], world.velocities()[None, scene.apex],
