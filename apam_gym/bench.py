@@ -531,7 +531,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             format_vector_env_table,
             plot_vector_rows,
             single_env_row,
-            training_share,
+            training_shares,
             vector_env_row,
             vector_step_breakdown,
         )
@@ -550,12 +550,14 @@ def main(argv: Sequence[str] | None = None) -> None:
                                       for env_id in ids]), end="\n\n", flush=True)
         if args.train_steps > 0:
             for env_id in ("apam_gym/Single-v0", "apam_gym/Triangle-v0"):
-                share = training_share(env_id, timesteps=args.train_steps)
+                runs = training_shares(env_id, args.repeats, timesteps=args.train_steps)
+                share = runs[len(runs) // 2]
                 print(f"SB3 PPO on {env_id}, {share.num_envs} trusses, {share.timesteps:,} steps: "
                       f"{share.wall_seconds:.1f} s wall ({share.timesteps / share.wall_seconds:,.0f} steps/s), "
                       f"the env {share.env_seconds:.2f} s = {100 * share.env_share:.1f} %; on average "
                       f"{share.grounded:.1f} of the {share.num_envs} trusses rested on their ground (the warm-up "
-                      f"step before the run: {1e3 * share.first_step_seconds:.0f} ms)", flush=True)
+                      f"step before the run: {1e3 * share.first_step_seconds:.0f} ms); the median of {len(runs)} "
+                      f"runs: {', '.join(f'{100 * run.env_share:.1f}' for run in runs)} %", flush=True)
     if args.command == "regularisation":
         print(regularisation_table())
     if args.command == "accuracy":

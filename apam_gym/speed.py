@@ -14,7 +14,8 @@ median over repeats of:
 * the native vector env at ``VECTOR_SIZES`` trusses against its batched floor;
 * where a vector step's time goes (``StepBreakdown``): pymunk's steps, the member forces,
   the apex statics and the Python around them, and the rate pymunk's steps alone allow;
-* the env's share of an SB3 PPO run's wall time (``training_share``), and how many of
+* the env's share of an SB3 PPO run's wall time (``training_share``; the median of
+  repeated runs, ``training_shares``), and how many of
   its trusses rest on their ground there (``grounded_trusses``): a contact costs pymunk
   more than anything else of an idle truss.
 """
@@ -41,7 +42,7 @@ __all__ = ["VECTOR_SIZES", "SingleEnvRow", "StepBreakdown", "TrainingShare", "Ve
            "batched_floor_steps_per_second", "floor_steps_per_second", "format_breakdown_table",
            "format_single_env_table", "format_vector_env_table", "grounded_trusses", "plot_vector_rows",
            "single_env_row",
-           "training_share", "vector_env_row", "vector_step_breakdown"]
+           "training_share", "training_shares", "vector_env_row", "vector_step_breakdown"]
 
 
 @dataclass(frozen=True)
@@ -375,6 +376,13 @@ def training_share(env_id: str, num_envs: int = 64, timesteps: int = 32_768, see
     model.learn(timesteps)
     wall = time.perf_counter() - started
     return TrainingShare(env_id, num_envs, timesteps, wall, spent["env"], statistics.fmean(grounded), first_step)
+
+
+def training_shares(env_id: str, repeats: int = 3, **kwargs) -> list[TrainingShare]:
+    """``training_share`` (its keyword arguments) run ``repeats`` times, the same seeded
+    training timed anew each time, sorted by the env's share: the middle one is the
+    median run."""
+    return sorted((training_share(env_id, **kwargs) for _ in range(repeats)), key=lambda run: run.env_share)
 
 
 # -- where a vector step's time goes --------------------------------------------------------
