@@ -43,10 +43,14 @@ COMPILED_DEPENDENCIES: dict[str, tuple[str, ...]] = {
 _STAMP_SUFFIX = ".dependencies"  # a module's stamp: the digest of its dependencies' sources
 
 
-def _digest(package: Path, modules: tuple[str, ...]) -> str:
+def _digest(package: Path, modules: tuple[str, ...], sources: dict[str, bytes]) -> str:
+    """The digest of ``modules``' sources, each read once into ``sources`` (several
+    modules depend on the same one)."""
     digest = hashlib.sha256()
     for module in modules:
-        digest.update(module.encode() + b"\0" + (package / f"{module}.py").read_bytes() + b"\0")
+        if module not in sources:
+            sources[module] = (package / f"{module}.py").read_bytes()
+        digest.update(module.encode() + b"\0" + sources[module] + b"\0")
     return digest.hexdigest()
 
 
@@ -66,11 +70,11 @@ def clear_stale_caches(package: Path, dependencies: Mapping[str, tuple[str, ...]
         cache.mkdir(exist_ok=True)
     except OSError:
         return []
-    cleared = []
+    cleared, sources = [], {}
     for module, needed in dependencies.items():
         stamp = cache / f"{module}{_STAMP_SUFFIX}"
         try:
-            digest = _digest(package, needed)
+            digest = _digest(package, needed, sources)
         except OSError:
             continue
         try:
