@@ -41,8 +41,7 @@ from apam_gym.world import CONTACT_FRACTION, JOINT_ERROR_BIAS, add_ground
 __all__ = ["VECTOR_SIZES", "SingleEnvRow", "StepBreakdown", "TrainingShare", "VectorEnvRow",
            "batched_floor_steps_per_second", "floor_steps_per_second", "format_breakdown_table",
            "format_single_env_table", "format_vector_env_table", "grounded_trusses", "plot_vector_rows",
-           "single_env_row",
-           "training_share", "training_shares", "vector_env_row", "vector_step_breakdown"]
+           "single_env_row", "training_share", "training_shares", "vector_env_row", "vector_step_breakdown"]
 
 
 @dataclass(frozen=True)
