@@ -4,9 +4,9 @@ The physics is ``World``'s (apam_gym/world.py), vectorised over trusses: the mod
 tensions of the tabulated ``MemberModel``, the exactly integrated member damping (its
 elongation acceleration read from the last substep's kick unless that kick was an
 impact), ``SlideJoint`` length limits, pin joints for rigid members, groove joints for
-guides, the ground as a static segment and a circle on every free node, and the
-projection of a member found beyond a limit back onto it. What differs is how the member
-forces reach pymunk and how long a substep is:
+guides, World's frictionless, perfectly inelastic ground, and the projection of a member
+found beyond a limit back onto it. What differs is how the member forces reach pymunk,
+how the ground is built and how long a substep is:
 
 - **One compiled loop per env step for the whole batch** (``_substeps``). Before each of
   pymunk's substeps it reads every node body's position, velocity and contact bias
@@ -30,6 +30,19 @@ forces reach pymunk and how long a substep is:
   (``_select_joints``): the step does the same arithmetic on every body, in the same
   order, as with all of them (tests/test_vector_env.py holds the loop to pymunk's own
   API bit for bit). Most member joints are idle most of the time.
+- **The ground is a joint under every free node** (``ground_joint``), not World's
+  contact shapes. pymunk's contact of a circle with a segment costs it about 0.3 us a
+  node-substep (its collision detection, arbiter bookkeeping and contact solve): more
+  than half of a triangle's substep when its apex rests on the ground, as it mostly does
+  in training. The joint is the same constraint: a ``SlideJoint`` from an anchor
+  ``GROUND_ANCHOR_DEPTH`` under the node to the node, acting while the node is below the
+  ground (the contact's overlap) on its vertical velocity alone (the loop moves the anchor
+  under the node's position before each substep, so the joint is vertical to the last
+  bit: frictionless), without position correction of its own (``max_bias`` 0): the loop
+  corrects a depth below ``GROUND_SLOP`` as the contact does, by a bias velocity that the
+  next position update spends (``v_bias``, the contact's split impulse, at the collision
+  bias rate). The node comes to rest a slop deep, inside the joint's reach, as on the
+  contact. A joint above the ground is idle and left out of the step like a member's.
 - **One substep length for the batch, fixed per scene.** ``substeps = 0`` (the default)
   takes ``ceil(time_step * omega_scene / BATCH_STABILITY)`` equal substeps per env step
   (``RIGID_BATCH_STABILITY`` with rigid members),
@@ -58,9 +71,7 @@ numba caches the compiled functions by their own file: ``_substeps`` calls
 when those files change. Importing the package deletes such a copy
 (``apam_gym.compiled_cache``, whose ``COMPILED_DEPENDENCIES`` names those files).
 
-Trusses sit on a grid ``TRUSS_SPACING`` apart (pymunk's broad phase would otherwise
-pair every node circle with every other: they share one collision group, which never
-collides, but the pairs are still found); positions in and out are relative to each
+Trusses sit on a grid ``TRUSS_SPACING`` apart; positions in and out are relative to each
 truss's own origin.
 """
 
@@ -91,6 +102,7 @@ from apam_gym.substep import (
 )
 from apam_gym.world import (
     CONTACT_FRACTION,
+    GROUND_SLOP,
     IMPACT_FLOOR,
     IMPACT_RATIO,
     JOINT_ERROR_BIAS,
@@ -103,11 +115,10 @@ from apam_gym.world import (
     WORKSPACE,
     StepReport,
     World,
-    add_ground,
 )
 
-__all__ = ["BATCH_SOLVER_ITERATIONS", "BATCH_STABILITY", "IDLE_MARGIN", "RIGID_BATCH_STABILITY", "TRUSS_SPACING",
-           "BatchWorld", "BatchedWorld", "LimitJoints", "scene_omega_bound"]
+__all__ = ["BATCH_SOLVER_ITERATIONS", "BATCH_STABILITY", "GROUND_ANCHOR_DEPTH", "IDLE_MARGIN", "RIGID_BATCH_STABILITY",
+           "TRUSS_SPACING", "BatchWorld", "BatchedWorld", "LimitJoints", "ground_joint", "scene_omega_bound"]
 
 # h * omega_scene of the batch's default substeps (the leapfrog is stable below 2, and
 # omega_scene bounds the frequency of every state, so every truss stays below 1.8), and of
@@ -129,14 +140,18 @@ RIGID_BATCH_STABILITY = 0.5
 # against 0.1024 mm); at 5 the triangle's was 13 % larger, at 4 up to 3.5x (tower 0.34 mm).
 BATCH_SOLVER_ITERATIONS = 7
 # Distance (m) between the origins of neighbouring trusses of a batch: far beyond the
-# reach of any of them (the shipped strokes are 13 cm), so their node circles never share
-# a bounding box.
+# reach of any of them (the shipped strokes are 13 cm).
 TRUSS_SPACING = 2.0
+# Depth (m) of a ground joint's anchor under its node (``ground_joint``): any positive
+# length; at 1 m its length rounds to 1e-16 m.
+GROUND_ANCHOR_DEPTH = 1.0
 # Fraction of a member's stroke next to each of its limits where the loop does not count
 # its SlideJoint idle (``_select_joints``): idle is strictly inside both limits by more than
 # this. The loop's length of the joint differs from the one pymunk's pre-step computes from
 # the same positions by rounding alone, some 1e-17 m (1e-16 of a stroke); 1e-9 of a 13 cm
-# stroke is 0.13 nm.
+# stroke is 0.13 nm. A ground joint is idle above the ground by this fraction of its
+# node's ground scale (World's: the shortest stroke of its members), where its length
+# rounds to 1e-16 m.
 IDLE_MARGIN = 1e-9
 _SAMPLES = 4001  # lengths per member on which scene_omega_bound takes the model's maximum
 _GRID = 401  # lattice points per axis of a single free node's positions (scene_omega_bound)
@@ -301,6 +316,22 @@ def _substep_constants(world: World, models: list, member_group: np.ndarray) -> 
         ground_height=0.0 if world.scene.ground is None else float(world.scene.ground))
 
 
+def ground_joint(static_body: pymunk.Body, body: pymunk.Body, height: float) -> pymunk.SlideJoint:
+    """The ground at ``height`` (m) under ``body`` as a joint: a ``SlideJoint`` from an
+    anchor ``GROUND_ANCHOR_DEPTH`` under the body (on ``static_body``) to the body, that
+    depth its least length and no greatest. It acts while the body is below the ground,
+    and with ``max_bias`` 0 only on the velocity into it: perfectly inelastic, and
+    frictionless while the anchor is under the body (``BatchWorld``'s loop moves it there
+    before every substep). Its ``error_bias`` is the joints' (``JOINT_ERROR_BIAS``), unused
+    without a bias."""
+    x = body.position.x
+    joint = pymunk.SlideJoint(static_body, body, (x, height - GROUND_ANCHOR_DEPTH), (0.0, 0.0),
+                              GROUND_ANCHOR_DEPTH, math.inf)
+    joint.error_bias = JOINT_ERROR_BIAS
+    joint.max_bias = 0.0
+    return joint
+
+
 class LimitJoints(NamedTuple):
     """The space's constraints as ``_select_joints`` hands them to pymunk's step: C of
     them, in the order cpSpaceStep runs them (``pymunk_state.constraint_array``)."""
@@ -312,14 +343,18 @@ class LimitJoints(NamedTuple):
     counts: np.ndarray  # (2,) int32 view of words[0]: num and max
     elements: np.ndarray  # (C,) int64: the constraints pymunk's next step runs
     addresses: np.ndarray  # (C,) int64: every constraint of the space
-    member: np.ndarray  # (C,) bool: a member's SlideJoint (the others always run)
+    member: np.ndarray  # (C,) bool: a member's SlideJoint (these and the ground's may be idle)
+    ground: np.ndarray  # (C,) bool: a ground joint (``ground_joint``; its node is its record_b)
     record_a: np.ndarray  # (C,) int64: the body record of its first end, -1 for a fixed node
     record_b: np.ndarray
-    anchor_a: np.ndarray  # (C, 2) a fixed end's position in the space
+    anchor_a: np.ndarray  # (C, 2) a fixed end's position in the space (a ground joint's: its y)
     anchor_b: np.ndarray
+    anchor_x: np.ndarray  # (C,) int64: the address of a ground joint's anchor x (0 for the others)
     inner_low: np.ndarray  # (C,) lengths (m) strictly between which it is idle
     inner_high: np.ndarray
     idle: np.ndarray  # (C,) bool: inside its limits at the last substep (scratch)
+    ground_coefficient: float  # pymunk's contact bias per substep is 1 - this ** h (JOINT_ERROR_BIAS)
+    ground_slop: float  # the depth (m) the ground leaves uncorrected (GROUND_SLOP)
 
 
 class BatchWorld:
@@ -448,7 +483,8 @@ class BatchWorld:
         self.origins = np.array([(TRUSS_SPACING * (k % columns), TRUSS_SPACING * (k // columns))
                                  for k in range(N)], dtype=float)
         self._bodies: list[list[pymunk.Body]] = []
-        self._joints: list[list[pymunk.Constraint]] = []
+        self._joints: list[list[pymunk.Constraint]] = []  # per truss: members, rigid members, guides
+        self._ground_joints: list[list[pymunk.SlideJoint]] = []  # per truss: one per free node
         masses = [node.mass for node in scene.nodes]
         for k in range(N):
             origin = self.origins[k]
@@ -463,6 +499,9 @@ class BatchWorld:
                 body = bodies.get(i)
                 return (static, tuple(origin + self.start_positions[i])) if body is None else (body, (0.0, 0.0))
 
+            # the ground first, as pymunk solves its contacts before its joints
+            ground = ([] if scene.ground is None else
+                      [ground_joint(static, body, origin[1] + scene.ground) for body in bodies.values()])
             joints: list[pymunk.Constraint] = []
             for i, (a, b) in enumerate(self.members.tolist()):
                 (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
@@ -477,12 +516,10 @@ class BatchWorld:
                                                  tuple(start + 10 * direction), (0.0, 0.0)))
             for joint in joints:
                 joint.error_bias = JOINT_ERROR_BIAS
-            space.add(*joints)
-            if scene.ground is not None:
-                add_ground(space, list(bodies.values()), origin[1] + scene.ground,
-                           (origin[0] - TRUSS_SPACING / 2, origin[0] + TRUSS_SPACING / 2))
+            space.add(*ground, *joints)
             self._bodies.append(list(bodies.values()))
             self._joints.append(joints)
+            self._ground_joints.append(ground)
         self.space = space
         # every node body's cpBody, truss-major (record k * F + j: free node j of truss k):
         # the compiled substep loop reads and writes them in place (apam_gym.chipmunk)
@@ -492,8 +529,9 @@ class BatchWorld:
         self._step_address = chipmunk.space_step_address()
         self._limit_joints = self._build_limit_joints()
         # per truss, the addresses of its pymunk state a reset clears (its warm starts)
-        self._warm_starts = np.array([pymunk_state.warm_start_addresses(joints, bodies)
-                                      for joints, bodies in zip(self._joints, self._bodies, strict=True)],
+        self._warm_starts = np.array([pymunk_state.warm_start_addresses(ground + joints, bodies)
+                                      for ground, joints, bodies in zip(self._ground_joints, self._joints,
+                                                                        self._bodies, strict=True)],
                                      dtype=np.int64)
         R = len(self._body_addresses)
         self._substep_records = np.zeros((R, 4))
@@ -518,12 +556,24 @@ class BatchWorld:
         C = len(addresses)
         row_of = {int(address): row for row, address in enumerate(addresses.tolist())}
         member = np.zeros(C, dtype=bool)
+        ground = np.zeros(C, dtype=bool)
         records = np.full((2, C), -1, dtype=np.int64)
         anchors = np.zeros((2, C, 2))
+        anchor_x = np.zeros(C, dtype=np.int64)
         inner = np.zeros((2, C))
         F = len(self.free)
         record_of = {node: j for j, node in enumerate(self.free.tolist())}
         margin = IDLE_MARGIN * self.stroke
+        ground_margin = IDLE_MARGIN * self._ground_scale
+        for k, joints in enumerate(self._ground_joints):
+            for j, joint in enumerate(joints):
+                row = row_of[chipmunk.address(joint._constraint)]
+                ground[row] = True
+                records[1, row] = k * F + j
+                anchors[0, row] = joint.anchor_a
+                anchor_x[row] = pymunk_state.anchor_address(joint)
+                # its length is the node's height over its anchor
+                inner[:, row] = GROUND_ANCHOR_DEPTH + ground_margin[j], math.inf
         for k, joints in enumerate(self._joints):
             for i, (ends, joint) in enumerate(zip(self.members.tolist(), joints[:len(self.members)], strict=True)):
                 row = row_of[chipmunk.address(joint._constraint)]
@@ -541,8 +591,9 @@ class BatchWorld:
         words = np.array([0, elements.ctypes.data], dtype=np.int64)
         counts = words[:1].view(np.int32)
         counts[:] = C  # num and max
-        return LimitJoints(slot, own, words.ctypes.data, words, counts, elements, addresses, member, records[0],
-                           records[1], anchors[0], anchors[1], inner[0], inner[1], np.zeros(C, dtype=bool))
+        return LimitJoints(slot, own, words.ctypes.data, words, counts, elements, addresses, member, ground,
+                           records[0], records[1], anchors[0], anchors[1], anchor_x, inner[0], inner[1],
+                           np.zeros(C, dtype=bool), JOINT_ERROR_BIAS, GROUND_SLOP)
 
     def _restore_constraints(self) -> None:
         """Point the space at its own constraint array again (the loop does, unless it
@@ -824,10 +875,11 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
     forces written before the step at the positions it is about to reach are the forces
     of the leapfrog at the new positions; pymunk moves no position after that, so a truss
     projected onto its limits (``member_forces``'s ``projected``) is written back after the
-    step. A node found below the ground's slack (``landed``) gets the ground's inelastic
-    impact: its velocity into the ground stops, a guided node's along its guide (pymunk's
-    contact misses a node whose centre passed the ground segment's line within the
-    substep, where the contact's normal turns over). A truss ``member_forces`` froze is
+    step. A node found below the ground's slack (``landed``), projected onto it, keeps no
+    velocity into it (a guided node none along its guide). Before each step every ground
+    joint's anchor moves under its node (``_place_ground_anchors``); after it, a node
+    deeper than the slop gets the contact's bias velocity (``_correct_ground_depths``).
+    A truss ``member_forces`` froze is
     held at its step's start, at rest. A truss placed anew (``fresh``) takes its first
     substep from its true velocities and then gets the leapfrog's missing half kick
     (``_start_leapfrog``, ``World._start_leapfrog``'s). Each step runs the space's
@@ -875,6 +927,7 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
         for r in range(R):
             chipmunk.store(bodies[r] + chipmunk.FORCE, forces[r, 0])
             chipmunk.store(bodies[r] + chipmunk.FORCE + 8, forces[r, 1])
+        _place_ground_anchors(records, limit_joints)
         if select:
             _select_joints(records, limit_joints)
         chipmunk.space_step(step_address, space_address, h)
@@ -892,6 +945,7 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
                         vy = 0.0
                     chipmunk.store(where + chipmunk.VELOCITY, vx)
                     chipmunk.store(where + chipmunk.VELOCITY + 8, vy)
+        _correct_ground_depths(bodies, frozen, F, h, limit_joints)
         for k in range(frozen.shape[0]):
             if frozen[k]:
                 for f in range(F):
@@ -912,14 +966,44 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
 
 
 @njit(cache=True)
+def _place_ground_anchors(records, joints):
+    """Every ground joint's anchor under its node's position at ``records`` (what the
+    step's pre-step will read), so that the joint is vertical to the last bit."""
+    for c in range(joints.addresses.shape[0]):
+        if joints.ground[c]:
+            chipmunk.store(joints.anchor_x[c], records[joints.record_b[c], 0])
+
+
+@njit(cache=True)
+def _correct_ground_depths(bodies, frozen, F, h, joints):
+    """pymunk's contact position correction for the ground joints (which have none of
+    their own): a node deeper than ``ground_slop`` below the ground at the end of the
+    substep gets the bias velocity cpArbiterPreStep gives its contact,
+    ``-(1 - ground_coefficient ** h) * (depth + slop) / h`` up (the contact's split
+    impulse: the next position update spends it, no velocity keeps it), so it comes to
+    rest a slop deep, inside the joint's reach. A frozen truss is held as it is."""
+    bias = 1.0 - math.pow(joints.ground_coefficient, h)
+    for c in range(joints.addresses.shape[0]):
+        if joints.ground[c]:
+            r = joints.record_b[c]
+            if frozen[r // F]:
+                continue
+            where = bodies[r]
+            depth = chipmunk.load(where + chipmunk.POSITION + 8) - (joints.anchor_a[c, 1] + GROUND_ANCHOR_DEPTH)
+            if depth + joints.ground_slop < 0:
+                chipmunk.store(where + chipmunk.VELOCITY_BIAS + 8, -bias * (depth + joints.ground_slop) / h)
+
+
+@njit(cache=True)
 def _select_joints(records, joints):
     """The constraints pymunk's coming step runs, into ``joints.elements`` in the space's
-    order: all but the idle member joints, those inside their limits by ``IDLE_MARGIN``
-    at ``records``' positions (what the step's pre-step will read) and at the last
-    substep's. Such a joint's last pre-step found it inside, so its impulse and direction
-    are zero and stay so; the pre-step it skips would find it inside again; with a zero
-    direction its cached impulse and its iterations apply nothing (SlideJoint's
-    ``applyImpulse`` returns at once; its cached impulse adds +0.0 to the velocities,
+    order: all but the idle member and ground joints, those inside their limits by
+    ``IDLE_MARGIN`` (a ground joint's node above the ground) at ``records``' positions
+    (what the step's pre-step will read) and at the last substep's. Such a joint's last
+    pre-step found it inside, so its impulse and direction are zero and stay so; the
+    pre-step it skips would find it inside again; with a zero direction its cached
+    impulse and its iterations apply nothing (SlideJoint's ``applyImpulse`` returns at
+    once; its cached impulse adds +0.0 to the velocities,
     which changes none but a -0.0, and a node's velocity is never -0.0 unless gravity
     has a -0.0 component). What the skipped pre-step would have written besides (its
     anchors, mass and bias) is written again by the next pre-step that runs it before
@@ -930,11 +1014,14 @@ def _select_joints(records, joints):
     count = 0
     for c in range(joints.addresses.shape[0]):
         run = True
-        if joints.member[c]:
+        if joints.member[c] or joints.ground[c]:
             a, b = joints.record_a[c], joints.record_b[c]
-            ax, ay = (records[a, 0], records[a, 1]) if a >= 0 else (joints.anchor_a[c, 0], joints.anchor_a[c, 1])
-            bx, by = (records[b, 0], records[b, 1]) if b >= 0 else (joints.anchor_b[c, 0], joints.anchor_b[c, 1])
-            length = math.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+            if joints.ground[c]:  # its anchor under its node (_place_ground_anchors)
+                length = records[b, 1] - joints.anchor_a[c, 1]
+            else:
+                ax, ay = (records[a, 0], records[a, 1]) if a >= 0 else (joints.anchor_a[c, 0], joints.anchor_a[c, 1])
+                bx, by = (records[b, 0], records[b, 1]) if b >= 0 else (joints.anchor_b[c, 0], joints.anchor_b[c, 1])
+                length = math.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
             inside = joints.inner_low[c] < length < joints.inner_high[c]
             run = not (inside and joints.idle[c])
             joints.idle[c] = inside

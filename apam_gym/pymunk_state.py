@@ -43,7 +43,7 @@ from pymunk._chipmunk import ffi, lib
 
 from apam_gym import chipmunk
 
-__all__ = ["LayoutError", "constraint_array", "restore", "save", "warm_start_addresses"]
+__all__ = ["LayoutError", "anchor_address", "constraint_array", "restore", "save", "warm_start_addresses"]
 
 
 class LayoutError(RuntimeError):
@@ -331,3 +331,13 @@ def warm_start_addresses(constraints: list[pymunk.Constraint], bodies: list[pymu
         words = _body(body)
         addresses += [_address(words + _BODY_BIAS + k) for k in range(3)]
     return addresses
+
+
+def anchor_address(joint: pymunk.SlideJoint) -> int:
+    """The address of the x of a ``SlideJoint``'s first anchor (``anchor_a``, in its body
+    ``a``'s frame), after checking the joint's layout: ``BatchWorld``'s loop moves a
+    ground joint's anchor under its node before every substep."""
+    if not isinstance(joint, pymunk.SlideJoint):
+        raise TypeError(f"anchor_address takes a SlideJoint, got a {type(joint).__name__}")
+    words, _, _ = _joint(joint)
+    return _address(words + _SLIDE["anchor_a"])

@@ -34,6 +34,7 @@ import numpy as np
 import pymunk
 from numba import njit
 
+from apam_gym.batch_world import BatchedWorld, ground_joint
 from apam_gym.env import ApamEnv
 from apam_gym.substep import member_forces
 from apam_gym.world import CONTACT_FRACTION, JOINT_ERROR_BIAS, add_ground
@@ -109,7 +110,9 @@ def _random_stepper(env: gym.Env, seed: int):
 
 
 def _bare_space(env: ApamEnv) -> tuple[pymunk.Space, list[pymunk.DampedSpring]]:
-    """The env's truss in plain pymunk: bodies, built-in springs, limits, pins, guides."""
+    """The env's truss in plain pymunk: bodies, built-in springs, limits, pins, guides,
+    and its world's ground: the batch's ground joints (their anchors stay where they
+    were built, which costs pymunk the same) or World's contact shapes."""
     scene, world = env.scene, env.world
     space = pymunk.Space()
     if scene.gravity is not None:
@@ -147,7 +150,11 @@ def _bare_space(env: ApamEnv) -> tuple[pymunk.Space, list[pymunk.DampedSpring]]:
         joint.error_bias = JOINT_ERROR_BIAS
         space.add(joint)
     if scene.ground is not None:  # the world's own ground
-        add_ground(space, [body for body in bodies if body is not None], scene.ground)
+        free_bodies = [body for body in bodies if body is not None]
+        if isinstance(world, BatchedWorld):
+            space.add(*(ground_joint(space.static_body, body, scene.ground) for body in free_bodies))
+        else:
+            add_ground(space, free_bodies, scene.ground)
     return space, springs
 
 

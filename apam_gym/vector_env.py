@@ -120,6 +120,7 @@ class ApamVectorEnv(VectorEnv):
         self._starts = np.zeros((num_envs, 2))
         self._targets = np.zeros((num_envs, 2))
         self._goals = np.zeros(num_envs)  # every truss's stiffness goal (with a goal)
+        self._mask_keys: dict[tuple[str, ...], list[str]] = {}  # the info's "_key" masks, by its keys
 
     # -- reset -------------------------------------------------------------------------
     def _reset_trusses(self, trusses: np.ndarray) -> None:
@@ -177,14 +178,18 @@ class ApamVectorEnv(VectorEnv):
         self.world.load = self._loads.copy()
         observation, info, terms = self._observe(np.full(self.num_envs, substeps), reasons, failed, clipped)
         reward = sum(terms.values())
-        kept = np.ones(self.num_envs, dtype=bool)
-        kept[restarting] = False
-        reward = np.where(kept, reward, 0.0)
-        for value in info["reward_terms"].values():
-            value[~kept] = 0.0
-        self._previous_action[kept] = clipped[kept]
+        truncated = failed | (self._steps >= self.max_episode_steps)
+        if restarting.size:  # a reset's step: no reward, no end, the reset's previous action kept
+            kept = np.ones(self.num_envs, dtype=bool)
+            kept[restarting] = False
+            reward[restarting] = 0.0
+            for value in info["reward_terms"].values():
+                value[restarting] = 0.0
+            self._previous_action[kept] = clipped[kept]
+            truncated &= kept
+        else:
+            self._previous_action[:] = clipped
         terminated = np.zeros(self.num_envs, dtype=bool)
-        truncated = (failed | (self._steps >= self.max_episode_steps)) & kept
         if not next_step and truncated.any():  # SAME_STEP: reset within this step
             ended = np.flatnonzero(truncated)
             final_info = info
@@ -252,7 +257,10 @@ class ApamVectorEnv(VectorEnv):
         if failed.any():
             info["failure_reason"] = np.array([reason or "" for reason in reasons], dtype=object)
             info["_failure_reason"] = failed.copy()
-        unmasked = [f"_{key}" for key in info if key[0] != "_" and f"_{key}" not in info]
+        keys = tuple(info)
+        unmasked = self._mask_keys.get(keys)
+        if unmasked is None:  # (the keys of a config's info, with or without a failure: two sets)
+            unmasked = self._mask_keys[keys] = [f"_{key}" for key in keys if key[0] != "_" and f"_{key}" not in info]
         info.update(zip(unmasked, np.ones((len(unmasked), self.num_envs), dtype=bool), strict=True))  # all have them
         observation = flat_observations(self.pneumatics, apex, self._starts, world.velocities[:, scene.apex], target,
                                         world.pressures, lengths, world.min_lengths, world.max_lengths,

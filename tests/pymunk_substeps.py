@@ -6,9 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pymunk
 
-from apam_gym.batch_world import BatchWorld
+from apam_gym import pymunk_state
+from apam_gym.batch_world import GROUND_ANCHOR_DEPTH, BatchWorld
 from apam_gym.pneumatics import relax_pressures
 from apam_gym.substep import member_forces
+from apam_gym.world import GROUND_SLOP, JOINT_ERROR_BIAS
 
 
 def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, used: dict[str, int] | None = None):
@@ -18,13 +20,21 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
     in a force callback (a zero spring's, which pymunk calls after its position update)
     from the positions pymunk reports and set as ``Body.force``; the projection, the
     landing and the frozen trusses written back through ``Body.position`` and
-    ``Body.velocity``. ``used`` counts the branches taken. Install it as the batch's
+    ``Body.velocity``; each ground joint's anchor set under its node's coming position
+    through ``SlideJoint.anchor_a``, and the ground's bias velocity written into the
+    body's ``v_bias`` (which pymunk's API does not expose: through pymunk_state's checked
+    view of the body). ``used`` counts the branches taken. Install it as the batch's
     ``_run_substeps``."""
     used = {"projected": 0, "landed": 0, "frozen": 0} if used is None else used
     bodies = [body for truss in world._bodies for body in truss]
     spring = pymunk.DampedSpring(world.space.static_body, bodies[0], (0.0, 0.0), (0.0, 0.0), 0.0, 0.0, 0.0)
     world.space.add(spring)
     errors = []
+    F = len(world.free)
+    # (joint, body, its record, the body's memory) of every ground joint
+    grounds = [(joint, world._bodies[k][j], k * F + j, pymunk_state._body(world._bodies[k][j]))
+               for k, joints in enumerate(world._ground_joints) for j, joint in enumerate(joints)]
+    bias_index = pymunk_state._BODY_BIAS
 
     def run(step_address, space_address, addresses, substeps, h, start_pressures, command, decay, pressures, load,
             external, previous_h, start_positions, records, row_guides, row_guided, kick_constants, arguments,
@@ -59,6 +69,9 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
         for j in range(substeps):
             pressures[:] = schedule[j]
             history["substep"] = j
+            for joint, body, _, memory in grounds:  # under the position pymunk's update reaches
+                x, vx, bias_x = body.position.x, body.velocity.x, memory[bias_index]
+                joint.anchor_a = (x + (vx + bias_x) * h, joint.anchor_a.y)
             world.space.step(h)
             assert not errors, errors
             if landed.any() or overshoot.any():
@@ -74,7 +87,12 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
                         elif vy < 0:
                             vy = 0.0
                         body.velocity = (vx, vy)
-            F = len(free)
+            coefficient = 1.0 - JOINT_ERROR_BIAS ** h
+            for joint, body, r, memory in grounds:  # cpArbiterPreStep's bias of the contact
+                depth = body.position.y - (joint.anchor_a.y + GROUND_ANCHOR_DEPTH)
+                if not frozen[r // F] and depth + GROUND_SLOP < 0:
+                    used["ground bias"] = used.get("ground bias", 0) + 1
+                    memory[bias_index + 1] = -coefficient * (depth + GROUND_SLOP) / h
             for k in np.flatnonzero(frozen).tolist():
                 used["frozen"] += 1
                 for f, node in enumerate(free.tolist()):

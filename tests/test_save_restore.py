@@ -60,11 +60,13 @@ def _assert_same(a, b, where: str) -> None:
 
 
 def _warm_starts(world) -> dict[str, float]:
-    """The largest accumulated impulse of each kind of joint, and the contacts."""
+    """The largest accumulated impulse of each kind of joint (the batch's ground joints as
+    "ground"), and the contacts (World's ground)."""
+    ground = {id(joint) for truss in getattr(getattr(world, "batch", None), "_ground_joints", []) for joint in truss}
     out: dict[str, float] = {}
     for constraint in world.space.constraints:
         if not isinstance(constraint, pymunk.DampedSpring):
-            name = type(constraint).__name__
+            name = "ground" if id(constraint) in ground else type(constraint).__name__
             out[name] = max(out.get(name, 0.0), constraint.impulse)
     out["arbiters"] = len(world.space._get_arbiters())
     return out
@@ -88,9 +90,10 @@ def test_copies_continue_bit_exactly(env_id, integrator):
 
     def in_play(warm: dict[str, float]) -> bool:
         """Warm starts in play: a length limit holding a member, the guide (Single) and
-        the rigid member (Tower) carrying load, a node on the ground (a cached contact)."""
+        the rigid member (Tower) carrying load, a node on the ground (a ground joint
+        holding it, or a cached contact)."""
         return (warm["SlideJoint"] > 0 and (warm.get("GrooveJoint", 1.0) > 0) and (warm.get("PinJoint", 1.0) > 0)
-                and (env.unwrapped.scene.ground is None or warm["arbiters"] > 0))
+                and (env.unwrapped.scene.ground is None or warm.get("ground", 0.0) > 0 or warm["arbiters"] > 0))
 
     # the copy is taken with warm starts in play: at the first step from BEFORE on that
     # has them (the last block before it extends every member onto its taut limit; on the

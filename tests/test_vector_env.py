@@ -16,7 +16,7 @@ import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym import chipmunk, pymunk_state
 from apam_gym.batch_world import BatchWorld, scene_omega_bound
 from apam_gym.env import ApamEnv, start_pressures
-from apam_gym.world import NODE_RADIUS, TAUT_MARGIN, World
+from apam_gym.world import GROUND_SLOP, JOINT_ERROR_BIAS, NODE_RADIUS, TAUT_MARGIN, World
 
 SCENES = ("single", "triangle", "tripod", "tower")
 IDS = tuple(f"apam_gym/{name}-v0" for name in ("Single", "Triangle", "Tripod", "Tower"))
@@ -75,10 +75,12 @@ def test_batched_apex_stiffness_is_the_worlds(scene):
     algebra) equals World.apex_stiffness_at (numpy and scipy) truss by truss, in random
     states under random loads and directions, half the trusses driven bang-bang (onto
     their limits, and the single's APAM to zero axial stiffness: a mechanism, whose
-    singular system the compiled code solves in World's null-space form): to 1e-10
-    relative (measured 2.2e-11 on the single, 1e-12 on the triangle, 4e-13 on the tripod,
-    5e-11 on the tower), exactly inf or 0 where the World says so (single: 158 inf and
-    12 mechanisms of 480 states; triangle 40 inf, tripod 217, tower none)."""
+    singular system the compiled code solves in World's null-space form): to 1e-9
+    relative (measured 2.2e-11 on the single, 4e-13 on the triangle, 5e-13 on the tripod,
+    1.0e-10 on the tower, at an apex stiffness of 2.4e7 N/m, where the system is nearly
+    singular; a wrong term differs by more than 1e-3), exactly inf or 0 where the World
+    says so (single: 158 inf and 12 mechanisms of 480 states; triangle 40 inf, tripod 217,
+    tower none)."""
     env = ApamEnv(scene)
     count = 16
     batch = BatchWorld(env.scene, count)
@@ -100,7 +102,7 @@ def test_batched_apex_stiffness_is_the_worlds(scene):
                 assert stiffness[k] == expected
                 mechanisms += expected == 0.0
             else:
-                assert abs(stiffness[k] - expected) <= 1e-10 * abs(expected)
+                assert abs(stiffness[k] - expected) <= 1e-9 * abs(expected)
     if scene == "single":  # the singular systems were met, not only the regular ones
         assert mechanisms >= 5
 
@@ -321,16 +323,15 @@ def test_autoreset(mode):
 
 
 def test_a_fast_landing_stops_on_the_ground():
-    """A node arriving at the ground faster than ``NODE_RADIUS`` per substep passes the
-    line of pymunk's ground segment within one substep, where the contact's normal turns
-    over and pymunk no longer stops it: the batch stops it as the ground's perfectly
-    inelastic impact. Before, the projection held such a node at the ground while its
-    velocity kept growing (measured here: 3.6 m/s down at landing, 3.8, 4.0, 4.2 after
-    each 20 ms step; on Triangle-v0 at 1.8 h omega a 2.3 m/s landing reached 6.8 m/s in
-    0.6 s, and the observation with it). One truss lands at 3 radii per substep, the
-    other is dropped from the same 1.5 mm at rest; after three steps both rest on the
-    ground (measured: velocity 0, a micrometre deep), their vertical speed below 1 mm/s
-    and their depth within a thousandth of the stroke."""
+    """A node arriving at the ground fast ends its landing substep far below it: the
+    ground stops it as a perfectly inelastic impact, and the projection puts it back.
+    Twice this failed before: with pymunk's contact, a node past the ground segment's line
+    turned the contact's normal over, and the projection held it at the ground while its
+    velocity kept growing (3.6 m/s down at landing, 3.8, 4.0, 4.2 after each 20 ms step);
+    with a ground joint correcting its own depth, a landing 4 mm deep left with 0.2 m/s
+    up and bounced a millimetre. One truss lands at 3 mm per substep, the other is
+    dropped from 1.5 mm at rest; after three steps both rest on the ground, their
+    vertical speed below 1 mm/s and their depth within a thousandth of the stroke."""
     env = ApamEnv("triangle")
     world = BatchWorld(env.scene, 2)
     positions, velocities, pressures = _start(env, 2)
@@ -349,6 +350,38 @@ def test_a_fast_landing_stops_on_the_ground():
         assert reasons == [None, None]
     assert np.all(np.abs(world.velocities[:, apex, 1]) < 1e-3)
     assert np.all(world.positions[:, apex, 1] >= env.scene.ground - 1e-3 * world.stroke.min())
+
+
+def test_a_node_on_the_ground_comes_to_rest_a_slop_deep():
+    """The batch's ground joints correct a node's depth as pymunk's contact does (a bias
+    velocity that the next position update spends, at the collision bias rate
+    ``JOINT_ERROR_BIAS``): after a landing, its depth beyond ``GROUND_SLOP`` shrinks by
+    ``JOINT_ERROR_BIAS ** time_step`` each step (e^-1 over 20 ms; measured to 1e-15), it
+    never rises out of the ground (a joint correcting its own depth would leave it with
+    the correction velocity: a 3 mm-per-substep landing then bounces), and it comes to rest
+    ``GROUND_SLOP`` deep, inside the joint's reach. Without the correction it stays where
+    its landing left it, micrometres deep."""
+    env = ApamEnv("triangle")
+    world = BatchWorld(env.scene, 2)
+    positions, velocities, pressures = _start(env, 2)
+    h = env.scene.time_step / world.substeps_per_step()
+    apex = env.scene.apex
+    speed = 3 * NODE_RADIUS / h
+    positions[:, apex, 1] = env.scene.ground + 0.5 * speed * h
+    velocities[0, apex, 1] = -speed  # truss 0 lands fast, truss 1 drops from rest
+    pressures[:, :, :] = 0.0
+    world.set_state(np.arange(2), positions, velocities, pressures)
+    depths = []
+    for _ in range(40):
+        world.step(pressures, np.zeros((2, 2)), env.pneumatics)
+        depths.append(env.scene.ground - world.positions[:, apex, 1])
+    depths = np.array(depths)
+    assert np.all(depths > 0)  # never out of the ground
+    ratio = (depths[2] - GROUND_SLOP) / (depths[1] - GROUND_SLOP)
+    np.testing.assert_allclose(ratio, JOINT_ERROR_BIAS ** env.scene.time_step, rtol=1e-9)
+    assert np.all(depths[1] > 100 * GROUND_SLOP)  # (so that the ratio measured the correction)
+    np.testing.assert_allclose(depths[-1], GROUND_SLOP, rtol=1e-9)
+    assert np.all(world.velocities[:, apex, 1] == 0.0)
 
 
 @pytest.mark.parametrize("scene", SCENES)
@@ -431,10 +464,12 @@ def test_compiled_substeps_are_pymunks_own_steps():
     ``relax_pressures``'s. On every id, two batches of three trusses with the same
     seeded random actions; the reference must take the projection branch and the frozen
     branch (a truss given a NaN load) and land a fast node, so that each write path is
-    compared. An offset off by one field, a force one substep late, a position written
-    without its transform, or a member joint left out of a step it acts in (or out of the
-    pre-step that clears its impulse once it is idle: checked by making the loop skip
-    every joint found inside its limits) differs at the first contact."""
+    compared, and give a node on the ground the contact's bias velocity. An offset off by
+    one field, a force one substep late, a position written without its transform, a
+    ground joint's anchor left behind its node, or a member or ground joint left out of a
+    step it acts in (or out of the pre-step that clears its impulse once it is idle:
+    checked by making the loop skip every joint found inside its limits) differs at the
+    first contact."""
     used = {"projected": 0, "landed": 0, "frozen": 0}
     for env_id in IDS:
         trajectories = []
@@ -472,7 +507,7 @@ def test_compiled_substeps_are_pymunks_own_steps():
             world.step(pressures, np.zeros((2, 2)), env.pneumatics)
         ends.append(np.concatenate([world.positions, world.velocities]))
     assert np.array_equal(ends[0], ends[1])
-    assert used["projected"] > 0 and used["landed"] > 0 and used["frozen"] > 0, used
+    assert used["projected"] > 0 and used["landed"] > 0 and used["frozen"] > 0 and used["ground bias"] > 0, used
 
 
 def test_idle_limit_joints_are_left_out_of_pymunks_step():
@@ -504,19 +539,21 @@ def test_idle_limit_joints_are_left_out_of_pymunks_step():
 
 
 def test_the_batch_loop_leaves_out_only_joints_that_act_on_nothing():
-    """Over random actions on every scene with members at their limits, every member joint
-    the last substep left out holds a zero impulse, which its next pre-step would find
-    (a left-out joint that acted would hold one). A constraint added to the batch's space
-    after it was built runs in every step: the loop then hands pymunk the space's own
-    array (a spring pulling one triangle's apex sideways moves it, the other stays on its
-    axis). And an error inside the loop leaves the space with its own array."""
+    """Over random actions on every scene with members at their limits and nodes on the
+    ground, every member or ground joint the last substep left out holds a zero impulse,
+    which its next pre-step would find (a left-out joint that acted would hold one). A
+    constraint added to the batch's space after it was built runs in every step: the
+    loop then hands pymunk the space's own array (a spring pulling one triangle's apex
+    sideways moves it, the other stays on its axis). And an error inside the loop leaves
+    the space with its own array."""
     for scene in SCENES:
         env = ApamEnv(scene)
         world = BatchWorld(env.scene, 4)
         world.set_state(np.arange(4), *_start(env, 4))
         rng = np.random.default_rng(3)
         joints, left_out = world._limit_joints, 0
-        by_address = {chipmunk.address(j._constraint): j for truss in world._joints for j in truss}
+        by_address = {chipmunk.address(j._constraint): j
+                      for truss in [*world._joints, *world._ground_joints] for j in truss}
         for _ in range(40):
             command = rng.uniform(env.pneumatics.lower, env.pneumatics.upper, size=(4, *env.pneumatics.lower.shape))
             world.step(command, np.zeros((4, 2)), env.pneumatics)
