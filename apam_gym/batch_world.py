@@ -42,7 +42,13 @@ how the ground is built and how long a substep is:
   corrects a depth below ``GROUND_SLOP`` as the contact does, by a bias velocity that the
   next position update spends (``v_bias``, the contact's split impulse, at the collision
   bias rate). The node comes to rest a slop deep, inside the joint's reach, as on the
-  contact. A joint above the ground is idle and left out of the step like a member's.
+  contact. A joint above the ground is idle and left out of the step like a member's; a
+  joint on the ground whose node no other joint acts on in the substep (its members'
+  joints idle, no rigid member or guide) is left out too, and the loop stops the node's
+  velocity into the ground itself, which is what pymunk's iterations do with a
+  constraint alone (``_stop_lone_ground_nodes``): a grounded truss whose members are
+  inside their limits, as in training they mostly are, then costs pymunk's solver
+  nothing.
 - **One substep length for the batch, fixed per scene.** ``substeps = 0`` (the default)
   takes ``ceil(time_step * omega_scene / BATCH_STABILITY)`` equal substeps per env step
   (``RIGID_BATCH_STABILITY`` with rigid members),
@@ -353,6 +359,12 @@ class LimitJoints(NamedTuple):
     inner_low: np.ndarray  # (C,) lengths (m) strictly between which it is idle
     inner_high: np.ndarray
     idle: np.ndarray  # (C,) bool: inside its limits at the last substep (scratch)
+    partner_start: np.ndarray  # (C + 1,) int64: a ground row's member rows at its node are
+    partner_rows: np.ndarray  # partner_rows[partner_start[c]:partner_start[c + 1]]
+    held: np.ndarray  # (C,) bool: a ground row whose node another joint always holds (a rigid member, a guide)
+    accumulated: np.ndarray  # (C,) int64: the address of a ground joint's accumulated impulse (0 for the others)
+    runs: np.ndarray  # (C,) bool: in the coming step (scratch)
+    alone: np.ndarray  # (C,) bool: a ground joint the loop resolves itself in the coming step (scratch)
     ground_coefficient: float  # pymunk's contact bias per substep is 1 - this ** h (JOINT_ERROR_BIAS)
     ground_slop: float  # the depth (m) the ground leaves uncorrected (GROUND_SLOP)
 
@@ -565,6 +577,10 @@ class BatchWorld:
         record_of = {node: j for j, node in enumerate(self.free.tolist())}
         margin = IDLE_MARGIN * self.stroke
         ground_margin = IDLE_MARGIN * self._ground_scale
+        n = len(self.members)
+        partners: list[list[int]] = [[] for _ in range(C)]
+        held = np.zeros(C, dtype=bool)
+        accumulated = np.zeros(C, dtype=np.int64)
         for k, joints in enumerate(self._ground_joints):
             for j, joint in enumerate(joints):
                 row = row_of[chipmunk.address(joint._constraint)]
@@ -572,8 +588,18 @@ class BatchWorld:
                 records[1, row] = k * F + j
                 anchors[0, row] = joint.anchor_a
                 anchor_x[row] = pymunk_state.anchor_address(joint)
+                (accumulated[row],) = pymunk_state.warm_start_addresses([joint], [])
                 # its length is the node's height over its anchor
                 inner[:, row] = GROUND_ANCHOR_DEPTH + ground_margin[j], math.inf
+                body = self._bodies[k][j]
+                for other in self._joints[k]:
+                    if body in (other.a, other.b):
+                        if other in self._joints[k][:n]:
+                            partners[row].append(row_of[chipmunk.address(other._constraint)])
+                        else:
+                            held[row] = True
+        partner_start = np.cumsum([0] + [len(rows) for rows in partners]).astype(np.int64)
+        partner_rows = np.array([row for rows in partners for row in rows], dtype=np.int64)
         for k, joints in enumerate(self._joints):
             for i, (ends, joint) in enumerate(zip(self.members.tolist(), joints[:len(self.members)], strict=True)):
                 row = row_of[chipmunk.address(joint._constraint)]
@@ -593,7 +619,8 @@ class BatchWorld:
         counts[:] = C  # num and max
         return LimitJoints(slot, own, words.ctypes.data, words, counts, elements, addresses, member, ground,
                            records[0], records[1], anchors[0], anchors[1], anchor_x, inner[0], inner[1],
-                           np.zeros(C, dtype=bool), JOINT_ERROR_BIAS, GROUND_SLOP)
+                           np.zeros(C, dtype=bool), partner_start, partner_rows, held, accumulated,
+                           np.zeros(C, dtype=bool), np.zeros(C, dtype=bool), JOINT_ERROR_BIAS, GROUND_SLOP)
 
     def _restore_constraints(self) -> None:
         """Point the space at its own constraint array again (the loop does, unless it
@@ -883,9 +910,10 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
     held at its step's start, at rest. A truss placed anew (``fresh``) takes its first
     substep from its true velocities and then gets the leapfrog's missing half kick
     (``_start_leapfrog``, ``World._start_leapfrog``'s). Each step runs the space's
-    constraints without the idle member joints (``_select_joints``: the space points at
-    ``limit_joints``'s array for the loop, at its own again after it). Returns the damping
-    history's substep length (``previous_h``; negative: none)."""
+    constraints without the idle member and ground joints (``_select_joints``: the space
+    points at ``limit_joints``'s array for the loop, at its own again after it), and
+    resolves the ground joints it left out for being alone (``_stop_lone_ground_nodes``).
+    Returns the damping history's substep length (``previous_h``; negative: none)."""
     a = force_arguments  # (named once here: a reference-counted read per use in the loop)
     origins, free_nodes, member_a, member_b, has_ground, damped = (a.origins, a.free_nodes, a.member_a, a.member_b,
                                                                    a.has_ground, a.damped)
@@ -902,6 +930,7 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
     if select:
         chipmunk.store_word(limit_joints.slot, limit_joints.header)
     limit_joints.idle[:] = False  # (a state written between steps may have moved any joint)
+    limit_joints.alone[:] = False  # (none without the selection: pymunk then runs every joint)
     for j in range(substeps):
         for k in range(N):
             for i in range(n):
@@ -931,6 +960,7 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
         if select:
             _select_joints(records, limit_joints)
         chipmunk.space_step(step_address, space_address, h)
+        _stop_lone_ground_nodes(records, bodies, limit_joints)
         if landed.any() or overshoot.any():
             for r in range(R):
                 where = bodies[r]
@@ -975,6 +1005,25 @@ def _place_ground_anchors(records, joints):
 
 
 @njit(cache=True)
+def _stop_lone_ground_nodes(records, bodies, joints):
+    """The ground joints ``_select_joints`` left to the loop (``alone``: every member joint
+    at the node inside its limits by ``IDLE_MARGIN`` at ``records``, no other joint at
+    it), resolved as pymunk's solver resolves one constraint on its own: where the joint
+    acts (its node below the ground at ``records``, the positions its pre-step reads),
+    the node's velocity into the ground stops (to rounding the same velocity pymunk's
+    iterations reach: the first solves it, the others apply nothing). A resting node
+    whose members are all inside their limits, as the training's grounded trusses
+    mostly are, then costs pymunk nothing."""
+    for c in range(joints.addresses.shape[0]):
+        if joints.alone[c]:
+            r = joints.record_b[c]
+            if records[r, 1] - joints.anchor_a[c, 1] < GROUND_ANCHOR_DEPTH:
+                where = bodies[r] + chipmunk.VELOCITY + 8
+                if chipmunk.load(where) < 0:
+                    chipmunk.store(where, 0.0)
+
+
+@njit(cache=True)
 def _correct_ground_depths(bodies, frozen, F, h, joints):
     """pymunk's contact position correction for the ground joints (which have none of
     their own): a node deeper than ``ground_slop`` below the ground at the end of the
@@ -1011,8 +1060,8 @@ def _select_joints(records, joints):
     carry no pre- or post-solve callbacks and its space does not sleep
     (``BatchWorld._build_limit_joints``), the two other things a left-out joint would
     miss."""
-    count = 0
-    for c in range(joints.addresses.shape[0]):
+    C = joints.addresses.shape[0]
+    for c in range(C):
         run = True
         if joints.member[c] or joints.ground[c]:
             a, b = joints.record_a[c], joints.record_b[c]
@@ -1025,7 +1074,19 @@ def _select_joints(records, joints):
             inside = joints.inner_low[c] < length < joints.inner_high[c]
             run = not (inside and joints.idle[c])
             joints.idle[c] = inside
-        if run:
+        joints.runs[c] = run
+    count = 0
+    for c in range(C):
+        alone = False
+        if joints.ground[c] and joints.runs[c] and not joints.held[c]:
+            alone = True
+            for p in range(joints.partner_start[c], joints.partner_start[c + 1]):
+                if not joints.idle[joints.partner_rows[p]]:
+                    alone = False
+        joints.alone[c] = alone
+        if alone:  # resolved by _stop_lone_ground_nodes, from a fresh warm start when it runs again
+            chipmunk.store(joints.accumulated[c], 0.0)
+        elif joints.runs[c]:
             joints.elements[count] = joints.addresses[c]
             count += 1
     joints.counts[0] = count

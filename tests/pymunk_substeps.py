@@ -7,7 +7,7 @@ import numpy as np
 import pymunk
 
 from apam_gym import pymunk_state
-from apam_gym.batch_world import GROUND_ANCHOR_DEPTH, BatchWorld
+from apam_gym.batch_world import GROUND_ANCHOR_DEPTH, IDLE_MARGIN, BatchWorld
 from apam_gym.pneumatics import relax_pressures
 from apam_gym.substep import member_forces
 from apam_gym.world import GROUND_SLOP, JOINT_ERROR_BIAS
@@ -23,8 +23,11 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
     ``Body.velocity``; each ground joint's anchor set under its node's coming position
     through ``SlideJoint.anchor_a``, and the ground's bias velocity written into the
     body's ``v_bias`` (which pymunk's API does not expose: through pymunk_state's checked
-    view of the body). ``used`` counts the branches taken. Install it as the batch's
-    ``_run_substeps``."""
+    view of the body). A ground joint whose node no other joint acts on in the coming
+    substep (every member joint there inside its limits by ``IDLE_MARGIN``, no rigid
+    member or guide) is made inert for that substep (its least length 0) and its node's
+    velocity into the ground stopped after it, where the joint would have acted.
+    ``used`` counts the branches taken. Install it as the batch's ``_run_substeps``."""
     used = {"projected": 0, "landed": 0, "frozen": 0} if used is None else used
     bodies = [body for truss in world._bodies for body in truss]
     spring = pymunk.DampedSpring(world.space.static_body, bodies[0], (0.0, 0.0), (0.0, 0.0), 0.0, 0.0, 0.0)
@@ -35,6 +38,27 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
     grounds = [(joint, world._bodies[k][j], k * F + j, pymunk_state._body(world._bodies[k][j]))
                for k, joints in enumerate(world._ground_joints) for j, joint in enumerate(joints)]
     bias_index = pymunk_state._BODY_BIAS
+    memories = [pymunk_state._body(body) for body in bodies]
+    row_of = {id(body): r for r, body in enumerate(bodies)}
+    n = len(world.members)
+    margin = IDLE_MARGIN * world.stroke
+    partners = []  # per ground joint: (member joint, idle between) at its node; None: another joint holds it
+    for k, joints in enumerate(world._ground_joints):
+        for j in range(len(joints)):
+            body, mine = world._bodies[k][j], []
+            for i, other in enumerate(world._joints[k]):
+                if body in (other.a, other.b):
+                    mine.append((other, world.min_lengths[i] + margin[i], world.max_lengths[i] - margin[i])
+                                if i < n else None)
+            partners.append(None if any(entry is None for entry in mine) else mine)
+
+    def coming(body, anchor, predicted):
+        """A joint end's position at the coming pre-step."""
+        return tuple(anchor) if body.body_type == pymunk.Body.STATIC else predicted[row_of[id(body)]]
+
+    def inside(joint, low, high, predicted):
+        (ax, ay), (bx, by) = coming(joint.a, joint.anchor_a, predicted), coming(joint.b, joint.anchor_b, predicted)
+        return low < np.sqrt((bx - ax) * (bx - ax) + (by - ay) * (by - ay)) < high
 
     def run(step_address, space_address, addresses, substeps, h, start_pressures, command, decay, pressures, load,
             external, previous_h, start_positions, records, row_guides, row_guided, kick_constants, arguments,
@@ -69,10 +93,22 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
         for j in range(substeps):
             pressures[:] = schedule[j]
             history["substep"] = j
-            for joint, body, _, memory in grounds:  # under the position pymunk's update reaches
-                x, vx, bias_x = body.position.x, body.velocity.x, memory[bias_index]
-                joint.anchor_a = (x + (vx + bias_x) * h, joint.anchor_a.y)
+            predicted = [(body.position.x + (body.velocity.x + memory[bias_index]) * h,
+                          body.position.y + (body.velocity.y + memory[bias_index + 1]) * h)
+                         for body, memory in zip(bodies, memories, strict=True)]
+            alone = []
+            for (joint, _, r, _), mine in zip(grounds, partners, strict=True):
+                joint.anchor_a = (predicted[r][0], joint.anchor_a.y)  # under the position pymunk's update reaches
+                if mine is not None and all(inside(other, low, high, predicted) for other, low, high in mine):
+                    joint.min = 0.0
+                    alone.append((joint, r))
             world.space.step(h)
+            for joint, r in alone:
+                joint.min = GROUND_ANCHOR_DEPTH
+                vx, vy = bodies[r].velocity
+                if predicted[r][1] - joint.anchor_a.y < GROUND_ANCHOR_DEPTH and vy < 0:
+                    used["alone"] = used.get("alone", 0) + 1
+                    bodies[r].velocity = (vx, 0.0)
             assert not errors, errors
             if landed.any() or overshoot.any():
                 used["projected"] += 1

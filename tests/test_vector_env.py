@@ -507,7 +507,7 @@ def test_compiled_substeps_are_pymunks_own_steps():
             world.step(pressures, np.zeros((2, 2)), env.pneumatics)
         ends.append(np.concatenate([world.positions, world.velocities]))
     assert np.array_equal(ends[0], ends[1])
-    assert used["projected"] > 0 and used["landed"] > 0 and used["frozen"] > 0 and used["ground bias"] > 0, used
+    assert all(used.get(branch, 0) > 0 for branch in ("projected", "landed", "frozen", "ground bias", "alone")), used
 
 
 def test_idle_limit_joints_are_left_out_of_pymunks_step():
