@@ -906,10 +906,10 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
     velocity into it (a guided node none along its guide). Before each step every ground
     joint's anchor moves under its node (``_place_ground_anchors``); after it, a node
     deeper than the slop gets the contact's bias velocity (``_correct_ground_depths``).
-    A truss ``member_forces`` froze is
-    held at its step's start, at rest. A truss placed anew (``fresh``) takes its first
-    substep from its true velocities and then gets the leapfrog's missing half kick
-    (``_start_leapfrog``, ``World._start_leapfrog``'s). Each step runs the space's
+    A truss ``member_forces`` froze is held at its step's start, at rest. A truss placed
+    anew (``fresh``) takes its first substep from its true velocities and then gets the
+    leapfrog's missing half kick (``_start_leapfrog``, ``World._start_leapfrog``'s). Each
+    step runs the space's
     constraints without the idle member and ground joints (``_select_joints``: the space
     points at ``limit_joints``'s array for the loop, at its own again after it), and
     resolves the ground joints it left out for being alone (``_stop_lone_ground_nodes``).
@@ -1059,7 +1059,14 @@ def _select_joints(records, joints):
     anything reads it, and ``pymunk_state`` saves only the impulse. The batch's joints
     carry no pre- or post-solve callbacks and its space does not sleep
     (``BatchWorld._build_limit_joints``), the two other things a left-out joint would
-    miss."""
+    miss.
+
+    A ground joint that would run is left out too where nothing else acts at its node in
+    the coming step (``alone``: every member joint there inside its limits by
+    ``IDLE_MARGIN`` at ``records``, which its pre-step then finds inactive; no rigid
+    member or guide there): the loop resolves it (``_stop_lone_ground_nodes``), and its
+    accumulated impulse is zeroed, so that the step that next runs it starts it without a
+    warm start from before the loop took it over."""
     C = joints.addresses.shape[0]
     for c in range(C):
         run = True

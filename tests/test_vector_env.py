@@ -42,12 +42,14 @@ def test_batch_world_follows_the_world(scene):
     apex follows a World's. The two start their leapfrog differently (the batch from the
     forces at the start, the World from its first kick), which differs by up to 2e-5 m in
     the first steps and is damped out; from step 40 on they agree to 1e-6 m for the truss
-    at the origin (measured 1e-13 to 1e-16 m in free motion, 5e-9 m with a node resting on
-    the ground, where the contact's position correction acts on the last bits). The others
-    sit elsewhere in the space, so their coordinates round differently: they agree with it to 1e-6 m (measured 1e-7 m at
-    worst, a node resting on the ground, whose contact correction acts on the last bits;
-    1e-14 m in free motion). A wrong damping coupling, force sign, load or body order
-    differs by millimetres."""
+    at the origin, though World's ground is pymunk's contact and the batch's a joint
+    under each node with the contact's slop and bias velocity (measured 7e-17 m on the
+    single, 6e-14 m on the triangle, 1e-11 m on the tower, 5e-9 m on the tripod, nodes
+    resting on the ground in almost every step of the last three). The others sit
+    elsewhere in the space, so their coordinates round differently: they agree with it to
+    1e-6 m (measured 1e-7 m at worst, the tripod's; 1e-14 m on the others). A wrong
+    damping coupling, force sign, load, body order or ground (a joint that corrects its
+    own depth: 1.2e-5 m on the tripod) differs by more."""
     env = ApamEnv(scene, substeps=100)
     count = 3
     batch = BatchWorld(env.scene, count)
