@@ -324,29 +324,35 @@ def test_autoreset(mode):
         assert np.allclose(observation[:, :2], 0.0)
 
 
-def test_a_fast_landing_stops_on_the_ground():
-    """A node arriving at the ground fast ends its landing substep far below it: the
-    ground stops it as a perfectly inelastic impact, and the projection puts it back.
-    Twice this failed before: with pymunk's contact, a node past the ground segment's line
-    turned the contact's normal over, and the projection held it at the ground while its
-    velocity kept growing (3.6 m/s down at landing, 3.8, 4.0, 4.2 after each 20 ms step);
-    with a ground joint correcting its own depth, a landing 4 mm deep left with 0.2 m/s
-    up and bounced a millimetre. One truss lands at 3 mm per substep, the other is
-    dropped from 1.5 mm at rest; after three steps both rest on the ground, their
-    vertical speed below 1 mm/s and their depth within a thousandth of the stroke."""
+def _two_landings() -> tuple[ApamEnv, BatchWorld, np.ndarray]:
+    """Two triangles with their apex half a substep of a 3 mm-per-substep fall above the
+    ground, truss 0 falling at that speed, truss 1 at rest; the members at rest length
+    and soft (zero pressures), so that gravity and the landing decide. Returns the env,
+    the batch and its pressures (the command that holds them)."""
     env = ApamEnv("triangle")
     world = BatchWorld(env.scene, 2)
     positions, velocities, pressures = _start(env, 2)
     h = env.scene.time_step / world.substeps_per_step()
     apex = env.scene.apex
     speed = 3 * NODE_RADIUS / h
-    positions[:, apex, 1] = env.scene.ground + 0.5 * speed * h  # half a substep above it
+    positions[:, apex, 1] = env.scene.ground + 0.5 * speed * h
     velocities[0, apex, 1] = -speed
-    # the members at rest length and soft, so that gravity and the landing decide
-    pressures[:, :, 0] = 0.0
-    pressures[:, :, 1] = 0.0
+    pressures[:, :, :] = 0.0
     world.set_state(np.arange(2), positions, velocities, pressures)
-    command = pressures.copy()
+    return env, world, pressures
+
+
+def test_a_fast_landing_stops_on_the_ground():
+    """A node arriving at the ground fast ends its landing substep far below it: the
+    ground stops it as a perfectly inelastic impact, and the projection puts it back.
+    This failed before with pymunk's contact: a node past the ground segment's line turned
+    the contact's normal over, and the projection held it at the ground while its
+    velocity kept growing (3.6 m/s down at landing, 3.8, 4.0, 4.2 after each 20 ms step).
+    One truss lands at 3 mm per substep, the other drops from 1.5 mm at rest
+    (``_two_landings``); after three steps both rest on the ground, their vertical speed
+    below 1 mm/s and their depth within a thousandth of the stroke."""
+    env, world, command = _two_landings()
+    apex = env.scene.apex
     for _ in range(3):
         _, reasons = world.step(command, np.zeros((2, 2)), env.pneumatics)
         assert reasons == [None, None]
@@ -357,25 +363,17 @@ def test_a_fast_landing_stops_on_the_ground():
 def test_a_node_on_the_ground_comes_to_rest_a_slop_deep():
     """The batch's ground joints correct a node's depth as pymunk's contact does (a bias
     velocity that the next position update spends, at the collision bias rate
-    ``JOINT_ERROR_BIAS``): after a landing, its depth beyond ``GROUND_SLOP`` shrinks by
-    ``JOINT_ERROR_BIAS ** time_step`` each step (e^-1 over 20 ms; measured to 1e-15), it
-    never rises out of the ground (a joint correcting its own depth would leave it with
-    the correction velocity: a 3 mm-per-substep landing then bounces), and it comes to rest
-    ``GROUND_SLOP`` deep, inside the joint's reach. Without the correction it stays where
-    its landing left it, micrometres deep."""
-    env = ApamEnv("triangle")
-    world = BatchWorld(env.scene, 2)
-    positions, velocities, pressures = _start(env, 2)
-    h = env.scene.time_step / world.substeps_per_step()
+    ``JOINT_ERROR_BIAS``): after a landing (``_two_landings``), its depth beyond
+    ``GROUND_SLOP`` shrinks by ``JOINT_ERROR_BIAS ** time_step`` each step (e^-1 over
+    20 ms; measured to 1e-15), it never rises out of the ground (a joint correcting its
+    own depth would leave it with the correction velocity: the fast landing then
+    bounces), and it comes to rest ``GROUND_SLOP`` deep, inside the joint's reach. Without
+    the correction it stays where its landing left it, micrometres deep."""
+    env, world, command = _two_landings()
     apex = env.scene.apex
-    speed = 3 * NODE_RADIUS / h
-    positions[:, apex, 1] = env.scene.ground + 0.5 * speed * h
-    velocities[0, apex, 1] = -speed  # truss 0 lands fast, truss 1 drops from rest
-    pressures[:, :, :] = 0.0
-    world.set_state(np.arange(2), positions, velocities, pressures)
     depths = []
     for _ in range(40):
-        world.step(pressures, np.zeros((2, 2)), env.pneumatics)
+        world.step(command, np.zeros((2, 2)), env.pneumatics)
         depths.append(env.scene.ground - world.positions[:, apex, 1])
     depths = np.array(depths)
     assert np.all(depths > 0)  # never out of the ground
