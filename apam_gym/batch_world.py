@@ -148,8 +148,10 @@ BATCH_SOLVER_ITERATIONS = 7
 # Distance (m) between the origins of neighbouring trusses of a batch: far beyond the
 # reach of any of them (the shipped strokes are 13 cm).
 TRUSS_SPACING = 2.0
-# Depth (m) of a ground joint's anchor under its node (``ground_joint``): any positive
-# length; at 1 m its length rounds to 1e-16 m.
+# Depth (m) of a ground joint's anchor under its node (``ground_joint``): any length beyond
+# the deepest a node goes before the batch reports the ground given way (a fraction of a
+# stroke: below its anchor the joint would push it down); at 1 m its length rounds to
+# 1e-16 m.
 GROUND_ANCHOR_DEPTH = 1.0
 # Fraction of a member's stroke next to each of its limits where the loop does not count
 # its SlideJoint idle (``_select_joints``): idle is strictly inside both limits by more than
@@ -365,6 +367,7 @@ class LimitJoints(NamedTuple):
     accumulated: np.ndarray  # (C,) int64: the address of a ground joint's accumulated impulse (0 for the others)
     runs: np.ndarray  # (C,) bool: in the coming step (scratch)
     alone: np.ndarray  # (C,) bool: a ground joint the loop resolves itself in the coming step (scratch)
+    contacts: np.ndarray  # (1,) bool: the space holds shapes (none of the batch's): no ground joint is alone
     ground_coefficient: float  # pymunk's contact bias per substep is 1 - this ** h (JOINT_ERROR_BIAS)
     ground_slop: float  # the depth (m) the ground leaves uncorrected (GROUND_SLOP)
 
@@ -620,7 +623,8 @@ class BatchWorld:
         return LimitJoints(slot, own, words.ctypes.data, words, counts, elements, addresses, member, ground,
                            records[0], records[1], anchors[0], anchors[1], anchor_x, inner[0], inner[1],
                            np.zeros(C, dtype=bool), partner_start, partner_rows, held, accumulated,
-                           np.zeros(C, dtype=bool), np.zeros(C, dtype=bool), JOINT_ERROR_BIAS, GROUND_SLOP)
+                           np.zeros(C, dtype=bool), np.zeros(C, dtype=bool), np.zeros(1, dtype=bool),
+                           JOINT_ERROR_BIAS, GROUND_SLOP)
 
     def _restore_constraints(self) -> None:
         """Point the space at its own constraint array again (the loop does, unless it
@@ -807,6 +811,7 @@ class BatchWorld:
         if self.space.sleep_time_threshold != math.inf:
             raise ValueError("a BatchWorld's space must not sleep (sleep_time_threshold must stay inf): "
                              "its substep loop leaves idle joints out of pymunk's constraint array")
+        self._limit_joints.contacts[0] = bool(self.space.shapes)  # (shapes added since it was built)
         try:
             previous_h = self._run_substeps(self._step_address, self._space_address, self._body_addresses, substeps,
                                             h, self.start_pressures, command,
@@ -998,10 +1003,16 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
 @njit(cache=True)
 def _place_ground_anchors(records, joints):
     """Every ground joint's anchor under its node's position at ``records`` (what the
-    step's pre-step will read), so that the joint is vertical to the last bit."""
+    step's pre-step will read), so that the joint is vertical to the last bit. A
+    non-finite position (a truss ``member_forces`` froze) leaves the anchor where it
+    was: the anchor is on the static body, whose spin pymunk moves by the anchor's lever
+    arm times the joint's impulse, zero or not (``0 * NaN``), and through the static
+    body a NaN reaches every truss. With its node's position NaN the joint is inert."""
     for c in range(joints.addresses.shape[0]):
         if joints.ground[c]:
-            chipmunk.store(joints.anchor_x[c], records[joints.record_b[c], 0])
+            x = records[joints.record_b[c], 0]
+            if math.isfinite(x):
+                chipmunk.store(joints.anchor_x[c], x)
 
 
 @njit(cache=True)
@@ -1064,7 +1075,8 @@ def _select_joints(records, joints):
     A ground joint that would run is left out too where nothing else acts at its node in
     the coming step (``alone``: every member joint there inside its limits by
     ``IDLE_MARGIN`` at ``records``, which its pre-step then finds inactive; no rigid
-    member or guide there): the loop resolves it (``_stop_lone_ground_nodes``), and its
+    member or guide there; no shapes in the space, whose contacts could act on it, as
+    the batch builds none): the loop resolves it (``_stop_lone_ground_nodes``), and its
     accumulated impulse is zeroed, so that the step that next runs it starts it without a
     warm start from before the loop took it over."""
     C = joints.addresses.shape[0]
@@ -1085,7 +1097,7 @@ def _select_joints(records, joints):
     count = 0
     for c in range(C):
         alone = False
-        if joints.ground[c] and joints.runs[c] and not joints.held[c]:
+        if joints.ground[c] and joints.runs[c] and not joints.held[c] and not joints.contacts[0]:
             alone = True
             for p in range(joints.partner_start[c], joints.partner_start[c + 1]):
                 if not joints.idle[joints.partner_rows[p]]:

@@ -159,9 +159,8 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
     the end of the substep (pymunk moves none after this call), projected onto the limits
     (``_project_truss``) where its truss overshot: the caller writes them back after the
     substep when any truss did. ``landed`` (bodies,) marks the nodes found below the
-    ground's slack: pymunk's contact can miss a node that moved past the ground segment's
-    line within the substep (its normal turns over), and the caller stops their motion
-    into the ground (``batch_world._substeps``). ``free_of`` (nodes,) is every node's index
+    ground's slack, which the caller projects onto it with no motion into it left
+    (``batch_world._substeps``). ``free_of`` (nodes,) is every node's index
     among the free nodes (-1 for a fixed one); ``work`` (11, n), ``W`` (pairs,) and ``X``
     (nodes, 2) are scratch, allocated once by the caller: this runs every substep."""
     (origins, free_nodes, member_a, member_b, member_group, model_scalars, model_values, model_tangents,

@@ -98,7 +98,8 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
                          for body, memory in zip(bodies, memories, strict=True)]
             alone = []
             for (joint, _, r, _), mine in zip(grounds, partners, strict=True):
-                joint.anchor_a = (predicted[r][0], joint.anchor_a.y)  # under the position pymunk's update reaches
+                if np.isfinite(predicted[r][0]):  # under the position pymunk's update reaches
+                    joint.anchor_a = (predicted[r][0], joint.anchor_a.y)
                 if mine is not None and all(inside(other, low, high, predicted) for other, low, high in mine):
                     joint.min = 0.0
                     alone.append((joint, r))

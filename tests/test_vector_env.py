@@ -80,7 +80,9 @@ def test_batched_apex_stiffness_is_the_worlds(scene):
     singular system the compiled code solves in World's null-space form): to 1e-9
     relative (measured 2.2e-11 on the single, 4e-13 on the triangle, 5e-13 on the tripod,
     1.0e-10 on the tower, at an apex stiffness of 2.4e7 N/m, where the system is nearly
-    singular; a wrong term differs by more than 1e-3), exactly inf or 0 where the World
+    singular: a state the tower reached once the batch's ground became joints, which moved
+    its trajectory in the last bits; 5e-11 before; a wrong term differs by more than
+    1e-3), exactly inf or 0 where the World
     says so (single: 158 inf and 12 mechanisms of 480 states; triangle 40 inf, tripod 217,
     tower none)."""
     env = ApamEnv(scene)
@@ -384,6 +386,62 @@ def test_a_node_on_the_ground_comes_to_rest_a_slop_deep():
     assert np.all(world.velocities[:, apex, 1] == 0.0)
 
 
+@pytest.mark.parametrize("scene", ["triangle", "tripod", "tower"])
+def test_a_lone_ground_joint_resolved_by_the_loop_is_pymunks_solve(scene):
+    """A ground joint on the ground with nothing else acting at its node is left out of
+    pymunk's step, and the loop stops the node's velocity into the ground itself
+    (``_stop_lone_ground_nodes``): what pymunk's solver does with a constraint alone. A
+    batch that hands every such joint to pymunk instead (as if another joint held each
+    node) follows the same trajectories, over random and bang-bang commands with members
+    on their limits and nodes on the ground, to 1e-12 m (measured 8e-21 to 8e-17 m: they
+    differ by pymunk's rounding of a velocity it stops, v + (-v m) / m). A criterion that
+    takes a node whose member acts at its limit for alone fails on every scene."""
+    env = ApamEnv(scene)
+    worlds = [BatchWorld(env.scene, 4) for _ in range(2)]
+    worlds[1]._limit_joints.held[:] = True  # every ground joint that acts to pymunk's solver
+    for world in worlds:
+        world.set_state(np.arange(4), *_start(env, 4))
+    rng = np.random.default_rng(5)
+    lone, difference = 0, 0.0
+    for _ in range(150):
+        action = rng.uniform(-1, 1, size=(4, 2 * env.pneumatics.n))
+        action[:2] = np.sign(action[:2])
+        command = env.pneumatics.command_from_action(action)
+        for world in worlds:
+            _, reasons = world.step(command, np.zeros((4, 2)), env.pneumatics)
+            assert reasons == [None] * 4
+        lone += int(worlds[0]._limit_joints.alone.sum())
+        difference = max(difference, float(np.max(np.abs(worlds[0].positions - worlds[1].positions))))
+    assert lone > 0 and not worlds[1]._limit_joints.alone.any()
+    assert difference <= 1e-12
+
+
+def test_a_non_finite_node_stays_with_its_truss():
+    """A node whose state turned non-finite between steps (as a blow-up inside pymunk's
+    step leaves it) freezes its truss alone: the static body stays finite, and the other
+    trusses go on bit for bit as in a batch where nothing happened. Catches a ground
+    joint's anchor written from the NaN position: the anchor is on the static body, whose
+    spin pymunk moves by its lever arm times the joint's impulse (``0 * NaN``), and
+    through the static body every truss's joints then carry the NaN."""
+    env = ApamEnv("triangle")
+    worlds = [BatchWorld(env.scene, 3) for _ in range(2)]
+    rng = np.random.default_rng(2)
+    for world in worlds:
+        world.set_state(np.arange(3), *_start(env, 3))
+    commands = [env.pneumatics.command_from_action(rng.uniform(-1, 1, size=(3, 4))) for _ in range(20)]
+    for step, command in enumerate(commands):
+        if step == 10:
+            worlds[0]._bodies[0][0].velocity = (math.nan, math.nan)
+        reasons = [world.step(command, np.zeros((3, 2)), env.pneumatics)[1] for world in worlds]
+        if step == 10:
+            assert reasons[0][0] is not None and reasons[0][1:] == [None, None] == reasons[1][1:]
+        static = worlds[0].space.static_body
+        assert np.isfinite([*static.velocity, static.angular_velocity]).all()
+        assert np.array_equal(worlds[0].positions[1:], worlds[1].positions[1:])
+        assert np.array_equal(worlds[0].velocities[1:], worlds[1].velocities[1:])
+    assert np.isfinite(worlds[0].positions).all()
+
+
 @pytest.mark.parametrize("scene", SCENES)
 def test_batched_world_answers_as_a_world_in_the_same_state(scene):
     """The single env's world (``BatchedWorld``) answers World's questions about its state
@@ -557,7 +615,8 @@ def test_the_batch_loop_leaves_out_only_joints_that_act_on_nothing():
         for _ in range(40):
             command = rng.uniform(env.pneumatics.lower, env.pneumatics.upper, size=(4, *env.pneumatics.lower.shape))
             world.step(command, np.zeros((4, 2)), env.pneumatics)
-            ran = set(joints.elements[:joints.counts[0]].tolist())
+            # (a lone ground joint's impulse the loop zeroes itself: test_a_lone_ground_joint_...)
+            ran = set(joints.elements[:joints.counts[0]].tolist()) | set(joints.addresses[joints.alone].tolist())
             for address in set(joints.addresses.tolist()) - ran:
                 assert by_address[address].impulse == 0.0, scene
                 left_out += 1
