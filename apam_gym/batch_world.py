@@ -595,9 +595,9 @@ class BatchWorld:
                 # its length is the node's height over its anchor
                 inner[:, row] = GROUND_ANCHOR_DEPTH + ground_margin[j], math.inf
                 body = self._bodies[k][j]
-                for other in self._joints[k]:
+                for i, other in enumerate(self._joints[k]):  # members first, then rigid members and guides
                     if body in (other.a, other.b):
-                        if other in self._joints[k][:n]:
+                        if i < n:
                             partners[row].append(row_of[chipmunk.address(other._constraint)])
                         else:
                             held[row] = True
