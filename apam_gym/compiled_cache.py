@@ -38,7 +38,7 @@ COMPILED_DEPENDENCIES: dict[str, tuple[str, ...]] = {
     "batch_statics": ("substep",),
     "batch_world": ("chipmunk", "substep"),
     "observation": ("pneumatics",),
-    "speed": ("substep",),
+    "speed": ("chipmunk", "substep"),
 }
 _STAMP_SUFFIX = ".dependencies"  # a module's stamp: the digest of its dependencies' sources
 

@@ -13,7 +13,10 @@ median over repeats of:
   pressures, the observation, the reward) is its overhead: the ratio of the two rates;
 * the native vector env at ``VECTOR_SIZES`` trusses against its batched floor;
 * where a vector step's time goes (``StepBreakdown``): pymunk's steps, the member forces,
-  the apex statics and the Python around them, and the rate pymunk's steps alone allow;
+  the apex statics and the Python around them, the rates pymunk's steps alone and the
+  member forces alone would allow, and pymunk's least: a space of the batch's bodies and
+  the joints that act in every state, nothing else (``rigid_space``), at the same
+  substeps;
 * the env's share of an SB3 PPO run's wall time (``training_share``; the median of
   repeated runs, ``training_shares``), and how many of
   its trusses rest on their ground there (``grounded_trusses``): a contact costs pymunk
@@ -34,6 +37,7 @@ import numpy as np
 import pymunk
 from numba import njit
 
+from apam_gym import chipmunk
 from apam_gym.batch_world import BatchedWorld, ground_joint
 from apam_gym.env import ApamEnv
 from apam_gym.substep import member_forces
@@ -42,7 +46,8 @@ from apam_gym.world import CONTACT_FRACTION, JOINT_ERROR_BIAS, add_ground
 __all__ = ["VECTOR_SIZES", "SingleEnvRow", "StepBreakdown", "TrainingShare", "VectorEnvRow",
            "batched_floor_steps_per_second", "floor_steps_per_second", "format_breakdown_table",
            "format_single_env_table", "format_vector_env_table", "grounded_trusses", "plot_vector_rows",
-           "single_env_row", "training_share", "training_shares", "vector_env_row", "vector_step_breakdown"]
+           "rigid_space", "rigid_space_steps_per_second", "single_env_row", "training_share", "training_shares",
+           "vector_env_row", "vector_step_breakdown"]
 
 
 @dataclass(frozen=True)
@@ -408,6 +413,7 @@ class StepBreakdown:
     loop_us: float
     member_forces_us: float
     statics_us: float
+    rigid_space_steps_per_second: float  # pymunk's least at the same substeps (rigid_space)
 
     @property
     def pymunk_us(self) -> float:
@@ -422,6 +428,11 @@ class StepBreakdown:
     def pymunk_ceiling_steps_per_second(self) -> float:
         """The env's steps per second if everything but ``pymunk_us`` took no time."""
         return self.num_envs * 1e6 / self.pymunk_us
+
+    @property
+    def member_forces_ceiling_steps_per_second(self) -> float:
+        """The env's steps per second if everything but ``member_forces_us`` took no time."""
+        return self.num_envs * 1e6 / self.member_forces_us
 
 
 @njit(cache=True)
@@ -448,6 +459,62 @@ def _member_forces_seconds(world, substeps: int, repeats: int) -> float:
         _member_forces_substeps(substeps, *call)
         timings.append(time.perf_counter() - start)
     return min(timings)
+
+
+def rigid_space(world) -> pymunk.Space:
+    """A bare pymunk space of a ``BatchWorld``'s node bodies (their masses and current
+    states) and of the joints that act on them in every state: its rigid members' pin
+    joints and its guides' groove joints (their anchors, lengths and settings), with the
+    batch's gravity and solver iterations; nothing else (no member, length limit or
+    ground). Stepped at the batch's substeps it costs the least any pymunk simulation of
+    these trusses can: the batch's member joints act only at their limits, its ground
+    joints only on the ground, and its member forces come on top."""
+    space = pymunk.Space()
+    space.gravity, space.iterations = world.space.gravity, world.space.iterations
+    if hasattr(space, "solver_mode"):
+        space.solver_mode = world.space.solver_mode
+    copies = {id(world.space.static_body): space.static_body}
+    for body in (body for bodies in world._bodies for body in bodies):
+        copy = pymunk.Body(body.mass, body.moment)
+        copy.position, copy.velocity = body.position, body.velocity
+        copies[id(body)] = copy
+        space.add(copy)
+    n = len(world.members)
+    for joints in world._joints:
+        for joint in joints[n:]:  # after the members' limits: rigid members, then guides
+            a, b = copies[id(joint.a)], copies[id(joint.b)]
+            if isinstance(joint, pymunk.PinJoint):
+                copy = pymunk.PinJoint(a, b, joint.anchor_a, joint.anchor_b)
+                copy.distance = joint.distance
+            else:
+                copy = pymunk.GrooveJoint(a, b, joint.groove_a, joint.groove_b, joint.anchor_b)
+            copy.error_bias, copy.max_bias, copy.max_force = joint.error_bias, joint.max_bias, joint.max_force
+            space.add(copy)
+    return space
+
+
+@njit(cache=True)
+def _space_steps(step_address, space_address, substeps, h):
+    """``substeps`` calls of ``cpSpaceStep``, as the batch's compiled loop makes them."""
+    for _ in range(substeps):
+        chipmunk.space_step(step_address, space_address, h)
+
+
+def rigid_space_steps_per_second(world, steps: int, repeats: int) -> float:
+    """Env steps per second of every truss of ``world`` in its ``rigid_space``, at the
+    batch's substeps, each env step's substeps called from compiled code as the batch's
+    loop calls them (the median of ``repeats`` runs of ``steps`` env steps)."""
+    space = rigid_space(world)
+    substeps = world.substeps_per_step()
+    h = world.scene.time_step / substeps
+    step_address, space_address = chipmunk.space_step_address(), chipmunk.address(space._space)
+
+    def run(count: int) -> None:
+        for _ in range(count):
+            _space_steps(step_address, space_address, substeps, h)
+
+    run(1)  # (compiled, or read from numba's cache)
+    return _rate(run, steps, repeats) * world.num_trusses
 
 
 def vector_step_breakdown(env_id: str, num_envs: int = 64, steps: int = 200, seed: int = 0) -> StepBreakdown:
@@ -479,14 +546,16 @@ def vector_step_breakdown(env_id: str, num_envs: int = 64, steps: int = 200, see
         forces += _member_forces_seconds(world, substeps, repeats=1)
     per_step = 1e6 / steps
     return StepBreakdown(env_id, num_envs, substeps, total * per_step, spent["loop"] * per_step,
-                         forces * per_step, spent["statics"] * per_step)
+                         forces * per_step, spent["statics"] * per_step,
+                         rigid_space_steps_per_second(world, max(steps // 4, 1), repeats=3))
 
 
 def format_breakdown_table(rows: Sequence[StepBreakdown]) -> str:
     lines = [
         "| env id | trusses | substeps | step us | substep loop us | of it member forces us | of it pymunk us "
-        "| apex statics us | Python us | pymunk-only ceiling steps/s |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| apex statics us | Python us | pymunk-only ceiling steps/s | member-forces-only ceiling steps/s "
+        "| pymunk's least (rigid_space) steps/s |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for row in rows:
         lines.append(
@@ -494,7 +563,8 @@ def format_breakdown_table(rows: Sequence[StepBreakdown]) -> str:
             f"{row.loop_us:,.0f} ({100 * row.loop_us / row.step_us:.0f} %) | {row.member_forces_us:,.0f} | "
             f"{row.pymunk_us:,.0f} ({100 * row.pymunk_us / row.step_us:.0f} %) | {row.statics_us:,.0f} | "
             f"{row.python_us:,.0f} ({100 * row.python_us / row.step_us:.0f} %) | "
-            f"{row.pymunk_ceiling_steps_per_second:,.0f} |")
+            f"{row.pymunk_ceiling_steps_per_second:,.0f} | {row.member_forces_ceiling_steps_per_second:,.0f} | "
+            f"{row.rigid_space_steps_per_second:,.0f} |")
     return "\n".join(lines)
 
 

@@ -2,7 +2,8 @@
 
 Timings themselves are not tested (they are the bench's output); what is tested is that the
 floor measures the same truss: the same bodies, joints and contact shapes as the env's
-world, stepped at the substeps it is told.
+world, stepped at the substeps it is told; and that pymunk's least (``rigid_space``) is the
+batch's bodies and its always-acting joints alone, stepped as pymunk's own step.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from apam_gym.speed import (
     format_breakdown_table,
     format_single_env_table,
     grounded_trusses,
+    rigid_space,
     single_env_row,
     vector_step_breakdown,
 )
@@ -84,8 +86,55 @@ def test_breakdown_parts_lie_within_the_step():
     assert 0 < row.member_forces_us < row.loop_us < row.step_us
     assert 0 < row.statics_us < row.step_us - row.loop_us
     assert row.pymunk_us > 0
+    # pymunk's least runs fewer constraints than the batch's steps (no limits, no ground,
+    # no member forces) at the same substeps: faster than the pymunk-only ceiling
+    assert row.rigid_space_steps_per_second > row.pymunk_ceiling_steps_per_second
     table = format_breakdown_table([row])
     assert "apam_gym/Triangle-v0" in table and table.count("\n") == 2
+
+
+@pytest.mark.parametrize("name", ["tower", "single", "triangle"])
+def test_rigid_space_is_the_batchs_bodies_and_its_always_acting_joints(name):
+    """The tower's space holds its free nodes' bodies and its rigid chord's pin joint per
+    truss, the single's its mass and its guide's groove, the triangle's its apex alone:
+    no member, limit, ground joint or shape. The bodies are the batch's (mass, position,
+    velocity), the joints join the copies of the batch's bodies at the batch's anchors
+    and length; and the compiled steps the bench times are pymunk's own ``space.step``,
+    bit for bit (a wrong substep length, or steps not taken, differ)."""
+    from apam_gym.batch_world import BatchWorld
+    from apam_gym.env import ApamEnv
+    from apam_gym.speed import _space_steps, chipmunk
+
+    world = BatchWorld(ApamEnv(name).scene, 3)
+    rng = np.random.default_rng(1)
+    for body in (body for bodies in world._bodies for body in bodies):  # a state of its own
+        body.velocity = tuple(rng.uniform(-0.5, 0.5, 2))
+    space = rigid_space(world)
+    originals = [body for bodies in world._bodies for body in bodies]
+    assert not space.shapes and space.iterations == world.space.iterations
+    assert space.gravity == world.space.gravity
+    assert [(b.mass, b.position, b.velocity) for b in space.bodies] == [
+        (b.mass, b.position, b.velocity) for b in originals]
+    copy_of = {id(original): copy for original, copy in zip(originals, space.bodies, strict=True)}
+    copy_of[id(world.space.static_body)] = space.static_body
+    expected = {"tower": ["PinJoint"] * 3, "single": ["GrooveJoint"] * 3, "triangle": []}[name]
+    assert [type(joint).__name__ for joint in space.constraints] == expected
+    n = len(world.members)
+    batch_joints = [joint for joints in world._joints for joint in joints[n:]]
+    for joint, original in zip(space.constraints, batch_joints, strict=True):
+        assert (joint.a, joint.b) == (copy_of[id(original.a)], copy_of[id(original.b)])
+        assert joint.anchor_b == original.anchor_b and joint.error_bias == original.error_bias
+        if name == "tower":
+            assert joint.anchor_a == original.anchor_a and joint.distance == original.distance
+        else:
+            assert (joint.groove_a, joint.groove_b) == (original.groove_a, original.groove_b)
+    twin = rigid_space(world)
+    h = world.scene.time_step / world.substeps_per_step()
+    _space_steps(chipmunk.space_step_address(), chipmunk.address(space._space), 7, h)
+    for _ in range(7):
+        twin.step(h)
+    assert [(b.position, b.velocity) for b in space.bodies] == [(b.position, b.velocity) for b in twin.bodies]
+    assert next(iter(space.bodies)).position != originals[0].position  # (it moved)
 
 
 def test_grounded_trusses_counts_the_trusses_on_their_ground():
