@@ -436,6 +436,7 @@ class BatchWorld:
         self._check_arguments = (self._ground_scale, WORKSPACE, self._frozen, LIMIT_TOLERANCE,
                                  np.empty(N, dtype=bool), np.empty(N, dtype=bool), np.empty(N), np.empty(N))
         self._velocities_at_forces = np.zeros((N, F, 2))  # _finish_step's scratch
+        self.substeps_per_step()  # (a scene too stiff for its max_substeps is refused here)
 
     # -- construction ------------------------------------------------------------------
     def _build_damping(self, t: World) -> None:
@@ -752,24 +753,33 @@ class BatchWorld:
         return stiffness
 
     def substeps_per_step(self) -> int:
-        """The batch's substeps per env step (the module docstring)."""
+        """The batch's substeps per env step (the module docstring). The default count
+        may not exceed the scene's ``max_substeps``: a scene that stiff is refused when
+        the batch is built (a ValueError naming the count), rather than stepped at
+        whatever count its bound asks for."""
         if self.scene.substeps > 0:
             return self.scene.substeps
         if self._default_substeps is not None:
             return self._default_substeps
         key = (self.scene, self.taut_margin)  # (hashing a scene takes microseconds)
+        margin = RIGID_BATCH_STABILITY if len(self.rigid) else BATCH_STABILITY
         if key in _DEFAULT_SUBSTEPS:
             _DEFAULT_SUBSTEPS[key] = _DEFAULT_SUBSTEPS.pop(key)  # used last
         else:
             # the frequency bound alone suffices for stability (World._stable_substep also
             # accepts an overdamped node's creep criterion, which only ever allows more)
             omega = scene_omega_bound(self.scene, self.member_models, *self._chamber_limits())
-            margin = RIGID_BATCH_STABILITY if len(self.rigid) else BATCH_STABILITY
             if len(_DEFAULT_SUBSTEPS) >= _DEFAULT_SUBSTEPS_KEPT:
                 del _DEFAULT_SUBSTEPS[next(iter(_DEFAULT_SUBSTEPS))]  # the one used longest ago
             _DEFAULT_SUBSTEPS[key] = max(math.ceil(self.scene.time_step * omega / margin), 1)
-        self._default_substeps = _DEFAULT_SUBSTEPS[key]
-        return self._default_substeps
+        count = _DEFAULT_SUBSTEPS[key]
+        if count > self.scene.max_substeps:
+            raise ValueError(
+                f"scene {self.scene.name!r}: the batch's substeps for it are {count} per env step (h omega = "
+                f"{margin} at the bound on the largest frequency of any of its states), more than max_substeps = "
+                f"{self.scene.max_substeps}: raise max_substeps (an integer in [1, 100000]) or shorten time_step")
+        self._default_substeps = count
+        return count
 
     def _chamber_limits(self) -> tuple[np.ndarray, np.ndarray]:
         limits = [m.actuator.limits for m in self.scene.apams]

@@ -173,7 +173,7 @@ class ApamEnv(gym.Env):
     | `time_step`        | env step (s)                                              | 0.02          |
     | `integrator`       | `"batch"` or `"adaptive"` (see below)                     | `"batch"`     |
     | `substeps`         | pymunk steps per env step, 0 = the integrator's own       | 0             |
-    | `max_substeps`     | ceiling of the adaptive substeps (`"adaptive"` only)      | 2000          |
+    | `max_substeps`     | ceiling of the substeps per env step (see below)          | 2000          |
     | `apex_mass`        | apex node mass (kg)                                       | 0.2           |
     | actuator fields    | `radius`, `membrane_length`, `cells`, `min_cell_length`,  | scene's       |
     |                    | `material`, `inner_min`, `inner_max`, `outer_max`,        |               |
@@ -183,8 +183,9 @@ class ApamEnv(gym.Env):
 
     `integrator="batch"` steps the truss as one truss of the vector env
     (`apam_gym.batch_world.BatchedWorld`): a fixed substep length per scene from a bound on
-    the stiffness any state of the scene can reach (`substeps=0`), pymunk's step and the
-    member forces run from compiled code, so that a single env and a truss of
+    the stiffness any state of the scene can reach (`substeps=0`; a scene whose count
+    exceeds `max_substeps` is refused with a ValueError when the env is built), pymunk's
+    step and the member forces run from compiled code, so that a single env and a truss of
     `gym.make_vec` follow the same trajectory bit for bit. `integrator="adaptive"` is
     `apam_gym.world.World`: substeps chosen at every quarter step from the step's own
     stiffness bound and shortened where a member or node nears a limit (`max_substeps`

@@ -191,7 +191,8 @@ class Scene:
     | `gravity`        | gravitational acceleration (m/s^2), None when off        |
     | `time_step`      | env step (s)                                             |
     | `substeps`       | pymunk steps per env step; 0 = chosen from the stiffness |
-    | `max_substeps`   | the adaptive mode's ceiling                              |
+    | `max_substeps`   | the ceiling of the substeps per env step (the adaptive   |
+    |                  | mode's cap; a larger default batch count is refused)     |
     | `ground`         | height y (m) of a horizontal, frictionless ground that   |
     |                  | no free node passes below; None: no ground               |
     | `stiffness_goals`| default range (N/m) of the task's random stiffness goals |

@@ -709,6 +709,36 @@ def test_light_node_with_too_few_substeps(env_id):
     assert int(run.failure.rsplit("at least ", 1)[1].split()[0]) > 5
 
 
+@pytest.mark.parametrize("vector", [False, True], ids=["single env", "vector env"])
+def test_the_batch_refuses_a_scene_stiffer_than_its_max_substeps(vector):
+    """The batch takes a fixed substep count per scene, from the bound on the largest
+    frequency of any of its states: a 1 g apex on the single's APAM needs 257 (the 200 g
+    one 19). With max_substeps one below that count the batch is refused when it is built,
+    by a ValueError that names the count, the setting and its range (the adaptive mode's
+    failure at step 0 in test_light_node_with_too_few_substeps); at the count it builds
+    and steps at exactly that many. Without the check the env would step at whatever
+    count the bound asks for, however large."""
+    from apam_gym.batch_world import BatchWorld
+
+    count = BatchWorld(make("Single", integrator="batch", apex_mass=0.001).scene, 1).substeps_per_step()
+    assert count > BatchWorld(make("Single", integrator="batch").scene, 1).substeps_per_step()
+
+    def build(max_substeps: int):
+        kwargs = {"apex_mass": 0.001, "max_substeps": max_substeps}
+        if vector:
+            return gym.make_vec("apam_gym/Single-v0", num_envs=2, **kwargs)
+        return gym.make("apam_gym/Single-v0", integrator="batch", **kwargs)
+
+    message = (rf"scene 'single': the batch's substeps for it are {count} per env step .*more than "
+               rf"max_substeps = {count - 1}: raise max_substeps \(an integer in \[1, 100000\]\)")
+    with pytest.raises(ValueError, match=message):
+        build(count - 1).reset(seed=0)
+    env = build(count)
+    env.reset(seed=0)
+    info = env.step(env.action_space.sample())[4]
+    assert np.all(info["substeps"] == count)
+
+
 def _push_creep(env, steps: int) -> tuple[np.ndarray, float]:
     """Equal pressures p in both chambers of every APAM: no stiffness, a constant push
     T = -p A. Returns the apex positions after each step, and p."""
@@ -769,8 +799,11 @@ def test_overdamped_light_triangle_apex_creeps_along_the_overdamped_flow(integra
     from scipy.integrate import solve_ivp
 
     m, c = 0.001, 5.0
+    # the adaptive mode capped at 40 substeps; the batch takes its own count (335), which
+    # max_substeps may not cap (test_the_batch_refuses_a_scene_stiffer_than_its_max_substeps)
+    cap = {"max_substeps": 40} if integrator == "adaptive" else {}
     env = make("Triangle", integrator=integrator, apex_mass=m, damping=c, gravity=None, tau_inner=0.0,
-               tau_outer=0.0, max_substeps=40, load="none")
+               tau_outer=0.0, load="none", **cap)
     scene = env.scene
     bases = [np.array(scene.nodes[member.nodes[0]].position) for member in scene.apams]
     apex, p = _push_creep(env, 5)
