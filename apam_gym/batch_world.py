@@ -165,7 +165,7 @@ _SAMPLES = 4001  # lengths per member on which scene_omega_bound takes the model
 _GRID = 401  # lattice points per axis of a single free node's positions (scene_omega_bound)
 _GRID_MARGIN = 1.05  # on omega^2, for member directions between lattice points
 # the default substeps per (scene, taut margin): scene_omega_bound takes milliseconds, and
-# the single env builds its world at every reset. The _DEFAULT_SUBSTEPS_KEPT scenes used
+# every env built of a scene builds a batch of it. The _DEFAULT_SUBSTEPS_KEPT scenes used
 # last are kept (a program that builds a new scene per episode must not grow it without
 # bound); a use moves a scene to the end of the dict's order.
 _DEFAULT_SUBSTEPS: dict[tuple[Scene, float], int] = {}

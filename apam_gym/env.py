@@ -287,8 +287,12 @@ class ApamEnv(gym.Env):
     # -- gymnasium API -----------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        # a fresh space: pymunk keeps solver warm starts and contacts from step to step
-        self.world = INTEGRATORS[self.integrator](self.scene)
+        if self.integrator != "batch":
+            # a fresh space: pymunk keeps solver warm starts and contacts from step to step
+            self.world = INTEGRATORS[self.integrator](self.scene)
+        # (the batch's world is placed anew below: its set_state clears the truss's warm
+        # starts and bias velocities and starts its leapfrog afresh, as in a new world;
+        # building one took most of a reset)
         pressures = reset_pressures(self.pneumatics, self.reset_noise, self.np_random)
         positions = np.array([node.position for node in self.scene.nodes])
         self.world.set_state(positions, np.zeros_like(positions), pressures)

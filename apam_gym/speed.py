@@ -4,7 +4,8 @@ Per registered id, with random actions from a seeded action space, after a warm-
 median over repeats of:
 
 * env steps per second through ``gym.make`` (its wrappers included) and of
-  ``env.unwrapped.step`` alone, and the mean number of substeps per env step;
+  ``env.unwrapped.step`` alone, the mean number of substeps per env step, and the time
+  of a reset through ``gym.make``;
 * the floor: bare pymunk with the same bodies, joints and ground, each APAM a built-in
   ``DampedSpring`` linearised from the model once per env step (rest length and
   stiffness of the model's tangent at the current length and pressures, the member's
@@ -59,6 +60,7 @@ class SingleEnvRow:
     unwrapped_steps_per_second: float
     mean_substeps: float
     floor_steps_per_second: float
+    reset_us: float  # microseconds per reset through gym.make
 
     @property
     def overhead(self) -> float:
@@ -200,11 +202,20 @@ def floor_steps_per_second(env: ApamEnv, substeps: int, steps: int, repeats: int
 
 
 def single_env_row(env_id: str, steps: int = 200, repeats: int = 3, seed: int = 0) -> SingleEnvRow:
-    """Throughput of ``gym.make(env_id)`` and its floor at the env's mean substeps."""
+    """Throughput of ``gym.make(env_id)`` and its floor at the env's mean substeps, and
+    the time of its reset (a new seed each, ``steps // 10`` per repeat)."""
     wrapped = gym.make(env_id)
     run, _ = _random_stepper(wrapped, seed)
     run(20)  # warm-up
     make_rate = _rate(run, steps, repeats)
+    seeds = itertools.count(seed)
+
+    def resets(count: int) -> None:
+        for _ in range(count):
+            wrapped.reset(seed=next(seeds))
+
+    resets(2)
+    reset_us = 1e6 / _rate(resets, max(steps // 10, 1), repeats)
     bare = gym.make(env_id).unwrapped
     run, substeps = _random_stepper(bare, seed)
     run(20)
@@ -213,20 +224,20 @@ def single_env_row(env_id: str, steps: int = 200, repeats: int = 3, seed: int = 
     mean_substeps = float(np.mean(substeps))
     floor = floor_steps_per_second(gym.make(env_id).unwrapped, max(round(mean_substeps), 1),
                                    steps, repeats, seed)
-    return SingleEnvRow(env_id, make_rate, unwrapped_rate, mean_substeps, floor)
+    return SingleEnvRow(env_id, make_rate, unwrapped_rate, mean_substeps, floor, reset_us)
 
 
 def format_single_env_table(rows: Sequence[SingleEnvRow]) -> str:
     lines = [
         "| env id | `gym.make` steps/s | `unwrapped.step` steps/s | mean substeps "
-        "| floor steps/s | unwrapped / floor |",
-        "|---|---|---|---|---|---|",
+        "| floor steps/s | unwrapped / floor | `reset` us |",
+        "|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         lines.append(
             f"| `{row.env_id}` | {row.make_steps_per_second:,.0f} | "
             f"{row.unwrapped_steps_per_second:,.0f} | {row.mean_substeps:.1f} | "
-            f"{row.floor_steps_per_second:,.0f} | {row.overhead:.1f}x |")
+            f"{row.floor_steps_per_second:,.0f} | {row.overhead:.1f}x | {row.reset_us:,.0f} |")
     return "\n".join(lines)
 
 

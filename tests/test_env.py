@@ -884,6 +884,38 @@ def test_reset_noise_spreads_the_starting_pressures_within_the_limits():
     np.testing.assert_array_equal(base["pressures"], [[0.0, 10e3]] * 3)
 
 
+@pytest.mark.parametrize("name", list(apam_gym.ENVIRONMENTS))
+def test_a_reset_places_the_batchs_world_anew(name):
+    """The batch's world is kept from episode to episode and placed anew by each reset:
+    an episode after a first one is bit for bit the first episode of a new env on the
+    same seed. Both episodes run bang-bang actions, which drive members onto their
+    limits and the grounded trusses onto their ground, where pymunk's warm starts and
+    the ground's bias velocities carry over from substep to substep; the first one ends
+    in the middle of that. A reset that left a warm start, a bias velocity, the
+    leapfrog's last kick or a frozen truss in place would differ."""
+    def episode(env, seed: int) -> list:
+        rng = np.random.default_rng(seed)
+        outcomes = [env.reset(seed=seed)]
+        for _ in range(30):
+            outcomes.append(env.step(rng.choice([-1.0, 1.0], size=env.action_space.shape)))
+        return outcomes
+
+    env = ApamEnv(apam_gym.ENVIRONMENTS[name][0])
+    episode(env, seed=1)
+    world = env.world
+    reused = episode(env, seed=2)
+    assert env.world is world
+    fresh = episode(ApamEnv(apam_gym.ENVIRONMENTS[name][0]), seed=2)
+    for (*kept, kept_info), (*new, new_info) in zip(reused, fresh, strict=True):
+        for a, b in zip(kept, new, strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert kept_info.keys() == new_info.keys()
+        for key in kept_info:
+            if key != "reward_terms":
+                np.testing.assert_array_equal(kept_info[key], new_info[key], err_msg=key)
+        assert kept_info.get("reward_terms") == new_info.get("reward_terms")
+
+
 def test_episode_is_truncated_by_the_registered_time_limit():
     env = gym.make("apam_gym/Single-v0")
     env.reset(seed=0)

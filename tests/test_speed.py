@@ -54,6 +54,7 @@ def test_speed_row_reports_the_envs_substeps():
     assert row.make_steps_per_second > 0 and row.unwrapped_steps_per_second > 0
     assert row.mean_substeps >= 1 and row.floor_steps_per_second > 0
     assert row.overhead == row.floor_steps_per_second / row.unwrapped_steps_per_second
+    assert row.reset_us > 0
     table = format_single_env_table([row])
     assert "apam_gym/Single-v0" in table and table.count("\n") == 2
 
