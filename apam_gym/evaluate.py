@@ -362,12 +362,17 @@ def stiffness_demonstration(policy: Policy, env_id: str, goals: Sequence[float] 
 
 
 def deflection_markdown(records: Sequence[DeflectionRecord], name: str = "policy") -> str:
-    """A markdown table of ``stiffness_demonstration`` records."""
+    """A markdown table of ``stiffness_demonstration`` records. A deflection that rounds
+    to zero prints as 0.0 whatever its sign (an apex held still moves by rounding either
+    way); the ratio of a record without a linear deflection (its apex held rigidly:
+    ``predicted`` 0) prints as "-"."""
     lines = [f"| {name}: stiffness goal (N/m) | apex stiffness before the load (N/m) | apex error before (mm) "
              "| load (N) | deflection (mm) | load / stiffness (mm) | measured / linear | member on a limit "
              "| apex on the ground |", "|---:|---:|---:|---:|---:|---:|---:|---|---|"]
     for r in records:
         flags = " | ".join("yes" if flag else "no" for flag in (r.at_limit, r.grounded))
+        deflection = round(1e3 * r.deflection, 1) + 0.0  # (-0.0 + 0.0 is 0.0)
+        ratio = f"{r.ratio:.2f}" if math.isfinite(r.ratio) else "-"
         lines.append(f"| {r.goal:.0f} | {r.stiffness:.1f} | {1e3 * r.apex_error:.2f} | {r.load:g} "
-                     f"| {1e3 * r.deflection:.1f} | {1e3 * r.predicted:.1f} | {r.ratio:.2f} | {flags} |")
+                     f"| {deflection:.1f} | {1e3 * r.predicted:.1f} | {ratio} | {flags} |")
     return "\n".join(lines)

@@ -235,6 +235,20 @@ def test_paper_load_collapses_the_compliant_truss_and_not_the_stiff_one():
     assert not high.grounded and high.deflection < 0.3 * low.deflection
 
 
+def test_deflection_table_prints_a_still_apex_as_zero_and_no_ratio_without_a_linear_deflection():
+    """A zero-action truss collapsed on its ground, held rigidly there (apex stiffness
+    inf, so no linear deflection), moves by rounding under the load: its row reads a
+    deflection of 0.0, not -0.0, and "-" for the undefined ratio; a compliant record's
+    row keeps its figures (52.0 mm against 40.0 mm linear: 1.30)."""
+    from apam_gym.evaluate import DeflectionRecord, deflection_markdown
+
+    held = DeflectionRecord("x", 120.0, math.inf, 0.095, 7.5, -2e-17, 0.0, False, True)
+    compliant = DeflectionRecord("x", 187.5, 187.5, 0.0, 7.5, 0.052, 0.040, False, False)
+    rows = deflection_markdown([held, compliant], "zero action").splitlines()[2:]
+    assert rows == ["| 120 | inf | 95.00 | 7.5 | 0.0 | 0.0 | - | no | yes |",
+                    "| 188 | 187.5 | 0.00 | 7.5 | 52.0 | 40.0 | 1.30 | no | no |"]
+
+
 def test_reach_counts_the_nominal_model_only_where_the_true_model_reaches():
     from agents.compare import reach_markdown
 
