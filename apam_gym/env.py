@@ -19,7 +19,7 @@ from apam_gym.batch_world import BatchedWorld
 from apam_gym.observation import POSITION_SCALE, STIFFNESS_SCALE, TARGET_COLUMNS, flat_observations
 from apam_gym.pneumatics import Pneumatics, clamp
 from apam_gym.scene import SCENE_OVERRIDES, Scene, load_scene
-from apam_gym.task import STIFFNESS_CEILING, STIFFNESS_FLOOR, Task, TaskConfig
+from apam_gym.task import LOG_STIFFNESS_CAP, STIFFNESS_CEILING, STIFFNESS_FLOOR, Task, TaskConfig
 from apam_gym.world import MemberModel, World
 
 __all__ = ["ApamEnv", "ApamGoalEnv", "EnvModel", "make_env", "start_pressures"]
@@ -426,7 +426,7 @@ class ApamGoalEnv(ApamEnv):
         error = np.linalg.norm(achieved[..., :2] - desired[..., :2], axis=-1) * POSITION_SCALE
         terms = {"position": -config.position_weight * error / config.position_scale}
         if config.has_stiffness_goal:
-            log_error = np.minimum(np.abs(achieved[..., 2] - desired[..., 2]), math.log(1000.0))
+            log_error = np.minimum(np.abs(achieved[..., 2] - desired[..., 2]), LOG_STIFFNESS_CAP)
             terms["stiffness"] = -config.stiffness_weight * log_error
         return terms
 

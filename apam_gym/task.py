@@ -32,15 +32,16 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike
 
-__all__ = ["LOADS", "SMALLEST_STIFFNESS_GOAL", "STIFFNESS_CEILING", "STIFFNESS_FLOOR", "STIFFNESS_GOALS",
-           "TARGETS", "Task", "TaskConfig", "is_success", "log_stiffness_errors", "outcome_rows", "reward_terms",
-           "stiffness_direction"]
+__all__ = ["LOADS", "LOG_STIFFNESS_CAP", "SMALLEST_STIFFNESS_GOAL", "STIFFNESS_CEILING", "STIFFNESS_FLOOR",
+           "STIFFNESS_GOALS", "TARGETS", "Task", "TaskConfig", "is_success", "log_stiffness_errors", "outcome_rows",
+           "reward_terms", "stiffness_direction"]
 
 TARGETS = ("fixed", "random", "moving")
 LOADS = ("none", "constant", "step", "random")
 STIFFNESS_GOALS = ("none", "constant", "random")
 
-_LOG_STIFFNESS_CAP = math.log(1000.0)
+# the stiffness reward term's cap on |ln(k / k_goal)| (every env's, the goal mode's too)
+LOG_STIFFNESS_CAP = math.log(1000.0)
 _SMALLEST_NORMAL = float(np.finfo(float).tiny)
 # The goal observation (ApamEnv's goal mode) floors a non-positive apex stiffness here
 # (N/m), and goals start 1000x above it, so such a state costs the full ln 1000 cap in the
@@ -184,7 +185,7 @@ def log_stiffness_errors(apex_stiffness: ArrayLike, goal: ArrayLike) -> np.ndarr
     """|ln(k / k_goal)| capped at ln 1000, also for k <= 0 and k = inf; broadcasts."""
     shape, (k, goal) = _rows((apex_stiffness, ()), (goal, ()))
     errors = np.empty(len(k))
-    _capped_log_errors(k, goal, _LOG_STIFFNESS_CAP, _SMALLEST_NORMAL, errors)
+    _capped_log_errors(k, goal, LOG_STIFFNESS_CAP, _SMALLEST_NORMAL, errors)
     return errors.reshape(shape)
 
 
@@ -256,7 +257,7 @@ def _terms_of_rows(config: TaskConfig, apex: np.ndarray, target: np.ndarray, sti
     position, stiffness_term, smoothness = np.empty((3, len(apex)))
     _reward_rows(apex, target, stiffness, goal if has_goal else stiffness, has_goal, action, previous,
                  config.position_weight, config.position_scale, config.stiffness_weight, config.smoothness_weight,
-                 _LOG_STIFFNESS_CAP, _SMALLEST_NORMAL, position, stiffness_term, smoothness)
+                 LOG_STIFFNESS_CAP, _SMALLEST_NORMAL, position, stiffness_term, smoothness)
     terms = {"position": position}
     if has_goal:
         terms["stiffness"] = stiffness_term
