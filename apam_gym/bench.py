@@ -51,6 +51,10 @@ __all__ = ["AccuracyRow", "ConvergenceRow", "ReferenceRow", "accuracy_rows", "ad
            "convergence_rows", "main", "reference_rows", "scripted_commands"]
 
 FIXED_SUBSTEPS = (1, 2, 5, 10, 20, 50, 100, 200, 400, 800)
+# Fractions of the vector env's default substeps at which the accuracy table runs its world
+# too (the rows "vector env at N"): what its count buys. The tower's count is set by its
+# accuracy (RIGID_BATCH_STABILITY); the others' by stability, which a fraction fails.
+VECTOR_FRACTIONS = (1 / 2, 2 / 3)
 PHASE_SECONDS = 0.4
 
 
@@ -122,8 +126,9 @@ def simulate(scene: Scene, pneumatics: Pneumatics, commands: np.ndarray,
 
 def simulate_batch(scene: Scene, pneumatics: Pneumatics, commands: np.ndarray,
                    loads: np.ndarray) -> tuple[np.ndarray, int, str | None]:
-    """``simulate`` through the vector env's world (``BatchWorld``, one truss) at its
-    default substeps: apex positions, total substeps, failure reason."""
+    """``simulate`` through the vector env's world (``BatchWorld``, one truss) at the
+    scene's substeps (0: the batch's default): apex positions, total substeps, failure
+    reason."""
     world = BatchWorld(scene, 1)
     positions = np.array([node.position for node in scene.nodes])
     world.set_state(np.arange(1), positions[None], np.zeros((1, *positions.shape)),
@@ -203,9 +208,11 @@ class AccuracyRow:
         return 1.0 / self.wall_per_simulated_second
 
 
-def accuracy_rows(scene_name: str, repeats: int = 3,
-                  fixed: Sequence[int] = FIXED_SUBSTEPS) -> tuple[list[AccuracyRow], dict]:
-    """Rows of the accuracy table of one scene, and facts about its reference run."""
+def accuracy_rows(scene_name: str, repeats: int = 3, fixed: Sequence[int] = FIXED_SUBSTEPS,
+                  vector_fractions: Sequence[float] = VECTOR_FRACTIONS) -> tuple[list[AccuracyRow], dict]:
+    """Rows of the accuracy table of one scene, and facts about its reference run: World
+    at each ``fixed`` count and adaptive, the vector env's world at its default and at
+    each of ``vector_fractions`` of its default count."""
     scene, pneumatics, commands, loads = _benchmark_trajectory(scene_name)
     started = time.perf_counter()
     try:
@@ -223,10 +230,17 @@ def accuracy_rows(scene_name: str, repeats: int = 3,
         "simulated_seconds": len(commands) * scene.time_step,
     }
     rows = []
-    for setting in [*fixed, 0, "vector"]:
+    default = BatchWorld(scene, 1).substeps_per_step()
+    fractions = [("vector", max(round(fraction * default), 1)) for fraction in vector_fractions]
+    for setting in [*fixed, 0, "vector", *fractions]:
         if setting == "vector":  # the vector env's world at its default (fixed per scene)
             def run(commands=commands, loads=loads):
                 return simulate_batch(scene, pneumatics, commands, loads)
+        elif isinstance(setting, tuple):  # ... and at a fixed count below it
+            counted = replace(scene, substeps=setting[1])
+
+            def run(commands=commands, loads=loads, counted=counted):
+                return simulate_batch(counted, pneumatics, commands, loads)
         else:
             configured = replace(scene, substeps=setting)
 
@@ -245,7 +259,8 @@ def accuracy_rows(scene_name: str, repeats: int = 3,
             rms = worst = float("nan")
         rows.append(AccuracyRow(
             scene=scene_name,
-            setting={0: "adaptive", "vector": "vector env"}.get(setting, f"fixed {setting}"),
+            setting=(f"vector env at {setting[1]}" if isinstance(setting, tuple) else
+                     {0: "adaptive", "vector": "vector env"}.get(setting, f"fixed {setting}")),
             substeps_per_step=substeps / max(len(apex) - 1, 1),
             rms_error=rms, max_error=worst,
             wall_per_simulated_second=min(times) / facts["simulated_seconds"],
@@ -525,6 +540,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.command == "speed":
         from apam_gym import ENVIRONMENTS
         from apam_gym.speed import (
+            BREAKDOWN_SIZES,
             VECTOR_SIZES,
             format_breakdown_table,
             format_single_env_table,
@@ -546,8 +562,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         print(format_vector_env_table(vector_rows), end="\n\n", flush=True)
         plot_vector_rows(vector_rows, args.plot)
         print(f"plot written to {args.plot}\n")
-        print(format_breakdown_table([vector_step_breakdown(env_id, 64, max(args.steps // 5, 10))
-                                      for env_id in ids]), end="\n\n", flush=True)
+        print(format_breakdown_table([vector_step_breakdown(env_id, size, max(args.steps // 5, 10))
+                                      for env_id in ids for size in BREAKDOWN_SIZES]), end="\n\n", flush=True)
         if args.train_steps > 0:
             for env_id in ("apam_gym/Single-v0", "apam_gym/Triangle-v0"):
                 runs = training_shares(env_id, args.repeats, timesteps=args.train_steps)

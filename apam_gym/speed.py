@@ -44,7 +44,7 @@ from apam_gym.env import ApamEnv
 from apam_gym.substep import member_forces
 from apam_gym.world import CONTACT_FRACTION, JOINT_ERROR_BIAS, add_ground
 
-__all__ = ["VECTOR_SIZES", "SingleEnvRow", "StepBreakdown", "TrainingShare", "VectorEnvRow",
+__all__ = ["BREAKDOWN_SIZES", "VECTOR_SIZES", "SingleEnvRow", "StepBreakdown", "TrainingShare", "VectorEnvRow",
            "batched_floor_steps_per_second", "floor_steps_per_second", "format_breakdown_table",
            "format_single_env_table", "format_vector_env_table", "grounded_trusses", "plot_vector_rows",
            "rigid_space", "rigid_space_steps_per_second", "single_env_row", "training_share", "training_shares",
@@ -408,6 +408,9 @@ def training_shares(env_id: str, repeats: int = 3, **kwargs) -> list[TrainingSha
 
 
 # -- where a vector step's time goes --------------------------------------------------------
+
+# the batch sizes of the breakdown table: one truss (the single env's engine) and PPO's 64
+BREAKDOWN_SIZES = (1, 64)
 
 @dataclass(frozen=True)
 class StepBreakdown:

@@ -18,6 +18,7 @@ from scipy.optimize import lsq_linear
 from apam_gym.bench import (
     PHASE_SECONDS,
     REFERENCE_VARIANTS,
+    VECTOR_FRACTIONS,
     accuracy_rows,
     convergence_rows,
     reference_rows,
@@ -118,6 +119,16 @@ def test_adaptive_mode_and_the_vector_env_meet_the_accuracy_target(scene_name):
     assert vector.rms_error <= 0.01 * facts["rms_displacement"]
     assert vector.rms_error <= 0.5e-3
     assert vector.rms_error <= VECTOR_ERROR_BOUND_MM[scene_name] * 1e-3
+    # the vector env at fractions of its count: rows of their own; the tower's count is
+    # set by its accuracy, which half of it does not keep (2.3 mm measured, against the
+    # bound of 0.5 mm)
+    fewer = [row for row in rows if row.setting.startswith("vector env at ")]
+    counts = [round(fraction * vector.substeps_per_step) for fraction in VECTOR_FRACTIONS]
+    assert [row.setting for row in fewer] == [f"vector env at {count}" for count in counts]
+    if scene_name == "tower":
+        half = fewer[0]
+        assert half.failure is None and half.substeps_per_step == counts[0]
+        assert half.rms_error > 0.5e-3
 
 
 def test_free_fall_onto_the_ground_matches_the_closed_form():
