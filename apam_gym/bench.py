@@ -261,7 +261,8 @@ def accuracy_rows(scene_name: str, repeats: int = 3, fixed: Sequence[int] = FIXE
             scene=scene_name,
             setting=(f"vector env at {setting[1]}" if isinstance(setting, tuple) else
                      {0: "adaptive", "vector": "vector env"}.get(setting, f"fixed {setting}")),
-            substeps_per_step=substeps / max(len(apex) - 1, 1),
+            # over the steps taken, the failed one among them
+            substeps_per_step=substeps / max(len(apex) - (failure is None), 1),
             rms_error=rms, max_error=worst,
             wall_per_simulated_second=min(times) / facts["simulated_seconds"],
             failure=failure,
