@@ -431,7 +431,9 @@ class StepBreakdown:
 
     @property
     def pymunk_us(self) -> float:
-        """The loop without the member forces: pymunk's steps and the body reads and writes."""
+        """The loop without the member forces: pymunk's steps and the body reads and writes
+        (the difference of two timings: where pymunk's part is small, as on a triangle
+        resting on its ground, it is within their noise and may come out negative)."""
         return self.loop_us - self.member_forces_us
 
     @property
@@ -572,12 +574,17 @@ def format_breakdown_table(rows: Sequence[StepBreakdown]) -> str:
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for row in rows:
+        # pymunk's part is the loop less the forces' re-run, two timings: where it is no
+        # more than their noise (not positive), it and its ceiling print "-"
+        measured = row.pymunk_us > 0
+        pymunk = f"{row.pymunk_us:,.0f} ({100 * row.pymunk_us / row.step_us:.0f} %)" if measured else "-"
+        ceiling = f"{row.pymunk_ceiling_steps_per_second:,.0f}" if measured else "-"
         lines.append(
             f"| `{row.env_id}` | {row.num_envs} | {row.substeps} | {row.step_us:,.0f} | "
             f"{row.loop_us:,.0f} ({100 * row.loop_us / row.step_us:.0f} %) | {row.member_forces_us:,.0f} | "
-            f"{row.pymunk_us:,.0f} ({100 * row.pymunk_us / row.step_us:.0f} %) | {row.statics_us:,.0f} | "
+            f"{pymunk} | {row.statics_us:,.0f} | "
             f"{row.python_us:,.0f} ({100 * row.python_us / row.step_us:.0f} %) | "
-            f"{row.pymunk_ceiling_steps_per_second:,.0f} | {row.member_forces_ceiling_steps_per_second:,.0f} | "
+            f"{ceiling} | {row.member_forces_ceiling_steps_per_second:,.0f} | "
             f"{row.rigid_space_steps_per_second:,.0f} |")
     return "\n".join(lines)
 

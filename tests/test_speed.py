@@ -8,6 +8,8 @@ batch's bodies and its always-acting joints alone, stepped as pymunk's own step.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import gymnasium as gym
 import numpy as np
 import pymunk
@@ -92,6 +94,11 @@ def test_breakdown_parts_lie_within_the_step():
     assert row.rigid_space_steps_per_second > row.pymunk_ceiling_steps_per_second
     table = format_breakdown_table([row])
     assert "apam_gym/Triangle-v0" in table and table.count("\n") == 2
+    # a re-run of the forces that came out longer than the loop (noise, where pymunk's
+    # part is small) prints no negative part or ceiling
+    noisy = replace(row, member_forces_us=row.loop_us + 1.0)
+    cells = format_breakdown_table([noisy]).splitlines()[2].split(" | ")
+    assert cells[6] == "-" and cells[9] == "-" and not any(cell.startswith("-") and cell != "-" for cell in cells)
 
 
 @pytest.mark.parametrize("name", ["tower", "single", "triangle"])
