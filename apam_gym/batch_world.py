@@ -49,6 +49,13 @@ how the ground is built and how long a substep is:
   constraint alone (``_stop_lone_ground_nodes``): a grounded truss whose members are
   inside their limits, as in training they mostly are, then costs pymunk's solver
   nothing.
+- **A guide alone is the loop's too.** A guide's ``GrooveJoint`` acts in every state, on
+  the velocity across its groove; where no other joint acts at its node in the substep
+  (its members' and ground joints idle, no rigid member, the node between the groove's
+  ends) it is left out of pymunk's step, and the loop sets that velocity to the joint's
+  bias velocity, which is what pymunk's iterations reach with it alone
+  (``_hold_lone_guided_nodes``): the single's mass, whose member is mostly inside its
+  limits, then costs pymunk's solver nothing either.
 - **One substep length for the batch, fixed per scene.** ``substeps = 0`` (the default)
   takes ``ceil(time_step * omega_scene / BATCH_STABILITY)`` equal substeps per env step
   (``RIGID_BATCH_STABILITY`` with rigid members),
@@ -361,14 +368,22 @@ class LimitJoints(NamedTuple):
     inner_low: np.ndarray  # (C,) lengths (m) strictly between which it is idle
     inner_high: np.ndarray
     idle: np.ndarray  # (C,) bool: inside its limits at the last substep (scratch)
-    partner_start: np.ndarray  # (C + 1,) int64: a ground row's member rows at its node are
-    partner_rows: np.ndarray  # partner_rows[partner_start[c]:partner_start[c + 1]]
-    held: np.ndarray  # (C,) bool: a ground row whose node another joint always holds (a rigid member, a guide)
-    accumulated: np.ndarray  # (C,) int64: the address of a ground joint's accumulated impulse (0 for the others)
+    partner_start: np.ndarray  # (C + 1,) int64: a ground row's member rows at its node (a guide row's,
+    partner_rows: np.ndarray  # and its node's ground row) are partner_rows[partner_start[c]:partner_start[c + 1]]
+    held: np.ndarray  # (C,) bool: a ground or guide row whose node another joint always holds (a rigid member;
+    # for a ground row, a guide too)
+    accumulated: np.ndarray  # (C,) int64: the address of a ground joint's accumulated impulse, or of the x of a
+    # guide's (its y follows); 0 for the others
+    guide: np.ndarray  # (C,) bool: a guide's GrooveJoint (its node is its record_b)
+    guide_normal: np.ndarray  # (C, 2) a guide's groove normal, as pymunk keeps it (grv_n)
+    guide_offset: np.ndarray  # (C,) the groove's line: position . normal = offset
+    guide_low: np.ndarray  # (C,) its ends: position x normal strictly between these (pymunk's clamp 0)
+    guide_high: np.ndarray
     runs: np.ndarray  # (C,) bool: in the coming step (scratch)
-    alone: np.ndarray  # (C,) bool: a ground joint the loop resolves itself in the coming step (scratch)
-    contacts: np.ndarray  # (1,) bool: the space holds shapes (none of the batch's): no ground joint is alone
-    ground_coefficient: float  # pymunk's contact bias per substep is 1 - this ** h (JOINT_ERROR_BIAS)
+    alone: np.ndarray  # (C,) bool: a ground or guide joint the loop resolves itself in the coming step (scratch)
+    contacts: np.ndarray  # (1,) bool: the space holds shapes (none of the batch's): no joint is alone
+    ground_coefficient: float  # pymunk's contact bias per substep is 1 - this ** h (JOINT_ERROR_BIAS; a guide's
+    # error bias too)
     ground_slop: float  # the depth (m) the ground leaves uncorrected (GROUND_SLOP)
 
 
@@ -602,6 +617,34 @@ class BatchWorld:
                             partners[row].append(row_of[chipmunk.address(other._constraint)])
                         else:
                             held[row] = True
+        guide = np.zeros(C, dtype=bool)
+        guide_normal = np.zeros((C, 2))
+        guide_line = np.zeros((3, C))  # offset, low and high end
+        first_guide = n + len(self.rigid)
+        for k, joints in enumerate(self._joints):
+            for joint in joints[first_guide:]:
+                row = row_of[chipmunk.address(joint._constraint)]
+                j = self._bodies[k].index(joint.b)
+                guide[row] = True
+                records[1, row] = k * F + j
+                (accumulated[row], _) = pymunk_state.warm_start_addresses([joint], [])
+                nx, ny = guide_normal[row] = pymunk_state.groove_normal(joint)
+                (ax, ay), (bx, by) = joint.groove_a, joint.groove_b  # (on the static body: in the space)
+                guide_line[:, row] = ax * nx + ay * ny, ax * ny - ay * nx, bx * ny - by * nx
+                # its node's member rows and ground row; a rigid member there holds it always (and
+                # one with other settings than the batch's, which _hold_lone_guided_nodes assumes, runs too)
+                held[row] = (joint.max_force != math.inf or joint.max_bias != math.inf
+                             or joint.error_bias != JOINT_ERROR_BIAS)
+                for i, other in enumerate(joints[:first_guide]):
+                    if joint.b in (other.a, other.b):
+                        if i < n:
+                            partners[row].append(row_of[chipmunk.address(other._constraint)])
+                        else:
+                            held[row] = True
+                if self._ground_joints[k]:
+                    partners[row].append(row_of[chipmunk.address(self._ground_joints[k][j]._constraint)])
+        if np.any(guide_line[1, guide] >= guide_line[2, guide]):
+            raise RuntimeError("a guide's groove runs against its normal")
         partner_start = np.cumsum([0] + [len(rows) for rows in partners]).astype(np.int64)
         partner_rows = np.array([row for rows in partners for row in rows], dtype=np.int64)
         for k, joints in enumerate(self._joints):
@@ -623,7 +666,8 @@ class BatchWorld:
         counts[:] = C  # num and max
         return LimitJoints(slot, own, words.ctypes.data, words, counts, elements, addresses, member, ground,
                            records[0], records[1], anchors[0], anchors[1], anchor_x, inner[0], inner[1],
-                           np.zeros(C, dtype=bool), partner_start, partner_rows, held, accumulated,
+                           np.zeros(C, dtype=bool), partner_start, partner_rows, held, accumulated, guide,
+                           guide_normal, guide_line[0], guide_line[1], guide_line[2],
                            np.zeros(C, dtype=bool), np.zeros(C, dtype=bool), np.zeros(1, dtype=bool),
                            JOINT_ERROR_BIAS, GROUND_SLOP)
 
@@ -927,7 +971,8 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
     step runs the space's
     constraints without the idle member and ground joints (``_select_joints``: the space
     points at ``limit_joints``'s array for the loop, at its own again after it), and
-    resolves the ground joints it left out for being alone (``_stop_lone_ground_nodes``).
+    resolves the ground joints and guides it left out for being alone
+    (``_stop_lone_ground_nodes``, ``_hold_lone_guided_nodes``).
     Returns the damping history's substep length (``previous_h``; negative: none)."""
     a = force_arguments  # (named once here: a reference-counted read per use in the loop)
     origins, free_nodes, member_a, member_b, has_ground, damped = (a.origins, a.free_nodes, a.member_a, a.member_b,
@@ -976,6 +1021,7 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
             _select_joints(records, limit_joints)
         chipmunk.space_step(step_address, space_address, h)
         _stop_lone_ground_nodes(records, bodies, limit_joints)
+        _hold_lone_guided_nodes(records, bodies, h, limit_joints)
         if landed.any() or overshoot.any():
             for r in range(R):
                 where = bodies[r]
@@ -1036,12 +1082,37 @@ def _stop_lone_ground_nodes(records, bodies, joints):
     whose members are all inside their limits, as the training's grounded trusses
     mostly are, then costs pymunk nothing."""
     for c in range(joints.addresses.shape[0]):
-        if joints.alone[c]:
+        if joints.alone[c] and joints.ground[c]:
             r = joints.record_b[c]
             if records[r, 1] - joints.anchor_a[c, 1] < GROUND_ANCHOR_DEPTH:
                 where = bodies[r] + chipmunk.VELOCITY + 8
                 if chipmunk.load(where) < 0:
                     chipmunk.store(where, 0.0)
+
+
+@njit(cache=True)
+def _hold_lone_guided_nodes(records, bodies, h, joints):
+    """The guides ``_select_joints`` left to the loop (``alone``: every member joint and the
+    ground joint at the node inside their limits by ``IDLE_MARGIN`` at ``records``, no
+    rigid member there, the node between the groove's ends), resolved as pymunk's solver
+    resolves a GrooveJoint on its own on a body that cannot turn: the node's velocity
+    across the groove becomes the joint's bias velocity, which pulls it back onto the
+    groove's line from where the pre-step finds it (``records``) at the joint's error
+    bias, ``-(1 - ground_coefficient ** h) / h`` times its distance off the line; along
+    the groove it keeps its velocity. (pymunk's first iteration reaches this, to rounding,
+    from any warm start; the others apply nothing.) A guided node whose member is inside
+    its limits, as the single's mostly is, then costs pymunk nothing."""
+    rate = -(1.0 - math.pow(joints.ground_coefficient, h)) / h
+    for c in range(joints.addresses.shape[0]):
+        if joints.alone[c] and joints.guide[c]:
+            r = joints.record_b[c]
+            nx, ny = joints.guide_normal[c, 0], joints.guide_normal[c, 1]
+            bias = rate * (records[r, 0] * nx + records[r, 1] * ny - joints.guide_offset[c])
+            where = bodies[r] + chipmunk.VELOCITY
+            vx, vy = chipmunk.load(where), chipmunk.load(where + 8)
+            change = bias - (vx * nx + vy * ny)
+            chipmunk.store(where, vx + change * nx)
+            chipmunk.store(where + 8, vy + change * ny)
 
 
 @njit(cache=True)
@@ -1088,7 +1159,11 @@ def _select_joints(records, joints):
     member or guide there; no shapes in the space, whose contacts could act on it, as
     the batch builds none): the loop resolves it (``_stop_lone_ground_nodes``), and its
     accumulated impulse is zeroed, so that the step that next runs it starts it without a
-    warm start from before the loop took it over."""
+    warm start from before the loop took it over. So is a guide where nothing else acts
+    at its node (its member joints and its ground joint there inside their limits by
+    ``IDLE_MARGIN`` at ``records``, no rigid member there, its node strictly between its
+    groove's ends at ``records``, where pymunk's pre-step finds the groove unclamped):
+    ``_hold_lone_guided_nodes`` resolves it."""
     C = joints.addresses.shape[0]
     for c in range(C):
         run = True
@@ -1107,14 +1182,22 @@ def _select_joints(records, joints):
     count = 0
     for c in range(C):
         alone = False
-        if joints.ground[c] and joints.runs[c] and not joints.held[c] and not joints.contacts[0]:
-            alone = True
-            for p in range(joints.partner_start[c], joints.partner_start[c + 1]):
-                if not joints.idle[joints.partner_rows[p]]:
-                    alone = False
+        if joints.runs[c] and not joints.held[c] and not joints.contacts[0]:
+            if joints.ground[c]:
+                alone = True
+            elif joints.guide[c]:  # and its node between the groove's ends (else pymunk clamps it there)
+                r = joints.record_b[c]
+                across = records[r, 0] * joints.guide_normal[c, 1] - records[r, 1] * joints.guide_normal[c, 0]
+                alone = joints.guide_low[c] < across < joints.guide_high[c]
+            if alone:
+                for p in range(joints.partner_start[c], joints.partner_start[c + 1]):
+                    if not joints.idle[joints.partner_rows[p]]:
+                        alone = False
         joints.alone[c] = alone
-        if alone:  # resolved by _stop_lone_ground_nodes, from a fresh warm start when it runs again
+        if alone:  # resolved by the loop, from a fresh warm start when it runs again
             chipmunk.store(joints.accumulated[c], 0.0)
+            if joints.guide[c]:
+                chipmunk.store(joints.accumulated[c] + 8, 0.0)
         elif joints.runs[c]:
             joints.elements[count] = joints.addresses[c]
             count += 1

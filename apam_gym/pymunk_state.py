@@ -43,7 +43,8 @@ from pymunk._chipmunk import ffi, lib
 
 from apam_gym import chipmunk
 
-__all__ = ["LayoutError", "anchor_address", "constraint_array", "restore", "save", "warm_start_addresses"]
+__all__ = ["LayoutError", "anchor_address", "constraint_array", "groove_normal", "restore", "save",
+           "warm_start_addresses"]
 
 
 class LayoutError(RuntimeError):
@@ -65,7 +66,7 @@ _SLIDE = {"anchor_a": _HEADER, "anchor_b": _HEADER + 2, "min": _HEADER + 4,
           "max": _HEADER + 5, "accumulated": _HEADER + 13}
 # struct cpGrooveJoint: grv_n, grv_a, grv_b, anchorB, grv_tn, clamp, r1, r2, k (2x2), jAcc,
 # bias
-_GROOVE = {"groove_a": _HEADER + 2, "groove_b": _HEADER + 4, "anchor_b": _HEADER + 6,
+_GROOVE = {"normal": _HEADER, "groove_a": _HEADER + 2, "groove_b": _HEADER + 4, "anchor_b": _HEADER + 6,
            "accumulated": _HEADER + 19}
 # struct cpBody: apam_gym.chipmunk's byte offsets (the one statement of its layout), in words
 _BODY_MASS, _BODY_POSITION, _BODY_VELOCITY, _BODY_ANGLE, _BODY_BIAS = (
@@ -113,7 +114,7 @@ def _check(condition: bool, what: str) -> None:
 def _check_fields(words: Any, fields: dict[str, int], constraint: pymunk.Constraint,
                   name: str) -> None:
     for attribute, index in fields.items():
-        if attribute == "accumulated":
+        if attribute in ("accumulated", "normal"):  # (not in pymunk's view; groove_normal checks the normal)
             continue
         value = getattr(constraint, attribute)
         if isinstance(value, tuple):  # a Vec2d
@@ -331,6 +332,21 @@ def warm_start_addresses(constraints: list[pymunk.Constraint], bodies: list[pymu
         words = _body(body)
         addresses += [_address(words + _BODY_BIAS + k) for k in range(3)]
     return addresses
+
+
+def groove_normal(joint: pymunk.GrooveJoint) -> tuple[float, float]:
+    """A ``GrooveJoint``'s groove normal as pymunk keeps it (``grv_n``, the perpendicular of
+    its groove's direction, in its body ``a``'s frame), after checking the joint's layout:
+    ``BatchWorld``'s loop resolves a guide alone at its node with it."""
+    if not isinstance(joint, pymunk.GrooveJoint):
+        raise TypeError(f"groove_normal takes a GrooveJoint, got a {type(joint).__name__}")
+    words, _, _ = _joint(joint)
+    nx, ny = words[_GROOVE["normal"]], words[_GROOVE["normal"] + 1]
+    (ax, ay), (bx, by) = joint.groove_a, joint.groove_b
+    length = math.hypot(bx - ax, by - ay)
+    _check(abs(nx + (by - ay) / length) <= 1e-12 and abs(ny - (bx - ax) / length) <= 1e-12,
+           "GrooveJoint normal")
+    return nx, ny
 
 
 def anchor_address(joint: pymunk.SlideJoint) -> int:

@@ -479,12 +479,13 @@ def _member_forces_seconds(world, substeps: int, repeats: int) -> float:
 
 def rigid_space(world) -> pymunk.Space:
     """A bare pymunk space of a ``BatchWorld``'s node bodies (their masses and current
-    states) and of the joints that act on them in every state: its rigid members' pin
-    joints and its guides' groove joints (their anchors, lengths and settings), with the
-    batch's gravity and solver iterations; nothing else (no member, length limit or
-    ground). Stepped at the batch's substeps it costs the least any pymunk simulation of
-    these trusses can: the batch's member joints act only at their limits, its ground
-    joints only on the ground, and its member forces come on top."""
+    states) and of the joints pymunk's steps run in every state: its rigid members' pin
+    joints (their anchors, lengths and settings), with the batch's gravity and solver
+    iterations; nothing else (no member, length limit, ground or guide). Stepped at the
+    batch's substeps it costs the least any pymunk simulation of these trusses can: the
+    batch's member joints act only at their limits, its ground joints only on the
+    ground, its guides in pymunk only where another joint acts at their node (the loop
+    resolves a guide alone), and its member forces come on top."""
     space = pymunk.Space()
     space.gravity, space.iterations = world.space.gravity, world.space.iterations
     if hasattr(space, "solver_mode"):
@@ -497,13 +498,9 @@ def rigid_space(world) -> pymunk.Space:
         space.add(copy)
     n = len(world.members)
     for joints in world._joints:
-        for joint in joints[n:]:  # after the members' limits: rigid members, then guides
-            a, b = copies[id(joint.a)], copies[id(joint.b)]
-            if isinstance(joint, pymunk.PinJoint):
-                copy = pymunk.PinJoint(a, b, joint.anchor_a, joint.anchor_b)
-                copy.distance = joint.distance
-            else:
-                copy = pymunk.GrooveJoint(a, b, joint.groove_a, joint.groove_b, joint.anchor_b)
+        for joint in joints[n:n + len(world.rigid)]:  # after the members' limits, before the guides
+            copy = pymunk.PinJoint(copies[id(joint.a)], copies[id(joint.b)], joint.anchor_a, joint.anchor_b)
+            copy.distance = joint.distance
             copy.error_bias, copy.max_bias, copy.max_force = joint.error_bias, joint.max_bias, joint.max_force
             space.add(copy)
     return space

@@ -26,7 +26,11 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
     view of the body). A ground joint whose node no other joint acts on in the coming
     substep (every member joint there inside its limits by ``IDLE_MARGIN``, no rigid
     member or guide) is made inert for that substep (its least length 0) and its node's
-    velocity into the ground stopped after it, where the joint would have acted.
+    velocity into the ground stopped after it, where the joint would have acted; a guide
+    whose node no other joint acts on (its member joints and ground joint there inside
+    their limits, no rigid member, the node between its groove's ends) is made inert
+    (its warm start zeroed through pymunk_state's view of the joint, its ``max_force`` 0)
+    and its node's velocity across the groove set to the joint's bias velocity after it.
     ``used`` counts the branches taken. Install it as the batch's ``_run_substeps``."""
     used = {"projected": 0, "landed": 0, "frozen": 0} if used is None else used
     bodies = [body for truss in world._bodies for body in truss]
@@ -51,6 +55,23 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
                     mine.append((other, world.min_lengths[i] + margin[i], world.max_lengths[i] - margin[i])
                                 if i < n else None)
             partners.append(None if any(entry is None for entry in mine) else mine)
+
+    # per guide: (joint, its record, its normal, its line's offset, its memory, its partners:
+    # (member or ground joint, idle between) at its node, None where a rigid member holds it)
+    guides = []
+    first_guide = n + len(world.rigid)
+    for k, joints in enumerate(world._joints):
+        for joint in joints[first_guide:]:
+            j = world._bodies[k].index(joint.b)
+            mine = [(other, world.min_lengths[i] + margin[i], world.max_lengths[i] - margin[i]) if i < n else None
+                    for i, other in enumerate(joints[:first_guide]) if joint.b in (other.a, other.b)]
+            if world._ground_joints[k]:
+                mine.append((world._ground_joints[k][j],
+                             GROUND_ANCHOR_DEPTH + IDLE_MARGIN * world._ground_scale[j], np.inf))
+            nx, ny = pymunk_state.groove_normal(joint)
+            words, index, _ = pymunk_state._joint(joint)
+            guides.append((joint, k * F + j, (nx, ny), joint.groove_a.x * nx + joint.groove_a.y * ny,
+                           (words, index), None if any(entry is None for entry in mine) else mine))
 
     def coming(body, anchor, predicted):
         """A joint end's position at the coming pre-step."""
@@ -103,6 +124,15 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
                 if mine is not None and all(inside(other, low, high, predicted) for other, low, high in mine):
                     joint.min = 0.0
                     alone.append((joint, r))
+            lone_guides = []
+            for joint, r, (nx, ny), offset, (words, index), mine in guides:
+                px, py = predicted[r]
+                low, high = joint.groove_a.x * ny - joint.groove_a.y * nx, joint.groove_b.x * ny - joint.groove_b.y * nx
+                if (mine is not None and low < px * ny - py * nx < high
+                        and all(inside(other, low, high, predicted) for other, low, high in mine)):
+                    words[index], words[index + 1] = 0.0, 0.0
+                    joint.max_force = 0.0
+                    lone_guides.append((joint, r, nx, ny, offset))
             world.space.step(h)
             for joint, r in alone:
                 joint.min = GROUND_ANCHOR_DEPTH
@@ -110,6 +140,15 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
                 if predicted[r][1] - joint.anchor_a.y < GROUND_ANCHOR_DEPTH and vy < 0:
                     used["alone"] = used.get("alone", 0) + 1
                     bodies[r].velocity = (vx, 0.0)
+            rate = -(1.0 - JOINT_ERROR_BIAS ** h) / h
+            for joint, r, nx, ny, offset in lone_guides:
+                used["guide alone"] = used.get("guide alone", 0) + 1
+                joint.max_force = np.inf
+                px, py = predicted[r]
+                bias = rate * (px * nx + py * ny - offset)
+                vx, vy = bodies[r].velocity
+                change = bias - (vx * nx + vy * ny)
+                bodies[r].velocity = (vx + change * nx, vy + change * ny)
             assert not errors, errors
             if landed.any() or overshoot.any():
                 used["projected"] += 1

@@ -104,11 +104,12 @@ def test_breakdown_parts_lie_within_the_step():
 @pytest.mark.parametrize("name", ["tower", "single", "triangle"])
 def test_rigid_space_is_the_batchs_bodies_and_its_always_acting_joints(name):
     """The tower's space holds its free nodes' bodies and its rigid chord's pin joint per
-    truss, the single's its mass and its guide's groove, the triangle's its apex alone:
-    no member, limit, ground joint or shape. The bodies are the batch's (mass, position,
-    velocity), the joints join the copies of the batch's bodies at the batch's anchors
-    and length; and the compiled steps the bench times are pymunk's own ``space.step``,
-    bit for bit (a wrong substep length, or steps not taken, differ)."""
+    truss, the single's its mass alone (its guide is the loop's where nothing else acts
+    at it), the triangle's its apex alone: no member, limit, ground joint, guide or
+    shape. The bodies are the batch's (mass, position, velocity), the joints join the
+    copies of the batch's bodies at the batch's anchors and length; and the compiled
+    steps the bench times are pymunk's own ``space.step``, bit for bit (a wrong substep
+    length, or steps not taken, differ)."""
     from apam_gym.batch_world import BatchWorld
     from apam_gym.env import ApamEnv
     from apam_gym.speed import _space_steps, chipmunk
@@ -125,17 +126,13 @@ def test_rigid_space_is_the_batchs_bodies_and_its_always_acting_joints(name):
         (b.mass, b.position, b.velocity) for b in originals]
     copy_of = {id(original): copy for original, copy in zip(originals, space.bodies, strict=True)}
     copy_of[id(world.space.static_body)] = space.static_body
-    expected = {"tower": ["PinJoint"] * 3, "single": ["GrooveJoint"] * 3, "triangle": []}[name]
+    expected = {"tower": ["PinJoint"] * 3, "single": [], "triangle": []}[name]
     assert [type(joint).__name__ for joint in space.constraints] == expected
-    n = len(world.members)
-    batch_joints = [joint for joints in world._joints for joint in joints[n:]]
+    batch_joints = [joint for joints in world._joints for joint in joints if isinstance(joint, pymunk.PinJoint)]
     for joint, original in zip(space.constraints, batch_joints, strict=True):
         assert (joint.a, joint.b) == (copy_of[id(original.a)], copy_of[id(original.b)])
         assert joint.anchor_b == original.anchor_b and joint.error_bias == original.error_bias
-        if name == "tower":
-            assert joint.anchor_a == original.anchor_a and joint.distance == original.distance
-        else:
-            assert (joint.groove_a, joint.groove_b) == (original.groove_a, original.groove_b)
+        assert joint.anchor_a == original.anchor_a and joint.distance == original.distance
     twin = rigid_space(world)
     h = world.scene.time_step / world.substeps_per_step()
     _space_steps(chipmunk.space_step_address(), chipmunk.address(space._space), 7, h)

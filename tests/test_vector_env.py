@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import gymnasium as gym
 import numba
@@ -82,9 +83,10 @@ def test_batched_apex_stiffness_is_the_worlds(scene):
     1.0e-10 on the tower, at an apex stiffness of 2.4e7 N/m, where the system is nearly
     singular: a state the tower reached once the batch's ground became joints, which moved
     its trajectory in the last bits; 5e-11 before; a wrong term differs by more than
-    1e-3), exactly inf or 0 where the World
-    says so (single: 158 inf and 12 mechanisms of 480 states; triangle 40 inf, tripod 217,
-    tower none)."""
+    1e-3), exactly inf where the World says so, and 0 to 1e-12 N/m where it finds a
+    mechanism (single: 158 inf and 12 mechanisms of 480 states; triangle 40 inf, tripod
+    217, tower none; one mechanism's mass, 2e-21 m off its guide's line, read -1.6e-53 N/m,
+    where a wrong term is off by more than 1e-3 of the 10 to 1e4 N/m of the others)."""
     env = ApamEnv(scene)
     count = 16
     batch = BatchWorld(env.scene, count)
@@ -102,9 +104,11 @@ def test_batched_apex_stiffness_is_the_worlds(scene):
         for k in range(count):
             expected = batch.template.apex_stiffness_at(batch.positions[k], batch.pressures[k],
                                                         batch.load[k], directions[k])
-            if np.isinf(expected) or expected == 0.0:
+            if np.isinf(expected):
                 assert stiffness[k] == expected
-                mechanisms += expected == 0.0
+            elif expected == 0.0:
+                assert abs(stiffness[k]) <= 1e-12
+                mechanisms += 1
             else:
                 assert abs(stiffness[k] - expected) <= 1e-9 * abs(expected)
     if scene == "single":  # the singular systems were met, not only the regular ones
@@ -416,6 +420,48 @@ def test_a_lone_ground_joint_resolved_by_the_loop_is_pymunks_solve(scene):
     assert difference <= 1e-12
 
 
+@pytest.mark.parametrize("tilt", [0.0, 0.3])
+def test_a_lone_guide_resolved_by_the_loop_is_pymunks_solve(tilt):
+    """A guide whose node nothing else acts on is left out of pymunk's step, and the loop
+    sets the node's velocity across the groove to the joint's bias velocity itself
+    (``_hold_lone_guided_nodes``): what pymunk's solver does with a GrooveJoint alone. The
+    single with its own vertical guide and with the guide tilted (so that its member's
+    limit joint, when it acts, pulls across the groove too), its mass started 1 mm off the
+    groove's line (so that the bias velocity pulls it back): a batch that hands every
+    guide to pymunk instead follows the same trajectories, over random and bang-bang
+    commands, to 1e-11 m. Measured: 7e-18 m on the vertical guide (the two joints act at
+    right angles), 1.8e-12 m on the tilted one, mostly 1e-14 (where the member reaches its
+    limit, pymunk's iterations of the two joints start the groove from no warm start in
+    one batch and from its last impulse in the other). Fails on the tilted guide: a guide taken for
+    alone while its member acts at its limit (1e-2 m), resolved without its bias velocity
+    (0.26 m), or handed back to pymunk with the impulse it had before the loop took it
+    over (8.7e-11 m)."""
+    env = ApamEnv("single")
+    direction = np.array([tilt, 1.0]) / math.hypot(tilt, 1.0)
+    nodes = list(env.scene.nodes)
+    nodes[1] = replace(nodes[1], guide=tuple(direction))
+    scene = replace(env.scene, nodes=tuple(nodes))
+    worlds = [BatchWorld(scene, 4) for _ in range(2)]
+    worlds[1]._limit_joints.held[:] = True  # every guide to pymunk's solver
+    positions, velocities, pressures = _start(env, 4)
+    positions[:, 1] += 1e-3 * np.array([direction[1], -direction[0]])
+    for world in worlds:
+        world.set_state(np.arange(4), positions, velocities, pressures)
+    rng = np.random.default_rng(6)
+    lone, difference = 0, 0.0
+    for _ in range(150):
+        action = rng.uniform(-1, 1, size=(4, 2))
+        action[:2] = np.sign(action[:2])
+        command = env.pneumatics.command_from_action(action)
+        for world in worlds:
+            _, reasons = world.step(command, np.zeros((4, 2)), env.pneumatics)
+            assert reasons == [None] * 4
+        lone += int(worlds[0]._limit_joints.alone.sum())
+        difference = max(difference, float(np.max(np.abs(worlds[0].positions - worlds[1].positions))))
+    assert lone > 0 and not worlds[1]._limit_joints.alone.any()
+    assert difference <= 1e-11
+
+
 def test_a_non_finite_node_stays_with_its_truss():
     """A node whose state turned non-finite between steps (as a blow-up inside pymunk's
     step leaves it) freezes its truss alone: the static body stays finite, and the other
@@ -565,7 +611,8 @@ def test_compiled_substeps_are_pymunks_own_steps():
             world.step(pressures, np.zeros((2, 2)), env.pneumatics)
         ends.append(np.concatenate([world.positions, world.velocities]))
     assert np.array_equal(ends[0], ends[1])
-    assert all(used.get(branch, 0) > 0 for branch in ("projected", "landed", "frozen", "ground bias", "alone")), used
+    assert all(used.get(branch, 0) > 0
+               for branch in ("projected", "landed", "frozen", "ground bias", "alone", "guide alone")), used
 
 
 def test_idle_limit_joints_are_left_out_of_pymunks_step():
