@@ -127,7 +127,8 @@ def simulate(scene: Scene, pneumatics: Pneumatics, commands: np.ndarray,
 def simulate_batch(scene: Scene, pneumatics: Pneumatics, commands: np.ndarray,
                    loads: np.ndarray) -> tuple[np.ndarray, int, str | None]:
     """``simulate`` through the vector env's world (``BatchWorld``, one truss) at the
-    scene's substeps (0: the batch's default): apex positions, total substeps, failure
+    scene's substeps (0: the batch's default): apex positions, total substeps of the
+    steps completed (a failed step is undone, as the vector env undoes it), failure
     reason."""
     world = BatchWorld(scene, 1)
     positions = np.array([node.position for node in scene.nodes])
@@ -137,9 +138,9 @@ def simulate_batch(scene: Scene, pneumatics: Pneumatics, commands: np.ndarray,
     substeps = 0
     for command, load in zip(commands, loads, strict=True):
         taken, reasons = world.step(command[None], load[None], pneumatics)
-        substeps += taken
         if reasons[0] is not None:
             return np.array(apex), substeps, reasons[0]
+        substeps += taken
         apex.append(world.positions[0, scene.apex].copy())
     return np.array(apex), substeps, None
 
@@ -261,8 +262,7 @@ def accuracy_rows(scene_name: str, repeats: int = 3, fixed: Sequence[int] = FIXE
             scene=scene_name,
             setting=(f"vector env at {setting[1]}" if isinstance(setting, tuple) else
                      {0: "adaptive", "vector": "vector env"}.get(setting, f"fixed {setting}")),
-            # over the steps taken, the failed one among them
-            substeps_per_step=substeps / max(len(apex) - (failure is None), 1),
+            substeps_per_step=substeps / max(len(apex) - 1, 1),
             rms_error=rms, max_error=worst,
             wall_per_simulated_second=min(times) / facts["simulated_seconds"],
             failure=failure,

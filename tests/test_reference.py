@@ -125,9 +125,8 @@ def test_adaptive_mode_and_the_vector_env_meet_the_accuracy_target(scene_name):
     fewer = [row for row in rows if row.setting.startswith("vector env at ")]
     counts = [round(fraction * vector.substeps_per_step) for fraction in VECTOR_FRACTIONS]
     assert [row.setting for row in fewer] == [f"vector env at {count}" for count in counts]
-    # every step at that count, the failed one too (the batch takes a step, then finds its
-    # substep too long for stability: the scenes other than the tower have their count
-    # from that bound, so a fraction of it fails)
+    # every completed step at that count (a failed one is undone); the scenes other than
+    # the tower have their count from the stability bound, so a fraction of it fails
     assert [row.substeps_per_step for row in fewer] == counts
     assert scene_name == "tower" or all("too few" in row.failure for row in fewer)
     if scene_name == "tower":
