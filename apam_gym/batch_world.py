@@ -375,6 +375,7 @@ class LimitJoints(NamedTuple):
     accumulated: np.ndarray  # (C,) int64: the address of a ground joint's accumulated impulse, or of the x of a
     # guide's (its y follows); 0 for the others
     guide: np.ndarray  # (C,) bool: a guide's GrooveJoint (its node is its record_b)
+    guide_rows: np.ndarray  # (G,) int64: the guides' rows (a scene without guides has none to visit)
     guide_normal: np.ndarray  # (C, 2) a guide's groove normal, as pymunk keeps it (grv_n)
     guide_offset: np.ndarray  # (C,) the groove's line: position . normal = offset
     guide_low: np.ndarray  # (C,) its ends: position x normal strictly between these (pymunk's clamp 0)
@@ -667,7 +668,8 @@ class BatchWorld:
         return LimitJoints(slot, own, words.ctypes.data, words, counts, elements, addresses, member, ground,
                            records[0], records[1], anchors[0], anchors[1], anchor_x, inner[0], inner[1],
                            np.zeros(C, dtype=bool), partner_start, partner_rows, held, accumulated, guide,
-                           guide_normal, guide_line[0], guide_line[1], guide_line[2],
+                           np.flatnonzero(guide).astype(np.int64), guide_normal, guide_line[0], guide_line[1],
+                           guide_line[2],
                            np.zeros(C, dtype=bool), np.zeros(C, dtype=bool), np.zeros(1, dtype=bool),
                            JOINT_ERROR_BIAS, GROUND_SLOP)
 
@@ -1102,9 +1104,11 @@ def _hold_lone_guided_nodes(records, bodies, h, joints):
     the groove it keeps its velocity. (pymunk's first iteration reaches this, to rounding,
     from any warm start; the others apply nothing.) A guided node whose member is inside
     its limits, as the single's mostly is, then costs pymunk nothing."""
+    if joints.guide_rows.shape[0] == 0:
+        return
     rate = -(1.0 - math.pow(joints.ground_coefficient, h)) / h
-    for c in range(joints.addresses.shape[0]):
-        if joints.alone[c] and joints.guide[c]:
+    for c in joints.guide_rows:
+        if joints.alone[c]:
             r = joints.record_b[c]
             nx, ny = joints.guide_normal[c, 0], joints.guide_normal[c, 1]
             bias = rate * (records[r, 0] * nx + records[r, 1] * ny - joints.guide_offset[c])
