@@ -390,6 +390,31 @@ def test_a_node_on_the_ground_comes_to_rest_a_slop_deep():
     assert np.all(world.velocities[:, apex, 1] == 0.0)
 
 
+def _loop_against_pymunks_solve(env: ApamEnv, scene, start, seed: int) -> tuple[int, float]:
+    """Two batches of four trusses of ``scene`` placed at ``start`` (positions, velocities,
+    pressures), the second handing every acting ground joint and guide to pymunk's solver
+    (as if another joint held each node), over 150 steps of random commands (the first two
+    trusses bang-bang, onto their limits): how many joints the first left to its loop (at
+    each step's last substep), and the largest distance between the two batches' nodes."""
+    worlds = [BatchWorld(scene, 4) for _ in range(2)]
+    worlds[1]._limit_joints.held[:] = True
+    for world in worlds:
+        world.set_state(np.arange(4), *start)
+    rng = np.random.default_rng(seed)
+    lone, difference = 0, 0.0
+    for _ in range(150):
+        action = rng.uniform(-1, 1, size=(4, 2 * env.pneumatics.n))
+        action[:2] = np.sign(action[:2])
+        command = env.pneumatics.command_from_action(action)
+        for world in worlds:
+            _, reasons = world.step(command, np.zeros((4, 2)), env.pneumatics)
+            assert reasons == [None] * 4
+        lone += int(worlds[0]._limit_joints.alone.sum())
+        difference = max(difference, float(np.max(np.abs(worlds[0].positions - worlds[1].positions))))
+    assert not worlds[1]._limit_joints.alone.any()
+    return lone, difference
+
+
 @pytest.mark.parametrize("scene", ["triangle", "tripod", "tower"])
 def test_a_lone_ground_joint_resolved_by_the_loop_is_pymunks_solve(scene):
     """A ground joint on the ground with nothing else acting at its node is left out of
@@ -401,22 +426,8 @@ def test_a_lone_ground_joint_resolved_by_the_loop_is_pymunks_solve(scene):
     differ by pymunk's rounding of a velocity it stops, v + (-v m) / m). A criterion that
     takes a node whose member acts at its limit for alone fails on every scene."""
     env = ApamEnv(scene)
-    worlds = [BatchWorld(env.scene, 4) for _ in range(2)]
-    worlds[1]._limit_joints.held[:] = True  # every ground joint that acts to pymunk's solver
-    for world in worlds:
-        world.set_state(np.arange(4), *_start(env, 4))
-    rng = np.random.default_rng(5)
-    lone, difference = 0, 0.0
-    for _ in range(150):
-        action = rng.uniform(-1, 1, size=(4, 2 * env.pneumatics.n))
-        action[:2] = np.sign(action[:2])
-        command = env.pneumatics.command_from_action(action)
-        for world in worlds:
-            _, reasons = world.step(command, np.zeros((4, 2)), env.pneumatics)
-            assert reasons == [None] * 4
-        lone += int(worlds[0]._limit_joints.alone.sum())
-        difference = max(difference, float(np.max(np.abs(worlds[0].positions - worlds[1].positions))))
-    assert lone > 0 and not worlds[1]._limit_joints.alone.any()
+    lone, difference = _loop_against_pymunks_solve(env, env.scene, _start(env, 4), seed=5)
+    assert lone > 0
     assert difference <= 1e-12
 
 
@@ -432,33 +443,19 @@ def test_a_lone_guide_resolved_by_the_loop_is_pymunks_solve(tilt):
     commands, to 1e-11 m. Measured: 7e-18 m on the vertical guide (the two joints act at
     right angles), 1.8e-12 m on the tilted one, mostly 1e-14 (where the member reaches its
     limit, pymunk's iterations of the two joints start the groove from no warm start in
-    one batch and from its last impulse in the other). Fails on the tilted guide: a guide taken for
-    alone while its member acts at its limit (1e-2 m), resolved without its bias velocity
-    (0.26 m), or handed back to pymunk with the impulse it had before the loop took it
-    over (8.7e-11 m)."""
+    one batch and from its last impulse in the other). Fails on the tilted guide: a guide
+    taken for alone while its member acts at its limit (1e-2 m), resolved without its bias
+    velocity (0.26 m), or handed back to pymunk with the impulse it had before the loop
+    took it over (8.7e-11 m)."""
     env = ApamEnv("single")
     direction = np.array([tilt, 1.0]) / math.hypot(tilt, 1.0)
     nodes = list(env.scene.nodes)
     nodes[1] = replace(nodes[1], guide=tuple(direction))
     scene = replace(env.scene, nodes=tuple(nodes))
-    worlds = [BatchWorld(scene, 4) for _ in range(2)]
-    worlds[1]._limit_joints.held[:] = True  # every guide to pymunk's solver
     positions, velocities, pressures = _start(env, 4)
     positions[:, 1] += 1e-3 * np.array([direction[1], -direction[0]])
-    for world in worlds:
-        world.set_state(np.arange(4), positions, velocities, pressures)
-    rng = np.random.default_rng(6)
-    lone, difference = 0, 0.0
-    for _ in range(150):
-        action = rng.uniform(-1, 1, size=(4, 2))
-        action[:2] = np.sign(action[:2])
-        command = env.pneumatics.command_from_action(action)
-        for world in worlds:
-            _, reasons = world.step(command, np.zeros((4, 2)), env.pneumatics)
-            assert reasons == [None] * 4
-        lone += int(worlds[0]._limit_joints.alone.sum())
-        difference = max(difference, float(np.max(np.abs(worlds[0].positions - worlds[1].positions))))
-    assert lone > 0 and not worlds[1]._limit_joints.alone.any()
+    lone, difference = _loop_against_pymunks_solve(env, scene, (positions, velocities, pressures), seed=6)
+    assert lone > 0
     assert difference <= 1e-11
 
 
