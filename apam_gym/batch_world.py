@@ -370,8 +370,8 @@ class LimitJoints(NamedTuple):
     idle: np.ndarray  # (C,) bool: inside its limits at the last substep (scratch)
     partner_start: np.ndarray  # (C + 1,) int64: a ground row's member rows at its node (a guide row's,
     partner_rows: np.ndarray  # and its node's ground row) are partner_rows[partner_start[c]:partner_start[c + 1]]
-    held: np.ndarray  # (C,) bool: a ground or guide row whose node another joint always holds (a rigid member;
-    # for a ground row, a guide too)
+    held: np.ndarray  # (C,) bool: a ground or guide row the loop never resolves: another joint always holds
+    # its node (a rigid member; for a ground row, a guide too), or a guide not as the batch builds them
     accumulated: np.ndarray  # (C,) int64: the address of a ground joint's accumulated impulse, or of the x of a
     # guide's (its y follows); 0 for the others
     guide: np.ndarray  # (C,) bool: a guide's GrooveJoint (its node is its record_b)
@@ -383,8 +383,8 @@ class LimitJoints(NamedTuple):
     runs: np.ndarray  # (C,) bool: in the coming step (scratch)
     alone: np.ndarray  # (C,) bool: a ground or guide joint the loop resolves itself in the coming step (scratch)
     contacts: np.ndarray  # (1,) bool: the space holds shapes (none of the batch's): no joint is alone
-    ground_coefficient: float  # pymunk's contact bias per substep is 1 - this ** h (JOINT_ERROR_BIAS; a guide's
-    # error bias too)
+    joint_error_bias: float  # JOINT_ERROR_BIAS: the guides' (and pymunk's contact bias per substep is
+    # 1 - this ** h, which the loop gives the ground)
     ground_slop: float  # the depth (m) the ground leaves uncorrected (GROUND_SLOP)
 
 
@@ -601,6 +601,21 @@ class BatchWorld:
         partners: list[list[int]] = [[] for _ in range(C)]
         held = np.zeros(C, dtype=bool)
         accumulated = np.zeros(C, dtype=np.int64)
+        first_guide = n + len(self.rigid)
+
+        def partners_at(body, k: int, itself=None) -> tuple[list[int], bool]:
+            """The member rows of truss k's joints at ``body``, and whether one of its rigid
+            members or guides (but ``itself``) holds it (its joints: members first, then rigid
+            members, guides)."""
+            rows, holds = [], False
+            for i, other in enumerate(self._joints[k]):
+                if other is not itself and body in (other.a, other.b):
+                    if i < n:
+                        rows.append(row_of[chipmunk.address(other._constraint)])
+                    else:
+                        holds = True
+            return rows, holds
+
         for k, joints in enumerate(self._ground_joints):
             for j, joint in enumerate(joints):
                 row = row_of[chipmunk.address(joint._constraint)]
@@ -611,41 +626,34 @@ class BatchWorld:
                 (accumulated[row],) = pymunk_state.warm_start_addresses([joint], [])
                 # its length is the node's height over its anchor
                 inner[:, row] = GROUND_ANCHOR_DEPTH + ground_margin[j], math.inf
-                body = self._bodies[k][j]
-                for i, other in enumerate(self._joints[k]):  # members first, then rigid members and guides
-                    if body in (other.a, other.b):
-                        if i < n:
-                            partners[row].append(row_of[chipmunk.address(other._constraint)])
-                        else:
-                            held[row] = True
+                partners[row], held[row] = partners_at(self._bodies[k][j], k)
         guide = np.zeros(C, dtype=bool)
         guide_normal = np.zeros((C, 2))
         guide_line = np.zeros((3, C))  # offset, low and high end
-        first_guide = n + len(self.rigid)
         for k, joints in enumerate(self._joints):
+            record_of_body = {id(body): k * F + j for j, body in enumerate(self._bodies[k])}
+            for joint in joints[n:first_guide]:  # a rigid member's pin: its ends' records (-1: fixed)
+                row = row_of[chipmunk.address(joint._constraint)]
+                records[:, row] = record_of_body.get(id(joint.a), -1), record_of_body.get(id(joint.b), -1)
             for joint in joints[first_guide:]:
                 row = row_of[chipmunk.address(joint._constraint)]
                 j = self._bodies[k].index(joint.b)
                 guide[row] = True
                 records[1, row] = k * F + j
+                # (its impulse is a cpVect: its y follows its x)
                 (accumulated[row], _) = pymunk_state.warm_start_addresses([joint], [])
                 nx, ny = guide_normal[row] = pymunk_state.groove_normal(joint)
                 (ax, ay), (bx, by) = joint.groove_a, joint.groove_b  # (on the static body: in the space)
                 guide_line[:, row] = ax * nx + ay * ny, ax * ny - ay * nx, bx * ny - by * nx
-                # its node's member rows and ground row; a rigid member there holds it always (and
-                # one with other settings than the batch's, which _hold_lone_guided_nodes assumes, runs too)
-                held[row] = (joint.max_force != math.inf or joint.max_bias != math.inf
-                             or joint.error_bias != JOINT_ERROR_BIAS)
-                for i, other in enumerate(joints[:first_guide]):
-                    if joint.b in (other.a, other.b):
-                        if i < n:
-                            partners[row].append(row_of[chipmunk.address(other._constraint)])
-                        else:
-                            held[row] = True
+                # its node's member rows and ground row; a rigid member there holds it always, and
+                # _hold_lone_guided_nodes resolves only a groove as the batch builds it (on the static
+                # body, anchored at its node's centre, with the batch's settings; read here, once)
+                partners[row], holds = partners_at(joint.b, k, itself=joint)
+                held[row] = holds or not (joint.a is self.space.static_body and joint.anchor_b == (0.0, 0.0)
+                                          and joint.max_force == math.inf and joint.max_bias == math.inf
+                                          and joint.error_bias == JOINT_ERROR_BIAS)
                 if self._ground_joints[k]:
                     partners[row].append(row_of[chipmunk.address(self._ground_joints[k][j]._constraint)])
-        if np.any(guide_line[1, guide] >= guide_line[2, guide]):
-            raise RuntimeError("a guide's groove runs against its normal")
         partner_start = np.cumsum([0] + [len(rows) for rows in partners]).astype(np.int64)
         partner_rows = np.array([row for rows in partners for row in rows], dtype=np.int64)
         for k, joints in enumerate(self._joints):
@@ -706,6 +714,9 @@ class BatchWorld:
         self.pressures[trusses] = pressures
         self._write(self.positions[:, self.free], self.velocities[:, self.free])
         chipmunk.clear_words(self._warm_starts[trusses])  # a fresh space's warm starts
+        static = self.space.static_body  # (still, unless a joint the batch did not build gave it a NaN impulse)
+        if not (np.isfinite(static.velocity).all() and math.isfinite(static.angular_velocity)):
+            static.velocity, static.angular_velocity = (0.0, 0.0), 0.0
         self._fresh[trusses] = True
         self._kick_valid[trusses] = False
         self._frozen[trusses] = False
@@ -1097,16 +1108,17 @@ def _hold_lone_guided_nodes(records, bodies, h, joints):
     """The guides ``_select_joints`` left to the loop (``alone``: every member joint and the
     ground joint at the node inside their limits by ``IDLE_MARGIN`` at ``records``, no
     rigid member there, the node between the groove's ends), resolved as pymunk's solver
-    resolves a GrooveJoint on its own on a body that cannot turn: the node's velocity
-    across the groove becomes the joint's bias velocity, which pulls it back onto the
-    groove's line from where the pre-step finds it (``records``) at the joint's error
-    bias, ``-(1 - ground_coefficient ** h) / h`` times its distance off the line; along
-    the groove it keeps its velocity. (pymunk's first iteration reaches this, to rounding,
-    from any warm start; the others apply nothing.) A guided node whose member is inside
-    its limits, as the single's mostly is, then costs pymunk nothing."""
+    resolves a GrooveJoint on its own (on the static body, anchored at its node body's
+    centre): the node's velocity across the groove becomes the joint's bias velocity,
+    which pulls it back onto the groove's line from where the pre-step finds it
+    (``records``) at the joint's error bias, ``-(1 - joint_error_bias ** h) / h`` times its
+    distance off the line; along the groove it keeps its velocity. (pymunk's first
+    iteration reaches this, to rounding, from any warm start; the others apply nothing.)
+    A guided node whose member is inside its limits, as the single's mostly is, then
+    costs pymunk nothing."""
     if joints.guide_rows.shape[0] == 0:
         return
-    rate = -(1.0 - math.pow(joints.ground_coefficient, h)) / h
+    rate = -(1.0 - math.pow(joints.joint_error_bias, h)) / h
     for c in joints.guide_rows:
         if joints.alone[c]:
             r = joints.record_b[c]
@@ -1124,10 +1136,10 @@ def _correct_ground_depths(bodies, frozen, F, h, joints):
     """pymunk's contact position correction for the ground joints (which have none of
     their own): a node deeper than ``ground_slop`` below the ground at the end of the
     substep gets the bias velocity cpArbiterPreStep gives its contact,
-    ``-(1 - ground_coefficient ** h) * (depth + slop) / h`` up (the contact's split
+    ``-(1 - joint_error_bias ** h) * (depth + slop) / h`` up (the contact's split
     impulse: the next position update spends it, no velocity keeps it), so it comes to
     rest a slop deep, inside the joint's reach. A frozen truss is held as it is."""
-    bias = 1.0 - math.pow(joints.ground_coefficient, h)
+    bias = 1.0 - math.pow(joints.joint_error_bias, h)
     for c in range(joints.addresses.shape[0]):
         if joints.ground[c]:
             r = joints.record_b[c]
@@ -1167,11 +1179,22 @@ def _select_joints(records, joints):
     at its node (its member joints and its ground joint there inside their limits by
     ``IDLE_MARGIN`` at ``records``, no rigid member there, its node strictly between its
     groove's ends at ``records``, where pymunk's pre-step finds the groove unclamped):
-    ``_hold_lone_guided_nodes`` resolves it."""
+    ``_hold_lone_guided_nodes`` resolves it. A rigid member's pin or a guide with an end
+    whose state is not finite is left out altogether (its truss is frozen and written
+    back after the step): those joints have no inactive branch, and the NaN would reach
+    the static body."""
     C = joints.addresses.shape[0]
     for c in range(C):
         run = True
-        if joints.member[c] or joints.ground[c]:
+        if not (joints.member[c] or joints.ground[c]):
+            # a rigid member's pin or a guide: left out where an end's state is not finite (its
+            # truss is frozen, and written back after the step), for unlike a SlideJoint it has
+            # no inactive branch, and its NaN impulse on the static body (times a zero inverse
+            # mass, 0 * NaN) would reach every truss
+            for r in (joints.record_a[c], joints.record_b[c]):
+                if r >= 0 and not (math.isfinite(records[r, 0]) and math.isfinite(records[r, 1])):
+                    run = False
+        else:
             a, b = joints.record_a[c], joints.record_b[c]
             if joints.ground[c]:  # its anchor under its node (_place_ground_anchors)
                 length = records[b, 1] - joints.anchor_a[c, 1]

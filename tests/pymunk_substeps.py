@@ -127,8 +127,9 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
             lone_guides = []
             for joint, r, (nx, ny), offset, (words, index), mine in guides:
                 px, py = predicted[r]
-                low, high = joint.groove_a.x * ny - joint.groove_a.y * nx, joint.groove_b.x * ny - joint.groove_b.y * nx
-                if (mine is not None and low < px * ny - py * nx < high
+                (ax, ay), (bx, by) = joint.groove_a, joint.groove_b
+                first, last = ax * ny - ay * nx, bx * ny - by * nx
+                if (mine is not None and first < px * ny - py * nx < last
                         and all(inside(other, low, high, predicted) for other, low, high in mine)):
                     words[index], words[index + 1] = 0.0, 0.0
                     joint.max_force = 0.0

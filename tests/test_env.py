@@ -916,6 +916,33 @@ def test_a_reset_places_the_batchs_world_anew(name):
         assert kept_info.get("reward_terms") == new_info.get("reward_terms")
 
 
+@pytest.mark.parametrize("name", list(apam_gym.ENVIRONMENTS))
+def test_an_episode_after_a_numerical_failure_is_a_fresh_one(name):
+    """The kept world carries nothing of an episode that ended in a numerical failure (a
+    node's velocity made NaN, as a blow-up inside pymunk's step leaves it): the episode
+    after its reset is bit for bit the first episode of a new env on the same seed. A NaN
+    impulse that reached the space's static body (through a joint on it, as a guide's
+    groove on its NaN node gave one) would fail every step after it."""
+    def episode(env, seed: int) -> list:
+        rng = np.random.default_rng(seed)
+        outcomes = [env.reset(seed=seed)[0]]
+        for _ in range(20):
+            observation, reward, _, truncated, info = env.step(rng.uniform(-1, 1, size=env.action_space.shape))
+            outcomes += [observation, reward, truncated, info["numerical_failure"]]
+        return outcomes
+
+    env = ApamEnv(apam_gym.ENVIRONMENTS[name][0])
+    env.reset(seed=1)
+    env.world.batch._bodies[0][0].velocity = (math.nan, math.nan)
+    _, _, _, truncated, info = env.step(env.action_space.sample())
+    assert truncated and info["numerical_failure"]
+    kept = episode(env, seed=2)
+    fresh = episode(ApamEnv(apam_gym.ENVIRONMENTS[name][0]), seed=2)
+    for a, b in zip(kept, fresh, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert not any(kept[4::4])  # (no failure in either)
+
+
 def test_episode_is_truncated_by_the_registered_time_limit():
     env = gym.make("apam_gym/Single-v0")
     env.reset(seed=0)

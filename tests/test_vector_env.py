@@ -15,7 +15,7 @@ from pymunk_substeps import substeps_through_pymunks_api
 
 import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym import chipmunk, pymunk_state
-from apam_gym.batch_world import BatchWorld, scene_omega_bound
+from apam_gym.batch_world import BatchWorld, _select_joints, scene_omega_bound
 from apam_gym.env import ApamEnv, start_pressures
 from apam_gym.world import GROUND_SLOP, JOINT_ERROR_BIAS, NODE_RADIUS, TAUT_MARGIN, World
 
@@ -390,6 +390,30 @@ def test_a_node_on_the_ground_comes_to_rest_a_slop_deep():
     assert np.all(world.velocities[:, apex, 1] == 0.0)
 
 
+def test_a_guide_off_its_grooves_ends_is_left_to_pymunk():
+    """Past either end of its groove pymunk's groove joint clamps its node there (a
+    constraint along the groove too), which the loop does not resolve: a guided node with
+    every other joint idle is alone between the ends, and not beyond them. (The single's
+    groove runs 10 m each way from its start, past any length its member reaches, so the
+    member joint's limits are widened here to let the node get there idle.)"""
+    world = BatchWorld(ApamEnv("single").scene, 1)
+    world.set_state(np.arange(1), *_start(ApamEnv("single"), 1))
+    joints = world._limit_joints
+    widened = joints._replace(inner_low=np.where(joints.member, -np.inf, joints.inner_low),
+                              inner_high=np.where(joints.member, np.inf, joints.inner_high))
+    (guide,) = joints.guide_rows
+    start = np.array(world.start_positions[world.free[0]])
+    direction = np.array(ApamEnv("single").scene.nodes[1].guide)
+    alone = []
+    for along in (-10.5, -9.85, 0.0, 9.95, 10.5):  # (its ends at -10 and +10: not symmetric about 0)
+        records = np.zeros((1, 4))
+        records[0, :2] = start + world.origins[0] + along * direction
+        widened.idle[:] = True
+        _select_joints(records, widened)
+        alone.append(bool(widened.alone[guide]))
+    assert alone == [False, True, True, True, False]
+
+
 def _loop_against_pymunks_solve(env: ApamEnv, scene, start, seed: int) -> tuple[int, float]:
     """Two batches of four trusses of ``scene`` placed at ``start`` (positions, velocities,
     pressures), the second handing every acting ground joint and guide to pymunk's solver
@@ -431,8 +455,9 @@ def test_a_lone_ground_joint_resolved_by_the_loop_is_pymunks_solve(scene):
     assert difference <= 1e-12
 
 
-@pytest.mark.parametrize("tilt", [0.0, 0.3])
-def test_a_lone_guide_resolved_by_the_loop_is_pymunks_solve(tilt):
+@pytest.mark.parametrize(("tilt", "ground", "tolerance"), [(0.0, None, 1e-11), (0.3, None, 1e-11),
+                                                        (0.3, -0.05, 1e-8)])
+def test_a_lone_guide_resolved_by_the_loop_is_pymunks_solve(tilt, ground, tolerance):
     """A guide whose node nothing else acts on is left out of pymunk's step, and the loop
     sets the node's velocity across the groove to the joint's bias velocity itself
     (``_hold_lone_guided_nodes``): what pymunk's solver does with a GrooveJoint alone. The
@@ -443,35 +468,44 @@ def test_a_lone_guide_resolved_by_the_loop_is_pymunks_solve(tilt):
     commands, to 1e-11 m. Measured: 7e-18 m on the vertical guide (the two joints act at
     right angles), 1.8e-12 m on the tilted one, mostly 1e-14 (where the member reaches its
     limit, pymunk's iterations of the two joints start the groove from no warm start in
-    one batch and from its last impulse in the other). Fails on the tilted guide: a guide
-    taken for alone while its member acts at its limit (1e-2 m), resolved without its bias
-    velocity (0.26 m), or handed back to pymunk with the impulse it had before the loop
-    took it over (8.7e-11 m)."""
+    one batch and from its last impulse in the other). With a ground under the tilted
+    guide, where its ground joint acts with the groove too, to 1e-8 m (measured 2.2e-9 m,
+    the same warm starts' difference over more joint contacts). Fails on the tilted guide:
+    a guide taken for alone while its member acts at its limit (1e-2 m) or while its
+    ground joint acts (2.3e-4 m), resolved without its bias velocity (0.26 m), or handed
+    back to pymunk with the impulse it had before the loop took it over (8.7e-11 m)."""
     env = ApamEnv("single")
     direction = np.array([tilt, 1.0]) / math.hypot(tilt, 1.0)
     nodes = list(env.scene.nodes)
     nodes[1] = replace(nodes[1], guide=tuple(direction))
-    scene = replace(env.scene, nodes=tuple(nodes))
+    scene = replace(env.scene, nodes=tuple(nodes), ground=ground)
     positions, velocities, pressures = _start(env, 4)
     positions[:, 1] += 1e-3 * np.array([direction[1], -direction[0]])
     lone, difference = _loop_against_pymunks_solve(env, scene, (positions, velocities, pressures), seed=6)
     assert lone > 0
-    assert difference <= 1e-11
+    assert difference <= tolerance
 
 
-def test_a_non_finite_node_stays_with_its_truss():
+@pytest.mark.parametrize("scene", ["triangle", "single", "tower"])
+def test_a_non_finite_node_stays_with_its_truss(scene):
     """A node whose state turned non-finite between steps (as a blow-up inside pymunk's
     step leaves it) freezes its truss alone: the static body stays finite, and the other
     trusses go on bit for bit as in a batch where nothing happened. Catches a ground
-    joint's anchor written from the NaN position: the anchor is on the static body, whose
-    spin pymunk moves by its lever arm times the joint's impulse (``0 * NaN``), and
-    through the static body every truss's joints then carry the NaN."""
-    env = ApamEnv("triangle")
+    joint's anchor written from the NaN position (the triangle): the anchor is on the
+    static body, whose spin pymunk moves by its lever arm times the joint's impulse
+    (``0 * NaN``), and through the static body every truss's joints then carry the NaN;
+    and a guide's groove, on the static body, run on its NaN node (the single: unlike a
+    SlideJoint a GrooveJoint has no inactive branch, so its impulse is NaN); and a rigid
+    member's pin run on its NaN node (the tower: the chord hands the NaN to its other node
+    within pymunk's iterations, whose ground and member joints then carry it to the
+    static body)."""
+    env = ApamEnv(scene)
     worlds = [BatchWorld(env.scene, 3) for _ in range(2)]
     rng = np.random.default_rng(2)
     for world in worlds:
         world.set_state(np.arange(3), *_start(env, 3))
-    commands = [env.pneumatics.command_from_action(rng.uniform(-1, 1, size=(3, 4))) for _ in range(20)]
+    commands = [env.pneumatics.command_from_action(rng.uniform(-1, 1, size=(3, 2 * env.pneumatics.n)))
+                for _ in range(20)]
     for step, command in enumerate(commands):
         if step == 10:
             worlds[0]._bodies[0][0].velocity = (math.nan, math.nan)
