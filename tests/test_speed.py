@@ -84,7 +84,10 @@ def test_breakdown_leaves_the_batch_as_it_was():
 
 
 def test_breakdown_parts_lie_within_the_step():
-    row = vector_step_breakdown("apam_gym/Triangle-v0", num_envs=4, steps=10)
+    # on the tower, whose pymunk part (its chord's pin runs in every substep) is about half
+    # its loop: far from the noise of the two timings whose difference it is (a resting
+    # triangle's is a quarter of its loop or less)
+    row = vector_step_breakdown("apam_gym/Tower-v0", num_envs=2, steps=10)
     # the timers sit where they should: each part measured, and within what holds it
     assert 0 < row.member_forces_us < row.loop_us < row.step_us
     assert 0 < row.statics_us < row.step_us - row.loop_us
@@ -93,7 +96,7 @@ def test_breakdown_parts_lie_within_the_step():
     # no member forces) at the same substeps: faster than the pymunk-only ceiling
     assert row.rigid_space_steps_per_second > row.pymunk_ceiling_steps_per_second
     table = format_breakdown_table([row])
-    assert "apam_gym/Triangle-v0" in table and table.count("\n") == 2
+    assert "apam_gym/Tower-v0" in table and table.count("\n") == 2
     # a re-run of the forces that came out longer than the loop (noise, where pymunk's
     # part is small) prints no negative part or ceiling
     noisy = replace(row, member_forces_us=row.loop_us + 1.0)
