@@ -637,9 +637,9 @@ class BatchWorld:
                 records[:, row] = record_of_body.get(id(joint.a), -1), record_of_body.get(id(joint.b), -1)
             for joint in joints[first_guide:]:
                 row = row_of[chipmunk.address(joint._constraint)]
-                j = self._bodies[k].index(joint.b)
                 guide[row] = True
-                records[1, row] = k * F + j
+                records[1, row] = record_of_body[id(joint.b)]
+                j = records[1, row] - k * F
                 # (its impulse is a cpVect: its y follows its x)
                 (accumulated[row], _) = pymunk_state.warm_start_addresses([joint], [])
                 nx, ny = guide_normal[row] = pymunk_state.groove_normal(joint)

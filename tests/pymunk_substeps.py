@@ -46,15 +46,16 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
     row_of = {id(body): r for r, body in enumerate(bodies)}
     n = len(world.members)
     margin = IDLE_MARGIN * world.stroke
-    partners = []  # per ground joint: (member joint, idle between) at its node; None: another joint holds it
-    for k, joints in enumerate(world._ground_joints):
-        for j in range(len(joints)):
-            body, mine = world._bodies[k][j], []
-            for i, other in enumerate(world._joints[k]):
-                if body in (other.a, other.b):
-                    mine.append((other, world.min_lengths[i] + margin[i], world.max_lengths[i] - margin[i])
-                                if i < n else None)
-            partners.append(None if any(entry is None for entry in mine) else mine)
+
+    def joints_at(k: int, body, itself=None) -> list | None:
+        """(member joint, idle between) of truss k's joints (but ``itself``) at ``body``;
+        None where a rigid member or guide holds it."""
+        mine = [(other, world.min_lengths[i] + margin[i], world.max_lengths[i] - margin[i]) if i < n else None
+                for i, other in enumerate(world._joints[k]) if other is not itself and body in (other.a, other.b)]
+        return None if any(entry is None for entry in mine) else mine
+
+    partners = [joints_at(k, world._bodies[k][j])  # per ground joint
+                for k, joints in enumerate(world._ground_joints) for j in range(len(joints))]
 
     # per guide: (joint, its record, its normal, its line's offset, its memory, its partners:
     # (member or ground joint, idle between) at its node, None where a rigid member holds it)
@@ -63,15 +64,14 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
     for k, joints in enumerate(world._joints):
         for joint in joints[first_guide:]:
             j = world._bodies[k].index(joint.b)
-            mine = [(other, world.min_lengths[i] + margin[i], world.max_lengths[i] - margin[i]) if i < n else None
-                    for i, other in enumerate(joints[:first_guide]) if joint.b in (other.a, other.b)]
-            if world._ground_joints[k]:
+            mine = joints_at(k, joint.b, itself=joint)
+            if mine is not None and world._ground_joints[k]:
                 mine.append((world._ground_joints[k][j],
                              GROUND_ANCHOR_DEPTH + IDLE_MARGIN * world._ground_scale[j], np.inf))
             nx, ny = pymunk_state.groove_normal(joint)
             words, index, _ = pymunk_state._joint(joint)
             guides.append((joint, k * F + j, (nx, ny), joint.groove_a.x * nx + joint.groove_a.y * ny,
-                           (words, index), None if any(entry is None for entry in mine) else mine))
+                           (words, index), mine))
 
     def coming(body, anchor, predicted):
         """A joint end's position at the coming pre-step."""
