@@ -486,6 +486,24 @@ def test_a_lone_guide_resolved_by_the_loop_is_pymunks_solve(tilt, ground, tolera
     assert difference <= tolerance
 
 
+def test_placing_trusses_stills_a_non_finite_static_body():
+    """``set_state`` gives the space's static body back its rest where a joint the batch
+    did not build (the loop's selection of joints is off then) left it a NaN impulse:
+    every truss placed anew then steps as in a batch where nothing happened."""
+    env = ApamEnv("triangle")
+    worlds = [BatchWorld(env.scene, 2) for _ in range(2)]
+    worlds[0].space.static_body.velocity = (math.nan, math.nan)
+    worlds[0].space.static_body.angular_velocity = math.nan
+    command = env.pneumatics.command_from_action(np.full((2, 4), 0.5))
+    for world in worlds:
+        world.set_state(np.arange(2), *_start(env, 2))
+        for _ in range(3):
+            assert world.step(command, np.zeros((2, 2)), env.pneumatics)[1] == [None, None]
+    static = worlds[0].space.static_body
+    assert tuple(static.velocity) == (0.0, 0.0) and static.angular_velocity == 0.0
+    assert np.array_equal(worlds[0].positions, worlds[1].positions)
+
+
 @pytest.mark.parametrize("scene", ["triangle", "single", "tower"])
 def test_a_non_finite_node_stays_with_its_truss(scene):
     """A node whose state turned non-finite between steps (as a blow-up inside pymunk's
