@@ -1,0 +1,38 @@
+"""The re-cut of issue 29 keeps the default paths' behaviour: every id's seeded episode
+(``gym.make``, both integrators, goal mode) and the vector env's reproduce the
+trajectories recorded before it (tests/golden.py, tests/data/golden.npz).
+
+On the machine kind they were recorded on (the same CPU and numeric stack: the stored
+fingerprint) they must agree bit for bit. numba compiles for the host CPU (its choice of
+fused multiply-adds and vector widths), so elsewhere they agree to rounding, amplified
+over the run: 1e-6 relative to each array's scale then, a thousand times the
+integration error that would hide and far inside the accuracy bench's bound (0.1 mm on a
+5 cm scale), while a changed force law, substep count or limit moves them by 1e-3 or
+more.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests import golden
+
+STORED = np.load(golden.PATH)
+SAME_MACHINE = str(STORED["fingerprint"]) == golden.fingerprint()
+
+
+@pytest.mark.parametrize("name", list(golden.runs()))
+def test_trajectory_reproduced(name: str) -> None:
+    recorded = golden.record(name)
+    for key, value in recorded.items():
+        expected = STORED[f"{name}/{key}"]
+        assert value.shape == expected.shape, f"{name}/{key}"
+        if SAME_MACHINE:
+            np.testing.assert_array_equal(value, expected, err_msg=f"{name}/{key}")
+        else:
+            finite = np.isfinite(expected)
+            np.testing.assert_array_equal(np.isfinite(value), finite, err_msg=f"{name}/{key}")
+            scale = np.max(np.abs(expected[finite]), initial=1.0)
+            np.testing.assert_allclose(value[finite], expected[finite], rtol=1e-6, atol=1e-6 * scale,
+                                       err_msg=f"{name}/{key}")
