@@ -7,7 +7,7 @@ observation: never the simulator's state or ``info``. Each action:
 1. decodes the apex, its target, the chamber pressures, the load and the stiffness goal
    from the observation;
 2. the model inverse at the aim point (the target, moved by the integral term) under the
-   observed load less a feedback force: ``apam_gym.feasibility.inverse_pressures``, i.e.
+   observed load less a feedback force: ``apam_gym.task.feasibility.inverse_pressures``, i.e.
    inverse kinematics, inverse statics (the member tensions under gravity and that load),
    the apex stiffness range the chamber limits allow, the goal (scaled by the stiffness
    integral) projected into it, the member stiffnesses that give it, and each APAM's
@@ -44,9 +44,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from apam_gym.feasibility import Truss, inverse_pressures
-from apam_gym.observation import LOAD_SCALE, POSITION_SCALE, STIFFNESS_SCALE, VELOCITY_SCALE
-from apam_gym.task import stiffness_direction
+from apam_gym.task.feasibility import Truss, inverse_pressures
+from apam_gym.envs.observation import LOAD_SCALE, POSITION_SCALE, STIFFNESS_SCALE, VELOCITY_SCALE
+from apam_gym.task.tracking import stiffness_direction
 
 __all__ = ["InverseController"]
 

@@ -5,7 +5,7 @@
 
 Hyperparameters come from ``configs/ppo/apam_gym.yml`` (rl-baselines3-zoo's layout, keyed
 by env id). Training runs on ``n_envs`` trusses of the native vector env through the SB3
-adapter (``apam_gym.sb3``) under ``VecMonitor`` and ``VecNormalize``, with an
+adapter (``apam_gym.integrations.sb3``) under ``VecMonitor`` and ``VecNormalize``, with an
 ``EvalCallback`` (its own seeded vector env, normalisation synced), a
 ``CheckpointCallback`` (model and normalisation statistics), an optional tensorboard log
 and a progress bar where tqdm and rich are installed; it prints its steps per second. The
@@ -15,7 +15,7 @@ command, seed, steps and wall time).
 What makes the default task learnable in 1M steps (seed 0, success over 20 seeded
 episodes, the README has the history):
 - a pressure-rate layer, the config's ``vec_env_wrapper``
-  ``apam_gym.sb3.PressureRateVecEnv``. The policy moves a held command, both chambers
+  ``apam_gym.integrations.sb3.PressureRateVecEnv``. The policy moves a held command, both chambers
   of an APAM together or its gap ``p_out - p_in`` by a factor, and observes it. A zero
   action holds the command, which starts at the standing one. At a given length the
   axial stiffness is proportional to the gap, so the second action moves
@@ -57,7 +57,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback,
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
 import apam_gym  # noqa: F401  (registers the ids)
-from apam_gym.sb3 import PressureRateCommand, PressureRateVecEnv, make_sb3_vec_env
+from apam_gym.integrations.sb3 import PressureRateCommand, PressureRateVecEnv, make_sb3_vec_env
 
 __all__ = ["CONFIG", "PPOPolicy", "config_callbacks", "load_hyperparameters", "main", "train", "wrap_vec_env"]
 

@@ -22,7 +22,7 @@ clear_stale_caches(Path(__file__).parent)
 # default task is the full task of TaskConfig's defaults (random targets, random loads up
 # to 3 N, a random stiffness goal along the load) with the stiffness goal range its scene
 # declares (``stiffness_goals``): inside the apex stiffness the chamber limits allow on
-# a grid over the target disk and the loads drawn (``python -m apam_gym.bench
+# a grid over the target disk and the loads drawn (``python -m apam_gym.reports.bench
 # feasibility``, tests/test_feasibility.py).
 ENVIRONMENTS = {
     "Single": ("single", 200),
@@ -34,5 +34,5 @@ ENVIRONMENTS = {
 for _name, (_scene, _steps) in ENVIRONMENTS.items():
     _id = f"apam_gym/{_name}-v0"
     if _id not in registry:  # importing twice (or reloading) must not register twice
-        register(id=_id, entry_point="apam_gym.env:make_env", kwargs={"scene": _scene},
-                 max_episode_steps=_steps, vector_entry_point="apam_gym.vector_env:make_vector_env")
+        register(id=_id, entry_point="apam_gym.envs.apam_env:make_env", kwargs={"scene": _scene},
+                 max_episode_steps=_steps, vector_entry_point="apam_gym.envs.apam_vector_env:make_vector_env")

@@ -16,9 +16,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from apam_gym.env import ApamEnv
-from apam_gym.feasibility import Truss, inverse_pressures
-from apam_gym.task import stiffness_direction
+from apam_gym.envs.apam_env import ApamEnv
+from apam_gym.task.feasibility import Truss, inverse_pressures
+from apam_gym.task.tracking import stiffness_direction
 
 
 def inverse_action(env: ApamEnv, target: np.ndarray, load: np.ndarray, goal: float | None) -> np.ndarray:

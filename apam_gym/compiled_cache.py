@@ -4,8 +4,8 @@ sources they were compiled from.
 numba (``cache=True``) keys a cached function by its own source file alone: a function
 that calls a compiled function of another module keeps the machine code of that callee
 as it was when the cache was written, and a later edit of the callee's module goes
-unnoticed (``batch_world._substeps`` would go on stepping with the old
-``substep.member_forces``). ``COMPILED_DEPENDENCIES`` names, per module, the other
+unnoticed (``sim.batch_world._substeps`` would go on stepping with the old
+``sim.substep_kernels.member_forces``). ``COMPILED_DEPENDENCIES`` names, per module, the other
 modules whose compiled functions or values its own compiled functions use, directly or
 through others (tests/test_compiled_cache.py checks it against the sources and the
 compiled functions); ``clear_stale_caches``, run when the package is imported, deletes a
@@ -34,13 +34,19 @@ from pathlib import Path
 __all__ = ["COMPILED_DEPENDENCIES", "clear_stale_caches"]
 
 # module -> the package modules whose compiled functions or values its compiled functions use
+# (dotted paths inside the package: ``sim.batch_world`` is ``apam_gym/sim/batch_world.py``)
 COMPILED_DEPENDENCIES: dict[str, tuple[str, ...]] = {
-    "batch_statics": ("substep",),
-    "batch_world": ("chipmunk", "substep"),
-    "observation": ("pneumatics",),
-    "speed": ("chipmunk", "substep"),
+    "sim.apex_stiffness": ("sim.substep_kernels",),
+    "sim.batch_world": ("sim.chipmunk.layout", "sim.substep_kernels"),
+    "envs.observation": ("model.pneumatics",),
+    "reports.speed": ("sim.chipmunk.layout", "sim.substep_kernels"),
 }
 _STAMP_SUFFIX = ".dependencies"  # a module's stamp: the digest of its dependencies' sources
+
+
+def _source(package: Path, module: str) -> Path:
+    """The source file of ``module``, a dotted path inside ``package``."""
+    return package.joinpath(*module.split(".")).with_suffix(".py")
 
 
 def _digest(package: Path, modules: tuple[str, ...], sources: dict[str, bytes]) -> str:
@@ -49,7 +55,7 @@ def _digest(package: Path, modules: tuple[str, ...], sources: dict[str, bytes]) 
     digest = hashlib.sha256()
     for module in modules:
         if module not in sources:
-            sources[module] = (package / f"{module}.py").read_bytes()
+            sources[module] = _source(package, module).read_bytes()
         digest.update(module.encode() + b"\0" + sources[module] + b"\0")
     return digest.hexdigest()
 
@@ -65,14 +71,15 @@ def clear_stale_caches(package: Path, dependencies: Mapping[str, tuple[str, ...]
     cache as it is (the module docstring): a failure here must not fail the import."""
     if os.environ.get("NUMBA_CACHE_DIR"):
         return []
-    cache = package / "__pycache__"
-    try:
-        cache.mkdir(exist_ok=True)
-    except OSError:
-        return []
     cleared, sources = [], {}
     for module, needed in dependencies.items():
-        stamp = cache / f"{module}{_STAMP_SUFFIX}"
+        cache = _source(package, module).parent / "__pycache__"
+        name = module.rpartition(".")[2]
+        try:
+            cache.mkdir(exist_ok=True)
+        except OSError:
+            continue
+        stamp = cache / f"{name}{_STAMP_SUFFIX}"
         try:
             digest = _digest(package, needed, sources)
         except OSError:
@@ -82,7 +89,7 @@ def clear_stale_caches(package: Path, dependencies: Mapping[str, tuple[str, ...]
                 continue
         except (OSError, ValueError):  # no record yet, or not one this wrote
             pass
-        stale = [*cache.glob(f"{module}.*.nbi"), *cache.glob(f"{module}.*.nbc")]
+        stale = [*cache.glob(f"{name}.*.nbi"), *cache.glob(f"{name}.*.nbc")]
         written = stamp.with_name(f"{stamp.name}.{os.getpid()}")
         try:
             for path in stale:

@@ -290,7 +290,7 @@ def _run_to_rest(policy: Policy, env: gym.Env, seed: int, hold_steps: int,
 
 
 def _demonstration_goals(env: Any, target: np.ndarray, inset: float = 0.05) -> tuple[float, float]:
-    from apam_gym.feasibility import Truss, achievable_apex_stiffness
+    from apam_gym.task.feasibility import Truss, achievable_apex_stiffness
 
     truss = Truss.from_scene(env.scene, env.model.members)
     found = achievable_apex_stiffness(truss, target, np.zeros(2), np.array([0.0, -1.0]))

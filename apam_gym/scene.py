@@ -34,8 +34,8 @@ from typing import Any
 
 import yaml
 
-from apam_gym.actuator import Apam
-from apam_gym.pneumatics import ChamberLimits, material_limits
+from apam_gym.model.actuator import Apam
+from apam_gym.model.pneumatics import ChamberLimits, material_limits
 
 __all__ = [
     "ActuatorSpec",
@@ -197,7 +197,7 @@ class Scene:
     |                  | no free node passes below; None: no ground               |
     | `stiffness_goals`| default range (N/m) of the task's random stiffness goals |
     |                  | for this truss (None: TaskConfig's); the shipped scenes' |
-    |                  | are feasible (``python -m apam_gym.bench feasibility``)  |
+    |                  | are feasible (``python -m apam_gym.reports.bench feasibility``)  |
     | `description`    | free text                                                |
     """
 

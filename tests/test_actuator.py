@@ -1,4 +1,4 @@
-"""Tests of the analytic APAM model (`apam_gym.actuator.Apam`).
+"""Tests of the analytic APAM model (`apam_gym.model.actuator.Apam`).
 
 Every expected value here is computed independently of the module: the paper's closed
 forms (eqs. 8, 9, 16) typed in from the paper, the paper's volume integral (eq. 7)
@@ -20,8 +20,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import integrate, optimize
 
-from apam_gym import actuator
-from apam_gym.actuator import VACUUM_PA, Apam
+from apam_gym.model import actuator
+from apam_gym.model.actuator import VACUUM_PA, Apam
 
 R_PAPER = 0.0254  # m, paper section III
 L0_PAPER = 0.0381  # m

@@ -17,22 +17,24 @@ from apam_gym.compiled_cache import COMPILED_DEPENDENCIES, clear_stale_caches
 PACKAGE = Path(apam_gym.__file__).parent
 
 
+def _relative(name: str) -> str:
+    """A package module's dotted path inside the package (``apam_gym.sim.world`` -> ``sim.world``)."""
+    return name.removeprefix("apam_gym.")
+
+
 def _imported_names(source: str, module: str) -> dict[str, str]:
-    """Name -> the package module it was imported from or is, for every import of a
-    package module in a module's source (absolute or relative, ``from`` or plain)."""
+    """Name -> the package module it was imported from, for every ``from`` import of a
+    package module's names in a module's source (absolute or relative); a name that is a
+    module itself is told by its value (``_uses``)."""
     names = {}
     for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.ImportFrom):
-            base = "apam_gym" if node.level else (node.module or "")
-            path = f"{base}.{node.module}" if node.level and node.module else base
-            if path == "apam_gym":  # from apam_gym import chipmunk
-                names.update({alias.asname or alias.name: alias.name for alias in node.names})
-            elif path.startswith("apam_gym."):
-                names.update({alias.asname or alias.name: path.split(".")[1] for alias in node.names})
-        elif isinstance(node, ast.Import):
-            for alias in node.names:
-                if alias.name.startswith("apam_gym.") and alias.asname:
-                    names[alias.asname] = alias.name.split(".")[1]
+            base = module.rpartition(".")[0] if node.level else ""
+            path = ".".join(part for part in (base, node.module or "") if part) if node.level else node.module or ""
+            if node.level:
+                path = "apam_gym." + path
+            if path.startswith("apam_gym."):
+                names.update({alias.asname or alias.name: _relative(path) for alias in node.names})
     names.pop(module, None)
     return names
 
@@ -52,7 +54,7 @@ def _uses(module: types.ModuleType) -> set[str]:
     module found under one of their names, or a name imported from another package
     module. (A module-level value computed from another module's, such as
     ``CAP = log(task.CEILING)``, is not traced.)"""
-    stem = module.__name__.split(".")[1]
+    stem = _relative(module.__name__)
     imported = _imported_names(Path(module.__file__).read_text(), stem)
     used = set()
     for dispatcher in vars(module).values():
@@ -61,9 +63,9 @@ def _uses(module: types.ModuleType) -> set[str]:
         for name in _code_names(dispatcher.py_func.__code__):
             value = vars(module).get(name)
             if isinstance(value, types.ModuleType) and value.__name__.startswith("apam_gym."):
-                used.add(value.__name__.split(".")[1])
+                used.add(_relative(value.__name__))
             elif isinstance(value, Dispatcher) and value.py_func.__module__ != module.__name__:
-                used.add(value.py_func.__module__.split(".")[1])
+                used.add(_relative(value.py_func.__module__))
             elif name in imported:
                 used.add(imported[name])
     return used - {stem}
@@ -75,11 +77,13 @@ def test_compiled_dependencies_name_every_module_a_compiled_function_calls_into(
     another module's compiled functions: a call added without its entry would leave a
     stale cache in place. Read off every numba dispatcher of the package, whatever the
     decorator (``njit``, ``jit``, a call of either) or the import's form."""
-    sources = [path for path in PACKAGE.glob("*.py") if "numba" in path.read_text()]
-    direct = {path.stem: _uses(importlib.import_module(f"apam_gym.{path.stem}")) for path in sources}
-    assert direct["batch_world"] >= {"substep", "chipmunk"}  # the scan sees the calls it must see
-    assert _imported_names("from .substep import f\nimport apam_gym.task as t\n", "x") == {"f": "substep",
-                                                                                        "t": "task"}
+    sources = [path for path in PACKAGE.rglob("*.py") if "numba" in path.read_text()]
+    modules = [".".join(path.relative_to(PACKAGE).with_suffix("").parts) for path in sources]
+    direct = {module: _uses(importlib.import_module(f"apam_gym.{module}")) for module in modules}
+    # the scan sees the calls it must see
+    assert direct["sim.batch_world"] >= {"sim.substep_kernels", "sim.chipmunk.layout"}
+    assert _imported_names("from .substep_kernels import f\nfrom apam_gym.task.tracking import g\n",
+                           "sim.x") == {"f": "sim.substep_kernels", "g": "task.tracking"}
 
     def reach(module: str) -> set[str]:
         found, todo = set(), list(direct.get(module, ()))
@@ -127,14 +131,15 @@ def test_a_changed_dependency_deletes_its_dependents_caches(tmp_path):
 
 def test_importing_the_package_deletes_stale_caches(tmp_path):
     """``import apam_gym`` runs the check on its own directory: in a copy of the package
-    whose batch_world cache was recorded against another substep.py, the import deletes
-    that cache and records the sources as they are."""
+    whose sim/batch_world cache was recorded against another substep_kernels.py, the
+    import deletes that cache and records the sources as they are."""
     copy = tmp_path / "apam_gym"
     shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    (copy / "__pycache__").mkdir()
-    stale = copy / "__pycache__" / "batch_world._substeps-1.py311.nbi"
-    stale.write_bytes(b"compiled against another substep.py")
-    (copy / "__pycache__" / "batch_world.dependencies").write_text("another digest")
+    cache = copy / "sim" / "__pycache__"
+    cache.mkdir()
+    stale = cache / "batch_world._substeps-1.py311.nbi"
+    stale.write_bytes(b"compiled against another substep_kernels.py")
+    (cache / "batch_world.dependencies").write_text("another digest")
     subprocess.run([sys.executable, "-c", "import apam_gym"], cwd=tmp_path, check=True,
                    env={**os.environ, "PYTHONPATH": str(tmp_path)})
     assert not stale.exists()

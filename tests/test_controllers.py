@@ -13,8 +13,8 @@ import pytest
 import apam_gym  # noqa: F401  (registers the ids)
 from agents.inverse import InverseController
 from apam_gym.evaluate import CONDITIONS, EpisodeRecord, Evaluation, evaluate, stiffness_demonstration
-from apam_gym.feasibility import Truss, inverse_pressures
-from apam_gym.task import stiffness_direction
+from apam_gym.task.feasibility import Truss, inverse_pressures
+from apam_gym.task.tracking import stiffness_direction
 
 
 class Constant:
@@ -285,7 +285,7 @@ def test_the_ppo_config_is_a_valid_zoo_config(tmp_path):
     from stable_baselines3 import PPO
 
     from agents.ppo import CONFIG, ZOO_KEYS, config_callbacks, load_hyperparameters, wrap_vec_env
-    from apam_gym.sb3 import PressureRateVecEnv, make_sb3_vec_env
+    from apam_gym.integrations.sb3 import PressureRateVecEnv, make_sb3_vec_env
 
     arguments = set(inspect.signature(PPO.__init__).parameters) - {"self", "env"}
     with open(CONFIG) as stream:
@@ -321,7 +321,7 @@ def test_training_script_runs_end_to_end(tmp_path):
     assert facts["timesteps"] == 2048 and facts["wall_seconds"] > 0
     # the config's pressure-rate layer, recorded for PPOPolicy (which must rebuild it: the
     # model's observation has the held command appended)
-    assert list(facts["vec_env_wrapper"][0]) == ["apam_gym.sb3.PressureRateVecEnv"]
+    assert list(facts["vec_env_wrapper"][0]) == ["apam_gym.integrations.sb3.PressureRateVecEnv"]
     for name in ("model.zip", "vecnormalize.pkl", "training.json"):
         assert (tmp_path / name).stat().st_size > 0
     checkpoints = sorted((tmp_path / "checkpoints").glob("ppo_*_steps.zip"))
@@ -377,7 +377,7 @@ def test_ppo_policy_applies_the_models_command_layer():
     from stable_baselines3.common.vec_env import VecNormalize
 
     from agents.ppo import MODELS, PPOPolicy, wrap_vec_env
-    from apam_gym.sb3 import make_sb3_vec_env
+    from apam_gym.integrations.sb3 import make_sb3_vec_env
 
     directory = MODELS / "Triangle-v0"
     policy = PPOPolicy(directory)

@@ -1,4 +1,4 @@
-"""The registered Gymnasium environments (apam_gym/env.py, task.py, world.py, render.py).
+"""The registered Gymnasium environments (apam_gym/envs/apam_env.py, task.py, world.py, render.py).
 
 API conformance (Gymnasium's and stable-baselines3's checkers, vector envs, pickling,
 seeding), the info contract of docs/architecture.md section 3 with its units, and the physics of
@@ -35,12 +35,12 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import apam_gym
-from apam_gym import statics
-from apam_gym.env import ApamEnv, ApamGoalEnv
-from apam_gym.pneumatics import Pneumatics
+from apam_gym.model import statics
+from apam_gym.envs.apam_env import ApamEnv, ApamGoalEnv
+from apam_gym.model.pneumatics import Pneumatics
 from apam_gym.scene import ActuatorSpec, Scene, load_scene, scene_from_dict
-from apam_gym.task import Task, TaskConfig
-from apam_gym.world import World
+from apam_gym.task.tracking import Task, TaskConfig
+from apam_gym.sim.world import World
 
 REPO = Path(__file__).resolve().parents[1]
 NAMES = ("Single", "Triangle", "Tripod", "Tower")
@@ -108,7 +108,7 @@ def test_batched_reward_terms_and_success_broadcast_as_numpy():
     gives numpy scalars; shapes numpy cannot broadcast raise. Catches the rows read past
     their ends (the kernels check no bounds), a term of the wrong truss, the batch's
     shape lost."""
-    from apam_gym.task import is_success, reward_terms
+    from apam_gym.task.tracking import is_success, reward_terms
 
     config = TaskConfig()
     rng = np.random.default_rng(11)
@@ -157,7 +157,7 @@ def test_outcome_rows_are_the_reward_and_success_of_each_row():
     for bit; rows of different lengths, or an action row of another width than the
     previous one, raise a ValueError naming the shapes (the kernels check no bounds: they
     would read past a short row), and so does one action without the other."""
-    from apam_gym.task import is_success, outcome_rows, reward_terms
+    from apam_gym.task.tracking import is_success, outcome_rows, reward_terms
 
     config = TaskConfig()
     rng = np.random.default_rng(12)
@@ -1685,12 +1685,12 @@ def test_renderer_and_pygame_are_imported_only_for_a_render_mode(tmp_path):
         "    env.reset(seed=0)\n"
         "    env.step(env.action_space.sample())\n"
         "    env.close()\n"
-        "without = ['apam_gym.render' in sys.modules, 'pygame' in sys.modules]\n"
+        "without = ['apam_gym.render.renderer' in sys.modules, 'pygame' in sys.modules]\n"
         "env = gym.make('apam_gym/Triangle-v0', render_mode='rgb_array')\n"
         "env.reset(seed=0)\n"
         "env.render()\n"
         "print(json.dumps({'without': without,\n"
-        "                  'with': ['apam_gym.render' in sys.modules, 'pygame' in sys.modules]}))\n"
+        "                  'with': ['apam_gym.render.renderer' in sys.modules, 'pygame' in sys.modules]}))\n"
     )
     flags = json.loads(_python(code, tmp_path).strip().splitlines()[-1])
     assert flags == {"without": [False, False], "with": [True, True]}
@@ -1702,7 +1702,7 @@ def test_renderer_and_pygame_are_imported_only_for_a_render_mode(tmp_path):
 def test_every_id_is_registered_from_one_table():
     for name, env_id in zip(NAMES, IDS, strict=True):
         spec = gym.spec(env_id)
-        assert spec.entry_point == "apam_gym.env:make_env"
+        assert spec.entry_point == "apam_gym.envs.apam_env:make_env"
         assert spec.kwargs == {"scene": name.lower()}
         assert load_scene(name.lower()).stiffness_goals == GOAL_RANGES[name]
         assert spec.max_episode_steps == 200

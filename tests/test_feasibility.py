@@ -1,4 +1,4 @@
-"""Feasibility of the default task (apam_gym/feasibility.py, ``bench feasibility``).
+"""Feasibility of the default task (apam_gym/task/feasibility.py, ``bench feasibility``).
 
 The registered ids' stiffness goal ranges against the apex stiffness the chamber limits
 allow over the target disk for every load the task draws; and the pieces of the chain
@@ -21,9 +21,9 @@ import pytest
 from scipy.optimize import brentq
 
 import apam_gym  # noqa: F401  (registers the ids)
-from apam_gym.actuator import Apam
-from apam_gym.bench import feasibility_rows
-from apam_gym.feasibility import (
+from apam_gym.model.actuator import Apam
+from apam_gym.reports.bench import feasibility_rows
+from apam_gym.task.feasibility import (
     Truss,
     achievable_apex_stiffness,
     apex_stiffness_interval,
@@ -34,11 +34,11 @@ from apam_gym.feasibility import (
     tension_coefficients,
     tension_interval,
 )
-from apam_gym.member_model import member_model
-from apam_gym.pneumatics import material_limits
+from apam_gym.model.member_model import member_model
+from apam_gym.model.pneumatics import material_limits
 from apam_gym.scene import load_scene
-from apam_gym.statics import apex_stiffness
-from apam_gym.task import stiffness_direction
+from apam_gym.model.statics import apex_stiffness
+from apam_gym.task.tracking import stiffness_direction
 
 NAMES = ("Single", "Triangle", "Tripod", "Tower")
 SCENES = ("single", "triangle", "tripod", "tower")
@@ -404,7 +404,7 @@ def test_inverse_pressures_meet_every_goal_of_the_tripods_range(offset, load):
     The witness state alone (that of the highest stiffness, which the inverse used
     before) cannot go near the range's low end: the first case is the last step of
     Tripod-v0's seed 0, where it was asked for 107 N/m and gave 1042."""
-    from apam_gym.feasibility import inverse_pressures
+    from apam_gym.task.feasibility import inverse_pressures
 
     env = gym.make("apam_gym/Tripod-v0").unwrapped
     truss = Truss.from_scene(env.scene, env.model.members)

@@ -1,4 +1,4 @@
-"""Tests of apam_gym.membrane: the membrane BVP (paper eq. 6) and its tabulated model."""
+"""Tests of apam_gym.model.membrane: the membrane BVP (paper eq. 6) and its tabulated model."""
 
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ from scipy.integrate import simpson, solve_ivp
 from scipy.interpolate import CubicSpline
 from scipy.optimize import brentq, minimize_scalar, root
 
-from apam_gym.actuator import Apam
-from apam_gym.membrane import (
+from apam_gym.model.actuator import Apam
+from apam_gym.model.membrane import (
     MembraneApam,
     MembraneShape,
     MembraneSolveError,
@@ -449,7 +449,7 @@ def test_other_invalid_arguments() -> None:
 
 
 def test_solver_failure_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
-    import apam_gym.membrane as membrane
+    import apam_gym.model.membrane as membrane
 
     # the contact onset is solved once per geometry and kept (lru_cache): solved here, at the
     # module's node budget, so that the failure below is the cell's whatever ran before in

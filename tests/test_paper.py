@@ -1,10 +1,10 @@
-"""The paper's claims, asserted from the model (`apam_gym.paper`, `python -m apam_gym.bench paper`).
+"""The paper's claims, asserted from the model (`apam_gym.reports.paper`, `python -m apam_gym.reports.bench paper`).
 
 Each test checks a statement of the paper (Figs. 3, 5, 6, 10, 11, 12) against the model with
 an independent computation: scipy root-finding and optimisation on the public `Apam`
 methods, the paper's closed forms typed in here, the exact inverse `Apam.pressures_for`,
 sampling of the pressure box, and the paper's own measured numbers. No expected value is
-a snapshot of `apam_gym.paper`'s output. Tolerances come from the measured agreement (given
+a snapshot of `apam_gym.reports.paper`'s output. Tolerances come from the measured agreement (given
 per test) with a margin of about 100.
 """
 
@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from scipy import integrate, optimize
 
-from apam_gym import paper
-from apam_gym.actuator import VACUUM_PA, Apam
-from apam_gym.pneumatics import MATERIALS, ChamberLimits
+from apam_gym.reports import paper
+from apam_gym.model.actuator import VACUUM_PA, Apam
+from apam_gym.model.pneumatics import MATERIALS, ChamberLimits
 from apam_gym.scene import ActuatorSpec
 
 R = 0.0254  # m, paper section III

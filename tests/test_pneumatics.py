@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from apam_gym.pneumatics import (
+from apam_gym.model.pneumatics import (
     MATERIALS,
     VACUUM_PA,
     ChamberLimits,

@@ -15,7 +15,7 @@ import pytest
 from scipy.integrate import quad
 from scipy.optimize import lsq_linear
 
-from apam_gym.bench import (
+from apam_gym.reports.bench import (
     PHASE_SECONDS,
     REFERENCE_VARIANTS,
     VECTOR_FRACTIONS,
@@ -25,10 +25,10 @@ from apam_gym.bench import (
     scripted_commands,
     simulate,
 )
-from apam_gym.env import ApamEnv, start_pressures
-from apam_gym.reference import ReferenceSimulation
-from apam_gym.statics import member_geometry
-from apam_gym.world import GROUND_SLOP, MOTION_FRACTION
+from apam_gym.envs.apam_env import ApamEnv, start_pressures
+from apam_gym.sim.reference import ReferenceSimulation
+from apam_gym.model.statics import member_geometry
+from apam_gym.sim.world import GROUND_SLOP, MOTION_FRACTION
 
 
 def _held(env: ApamEnv, pressures: np.ndarray, steps: int) -> np.ndarray:
@@ -75,7 +75,7 @@ def test_simulator_is_second_order_on_a_smooth_trajectory(scene_name):
     so does a force evaluated at the wrong time. Where members meet their length limits
     the contact instants move with the substep and the error is not a clean power of it
     (the accuracy bench's tables); the tower's rigid chord, a pymunk joint outside the
-    exact damping, leaves it near first order too (``python -m apam_gym.bench convergence``)."""
+    exact damping, leaves it near first order too (``python -m apam_gym.reports.bench convergence``)."""
     rows = convergence_rows(scene_name)
     assert all(row.failure is None for row in rows)
     orders = [row.order for row in rows[1:]]
@@ -93,7 +93,7 @@ def test_scripted_trajectory_visits_the_extremes():
                   & np.all(commands[:, :, 1] == upper[:, 1], axis=1))  # largest difference
 
 
-# Adaptive RMS apex error on the bench's trajectory (python -m apam_gym.bench accuracy),
+# Adaptive RMS apex error on the bench's trajectory (python -m apam_gym.reports.bench accuracy),
 # measured with its ground contacts: single 0.0115, triangle 0.0084, tripod 0.0079, tower
 # 0.045 mm (the README's tables; with the Gershgorin frequency bound, at about 5 % more
 # substeps: 0.0054, 0.0032, 0.0030, 0.10). The project's bound is 1 % of the RMS
@@ -284,8 +284,8 @@ def test_the_reference_and_the_pure_physics_need_no_pymunk():
     """The reference integrator and the pure physics modules (docs/architecture.md) import
     without pymunk: the reference is an independent check of the pymunk worlds, and the
     member model, statics and the batch's compiled kernels are shared by both."""
-    modules = ["reference", "member_model", "actuator", "membrane", "pneumatics", "statics", "feasibility",
-               "task", "substep", "batch_statics"]
+    modules = ["sim.reference", "model.member_model", "model.actuator", "model.membrane", "model.pneumatics",
+               "model.statics", "task.feasibility", "task.tracking", "sim.substep_kernels", "sim.apex_stiffness"]
     code = ("import sys\n" + "".join(f"import apam_gym.{name}\n" for name in modules)
             + "print('pymunk' in sys.modules)\n")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

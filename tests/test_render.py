@@ -1,12 +1,12 @@
-"""The picture of the robot: cell geometry (apam_gym/geometry.py) and frames (apam_gym/render.py)."""
+"""The picture of the robot: cell geometry (apam_gym/render/geometry.py) and frames (apam_gym/render/renderer.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from apam_gym.actuator import Apam
-from apam_gym.geometry import arc_half_angle, membrane_outline, reach_box
+from apam_gym.model.actuator import Apam
+from apam_gym.render.geometry import arc_half_angle, membrane_outline, reach_box
 from apam_gym.scene import load_scene
 
 R, L0 = 0.0254, 0.0381  # the paper's geometry (m)
@@ -125,7 +125,7 @@ def _env(name, **kwargs):
 
 
 def _renderer(env):
-    from apam_gym.render import TrussRenderer
+    from apam_gym.render.renderer import TrussRenderer
 
     return TrussRenderer(env.unwrapped.scene, "rgb_array", 50)
 
@@ -140,7 +140,7 @@ def _draw(env, renderer, target=None, load=(0.0, 0.0), time=0.0):
 
 @pytest.mark.parametrize("name", SCENES)
 def test_frames_keep_one_size_and_the_view_holds_the_whole_reach(name):
-    from apam_gym.render import FRAME_SIZE
+    from apam_gym.render.renderer import FRAME_SIZE
 
     env = _env(name, load="constant")
     shapes = {env.render().shape}
@@ -165,7 +165,7 @@ def test_frames_keep_one_size_and_the_view_holds_the_whole_reach(name):
 
 
 def test_chambers_are_filled_with_the_colour_of_their_pressure():
-    from apam_gym.render import pressure_colour
+    from apam_gym.render.renderer import pressure_colour
 
     env = _env("single")
     model = env.unwrapped
@@ -194,7 +194,7 @@ def test_chambers_are_filled_with_the_colour_of_their_pressure():
 
 
 def test_the_frame_follows_the_apex():
-    from apam_gym.render import NODE
+    from apam_gym.render.renderer import NODE
 
     env = _env("triangle")
     model = env.unwrapped
@@ -225,7 +225,7 @@ def test_the_time_is_written_in_the_top_left_corner_only():
 
 
 def test_the_load_arrow_grows_with_the_force_and_is_absent_without_one():
-    from apam_gym.render import LOAD
+    from apam_gym.render.renderer import LOAD
 
     env = _env("triangle")
     renderer = _renderer(env)

@@ -1,6 +1,6 @@
 """Save and restore (issue 10, part 4): a pickled or deep-copied env continues exactly.
 
-``World`` pickles by rebuilding its pymunk space; ``apam_gym/pymunk_state.py`` carries
+``World`` pickles by rebuilding its pymunk space; ``apam_gym/sim/chipmunk/state.py`` carries
 what pymunk keeps between steps and does not copy: the joints' accumulated impulses (the
 Single's guide, the Tower's rigid member, the length limits while active), the bias
 velocities, the step counter and length, and the cached contact arbiters (the ground).
@@ -22,8 +22,7 @@ import pymunk
 import pytest
 
 import apam_gym  # noqa: F401  (registers the ids)
-from apam_gym import pymunk_state
-
+from apam_gym.sim.chipmunk import state as pymunk_state
 IDS = tuple(f"apam_gym/{name}-v0" for name in ("Single", "Triangle", "Tripod", "Tower"))
 BEFORE, AFTER = 50, 200
 

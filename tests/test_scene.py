@@ -131,7 +131,7 @@ def test_observation_size_follows_the_task(name):
 def test_grounded_scenes_stand_on_a_ground_and_single_has_none():
     """Triangle, Tripod and Tower declare a ground through their grounded nodes; the World
     builds it (one static segment, a circle per free node) and nothing for Single."""
-    from apam_gym.world import World
+    from apam_gym.sim.world import World
 
     for name in ("triangle", "tripod", "tower"):
         scene = load_scene(name)

@@ -1,4 +1,4 @@
-"""The speed bench's floor is the env's truss in bare pymunk (python -m apam_gym.bench speed).
+"""The speed bench's floor is the env's truss in bare pymunk (python -m apam_gym.reports.bench speed).
 
 Timings themselves are not tested (they are the bench's output); what is tested is that the
 floor measures the same truss: the same bodies, joints and contact shapes as the env's
@@ -16,7 +16,7 @@ import pymunk
 import pytest
 
 import apam_gym
-from apam_gym.speed import (
+from apam_gym.reports.speed import (
     _bare_space,
     format_breakdown_table,
     format_single_env_table,
@@ -65,8 +65,8 @@ def test_breakdown_leaves_the_batch_as_it_was():
     """The breakdown re-runs the member forces after each step: on copies, so the batch's
     trajectory is bit for bit that of a batch never asked (a write into the batch's own
     damping history or positions would change the next step)."""
-    from apam_gym.sb3 import make_sb3_vec_env
-    from apam_gym.speed import _member_forces_seconds
+    from apam_gym.integrations.sb3 import make_sb3_vec_env
+    from apam_gym.reports.speed import _member_forces_seconds
 
     def trajectory(asked: bool) -> list[np.ndarray]:
         venv = make_sb3_vec_env("apam_gym/Triangle-v0", num_envs=3)
@@ -113,9 +113,9 @@ def test_rigid_space_is_the_batchs_bodies_and_its_always_acting_joints(name):
     copies of the batch's bodies at the batch's anchors and length; and the compiled
     steps the bench times are pymunk's own ``space.step``, bit for bit (a wrong substep
     length, or steps not taken, differ)."""
-    from apam_gym.batch_world import BatchWorld
-    from apam_gym.env import ApamEnv
-    from apam_gym.speed import _space_steps, chipmunk
+    from apam_gym.sim.batch_world import BatchWorld
+    from apam_gym.envs.apam_env import ApamEnv
+    from apam_gym.reports.speed import _space_steps, chipmunk
 
     world = BatchWorld(ApamEnv(name).scene, 3)
     rng = np.random.default_rng(1)
@@ -150,8 +150,8 @@ def test_grounded_trusses_counts_the_trusses_on_their_ground():
     inside, nothing outside: the accuracy bench's collapse) count, the one left standing
     at its start pressures does not, nor does an apex placed 0.5 mm above the table, but
     one 0.1 mm above it does; a scene without a ground has none."""
-    from apam_gym.batch_world import BatchWorld
-    from apam_gym.env import ApamEnv, start_pressures
+    from apam_gym.sim.batch_world import BatchWorld
+    from apam_gym.envs.apam_env import ApamEnv, start_pressures
 
     env = ApamEnv("triangle")
     world = BatchWorld(env.scene, 3)

@@ -1,4 +1,4 @@
-"""Truss statics (apam_gym/statics.py) against finite differences and closed forms.
+"""Truss statics (apam_gym/model/statics.py) against finite differences and closed forms.
 
 The internal nodal force of a truss is computed here from scratch (each member pulls
 its end nodes together with its tension), so the checks of the Jacobian and the
@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from apam_gym.statics import (
+from apam_gym.model.statics import (
     apex_stiffness,
     constraint_matrix,
     directional_stiffness,

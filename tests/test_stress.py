@@ -47,11 +47,11 @@ from hypothesis import strategies as st
 from scipy.optimize import brentq
 
 import apam_gym  # noqa: F401  (registers the ids)
-from apam_gym.actuator import VACUUM_PA, Apam
-from apam_gym.env import ApamEnv
-from apam_gym.pneumatics import MATERIALS
+from apam_gym.model.actuator import VACUUM_PA, Apam
+from apam_gym.envs.apam_env import ApamEnv
+from apam_gym.model.pneumatics import MATERIALS
 from apam_gym.scene import scene_from_dict
-from apam_gym.world import ADAPTIVE_CHUNKS, LIMIT_TOLERANCE
+from apam_gym.sim.world import ADAPTIVE_CHUNKS, LIMIT_TOLERANCE
 
 IDS = ("Single", "Triangle", "Tripod", "Tower")
 
@@ -718,7 +718,7 @@ def test_the_batch_refuses_a_scene_stiffer_than_its_max_substeps(vector):
     failure at step 0 in test_light_node_with_too_few_substeps); at the count it builds
     and steps at exactly that many. Without the check the env would step at whatever
     count the bound asks for, however large."""
-    from apam_gym.batch_world import BatchWorld
+    from apam_gym.sim.batch_world import BatchWorld
 
     count = BatchWorld(make("Single", integrator="batch", apex_mass=0.001).scene, 1).substeps_per_step()
     assert count > BatchWorld(make("Single", integrator="batch").scene, 1).substeps_per_step()
@@ -1090,7 +1090,7 @@ def test_adaptive_frequency_bound_is_above_every_frequency_the_step_can_reach(en
     pressures). It is also tight: over random states its median is within 20 % of that
     frequency (measured 1.00 to 1.07x) and 1.5x or more below the Gershgorin row sums it
     replaced, 2 (K + G) / m per member end (measured 1.6 to 1.9x)."""
-    from apam_gym.statics import stiffness_matrix
+    from apam_gym.model.statics import stiffness_matrix
 
     env = make(env_id)
     world, rng = env.world, np.random.default_rng(3)

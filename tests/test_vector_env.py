@@ -14,10 +14,11 @@ from gymnasium.vector import AutoresetMode
 from pymunk_substeps import substeps_through_pymunks_api
 
 import apam_gym  # noqa: F401  (registers the ids)
-from apam_gym import chipmunk, pymunk_state
-from apam_gym.batch_world import BatchWorld, _select_joints, scene_omega_bound
-from apam_gym.env import ApamEnv, start_pressures
-from apam_gym.world import GROUND_SLOP, JOINT_ERROR_BIAS, NODE_RADIUS, TAUT_MARGIN, World
+from apam_gym.sim.chipmunk import layout as chipmunk
+from apam_gym.sim.chipmunk import state as pymunk_state
+from apam_gym.sim.batch_world import BatchWorld, _select_joints, scene_omega_bound
+from apam_gym.envs.apam_env import ApamEnv, start_pressures
+from apam_gym.sim.world import GROUND_SLOP, JOINT_ERROR_BIAS, NODE_RADIUS, TAUT_MARGIN, World
 
 SCENES = ("single", "triangle", "tripod", "tower")
 IDS = tuple(f"apam_gym/{name}-v0" for name in ("Single", "Triangle", "Tripod", "Tower"))
@@ -144,7 +145,7 @@ def test_scene_omega_bound_bounds_the_stiffest_state(scene):
     env = ApamEnv(scene)
     batch = BatchWorld(env.scene, 1)
     bound = scene_omega_bound(env.scene, batch.member_models, env.pneumatics.lower, env.pneumatics.upper)
-    from apam_gym.statics import stiffness_matrix
+    from apam_gym.model.statics import stiffness_matrix
     free = list(env.scene.free_nodes)
     masses = np.repeat(batch.template.masses[free], 2)
     largest = 0.0
@@ -184,8 +185,7 @@ def test_the_default_substeps_are_kept_for_a_bounded_number_of_scenes(monkeypatc
     dropped from it gets its count anew."""
     import dataclasses
 
-    from apam_gym import batch_world
-
+    from apam_gym.sim import batch_world
     base = ApamEnv("triangle").scene
     expected = BatchWorld(base, 1).substeps_per_step()
     computed = []
@@ -836,7 +836,7 @@ def test_sb3_adapter_reports_truncation_for_bootstrapping():
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    from apam_gym.sb3 import make_sb3_vec_env
+    from apam_gym.integrations.sb3 import make_sb3_vec_env
 
     venv = make_sb3_vec_env("apam_gym/Single-v0", num_envs=4, max_episode_steps=3)
     venv.seed(0)
@@ -856,7 +856,7 @@ def test_sb3_adapter_reports_truncation_for_bootstrapping():
 def test_sb3_adapter_infos_are_the_vector_envs_per_truss():
     """Each env's info from the SB3 adapter holds that truss's entries of the vector env's
     info (of ``final_info`` where its episode ended in the step), as Python scalars."""
-    from apam_gym.sb3 import make_sb3_vec_env
+    from apam_gym.integrations.sb3 import make_sb3_vec_env
 
     venv = make_sb3_vec_env("apam_gym/Triangle-v0", num_envs=5, max_episode_steps=4)
     venv.seed(1)
@@ -886,7 +886,7 @@ def test_factory_vec_env_takes_sb3s_vec_env_class_call():
     and reports each episode's return and length as Monitor does."""
     from stable_baselines3.common.env_util import make_vec_env
 
-    from apam_gym.sb3 import FactoryVecEnv
+    from apam_gym.integrations.sb3 import FactoryVecEnv
 
     venv = make_vec_env("apam_gym/Triangle-v0", n_envs=3, vec_env_cls=FactoryVecEnv,
                         env_kwargs={"load": "none", "stiffness_goal": "none"})
@@ -907,7 +907,7 @@ def test_pressure_rate_command_moves_shift_and_gap():
     (the gap kept), ``a_1`` the gap by the factor ``exp(gap_rate a_1)`` (the inner chamber
     kept); the command stops at the chamber limits, actions beyond [-1, 1] count as +-1,
     a gap shrunk onto the floor grows again, and bad input raises."""
-    from apam_gym.sb3 import PressureRateCommand
+    from apam_gym.integrations.sb3 import PressureRateCommand
 
     pneumatics = gym.make("apam_gym/Triangle-v0").unwrapped.pneumatics
     layer = PressureRateCommand(pneumatics, rate=700.0, gap_rate=0.3)
@@ -948,7 +948,7 @@ def test_pressure_rate_vec_env_holds_observes_and_restarts_its_commands():
     random actions throughout, the commands followed by ``PressureRateCommand`` itself."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from apam_gym.sb3 import PressureRateVecEnv, make_sb3_vec_env
+    from apam_gym.integrations.sb3 import PressureRateVecEnv, make_sb3_vec_env
 
     venv = PressureRateVecEnv(make_sb3_vec_env("apam_gym/Single-v0", num_envs=2, max_episode_steps=30),
                               rate=2000.0, gap_rate=0.5)

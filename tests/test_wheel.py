@@ -61,8 +61,9 @@ def test_scenes_are_package_data_and_configs_links_to_them():
 def test_wheel_contains_the_package_and_every_scene(wheel):
     with zipfile.ZipFile(wheel) as archive:
         names = set(archive.namelist())
-        for module in ("__init__", "env", "scene", "task", "world", "statics", "actuator",
-                       "pneumatics", "render"):
+        for module in ("__init__", "envs/apam_env", "envs/apam_vector_env", "scene", "task/tracking",
+                       "sim/batch_world", "sim/chipmunk/layout", "model/statics", "model/actuator",
+                       "model/pneumatics", "render/renderer", "integrations/sb3"):
             assert f"apam_gym/{module}.py" in names
         for scene in SCENES:
             shipped = archive.read(f"apam_gym/scenes/{scene}")

@@ -5,7 +5,7 @@ description: >-
 gravity: [0.0, -9.81]
 ground: 0.0
 # the task's default stiffness goals (N/m): feasible over the target disk for every
-# load drawn (python -m apam_gym.bench feasibility)
+# load drawn (python -m apam_gym.reports.bench feasibility)
 stiffness_goals: [120.0, 260.0]
 apex: apex
 nodes:

@@ -1,9 +1,9 @@
 # PPO hyperparameters in rl-baselines3-zoo's layout, keyed by env id: also usable as
-#   python -m rl_zoo3.train --gym-packages apam_gym.zoo --algo ppo --env <id> --conf-file configs/ppo/apam_gym.yml
+#   python -m rl_zoo3.train --gym-packages apam_gym.integrations.zoo --algo ppo --env <id> --conf-file configs/ppo/apam_gym.yml
 # n_envs trusses of the native vector env; a rollout of n_envs * n_steps = 2048 steps.
 #
 # Three choices make the default task learnable within 1M steps (agents/ppo.py's docstring):
-# - a pressure-rate layer (apam_gym.sb3.PressureRateVecEnv, the zoo's vec_env_wrapper
+# - a pressure-rate layer (apam_gym.integrations.sb3.PressureRateVecEnv, the zoo's vec_env_wrapper
 #   key): each step the policy moves a held command, both chambers of an APAM together
 #   (rate, Pa per step) or its gap p_out - p_in by a factor (gap_rate, the gap's logarithm
 #   per step), and observes it. A zero action holds the command, which starts at the
@@ -29,7 +29,7 @@ apam_gym/Triangle-v0: &defaults
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[128, 128], vf=[128, 128]))"
   env_kwargs: {stiffness_weight: 3.0}
   vec_env_wrapper:
-    - apam_gym.sb3.PressureRateVecEnv: {rate: 1000.0, gap_rate: 0.5}
+    - apam_gym.integrations.sb3.PressureRateVecEnv: {rate: 1000.0, gap_rate: 0.5}
 
 apam_gym/Single-v0:
   <<: *defaults

@@ -1,6 +1,6 @@
 """Feasibility of the task: where the apex can be held, and with what stiffness, within
 the chamber limits. Pure model functions (numpy, scipy), shared by the feasibility table
-(``python -m apam_gym.bench feasibility``) and by inverse (model-based) controllers.
+(``python -m apam_gym.reports.bench feasibility``) and by inverse (model-based) controllers.
 
 For an apex target and an apex load the chain is:
 
@@ -57,8 +57,8 @@ from scipy.linalg import null_space
 from scipy.optimize import minimize_scalar
 
 from apam_gym.scene import Scene
-from apam_gym.statics import constraint_matrix, jacobian, member_geometry, stiffness_matrix
-from apam_gym.task import stiffness_direction
+from apam_gym.model.statics import constraint_matrix, jacobian, member_geometry, stiffness_matrix
+from apam_gym.task.tracking import stiffness_direction
 
 __all__ = [
     "ApexStiffness",

@@ -2,13 +2,13 @@
 
 Every APAM is drawn to scale as its stack of cells: the disks (length 2R across the axis),
 the outer tube (radius R) and the inner membrane at the member's current length, from the
-model's geometry (`apam_gym.geometry.membrane_outline`), with the inner and outer chambers
+model's geometry (`apam_gym.render.geometry.membrane_outline`), with the inner and outer chambers
 filled by their pressures. Around it: the ground, grounded-node anchors, guide rails,
 rigid bars, the target, the apex load as an arrow with its size, a scale bar, the time and
 a legend. The view is fitted once per scene to the truss's whole reach
-(`apam_gym.geometry.reach_box`), so every frame of an episode has the same scale and size.
+(`apam_gym.render.geometry.reach_box`), so every frame of an episode has the same scale and size.
 
-``python -m apam_gym.render DIR`` writes one frame per scene to ``DIR/<scene>.png``.
+``python -m apam_gym.render.renderer DIR`` writes one frame per scene to ``DIR/<scene>.png``.
 """
 
 from __future__ import annotations
@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 import pygame
 
-from apam_gym.geometry import membrane_outline, reach_box
-from apam_gym.pneumatics import Pneumatics
+from apam_gym.render.geometry import membrane_outline, reach_box
+from apam_gym.model.pneumatics import Pneumatics
 from apam_gym.scene import ActuatorSpec, Scene
-from apam_gym.world import World
+from apam_gym.sim.world import World
 
 __all__ = ["FRAME_SIZE", "TrussRenderer", "pressure_colour", "write_scene_frames"]
 
@@ -418,7 +418,6 @@ def write_scene_frames(directory: str | Path, steps: int = 30, seed: int = 0) ->
     import gymnasium as gym
 
     from apam_gym import ENVIRONMENTS
-
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     written = []

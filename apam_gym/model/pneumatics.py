@@ -39,7 +39,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike
 
-from apam_gym.actuator import VACUUM_PA
+from apam_gym.model.actuator import VACUUM_PA
 
 __all__ = [
     "MATERIALS",

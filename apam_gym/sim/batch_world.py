@@ -1,6 +1,6 @@
 """Many trusses of one Scene in one pymunk space, stepped together: the vector env's world.
 
-The physics is ``World``'s (apam_gym/world.py), vectorised over trusses: the model
+The physics is ``World``'s (apam_gym/sim/world.py), vectorised over trusses: the model
 tensions of the tabulated ``MemberModel``, the exactly integrated member damping (its
 elongation acceleration read from the last substep's kick unless that kick was an
 impact), ``SlideJoint`` length limits, pin joints for rigid members, groove joints for
@@ -10,7 +10,7 @@ how the ground is built and how long a substep is:
 
 - **One compiled loop per env step for the whole batch** (``_substeps``). Before each of
   pymunk's substeps it reads every node body's position, velocity and contact bias
-  velocity in place (``apam_gym.chipmunk``), computes the positions pymunk's position
+  velocity in place (``apam_gym.sim.chipmunk.layout``), computes the positions pymunk's position
   update is about to reach, every truss's member forces there in one compiled call
   (``substep.member_forces``), and writes them as body forces; then it calls
   ``cpSpaceStep`` itself. pymunk moves every body first and sums the body forces into
@@ -63,7 +63,7 @@ how the ground is built and how long a substep is:
   state (every length between its limits, every pressure within the chamber limits:
   ``scene_omega_bound``). Every truss is then stable in every state, so none makes the
   others take more substeps, and none fails for want of them. The margin was chosen on
-  the accuracy bench (``python -m apam_gym.bench accuracy`` prints the row): a fixed
+  the accuracy bench (``python -m apam_gym.reports.bench accuracy`` prints the row): a fixed
   count leaves contact timing to the projection, where ``World``'s adaptive substeps
   shorten near a limit.
 - **A failure stays with its truss.** A truss whose state turns non-finite is frozen
@@ -98,12 +98,14 @@ import numpy as np
 import pymunk
 from numba import njit
 
-from apam_gym import chipmunk, pymunk_state
-from apam_gym.batch_statics import apex_stiffnesses
-from apam_gym.pneumatics import Pneumatics, relaxation_factors
+from apam_gym.sim.chipmunk import layout as chipmunk
+
+from apam_gym.sim.chipmunk import state as pymunk_state
+from apam_gym.sim.apex_stiffness import apex_stiffnesses
+from apam_gym.model.pneumatics import Pneumatics, relaxation_factors
 from apam_gym.scene import Scene
-from apam_gym.statics import HELD_TOLERANCE, MECHANISM_RESIDUAL, REDUCED_RCOND
-from apam_gym.substep import (
+from apam_gym.model.statics import HELD_TOLERANCE, MECHANISM_RESIDUAL, REDUCED_RCOND
+from apam_gym.sim.substep_kernels import (
     MODEL_FIELDS,
     ForceArguments,
     kick_was_impact,
@@ -113,7 +115,7 @@ from apam_gym.substep import (
     record_kicks,
     truss_checks,
 )
-from apam_gym.world import (
+from apam_gym.sim.world import (
     CONTACT_FRACTION,
     GROUND_SLOP,
     IMPACT_FLOOR,
@@ -136,7 +138,7 @@ __all__ = ["BATCH_SOLVER_ITERATIONS", "BATCH_STABILITY", "GROUND_ANCHOR_DEPTH", 
 # h * omega_scene of the batch's default substeps (the leapfrog is stable below 2, and
 # omega_scene bounds the frequency of every state, so every truss stays below 1.8), and of
 # a scene with rigid members, whose pin joints make the scheme first order. On the accuracy
-# bench's trajectory (python -m apam_gym.bench accuracy, the "vector env" rows), RMS apex
+# bench's trajectory (python -m apam_gym.reports.bench accuracy, the "vector env" rows), RMS apex
 # error: 1.8 gives single 0.018, triangle 0.041, tripod 0.056 mm at 19, 24 and 23 substeps
 # (1.5: 0.019, 0.028, 0.020 at 22, 29, 27; 1.95: 0.026, 0.048, 0.074; 1.0: 0.008, 0.013,
 # 0.015 at 1.5x the substeps of 1.5), against the bound of 0.5 mm; the tower's
@@ -147,7 +149,7 @@ RIGID_BATCH_STABILITY = 0.5
 # pymunk's solver iterations in the batch's space (World takes world.SOLVER_ITERATIONS = 20).
 # Each iteration visits every joint and contact of every truss: at 64 triangles pymunk took
 # 0.43 us of a truss-substep at 10 iterations, 0.21 us at one. On the accuracy bench's
-# trajectory (python -m apam_gym.bench accuracy, the "vector env" rows) the RMS apex error
+# trajectory (python -m apam_gym.reports.bench accuracy, the "vector env" rows) the RMS apex error
 # was the same at 10 as at 20 (tower 0.102 against 0.099 mm, the others within 2 %), and
 # at 7 as at 10 (single 0.0183, triangle 0.0410 against 0.0406, tripod 0.0563, tower 0.1035
 # against 0.1024 mm); at 5 the triangle's was 13 % larger, at 4 up to 3.5x (tower 0.34 mm).
@@ -554,7 +556,7 @@ class BatchWorld:
             self._ground_joints.append(ground)
         self.space = space
         # every node body's cpBody, truss-major (record k * F + j: free node j of truss k):
-        # the compiled substep loop reads and writes them in place (apam_gym.chipmunk)
+        # the compiled substep loop reads and writes them in place (apam_gym.sim.chipmunk.layout)
         chipmunk.check_layout()
         self._body_addresses = chipmunk.body_addresses([body for bodies in self._bodies for body in bodies])
         self._space_address = chipmunk.address(space._space)

@@ -1,12 +1,12 @@
 """The paper's figures from the model: the data behind Figs. 3, 5, 6, 7, 10, 11 and 12.
 
 Pure functions and small frozen dataclasses (numpy, and scipy through
-:mod:`apam_gym.membrane` for Fig. 3); matplotlib is imported only inside the plotting
-functions. ``python -m apam_gym.bench paper`` (:func:`main`) writes one PNG per figure
+:mod:`apam_gym.model.membrane` for Fig. 3); matplotlib is imported only inside the plotting
+functions. ``python -m apam_gym.reports.bench paper`` (:func:`main`) writes one PNG per figure
 and prints the numbers the figures assert as a Markdown table.
 
 Geometry and materials are the paper's: R = 2.54 cm, L0 = 3.81 cm; LDPE (20 kPa) and
-reinforced nylon (50 kPa) from :data:`apam_gym.pneumatics.MATERIALS`, each with full
+reinforced nylon (50 kPa) from :data:`apam_gym.model.pneumatics.MATERIALS`, each with full
 vacuum as its inner floor. Figs. 3, 5-7, 10 and 11 are of one cell, as in the paper (its
 Figs. 5-7 are drawn in the lengths of one cell, and Figs. 10 and 11 come from the
 single-cell test rig of section V-A, built from reinforced nylon); Fig. 12 is the paper's
@@ -58,9 +58,9 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike
 
-from apam_gym.actuator import VACUUM_PA, Apam
-from apam_gym.membrane import MembraneApam, solve_membrane
-from apam_gym.pneumatics import MATERIALS, ChamberLimits
+from apam_gym.model.actuator import VACUUM_PA, Apam
+from apam_gym.model.membrane import MembraneApam, solve_membrane
+from apam_gym.model.pneumatics import MATERIALS, ChamberLimits
 from apam_gym.scene import ActuatorSpec
 
 __all__ = [
@@ -110,7 +110,7 @@ PAPER_MEMBRANE_LENGTH = 0.0381
 PAPER_CELLS = 4
 """Cells of the paper's actuators (Fig. 8, the tetrahedron of section V-E)."""
 PAPER_MATERIALS = ("ldpe", "reinforced_nylon")
-"""The paper's membrane materials, keys of :data:`apam_gym.pneumatics.MATERIALS`."""
+"""The paper's membrane materials, keys of :data:`apam_gym.model.pneumatics.MATERIALS`."""
 HELD_STIFFNESS = 2000.0
 """N/m: "a stiffness of roughly 20 N/cm can be maintained while increasing length" (Fig. 11)."""
 HELD_LENGTH = 0.033
@@ -157,7 +157,7 @@ def _number(name: str, value: object, low: float, high: float, unit: str, *,
 
 def _apam(apam: object) -> Apam:
     if not isinstance(apam, Apam):
-        raise ValueError(f"apam must be an apam_gym.actuator.Apam, got {apam!r}")
+        raise ValueError(f"apam must be an apam_gym.model.actuator.Apam, got {apam!r}")
     return apam
 
 
@@ -200,7 +200,7 @@ def paper_apam(cells: int = 1) -> Apam:
 @dataclass(frozen=True, eq=False)
 class MembraneProfile:
     """Half profile of one cell's inner membrane (x from the cell's middle, y from the axis;
-    m) by the BVP (eq. 6, :func:`apam_gym.membrane.solve_membrane`) and the circular arc."""
+    m) by the BVP (eq. 6, :func:`apam_gym.model.membrane.solve_membrane`) and the circular arc."""
 
     cell_length: float
     bvp_x: np.ndarray
@@ -1032,7 +1032,7 @@ def write_figures(out: str | Path, *, min_cell_length: float | None = None) -> l
 
 
 def main(out: str | Path = "docs/paper") -> None:
-    """``python -m apam_gym.bench paper``: write the figures, print the table and the time."""
+    """``python -m apam_gym.reports.bench paper``: write the figures, print the table and the time."""
     started = time.perf_counter()
     paths = write_figures(out)
     print(summary_table())

@@ -2,11 +2,11 @@
 forces and projection onto the limits in one call per substep, and the model tensions,
 the kick record and the failure checks of a step.
 
-Pure physics (numpy and numba, no pymunk): ``BatchWorld`` (apam_gym/batch_world.py)
+Pure physics (numpy and numba, no pymunk): ``BatchWorld`` (apam_gym/sim/batch_world.py)
 hands these functions the records of every node body (read from pymunk by its compiled
 substep loop) and the scene's constants as arrays. They compute what
 ``World._member_forces``, ``World._project_onto_limits``, ``World._record_kick`` and
-``World._check`` compute (apam_gym/world.py), truss by truss
+``World._check`` compute (apam_gym/sim/world.py), truss by truss
 in scalar code: numpy on arrays of a few members per truss spent most of a substep in
 call overhead (the README's Throughput section has the before and after).
 

@@ -21,7 +21,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike
 
-from apam_gym.actuator import Apam
+from apam_gym.model.actuator import Apam
 
 __all__ = ["TAUT_MARGIN", "MemberModel", "member_model"]
 

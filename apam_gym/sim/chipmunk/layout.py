@@ -3,7 +3,7 @@
 ``BatchWorld`` steps its space many times per env step, and between two of pymunk's steps
 it reads every body, computes every member force and writes them back. Through Python
 (``pymunk.batch`` and a force callback) those calls cost far more than the physics at
-small batches (``python -m apam_gym.bench speed``: 30 us per truss-substep at one truss
+small batches (``python -m apam_gym.reports.bench speed``: 30 us per truss-substep at one truss
 that way, 10 us with this module). This module lets a numba function do it all: it
 reads and writes the fields of pymunk's ``cpBody`` structs in place and calls
 ``cpSpaceStep`` through its address.
@@ -60,7 +60,7 @@ __all__ = [
 
 # Byte offsets of cpBody's fields (Munk2D's chipmunk_structs.h, 64-bit, double precision:
 # two function pointers, then m, m_inv, i, i_inv, cog, p, v, f, a, w, t, transform,
-# userData, v_bias, w_bias). apam_gym.pymunk_state reads the same struct at these.
+# userData, v_bias, w_bias). apam_gym.sim.chipmunk.state reads the same struct at these.
 MASS = 16  # cpFloat m
 POSITION = 64  # cpVect p
 VELOCITY = 80  # cpVect v
@@ -201,7 +201,7 @@ def check_layout() -> None:
     mismatches = layout_mismatches(LAYOUT)
     if mismatches:
         raise RuntimeError(f"pymunk {pymunk.version} lays out its bodies differently from what "
-                           f"apam_gym.chipmunk knows: " + "; ".join(mismatches))
+                           f"apam_gym.sim.chipmunk.layout knows: " + "; ".join(mismatches))
     _checked = True
 
 

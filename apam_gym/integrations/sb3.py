@@ -1,7 +1,7 @@
 """stable-baselines3 adapter of the native vector env (SB3 takes its own ``VecEnv`` class,
 not a Gymnasium ``VectorEnv``).
 
-    from apam_gym.sb3 import make_sb3_vec_env
+    from apam_gym.integrations.sb3 import make_sb3_vec_env
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
@@ -19,9 +19,9 @@ as SB3's ``make_vec_env`` calls a vec env class: with a list of env factories.
 ``FactoryVecEnv`` takes that call: it builds one env from the first factory to read its
 id and kwargs (``env.spec``), then the native vector env of as many trusses as there are
 factories, and reports each episode's return and length as SB3's ``Monitor`` does. The
-module ``apam_gym.zoo`` sets the hook when imported, so that
+module ``apam_gym.integrations.zoo`` sets the hook when imported, so that
 
-    python -m rl_zoo3.train --gym-packages apam_gym.zoo --algo ppo --env apam_gym/Triangle-v0
+    python -m rl_zoo3.train --gym-packages apam_gym.integrations.zoo --algo ppo --env apam_gym/Triangle-v0
 
 trains on the native vector env.
 
@@ -44,9 +44,9 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from apam_gym.env import start_pressures
-from apam_gym.pneumatics import Pneumatics
-from apam_gym.vector_env import ApamVectorEnv
+from apam_gym.envs.apam_env import start_pressures
+from apam_gym.model.pneumatics import Pneumatics
+from apam_gym.envs.apam_vector_env import ApamVectorEnv
 
 __all__ = ["FactoryVecEnv", "PressureRateCommand", "PressureRateVecEnv", "SB3VecEnv", "make_sb3_vec_env"]
 
@@ -223,7 +223,7 @@ class PressureRateVecEnv(VecEnvWrapper):
     command to the observation (2 n entries in [-1, 1]), and to ``terminal_observation``
     (the command of the episode's last step). An env whose episode ends starts again
     at the starting command. Usable as rl-baselines3-zoo's ``vec_env_wrapper``:
-    ``{apam_gym.sb3.PressureRateVecEnv: {rate: 1000.0, gap_rate: 0.5}}``.
+    ``{apam_gym.integrations.sb3.PressureRateVecEnv: {rate: 1000.0, gap_rate: 0.5}}``.
     """
 
     def __init__(self, venv: VecEnv, rate: float, gap_rate: float) -> None:

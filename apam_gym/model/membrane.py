@@ -1,6 +1,6 @@
 """Higher-fidelity membrane model: the paper's boundary value problem (eq. 6), solved with scipy.
 
-Pure physics (numpy + scipy). The analytic model in :mod:`apam_gym.actuator` assumes that
+Pure physics (numpy + scipy). The analytic model in :mod:`apam_gym.model.actuator` assumes that
 the inner membrane of a cell is a circular arc; the paper (section III-B) derives the true
 shape as the curve of fixed length ``L0`` through the disk edges that extremises the
 revolved (inner-chamber) volume::
@@ -45,7 +45,7 @@ respect to the cell length is a boundary term of the solution::
 vanish: ``l_c`` is also the BVP's critical length (maximum outer volume), which the arc
 model puts at 2.643 cm. The identity is checked against finite differences in the tests.
 
-Tabulation. :class:`MembraneApam` is an :class:`~apam_gym.actuator.Apam` whose volume
+Tabulation. :class:`MembraneApam` is an :class:`~apam_gym.model.actuator.Apam` whose volume
 terms come from the BVP: per geometry it solves the BVP once at ``samples`` cell lengths,
 tabulates the small correction ``delta(l) = V_out_bvp(l) - V_out_arc(l)`` and its exact
 slope, and interpolates it with C2 quintic Hermite polynomials on three pieces whose ends
@@ -60,7 +60,7 @@ The arc against the BVP, paper geometry: the arc overestimates the inner volume 
 the paper's "< 0.3 %" holds for the inner volume only for l > 2.673 cm, and for the outer
 volume over the whole free-arc regime.
 
-``python -m apam_gym.membrane`` prints the error of the arc model against the BVP and the
+``python -m apam_gym.model.membrane`` prints the error of the arc model against the BVP and the
 run time of the three models (see :func:`main`).
 """
 
@@ -78,7 +78,7 @@ from numpy.typing import ArrayLike
 from scipy.integrate import cumulative_trapezoid, solve_bvp
 from scipy.interpolate import BPoly, make_interp_spline
 
-from apam_gym.actuator import Apam
+from apam_gym.model.actuator import Apam
 
 __all__ = [
     "MembraneApam",
@@ -558,7 +558,7 @@ _table = functools.lru_cache(maxsize=16)(_build_table)
 
 @dataclass(frozen=True)
 class MembraneApam(Apam):
-    """An :class:`~apam_gym.actuator.Apam` whose chamber volumes come from the membrane BVP.
+    """An :class:`~apam_gym.model.actuator.Apam` whose chamber volumes come from the membrane BVP.
 
     Same keyword arguments as ``Apam`` plus ``samples`` (integer >= 16, default 48): the
     number of BVP solutions tabulated per geometry (cached per ``(radius,
@@ -661,7 +661,7 @@ def _format_time(seconds: float) -> str:
 
 def report(*, radius: float = 0.0254, membrane_length: float = 0.0381, lengths: int = 10,
            samples: int = _DEFAULT_SAMPLES, repeats: int = 3) -> str:
-    """The Markdown report of ``python -m apam_gym.membrane`` (see :func:`main`)."""
+    """The Markdown report of ``python -m apam_gym.model.membrane`` (see :func:`main`)."""
     R, L0 = float(radius), float(membrane_length)
     arc = Apam(radius=R, membrane_length=L0)
     model = MembraneApam(radius=R, membrane_length=L0, samples=samples)
@@ -721,9 +721,9 @@ def report(*, radius: float = 0.0254, membrane_length: float = 0.0381, lengths: 
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """``python -m apam_gym.membrane``: arc model against the membrane BVP, error and run time."""
+    """``python -m apam_gym.model.membrane``: arc model against the membrane BVP, error and run time."""
     parser = argparse.ArgumentParser(
-        prog="python -m apam_gym.membrane",
+        prog="python -m apam_gym.model.membrane",
         description="Compare the circular-arc APAM model with the membrane BVP (paper eq. 6) "
                     "and its tabulation: inner volume, error and run time; prints Markdown.")
     parser.add_argument("--radius", type=float, default=0.0254, help="disk radius R (m)")

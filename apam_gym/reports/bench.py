@@ -1,30 +1,30 @@
 """Benchmark commands: error against run time of the simulator.
 
-``python -m apam_gym.bench accuracy`` runs, per scene, a scripted pressure trajectory
+``python -m apam_gym.reports.bench accuracy`` runs, per scene, a scripted pressure trajectory
 that visits the stiff region (cells near L0 under a large pressure difference) and the
 extremes (an inflated beam pushing the actuator onto its taut limit, full vacuum inside
 with zero outside collapsing it onto its disk stack, the largest pressure difference),
 through the simulator at fixed substep counts and in the adaptive mode, and compares the
-apex trajectory with the high-accuracy reference (``apam_gym.reference``). It prints a
+apex trajectory with the high-accuracy reference (``apam_gym.sim.reference``). It prints a
 Markdown table per scene and writes a log-log plot (error on x, time on y).
 
 Wall time is the minimum over several runs after a warm-up run (DiffEqDevTools'
 work-precision convention), per simulated second; the real-time factor is simulated
 time over wall time.
 
-``python -m apam_gym.bench reference`` runs the same trajectory through the reference
+``python -m apam_gym.reports.bench reference`` runs the same trajectory through the reference
 with each of its tolerances tightened in turn and prints how far the apex moves: the
-error bar of the reference itself. ``python -m apam_gym.bench regularisation`` prints
-the force the taut-end regularisation removes. ``python -m apam_gym.bench paper`` writes
-the paper's figures from the model (``apam_gym.paper``) and prints the numbers they assert.
-``python -m apam_gym.bench convergence`` prints the simulator's order of
+error bar of the reference itself. ``python -m apam_gym.reports.bench regularisation`` prints
+the force the taut-end regularisation removes. ``python -m apam_gym.reports.bench paper`` writes
+the paper's figures from the model (``apam_gym.reports.paper``) and prints the numbers they assert.
+``python -m apam_gym.reports.bench convergence`` prints the simulator's order of
 convergence on a smooth trajectory.
-``python -m apam_gym.bench feasibility`` prints, per registered id, the apex stiffness
+``python -m apam_gym.reports.bench feasibility`` prints, per registered id, the apex stiffness
 the chamber limits allow over its target disk for every load its task draws
-(``apam_gym.feasibility``), against the id's stiffness goal range.
-``python -m apam_gym.bench speed`` prints, per registered id, env steps per second through
+(``apam_gym.task.feasibility``), against the id's stiffness goal range.
+``python -m apam_gym.reports.bench speed`` prints, per registered id, env steps per second through
 ``gym.make`` and of ``env.unwrapped.step`` against the bare-pymunk floor at the same
-substeps (``apam_gym.speed``).
+substeps (``apam_gym.reports.speed``).
 """
 
 from __future__ import annotations
@@ -37,15 +37,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from apam_gym.actuator import Apam
-from apam_gym.batch_world import BatchWorld
-from apam_gym.env import ApamEnv, start_pressures
-from apam_gym.feasibility import FeasibilityGrid, Truss, feasibility_grid
-from apam_gym.member_model import TAUT_MARGIN, member_model
-from apam_gym.pneumatics import Pneumatics
-from apam_gym.reference import ReferenceChatterError, ReferenceSimulation
+from apam_gym.model.actuator import Apam
+from apam_gym.sim.batch_world import BatchWorld
+from apam_gym.envs.apam_env import ApamEnv, start_pressures
+from apam_gym.task.feasibility import FeasibilityGrid, Truss, feasibility_grid
+from apam_gym.model.member_model import TAUT_MARGIN, member_model
+from apam_gym.model.pneumatics import Pneumatics
+from apam_gym.sim.reference import ReferenceChatterError, ReferenceSimulation
 from apam_gym.scene import Scene, available_scenes
-from apam_gym.world import World
+from apam_gym.sim.world import World
 
 __all__ = ["AccuracyRow", "ConvergenceRow", "ReferenceRow", "accuracy_rows", "adaptive_comparison",
            "convergence_rows", "main", "reference_rows", "scripted_commands"]
@@ -439,13 +439,12 @@ class FeasibilityRow:
 
 def feasibility_rows() -> list[FeasibilityRow]:
     """Per registered id, with its default task: the achievable apex stiffness along the
-    load over the grid of ``apam_gym.feasibility.feasibility_grid`` (targets over the
+    load over the grid of ``apam_gym.task.feasibility.feasibility_grid`` (targets over the
     disk and its boundary, loads up to the bound and the directions of worst case),
     from the member models the env simulates."""
     import gymnasium as gym
 
     from apam_gym import ENVIRONMENTS
-
     rows = []
     for name in ENVIRONMENTS:
         env_id = f"apam_gym/{name}-v0"
@@ -499,7 +498,7 @@ def _format_feasibility_table(rows: list[FeasibilityRow]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m apam_gym.bench", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m apam_gym.reports.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True)
     accuracy = commands.add_parser("accuracy", help="simulator error against run time")
@@ -527,8 +526,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                        help="PPO timesteps of the env's share of a training run (0: skip)")
     args = parser.parse_args(argv)
     if args.command == "paper":
-        from apam_gym import paper as paper_figures
-
+        from apam_gym.reports import paper as paper_figures
         paper_figures.main(args.out)
     if args.command == "reference":
         for name in args.scene or available_scenes():
@@ -540,7 +538,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         print(_format_feasibility_table(feasibility_rows()))
     if args.command == "speed":
         from apam_gym import ENVIRONMENTS
-        from apam_gym.speed import (
+        from apam_gym.reports.speed import (
             BREAKDOWN_SIZES,
             VECTOR_SIZES,
             format_breakdown_table,

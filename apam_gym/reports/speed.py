@@ -1,4 +1,4 @@
-"""Throughput of the environments against the bare-pymunk floor (``python -m apam_gym.bench speed``).
+"""Throughput of the environments against the bare-pymunk floor (``python -m apam_gym.reports.bench speed``).
 
 Per registered id, with random actions from a seeded action space, after a warm-up, the
 median over repeats of:
@@ -38,11 +38,11 @@ import numpy as np
 import pymunk
 from numba import njit
 
-from apam_gym import chipmunk
-from apam_gym.batch_world import BatchedWorld, ground_joint
-from apam_gym.env import ApamEnv
-from apam_gym.substep import member_forces
-from apam_gym.world import CONTACT_FRACTION, JOINT_ERROR_BIAS, add_ground
+from apam_gym.sim.chipmunk import layout as chipmunk
+from apam_gym.sim.batch_world import BatchedWorld, ground_joint
+from apam_gym.envs.apam_env import ApamEnv
+from apam_gym.sim.substep_kernels import member_forces
+from apam_gym.sim.world import CONTACT_FRACTION, JOINT_ERROR_BIAS, add_ground
 
 __all__ = ["BREAKDOWN_SIZES", "VECTOR_SIZES", "SingleEnvRow", "StepBreakdown", "TrainingShare", "VectorEnvRow",
            "batched_floor_steps_per_second", "floor_steps_per_second", "format_breakdown_table",
@@ -375,7 +375,7 @@ def training_share(env_id: str, num_envs: int = 64, timesteps: int = 32_768, see
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    from apam_gym.sb3 import make_sb3_vec_env
+    from apam_gym.integrations.sb3 import make_sb3_vec_env
 
     venv = make_sb3_vec_env(env_id, num_envs=num_envs)
     venv.seed(seed)
@@ -534,7 +534,7 @@ def vector_step_breakdown(env_id: str, num_envs: int = 64, steps: int = 200, see
     """``StepBreakdown`` of ``steps`` adapter steps of random actions after a warm-up: the
     substep loop and the statics timed around their calls in the step, the member forces
     re-run after each step on copies of the batch's state."""
-    from apam_gym.sb3 import make_sb3_vec_env
+    from apam_gym.integrations.sb3 import make_sb3_vec_env
 
     venv = make_sb3_vec_env(env_id, num_envs=num_envs)
     venv.seed(seed)

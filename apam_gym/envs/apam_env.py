@@ -13,14 +13,14 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from apam_gym import statics
-from apam_gym.actuator import Apam
-from apam_gym.batch_world import BatchedWorld
-from apam_gym.observation import POSITION_SCALE, STIFFNESS_SCALE, TARGET_COLUMNS, flat_observations
-from apam_gym.pneumatics import Pneumatics, clamp
+from apam_gym.model import statics
+from apam_gym.model.actuator import Apam
+from apam_gym.sim.batch_world import BatchedWorld
+from apam_gym.envs.observation import POSITION_SCALE, STIFFNESS_SCALE, TARGET_COLUMNS, flat_observations
+from apam_gym.model.pneumatics import Pneumatics, clamp
 from apam_gym.scene import SCENE_OVERRIDES, Scene, load_scene
-from apam_gym.task import LOG_STIFFNESS_CAP, STIFFNESS_CEILING, STIFFNESS_FLOOR, Task, TaskConfig
-from apam_gym.world import MemberModel, World
+from apam_gym.task.tracking import LOG_STIFFNESS_CAP, STIFFNESS_CEILING, STIFFNESS_FLOOR, Task, TaskConfig
+from apam_gym.sim.world import MemberModel, World
 
 __all__ = ["ApamEnv", "ApamGoalEnv", "EnvModel", "make_env", "start_pressures"]
 
@@ -89,7 +89,7 @@ class ApamEnv(gym.Env):
     task of every id is the full task: a random target, random apex loads (a new one
     every 0.5 s, uniform in the disk of radius 3 N) and a random stiffness goal along the
     load, from a range the chamber limits can give on a grid over the target disk and
-    those loads (``python -m apam_gym.bench feasibility``). An apex
+    those loads (``python -m apam_gym.reports.bench feasibility``). An apex
     on a guide (Single) gets its targets on the guide, where it can reach them.
 
     Scenes (`scene=`): `single` (one vertical APAM carrying a mass on a guide),
@@ -182,23 +182,23 @@ class ApamEnv(gym.Env):
     An unknown kwarg raises ValueError listing the allowed ones.
 
     `integrator="batch"` steps the truss as one truss of the vector env
-    (`apam_gym.batch_world.BatchedWorld`): a fixed substep length per scene from a bound on
+    (`apam_gym.sim.batch_world.BatchedWorld`): a fixed substep length per scene from a bound on
     the stiffness any state of the scene can reach (`substeps=0`; a scene whose count
     exceeds `max_substeps` is refused with a ValueError when the env is built), pymunk's
     step and the member forces run from compiled code, so that a single env and a truss of
     `gym.make_vec` follow the same trajectory bit for bit. `integrator="adaptive"` is
-    `apam_gym.world.World`: substeps chosen at every quarter step from the step's own
+    `apam_gym.sim.world.World`: substeps chosen at every quarter step from the step's own
     stiffness bound and shortened where a member or node nears a limit (`max_substeps`
     caps them), with per-member force callbacks in Python: 9x to 50x slower on the
-    shipped scenes (`python -m apam_gym.bench speed`), and the
+    shipped scenes (`python -m apam_gym.reports.bench speed`), and the
     smaller integration error at contacts (both within the accuracy bench's bound:
-    `python -m apam_gym.bench accuracy`).
+    `python -m apam_gym.reports.bench accuracy`).
 
     The task defaults are TaskConfig's (`target="random"`, `load="random"` with
     `load_random_max=3.0` N, `stiffness_goal="random"`) with the `stiffness_goal_range` its
     scene declares (`stiffness_goals`, N/m): Single 30 to 300, Triangle 120 to 260, Tripod
     100 to 500, Tower 8 to 30; a scene file without one gets TaskConfig's 120 to 260, which
-    `python -m apam_gym.bench feasibility` has not checked for it. The position-only task is
+    `python -m apam_gym.reports.bench feasibility` has not checked for it. The position-only task is
     `load="none", stiffness_goal="none"`; position under loads is `stiffness_goal="none"`;
     the paper's 7.5 N load is `load="constant"` (or `"step"`) with `load_force=(0, -7.5)`.
 
@@ -393,7 +393,7 @@ class ApamEnv(gym.Env):
             gym.logger.warn("render() called without a render_mode; pass render_mode to make")
             return None
         if self._renderer is None:
-            from apam_gym.render import TrussRenderer  # imported only when asked for
+            from apam_gym.render.renderer import TrussRenderer  # imported only when asked for
 
             self._renderer = TrussRenderer(self.scene, self.render_mode,
                                            self.metadata["render_fps"])

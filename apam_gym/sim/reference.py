@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from apam_gym.member_model import TAUT_MARGIN, member_model
-from apam_gym.pneumatics import Pneumatics, relax_pressures
+from apam_gym.model.member_model import TAUT_MARGIN, member_model
+from apam_gym.model.pneumatics import Pneumatics, relax_pressures
 from apam_gym.scene import Scene
 
 __all__ = ["ReferenceChatterError", "ReferenceResult", "ReferenceSimulation"]
@@ -78,7 +78,7 @@ class ReferenceSimulation:
 
     ``rtol``/``atol`` and ``method`` go to ``solve_ivp``; ``rest_speed`` (m/s) and
     ``contact_slack`` (m) are the contact tolerances described at ``REST_SPEED`` and
-    ``CONTACT_SLACK``. ``python -m apam_gym.bench reference`` measures how much the
+    ``CONTACT_SLACK``. ``python -m apam_gym.reports.bench reference`` measures how much the
     result moves when each is tightened.
     """
 

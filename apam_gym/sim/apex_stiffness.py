@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from apam_gym.substep import tension_and_stiffness
+from apam_gym.sim.substep_kernels import tension_and_stiffness
 
 __all__ = ["apex_stiffnesses"]
 

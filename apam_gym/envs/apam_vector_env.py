@@ -13,12 +13,12 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from apam_gym import task as task_module
-from apam_gym.batch_world import BatchWorld
-from apam_gym.env import ApamEnv, reset_pressures
-from apam_gym.observation import flat_observations
-from apam_gym.pneumatics import clamp
-from apam_gym.task import Task, stiffness_direction
+from apam_gym.task import tracking as task_module
+from apam_gym.sim.batch_world import BatchWorld
+from apam_gym.envs.apam_env import ApamEnv, reset_pressures
+from apam_gym.envs.observation import flat_observations
+from apam_gym.model.pneumatics import clamp
+from apam_gym.task.tracking import Task, stiffness_direction
 
 __all__ = ["ApamVectorEnv"]
 
@@ -30,7 +30,7 @@ class ApamVectorEnv(VectorEnv):
     ``num_envs`` independent copies of an ``ApamEnv`` (see its docstring for the robot, the
     task, the spaces and the rewards), simulated together: every truss is a separate set
     of bodies and joints in one pymunk space, their member forces computed at once in
-    numpy (``apam_gym.batch_world``). Per truss it has the single env's observation,
+    numpy (``apam_gym.sim.batch_world``). Per truss it has the single env's observation,
     action, reward terms, ``is_success``, targets, loads and stiffness goals (drawn from
     the vector env's seeded generator), so a policy trained on one runs on the other.
 

@@ -29,7 +29,7 @@ member elongations ``r = G v`` and ``s`` the elongation acceleration of every ot
 ``c^1/2 [phi(S) c^1/2 r + h chi(S) c^1/2 s]`` with ``S = h c^1/2 W c^1/2``,
 ``phi(x) = (1 - e^-x) / x`` and ``chi(x) = (x - 1 + e^-x) / x^2`` give the new elongation
 rates ``exp(-h W c) r + h phi(h W c) s``: the exact solution of ``r' = s - W c r``. The
-leapfrog stays second order (``python -m apam_gym.bench convergence``), and a node with
+leapfrog stays second order (``python -m apam_gym.reports.bench convergence``), and a node with
 ``c h / m >> 1`` creeps at ``F / c``. The constraints themselves (rigid members, guides,
 limits) are pymunk's joints, solved at the velocity level: a truss with a rigid member
 converges at first order.
@@ -59,14 +59,14 @@ import numpy as np
 import pymunk
 from numpy.typing import ArrayLike
 
-from apam_gym import pymunk_state
-from apam_gym.member_model import TAUT_MARGIN, MemberModel, member_model
-from apam_gym.pneumatics import Pneumatics, relax_pressures
+from apam_gym.sim.chipmunk import state as pymunk_state
+from apam_gym.model.member_model import TAUT_MARGIN, MemberModel, member_model
+from apam_gym.model.pneumatics import Pneumatics, relax_pressures
 from apam_gym.scene import Scene
-from apam_gym.statics import apex_stiffness, constraint_matrix, jacobian, member_geometry, stiffness_matrix
-from apam_gym.substep import phi_chi as _phi_chi
+from apam_gym.model.statics import apex_stiffness, constraint_matrix, jacobian, member_geometry, stiffness_matrix
+from apam_gym.sim.substep_kernels import phi_chi as _phi_chi
 
-# MemberModel, member_model and TAUT_MARGIN live in apam_gym.member_model (pure numpy)
+# MemberModel, member_model and TAUT_MARGIN live in apam_gym.model.member_model (pure numpy)
 __all__ = ["TAUT_MARGIN", "Contacts", "MemberModel", "StepReport", "World", "add_ground", "exponential_damping",
            "member_model"]
 
@@ -555,7 +555,7 @@ class World:
         return force
 
     # -- pickling: pymunk drops custom force functions, so rebuild the space and restore
-    # the solver state pymunk does not copy (apam_gym/pymunk_state.py) ----------------
+    # the solver state pymunk does not copy (apam_gym/sim/chipmunk/state.py) ----------------
     def __getstate__(self) -> dict:
         state = {k: v for k, v in self.__dict__.items()
                  if k not in ("space", "_bodies", "_free_bodies", "_substep_pressures",

@@ -41,8 +41,7 @@ from typing import Any
 import pymunk
 from pymunk._chipmunk import ffi, lib
 
-from apam_gym import chipmunk
-
+from apam_gym.sim.chipmunk import layout as chipmunk
 __all__ = ["LayoutError", "anchor_address", "constraint_array", "groove_normal", "restore", "save",
            "warm_start_addresses"]
 
@@ -68,7 +67,7 @@ _SLIDE = {"anchor_a": _HEADER, "anchor_b": _HEADER + 2, "min": _HEADER + 4,
 # bias
 _GROOVE = {"normal": _HEADER, "groove_a": _HEADER + 2, "groove_b": _HEADER + 4, "anchor_b": _HEADER + 6,
            "accumulated": _HEADER + 19}
-# struct cpBody: apam_gym.chipmunk's byte offsets (the one statement of its layout), in words
+# struct cpBody: apam_gym.sim.chipmunk.layout's byte offsets (the one statement of its layout), in words
 _BODY_MASS, _BODY_POSITION, _BODY_VELOCITY, _BODY_ANGLE, _BODY_BIAS = (
     offset // 8 for offset in (chipmunk.MASS, chipmunk.POSITION, chipmunk.VELOCITY, chipmunk.ANGLE,
                                chipmunk.VELOCITY_BIAS))
@@ -106,7 +105,7 @@ def _check(condition: bool, what: str) -> None:
     if not condition:
         raise LayoutError(
             f"pymunk {pymunk.version}: {what} does not read back as pymunk reports it, so "
-            "its memory layout is not the Munk2D layout apam_gym/pymunk_state.py was "
+            "its memory layout is not the Munk2D layout apam_gym/sim/chipmunk/state.py was "
             "written for (pymunk 7.4): a World cannot be copied exactly with this pymunk"
         )
 

@@ -23,8 +23,8 @@ import math
 import numpy as np
 from numba import njit
 
-from apam_gym.pneumatics import Pneumatics, chamber_action
-from apam_gym.task import STIFFNESS_CEILING, STIFFNESS_FLOOR
+from apam_gym.model.pneumatics import Pneumatics, chamber_action
+from apam_gym.task.tracking import STIFFNESS_CEILING, STIFFNESS_FLOOR
 
 __all__ = ["LOAD_SCALE", "POSITION_SCALE", "STIFFNESS_SCALE", "TARGET_COLUMNS", "VELOCITY_SCALE",
            "flat_observations"]

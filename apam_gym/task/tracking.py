@@ -85,7 +85,7 @@ class TaskConfig:
     goal along the load. A random load is drawn uniformly from the disk of radius
     `load_random_max` (uniform in area: any direction, magnitudes up to the bound) every
     `load_hold` seconds. The default goal range and load bound are feasible for the
-    triangle on a grid over its target disk (``python -m apam_gym.bench feasibility``); the
+    triangle on a grid over its target disk (``python -m apam_gym.reports.bench feasibility``); the
     envs take their scene's own goal range (``Scene.stiffness_goals``).
     `load="none", stiffness_goal="none"` is the position-only task.
     """

@@ -1,0 +1,1 @@
+"""The Gymnasium glue: the single env and the native vector env over the engine, and their observation rows."""

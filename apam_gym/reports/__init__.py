@@ -1,0 +1,1 @@
+"""The bench commands (accuracy, convergence, speed, feasibility, ...) and the paper's figures."""
