@@ -44,8 +44,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from apam_gym.task.feasibility import Truss, inverse_pressures
 from apam_gym.envs.observation import LOAD_SCALE, POSITION_SCALE, STIFFNESS_SCALE, VELOCITY_SCALE
+from apam_gym.task.feasibility import Truss, inverse_pressures
 from apam_gym.task.tracking import stiffness_direction
 
 __all__ = ["InverseController"]

@@ -35,12 +35,12 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import apam_gym
-from apam_gym.model import statics
 from apam_gym.envs.apam_env import ApamEnv, ApamGoalEnv
+from apam_gym.model import statics
 from apam_gym.model.pneumatics import Pneumatics
 from apam_gym.scene import ActuatorSpec, Scene, load_scene, scene_from_dict
-from apam_gym.task.tracking import Task, TaskConfig
 from apam_gym.sim.world import World
+from apam_gym.task.tracking import Task, TaskConfig
 
 REPO = Path(__file__).resolve().parents[1]
 NAMES = ("Single", "Triangle", "Tripod", "Tower")

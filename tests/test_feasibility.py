@@ -22,7 +22,11 @@ from scipy.optimize import brentq
 
 import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym.model.actuator import Apam
+from apam_gym.model.member_model import member_model
+from apam_gym.model.pneumatics import material_limits
+from apam_gym.model.statics import apex_stiffness
 from apam_gym.reports.bench import feasibility_rows
+from apam_gym.scene import load_scene
 from apam_gym.task.feasibility import (
     Truss,
     achievable_apex_stiffness,
@@ -34,10 +38,6 @@ from apam_gym.task.feasibility import (
     tension_coefficients,
     tension_interval,
 )
-from apam_gym.model.member_model import member_model
-from apam_gym.model.pneumatics import material_limits
-from apam_gym.scene import load_scene
-from apam_gym.model.statics import apex_stiffness
 from apam_gym.task.tracking import stiffness_direction
 
 NAMES = ("Single", "Triangle", "Tripod", "Tower")

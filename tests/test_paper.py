@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from scipy import integrate, optimize
 
-from apam_gym.reports import paper
 from apam_gym.model.actuator import VACUUM_PA, Apam
 from apam_gym.model.pneumatics import MATERIALS, ChamberLimits
+from apam_gym.reports import paper
 from apam_gym.scene import ActuatorSpec
 
 R = 0.0254  # m, paper section III

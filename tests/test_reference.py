@@ -15,6 +15,8 @@ import pytest
 from scipy.integrate import quad
 from scipy.optimize import lsq_linear
 
+from apam_gym.envs.apam_env import ApamEnv, start_pressures
+from apam_gym.model.statics import member_geometry
 from apam_gym.reports.bench import (
     PHASE_SECONDS,
     REFERENCE_VARIANTS,
@@ -25,9 +27,7 @@ from apam_gym.reports.bench import (
     scripted_commands,
     simulate,
 )
-from apam_gym.envs.apam_env import ApamEnv, start_pressures
 from apam_gym.sim.reference import ReferenceSimulation
-from apam_gym.model.statics import member_geometry
 from apam_gym.sim.world import GROUND_SLOP, MOTION_FRACTION
 
 

@@ -23,6 +23,7 @@ import pytest
 
 import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym.sim.chipmunk import state as pymunk_state
+
 IDS = tuple(f"apam_gym/{name}-v0" for name in ("Single", "Triangle", "Tripod", "Tower"))
 BEFORE, AFTER = 50, 200
 

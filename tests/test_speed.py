@@ -113,9 +113,9 @@ def test_rigid_space_is_the_batchs_bodies_and_its_always_acting_joints(name):
     copies of the batch's bodies at the batch's anchors and length; and the compiled
     steps the bench times are pymunk's own ``space.step``, bit for bit (a wrong substep
     length, or steps not taken, differ)."""
-    from apam_gym.sim.batch_world import BatchWorld
     from apam_gym.envs.apam_env import ApamEnv
     from apam_gym.reports.speed import _space_steps, chipmunk
+    from apam_gym.sim.batch_world import BatchWorld
 
     world = BatchWorld(ApamEnv(name).scene, 3)
     rng = np.random.default_rng(1)
@@ -150,8 +150,8 @@ def test_grounded_trusses_counts_the_trusses_on_their_ground():
     inside, nothing outside: the accuracy bench's collapse) count, the one left standing
     at its start pressures does not, nor does an apex placed 0.5 mm above the table, but
     one 0.1 mm above it does; a scene without a ground has none."""
-    from apam_gym.sim.batch_world import BatchWorld
     from apam_gym.envs.apam_env import ApamEnv, start_pressures
+    from apam_gym.sim.batch_world import BatchWorld
 
     env = ApamEnv("triangle")
     world = BatchWorld(env.scene, 3)

@@ -47,8 +47,8 @@ from hypothesis import strategies as st
 from scipy.optimize import brentq
 
 import apam_gym  # noqa: F401  (registers the ids)
-from apam_gym.model.actuator import VACUUM_PA, Apam
 from apam_gym.envs.apam_env import ApamEnv
+from apam_gym.model.actuator import VACUUM_PA, Apam
 from apam_gym.model.pneumatics import MATERIALS
 from apam_gym.scene import scene_from_dict
 from apam_gym.sim.world import ADAPTIVE_CHUNKS, LIMIT_TOLERANCE

@@ -14,10 +14,10 @@ from gymnasium.vector import AutoresetMode
 from pymunk_substeps import substeps_through_pymunks_api
 
 import apam_gym  # noqa: F401  (registers the ids)
+from apam_gym.envs.apam_env import ApamEnv, start_pressures
+from apam_gym.sim.batch_world import BatchWorld, _select_joints, scene_omega_bound
 from apam_gym.sim.chipmunk import layout as chipmunk
 from apam_gym.sim.chipmunk import state as pymunk_state
-from apam_gym.sim.batch_world import BatchWorld, _select_joints, scene_omega_bound
-from apam_gym.envs.apam_env import ApamEnv, start_pressures
 from apam_gym.sim.world import GROUND_SLOP, JOINT_ERROR_BIAS, NODE_RADIUS, TAUT_MARGIN, World
 
 SCENES = ("single", "triangle", "tripod", "tower")

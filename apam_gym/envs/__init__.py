@@ -1,1 +1,2 @@
-"""The Gymnasium glue: the single env and the native vector env over the engine, and their observation rows."""
+"""The Gymnasium glue: the single env and the native vector env over the engine, and their
+observation rows."""

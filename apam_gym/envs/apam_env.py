@@ -13,14 +13,14 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from apam_gym.envs.observation import POSITION_SCALE, STIFFNESS_SCALE, TARGET_COLUMNS, flat_observations
 from apam_gym.model import statics
 from apam_gym.model.actuator import Apam
-from apam_gym.sim.batch_world import BatchedWorld
-from apam_gym.envs.observation import POSITION_SCALE, STIFFNESS_SCALE, TARGET_COLUMNS, flat_observations
 from apam_gym.model.pneumatics import Pneumatics, clamp
 from apam_gym.scene import SCENE_OVERRIDES, Scene, load_scene
-from apam_gym.task.tracking import LOG_STIFFNESS_CAP, STIFFNESS_CEILING, STIFFNESS_FLOOR, Task, TaskConfig
+from apam_gym.sim.batch_world import BatchedWorld
 from apam_gym.sim.world import MemberModel, World
+from apam_gym.task.tracking import LOG_STIFFNESS_CAP, STIFFNESS_CEILING, STIFFNESS_FLOOR, Task, TaskConfig
 
 __all__ = ["ApamEnv", "ApamGoalEnv", "EnvModel", "make_env", "start_pressures"]
 

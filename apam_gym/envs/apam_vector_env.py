@@ -13,11 +13,11 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from apam_gym.task import tracking as task_module
-from apam_gym.sim.batch_world import BatchWorld
 from apam_gym.envs.apam_env import ApamEnv, reset_pressures
 from apam_gym.envs.observation import flat_observations
 from apam_gym.model.pneumatics import clamp
+from apam_gym.sim.batch_world import BatchWorld
+from apam_gym.task import tracking as task_module
 from apam_gym.task.tracking import Task, stiffness_direction
 
 __all__ = ["ApamVectorEnv"]

@@ -45,8 +45,8 @@ from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from apam_gym.envs.apam_env import start_pressures
-from apam_gym.model.pneumatics import Pneumatics
 from apam_gym.envs.apam_vector_env import ApamVectorEnv
+from apam_gym.model.pneumatics import Pneumatics
 
 __all__ = ["FactoryVecEnv", "PressureRateCommand", "PressureRateVecEnv", "SB3VecEnv", "make_sb3_vec_env"]
 

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import pygame
 
-from apam_gym.render.geometry import membrane_outline, reach_box
 from apam_gym.model.pneumatics import Pneumatics
+from apam_gym.render.geometry import membrane_outline, reach_box
 from apam_gym.scene import ActuatorSpec, Scene
 from apam_gym.sim.world import World
 

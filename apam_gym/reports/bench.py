@@ -37,15 +37,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from apam_gym.model.actuator import Apam
-from apam_gym.sim.batch_world import BatchWorld
 from apam_gym.envs.apam_env import ApamEnv, start_pressures
-from apam_gym.task.feasibility import FeasibilityGrid, Truss, feasibility_grid
+from apam_gym.model.actuator import Apam
 from apam_gym.model.member_model import TAUT_MARGIN, member_model
 from apam_gym.model.pneumatics import Pneumatics
-from apam_gym.sim.reference import ReferenceChatterError, ReferenceSimulation
 from apam_gym.scene import Scene, available_scenes
+from apam_gym.sim.batch_world import BatchWorld
+from apam_gym.sim.reference import ReferenceChatterError, ReferenceSimulation
 from apam_gym.sim.world import World
+from apam_gym.task.feasibility import FeasibilityGrid, Truss, feasibility_grid
 
 __all__ = ["AccuracyRow", "ConvergenceRow", "ReferenceRow", "accuracy_rows", "adaptive_comparison",
            "convergence_rows", "main", "reference_rows", "scripted_commands"]

@@ -98,13 +98,12 @@ import numpy as np
 import pymunk
 from numba import njit
 
-from apam_gym.sim.chipmunk import layout as chipmunk
-
-from apam_gym.sim.chipmunk import state as pymunk_state
-from apam_gym.sim.apex_stiffness import apex_stiffnesses
 from apam_gym.model.pneumatics import Pneumatics, relaxation_factors
-from apam_gym.scene import Scene
 from apam_gym.model.statics import HELD_TOLERANCE, MECHANISM_RESIDUAL, REDUCED_RCOND
+from apam_gym.scene import Scene
+from apam_gym.sim.apex_stiffness import apex_stiffnesses
+from apam_gym.sim.chipmunk import layout as chipmunk
+from apam_gym.sim.chipmunk import state as pymunk_state
 from apam_gym.sim.substep_kernels import (
     MODEL_FIELDS,
     ForceArguments,

@@ -59,11 +59,11 @@ import numpy as np
 import pymunk
 from numpy.typing import ArrayLike
 
-from apam_gym.sim.chipmunk import state as pymunk_state
 from apam_gym.model.member_model import TAUT_MARGIN, MemberModel, member_model
 from apam_gym.model.pneumatics import Pneumatics, relax_pressures
-from apam_gym.scene import Scene
 from apam_gym.model.statics import apex_stiffness, constraint_matrix, jacobian, member_geometry, stiffness_matrix
+from apam_gym.scene import Scene
+from apam_gym.sim.chipmunk import state as pymunk_state
 from apam_gym.sim.substep_kernels import phi_chi as _phi_chi
 
 # MemberModel, member_model and TAUT_MARGIN live in apam_gym.model.member_model (pure numpy)

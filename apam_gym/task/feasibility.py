@@ -56,8 +56,8 @@ import numpy as np
 from scipy.linalg import null_space
 from scipy.optimize import minimize_scalar
 
-from apam_gym.scene import Scene
 from apam_gym.model.statics import constraint_matrix, jacobian, member_geometry, stiffness_matrix
+from apam_gym.scene import Scene
 from apam_gym.task.tracking import stiffness_direction
 
 __all__ = [

@@ -42,6 +42,7 @@ import pymunk
 from pymunk._chipmunk import ffi, lib
 
 from apam_gym.sim.chipmunk import layout as chipmunk
+
 __all__ = ["LayoutError", "anchor_address", "constraint_array", "groove_normal", "restore", "save",
            "warm_start_addresses"]
 
