@@ -11,7 +11,6 @@ import numpy as np
 import pymunk
 import pytest
 from gymnasium.vector import AutoresetMode
-from pymunk_substeps import substeps_through_pymunks_api
 
 import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym.envs.apam_env import ApamEnv, start_pressures
@@ -19,6 +18,7 @@ from apam_gym.sim.batch_world import BatchWorld, _select_joints, scene_omega_bou
 from apam_gym.sim.chipmunk import layout as chipmunk
 from apam_gym.sim.chipmunk import state as pymunk_state
 from apam_gym.sim.world import GROUND_SLOP, JOINT_ERROR_BIAS, NODE_RADIUS, TAUT_MARGIN, World
+from tests.pymunk_substeps import substeps_through_pymunks_api
 
 SCENES = ("single", "triangle", "tripod", "tower")
 IDS = tuple(f"apam_gym/{name}-v0" for name in ("Single", "Triangle", "Tripod", "Tower"))

@@ -16,7 +16,7 @@ from scipy import integrate, optimize
 
 from apam_gym.model.actuator import VACUUM_PA, Apam
 from apam_gym.model.pneumatics import MATERIALS, ChamberLimits
-from apam_gym.reports import paper
+from apam_gym.reports import paper, paper_figures
 from apam_gym.scene import ActuatorSpec
 
 R = 0.0254  # m, paper section III
@@ -284,7 +284,7 @@ def test_fig11_length_of_3_3_cm_held_over_a_range_of_stiffnesses(material, limit
 def test_fig11_ranges_are_the_ones_the_command_prints():
     """The command's table prints these demonstration ranges (so the README's numbers are
     the tested ones): catches a table formatted from other data than the figures'."""
-    table = paper.summary_table()
+    table = paper_figures.summary_table()
     for material in paper.PAPER_MATERIALS:
         demo = paper.demonstrations(cell(), material)
         assert f"{demo.stiffness_interval[1] / 100:.1f} N/cm" in table

@@ -42,7 +42,7 @@ from apam_gym.scene import ActuatorSpec, Scene, load_scene, scene_from_dict
 from apam_gym.sim.world import World
 from apam_gym.task.tracking import Task, TaskConfig
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 NAMES = ("Single", "Triangle", "Tripod", "Tower")
 IDS = tuple(f"apam_gym/{name}-v0" for name in NAMES)
 APAMS = {"Single": 1, "Triangle": 2, "Tripod": 3, "Tower": 5}
