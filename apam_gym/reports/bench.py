@@ -45,7 +45,8 @@ from apam_gym.scene import Scene, available_scenes
 from apam_gym.sim.batch_world import BatchWorld
 from apam_gym.sim.reference import ReferenceChatterError, ReferenceSimulation
 from apam_gym.sim.world import World
-from apam_gym.task.feasibility import FeasibilityGrid, Truss, feasibility_grid
+from apam_gym.task.feasibility import Truss
+from apam_gym.task.feasibility_grid import FeasibilityGrid, feasibility_grid
 
 __all__ = ["AccuracyRow", "ConvergenceRow", "ReferenceRow", "accuracy_rows", "adaptive_comparison",
            "convergence_rows", "main", "reference_rows", "scripted_commands"]
@@ -439,7 +440,7 @@ class FeasibilityRow:
 
 def feasibility_rows() -> list[FeasibilityRow]:
     """Per registered id, with its default task: the achievable apex stiffness along the
-    load over the grid of ``apam_gym.task.feasibility.feasibility_grid`` (targets over the
+    load over the grid of ``apam_gym.task.feasibility_grid.feasibility_grid`` (targets over the
     disk and its boundary, loads up to the bound and the directions of worst case),
     from the member models the env simulates."""
     import gymnasium as gym
@@ -526,7 +527,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                        help="PPO timesteps of the env's share of a training run (0: skip)")
     args = parser.parse_args(argv)
     if args.command == "paper":
-        from apam_gym.reports import paper as paper_figures
+        from apam_gym.reports import paper_figures
         paper_figures.main(args.out)
     if args.command == "reference":
         for name in args.scene or available_scenes():

@@ -21,9 +21,9 @@ from apam_gym.model.membrane import (
     MembraneShape,
     MembraneSolveError,
     contact_onset,
-    main,
     solve_membrane,
 )
+from apam_gym.reports.membrane_report import main
 
 R, L0 = 0.0254, 0.0381  # the paper's geometry
 ARC_CONTACT = 2 * L0 / np.pi  # 2.426 cm: the arc touches the disks below it
