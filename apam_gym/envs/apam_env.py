@@ -3,75 +3,24 @@ World) and a Task, glued together."""
 
 from __future__ import annotations
 
-import dataclasses
-import math
-from dataclasses import dataclass
-from types import ModuleType
 from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
-from apam_gym.envs.observation import POSITION_SCALE, STIFFNESS_SCALE, TARGET_COLUMNS, flat_observations
-from apam_gym.model import statics
-from apam_gym.model.actuator import Apam
-from apam_gym.model.pneumatics import Pneumatics, clamp
-from apam_gym.scene import SCENE_OVERRIDES, Scene, load_scene
+from apam_gym.envs.config import EnvConfig, EnvModel, reset_pressures, start_pressures
+from apam_gym.envs.observation import flat_observations, goal_observations, goal_reward, goal_reward_terms
+from apam_gym.model.pneumatics import clamp
+from apam_gym.scene import Scene
 from apam_gym.sim.batch_world import BatchedWorld
-from apam_gym.sim.world import MemberModel, World
-from apam_gym.task.tracking import LOG_STIFFNESS_CAP, STIFFNESS_CEILING, STIFFNESS_FLOOR, Task, TaskConfig
+from apam_gym.sim.world import World
+from apam_gym.task.tracking import Task
 
 __all__ = ["ApamEnv", "ApamGoalEnv", "EnvModel", "make_env", "start_pressures"]
 
-
-_SCENE_OPTIONS = SCENE_OVERRIDES
-# the worlds the single env can step with (its ``integrator`` kwarg): the vector env's
-# engine, one truss of it, and World's adaptive substeps
-INTEGRATORS: dict[str, type[World]] = {"batch": BatchedWorld, "adaptive": World}
-_TASK_OPTIONS = {f.name for f in dataclasses.fields(TaskConfig)}
-
-
-def reset_pressures(pneumatics: Pneumatics, reset_noise: float, rng: np.random.Generator,
-                    count: int | None = None) -> np.ndarray:
-    """The pressures an episode starts from: ``start_pressures``, each chamber spread
-    uniformly within ``reset_noise`` of its range around them (none at 0); one (n, 2), or
-    ``count`` of them (count, n, 2)."""
-    pressures = start_pressures(pneumatics)
-    if count is not None:
-        pressures = np.repeat(pressures[None], count, axis=0)
-    if reset_noise > 0:
-        spread = reset_noise * (pneumatics.upper - pneumatics.lower) / 2
-        pressures = pneumatics.clip(pressures + rng.uniform(-1.0, 1.0, size=pressures.shape) * spread)
-    return pressures
-
-
-def start_pressures(pneumatics: Pneumatics) -> np.ndarray:
-    """The starting chamber pressures (n, 2): p_in = 0, p_out at the middle of its range.
-
-    With p_in = 0 every member's rest length is then the model's L_crit.
-    """
-    return np.column_stack([np.zeros(pneumatics.n),
-                            0.5 * (pneumatics.lower[:, 1] + pneumatics.upper[:, 1])])
-
-
-@dataclass(frozen=True)
-class EnvModel:
-    """What a model-based controller may know about an env (``env.unwrapped.model``):
-    the scene, each APAM's model and the simulation's member models, the pneumatics
-    (limits, time constants), and the task configuration, which fixes the observation's
-    layout (the rows of the env's docstring, with the module's scales)."""
-
-    scene: Scene
-    apams: tuple[Apam, ...]
-    pneumatics: Pneumatics
-    members: tuple[MemberModel, ...]
-    task: TaskConfig
-
-    @property
-    def statics(self) -> ModuleType:
-        """The statics functions (a property, not a field: a module cannot be pickled)."""
-        return statics
+# the world of each ``integrator`` (envs.config.INTEGRATORS): one truss of the vector env's
+# engine, and World's adaptive substeps
+WORLDS: dict[str, type[World]] = {"batch": BatchedWorld, "adaptive": World}
 
 
 class ApamEnv(gym.Env):
@@ -223,73 +172,32 @@ class ApamEnv(gym.Env):
         integrator: str = "batch",
         **options: Any,
     ) -> None:
-        unknown = set(options) - _SCENE_OPTIONS - _TASK_OPTIONS
-        if unknown:
-            raise ValueError(
-                f"unknown option(s) {sorted(unknown)}; allowed: scene, render_mode, "
-                f"observation_mode, reset_noise, integrator, {sorted(_SCENE_OPTIONS | _TASK_OPTIONS)}"
-            )
-        if integrator not in INTEGRATORS:
-            raise ValueError(f"integrator must be one of {sorted(INTEGRATORS)}, got {integrator!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, "
-                f"got {render_mode!r}"
-            )
-        if observation_mode not in ("flat", "goal"):
-            raise ValueError(f"observation_mode must be 'flat' or 'goal', got {observation_mode!r}")
-        if not (isinstance(reset_noise, (int, float)) and 0.0 <= reset_noise <= 1.0):
-            raise ValueError(f"reset_noise must be in [0, 1], got {reset_noise!r}")
-        base = scene if isinstance(scene, Scene) else load_scene(scene)
-        scene_changes = {k: v for k, v in options.items() if k in _SCENE_OPTIONS}
-        self.scene = base.with_overrides(**scene_changes) if scene_changes else base
-        task_options = {k: v for k, v in options.items() if k in _TASK_OPTIONS}
-        if self.scene.stiffness_goals is not None:  # the scene's feasible goals by default
-            task_options.setdefault("stiffness_goal_range", self.scene.stiffness_goals)
-        self.task_config = TaskConfig().replace(task_options)
+        self.config = config = EnvConfig.from_kwargs(
+            scene, render_mode=render_mode, observation_mode=observation_mode, reset_noise=reset_noise,
+            integrator=integrator, **options)
+        self.scene, self.task_config, self.pneumatics = config.scene, config.task, config.pneumatics
         self.render_mode = render_mode
         self.observation_mode = observation_mode
-        self.reset_noise = float(reset_noise)
-
-        specs = [member.actuator for member in self.scene.apams]
-        self.pneumatics = Pneumatics.from_limits(
-            [s.limits for s in specs], [s.tau_inner for s in specs], [s.tau_outer for s in specs]
-        )
+        self.reset_noise = config.reset_noise
         self.integrator = integrator
-        self.world = INTEGRATORS[integrator](self.scene)
-        self.model = EnvModel(self.scene, self.scene.apam_models, self.pneumatics,
-                              self.world.member_models, self.task_config)
+        self.world = WORLDS[integrator](self.scene)
+        self.model = config.model(self.world.member_models)
         self.task = Task(self.task_config, self.scene.time_step,
                          self.scene.nodes[self.scene.apex].guide)
-        n = len(self.scene.apams)
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(2 * n,), dtype=np.float32)
-        self.observation_space = self._make_observation_space(n)
+        n = config.apams
+        self.action_space = config.action_space()
+        self.observation_space = config.observation_space()
         self._renderer = None
         self._step = 0
         self._previous_action = np.zeros(2 * n)
         self._load = np.zeros(2)
-
-    # -- spaces ------------------------------------------------------------------------
-    def _make_observation_space(self, n: int) -> spaces.Space:
-        def box(size: int) -> spaces.Box:
-            return spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float64)
-
-        extra = 2 * self.task_config.has_load + 2 * self.task_config.has_stiffness_goal
-        if self.observation_mode == "flat":
-            return box(6 + 3 * n + extra)
-        goal = 2 + self.task_config.has_stiffness_goal
-        return spaces.Dict({
-            "observation": box(4 + 3 * n + extra),
-            "achieved_goal": box(goal),
-            "desired_goal": box(goal),
-        })
 
     # -- gymnasium API -----------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if self.integrator != "batch":
             # a fresh space: pymunk keeps solver warm starts and contacts from step to step
-            self.world = INTEGRATORS[self.integrator](self.scene)
+            self.world = WORLDS[self.integrator](self.scene)
         # (the batch's world is placed anew below: its set_state clears the truss's warm
         # starts and bias velocities and starts its leapfrog afresh, as in a new world;
         # building one took most of a reset)
@@ -371,21 +279,12 @@ class ApamEnv(gym.Env):
         flat = flat_observations(self.pneumatics, apex[None], task.start[None], world.velocities()[None, scene.apex],
                                  target[None], world.pressures[None], lengths[None], world.min_lengths,
                                  world.max_lengths, self._load[None] if self.task_config.has_load else None, goal,
-                                 np.array([k_apex]))[0]
+                                 np.array([k_apex]))
         if self.observation_mode == "flat":
-            observation = flat
+            observation = flat[0]
         else:
-            achieved = [apex / POSITION_SCALE]
-            desired = [target / POSITION_SCALE]
-            if task.stiffness_goal is not None:
-                achieved.append([math.log(min(max(k_apex, STIFFNESS_FLOOR), STIFFNESS_CEILING)
-                                          / STIFFNESS_SCALE)])
-                desired.append([math.log(task.stiffness_goal / STIFFNESS_SCALE)])
-            observation = {
-                "observation": np.concatenate((flat[:TARGET_COLUMNS.start], flat[TARGET_COLUMNS.stop:])),
-                "achieved_goal": np.concatenate(achieved),
-                "desired_goal": np.concatenate(desired),
-            }
+            observation = {key: value[0] for key, value in
+                           goal_observations(flat, apex[None], target[None], np.array([k_apex]), goal).items()}
         return observation, info, terms
 
     def render(self):
@@ -418,22 +317,10 @@ class ApamGoalEnv(ApamEnv):
             raise ValueError("ApamGoalEnv needs observation_mode='goal'")
         super().__init__(scene, **kwargs)
 
-    def _goal_terms(self, achieved_goal: Any, desired_goal: Any) -> dict[str, np.ndarray]:
-        """Position (and stiffness) reward terms from the goals alone, vectorised."""
-        achieved = np.asarray(achieved_goal, dtype=float)
-        desired = np.asarray(desired_goal, dtype=float)
-        config = self.task_config
-        error = np.linalg.norm(achieved[..., :2] - desired[..., :2], axis=-1) * POSITION_SCALE
-        terms = {"position": -config.position_weight * error / config.position_scale}
-        if config.has_stiffness_goal:
-            log_error = np.minimum(np.abs(achieved[..., 2] - desired[..., 2]), LOG_STIFFNESS_CAP)
-            terms["stiffness"] = -config.stiffness_weight * log_error
-        return terms
-
     def _reward_terms(self, observation: Any, info: dict[str, Any],
                       task_terms: dict[str, float]) -> dict[str, float]:
-        terms = {name: float(value) for name, value in self._goal_terms(
-            observation["achieved_goal"], observation["desired_goal"]).items()}
+        terms = {name: float(value) for name, value in goal_reward_terms(
+            self.task_config, observation["achieved_goal"], observation["desired_goal"]).items()}
         terms["smoothness"] = task_terms["smoothness"]
         return terms
 
@@ -443,16 +330,12 @@ class ApamGoalEnv(ApamEnv):
         The smoothness term does not depend on the goal and is read from
         ``info["reward_terms"]`` (a dict, or an array of dicts for a batch).
         """
-        terms = self._goal_terms(achieved_goal, desired_goal)
         if isinstance(info, dict):
             smoothness = info["reward_terms"]["smoothness"]
         else:
             smoothness = np.array([i["reward_terms"]["smoothness"] for i in np.ravel(info)])
-            smoothness = smoothness.reshape(np.shape(terms["position"]))
-        reward = terms["position"]
-        if "stiffness" in terms:
-            reward = reward + terms["stiffness"]
-        return reward + smoothness
+            smoothness = smoothness.reshape(np.shape(achieved_goal)[:-1])
+        return goal_reward(self.task_config, achieved_goal, desired_goal, smoothness)
 
 
 def make_env(scene: str | Scene = "triangle", observation_mode: str = "flat",

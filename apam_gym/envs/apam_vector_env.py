@@ -13,8 +13,8 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from apam_gym.envs.apam_env import ApamEnv, reset_pressures
-from apam_gym.envs.observation import flat_observations
+from apam_gym.envs.config import EnvConfig, reset_pressures
+from apam_gym.envs.observation import flat_observations, goal_observations, goal_reward, goal_reward_terms
 from apam_gym.model.pneumatics import clamp
 from apam_gym.sim.batch_world import BatchWorld
 from apam_gym.task import tracking as task_module
@@ -36,9 +36,11 @@ class ApamVectorEnv(VectorEnv):
 
     ## Spaces
 
-    ``single_action_space`` and ``single_observation_space`` are the single env's flat
+    ``single_action_space`` and ``single_observation_space`` are the single env's
     spaces; ``action_space`` and ``observation_space`` are them batched (``num_envs``
-    rows). ``observation_mode="goal"`` is not offered here (use the single env).
+    rows). With ``observation_mode="goal"`` the observation is the single goal env's Dict
+    (``observation``, ``achieved_goal``, ``desired_goal``) with a row per truss, the reward
+    its goal terms, and ``compute_reward`` relabels goals (HER), as the single goal env's.
 
     ## Episode End
 
@@ -83,8 +85,6 @@ class ApamVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, scene: str = "triangle", max_episode_steps: int = 200,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  observation_mode: str = "flat", **kwargs: Any) -> None:
-        if observation_mode != "flat":
-            raise ValueError(f"observation_mode must be 'flat' in the vector env, got {observation_mode!r}")
         if not isinstance(max_episode_steps, int) or max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}")
         autoreset_mode = AutoresetMode(autoreset_mode)
@@ -92,19 +92,21 @@ class ApamVectorEnv(VectorEnv):
             raise ValueError(f"autoreset_mode must be NEXT_STEP or SAME_STEP, got {autoreset_mode!r}")
         if kwargs.get("render_mode") is not None:
             raise ValueError("the vector env does not render; render a single env (gym.make)")
-        kwargs.pop("render_mode", None)
-        # the single env checks every kwarg and builds the scene, pneumatics and task config
-        self._single = ApamEnv(scene, **kwargs)
-        self.scene, self.pneumatics = self._single.scene, self._single.pneumatics
-        self.task_config, self.model = self._single.task_config, self._single.model
-        self.reset_noise = self._single.reset_noise
+        if kwargs.get("integrator", "batch") != "batch":
+            raise ValueError(f"integrator must be 'batch' in the vector env, got {kwargs['integrator']!r}")
+        # the single env's configuration, every kwarg checked as gym.make checks it
+        self.config = config = EnvConfig.from_kwargs(scene, observation_mode=observation_mode, **kwargs)
+        self.scene, self.pneumatics, self.task_config = config.scene, config.pneumatics, config.task
+        self.reset_noise = config.reset_noise
+        self.observation_mode = config.observation_mode
         self.world = BatchWorld(self.scene, num_envs)
+        self.model = config.model(self.world.member_models)
         self.num_envs = num_envs
         self.max_episode_steps = max_episode_steps
         self.metadata = {**self.metadata, "autoreset_mode": autoreset_mode}
         self.autoreset_mode = autoreset_mode
-        self.single_action_space = self._single.action_space
-        self.single_observation_space = self._single.observation_space
+        self.single_action_space = config.action_space()
+        self.single_observation_space = config.observation_space()
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         guide = self.scene.nodes[self.scene.apex].guide
@@ -197,8 +199,9 @@ class ApamVectorEnv(VectorEnv):
             self._reset_trusses(ended)
             self.world.load = self._loads.copy()
             observation, info, _ = self._observe(np.full(self.num_envs, substeps), reasons, failed, clipped)
-            info["final_obs"] = np.array([final_observation[k] if truncated[k] else None
-                                          for k in range(self.num_envs)], dtype=object)
+            info["final_obs"] = np.array([(final_observation[k] if self.observation_mode == "flat" else
+                                           {key: value[k] for key, value in final_observation.items()})
+                                          if truncated[k] else None for k in range(self.num_envs)], dtype=object)
             info["_final_obs"] = truncated.copy()
             info["final_info"] = final_info
             info["_final_info"] = truncated.copy()
@@ -265,12 +268,28 @@ class ApamVectorEnv(VectorEnv):
         observation = flat_observations(self.pneumatics, apex, self._starts, world.velocities[:, scene.apex], target,
                                         world.pressures, lengths, world.min_lengths, world.max_lengths,
                                         self._loads if config.has_load else None, goals, k_apex)
+        if self.observation_mode == "goal":  # the single goal env's Dict and reward terms, row by row
+            observation = goal_observations(observation, apex, target, k_apex, goals)
+            terms = {**goal_reward_terms(config, observation["achieved_goal"], observation["desired_goal"]),
+                     "smoothness": terms["smoothness"]}
         info["reward_terms"] = {name: value.copy() for name, value in terms.items()}
         info["_reward_terms"] = np.ones(self.num_envs, dtype=bool)
         return observation, info, terms
 
-    def close_extras(self, **kwargs: Any) -> None:
-        self._single.close()
+    def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray:
+        """The goal mode's step reward for any goals (HER relabelling), as the single goal
+        env's ``compute_reward``: vectorised over the leading axes of the goals, the
+        smoothness term read from ``info["reward_terms"]`` (this env's info, a dict of
+        arrays, or a sequence of per-truss dicts as SB3's infos)."""
+        if self.observation_mode != "goal":
+            raise AttributeError("compute_reward is the goal mode's (observation_mode='goal')")
+        terms = info["reward_terms"] if isinstance(info, dict) else None
+        if terms is not None:
+            smoothness = np.asarray(terms["smoothness"], dtype=float)
+        else:
+            smoothness = np.array([i["reward_terms"]["smoothness"] for i in np.ravel(info)])
+            smoothness = smoothness.reshape(np.shape(achieved_goal)[:-1])
+        return goal_reward(self.task_config, achieved_goal, desired_goal, smoothness)
 
 
 def make_vector_env(num_envs: int = 1, **kwargs: Any) -> gym.vector.VectorEnv:

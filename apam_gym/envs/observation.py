@@ -24,10 +24,10 @@ import numpy as np
 from numba import njit
 
 from apam_gym.model.pneumatics import Pneumatics, chamber_action
-from apam_gym.task.tracking import STIFFNESS_CEILING, STIFFNESS_FLOOR
+from apam_gym.task.tracking import LOG_STIFFNESS_CAP, STIFFNESS_CEILING, STIFFNESS_FLOOR, TaskConfig
 
 __all__ = ["LOAD_SCALE", "POSITION_SCALE", "STIFFNESS_SCALE", "TARGET_COLUMNS", "VELOCITY_SCALE",
-           "flat_observations"]
+           "flat_observations", "goal_observations", "goal_reward", "goal_reward_terms"]
 
 POSITION_SCALE = 0.05  # m
 VELOCITY_SCALE = 0.5  # m/s
@@ -83,3 +83,44 @@ def _write_observations(out, apex, apex_start, apex_velocity, target, pressures,
             clipped = min(max(apex_stiffness[k], floor), ceiling)
             out[k, column] = math.log(goal[k] / stiffness_scale)
             out[k, column + 1] = math.log(clipped / goal[k])
+
+
+def goal_observations(flat: np.ndarray, apex: np.ndarray, target: np.ndarray, k_apex: np.ndarray,
+                      goals: np.ndarray | None) -> dict[str, np.ndarray]:
+    """The goal mode's Dict observation of every truss (for HER), from its ``flat`` rows
+    (N, d): ``observation`` (the flat rows without the target row), ``achieved_goal``
+    (apex / POSITION_SCALE, and ln(clip(k_apex) / STIFFNESS_SCALE) with a goal) and
+    ``desired_goal`` (target / POSITION_SCALE, and ln(goal / STIFFNESS_SCALE))."""
+    achieved, desired = [apex / POSITION_SCALE], [target / POSITION_SCALE]
+    if goals is not None:  # (math.log: the C library's, as the flat rows' kernel takes it)
+        achieved.append([[math.log(min(max(k, STIFFNESS_FLOOR), STIFFNESS_CEILING) / STIFFNESS_SCALE)]
+                         for k in np.asarray(k_apex, dtype=float).tolist()])
+        desired.append([[math.log(goal / STIFFNESS_SCALE)] for goal in np.asarray(goals, dtype=float).tolist()])
+    return {
+        "observation": np.concatenate((flat[:, :TARGET_COLUMNS.start], flat[:, TARGET_COLUMNS.stop:]), axis=1),
+        "achieved_goal": np.concatenate(achieved, axis=1),
+        "desired_goal": np.concatenate(desired, axis=1),
+    }
+
+
+def goal_reward_terms(config: TaskConfig, achieved_goal, desired_goal) -> dict[str, np.ndarray]:
+    """The goal mode's position (and stiffness) reward terms from the goals alone,
+    vectorised over any leading axes (HER relabels goals with them)."""
+    achieved = np.asarray(achieved_goal, dtype=float)
+    desired = np.asarray(desired_goal, dtype=float)
+    error = np.linalg.norm(achieved[..., :2] - desired[..., :2], axis=-1) * POSITION_SCALE
+    terms = {"position": -config.position_weight * error / config.position_scale}
+    if config.has_stiffness_goal:
+        log_error = np.minimum(np.abs(achieved[..., 2] - desired[..., 2]), LOG_STIFFNESS_CAP)
+        terms["stiffness"] = -config.stiffness_weight * log_error
+    return terms
+
+
+def goal_reward(config: TaskConfig, achieved_goal, desired_goal, smoothness) -> np.ndarray:
+    """The goal mode's reward for any goals: ``goal_reward_terms`` plus the smoothness
+    term, which does not depend on the goal."""
+    terms = goal_reward_terms(config, achieved_goal, desired_goal)
+    reward = terms["position"]
+    if "stiffness" in terms:
+        reward = reward + terms["stiffness"]
+    return reward + smoothness

@@ -55,6 +55,13 @@ __all__ = ["FactoryVecEnv", "PressureRateCommand", "PressureRateVecEnv", "SB3Vec
 _INFO_KEYS = ("is_success", "apex_error", "apex_stiffness", "numerical_failure")
 
 
+def _float32(observation: np.ndarray | dict[str, np.ndarray]) -> np.ndarray | dict[str, np.ndarray]:
+    """An observation (a flat array, or the goal mode's Dict of arrays) as SB3's float32."""
+    if isinstance(observation, dict):
+        return {key: np.asarray(value, dtype=np.float32) for key, value in observation.items()}
+    return np.asarray(observation, dtype=np.float32)
+
+
 class SB3VecEnv(VecEnv):
     """An ``ApamVectorEnv`` (in ``SAME_STEP`` autoreset mode) as an SB3 ``VecEnv``."""
 
@@ -71,7 +78,7 @@ class SB3VecEnv(VecEnv):
         observation, _ = self.env.reset(seed=seed)
         self._reset_seeds()
         self._reset_options()
-        return observation.astype(np.float32)
+        return _float32(observation)
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.asarray(actions)
@@ -86,16 +93,19 @@ class SB3VecEnv(VecEnv):
         infos: list[dict[str, Any]] = [
             {"is_success": s, "apex_error": e, "apex_stiffness": k, "numerical_failure": f}
             for s, e, k, f in zip(success, error, stiffness, failure, strict=True)]
+        if self.env.observation_mode == "goal":  # what compute_reward reads of a stored transition (HER)
+            for entry, smoothness in zip(infos, info["reward_terms"]["smoothness"].tolist(), strict=True):
+                entry["reward_terms"] = {"smoothness": smoothness}
         if done.any():
             final = info.get("final_obs")
             final_info = info.get("final_info", {})
             for k in np.flatnonzero(done).tolist():
                 infos[k]["TimeLimit.truncated"] = bool(truncated[k] and not terminated[k])
-                infos[k]["terminal_observation"] = np.asarray(final[k], dtype=np.float32)
+                infos[k]["terminal_observation"] = _float32(final[k])
                 for key in _INFO_KEYS:
                     if key in final_info:
                         infos[k][key] = final_info[key][k].item()
-        return observation.astype(np.float32), reward.astype(np.float32), done, infos
+        return _float32(observation), reward.astype(np.float32), done, infos
 
     def close(self) -> None:
         self.env.close()
