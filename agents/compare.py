@@ -4,7 +4,8 @@ Each controller goes through ``apam_gym.evaluate`` on the same seeds and conditi
 (nominal, model mismatch of +-10 % and +-20 %, the paper's load cases) per env id; the
 command prints a markdown table per env and controller and writes two PNGs: the apex
 trajectory of one episode against its target, and the tracking error against the
-compute time per action. Controllers: the model-based inverse controller
+compute time per action (under ``runs/`` by default, ``--plots PREFIX``). Controllers: the
+model-based inverse controller
 (``agents/inverse.py``), the shipped PPO model of the id (``agents/models/<Id-v0>``, from
 ``agents/ppo.py``; SB3 files are pickles, loaded here because they are this repository's
 own) and the zero action (every chamber at the middle of its range).
@@ -18,25 +19,44 @@ Two more tables per env:
 - **the paper's stiffness demonstration** (``apam_gym.evaluate.stiffness_demonstration``):
   each controller holds one apex target at a low and at a high stiffness goal, then its
   command is held under the paper's 7.5 N load; the deflections against ``load / k``.
+
+stdout gets the tables only; stderr says what runs (the numba kernels' warm-up, compiled
+on the first run after an install or an edit, about a minute; then each controller and
+condition, with a progress bar over its episodes) and where the plots went (``--quiet``:
+nothing).
 """
 
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from tqdm import tqdm
 
 import apam_gym  # noqa: F401  (registers the ids)
 from agents.inverse import InverseController
 from agents.ppo import MODELS, PPOPolicy
-from apam_gym.evaluate import CONDITIONS, Evaluation, deflection_markdown, evaluate, stiffness_demonstration
+from apam_gym.evaluate import (
+    CONDITIONS,
+    EpisodeRecord,
+    Evaluation,
+    deflection_markdown,
+    evaluate,
+    stiffness_demonstration,
+)
 
 __all__ = ["REACH_DISTANCE", "ZeroAction", "main", "true_model_evaluation"]
 
 # The issue's bound on the final apex error under model mismatch (m).
 REACH_DISTANCE = 0.003
+# The plots' default prefix: under runs/, which git ignores.
+PLOTS = "runs/compare_"
 
 
 class ZeroAction:
@@ -63,13 +83,14 @@ def _controllers(env_id: str) -> dict:
     return {name: make for name, make in CONTROLLERS.items() if name != "ppo" or shipped}
 
 
-def true_model_evaluation(env_id: str, seeds: Sequence[int], conditions: Sequence[str]) -> Evaluation:
+def true_model_evaluation(env_id: str, seeds: Sequence[int], conditions: Sequence[str],
+                          progress: Callable[[EpisodeRecord], object] | None = None) -> Evaluation:
     """The inverse controller built on each condition's own env (it knows the mismatch):
-    what the mismatched robot can reach."""
+    what the mismatched robot can reach. ``progress`` as for ``evaluate``."""
     records, summaries = [], []
     for condition in conditions:
         env = gym.make(env_id, **CONDITIONS[condition].kwargs_for(env_id))
-        result = evaluate(InverseController(env), env_id, seeds, [condition])
+        result = evaluate(InverseController(env), env_id, seeds, [condition], progress=progress)
         env.close()
         records += result.records
         summaries += result.summaries
@@ -149,6 +170,49 @@ def _plots(results: dict[str, dict[str, Evaluation]], env_ids: Sequence[str], se
     return written
 
 
+class _Status:
+    """What the command is doing, on stderr (stdout keeps the tables); silent if ``quiet``."""
+
+    def __init__(self, quiet: bool) -> None:
+        self.quiet = quiet
+
+    def say(self, message: str) -> None:
+        if not self.quiet:
+            print(message, file=sys.stderr, flush=True)
+
+    def warm_up(self, env_ids: Sequence[str]) -> None:
+        """One step of every env: numba compiles the simulator's kernels on the first run
+        (and caches them), so that the time goes here, announced, and not into the first
+        episode's bar."""
+        self.say("warming up the simulator's numba kernels (compiled on the first run after an install "
+                 "or an edit, about a minute; cached after) ...")
+        started = time.perf_counter()
+        for env_id in env_ids:
+            env = gym.make(env_id)
+            env.reset(seed=0)
+            env.step(np.zeros(env.action_space.shape, dtype=env.action_space.dtype))
+            env.close()
+        self.say(f"kernels ready in {time.perf_counter() - started:.1f} s")
+
+    @contextmanager
+    def episodes(self, label: str, conditions: Sequence[str], episodes: int
+                 ) -> Iterator[Callable[[EpisodeRecord], None]]:
+        """A progress bar over ``conditions`` x ``episodes`` episodes, run in that order;
+        yields evaluate's ``progress`` hook (the bar's postfix names the condition running)."""
+        total, done = len(conditions) * episodes, 0
+        with tqdm(total=total, desc=label, unit="episode", file=sys.stderr, disable=self.quiet,
+                  dynamic_ncols=True, postfix=conditions[0] if conditions else None) as bar:
+
+            def hook(record: EpisodeRecord) -> None:
+                nonlocal done
+                done += 1
+                if done < total:
+                    bar.set_postfix_str(conditions[done // episodes], refresh=False)
+                bar.update(1)
+
+            yield hook
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m agents.compare", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -157,37 +221,46 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--first-seed", type=int, default=0, help="the first episode's seed (then +1 each)")
     parser.add_argument("--conditions", default=",".join(CONDITIONS),
                         help=f"comma-separated, from: {', '.join(CONDITIONS)}")
-    parser.add_argument("--plots", default="compare_", help="prefix of the PNGs ('' for none)")
+    parser.add_argument("--plots", default=PLOTS,
+                        help=f"prefix of the PNGs, directories created ('' for none; default {PLOTS})")
     parser.add_argument("--no-true-model", action="store_true",
                         help="skip the inverse controller on the mismatched envs themselves")
     parser.add_argument("--no-demonstration", action="store_true", help="skip the stiffness demonstration")
+    parser.add_argument("--quiet", action="store_true", help="no progress on stderr (the tables only)")
     args = parser.parse_args(argv)
     env_ids = args.env or ["apam_gym/Triangle-v0"]
     if args.episodes < 1 or args.first_seed < 0:
         parser.error(f"--episodes must be >= 1 and --first-seed >= 0, got {args.episodes} and {args.first_seed}")
     seeds = range(args.first_seed, args.first_seed + args.episodes)
     conditions = [c.strip() for c in args.conditions.split(",") if c.strip()]
+    status = _Status(args.quiet)
+    status.warm_up(env_ids)
     results: dict[str, dict[str, Evaluation]] = {}
     for env_id in env_ids:
         results[env_id] = {}
         for name, make in _controllers(env_id).items():
-            result = evaluate(make(gym.make(env_id)), env_id, seeds, conditions)
+            with status.episodes(f"{name} on {env_id}", conditions, len(seeds)) as progress:
+                result = evaluate(make(gym.make(env_id)), env_id, seeds, conditions, progress=progress)
             results[env_id][name] = result
             print(result.markdown(name), end="\n\n", flush=True)
         mismatched = [c for c in conditions if c.startswith("mismatch")]
         if mismatched and not args.no_true_model and "inverse" in results[env_id]:
-            truth = true_model_evaluation(env_id, seeds, mismatched)
+            with status.episodes(f"inverse, true model, on {env_id}", mismatched, len(seeds)) as progress:
+                truth = true_model_evaluation(env_id, seeds, mismatched, progress=progress)
             print(truth.markdown("inverse, true model"), end="\n\n")
             print(f"Reach under mismatch on `{env_id}`:\n\n" + reach_markdown(results[env_id]["inverse"], truth),
                   end="\n\n", flush=True)
         if not args.no_demonstration:
             print(f"The paper's stiffness demonstration on `{env_id}` (7.5 N, the command held):\n")
             for name, make in _controllers(env_id).items():
+                status.say(f"stiffness demonstration: {name} on {env_id} (a low and a high goal, then 7.5 N) ...")
                 records = stiffness_demonstration(make(gym.make(env_id)), env_id)
                 print(deflection_markdown(records, name), end="\n\n", flush=True)
     if args.plots:
+        status.say(f"plotting the episode of seed {args.first_seed} of every controller ...")
+        Path(args.plots + "x").parent.mkdir(parents=True, exist_ok=True)
         for path in _plots(results, env_ids, args.first_seed, args.plots):
-            print(f"plot written to {path}")
+            status.say(f"plot written to {path}")
 
 
 if __name__ == "__main__":

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -212,12 +212,15 @@ def run_episode(policy: Policy, env: gym.Env, env_id: str, condition: str, seed:
 
 
 def evaluate(policy: Policy, env_id: str, seeds: Iterable[int],
-             conditions: Sequence[str | Condition] = ("nominal",), **env_kwargs: Any) -> Evaluation:
+             conditions: Sequence[str | Condition] = ("nominal",), *,
+             progress: Callable[[EpisodeRecord], Any] | None = None, **env_kwargs: Any) -> Evaluation:
     """Run ``policy`` on one seeded episode per seed and condition of ``env_id``.
 
     ``conditions``: names in ``CONDITIONS`` or ``Condition`` objects; ``env_kwargs`` go to
     every ``gym.make`` (a condition's own kwargs take precedence). A policy that returns an
-    action of the wrong shape or a non-finite one raises ValueError.
+    action of the wrong shape or a non-finite one raises ValueError. ``progress``, if
+    given, is called with each episode's record as it ends (conditions in the order
+    given, seeds in order within each): a progress bar's hook.
     """
     seeds = [int(seed) for seed in seeds]
     if not seeds:
@@ -229,7 +232,11 @@ def evaluate(policy: Policy, env_id: str, seeds: Iterable[int],
                 raise ValueError(f"unknown condition {condition!r}; known: {sorted(CONDITIONS)}")
             condition = CONDITIONS[condition]
         env = gym.make(env_id, **{**env_kwargs, **condition.kwargs_for(env_id)})
-        mine = [run_episode(policy, env, env_id, condition.name, seed) for seed in seeds]
+        mine = []
+        for seed in seeds:
+            mine.append(run_episode(policy, env, env_id, condition.name, seed))
+            if progress is not None:
+                progress(mine[-1])
         env.close()
         records += mine
         summaries.append(Summary.of(condition.name, mine))
