@@ -5,7 +5,8 @@ member lengths from the target geometry, the member tensions that balance the ap
 and load, the member stiffnesses that give the apex its stiffness goal along the load,
 and each APAM's pressures for them. (The baseline of ``agents/inverse.py`` adds chamber-lag
 compensation and integral feedback to the same inverse.) The command prints a table of
-the episode and writes the last frame as a PNG.
+the episode and writes the last frame as a PNG (``runs/episode.png`` by default, under the
+current directory; ``--frame PATH`` for elsewhere, ``--frame ''`` for none).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 import argparse
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -31,13 +33,18 @@ def inverse_action(env: ApamEnv, target: np.ndarray, load: np.ndarray, goal: flo
     return env.pneumatics.action_from_command(env.pneumatics.clip(found.pressures))
 
 
+# The last frame's default path: under runs/, which git ignores.
+FRAME = "runs/episode.png"
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m apam_gym", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scene", default="triangle", help="single, triangle, tripod or tower")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--steps", type=int, default=200)
-    parser.add_argument("--frame", default="episode.png", help="PNG of the last frame ('' for none)")
+    parser.add_argument("--frame", default=FRAME,
+                        help=f"PNG of the last frame, directories created ('' for none; default {FRAME})")
     args = parser.parse_args(argv)
     env = ApamEnv(args.scene, render_mode="rgb_array" if args.frame else None)
     _, info = env.reset(seed=args.seed)
@@ -66,6 +73,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
+        Path(args.frame).parent.mkdir(parents=True, exist_ok=True)
         plt.imsave(args.frame, env.render())
         print(f"last frame written to {args.frame}")
     env.close()

@@ -34,6 +34,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -506,7 +507,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     accuracy.add_argument("--scene", action="append", choices=available_scenes(),
                           help="scene(s) to run (default: all)")
     accuracy.add_argument("--repeats", type=int, default=3, help="timed runs per setting")
-    accuracy.add_argument("--plot", default="accuracy.png", help="where to write the plot")
+    accuracy.add_argument("--plot", default="runs/accuracy.png", help="where to write the plot")
     commands.add_parser("regularisation", help="force removed by the taut-end regularisation")
     reference = commands.add_parser("reference", help="the reference against its own tolerances")
     reference.add_argument("--scene", action="append", choices=available_scenes(),
@@ -522,10 +523,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     speed.add_argument("--steps", type=int, default=1000,
                        help="timed env steps per repeat of a single env (a vector env: a twentieth, at least 10)")
     speed.add_argument("--repeats", type=int, default=3, help="timed repeats (median)")
-    speed.add_argument("--plot", default="speed.png", help="PNG of vector env steps/s against trusses")
+    speed.add_argument("--plot", default="runs/speed.png", help="PNG of vector env steps/s against trusses")
     speed.add_argument("--train-steps", type=int, default=32_768,
                        help="PPO timesteps of the env's share of a training run (0: skip)")
     args = parser.parse_args(argv)
+    if getattr(args, "plot", None):  # (accuracy, speed)
+        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
     if args.command == "paper":
         from apam_gym.reports import paper_figures
         paper_figures.main(args.out)
