@@ -97,4 +97,5 @@ nav:
       - Task: reference/task.md
       - Simulation: reference/sim.md
       - Scenes, evaluation, rendering: reference/misc.md
+      - Reports: reference/reports.md
   - Changelog: changelog.md
