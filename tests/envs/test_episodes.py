@@ -81,7 +81,7 @@ def test_an_episode_after_a_numerical_failure_is_a_fresh_one(name):
 
     env = ApamEnv(apam_gym.ENVIRONMENTS[name][0])
     env.reset(seed=1)
-    env.world.batch._bodies[0][0].velocity = (math.nan, math.nan)
+    next(iter(env.world.space.bodies)).velocity = (math.nan, math.nan)
     _, _, _, truncated, info = env.step(env.action_space.sample())
     assert truncated and info["numerical_failure"]
     kept = episode(env, seed=2)

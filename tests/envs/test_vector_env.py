@@ -157,8 +157,7 @@ def test_a_copied_vector_env_steps_its_own_space_alike(copy_with):
     held = other.unwrapped.world.positions.copy()
     action = rng.uniform(-1, 1, size=env.action_space.shape)
     env.step(action)
-    other.unwrapped.world._sync()
-    assert np.array_equal(other.unwrapped.world.positions, held)
+    assert np.array_equal(other.unwrapped.world.dynamic_state()["positions"], held)  # (read from pymunk)
     expected = env.step(action)[0]
     other.step(action)
     assert np.array_equal(other.step(action)[0], expected)

@@ -119,10 +119,10 @@ def test_rigid_space_is_the_batchs_bodies_and_its_always_acting_joints(name):
 
     world = BatchWorld(ApamEnv(name).scene, 3)
     rng = np.random.default_rng(1)
-    for body in (body for bodies in world._bodies for body in bodies):  # a state of its own
+    for body in world.space.bodies:  # a state of its own
         body.velocity = tuple(rng.uniform(-0.5, 0.5, 2))
     space = rigid_space(world)
-    originals = [body for bodies in world._bodies for body in bodies]
+    originals = list(world.space.bodies)
     assert not space.shapes and space.iterations == world.space.iterations
     assert space.gravity == world.space.gravity
     assert [(b.mass, b.position, b.velocity) for b in space.bodies] == [
@@ -131,7 +131,7 @@ def test_rigid_space_is_the_batchs_bodies_and_its_always_acting_joints(name):
     copy_of[id(world.space.static_body)] = space.static_body
     expected = {"tower": ["PinJoint"] * 3, "single": [], "triangle": []}[name]
     assert [type(joint).__name__ for joint in space.constraints] == expected
-    batch_joints = [joint for joints in world._joints for joint in joints if isinstance(joint, pymunk.PinJoint)]
+    batch_joints = [joint for joint in world.space.constraints if isinstance(joint, pymunk.PinJoint)]
     for joint, original in zip(space.constraints, batch_joints, strict=True):
         assert (joint.a, joint.b) == (copy_of[id(original.a)], copy_of[id(original.b)])
         assert joint.anchor_b == original.anchor_b and joint.error_bias == original.error_bias

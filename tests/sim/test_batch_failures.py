@@ -54,7 +54,7 @@ def test_a_non_finite_node_stays_with_its_truss(scene):
                 for _ in range(20)]
     for step, command in enumerate(commands):
         if step == 10:
-            worlds[0]._bodies[0][0].velocity = (math.nan, math.nan)
+            next(iter(worlds[0].space.bodies)).velocity = (math.nan, math.nan)  # (truss 0's first node)
         reasons = [world.step(command, np.zeros((3, 2)), env.pneumatics)[1] for world in worlds]
         if step == 10:
             assert reasons[0][0] is not None and reasons[0][1:] == [None, None] == reasons[1][1:]

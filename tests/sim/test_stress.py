@@ -51,7 +51,7 @@ from apam_gym.envs.apam_env import ApamEnv
 from apam_gym.model.actuator import VACUUM_PA, Apam
 from apam_gym.model.pneumatics import MATERIALS
 from apam_gym.scene import scene_from_dict
-from apam_gym.sim.world import ADAPTIVE_CHUNKS, LIMIT_TOLERANCE
+from apam_gym.sim.world import ADAPTIVE_CHUNKS, LIMIT_TOLERANCE, World
 
 IDS = ("Single", "Triangle", "Tripod", "Tower")
 
@@ -160,7 +160,7 @@ class EnergyLedger:
         world = self.env.world
         if world is self.world:
             return
-        assert hasattr(world, "_free_bodies"), "the ledger observes World's substeps: integrator='adaptive'"
+        assert type(world) is World, "the ledger observes World's substeps: integrator='adaptive'"
         self.world = world
         scene = self.env.scene
         self.apams = scene.apam_models
@@ -236,7 +236,7 @@ class EnergyLedger:
         return self.world._substep_length
 
     def _free_bodies(self) -> list:
-        return self.world._free_bodies
+        return list(self.world.space.bodies)  # (World's bodies are its free nodes', in order)
 
     def _last_kick(self):
         """The last substep's velocity change per free node, or None (an impact, a fresh start)."""

@@ -141,8 +141,7 @@ def test_the_batch_loop_leaves_out_only_joints_that_act_on_nothing():
         world.set_state(np.arange(4), *start_state(env, 4))
         rng = np.random.default_rng(3)
         joints, left_out = world._limit_joints, 0
-        by_address = {chipmunk.address(j._constraint): j
-                      for truss in [*world._joints, *world._ground_joints] for j in truss}
+        by_address = {chipmunk.address(j._constraint): j for j in world.space.constraints}
         for _ in range(40):
             command = rng.uniform(env.pneumatics.lower, env.pneumatics.upper, size=(4, *env.pneumatics.lower.shape))
             world.step(command, np.zeros((4, 2)), env.pneumatics)
@@ -155,7 +154,7 @@ def test_the_batch_loop_leaves_out_only_joints_that_act_on_nothing():
     env = ApamEnv("triangle")
     world = BatchWorld(env.scene, 2)
     world.set_state(np.arange(2), *start_state(env, 2))
-    apex = world._bodies[0][list(world.free).index(env.scene.apex)]
+    apex = list(world.space.bodies)[list(world.free).index(env.scene.apex)]  # (truss 0's bodies come first)
     world.space.add(pymunk.DampedSpring(world.space.static_body, apex, (apex.position.x + 0.05, apex.position.y),
                                         (0.0, 0.0), 0.0, 20.0, 0.0))
     pressures = start_state(env, 2)[2]
