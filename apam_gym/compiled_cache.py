@@ -4,7 +4,7 @@ sources they were compiled from.
 numba (``cache=True``) keys a cached function by its own source file alone: a function
 that calls a compiled function of another module keeps the machine code of that callee
 as it was when the cache was written, and a later edit of the callee's module goes
-unnoticed (``sim.batch_world._substeps`` would go on stepping with the old
+unnoticed (``sim.substep_loop._substeps`` would go on stepping with the old
 ``sim.substep_kernels.member_forces``). ``COMPILED_DEPENDENCIES`` names, per module, the other
 modules whose compiled functions or values its own compiled functions use, directly or
 through others (tests/test_compiled_cache.py checks it against the sources and the
@@ -37,7 +37,7 @@ __all__ = ["COMPILED_DEPENDENCIES", "clear_stale_caches"]
 # (dotted paths inside the package: ``sim.batch_world`` is ``apam_gym/sim/batch_world.py``)
 COMPILED_DEPENDENCIES: dict[str, tuple[str, ...]] = {
     "sim.apex_stiffness": ("sim.substep_kernels",),
-    "sim.batch_world": ("sim.chipmunk.layout", "sim.substep_kernels"),
+    "sim.substep_loop": ("sim.chipmunk.layout", "sim.joint_table", "sim.substep_kernels"),
     "envs.observation": ("model.pneumatics",),
     "reports.speed": ("sim.chipmunk.layout", "sim.substep_kernels"),
 }

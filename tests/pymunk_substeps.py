@@ -7,8 +7,9 @@ import numpy as np
 import pymunk
 
 from apam_gym.model.pneumatics import relax_pressures
-from apam_gym.sim.batch_world import GROUND_ANCHOR_DEPTH, IDLE_MARGIN, BatchWorld
+from apam_gym.sim.batch_world import BatchWorld
 from apam_gym.sim.chipmunk import state as pymunk_state
+from apam_gym.sim.joint_table import GROUND_ANCHOR_DEPTH, IDLE_MARGIN
 from apam_gym.sim.substep_kernels import member_forces
 from apam_gym.sim.world import GROUND_SLOP, JOINT_ERROR_BIAS
 

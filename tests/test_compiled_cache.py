@@ -81,7 +81,7 @@ def test_compiled_dependencies_name_every_module_a_compiled_function_calls_into(
     modules = [".".join(path.relative_to(PACKAGE).with_suffix("").parts) for path in sources]
     direct = {module: _uses(importlib.import_module(f"apam_gym.{module}")) for module in modules}
     # the scan sees the calls it must see
-    assert direct["sim.batch_world"] >= {"sim.substep_kernels", "sim.chipmunk.layout"}
+    assert direct["sim.substep_loop"] >= {"sim.substep_kernels", "sim.chipmunk.layout", "sim.joint_table"}
     assert _imported_names("from .substep_kernels import f\nfrom apam_gym.task.tracking import g\n",
                            "sim.x") == {"f": "sim.substep_kernels", "g": "task.tracking"}
 
@@ -131,15 +131,15 @@ def test_a_changed_dependency_deletes_its_dependents_caches(tmp_path):
 
 def test_importing_the_package_deletes_stale_caches(tmp_path):
     """``import apam_gym`` runs the check on its own directory: in a copy of the package
-    whose sim/batch_world cache was recorded against another substep_kernels.py, the
+    whose sim/substep_loop cache was recorded against another substep_kernels.py, the
     import deletes that cache and records the sources as they are."""
     copy = tmp_path / "apam_gym"
     shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
     cache = copy / "sim" / "__pycache__"
     cache.mkdir()
-    stale = cache / "batch_world._substeps-1.py311.nbi"
+    stale = cache / "substep_loop._substeps-1.py311.nbi"
     stale.write_bytes(b"compiled against another substep_kernels.py")
-    (cache / "batch_world.dependencies").write_text("another digest")
+    (cache / "substep_loop.dependencies").write_text("another digest")
     subprocess.run([sys.executable, "-c", "import apam_gym"], cwd=tmp_path, check=True,
                    env={**os.environ, "PYTHONPATH": str(tmp_path)})
     assert not stale.exists()

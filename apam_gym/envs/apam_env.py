@@ -12,7 +12,7 @@ from apam_gym.envs.config import EnvConfig, EnvModel, reset_pressures, start_pre
 from apam_gym.envs.observation import flat_observations, goal_observations, goal_reward, goal_reward_terms
 from apam_gym.model.pneumatics import clamp
 from apam_gym.scene import Scene
-from apam_gym.sim.batch_world import BatchedWorld
+from apam_gym.sim.single_truss import BatchedWorld
 from apam_gym.sim.world import World
 from apam_gym.task.tracking import Task
 

@@ -39,8 +39,9 @@ import pymunk
 from numba import njit
 
 from apam_gym.envs.apam_env import ApamEnv
-from apam_gym.sim.batch_world import BatchedWorld, ground_joint
 from apam_gym.sim.chipmunk import layout as chipmunk
+from apam_gym.sim.joint_table import ground_joint
+from apam_gym.sim.single_truss import BatchedWorld
 from apam_gym.sim.substep_kernels import member_forces
 from apam_gym.sim.world import CONTACT_FRACTION, JOINT_ERROR_BIAS, add_ground
 

@@ -237,6 +237,24 @@ def _arrival_substep(rate: float, acceleration: float, gap: float, motion: float
     return 2 * motion / max(arrival + root, 1e-300)
 
 
+def failure_reason(finite: bool, far: bool = False, beyond: float = 0.0, below: float = 0.0) -> str | None:
+    """Why a truss's state cannot go on, from its checks (the first that fails, in this
+    order), or None: a non-finite node state, a node beyond the ``WORKSPACE``, a length
+    limit (``beyond``) or the ground (``below``) given way by more than ``LIMIT_TOLERANCE``
+    of the stroke. World's and the batch's failures, in the same words."""
+    if not finite:
+        return "non-finite node state"
+    if far:
+        return f"a node left the {WORKSPACE:g} m workspace"
+    if beyond > LIMIT_TOLERANCE:
+        return (f"a length limit's joint gave way: {100 * beyond:.1f} % of the stroke beyond "
+                f"it (tolerance {100 * LIMIT_TOLERANCE:.0f} %)")
+    if below > LIMIT_TOLERANCE:
+        return (f"the ground gave way: a node {100 * below:.1f} % of its members' stroke "
+                f"below it (tolerance {100 * LIMIT_TOLERANCE:.0f} %)")
+    return None
+
+
 @dataclass(frozen=True)
 class StepReport:
     """What one env step of the world did."""
@@ -1143,18 +1161,10 @@ class World:
     def _check(self) -> str | None:
         positions = self.positions()
         if not np.all(np.isfinite(positions)) or not np.all(np.isfinite(self.velocities())):
-            return "non-finite node state"
-        if np.max(np.abs(positions)) > WORKSPACE:
-            return f"a node left the {WORKSPACE:g} m workspace"
-        beyond = self.limit_violation(member_geometry(positions, self.members)[0])
-        if beyond > LIMIT_TOLERANCE:
-            return (f"a length limit's joint gave way: {100 * beyond:.1f} % of the stroke beyond "
-                    f"it (tolerance {100 * LIMIT_TOLERANCE:.0f} %)")
-        below = self.ground_violation(positions)
-        if below > LIMIT_TOLERANCE:
-            return (f"the ground gave way: a node {100 * below:.1f} % of its members' stroke "
-                    f"below it (tolerance {100 * LIMIT_TOLERANCE:.0f} %)")
-        return None
+            return failure_reason(False)
+        return failure_reason(True, bool(np.max(np.abs(positions)) > WORKSPACE),
+                              self.limit_violation(member_geometry(positions, self.members)[0]),
+                              self.ground_violation(positions))
 
     def ground_violation(self, positions: np.ndarray | None = None) -> float:
         """How far free nodes are below the ground: the largest depth as a fraction of the
