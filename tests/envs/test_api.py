@@ -87,7 +87,7 @@ def test_pickled_env_continues_like_the_original(env_id):
     copy = pickle.loads(pickle.dumps(env))
     for k, action in enumerate(actions[10:]):
         # bit for bit: the solver's warm starts are part of the pickled state (with loads,
-        # length limits and contacts: tests/test_save_restore.py)
+        # length limits and contacts: tests/sim/test_save_restore.py)
         assert_same(env.step(action), copy.step(action), f"step {k}")
 
 
