@@ -82,6 +82,29 @@ class MemberModel:
         object.__setattr__(self, "_cells", self.apam.cells)
 
     @property
+    def kernel_scalars(self) -> list[float]:
+        """The model's scalars as compiled code takes them (``sim.substep_kernels.MODEL_FIELDS``):
+        radius, membrane length, the table's first u and step, its intervals, the taut cell
+        length and the slope and curvature there, the disk area, the cells."""
+        return [self.apam.radius, self.apam.membrane_length, self._u0, self._du, self.intervals,
+                self._taut_cell_length, self._taut_slope, self._taut_curvature, self._area, self._cells]
+
+    @property
+    def kernel_values(self) -> np.ndarray:
+        """(intervals + 1,) the tabulated dV/dl of a cell, at the table's u nodes."""
+        return self._value_array
+
+    @property
+    def kernel_tangents(self) -> np.ndarray:
+        """(intervals + 1,) the Hermite tangents of ``kernel_values`` (d(dV/dl)/du * du)."""
+        return self._tangent_array
+
+    @property
+    def area(self) -> float:
+        """The disk area pi R^2 (m^2)."""
+        return self._area
+
+    @property
     def taut_length(self) -> float:
         """Actuator length above which the tension is linearised (m)."""
         return self.apam.cells * self._taut_cell_length

@@ -275,7 +275,7 @@ def batched_floor_steps_per_second(env, steps: int, repeats: int, seed: int = 0)
     springs = []
     n = len(world.members)
     for joints in world._joints:
-        for limit, c in zip(joints[:n], world.template.damping.tolist(), strict=True):
+        for limit, c in zip(joints[:n], world.tables.damping.tolist(), strict=True):
             spring = pymunk.DampedSpring(limit.a, limit.b, limit.anchor_a, limit.anchor_b, 0.0, 0.0, float(c))
             springs.append(spring)
     space.add(*springs)

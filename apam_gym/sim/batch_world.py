@@ -36,7 +36,7 @@ from apam_gym.sim.apex_stiffness import apex_stiffnesses
 from apam_gym.sim.chipmunk import layout as chipmunk
 from apam_gym.sim.chipmunk import state as pymunk_state
 from apam_gym.sim.joint_table import ground_joint, limit_joints
-from apam_gym.sim.stability import scene_omega_bound
+from apam_gym.sim.stability import scene_omega_bound, stable_substep_from
 from apam_gym.sim.substep_kernels import (
     MODEL_FIELDS,
     ForceArguments,
@@ -45,6 +45,7 @@ from apam_gym.sim.substep_kernels import (
     truss_checks,
 )
 from apam_gym.sim.substep_loop import _finish_step, _read_trusses, _substeps
+from apam_gym.sim.truss import PROJECTION_SLACK, TrussTables, truss_tables
 from apam_gym.sim.world import (
     CONTACT_FRACTION,
     IMPACT_FLOOR,
@@ -52,12 +53,10 @@ from apam_gym.sim.world import (
     JOINT_ERROR_BIAS,
     LIMIT_TOLERANCE,
     PROJECTION_ITERATIONS,
-    PROJECTION_SLACK,
     REACTION_TOLERANCE,
     SERIES_NORM,
     TAUT_MARGIN,
     WORKSPACE,
-    World,
     failure_reason,
 )
 
@@ -122,24 +121,24 @@ class _SubstepConstants:
     ground_height: float  # (m; 0 without a ground)
 
 
-def _substep_constants(world: World, models: list, member_group: np.ndarray) -> _SubstepConstants:
-    """``world``'s members, models, limits, guides and ground packed for ``substep``."""
-    scalars = [[model.apam.radius, model.apam.membrane_length, model._u0, model._du,
-                model.intervals, model._taut_cell_length, model._taut_slope, model._taut_curvature,
-                model._area, model._cells] for model in models]
+def _substep_constants(tables: TrussTables, models: list, member_group: np.ndarray) -> _SubstepConstants:
+    """The truss ``tables``' members, models, limits, guides and ground packed for the
+    compiled kernels (``substep_kernels``)."""
+    world = tables
+    scalars = [model.kernel_scalars for model in models]
     assert len(scalars[0]) == len(MODEL_FIELDS)
-    limits = np.array([limit[:2] for limit in world._projected], dtype=np.int64).reshape(-1, 2)
-    bounds = np.array([limit[2:] for limit in world._projected], dtype=float).reshape(-1, 3)
+    limits = np.array([limit[:2] for limit in world.projected], dtype=np.int64).reshape(-1, 2)
+    bounds = np.array([limit[2:] for limit in world.projected], dtype=float).reshape(-1, 3)
     guides = np.zeros((len(world.scene.nodes), 2))
     guided = np.zeros(len(world.scene.nodes), dtype=bool)
-    for node, direction in world._guide_of.items():
+    for node, direction in world.guide_of.items():
         guides[node], guided[node] = direction, True
-    ground = np.array(world._ground_projected, dtype=float).reshape(-1, 3)
+    ground = np.array(world.ground_projected, dtype=float).reshape(-1, 3)
     return _SubstepConstants(
         member_a=world.members[:, 0].astype(np.int64), member_b=world.members[:, 1].astype(np.int64),
         member_group=member_group, model_scalars=np.array(scalars, dtype=float),
-        model_values=np.array([model._value_array for model in models]),
-        model_tangents=np.array([model._tangent_array for model in models]),
+        model_values=np.array([model.kernel_values for model in models]),
+        model_tangents=np.array([model.kernel_tangents for model in models]),
         limit_a=limits[:, 0].copy(), limit_b=limits[:, 1].copy(), limit_low=bounds[:, 0].copy(),
         limit_high=bounds[:, 1].copy(), limit_precision=bounds[:, 2].copy(), guides=guides, guided=guided,
         ground_nodes=ground[:, 0].astype(np.int64), ground_heights=ground[:, 1].copy(),
@@ -160,17 +159,15 @@ class BatchWorld:
     """
 
     def __init__(self, scene: Scene, num_trusses: int, *, taut_margin: float = TAUT_MARGIN,
-                 template: World | None = None) -> None:
-        """``template``: the World of the scene whose model, tables and statics the batch
-        uses (built here if None; ``BatchedWorld`` passes itself)."""
+                 tables: TrussTables | None = None) -> None:
+        """``tables``: the scene's truss tables (``sim.truss.truss_tables``; built here if
+        None, ``BatchedWorld`` passes its own)."""
         if not isinstance(num_trusses, int) or isinstance(num_trusses, bool) or num_trusses < 1:
             raise ValueError(f"num_trusses must be an integer >= 1, got {num_trusses!r}")
         self.scene = scene
         self.num_trusses = N = num_trusses
         self.taut_margin = taut_margin
-        # statics, stiffness, checks
-        self.template = World(scene, taut_margin=taut_margin) if template is None else template
-        t = self.template
+        self.tables = t = truss_tables(scene, taut_margin) if tables is None else tables
         self.members, self.rigid, self.free = t.members, t.rigid, np.array(t.free, dtype=int)
         self.member_models = t.member_models
         self.min_lengths, self.max_lengths = t.min_lengths, t.max_lengths
@@ -183,7 +180,7 @@ class BatchWorld:
         self.apex = scene.apex
         self._apex_free = int(np.flatnonzero(self.free == scene.apex)[0])
         self.gravity = np.zeros(2) if scene.gravity is None else np.array(scene.gravity, dtype=float)
-        self._ground_scale = np.array(t._ground_scale)
+        self._ground_scale = np.array(t.ground_scale)
         self._build_damping(t)
         self._build_models()
         self._build_space()
@@ -218,21 +215,21 @@ class BatchWorld:
         self.substeps_per_step()  # (a scene too stiff for its max_substeps is refused here)
 
     # -- construction ------------------------------------------------------------------
-    def _build_damping(self, t: World) -> None:
+    def _build_damping(self, t: TrussTables) -> None:
         w = t.inverse_masses
         self._damping = t.damping
         self._damped = bool(np.any(self._damping > 0))
         self._root_damping = np.sqrt(self._damping)
         a, b = self.members[:, 0], self.members[:, 1]
         self._w_diagonal = w[a] + w[b]
-        pairs = [(i, j, weight) for i, j, weight in t._couplings]
+        pairs = [(i, j, weight) for i, j, weight in t.couplings]
         self._pair_i = np.array([p[0] for p in pairs], dtype=int)
         self._pair_j = np.array([p[1] for p in pairs], dtype=int)
         self._pair_weight = np.array([p[2] for p in pairs], dtype=float)
         slack = PROJECTION_SLACK * (t.max_lengths - t.min_lengths)
         self._low_slack, self._high_slack = t.min_lengths - slack, t.max_lengths + slack
         self._ground_slack = (np.zeros(len(self.free)) if self.scene.ground is None
-                              else self.scene.ground - PROJECTION_SLACK * np.array(t._ground_scale))
+                              else self.scene.ground - PROJECTION_SLACK * np.array(t.ground_scale))
 
     def _build_models(self) -> None:
         """Members grouped by their MemberModel (one group when all APAMs are alike)."""
@@ -243,13 +240,13 @@ class BatchWorld:
         member_group = np.zeros(len(self.members), dtype=np.int64)
         for group, (_, index) in enumerate(self._model_groups):
             member_group[index] = group
-        self._kernel = _substep_constants(self.template, [model for model, _ in self._model_groups], member_group)
+        self._kernel = _substep_constants(self.tables, [model for model, _ in self._model_groups], member_group)
 
     def _build_force_arguments(self) -> None:
         """``substep.member_forces``'s arguments that stay the same objects for the batch's
         life (constants and state arrays updated in place), prepared once for the compiled
         loop, which calls it every substep."""
-        c, t = self._kernel, self.template
+        c, t = self._kernel, self.tables
         n = len(self.members)
         free_of = np.full(len(self.start_positions), -1, dtype=np.int64)  # a node's index among the free ones
         free_of[self.free] = np.arange(len(self.free))
@@ -305,7 +302,7 @@ class BatchWorld:
             for a, b in self.rigid.tolist():
                 (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
                 joints.append(pymunk.PinJoint(body_a, body_b, anchor_a, anchor_b))
-            for i, direction in self.template.guides:
+            for i, direction in self.tables.guides:
                 start = origin + self.start_positions[i]
                 joints.append(pymunk.GrooveJoint(static, bodies[i], tuple(start - 10 * direction),
                                                  tuple(start + 10 * direction), (0.0, 0.0)))
@@ -338,7 +335,7 @@ class BatchWorld:
         # per record, the guide of its node (zero and False for unguided nodes)
         self._row_guides = np.zeros((R, 2))
         self._row_guided = np.zeros(R, dtype=bool)
-        guide_of = self.template._guide_of
+        guide_of = self.tables.guide_of
         for j, node in enumerate(self.free.tolist()):
             if node in guide_of:
                 self._row_guides[j::len(self.free)] = guide_of[node]
@@ -404,8 +401,6 @@ class BatchWorld:
     def __getstate__(self) -> dict:
         """A copy is a new batch of the same scene in the same state: pymunk's space and the
         addresses of its bodies, which the compiled loop writes through, are rebuilt."""
-        if self.template.__class__ is not World:
-            raise TypeError("a BatchWorld serving a BatchedWorld is copied through the BatchedWorld")
         return {"scene": self.scene, "num_trusses": self.num_trusses, "taut_margin": self.taut_margin,
                 "state": self.dynamic_state()}
 
@@ -573,7 +568,7 @@ class BatchWorld:
     def _external_accelerations(self) -> np.ndarray:
         """(N, nodes, 2) every node's acceleration from gravity and the apex ``load``."""
         external = self._gravity_accelerations.copy()
-        external[:, self.apex] += self.load / self.template.masses[self.apex]
+        external[:, self.apex] += self.load / self.tables.masses[self.apex]
         return external
 
     def _shift_velocities(self, fraction: float) -> None:
@@ -606,11 +601,10 @@ class BatchWorld:
     def _unstable(self, command: np.ndarray, h: float) -> np.ndarray:
         """(N,) trusses for which ``h`` is longer than their step's stable substep
         (``World._stable_substep`` at the step's start, the fixed-count case only)."""
-        t = self.template
         out = np.zeros(self.num_trusses, dtype=bool)
         for k, (positions, start_pressures) in enumerate(zip(self.step_start[0], self.start_pressures,
                                                              strict=True)):
-            out[k] = h > t.stable_substep_from(command[k], positions.tolist(), start_pressures)
+            out[k] = h > stable_substep_from(self.tables, command[k], positions.tolist(), start_pressures)
         return out
 
 

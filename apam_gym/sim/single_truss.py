@@ -26,7 +26,7 @@ class BatchedWorld(World):
 
     def _build(self) -> None:
         self._build_tables()
-        self.batch = BatchWorld(self.scene, 1, taut_margin=self.taut_margin, template=self)
+        self.batch = BatchWorld(self.scene, 1, taut_margin=self.taut_margin, tables=self.tables)
         self.space = self.batch.space
 
     @property
@@ -102,6 +102,6 @@ class BatchedWorld(World):
 
 # what a BatchedWorld pickles of its World attributes: the scene's constants and the apex
 # load; the tables and the batch are rebuilt from the scene, the batch's state restored
-_WORLD_STATE = frozenset({"scene", "members", "_member_nodes", "rigid", "free", "taut_margin", "member_models",
+_WORLD_STATE = frozenset({"scene", "tables", "members", "rigid", "free", "taut_margin", "member_models",
                           "min_lengths", "max_lengths", "damping", "masses", "inverse_masses", "guides",
                           "external_force"})

@@ -1,6 +1,9 @@
-"""The substep choice of the batch: a bound on the largest natural frequency a scene's
-truss can reach in any state (every length between its limits, every pressure within the
-chamber limits), from which ``BatchWorld`` takes its one substep length per scene."""
+"""The stability bound and the substep choice, once for every integrator: the bound on the
+largest natural frequency of a truss over one step (``step_bounds``, ``omega_bound``) and
+the longest substep it is stable for (``stable_substep``: World's adaptive substeps, and a
+fixed count's check in the batch), and the bound over every state a scene's truss can
+reach (every length between its limits, every pressure within the chamber limits:
+``scene_omega_bound``), from which ``BatchWorld`` takes its one substep length per scene."""
 
 from __future__ import annotations
 
@@ -8,9 +11,17 @@ import math
 
 import numpy as np
 
+from apam_gym.model.statics import stiffness_matrix
 from apam_gym.scene import Scene
+from apam_gym.sim.truss import TrussTables
 
-__all__ = ["scene_omega_bound"]
+__all__ = ["STABLE_FRACTION", "omega_bound", "scene_omega_bound", "stable_substep", "stable_substep_from",
+           "step_bounds"]
+
+# A substep longer than STABLE_FRACTION of the leapfrog's stability limit (from bounds on
+# the step's stiffness, ``stable_substep``) ends the step as a numerical failure: a
+# substep cap or count too low to integrate it.
+STABLE_FRACTION = 0.9
 
 _SAMPLES = 4001  # lengths per member on which scene_omega_bound takes the model's maximum
 _GRID = 401  # lattice points per axis of a single free node's positions (scene_omega_bound)
@@ -31,7 +42,7 @@ def _member_tables(scene: Scene, member_models, lower: np.ndarray, upper: np.nda
         lengths = np.union1d(np.linspace(spec.min_length, spec.max_length, _SAMPLES), [model.taut_length])
         slope, curvature = model.cell_slopes(lengths / model.apam.cells)
         gap = max(high[1] - low[0], 0.0)
-        tension = max(abs(low[0]), abs(high[0])) * model._area + gap * np.abs(slope)
+        tension = max(abs(low[0]), abs(high[0])) * model.area + gap * np.abs(slope)
         tables.append((lengths, gap * np.abs(curvature) / model.apam.cells, tension / lengths))
     return tables
 
@@ -109,3 +120,102 @@ def scene_omega_bound(scene: Scene, member_models, lower: np.ndarray, upper: np.
             if not fixed[p]:
                 rate[p] += bound / masses[p] + (0.0 if fixed[q] else bound / math.sqrt(masses[p] * masses[q]))
     return math.sqrt(max(rate[i] for i in scene.free_nodes))
+
+
+def step_bounds(tables: TrussTables, command: np.ndarray | None, positions: list, pressures: np.ndarray
+                ) -> tuple[list[float], list[float], list[tuple[float, float, float]]]:
+    """Per member: bounds over the next step from ``pressures`` (n, 2) toward ``command`` on
+    |tension| and on |stiffness| + |T| / L, and (L, unit vector) now. Scalar code:
+    these run at every adaptive chunk, on a handful of members, where numpy's
+    per-call cost would dominate.
+
+    Tension is ``-p_in A + g dV/dl`` and stiffness ``g d2V/dl2 / cells`` with
+    ``g = min(p_in - p_out, 0)``; the chambers move monotonically from their pressures
+    toward the command, so |p_in| and |g| are bounded by the corners of that box.
+    """
+    now = np.asarray(pressures, dtype=float).tolist()
+    target = now if command is None else np.asarray(command, dtype=float).tolist()
+    tensions, stiffnesses, geometry = [], [], []
+    for (a, b), model, (p_in, p_out), (c_in, c_out) in zip(
+            tables.member_nodes, tables.member_models, now, target, strict=True):
+        dx, dy = positions[b][0] - positions[a][0], positions[b][1] - positions[a][1]
+        L = math.hypot(dx, dy)
+        cells = model.apam.cells
+        gap = min(min(p_in, c_in) - max(p_out, c_out), 0.0)
+        slope, curvature = model.cell_slope(L / cells)
+        tension = max(abs(p_in), abs(c_in)) * model.area + abs(gap * slope)
+        tensions.append(tension)
+        stiffnesses.append(abs(gap * curvature) / cells + tension / max(L, 1e-9))
+        geometry.append((L, dx / L, dy / L) if L > 0 else (0.0, 0.0, 0.0))
+    return tensions, stiffnesses, geometry
+
+def omega_bound(tables: TrussTables, bounds: tuple[list[float], list[float], list[tuple[float, float, float]]],
+                positions: list) -> float:
+    """A bound on the largest natural frequency (rad/s), from ``step_bounds`` at
+    ``positions``.
+
+    Each member's tangent stiffness on its end is ``k u u^T + (T / L)(I - u u^T)``
+    with ``|k| <= K`` and ``|T| / L <= G`` (the bounds), so it lies between ``-B`` and
+    ``B`` for ``B = K u u^T + G (I - u u^T)``, and so does the assembled matrix (each
+    member's incidence pattern is positive semidefinite): ``omega_max^2 <= lambda_max
+    (M^-1/2 B M^-1/2)`` over the free nodes. One free node: the 2x2 eigenvalue in
+    closed form (no numpy on a handful of numbers); more: ``eigvalsh``. Over random
+    states it is 1.6x to 1.9x (median per scene) below the Gershgorin row sums
+    ``2 (K + G) / m`` it replaced and within 7 % of the largest frequency at the
+    step's pressures (tests/test_stress.py).
+    """
+    tensions, stiffnesses, geometry = bounds
+    if len(tables.free) == 1:
+        node = tables.free[0]
+        xx = xy = yy = 0.0
+        for (a, b), tension, stiffness, (length, ux, uy) in zip(tables.member_nodes, tensions, stiffnesses,
+                                                                geometry, strict=True):
+            if node not in (a, b):
+                continue
+            geometric = tension / max(length, 1e-9)
+            axial = stiffness - geometric  # _step_bounds sums the two
+            xx += geometric + (axial - geometric) * ux * ux
+            xy += (axial - geometric) * ux * uy
+            yy += geometric + (axial - geometric) * uy * uy
+        inverse_mass = tables.inverse_mass_list[node]
+        half_trace, half_gap = (xx + yy) / 2, (xx - yy) / 2
+        return math.sqrt(max(inverse_mass * (half_trace + math.hypot(half_gap, xy)), 0.0))
+    # the statics assembly, with the bounds K as axial stiffness and |T| as tension (T / L = G)
+    geometric = np.array(tensions) / np.maximum([length for length, _, _ in geometry], 1e-9)
+    matrix = stiffness_matrix(np.asarray(positions, dtype=float), tables.members, tables.free,
+                              np.array(stiffnesses) - geometric, np.array(tensions))
+    scale = np.sqrt(np.repeat(tables.inverse_masses[list(tables.free)], 2))
+    return math.sqrt(max(float(np.linalg.eigvalsh(scale[:, None] * matrix * scale[None, :])[-1]), 0.0))
+
+def stable_substep(tables: TrussTables, bounds: tuple[list[float], list[float], list[tuple[float, float, float]]],
+                   omega: float) -> float:
+    """Largest substep (s) the scheme is stable for, given the step's bounds
+    (``step_bounds``).
+
+    Undamped, the leapfrog is stable for ``h omega < 2``; overdamped (``c h / m >>
+    1``, where the damping is integrated exactly), a node creeps at ``F / c``, which
+    is forward Euler on ``c x' = -k x``, stable for ``h k / c < 2``. omega is bounded
+    above (``omega_bound``, at the step's worst pressures), k / c by node sums; each
+    limit is taken at ``STABLE_FRACTION`` of 2. ``omega``: ``omega_bound`` of the same
+    bounds.
+    """
+    stiffnesses = bounds[1]
+    rate = [0.0] * len(tables.scene.nodes)
+    damping = [math.inf] * len(tables.scene.nodes)
+    for (a, b), k, c in zip(tables.member_nodes, stiffnesses, tables.damping.tolist(),
+                            strict=True):
+        for node in (a, b):
+            rate[node] += 2 * k
+            damping[node] = min(damping[node], c)
+    creep = max(rate[i] / damping[i] if damping[i] > 0 else
+                (math.inf if rate[i] > 0 else 0.0) for i in tables.free)
+    limit = 2 * STABLE_FRACTION
+    return max(limit / max(omega, 1e-300), limit / max(creep, 1e-300))
+
+def stable_substep_from(tables: TrussTables, command: np.ndarray | None, positions: list,
+                        pressures: np.ndarray) -> float:
+    """``stable_substep`` for the step from ``positions`` and ``pressures`` toward
+    ``command``."""
+    bounds = step_bounds(tables, command, positions, pressures)
+    return stable_substep(tables, bounds, omega_bound(tables, bounds, positions))
+

@@ -36,7 +36,7 @@ converges at first order.
 
 Length limits: a member found beyond a limit by more than ``PROJECTION_SLACK`` of its
 stroke is projected back onto it after the substep (``_project_onto_limits``), and a
-substep too long for stability ends the step as a numerical failure (``_stable_substep``).
+substep too long for stability ends the step as a numerical failure (``stability.stable_substep``).
 
 Members' tensions come from ``member_model.MemberModel`` (the tabulated model, linearised
 near the taut limit, where the SlideJoint holds the membrane length).
@@ -44,7 +44,7 @@ near the taut limit, where the SlideJoint holds the membrane length).
 Substeps: ``scene.substeps > 0`` fixes their number; ``0`` chooses them four times per
 env step (``World.substep_length``): ``h * omega_max <= STABILITY_MARGIN`` with
 ``omega_max^2`` bounded by the largest eigenvalue of the mass-normalised stiffness matrix
-assembled from each member's stiffness bounds (``World._omega_bound``; pymunk integrates
+assembled from each member's stiffness bounds (``stability.omega_bound``; pymunk integrates
 with semi-implicit Euler, stable for ``h * omega < 2``), and short enough near a length
 limit that a member overshoots it by little. After an impact, a
 change of substep length first takes one substep of the old length (``World.step``).
@@ -61,10 +61,12 @@ from numpy.typing import ArrayLike
 
 from apam_gym.model.member_model import TAUT_MARGIN, MemberModel, member_model
 from apam_gym.model.pneumatics import Pneumatics, relax_pressures
-from apam_gym.model.statics import apex_stiffness, constraint_matrix, jacobian, member_geometry, stiffness_matrix
+from apam_gym.model.statics import apex_stiffness, constraint_matrix, jacobian, member_geometry
 from apam_gym.scene import Scene
 from apam_gym.sim.chipmunk import state as pymunk_state
+from apam_gym.sim.stability import omega_bound, stable_substep, stable_substep_from, step_bounds
 from apam_gym.sim.substep_kernels import phi_chi as _phi_chi
+from apam_gym.sim.truss import PROJECTION_SLACK, TrussTables, truss_tables
 
 # MemberModel, member_model and TAUT_MARGIN live in apam_gym.model.member_model (pure numpy)
 __all__ = ["TAUT_MARGIN", "Contacts", "MemberModel", "StepReport", "World", "add_ground", "exponential_damping",
@@ -83,7 +85,7 @@ JOINT_ERROR_BIAS = math.exp(-50.0)
 # (substeps per step), with the Gershgorin bound this module had first: 0.05 gave single
 # 0.0021, triangle 0.0017, tower 0.038 at 130 substeps; 0.2 gave 0.0054, 0.0032, 0.10 at
 # 45 (tripod 0.0030); 0.5 gave triangle 0.013, tower 0.24 at 31. With the eigenvalue bound
-# (``_omega_bound``, 1.6x to 1.9x tighter), 0.2 gives 0.0115, 0.0084, 0.045 (tripod 0.0079)
+# (``stability.omega_bound``, 1.6x to 1.9x tighter), 0.2 gives 0.0115, 0.0084, 0.045 (tripod 0.0079)
 # at 24. The bound is 0.5 mm and 1 % of the motion: 0.2 keeps every scene 10x inside it.
 STABILITY_MARGIN = 0.2
 # Largest change of an APAM's length within one adaptive substep near a limit, as a
@@ -116,25 +118,13 @@ CONTACT_FRACTION = 1e-3
 # far below any reaction that changes the stiffness measurably. A contact with no
 # reaction to speak of (touching without force) is not held.
 REACTION_TOLERANCE = 1e-9
-# A member found beyond a length limit by more than this fraction of its stroke at the
-# start of a substep (the overshoot MOTION_FRACTION aims at, so never in a well-resolved
-# step) has its nodes projected back onto the limit after the substep: pymunk's
-# velocity-level joints let a member pass a limit by one substep's motion at an impact,
-# drift outward while it swings around a node fast, and give back a penetration only at
-# their bias rate (50/s). Where the substeps cannot resolve a contact (the max_substeps
-# cap, or a fixed count), the projection keeps the limit, as the reference does at every
-# contact. PROJECTION_ITERATIONS Gauss-Seidel sweeps over the APAM limits and the rigid
-# members reach PROJECTION_PRECISION of the stroke.
-PROJECTION_SLACK = MOTION_FRACTION
+# PROJECTION_SLACK (= MOTION_FRACTION) and PROJECTION_PRECISION, the projection onto the
+# limits' thresholds, are the truss tables' (sim/truss.py); PROJECTION_ITERATIONS
+# Gauss-Seidel sweeps over the APAM limits and the rigid members reach the precision.
 PROJECTION_ITERATIONS = 50
-PROJECTION_PRECISION = 1e-9
 # Iterations of pymunk's constraint solver per substep (its default is 10): coupled limits
 # and rigid members (the tower locked at its taut limits) need more to converge.
 SOLVER_ITERATIONS = 20
-# A substep longer than STABLE_FRACTION of the leapfrog's stability limit (from bounds on
-# the step's stiffness, World._stable_substep) ends the step as a numerical failure: a
-# substep cap or count too low to integrate it.
-STABLE_FRACTION = 0.9
 # The damping's elongation acceleration comes from the last substep's measured kick unless
 # that kick differs from the free forces' acceleration by more than IMPACT_RATIO times it
 # plus IMPACT_FLOOR (m/s^2): then it was an impact at a length limit, not a force.
@@ -297,40 +287,35 @@ class World:
     pressures ``(n, 2)`` in Pa. ``external_force`` (N, at the apex) is held over a step.
     """
 
-    def __init__(self, scene: Scene, *, taut_margin: float = TAUT_MARGIN) -> None:
+    def __init__(self, scene: Scene, *, taut_margin: float = TAUT_MARGIN, tables: TrussTables | None = None
+                 ) -> None:
+        """``tables``: the scene's truss tables (``sim.truss.truss_tables``), built here if None."""
         self.scene = scene
-        self.members = np.array([m.nodes for m in scene.apams], dtype=int)
-        self._member_nodes = [tuple(m.nodes) for m in scene.apams]  # scalar hot path
-        self.rigid = np.array([m.nodes for m in scene.rigid_members], dtype=int).reshape(-1, 2)
-        self.free = scene.free_nodes
         self.taut_margin = taut_margin
-        self.member_models = tuple(member_model(apam, taut_margin) for apam in scene.apam_models)
-        self.min_lengths = np.array([m.actuator.min_length for m in scene.apams])
-        self.max_lengths = np.array([m.actuator.max_length for m in scene.apams])
-        self.damping = np.array([m.actuator.damping for m in scene.apams])
-        self.masses = np.array([node.mass for node in scene.nodes])
-        self.inverse_masses = np.array([0.0 if node.fixed else 1.0 / node.mass
-                                        for node in scene.nodes])
-        self.guides = tuple(
-            (i, np.array(node.guide)) for i, node in enumerate(scene.nodes) if node.guide
-        )
+        self.tables = t = truss_tables(scene, taut_margin) if tables is None else tables
+        self.members, self.rigid, self.free = t.members, t.rigid, t.free
+        self.member_models = t.member_models
+        self.min_lengths, self.max_lengths, self.damping = t.min_lengths, t.max_lengths, t.damping
+        self.masses, self.inverse_masses, self.guides = t.masses, t.inverse_masses, t.guides
         self.pressures = np.zeros((len(scene.apams), 2))
         self.external_force = np.zeros(2)
         self._build()
 
     # -- construction ------------------------------------------------------------------
     def _build(self) -> None:
-        """The constant tables (``_build_tables``) and the pymunk space."""
+        """The tables' names World's hot path reads (``_build_tables``) and the pymunk space."""
         self._build_tables()
         self._build_space()
 
     def _build_tables(self) -> None:
-        """The constants of the member forces, the projection and the statics, which
-        depend on the scene alone (``BatchedWorld`` builds these without World's space)."""
-        self._inverse_mass_list = self.inverse_masses.tolist()
-        self._damped = bool(np.any(self.damping > 0))
-        self._damping_couplings()
-        self._limit_tables()
+        """World's names for the truss tables (``sim.truss``) of its member forces, projection
+        and statics (``BatchedWorld`` takes these without World's space)."""
+        t = self.tables
+        self._member_nodes, self._inverse_mass_list, self._damped = t.member_nodes, t.inverse_mass_list, t.damped
+        self._couplings, self._member_table = t.couplings, t.member_table
+        self._limit_table, self._projected, self._guide_of = t.limit_table, t.projected, t.guide_of
+        self._ground_scale, self._ground_table, self._ground_projected = (t.ground_scale, t.ground_table,
+                                                                         t.ground_projected)
 
     def _build_space(self) -> None:
         scene = self.scene
@@ -395,59 +380,6 @@ class World:
         self._kick_step: float | None = None
         self._last_kick: list[tuple[float, float]] | None = [(0.0, 0.0)] * len(self._free_bodies)
 
-
-    def _damping_couplings(self) -> None:
-        """Constants of ``_member_forces``: per member its end nodes, model, damping and
-        ``W_ii`` (the inverse masses of its ends); per member pair sharing a free node,
-        ``W_ij / (n_i . n_j)`` (the shared nodes' inverse masses, signed + when the node is
-        the same end of both)."""
-        w = self._inverse_mass_list
-        ends: list[dict[int, float]] = [{a: -1.0, b: 1.0} for a, b in self._member_nodes]
-        couplings = []
-        for i in range(len(ends)):
-            for j in range(i + 1, len(ends)):
-                weight = sum(ends[i][q] * ends[j][q] * w[q] for q in ends[i] if q in ends[j])
-                if weight != 0.0:
-                    couplings.append((i, j, weight))
-        self._couplings = tuple(couplings)
-        self._member_table = tuple(
-            (a, b, model, c, math.sqrt(c), w[a] + w[b])
-            for (a, b), model, c in zip(self._member_nodes, self.member_models,
-                                        self.damping.tolist(), strict=True))
-
-    def _limit_tables(self) -> None:
-        """Constants of the length limits' projection: per APAM ``(a, b, low, high)``
-        widened by the slack that triggers it (``_member_forces`` checks it), and per
-        length the projection keeps ``(a, b, low, high, precision)``: the APAM limits,
-        then the rigid members at their built length."""
-        stroke = (self.max_lengths - self.min_lengths).tolist()
-        limits = list(zip(self._member_nodes, self.min_lengths.tolist(), self.max_lengths.tolist(), stroke,
-                          strict=True))
-        self._limit_table = tuple((a, b, low - PROJECTION_SLACK * span, high + PROJECTION_SLACK * span)
-                                  for (a, b), low, high, span in limits)
-        positions = [node.position for node in self.scene.nodes]
-        self._projected = tuple(
-            (a, b, low, high, PROJECTION_PRECISION * span) for (a, b), low, high, span in limits
-        ) + tuple(
-            (a, b, length, length, PROJECTION_PRECISION * length)
-            for a, b in self.rigid.tolist()
-            for length in [math.dist(positions[a], positions[b])]
-        )
-        self._guide_of = {i: (float(d[0]), float(d[1])) for i, d in self.guides}
-        # The ground's length scale at each free node: the smallest stroke of the APAMs
-        # there (of all APAMs, for a node that has none), as the limits use the stroke.
-        scale = {}
-        for (a, b), span in zip(self._member_nodes, stroke, strict=True):
-            for node in (a, b):
-                scale[node] = min(scale.get(node, math.inf), span)
-        self._ground_scale = tuple(scale.get(i, min(stroke)) for i in self.free)
-        ground = self.scene.ground
-        self._ground_table = () if ground is None else tuple(
-            (node, ground - PROJECTION_SLACK * span)
-            for node, span in zip(self.free, self._ground_scale, strict=True))
-        self._ground_projected = () if ground is None else tuple(
-            (node, ground, PROJECTION_PRECISION * span)
-            for node, span in zip(self.free, self._ground_scale, strict=True))
 
     def _external_accelerations(self, apex_force: tuple[float, float]) -> list[tuple[float, float]]:
         """Per node, the acceleration of gravity and the apex load (zero for fixed nodes)."""
@@ -646,8 +578,7 @@ class World:
 
     def gravity_forces(self) -> np.ndarray:
         """(N, 2) weight of every node (N); zero without gravity."""
-        g = np.zeros(2) if self.scene.gravity is None else np.array(self.scene.gravity)
-        return self.masses[:, None] * g
+        return self.tables.gravity_forces()
 
     def contacts(self) -> Contacts:
         """The length limits and ground contacts that hold the truss at the current state.
@@ -771,105 +702,20 @@ class World:
 
     def _step_bounds(self, command: np.ndarray | None, positions: list, pressures: np.ndarray | None = None
                      ) -> tuple[list[float], list[float], list[tuple[float, float, float]]]:
-        """Per member: bounds over the next step (from ``pressures``, default the world's) on
-        |tension| and on |stiffness| + |T| / L, and (L, unit vector) now. Scalar code:
-        these run at every adaptive chunk, on a handful of members, where numpy's
-        per-call cost would dominate.
-
-        Tension is ``-p_in A + g dV/dl`` and stiffness ``g d2V/dl2 / cells`` with
-        ``g = min(p_in - p_out, 0)``; the chambers move monotonically from their pressures
-        toward the command, so |p_in| and |g| are bounded by the corners of that box.
-        """
-        now = (self.pressures if pressures is None else np.asarray(pressures, dtype=float)).tolist()
-        target = now if command is None else np.asarray(command, dtype=float).tolist()
-        tensions, stiffnesses, geometry = [], [], []
-        for (a, b), model, (p_in, p_out), (c_in, c_out) in zip(
-                self._member_nodes, self.member_models, now, target, strict=True):
-            dx, dy = positions[b][0] - positions[a][0], positions[b][1] - positions[a][1]
-            L = math.hypot(dx, dy)
-            cells = model.apam.cells
-            gap = min(min(p_in, c_in) - max(p_out, c_out), 0.0)
-            slope, curvature = model.cell_slope(L / cells)
-            tension = max(abs(p_in), abs(c_in)) * model._area + abs(gap * slope)
-            tensions.append(tension)
-            stiffnesses.append(abs(gap * curvature) / cells + tension / max(L, 1e-9))
-            geometry.append((L, dx / L, dy / L) if L > 0 else (0.0, 0.0, 0.0))
-        return tensions, stiffnesses, geometry
-
-    def _omega_bound(self, bounds: tuple[list[float], list[float], list[tuple[float, float, float]]],
-                     positions: list) -> float:
-        """A bound on the largest natural frequency (rad/s), from ``_step_bounds`` at
-        ``positions``.
-
-        Each member's tangent stiffness on its end is ``k u u^T + (T / L)(I - u u^T)``
-        with ``|k| <= K`` and ``|T| / L <= G`` (the bounds), so it lies between ``-B`` and
-        ``B`` for ``B = K u u^T + G (I - u u^T)``, and so does the assembled matrix (each
-        member's incidence pattern is positive semidefinite): ``omega_max^2 <= lambda_max
-        (M^-1/2 B M^-1/2)`` over the free nodes. One free node: the 2x2 eigenvalue in
-        closed form (no numpy on a handful of numbers); more: ``eigvalsh``. Over random
-        states it is 1.6x to 1.9x (median per scene) below the Gershgorin row sums
-        ``2 (K + G) / m`` it replaced and within 7 % of the largest frequency at the
-        step's pressures (tests/test_stress.py).
-        """
-        tensions, stiffnesses, geometry = bounds
-        if len(self.free) == 1:
-            node = self.free[0]
-            xx = xy = yy = 0.0
-            for (a, b), tension, stiffness, (length, ux, uy) in zip(self._member_nodes, tensions, stiffnesses,
-                                                                    geometry, strict=True):
-                if node not in (a, b):
-                    continue
-                geometric = tension / max(length, 1e-9)
-                axial = stiffness - geometric  # _step_bounds sums the two
-                xx += geometric + (axial - geometric) * ux * ux
-                xy += (axial - geometric) * ux * uy
-                yy += geometric + (axial - geometric) * uy * uy
-            inverse_mass = self._inverse_mass_list[node]
-            half_trace, half_gap = (xx + yy) / 2, (xx - yy) / 2
-            return math.sqrt(max(inverse_mass * (half_trace + math.hypot(half_gap, xy)), 0.0))
-        # the statics assembly, with the bounds K as axial stiffness and |T| as tension (T / L = G)
-        geometric = np.array(tensions) / np.maximum([length for length, _, _ in geometry], 1e-9)
-        matrix = stiffness_matrix(np.asarray(positions, dtype=float), self.members, self.free,
-                                  np.array(stiffnesses) - geometric, np.array(tensions))
-        scale = np.sqrt(np.repeat(self.inverse_masses[list(self.free)], 2))
-        return math.sqrt(max(float(np.linalg.eigvalsh(scale[:, None] * matrix * scale[None, :])[-1]), 0.0))
-
-    def _stable_substep(self, bounds: tuple[list[float], list[float], list[tuple[float, float, float]]],
-                        omega: float) -> float:
-        """Largest substep (s) the scheme is stable for, given the step's bounds
-        (``_step_bounds``).
-
-        Undamped, the leapfrog is stable for ``h omega < 2``; overdamped (``c h / m >>
-        1``, where the damping is integrated exactly), a node creeps at ``F / c``, which
-        is forward Euler on ``c x' = -k x``, stable for ``h k / c < 2``. omega is bounded
-        above (``_omega_bound``, at the step's worst pressures), k / c by node sums; each
-        limit is taken at ``STABLE_FRACTION`` of 2. ``omega``: ``_omega_bound`` of the same
-        bounds.
-        """
-        stiffnesses = bounds[1]
-        rate = [0.0] * len(self.scene.nodes)
-        damping = [math.inf] * len(self.scene.nodes)
-        for (a, b), k, c in zip(self._member_nodes, stiffnesses, self.damping.tolist(),
-                                strict=True):
-            for node in (a, b):
-                rate[node] += 2 * k
-                damping[node] = min(damping[node], c)
-        creep = max(rate[i] / damping[i] if damping[i] > 0 else
-                    (math.inf if rate[i] > 0 else 0.0) for i in self.free)
-        limit = 2 * STABLE_FRACTION
-        return max(limit / max(omega, 1e-300), limit / max(creep, 1e-300))
+        """``stability.step_bounds`` from ``pressures`` (default: the world's)."""
+        return step_bounds(self.tables, command, positions, self.pressures if pressures is None else pressures)
 
     def stable_substep_from(self, command: np.ndarray | None, positions: list,
                             pressures: np.ndarray | None = None) -> float:
-        """``_stable_substep`` for the step from ``positions`` and ``pressures`` (default:
-        the world's) toward ``command``."""
-        bounds = self._step_bounds(command, positions, pressures)
-        return self._stable_substep(bounds, self._omega_bound(bounds, positions))
+        """``stability.stable_substep_from`` for the step from ``positions`` and
+        ``pressures`` (default: the world's) toward ``command``."""
+        return stable_substep_from(self.tables, command, positions,
+                                   self.pressures if pressures is None else pressures)
 
     def omega_max(self, command: np.ndarray | None = None) -> float:
         """Bound on the largest natural frequency (rad/s) over the next step."""
         positions = self._node_states()[0]
-        return self._omega_bound(self._step_bounds(command, positions), positions)
+        return omega_bound(self.tables, self._step_bounds(command, positions), positions)
 
     def substep_length(self, command: np.ndarray | None = None, span: float | None = None
                        ) -> float:
@@ -887,13 +733,13 @@ class World:
 
     def _substep_lengths(self, command: np.ndarray | None, span: float | None
                          ) -> tuple[float, float]:
-        """``substep_length``, and the largest stable substep (``_stable_substep``)."""
+        """``substep_length``, and the largest stable substep (``stability.stable_substep``)."""
         span = self.scene.time_step if span is None else span
         positions, velocities = self._node_states()
         bounds = self._step_bounds(command, positions)
         tensions, _, geometry = bounds
-        omega = self._omega_bound(bounds, positions)
-        stable = self._stable_substep(bounds, omega)
+        omega = omega_bound(self.tables, bounds, positions)
+        stable = stable_substep(self.tables, bounds, omega)
         h = STABILITY_MARGIN / max(omega, 1e-12)
         inverse_mass = self.inverse_masses.tolist()
         kicks = None

@@ -69,6 +69,7 @@ def test_batched_apex_stiffness_is_the_worlds(scene):
     env = ApamEnv(scene)
     count = 16
     batch = BatchWorld(env.scene, count)
+    statics_world = World(env.scene, tables=batch.tables)  # World's Python statics on the batch's tables
     batch.set_state(np.arange(count), *start_state(env, count))
     rng = np.random.default_rng(5)
     mechanisms = 0
@@ -81,7 +82,7 @@ def test_batched_apex_stiffness_is_the_worlds(scene):
         directions = np.column_stack([np.cos(angle), np.sin(angle)])
         stiffness = batch.apex_stiffness(directions)
         for k in range(count):
-            expected = batch.template.apex_stiffness_at(batch.positions[k], batch.pressures[k],
+            expected = statics_world.apex_stiffness_at(batch.positions[k], batch.pressures[k],
                                                         batch.load[k], directions[k])
             if np.isinf(expected):
                 assert stiffness[k] == expected
@@ -125,7 +126,7 @@ def test_scene_omega_bound_bounds_the_stiffest_state(scene):
     bound = scene_omega_bound(env.scene, batch.member_models, env.pneumatics.lower, env.pneumatics.upper)
     from apam_gym.model.statics import stiffness_matrix
     free = list(env.scene.free_nodes)
-    masses = np.repeat(batch.template.masses[free], 2)
+    masses = np.repeat(batch.tables.masses[free], 2)
     largest = 0.0
     rng = np.random.default_rng(0)
     fixed = [i for i, node in enumerate(env.scene.nodes) if node.fixed]

@@ -1,0 +1,126 @@
+"""The tables a scene's truss compiles to, built once, in one place (``truss_tables``):
+its members and their models, masses, limits, guides, ground, and the constants of the
+exact damping and of the projection onto the limits. ``World`` and ``BatchWorld`` (and
+through it the single env's ``BatchedWorld``) are built from them; the stability bound
+(``sim.stability``) reads them."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from apam_gym.model.member_model import TAUT_MARGIN, MemberModel, member_model
+from apam_gym.scene import Scene
+
+__all__ = ["PROJECTION_PRECISION", "PROJECTION_SLACK", "TrussTables", "truss_tables"]
+
+# A member found beyond a length limit by more than this fraction of its stroke at the
+# start of a substep (the overshoot world.MOTION_FRACTION aims at, so never in a
+# well-resolved step) has its nodes projected back onto the limit after the substep:
+# pymunk's velocity-level joints let a member pass a limit by one substep's motion at an
+# impact, drift outward while it swings around a node fast, and give back a penetration
+# only at their bias rate (50/s). Where the substeps cannot resolve a contact (the
+# max_substeps cap, or a fixed count), the projection keeps the limit, as the reference
+# does at every contact. PROJECTION_ITERATIONS Gauss-Seidel sweeps over the APAM limits
+# and the rigid members reach PROJECTION_PRECISION of the stroke.
+PROJECTION_SLACK = 2e-4
+PROJECTION_PRECISION = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class TrussTables:
+    """A scene's truss as the simulation steps it (``truss_tables`` builds it).
+
+    Arrays over the APAMs (n), the rigid members, the nodes; tuples where scalar code
+    (World's callbacks, the stability bound) reads them entry by entry."""
+
+    scene: Scene
+    taut_margin: float
+    members: np.ndarray  # (n, 2) int: every APAM's end nodes
+    member_nodes: tuple[tuple[int, int], ...]  # the same, as tuples (scalar code)
+    rigid: np.ndarray  # (r, 2) int: every rigid member's end nodes
+    free: tuple[int, ...]  # the free nodes
+    member_models: tuple[MemberModel, ...]  # every APAM's tabulated model (alike APAMs share one)
+    min_lengths: np.ndarray  # (n,) m
+    max_lengths: np.ndarray
+    damping: np.ndarray  # (n,) N s/m
+    masses: np.ndarray  # (nodes,) kg
+    inverse_masses: np.ndarray  # (nodes,) 1/kg, 0 for a fixed node
+    inverse_mass_list: tuple[float, ...]
+    guides: tuple[tuple[int, np.ndarray], ...]  # (node, unit direction) of every guided node
+    guide_of: dict[int, tuple[float, float]]  # the same, by node
+    damped: bool  # any member damping
+    couplings: tuple[tuple[int, int, float], ...]  # (i, j, W_ij / (n_i . n_j)) of members sharing a free node
+    member_table: tuple[tuple, ...]  # per APAM (a, b, model, damping, sqrt(damping), W_ii)
+    limit_table: tuple[tuple[int, int, float, float], ...]  # per APAM (a, b, low, high) widened by the slack
+    projected: tuple[tuple[int, int, float, float, float], ...]  # (a, b, low, high, precision): APAMs, rigid
+    ground_scale: tuple[float, ...]  # per free node: the smallest stroke of its APAMs
+    ground_table: tuple[tuple[int, float], ...]  # (node, ground - slack) of every free node (none without)
+    ground_projected: tuple[tuple[int, float, float], ...]  # (node, ground, precision)
+
+    def gravity_forces(self) -> np.ndarray:
+        """(nodes, 2) weight of every node (N); zero without gravity."""
+        g = np.zeros(2) if self.scene.gravity is None else np.array(self.scene.gravity)
+        return self.masses[:, None] * g
+
+
+def truss_tables(scene: Scene, taut_margin: float = TAUT_MARGIN) -> TrussTables:
+    """The tables of ``scene``'s truss, its member models tabulated at ``taut_margin``."""
+    members = np.array([m.nodes for m in scene.apams], dtype=int)
+    member_nodes = tuple(tuple(m.nodes) for m in scene.apams)
+    rigid = np.array([m.nodes for m in scene.rigid_members], dtype=int).reshape(-1, 2)
+    free = scene.free_nodes
+    member_models = tuple(member_model(apam, taut_margin) for apam in scene.apam_models)
+    min_lengths = np.array([m.actuator.min_length for m in scene.apams])
+    max_lengths = np.array([m.actuator.max_length for m in scene.apams])
+    damping = np.array([m.actuator.damping for m in scene.apams])
+    masses = np.array([node.mass for node in scene.nodes])
+    inverse_masses = np.array([0.0 if node.fixed else 1.0 / node.mass for node in scene.nodes])
+    guides = tuple((i, np.array(node.guide)) for i, node in enumerate(scene.nodes) if node.guide)
+    w = inverse_masses.tolist()
+    # the exact damping's constants: per member pair sharing a free node W_ij / (n_i . n_j)
+    # (the shared nodes' inverse masses, signed + when the node is the same end of both)
+    ends: list[dict[int, float]] = [{a: -1.0, b: 1.0} for a, b in member_nodes]
+    couplings = []
+    for i in range(len(ends)):
+        for j in range(i + 1, len(ends)):
+            weight = sum(ends[i][q] * ends[j][q] * w[q] for q in ends[i] if q in ends[j])
+            if weight != 0.0:
+                couplings.append((i, j, weight))
+    member_table = tuple((a, b, model, c, math.sqrt(c), w[a] + w[b])
+                         for (a, b), model, c in zip(member_nodes, member_models, damping.tolist(), strict=True))
+    # the projection's: per APAM its limits widened by the slack that triggers it, and per
+    # length the projection keeps (the APAM limits, then the rigid members at their built length)
+    stroke = (max_lengths - min_lengths).tolist()
+    limits = list(zip(member_nodes, min_lengths.tolist(), max_lengths.tolist(), stroke, strict=True))
+    limit_table = tuple((a, b, low - PROJECTION_SLACK * span, high + PROJECTION_SLACK * span)
+                        for (a, b), low, high, span in limits)
+    positions = [node.position for node in scene.nodes]
+    projected = tuple(
+        (a, b, low, high, PROJECTION_PRECISION * span) for (a, b), low, high, span in limits
+    ) + tuple(
+        (a, b, length, length, PROJECTION_PRECISION * length)
+        for a, b in rigid.tolist()
+        for length in [math.dist(positions[a], positions[b])]
+    )
+    # the ground's length scale at each free node: the smallest stroke of the APAMs there
+    # (of all APAMs, for a node that has none), as the limits use the stroke
+    scale: dict[int, float] = {}
+    for (a, b), span in zip(member_nodes, stroke, strict=True):
+        for node in (a, b):
+            scale[node] = min(scale.get(node, math.inf), span)
+    ground_scale = tuple(scale.get(i, min(stroke)) for i in free)
+    ground = scene.ground
+    ground_table = () if ground is None else tuple(
+        (node, ground - PROJECTION_SLACK * span) for node, span in zip(free, ground_scale, strict=True))
+    ground_projected = () if ground is None else tuple(
+        (node, ground, PROJECTION_PRECISION * span) for node, span in zip(free, ground_scale, strict=True))
+    return TrussTables(
+        scene=scene, taut_margin=taut_margin, members=members, member_nodes=member_nodes, rigid=rigid, free=free,
+        member_models=member_models, min_lengths=min_lengths, max_lengths=max_lengths, damping=damping,
+        masses=masses, inverse_masses=inverse_masses, inverse_mass_list=tuple(w), guides=guides,
+        guide_of={i: (float(d[0]), float(d[1])) for i, d in guides}, damped=bool(np.any(damping > 0)),
+        couplings=tuple(couplings), member_table=member_table, limit_table=limit_table, projected=projected,
+        ground_scale=ground_scale, ground_table=ground_table, ground_projected=ground_projected)
