@@ -43,8 +43,6 @@ markdown_extensions:
   - pymdownx.highlight:
       anchor_linenums: false
   - pymdownx.inlinehilite
-  - pymdownx.arithmatex:
-      generic: true
 
 plugins:
   - search
