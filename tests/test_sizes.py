@@ -18,7 +18,6 @@ MAX_FUNCTION_LINES = 150
 # violation in any other module fails the test, and so does an entry here that has none.
 PENDING = {
     "apam_gym/sim/apex_stiffness.py",
-    "apam_gym/sim/batch_world.py",
     "apam_gym/sim/substep_kernels.py",
     "apam_gym/sim/world.py",
 }

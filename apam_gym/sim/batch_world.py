@@ -24,7 +24,6 @@ truss's own origin.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pymunk
@@ -38,14 +37,13 @@ from apam_gym.sim.chipmunk import state as pymunk_state
 from apam_gym.sim.joint_table import ground_joint, limit_joints
 from apam_gym.sim.stability import scene_omega_bound, stable_substep_from
 from apam_gym.sim.substep_kernels import (
-    MODEL_FIELDS,
     ForceArguments,
     member_lengths,
     model_tensions,
     truss_checks,
 )
 from apam_gym.sim.substep_loop import _finish_step, _read_trusses, _substeps
-from apam_gym.sim.truss import PROJECTION_SLACK, TrussTables, truss_tables
+from apam_gym.sim.truss import PROJECTION_SLACK, TrussTables, kernel_tables, truss_tables
 from apam_gym.sim.world import (
     CONTACT_FRACTION,
     IMPACT_FLOOR,
@@ -90,64 +88,6 @@ TRUSS_SPACING = 2.0
 # bound); a use moves a scene to the end of the dict's order.
 _DEFAULT_SUBSTEPS: dict[tuple[Scene, float], int] = {}
 _DEFAULT_SUBSTEPS_KEPT = 64
-
-
-@dataclass(frozen=True)
-class _SubstepConstants:
-    """A scene's constants as ``substep``'s compiled functions take them (arrays)."""
-
-    member_a: np.ndarray  # (n,) end nodes of every APAM
-    member_b: np.ndarray
-    member_group: np.ndarray  # (n,) row of its MemberModel in the model tables
-    model_scalars: np.ndarray  # (models, len(MODEL_FIELDS))
-    model_values: np.ndarray  # (models, intervals + 1) dV/dl table
-    model_tangents: np.ndarray
-    limit_a: np.ndarray  # (limits,) the projected lengths: APAMs, then rigid members
-    limit_b: np.ndarray
-    limit_low: np.ndarray
-    limit_high: np.ndarray
-    limit_precision: np.ndarray
-    guides: np.ndarray  # (nodes, 2) a guided node's unit direction (zero elsewhere)
-    guided: np.ndarray  # (nodes,) bool
-    ground_nodes: np.ndarray  # (F or 0,) the ground's projection
-    ground_heights: np.ndarray
-    ground_precision: np.ndarray
-    rigid_a: np.ndarray  # (rigid,) end nodes of every rigid member
-    rigid_b: np.ndarray
-    guide_nodes: np.ndarray  # (guides,) in World.guides' order
-    guide_directions: np.ndarray  # (guides, 2) their unit directions
-    weights: np.ndarray  # (F, 2) every free node's weight (N)
-    has_ground: bool
-    ground_height: float  # (m; 0 without a ground)
-
-
-def _substep_constants(tables: TrussTables, models: list, member_group: np.ndarray) -> _SubstepConstants:
-    """The truss ``tables``' members, models, limits, guides and ground packed for the
-    compiled kernels (``substep_kernels``)."""
-    world = tables
-    scalars = [model.kernel_scalars for model in models]
-    assert len(scalars[0]) == len(MODEL_FIELDS)
-    limits = np.array([limit[:2] for limit in world.projected], dtype=np.int64).reshape(-1, 2)
-    bounds = np.array([limit[2:] for limit in world.projected], dtype=float).reshape(-1, 3)
-    guides = np.zeros((len(world.scene.nodes), 2))
-    guided = np.zeros(len(world.scene.nodes), dtype=bool)
-    for node, direction in world.guide_of.items():
-        guides[node], guided[node] = direction, True
-    ground = np.array(world.ground_projected, dtype=float).reshape(-1, 3)
-    return _SubstepConstants(
-        member_a=world.members[:, 0].astype(np.int64), member_b=world.members[:, 1].astype(np.int64),
-        member_group=member_group, model_scalars=np.array(scalars, dtype=float),
-        model_values=np.array([model.kernel_values for model in models]),
-        model_tangents=np.array([model.kernel_tangents for model in models]),
-        limit_a=limits[:, 0].copy(), limit_b=limits[:, 1].copy(), limit_low=bounds[:, 0].copy(),
-        limit_high=bounds[:, 1].copy(), limit_precision=bounds[:, 2].copy(), guides=guides, guided=guided,
-        ground_nodes=ground[:, 0].astype(np.int64), ground_heights=ground[:, 1].copy(),
-        ground_precision=ground[:, 2].copy(), rigid_a=world.rigid[:, 0].astype(np.int64),
-        rigid_b=world.rigid[:, 1].astype(np.int64),
-        guide_nodes=np.array([node for node, _ in world.guides], dtype=np.int64),
-        guide_directions=np.array([direction for _, direction in world.guides], dtype=float).reshape(-1, 2),
-        weights=world.gravity_forces()[np.asarray(world.free, dtype=int)], has_ground=world.scene.ground is not None,
-        ground_height=0.0 if world.scene.ground is None else float(world.scene.ground))
 
 
 class BatchWorld:
@@ -232,15 +172,8 @@ class BatchWorld:
                               else self.scene.ground - PROJECTION_SLACK * np.array(t.ground_scale))
 
     def _build_models(self) -> None:
-        """Members grouped by their MemberModel (one group when all APAMs are alike)."""
-        groups: dict[int, tuple] = {}
-        for i, model in enumerate(self.member_models):
-            groups.setdefault(id(model), (model, []))[1].append(i)
-        self._model_groups = tuple((model, np.array(index)) for model, index in groups.values())
-        member_group = np.zeros(len(self.members), dtype=np.int64)
-        for group, (_, index) in enumerate(self._model_groups):
-            member_group[index] = group
-        self._kernel = _substep_constants(self.tables, [model for model, _ in self._model_groups], member_group)
+        """The truss's tables as the compiled kernels take them (``sim.truss.kernel_tables``)."""
+        self._kernel = kernel_tables(self.tables)
 
     def _build_force_arguments(self) -> None:
         """``substep.member_forces``'s arguments that stay the same objects for the batch's

@@ -157,7 +157,7 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
     taken on every array: at one truss that cost more than the forces). Writes
     into ``projected`` (bodies, 2) every free node's position at
     the end of the substep (pymunk moves none after this call), projected onto the limits
-    (``_project_truss``) where its truss overshot: the caller writes them back after the
+    (``project_onto_limits``) where its truss overshot: the caller writes them back after the
     substep when any truss did. ``landed`` (bodies,) marks the nodes found below the
     ground's slack, which the caller projects onto it with no motion into it left
     (``batch_world._substeps``). ``free_of`` (nodes,) is every node's index
@@ -226,7 +226,7 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
         for node in range(nodes):
             X[node, 0], X[node, 1] = positions[k, node, 0], positions[k, node, 1]
         if beyond:
-            _project_truss(X, limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides,
+            project_onto_limits(X, limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides,
                            guided, ground_nodes, ground_heights, ground_precision, projection_iterations)
         for j in range(F):
             r = k * F + j
@@ -360,7 +360,7 @@ def _times_s(h, damping, root_damping, w_diagonal, pair_i, pair_j, W, v, result)
 
 
 @njit(cache=True, error_model="numpy")
-def _project_truss(X, limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides, guided,
+def project_onto_limits(X, limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides, guided,
                    ground_nodes, ground_heights, ground_precision, iterations):
     """``World._project_onto_limits`` on one truss's node positions ``X`` (nodes, 2), in
     place: Gauss-Seidel sweeps of mass-weighted projections of every limited length

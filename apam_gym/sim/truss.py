@@ -13,8 +13,9 @@ import numpy as np
 
 from apam_gym.model.member_model import TAUT_MARGIN, MemberModel, member_model
 from apam_gym.scene import Scene
+from apam_gym.sim.substep_kernels import MODEL_FIELDS
 
-__all__ = ["PROJECTION_PRECISION", "PROJECTION_SLACK", "TrussTables", "truss_tables"]
+__all__ = ["PROJECTION_PRECISION", "PROJECTION_SLACK", "KernelTables", "TrussTables", "kernel_tables", "truss_tables"]
 
 # A member found beyond a length limit by more than this fraction of its stroke at the
 # start of a substep (the overshoot world.MOTION_FRACTION aims at, so never in a
@@ -124,3 +125,69 @@ def truss_tables(scene: Scene, taut_margin: float = TAUT_MARGIN) -> TrussTables:
         guide_of={i: (float(d[0]), float(d[1])) for i, d in guides}, damped=bool(np.any(damping > 0)),
         couplings=tuple(couplings), member_table=member_table, limit_table=limit_table, projected=projected,
         ground_scale=ground_scale, ground_table=ground_table, ground_projected=ground_projected)
+
+
+@dataclass(frozen=True)
+class KernelTables:
+    """A truss's tables as the compiled kernels take them (arrays; ``kernel_tables``)."""
+
+    member_a: np.ndarray  # (n,) end nodes of every APAM
+    member_b: np.ndarray
+    member_group: np.ndarray  # (n,) row of its MemberModel in the model tables
+    model_scalars: np.ndarray  # (models, len(MODEL_FIELDS))
+    model_values: np.ndarray  # (models, intervals + 1) dV/dl table
+    model_tangents: np.ndarray
+    limit_a: np.ndarray  # (limits,) the projected lengths: APAMs, then rigid members
+    limit_b: np.ndarray
+    limit_low: np.ndarray
+    limit_high: np.ndarray
+    limit_precision: np.ndarray
+    guides: np.ndarray  # (nodes, 2) a guided node's unit direction (zero elsewhere)
+    guided: np.ndarray  # (nodes,) bool
+    ground_nodes: np.ndarray  # (F or 0,) the ground's projection
+    ground_heights: np.ndarray
+    ground_precision: np.ndarray
+    rigid_a: np.ndarray  # (rigid,) end nodes of every rigid member
+    rigid_b: np.ndarray
+    guide_nodes: np.ndarray  # (guides,) in World.guides' order
+    guide_directions: np.ndarray  # (guides, 2) their unit directions
+    weights: np.ndarray  # (F, 2) every free node's weight (N)
+    has_ground: bool
+    ground_height: float  # (m; 0 without a ground)
+
+
+def kernel_tables(tables: TrussTables) -> KernelTables:
+    """The truss ``tables``' members, models, limits, guides and ground packed for the
+    compiled kernels (``substep_kernels``, ``apex_stiffness``), the members grouped by their
+    MemberModel (one group when all APAMs are alike)."""
+    world = tables
+    groups: dict[int, tuple] = {}
+    for i, model in enumerate(tables.member_models):
+        groups.setdefault(id(model), (model, []))[1].append(i)
+    models = [model for model, _ in groups.values()]
+    member_group = np.zeros(len(tables.members), dtype=np.int64)
+    for group, (_, index) in enumerate(groups.values()):
+        member_group[np.array(index)] = group
+    scalars = [model.kernel_scalars for model in models]
+    assert len(scalars[0]) == len(MODEL_FIELDS)
+    limits = np.array([limit[:2] for limit in world.projected], dtype=np.int64).reshape(-1, 2)
+    bounds = np.array([limit[2:] for limit in world.projected], dtype=float).reshape(-1, 3)
+    guides = np.zeros((len(world.scene.nodes), 2))
+    guided = np.zeros(len(world.scene.nodes), dtype=bool)
+    for node, direction in world.guide_of.items():
+        guides[node], guided[node] = direction, True
+    ground = np.array(world.ground_projected, dtype=float).reshape(-1, 3)
+    return KernelTables(
+        member_a=world.members[:, 0].astype(np.int64), member_b=world.members[:, 1].astype(np.int64),
+        member_group=member_group, model_scalars=np.array(scalars, dtype=float),
+        model_values=np.array([model.kernel_values for model in models]),
+        model_tangents=np.array([model.kernel_tangents for model in models]),
+        limit_a=limits[:, 0].copy(), limit_b=limits[:, 1].copy(), limit_low=bounds[:, 0].copy(),
+        limit_high=bounds[:, 1].copy(), limit_precision=bounds[:, 2].copy(), guides=guides, guided=guided,
+        ground_nodes=ground[:, 0].astype(np.int64), ground_heights=ground[:, 1].copy(),
+        ground_precision=ground[:, 2].copy(), rigid_a=world.rigid[:, 0].astype(np.int64),
+        rigid_b=world.rigid[:, 1].astype(np.int64),
+        guide_nodes=np.array([node for node, _ in world.guides], dtype=np.int64),
+        guide_directions=np.array([direction for _, direction in world.guides], dtype=float).reshape(-1, 2),
+        weights=world.gravity_forces()[np.asarray(world.free, dtype=int)], has_ground=world.scene.ground is not None,
+        ground_height=0.0 if world.scene.ground is None else float(world.scene.ground))

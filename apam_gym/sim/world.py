@@ -65,8 +65,9 @@ from apam_gym.model.statics import apex_stiffness, constraint_matrix, jacobian, 
 from apam_gym.scene import Scene
 from apam_gym.sim.chipmunk import state as pymunk_state
 from apam_gym.sim.stability import omega_bound, stable_substep, stable_substep_from, step_bounds
+from apam_gym.sim.substep_kernels import kick_was_impact, project_onto_limits
 from apam_gym.sim.substep_kernels import phi_chi as _phi_chi
-from apam_gym.sim.truss import PROJECTION_SLACK, TrussTables, truss_tables
+from apam_gym.sim.truss import PROJECTION_SLACK, TrussTables, kernel_tables, truss_tables
 
 # MemberModel, member_model and TAUT_MARGIN live in apam_gym.model.member_model (pure numpy)
 __all__ = ["TAUT_MARGIN", "Contacts", "MemberModel", "StepReport", "World", "add_ground", "exponential_damping",
@@ -316,6 +317,8 @@ class World:
         self._limit_table, self._projected, self._guide_of = t.limit_table, t.projected, t.guide_of
         self._ground_scale, self._ground_table, self._ground_projected = (t.ground_scale, t.ground_table,
                                                                          t.ground_projected)
+        # the compiled kernels' tables: the projection and the impact test are the batch's
+        self._kernel, self._free_nodes = kernel_tables(t), np.array(self.free, dtype=np.int64)
 
     def _build_space(self) -> None:
         scene = self.scene
@@ -513,7 +516,8 @@ class World:
                               "_substep_length", "_substep_accelerations", "_couplings",
                               "_member_table", "_inverse_mass_list", "_damped",
                               "_limit_table", "_projected", "_guide_of", "_overshoot",
-                              "_previous", "_ground_scale", "_ground_table", "_ground_projected")}
+                              "_previous", "_ground_scale", "_ground_table", "_ground_projected", "_kernel",
+                              "_free_nodes")}
         state["_leapfrog"] = (self._kick_step, self._last_kick, self._previous)
         state["_node_state"] = (self.positions(), self.velocities())
         # what pymunk carries between steps beyond positions and velocities: the joints'
@@ -889,54 +893,18 @@ class World:
 
     def _project_onto_limits(self) -> None:
         """Move the free nodes back onto the APAM length limits (rigid members onto their
-        lengths, nodes up onto the ground): Gauss-Seidel sweeps of mass-weighted
-        projections, a guided node moving along its guide only. Velocities are left to the
+        lengths, nodes up onto the ground): the batch's projection
+        (``substep_kernels.project_onto_limits``: Gauss-Seidel sweeps of mass-weighted
+        projections, a guided node moving along its guide only). Velocities are left to the
         joints and contacts, which have already stopped the motion into the limit in the
         substep that found it."""
         self._overshoot = False
-        positions = [list(p) for p in self._node_states()[0]]
-        inverse_mass = self._inverse_mass_list
-        guide_of = self._guide_of
-        for _ in range(PROJECTION_ITERATIONS):
-            worst = 0.0
-            for a, b, low, high, precision in self._projected:
-                pa, pb = positions[a], positions[b]
-                dx, dy = pb[0] - pa[0], pb[1] - pa[1]
-                L = math.hypot(dx, dy)
-                excess = L - high if L > high else (L - low if L < low else 0.0)
-                if abs(excess) <= precision or L == 0:
-                    continue
-                worst = max(worst, abs(excess) - precision)
-                ux, uy = dx / L, dy / L
-                # gradients of L: -u at a, +u at b; along the guide for a guided node
-                gradients = []
-                for node, sign in ((a, -1.0), (b, 1.0)):
-                    gx, gy = sign * ux, sign * uy
-                    if node in guide_of:
-                        d = guide_of[node]
-                        along = gx * d[0] + gy * d[1]
-                        gx, gy = along * d[0], along * d[1]
-                    gradients.append((node, gx, gy))
-                weight = sum(inverse_mass[n] * (gx * gx + gy * gy) for n, gx, gy in gradients)
-                if weight <= 0:
-                    continue
-                for node, gx, gy in gradients:
-                    step = -excess * inverse_mass[node] / weight
-                    positions[node][0] += step * gx
-                    positions[node][1] += step * gy
-            for node, ground, precision in self._ground_projected:
-                excess = positions[node][1] - ground
-                if excess >= -precision:
-                    continue
-                worst = max(worst, -excess - precision)
-                gx, gy = guide_of.get(node, (0.0, 1.0))  # up, or along the guide
-                if gy == 0.0:
-                    continue
-                positions[node][0] -= excess * gx / gy
-                positions[node][1] -= excess
-            if worst == 0.0:
-                break
-        for body, node in zip(self._bodies, positions, strict=True):
+        positions = np.array(self._node_states()[0], dtype=float)
+        k = self._kernel
+        project_onto_limits(positions, k.limit_a, k.limit_b, k.limit_low, k.limit_high, k.limit_precision,
+                            self.inverse_masses, k.guides, k.guided, k.ground_nodes, k.ground_heights,
+                            k.ground_precision, PROJECTION_ITERATIONS)
+        for body, node in zip(self._bodies, positions.tolist(), strict=True):
             if body is not None:
                 body.position = (node[0], node[1])
 
@@ -958,29 +926,18 @@ class World:
         ``IMPACT_FLOOR`` gives in one substep.
         """
         positions, _ = self._node_states()
-        kicks = [(0.0, 0.0)] * len(positions)
+        kicks = np.zeros((len(positions), 2))
         for node, body, (bx, by) in zip(self.free, self._free_bodies, before, strict=True):
             vx, vy = body.velocity
-            kicks[node] = (vx - bx, vy - by)
+            kicks[node] = vx - bx, vy - by
         gravity = 0.0 if self.scene.gravity is None else math.hypot(*self.scene.gravity)
         landing = h * (IMPACT_RATIO * gravity + IMPACT_FLOOR)  # m/s in one kick
-        for (a, b), low, high in zip(self._member_nodes, self.min_lengths.tolist(),
-                                     self.max_lengths.tolist(), strict=True):
-            dx, dy = positions[b][0] - positions[a][0], positions[b][1] - positions[a][1]
-            L = math.hypot(dx, dy)
-            if low <= L <= high or L == 0:
-                continue
-            along = (dx * (kicks[b][0] - kicks[a][0]) + dy * (kicks[b][1] - kicks[a][1])) / L
-            if abs(along) > landing:
-                self._last_kick = None
-                return
-        ground = self.scene.ground
-        if ground is not None:
-            for node in self.free:
-                if positions[node][1] <= ground and abs(kicks[node][1]) > landing:
-                    self._last_kick = None
-                    return
-        self._last_kick = [kicks[node] for node in self.free]
+        k = self._kernel
+        if kick_was_impact(np.array(positions, dtype=float), kicks, self._free_nodes, k.member_a, k.member_b,
+                           self.min_lengths, self.max_lengths, k.has_ground, k.ground_height, landing):
+            self._last_kick = None
+        else:
+            self._last_kick = [tuple(kick) for kick in kicks[self._free_nodes].tolist()]
 
     def _shift_velocities(self, fraction: float) -> None:
         """v += fraction * (last kick): re-centre the half-step velocities."""
