@@ -13,7 +13,7 @@ output directory gets ``model.zip``, ``vecnormalize.pkl`` and ``training.json`` 
 command, seed, steps and wall time).
 
 What makes the default task learnable in 1M steps (seed 0, success over 20 seeded
-episodes, the README has the history):
+episodes; docs/controllers.md has the results, CHANGELOG.md the history):
 - a pressure-rate layer, the config's ``vec_env_wrapper``
   ``apam_gym.integrations.sb3.PressureRateVecEnv``. The policy moves a held command, both chambers
   of an APAM together or its gap ``p_out - p_in`` by a factor, and observes it. A zero

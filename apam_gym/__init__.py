@@ -1,9 +1,11 @@
 """apam_gym: Gymnasium environments for compliant truss robots built from APAMs.
 
-Importing the package registers the environments with Gymnasium::
+Importing the package registers the environments with Gymnasium:
 
-    import gymnasium as gym
-    env = gym.make("apam_gym:apam_gym/Triangle-v0")   # imports apam_gym for you
+```python
+import gymnasium as gym
+env = gym.make("apam_gym:apam_gym/Triangle-v0")   # imports apam_gym for you
+```
 """
 
 from pathlib import Path
@@ -23,7 +25,7 @@ clear_stale_caches(Path(__file__).parent)
 # to 3 N, a random stiffness goal along the load) with the stiffness goal range its scene
 # declares (``stiffness_goals``): inside the apex stiffness the chamber limits allow on
 # a grid over the target disk and the loads drawn (``python -m apam_gym.reports.bench
-# feasibility``, tests/test_feasibility.py).
+# feasibility``, tests/task/test_feasibility.py).
 ENVIRONMENTS = {
     "Single": ("single", 200),
     "Triangle": ("triangle", 200),

@@ -248,7 +248,8 @@ def evaluate(policy: Policy, env_id: str, seeds: Iterable[int],
 # The paper's test load (its Fig. 13: a 7.5 N weight on the tetrahedron's apex).
 PAPER_LOAD = 7.5  # N
 # An apex within this height of the ground rests on it (m): the simulator keeps a resting
-# node within 0.1 mm of its ground (tests/test_stress.py::test_issue_cases_stay_on_the_ground).
+# node within 0.1 mm of its ground
+# (tests/sim/stress/test_loads_and_singular_configurations.py::test_issue_cases_stay_on_the_ground).
 GROUND_SLACK = 1e-3
 # make kwargs the demonstration sets itself
 _DEMONSTRATION_KWARGS = {"target", "stiffness_direction", "stiffness_goal", "stiffness_goal_value", "load",

@@ -5,18 +5,20 @@ linked from ``configs/scenes``) and validated key by key: an unknown key, a miss
 field or a non-physical value raises ValueError naming the key and the allowed range.
 All values are SI (m, kg, s, Pa, N); there are no unit-suffixed keys in scenes.
 
-Example (``triangle.yaml``)::
+Example (``triangle.yaml``):
 
-    name: triangle
-    gravity: [0.0, -9.81]
-    apex: apex
-    nodes:
-      - {name: left, position: [-0.06, 0.0], fixed: true}
-      - {name: right, position: [0.06, 0.0], fixed: true}
-      - {name: apex, position: [0.0, 0.085], mass: 0.2}
-    apams:
-      - {nodes: [left, apex]}
-      - {nodes: [right, apex]}
+```yaml
+name: triangle
+gravity: [0.0, -9.81]
+apex: apex
+nodes:
+  - {name: left, position: [-0.06, 0.0], fixed: true}
+  - {name: right, position: [0.06, 0.0], fixed: true}
+  - {name: apex, position: [0.0, 0.085], mass: 0.2}
+apams:
+  - {nodes: [left, apex]}
+  - {nodes: [right, apex]}
+```
 
 Every APAM takes the scene's ``actuator`` defaults (the paper's geometry: R = 2.54 cm,
 L0 = 3.81 cm, 4 cells, LDPE limits) unless its own entry overrides a field.

@@ -42,9 +42,9 @@ def flat_observations(pneumatics: Pneumatics, apex: np.ndarray, apex_start: np.n
                       lengths: np.ndarray, min_lengths: np.ndarray, max_lengths: np.ndarray,
                       load: np.ndarray | None, stiffness_goal: np.ndarray | None,
                       apex_stiffness: np.ndarray) -> np.ndarray:
-    """(M, 6 + 3 n [+ 2] [+ 2]) observations of M trusses (the module docstring): apex,
-    apex_start, apex_velocity, target and load (M, 2), pressures (M, n, 2) within the
-    chamber limits, lengths (M, n), stiffness_goal and apex_stiffness (M,); ``load`` None
+    """``(M, 6 + 3 n [+ 2] [+ 2])`` observations of M trusses (the module docstring): apex,
+    apex_start, apex_velocity, target and load ``(M, 2)``, pressures ``(M, n, 2)`` within the
+    chamber limits, lengths ``(M, n)``, stiffness_goal and apex_stiffness ``(M,)``; ``load`` None
     without loads, ``stiffness_goal`` None without a goal."""
     M, n = lengths.shape
     width = 6 + 3 * n + (load is not None) * 2 + (stiffness_goal is not None) * 2

@@ -13,12 +13,12 @@ Per cell (paper section III) the inner membrane takes one of two shapes:
   ``theta`` with ``l = L0 sin(theta) / theta`` (paper eqs. 10-15, 17).
 
 In the free-arc regime the outer volume of one cell is, with ``r = L0 / (2 theta)``,
-``s = sin(theta)`` and ``c = cos(theta)``::
+``s = sin(theta)`` and ``c = cos(theta)``:
 
     V_out = pi [2 R r^2 (theta - s c) + r^3 (2 theta c - 2 s + 2 s^3 / 3)]
           = (pi R L0^2 / 2) f(theta) + (pi L0^3 / 8) g(theta)
 
-and, dividing d/dtheta by dl/dtheta = L0 (theta c - s) / theta^2 (eq. 15), exactly::
+and, dividing d/dtheta by dl/dtheta = L0 (theta c - s) / theta^2 (eq. 15), exactly:
 
     dV_out/dl   = (pi R L0 / 2) A(theta)  + (pi L0^2 / 8) B(theta)
     d2V_out/dl2 = (pi R / 2)    A2(theta) + (pi L0 / 8)   B2(theta)
@@ -55,8 +55,8 @@ _TAUT_SHORTFALL = 2.0**-53
 # Below this half angle the Taylor series is used, above it the closed forms.
 _SERIES_BELOW = 1.0
 
-# Taylor coefficients in theta^2 (derived with sympy, see tests/test_actuator.py which
-# checks them against the closed forms):
+# Taylor coefficients in theta^2 (derived with sympy, see tests/model/test_actuator_series.py,
+# which checks them against the closed forms):
 #   f  = theta   * F(theta^2)     f = (theta - s c) / theta^2
 #   g  = theta^2 * G(theta^2)     g = (6 theta c - 6 s + 2 s^3) / (3 theta^3)
 #   B  =           B(theta^2)     B = g'(theta) theta^2 / (theta c - s)

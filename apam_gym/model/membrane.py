@@ -1,9 +1,9 @@
 """Higher-fidelity membrane model: the paper's boundary value problem (eq. 6), solved with scipy.
 
-Pure physics (numpy + scipy). The analytic model in :mod:`apam_gym.model.actuator` assumes that
+Pure physics (numpy + scipy). The analytic model in ``apam_gym.model.actuator`` assumes that
 the inner membrane of a cell is a circular arc; the paper (section III-B) derives the true
 shape as the curve of fixed length ``L0`` through the disk edges that extremises the
-revolved (inner-chamber) volume::
+revolved (inner-chamber) volume:
 
     y''(x) = 2 pi y (1 + y'^2)^(3/2) / lambda,   y'(0) = 0,   y(l/2) = R,
     integral_0^(l/2) sqrt(1 + y'^2) dx = L0 / 2                                  (eq. 6)
@@ -20,7 +20,7 @@ Formulation. The curve is parametrised by its arc length ``s`` with the tangent 
 tangent is harmless, and the outer volume is carried as an extra state. The states are
 scaled so that the problem stays well conditioned up to the taut membrane: angles by the
 arc's half angle ``theta``, the sag ``R - y`` by ``theta L0 / 2`` and the horizontal
-shortfall ``s - x`` by ``1 - l / L0``. :func:`solve_membrane` starts
+shortfall ``s - x`` by ``1 - l / L0``. ``solve_membrane`` starts
 ``scipy.integrate.solve_bvp`` from the circular arc of the analytic model and checks
 that the result is the admissible volume-minimising extremal (membrane tension
 ``lambda > 0``, ``0 < y <= R``, ``0 <= phi <= pi/2``, inner volume not above the arc's).
@@ -33,11 +33,11 @@ through the disks, which is not admissible: as in the paper's contact regime, th
 membrane lies flat on the disks, and the free part of the curve meets the disk
 tangentially (``phi = pi/2``) at an unknown height ``y_c < R`` (the free length is then a
 second unknown parameter). This is the same obstacle problem the arc model solves with a
-half circle for ``l <= 2 L0 / pi``, so :func:`solve_membrane` covers the whole stroke
+half circle for ``l <= 2 L0 / pi``, so ``solve_membrane`` covers the whole stroke
 ``0 < l < L0``.
 
 Exact slope. By the envelope theorem the derivative of the minimal outer volume with
-respect to the cell length is a boundary term of the solution::
+respect to the cell length is a boundary term of the solution:
 
     dV_out/dl = pi (R^2 - y_c^2) - lambda cos(phi_end)
 
@@ -45,7 +45,7 @@ respect to the cell length is a boundary term of the solution::
 vanish: ``l_c`` is also the BVP's critical length (maximum outer volume), which the arc
 model puts at 2.643 cm. The identity is checked against finite differences in the tests.
 
-Tabulation. :class:`MembraneApam` is an :class:`~apam_gym.model.actuator.Apam` whose volume
+Tabulation. ``MembraneApam`` is an ``apam_gym.model.actuator.Apam`` whose volume
 terms come from the BVP: per geometry it solves the BVP once at ``samples`` cell lengths,
 tabulates the small correction ``delta(l) = V_out_bvp(l) - V_out_arc(l)`` and its exact
 slope, and interpolates it with C2 quintic Hermite polynomials on three pieces whose ends
@@ -130,7 +130,7 @@ class MembraneSolveError(ValueError):
 
 @dataclass(frozen=True, eq=False)
 class MembraneShape:
-    """One cell's membrane from :func:`solve_membrane` (SI units).
+    """One cell's membrane from ``solve_membrane`` (SI units).
 
     ``x``, ``y`` and ``s`` sample the half profile from the middle of the cell (``x = 0``)
     to the disk edge ``(l/2, R)``: axial position, distance from the axis and arc length
@@ -425,7 +425,7 @@ def solve_membrane(*, radius: float, membrane_length: float, cell_length: float,
     module docstring: below ``contact_onset(...)`` part of the membrane lies on the
     disks). ``tol`` is solve_bvp's relative residual tolerance; ``points`` the number of
     samples of the free part of the returned profile (the part on the disk gets
-    ``points // 8`` more). Raises :class:`MembraneSolveError` (a ValueError) if solve_bvp
+    ``points // 8`` more). Raises ``MembraneSolveError`` (a ValueError) if solve_bvp
     does not converge or the result is not the admissible volume minimiser.
     """
     _validate_geometry(radius, membrane_length)
@@ -557,7 +557,7 @@ _table = functools.lru_cache(maxsize=16)(_build_table)
 
 @dataclass(frozen=True)
 class MembraneApam(Apam):
-    """An :class:`~apam_gym.model.actuator.Apam` whose chamber volumes come from the membrane BVP.
+    """An ``apam_gym.model.actuator.Apam`` whose chamber volumes come from the membrane BVP.
 
     Same keyword arguments as ``Apam`` plus ``samples`` (integer >= 16, default 48): the
     number of BVP solutions tabulated per geometry (cached per ``(radius,

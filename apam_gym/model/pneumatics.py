@@ -5,12 +5,12 @@ are gauge pressures in pascal, time in seconds. An APAM has two chambers, inner 
 outer; arrays of pressures for ``n`` actuators have shape ``(n, 2)`` ordered
 ``[p_in, p_out]`` per row.
 
-Each chamber follows its commanded pressure ``p_cmd`` with first-order dynamics::
+Each chamber follows its commanded pressure ``p_cmd`` with first-order dynamics:
 
     dp/dt = (p_cmd - p) / tau
 
 With ``p_cmd`` held constant over a step ``dt`` (a zero-order hold, as a valve command is)
-the solution is exact in closed form::
+the solution is exact in closed form:
 
     p(t + dt) = p_cmd + (p(t) - p_cmd) exp(-dt / tau)
 

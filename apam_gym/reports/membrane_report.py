@@ -1,5 +1,5 @@
 """``python -m apam_gym.reports.membrane_report``: the circular-arc APAM model against the
-membrane BVP (paper eq. 6, :mod:`apam_gym.model.membrane`) and its tabulation
+membrane BVP (paper eq. 6, ``apam_gym.model.membrane``) and its tabulation
 (``MembraneApam``): inner volume, error and run time, printed as Markdown.
 """
 
@@ -35,7 +35,7 @@ def _format_time(seconds: float) -> str:
 
 def report(*, radius: float = 0.0254, membrane_length: float = 0.0381, lengths: int = 10,
            samples: int = DEFAULT_SAMPLES, repeats: int = 3) -> str:
-    """The Markdown report of ``python -m apam_gym.reports.membrane_report`` (see :func:`main`)."""
+    """The Markdown report of ``python -m apam_gym.reports.membrane_report`` (see ``main``)."""
     R, L0 = float(radius), float(membrane_length)
     arc = Apam(radius=R, membrane_length=L0)
     model = MembraneApam(radius=R, membrane_length=L0, samples=samples)

@@ -1,12 +1,12 @@
 """The paper's figures from the model: the data behind Figs. 3, 5, 6, 7, 10, 11 and 12.
 
 Pure functions and small frozen dataclasses (numpy, and scipy through
-:mod:`apam_gym.model.membrane` for Fig. 3), no matplotlib: :mod:`apam_gym.reports.paper_figures`
+``apam_gym.model.membrane`` for Fig. 3), no matplotlib: ``apam_gym.reports.paper_figures``
 draws them (``python -m apam_gym.reports.bench paper`` writes one PNG per figure and prints the
 numbers the figures assert as a Markdown table).
 
 Geometry and materials are the paper's: R = 2.54 cm, L0 = 3.81 cm; LDPE (20 kPa) and
-reinforced nylon (50 kPa) from :data:`apam_gym.model.pneumatics.MATERIALS`, each with full
+reinforced nylon (50 kPa) from ``apam_gym.model.pneumatics.MATERIALS``, each with full
 vacuum as its inner floor. Figs. 3, 5-7, 10 and 11 are of one cell, as in the paper (its
 Figs. 5-7 are drawn in the lengths of one cell, and Figs. 10 and 11 come from the
 single-cell test rig of section V-A, built from reinforced nylon); Fig. 12 is the paper's
@@ -15,7 +15,7 @@ single-cell test rig of section V-A, built from reinforced nylon); Fig. 12 is th
 Zero-load states. At a fixed length L the tension (eq. 4) and the stiffness (eq. 5) are
 linear in the two pressures, so with ``s = dV_out/dL`` and ``A = pi R^2`` the pressures
 with zero tension at L form a ray from the origin, parametrised by the pressure
-difference ``g = p_out - p_in > 0``::
+difference ``g = p_out - p_in > 0``:
 
     p_in = -g s / A,   p_out = g (1 - s / A),   k = -g d2V_out/dL2  (> 0)
 
@@ -23,7 +23,7 @@ difference ``g = p_out - p_in > 0``::
 contours of Fig. 6b are straight lines through the origin, and the stiffnesses reachable
 at L within a material's limits form one interval ``[k_min, k_max]``: the ray's
 intersection with the box ``inner_min <= p_in <= inner_max``, ``0 <= p_out <=
-outer_max`` (:func:`stiffness_range`). With the inner floor below 0 and the maxima above
+outer_max`` (``stiffness_range``). With the inner floor below 0 and the maxima above
 it, ``k_min -> 0`` (small pressures on the ray). The lengths of the region run from the
 disk stack (``min_cell_length``, the scenes' default unless given) to the taut membrane
 ``cells * L0``, where ``k_max`` diverges.
@@ -41,8 +41,8 @@ pressure inside alone makes an inflated beam that pushes onto the taut membrane,
 depend on the number of cells and is set by the disk stack, which the model leaves as a
 parameter. The paper measured 9 mm and 130 mm on its thinnest-disk actuator (0.025 mm
 fiberglass disks) and calls the result 1400 % (130 / 9 = 14.4 as an extension ratio,
-(130 - 9) / 9 = 1344 % as a strain). See :func:`strain_range` and the README section
-"The paper, reproduced" for the model's numbers and why they differ.
+(130 - 9) / 9 = 1344 % as a strain). See ``strain_range`` and docs/paper.md ("The paper,
+reproduced") for the model's numbers and why they differ.
 """
 
 from __future__ import annotations
@@ -104,7 +104,7 @@ PAPER_MEMBRANE_LENGTH = 0.0381
 PAPER_CELLS = 4
 """Cells of the paper's actuators (Fig. 8, the tetrahedron of section V-E)."""
 PAPER_MATERIALS = ("ldpe", "reinforced_nylon")
-"""The paper's membrane materials, keys of :data:`apam_gym.model.pneumatics.MATERIALS`."""
+"""The paper's membrane materials, keys of ``apam_gym.model.pneumatics.MATERIALS``."""
 HELD_STIFFNESS = 2000.0
 """N/m: "a stiffness of roughly 20 N/cm can be maintained while increasing length" (Fig. 11)."""
 HELD_LENGTH = 0.033
@@ -193,7 +193,7 @@ def paper_apam(cells: int = 1) -> Apam:
 @dataclass(frozen=True, eq=False)
 class MembraneProfile:
     """Half profile of one cell's inner membrane (x from the cell's middle, y from the axis;
-    m) by the BVP (eq. 6, :func:`apam_gym.model.membrane.solve_membrane`) and the circular arc."""
+    m) by the BVP (eq. 6, ``apam_gym.model.membrane.solve_membrane``) and the circular arc."""
 
     cell_length: float
     bvp_x: np.ndarray
@@ -203,7 +203,7 @@ class MembraneProfile:
     bvp_inner_volume: float
     """Inner-chamber volume of the cell by the BVP (m^3)."""
     arc_inner_volume: float
-    """Inner-chamber volume of the cell by the arc model, :meth:`Apam.inner_volume` (m^3)."""
+    """Inner-chamber volume of the cell by the arc model, ``Apam.inner_volume`` (m^3)."""
     bvp_in_contact: bool
 
     @property
@@ -267,7 +267,7 @@ class ArcVolumeError:
 
 
 def arc_volume_error(apam: Apam, lengths: ArrayLike) -> ArcVolumeError:
-    """Fig. 3b: the arc model against the tabulated BVP (:class:`MembraneApam`), one cell."""
+    """Fig. 3b: the arc model against the tabulated BVP (``MembraneApam``), one cell."""
     apam = _apam(apam)
     lengths = np.asarray(lengths, dtype=float)
     if not np.all(np.isfinite(lengths) & (lengths > 0) & (lengths < apam.membrane_length)):
@@ -319,7 +319,7 @@ class RestLengthGrid:
 
 
 def rest_length_grid(apam: Apam, p_in: ArrayLike, p_out: ArrayLike) -> RestLengthGrid:
-    """Fig. 6: :meth:`Apam.rest_length` over the grid of the given pressures (Pa)."""
+    """Fig. 6: ``Apam.rest_length`` over the grid of the given pressures (Pa)."""
     apam = _apam(apam)
     p_in, p_out = np.asarray(p_in, dtype=float), np.asarray(p_out, dtype=float)
     if p_in.ndim != 1 or p_out.ndim != 1 or p_in.size < 2 or p_out.size < 2:
@@ -332,7 +332,7 @@ def rest_length_grid(apam: Apam, p_in: ArrayLike, p_out: ArrayLike) -> RestLengt
 
 def constant_length_contour(apam: Apam, length: ArrayLike, p_in: ArrayLike) -> np.ndarray:
     """p_out (Pa) with zero-load length ``length`` (m) at each p_in (broadcast together), by
-    bisection on :meth:`Apam.rest_length`; NaN where no p_out > max(p_in, 0) gives that length.
+    bisection on ``Apam.rest_length``; NaN where no p_out > max(p_in, 0) gives that length.
 
     The rest length is monotone in p_out at fixed p_in (increasing for p_in < 0, decreasing
     to L_crit for p_in > 0), which the bisection relies on; it searches
@@ -567,7 +567,7 @@ class LoadCurve:
 
 def load_curves(apam: Apam, pressures: Sequence[tuple[float, float]], lengths: ArrayLike
                 ) -> tuple[LoadCurve, ...]:
-    """Fig. 10: :meth:`Apam.tension` along ``lengths`` for each ``(p_in, p_out)``."""
+    """Fig. 10: ``Apam.tension`` along ``lengths`` for each ``(p_in, p_out)``."""
     apam = _apam(apam)
     lengths = np.asarray(lengths, dtype=float)
     return tuple(LoadCurve(float(p_in), float(p_out), lengths,

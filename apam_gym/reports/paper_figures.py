@@ -1,9 +1,9 @@
 """The paper's figures and the numbers they assert: ``python -m apam_gym.reports.bench paper``.
 
-The data behind the figures are :mod:`apam_gym.reports.paper`'s (pure functions of the
+The data behind the figures are ``apam_gym.reports.paper``'s (pure functions of the
 model); this module draws them with matplotlib (imported inside the plotting functions
-only) and writes one PNG per figure (:func:`write_figures`), and tabulates the numbers the
-figures assert against the paper's (:func:`summary_table`). :func:`main` does both.
+only) and writes one PNG per figure (``write_figures``), and tabulates the numbers the
+figures assert against the paper's (``summary_table``). ``main`` does both.
 """
 
 from __future__ import annotations

@@ -5,32 +5,33 @@ the chamber limits. Pure model functions (numpy, scipy), shared by the feasibili
 For an apex target and an apex load the chain is:
 
 1. ``inverse_kinematics``: the node positions with the apex on the target (on its guide,
-   for a guided apex), and so the member lengths. Exact where the apex is the only free
-   node (the single, triangle and tripod scenes); where other free nodes give the truss
-   more freedom (the tower's mid nodes) it returns a witness configuration: those nodes
-   at their scene positions.
+    for a guided apex), and so the member lengths. Exact where the apex is the only free
+    node (the single, triangle and tripod scenes); where other free nodes give the truss
+    more freedom (the tower's mid nodes) it returns a witness configuration: those nodes
+    at their scene positions.
 2. ``inverse_statics``: the member tensions that balance gravity and the load in that
-   configuration, with the rigid members' tensions and the guides' reactions, and the
-   self-stresses of an over-actuated truss (the tripod has one).
+    configuration, with the rigid members' tensions and the guides' reactions, and the
+    self-stresses of an over-actuated truss (the tripod has one).
 3. ``stiffness_interval``: per member, at its length L and tension T, the axial
-   stiffnesses the chamber limits allow. At fixed L tension and stiffness are linear in
-   the pressures (``tension_coefficients``)::
+    stiffnesses the chamber limits allow. At fixed L tension and stiffness are linear in
+    the pressures (``tension_coefficients``):
 
-       T = -p_in A + g V'(L),   k = g V''(L),   g = min(p_in - p_out, 0)
+        T = -p_in A + g V'(L),   k = g V''(L),   g = min(p_in - p_out, 0)
 
-   (V the outer volume of the whole actuator, V'' < 0), so with T held, ``p_in`` and
-   ``p_out`` are linear in g and their limits bound g: a linear program in one variable,
-   solved in closed form. With ``p_in >= p_out`` (g = 0) the stiffness is 0.
+    (V the outer volume of the whole actuator, V'' < 0), so with T held, ``p_in`` and
+    ``p_out`` are linear in g and their limits bound g: a linear program in one variable,
+    solved in closed form. With ``p_in >= p_out`` (g = 0) the stiffness is 0.
+
 4. ``apex_stiffness_interval``: the apex stiffness along a unit direction e,
-   ``k_e = 1 / (e^T K^-1 e)`` on the constraints (``Configuration.apex_stiffness``: the
-   number ``statics.apex_stiffness``, and so the env, reports), grows with every
-   member's axial stiffness while the tangent stiffness K is positive definite on the
-   constraints (K grows in the Loewner order, so its inverse shrinks).
-   At fixed tensions the achievable range is therefore from every member at its k_min to
-   every member at its k_max, and every value between is reached on that segment (k_e is
-   continuous on it). Where K is not positive definite at k_min (compressed members
-   soften the truss sideways) the lower end is the first positive-definite point of the
-   segment, where k_e falls toward 0.
+    ``k_e = 1 / (e^T K^-1 e)`` on the constraints (``Configuration.apex_stiffness``: the
+    number ``statics.apex_stiffness``, and so the env, reports), grows with every
+    member's axial stiffness while the tangent stiffness K is positive definite on the
+    constraints (K grows in the Loewner order, so its inverse shrinks).
+    At fixed tensions the achievable range is therefore from every member at its k_min to
+    every member at its k_max, and every value between is reached on that segment (k_e is
+    continuous on it). Where K is not positive definite at k_min (compressed members
+    soften the truss sideways) the lower end is the first positive-definite point of the
+    segment, where k_e falls toward 0.
 
 ``achievable_apex_stiffness`` runs the chain for one target and load. An over-actuated
 truss can add any multiple of its self-stress to the tensions; the pressures, tensions
