@@ -131,7 +131,7 @@ class ApamEnv(gym.Env):
     An unknown kwarg raises ValueError listing the allowed ones.
 
     `integrator="batch"` steps the truss as one truss of the vector env
-    (`apam_gym.sim.batch_world.BatchedWorld`): a fixed substep length per scene from a bound on
+    (`apam_gym.sim.single_truss.BatchedWorld`): a fixed substep length per scene from a bound on
     the stiffness any state of the scene can reach (`substeps=0`; a scene whose count
     exceeds `max_substeps` is refused with a ValueError when the env is built), pymunk's
     step and the member forces run from compiled code, so that a single env and a truss of

@@ -70,7 +70,7 @@ class BatchedWorld(World):
         return self.batch.substeps_per_step()
 
     # the queries of every env step, answered by the batch's compiled code (the vector
-    # env's): World's to rounding (tests/test_vector_env.py), at a fraction of the cost
+    # env's): World's to rounding (tests/sim/test_batch_world.py), at a fraction of the cost
     def lengths(self, positions: np.ndarray | None = None) -> np.ndarray:
         """(n,) APAM member lengths (m)."""
         return self.batch.lengths(None if positions is None else np.asarray(positions, dtype=float)[None])[0]

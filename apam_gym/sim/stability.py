@@ -162,7 +162,7 @@ def omega_bound(tables: TrussTables, bounds: tuple[list[float], list[float], lis
     closed form (no numpy on a handful of numbers); more: ``eigvalsh``. Over random
     states it is 1.6x to 1.9x (median per scene) below the Gershgorin row sums
     ``2 (K + G) / m`` it replaced and within 7 % of the largest frequency at the
-    step's pressures (tests/test_stress.py).
+    step's pressures (tests/sim/stress/test_energy.py).
     """
     tensions, stiffnesses, geometry = bounds
     if len(tables.free) == 1:

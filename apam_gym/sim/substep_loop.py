@@ -12,7 +12,7 @@ How it differs from ``World``'s per-member callbacks:
   the velocities after its constraints' pre-step, so the forces are evaluated at the
   new positions, as ``World``'s per-member callbacks evaluate them, and the scheme is
   the same leapfrog: bit for bit what a force callback inside pymunk's step gives
-  (tests/test_vector_env.py), without a Python call per substep. pymunk moves no
+  (tests/sim/test_substep_loop.py), without a Python call per substep. pymunk moves no
   position after that, so the same call also projects an overshooting truss onto its
   limits, and the loop writes those positions back once the substep is done.
 - **An idle length limit is left out of pymunk's step.** A member's ``SlideJoint`` acts
@@ -23,7 +23,7 @@ How it differs from ``World``'s per-member callbacks:
   that was inside its limits at the last substep and will be inside them, by more than
   ``IDLE_MARGIN`` of its stroke, at the positions this substep's pre-step reads
   (``_select_joints``): the step does the same arithmetic on every body, in the same
-  order, as with all of them (tests/test_vector_env.py holds the loop to pymunk's own
+  order, as with all of them (tests/sim/test_substep_loop.py holds the loop to pymunk's own
   API bit for bit). Most member joints are idle most of the time.
 - **The ground is a joint under every free node** (``ground_joint``), not World's
   contact shapes. pymunk's contact of a circle with a segment costs it about 0.3 us a

@@ -115,7 +115,7 @@ CONTACT_FRACTION = 1e-3
 # A contact's reaction (N) must have the contact's sign by more than this fraction of the
 # static forces (the largest of |weights + load| and the model tensions) to hold it: that
 # is above the rounding of the least-squares statics (1e-15 relative) and the force
-# imbalance of a settled simulation (1e-13 to 1e-11 of the weight, tests/test_env.py), and
+# imbalance of a settled simulation (1e-13 to 1e-11 of the weight, tests/sim/test_settled_states.py), and
 # far below any reaction that changes the stiffness measurably. A contact with no
 # reaction to speak of (touching without force) is not held.
 REACTION_TOLERANCE = 1e-9
