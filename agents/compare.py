@@ -23,7 +23,9 @@ Two more tables per env:
 stdout gets the tables only; stderr says what runs (the numba kernels' warm-up, compiled
 on the first run after an install or an edit, about a minute; then each controller and
 condition, with a progress bar over its episodes) and where the plots went (``--quiet``:
-nothing).
+nothing). ``--docs [PAGE]`` writes the tables, as printed, into ``docs/controllers.md`` (or
+PAGE) too: ``apam_gym/Tripod-v0``'s into its block ``compare:tripod``, every other id's into
+``compare`` (``apam_gym.reports.docs_tables``).
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ from apam_gym.evaluate import (
     evaluate,
     stiffness_demonstration,
 )
+from apam_gym.reports.docs_tables import add_docs_option, capture, check_block, command_line, write_block
 
 __all__ = ["REACH_DISTANCE", "ZeroAction", "main", "true_model_evaluation"]
 
@@ -57,6 +60,15 @@ __all__ = ["REACH_DISTANCE", "ZeroAction", "main", "true_model_evaluation"]
 REACH_DISTANCE = 0.003
 # The plots' default prefix: under runs/, which git ignores.
 PLOTS = "runs/compare_"
+# `--docs`: the page, and its block for an id's tables (the tripod's own, every other id's
+# in `compare`, in the order run).
+DOCS_PAGE = "docs/controllers.md"
+DOCS_BLOCKS = {"apam_gym/Tripod-v0": "compare:tripod"}
+
+
+def docs_block(env_id: str) -> str:
+    """The marker block of `DOCS_PAGE` that holds `env_id`'s tables."""
+    return DOCS_BLOCKS.get(env_id, "compare")
 
 
 class ZeroAction:
@@ -227,16 +239,42 @@ def main(argv: Sequence[str] | None = None) -> None:
                         help="skip the inverse controller on the mismatched envs themselves")
     parser.add_argument("--no-demonstration", action="store_true", help="skip the stiffness demonstration")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr (the tables only)")
+    add_docs_option(parser, DOCS_PAGE)
     args = parser.parse_args(argv)
     env_ids = args.env or ["apam_gym/Triangle-v0"]
     if args.episodes < 1 or args.first_seed < 0:
         parser.error(f"--episodes must be >= 1 and --first-seed >= 0, got {args.episodes} and {args.first_seed}")
     seeds = range(args.first_seed, args.first_seed + args.episodes)
     conditions = [c.strip() for c in args.conditions.split(",") if c.strip()]
+    blocks = {env_id: docs_block(env_id) for env_id in env_ids}
+    if args.docs is not None:
+        for name in dict.fromkeys(blocks.values()):
+            check_block(args.docs, name)
     status = _Status(args.quiet)
     status.warm_up(env_ids)
     results: dict[str, dict[str, Evaluation]] = {}
+    with capture(args.docs is not None) as printed:
+        printed_per_id = _run(args, env_ids, seeds, conditions, status, results, printed)
+    if printed is not None:
+        command = command_line(parser.prog, argv)
+        for name in dict.fromkeys(blocks.values()):
+            text = "".join(printed_per_id[env_id] for env_id in env_ids if blocks[env_id] == name)
+            write_block(args.docs, name, text, command)
+            status.say(f"tables written to the block {name} of {args.docs}")
+    if args.plots:
+        status.say(f"plotting the episode of seed {args.first_seed} of every controller ...")
+        Path(args.plots + "x").parent.mkdir(parents=True, exist_ok=True)
+        for path in _plots(results, env_ids, args.first_seed, args.plots):
+            status.say(f"plot written to {path}")
+
+
+def _run(args: argparse.Namespace, env_ids: Sequence[str], seeds: Sequence[int], conditions: Sequence[str],
+         status: _Status, results: dict[str, dict[str, Evaluation]], printed) -> dict[str, str]:
+    """Evaluate and print every id's tables into `results`; what went to stdout per id,
+    if `printed` records it (`docs_tables.capture`)."""
+    printed_per_id = {}
     for env_id in env_ids:
+        begin = len(printed.getvalue()) if printed is not None else 0
         results[env_id] = {}
         for name, make in _controllers(env_id).items():
             with status.episodes(f"{name} on {env_id}", conditions, len(seeds)) as progress:
@@ -256,11 +294,9 @@ def main(argv: Sequence[str] | None = None) -> None:
                 status.say(f"stiffness demonstration: {name} on {env_id} (a low and a high goal, then 7.5 N) ...")
                 records = stiffness_demonstration(make(gym.make(env_id)), env_id)
                 print(deflection_markdown(records, name), end="\n\n", flush=True)
-    if args.plots:
-        status.say(f"plotting the episode of seed {args.first_seed} of every controller ...")
-        Path(args.plots + "x").parent.mkdir(parents=True, exist_ok=True)
-        for path in _plots(results, env_ids, args.first_seed, args.plots):
-            status.say(f"plot written to {path}")
+        if printed is not None:
+            printed_per_id[env_id] = printed.getvalue()[begin:]
+    return printed_per_id
 
 
 if __name__ == "__main__":

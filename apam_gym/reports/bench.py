@@ -25,6 +25,10 @@ the chamber limits allow over its target disk for every load its task draws
 ``python -m apam_gym.reports.bench speed`` prints, per registered id, env steps per second through
 ``gym.make`` and of ``env.unwrapped.step`` against the bare-pymunk floor at the same
 substeps (``apam_gym.reports.speed``).
+
+Every command takes ``--docs [PAGE]``: after printing, it writes what it printed into its
+block ``<!-- bench:<command>:start -->`` ... ``<!-- bench:<command>:end -->`` of its docs page
+(``DOCS_PAGES``, or PAGE), with the command and the date (``apam_gym.reports.docs_tables``).
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ from apam_gym.envs.apam_env import ApamEnv, start_pressures
 from apam_gym.model.actuator import Apam
 from apam_gym.model.member_model import TAUT_MARGIN, member_model
 from apam_gym.model.pneumatics import Pneumatics
+from apam_gym.reports.docs_tables import add_docs_option, capture, check_block, command_line, write_block
 from apam_gym.scene import Scene, available_scenes
 from apam_gym.sim.batch_world import BatchWorld
 from apam_gym.sim.reference import ReferenceChatterError, ReferenceSimulation
@@ -57,6 +62,16 @@ FIXED_SUBSTEPS = (1, 2, 5, 10, 20, 50, 100, 200, 400, 800)
 # too (the rows "vector env at N"): what its count buys. The tower's count is set by its
 # accuracy (RIGID_BATCH_STABILITY); the others' by stability, which a fraction fails.
 VECTOR_FRACTIONS = (1 / 2, 2 / 3)
+# The page whose block `bench:<command>` holds each command's output (`--docs`).
+DOCS_PAGES = {
+    "accuracy": "docs/benchmarks/accuracy.md",
+    "regularisation": "docs/numerics.md",
+    "reference": "docs/benchmarks/accuracy.md",
+    "convergence": "docs/benchmarks/convergence.md",
+    "paper": "docs/paper.md",
+    "feasibility": "docs/feasibility.md",
+    "speed": "docs/benchmarks/throughput.md",
+}
 PHASE_SECONDS = 0.4
 
 
@@ -526,9 +541,21 @@ def main(argv: Sequence[str] | None = None) -> None:
     speed.add_argument("--plot", default="runs/speed.png", help="PNG of vector env steps/s against trusses")
     speed.add_argument("--train-steps", type=int, default=32_768,
                        help="PPO timesteps of the env's share of a training run (0: skip)")
+    for name, command in commands.choices.items():
+        add_docs_option(command, DOCS_PAGES[name])
     args = parser.parse_args(argv)
     if getattr(args, "plot", None):  # (accuracy, speed)
         Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+    if args.docs is not None:
+        check_block(args.docs, f"bench:{args.command}")
+    with capture(args.docs is not None) as printed:
+        _run(args)
+    if printed is not None:
+        write_block(args.docs, f"bench:{args.command}", printed.getvalue(), command_line(parser.prog, argv))
+
+
+def _run(args: argparse.Namespace) -> None:
+    """The command `args` names: print its tables (and write its plots)."""
     if args.command == "paper":
         from apam_gym.reports import paper_figures
         paper_figures.main(args.out)

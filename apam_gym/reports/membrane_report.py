@@ -1,6 +1,7 @@
 """``python -m apam_gym.reports.membrane_report``: the circular-arc APAM model against the
 membrane BVP (paper eq. 6, ``apam_gym.model.membrane``) and its tabulation
-(``MembraneApam``): inner volume, error and run time, printed as Markdown.
+(``MembraneApam``): inner volume, error and run time, printed as Markdown; ``--docs [PAGE]``
+writes it into the block ``membrane`` of ``docs/model.md`` (or PAGE) too.
 """
 
 from __future__ import annotations
@@ -13,8 +14,12 @@ import numpy as np
 
 from apam_gym.model.actuator import Apam
 from apam_gym.model.membrane import DEFAULT_SAMPLES, MIN_SAMPLES, MembraneApam, solve_membrane
+from apam_gym.reports.docs_tables import add_docs_option, check_block, command_line, write_block
 
 __all__ = ["main", "report"]
+
+# The page whose block `membrane` holds the report (`--docs`).
+DOCS_PAGE = "docs/model.md"
 
 
 def _time_per_call(call: Callable[[], object], repeats: int, number: int) -> float:
@@ -108,15 +113,20 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--samples", type=int, default=DEFAULT_SAMPLES,
                         help=f"BVP solutions in the table of MembraneApam (>= {MIN_SAMPLES})")
     parser.add_argument("--repeats", type=int, default=3, help="timing repeats (>= 1)")
+    add_docs_option(parser, DOCS_PAGE)
     args = parser.parse_args(argv)
     if args.lengths < 1 or args.repeats < 1:
         parser.error("--lengths and --repeats must be >= 1")
+    if args.docs is not None:
+        check_block(args.docs, "membrane")
     try:
         text = report(radius=args.radius, membrane_length=args.membrane_length,
                       lengths=args.lengths, samples=args.samples, repeats=args.repeats)
     except ValueError as error:
         parser.error(str(error))
     print(text)
+    if args.docs is not None:
+        write_block(args.docs, "membrane", text, command_line(parser.prog, argv))
 
 
 if __name__ == "__main__":
