@@ -13,6 +13,7 @@ from apam_gym.envs.observation import flat_observations, goal_observations, goal
 from apam_gym.model.pneumatics import clamp
 from apam_gym.scene import Scene
 from apam_gym.sim.single_truss import BatchedWorld
+from apam_gym.sim.truss_world import TrussWorld
 from apam_gym.sim.world import World
 from apam_gym.task.tracking import Task
 
@@ -20,7 +21,7 @@ __all__ = ["ApamEnv", "ApamGoalEnv", "EnvModel", "make_env", "start_pressures"]
 
 # the world of each ``integrator`` (envs.config.INTEGRATORS): one truss of the vector env's
 # engine, and World's adaptive substeps
-WORLDS: dict[str, type[World]] = {"batch": BatchedWorld, "adaptive": World}
+WORLDS: dict[str, type[TrussWorld]] = {"batch": BatchedWorld, "adaptive": World}
 
 
 class ApamEnv(gym.Env):

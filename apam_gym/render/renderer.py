@@ -22,7 +22,7 @@ import pygame
 from apam_gym.model.pneumatics import Pneumatics
 from apam_gym.render.geometry import membrane_outline, reach_box
 from apam_gym.scene import ActuatorSpec, Scene
-from apam_gym.sim.world import World
+from apam_gym.sim.truss_world import TrussWorld
 
 __all__ = ["FRAME_SIZE", "TrussRenderer", "pressure_colour", "write_scene_frames"]
 
@@ -81,7 +81,7 @@ def _length_label(metres: float) -> str:
 
 
 class TrussRenderer:
-    """Draws a World into a fixed-size frame: rgb_array returns it, human shows it."""
+    """Draws a truss (a TrussWorld) into a fixed-size frame: rgb_array returns it, human shows it."""
 
     def __init__(self, scene: Scene, mode: str, fps: int) -> None:
         self.mode = mode
@@ -128,7 +128,7 @@ class TrussRenderer:
         return round(float(x)), round(float(y))
 
     # -- the frame ---------------------------------------------------------------------
-    def draw(self, world: World, target: np.ndarray, load: np.ndarray, pneumatics: Pneumatics,
+    def draw(self, world: TrussWorld, target: np.ndarray, load: np.ndarray, pneumatics: Pneumatics,
              time: float | None = None) -> np.ndarray | None:
         """Draw the state; returns the (H, W, 3) uint8 frame in rgb_array mode, else None."""
         surface = self.surface

@@ -43,7 +43,9 @@ from apam_gym.sim.chipmunk import layout as chipmunk
 from apam_gym.sim.joint_table import ground_joint
 from apam_gym.sim.single_truss import BatchedWorld
 from apam_gym.sim.substep_kernels import member_forces
-from apam_gym.sim.world import CONTACT_FRACTION, JOINT_ERROR_BIAS, add_ground
+from apam_gym.sim.truss import JOINT_ERROR_BIAS
+from apam_gym.sim.truss_world import CONTACT_FRACTION
+from apam_gym.sim.world import add_ground
 
 __all__ = ["BREAKDOWN_SIZES", "VECTOR_SIZES", "SingleEnvRow", "StepBreakdown", "TrainingShare", "VectorEnvRow",
            "batched_floor_steps_per_second", "floor_steps_per_second", "format_breakdown_table",

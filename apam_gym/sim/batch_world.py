@@ -28,6 +28,7 @@ import math
 import numpy as np
 import pymunk
 
+from apam_gym.model.member_model import TAUT_MARGIN
 from apam_gym.model.pneumatics import Pneumatics, relaxation_factors
 from apam_gym.model.statics import HELD_TOLERANCE, MECHANISM_RESIDUAL, REDUCED_RCOND
 from apam_gym.scene import Scene
@@ -43,20 +44,18 @@ from apam_gym.sim.substep_kernels import (
     truss_checks,
 )
 from apam_gym.sim.substep_loop import _finish_step, _read_trusses, _substeps
-from apam_gym.sim.truss import PROJECTION_SLACK, TrussTables, kernel_tables, truss_tables
-from apam_gym.sim.world import (
-    CONTACT_FRACTION,
+from apam_gym.sim.truss import (
     IMPACT_FLOOR,
     IMPACT_RATIO,
     JOINT_ERROR_BIAS,
-    LIMIT_TOLERANCE,
     PROJECTION_ITERATIONS,
-    REACTION_TOLERANCE,
+    PROJECTION_SLACK,
     SERIES_NORM,
-    TAUT_MARGIN,
-    WORKSPACE,
-    failure_reason,
+    TrussTables,
+    kernel_tables,
+    truss_tables,
 )
+from apam_gym.sim.truss_world import CONTACT_FRACTION, LIMIT_TOLERANCE, REACTION_TOLERANCE, WORKSPACE, failure_reason
 
 __all__ = ["BATCH_SOLVER_ITERATIONS", "BATCH_STABILITY", "RIGID_BATCH_STABILITY", "TRUSS_SPACING", "BatchWorld"]
 

@@ -12,7 +12,7 @@ import pymunk
 
 from apam_gym.sim.chipmunk import layout as chipmunk
 from apam_gym.sim.chipmunk import state as pymunk_state
-from apam_gym.sim.world import GROUND_SLOP, JOINT_ERROR_BIAS
+from apam_gym.sim.truss import GROUND_SLOP, JOINT_ERROR_BIAS
 
 __all__ = ["GROUND_ANCHOR_DEPTH", "IDLE_MARGIN", "LimitJoints", "ground_joint", "limit_joints"]
 

@@ -1,31 +1,38 @@
-"""One truss of the batch engine with ``World``'s interface: the single env's world."""
+"""One truss of the batch engine as a ``TrussWorld``: the single env's world."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from apam_gym.model.member_model import TAUT_MARGIN
 from apam_gym.model.pneumatics import Pneumatics
+from apam_gym.scene import Scene
 from apam_gym.sim.batch_world import BatchWorld
-from apam_gym.sim.world import StepReport, World
+from apam_gym.sim.truss import TrussTables
+from apam_gym.sim.truss_world import StepReport, TrussWorld
 
 __all__ = ["BatchedWorld"]
 
 
-class BatchedWorld(World):
-    """One truss with ``World``'s interface, stepped as a ``BatchWorld`` of one: the
-    single env's world.
+class BatchedWorld(TrussWorld):
+    """One truss stepped as a ``BatchWorld`` of one: the single env's world.
 
-    The model, the tables and the statics are World's (``lengths``,
-    ``tensions_and_stiffnesses``, ``contacts``, ``apex_stiffness``...), on this truss's
-    state; the dynamics are the batch's (its fixed substeps per scene, ``substeps = 0``
-    meaning the scene's default, and its compiled substep loop), so the single env and
-    every truss of the vector env integrate alike, bit for bit from the same state.
-    ``World`` itself, with its adaptive substeps, stays the accuracy bench's and the
-    tests' second integrator of the same equations. ``space`` is the batch's.
+    The statics of a state are ``TrussWorld``'s (``contacts``, ``omega_max``...), the
+    queries of every env step the batch's compiled code (``lengths``,
+    ``tensions_and_stiffnesses``, ``apex_stiffness``), the dynamics the batch's (its fixed
+    substeps per scene, ``substeps = 0`` meaning the scene's default, and its compiled
+    substep loop), so the single env and every truss of the vector env integrate alike,
+    bit for bit from the same state. ``World``, with its adaptive substeps, stays the
+    accuracy bench's and the tests' second integrator of the same equations. ``space``
+    is the batch's.
     """
 
+    def __init__(self, scene: Scene, *, taut_margin: float = TAUT_MARGIN, tables: TrussTables | None = None
+                 ) -> None:
+        super().__init__(scene, taut_margin=taut_margin, tables=tables)
+        self._build()
+
     def _build(self) -> None:
-        self._build_tables()
         self.batch = BatchWorld(self.scene, 1, taut_margin=self.taut_margin, tables=self.tables)
         self.space = self.batch.space
 
@@ -36,8 +43,7 @@ class BatchedWorld(World):
 
     @pressures.setter
     def pressures(self, value: np.ndarray) -> None:
-        if "batch" in self.__dict__:  # (World.__init__ sets zeros before the batch exists)
-            self.batch.pressures[0] = np.asarray(value, dtype=float).reshape(-1, 2)
+        self.batch.pressures[0] = np.asarray(value, dtype=float).reshape(-1, 2)
 
     def positions(self) -> np.ndarray:
         """(nodes, 2) node positions (m)."""
@@ -46,11 +52,6 @@ class BatchedWorld(World):
     def velocities(self) -> np.ndarray:
         """(nodes, 2) node velocities (m/s); zero for grounded nodes."""
         return self.batch.velocities[0].copy()
-
-    def _node_states(self) -> tuple[list, list]:
-        """World's (x, y) pairs of every node, for its bounds (``omega_max``,
-        ``substep_length``: what the adaptive integrator would choose here)."""
-        return self.batch.positions[0].tolist(), self.batch.velocities[0].tolist()
 
     def set_state(self, positions: np.ndarray, velocities: np.ndarray, pressures: np.ndarray) -> None:
         """Place the nodes and set the chamber pressures (fixed nodes keep their place): a
@@ -100,8 +101,8 @@ class BatchedWorld(World):
         self.batch.restore_dynamic_state(batch)
 
 
-# what a BatchedWorld pickles of its World attributes: the scene's constants and the apex
-# load; the tables and the batch are rebuilt from the scene, the batch's state restored
+# what a BatchedWorld pickles of its TrussWorld attributes: the scene, its tables and the apex
+# load; the batch is rebuilt from the scene, its state restored
 _WORLD_STATE = frozenset({"scene", "tables", "members", "rigid", "free", "taut_margin", "member_models",
                           "min_lengths", "max_lengths", "damping", "masses", "inverse_masses", "guides",
                           "external_force"})

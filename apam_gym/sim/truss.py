@@ -15,7 +15,32 @@ from apam_gym.model.member_model import TAUT_MARGIN, MemberModel, member_model
 from apam_gym.scene import Scene
 from apam_gym.sim.substep_kernels import MODEL_FIELDS
 
-__all__ = ["PROJECTION_PRECISION", "PROJECTION_SLACK", "KernelTables", "TrussTables", "kernel_tables", "truss_tables"]
+__all__ = ["GROUND_SLOP", "IMPACT_FLOOR", "IMPACT_RATIO", "JOINT_ERROR_BIAS", "PROJECTION_ITERATIONS",
+           "PROJECTION_PRECISION", "PROJECTION_SLACK", "SERIES_NORM", "KernelTables", "TrussTables", "kernel_tables",
+           "truss_tables"]
+
+# The simulation constants both integrators (World, BatchWorld) share.
+# Fraction of a joint's position error left after one second. pymunk corrects a joint's
+# position error by a bias velocity -ln(error_bias) * error, which stays in the body as
+# real velocity: its default (0.9^60, a rate of 6.3/s) leaves a limit penetrated for a
+# visible fraction of a second, while 0 (full correction every substep) turns a limit
+# contact into an elastic bounce. A rate of 50/s corrects within ~20 ms and adds a
+# restitution of only 50/s * h to a contact (0.05 at h = 1 ms).
+JOINT_ERROR_BIAS = math.exp(-50.0)
+# The damping's elongation acceleration comes from the last substep's measured kick unless
+# that kick differs from the free forces' acceleration by more than IMPACT_RATIO times it
+# plus IMPACT_FLOOR (m/s^2): then it was an impact at a length limit, not a force.
+IMPACT_RATIO = 10.0
+IMPACT_FLOOR = 1.0
+# Largest Gershgorin bound on the damping matrix S (module docstring) for which the damping
+# is taken from its series to S^2 (scalar code) rather than an eigen-decomposition.
+SERIES_NORM = 0.1
+# Depth (m) to which a node sinks into the ground before the contact's position correction
+# acts: without any, a node corrected back to exactly touching (circle and segment at
+# distance NODE_RADIUS, to the last bit) is not in contact in the next substep and falls
+# freely through it, which a 100 N load turns into 0.65 J of kinetic energy from nothing.
+GROUND_SLOP = 1e-9
+
 
 # A member found beyond a length limit by more than this fraction of its stroke at the
 # start of a substep (the overshoot world.MOTION_FRACTION aims at, so never in a
@@ -27,6 +52,7 @@ __all__ = ["PROJECTION_PRECISION", "PROJECTION_SLACK", "KernelTables", "TrussTab
 # does at every contact. PROJECTION_ITERATIONS Gauss-Seidel sweeps over the APAM limits
 # and the rigid members reach PROJECTION_PRECISION of the stroke.
 PROJECTION_SLACK = 2e-4
+PROJECTION_ITERATIONS = 50
 PROJECTION_PRECISION = 1e-9
 
 

@@ -41,7 +41,8 @@ import pymunk
 
 import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym.envs.apam_env import ApamEnv
-from apam_gym.sim.world import LIMIT_TOLERANCE, World
+from apam_gym.sim.truss_world import LIMIT_TOLERANCE
+from apam_gym.sim.world import World
 
 IDS = ("Single", "Triangle", "Tripod", "Tower")
 
