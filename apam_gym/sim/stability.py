@@ -13,15 +13,31 @@ import numpy as np
 
 from apam_gym.model.statics import stiffness_matrix
 from apam_gym.scene import Scene
-from apam_gym.sim.truss import TrussTables
+from apam_gym.sim.truss import PROJECTION_SLACK, TrussTables
 
-__all__ = ["STABLE_FRACTION", "omega_bound", "scene_omega_bound", "stable_substep", "stable_substep_from",
-           "step_bounds"]
+__all__ = ["MOTION_FRACTION", "STABILITY_MARGIN", "STABLE_FRACTION", "adaptive_substep", "omega_bound",
+           "scene_omega_bound", "stable_substep", "stable_substep_from", "step_bounds"]
 
 # A substep longer than STABLE_FRACTION of the leapfrog's stability limit (from bounds on
 # the step's stiffness, ``stable_substep``) ends the step as a numerical failure: a
 # substep cap or count too low to integrate it.
 STABLE_FRACTION = 0.9
+# h * omega_max of the adaptive substeps (semi-implicit Euler is stable below 2; omega_max
+# is a bound at the step's worst pressures, above the true frequency). Measured on the
+# accuracy bench's trajectory (adaptive RMS apex error, mm) and the random-action triangle
+# (substeps per step), with the Gershgorin bound this module had first: 0.05 gave single
+# 0.0021, triangle 0.0017, tower 0.038 at 130 substeps; 0.2 gave 0.0054, 0.0032, 0.10 at
+# 45 (tripod 0.0030); 0.5 gave triangle 0.013, tower 0.24 at 31. With the eigenvalue bound
+# (``stability.omega_bound``, 1.6x to 1.9x tighter), 0.2 gives 0.0115, 0.0084, 0.045 (tripod 0.0079)
+# at 24. The bound is 0.5 mm and 1 % of the motion: 0.2 keeps every scene 10x inside it.
+STABILITY_MARGIN = 0.2
+# Largest change of an APAM's length within one adaptive substep near a limit, as a
+# fraction of its stroke (26 um for the paper's 4-cell actuator): bounds how far a member
+# overshoots a length limit before its joint acts, which is the simulator's contact timing
+# error. Contact-rich motion (the tower rocking on its taut limits) needs it this small: on
+# the accuracy bench's trajectory, with this constant patched, the tower's adaptive RMS
+# apex error was 0.58 mm at 2e-3, 0.29 mm at 5e-4 and 0.19 mm at 2e-4 (1.8x the substeps).
+MOTION_FRACTION = 2e-4
 
 _SAMPLES = 4001  # lengths per member on which scene_omega_bound takes the model's maximum
 _GRID = 401  # lattice points per axis of a single free node's positions (scene_omega_bound)
@@ -219,3 +235,83 @@ def stable_substep_from(tables: TrussTables, command: np.ndarray | None, positio
     bounds = step_bounds(tables, command, positions, pressures)
     return stable_substep(tables, bounds, omega_bound(tables, bounds, positions))
 
+
+def _arrival_substep(rate: float, acceleration: float, gap: float, motion: float,
+                     span: float) -> float:
+    """Longest substep (s) with which a distance ``gap`` (m) closing at ``rate`` (m/s) with
+    up to ``acceleration`` (m/s^2) is crossed by at most ``motion`` (m) per substep at
+    arrival, or inf if it cannot close within ``span`` (s).
+
+    The fastest arrival is ``v^2 = rate^2 + 2 a gap``; a substep there moves it by
+    ``h v + h^2 a`` past the limit (``h^2 a``: held on the limit by a force, a soft joint
+    gives way by one substep's kick each substep).
+    """
+    if rate * span + acceleration * span * span / 2 < gap:
+        return math.inf
+    arrival = math.sqrt(rate * rate + 2 * acceleration * gap)
+    root = math.sqrt(arrival * arrival + 4 * acceleration * motion)
+    return 2 * motion / max(arrival + root, 1e-300)
+
+
+def adaptive_substep(tables: TrussTables, command: np.ndarray | None, pressures: np.ndarray, span: float,
+                     positions: list, velocities: list, kicks: list | None, external_force: np.ndarray
+                     ) -> tuple[float, float]:
+    """World's adaptive substep (s) for the next ``span`` seconds from the state
+    (``positions``, ``velocities``, ``pressures``; ``kicks`` the last substep's per node,
+    doubled over its length, or None from rest or after an impact), and the largest stable
+    substep (``stable_substep``): stable for the stiffness the step can reach
+    (``h * omega_max <= STABILITY_MARGIN``), and, for every APAM (and free node, with a
+    ground) that can reach a limit within ``span``, short enough that it moves at most
+    ``MOTION_FRACTION`` of its stroke per substep arriving at the fastest it can."""
+    bounds = step_bounds(tables, command, positions, pressures)
+    tensions, _, geometry = bounds
+    omega = omega_bound(tables, bounds, positions)
+    stable = stable_substep(tables, bounds, omega)
+    h = STABILITY_MARGIN / max(omega, 1e-12)
+    inverse_mass = tables.inverse_masses.tolist()
+    # From rest, after an impact, and for a member resting on a limit (whose measured
+    # kick the joint cancels, while the joint gives way by h^2 times the force pressing
+    # it on): the largest acceleration the forces can give, per node every member
+    # tension's bound there and the load at the apex (a member pushed onto its limit
+    # by the others carries their forces).
+    gravity = 0.0 if tables.scene.gravity is None else math.hypot(*tables.scene.gravity)
+    node_force = [0.0] * len(positions)
+    for (a, b), tension in zip(tables.member_nodes, tensions, strict=True):
+        node_force[a] += tension
+        node_force[b] += tension
+    node_force[tables.scene.apex] += math.hypot(*external_force)
+    for (a, b), (L, ux, uy), low, high in zip(
+            tables.member_nodes, geometry, tables.min_lengths.tolist(),
+            tables.max_lengths.tolist(), strict=True):
+        rate = abs(ux * (velocities[b][0] - velocities[a][0])
+                   + uy * (velocities[b][1] - velocities[a][1]))
+        slack = PROJECTION_SLACK * (high - low)
+        resting = L <= low + slack or L >= high - slack
+        if kicks is None or resting:
+            acceleration = (node_force[a] * inverse_mass[a] + node_force[b] * inverse_mass[b]
+                            + gravity)
+        else:
+            acceleration = abs(ux * (kicks[b][0] - kicks[a][0])
+                               + uy * (kicks[b][1] - kicks[a][1]))
+        gap = max(min(L - low, high - L), 0.0)
+        h = min(h, _arrival_substep(rate, acceleration, gap, MOTION_FRACTION * (high - low),
+                                    span))
+    if tables.scene.ground is not None:  # the ground is one more limit of every free node
+        # the vertical force bound: every member tension's bound times its vertical
+        # share at the node, the load's vertical part, and gravity's
+        vertical = [0.0] * len(positions)
+        for (a, b), tension, (_, _, uy) in zip(tables.member_nodes, tensions, geometry,
+                                               strict=True):
+            vertical[a] += tension * abs(uy)
+            vertical[b] += tension * abs(uy)
+        vertical[tables.scene.apex] += abs(external_force[1])
+        g_y = 0.0 if tables.scene.gravity is None else abs(tables.scene.gravity[1])
+        for node, scale in zip(tables.free, tables.ground_scale, strict=True):
+            gap = max(positions[node][1] - tables.scene.ground, 0.0)
+            if kicks is None or gap <= PROJECTION_SLACK * scale:
+                acceleration = vertical[node] * inverse_mass[node] + g_y
+            else:
+                acceleration = abs(kicks[node][1])
+            h = min(h, _arrival_substep(abs(velocities[node][1]), acceleration, gap,
+                                        MOTION_FRACTION * scale, span))
+    return h, stable

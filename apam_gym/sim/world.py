@@ -63,7 +63,7 @@ from apam_gym.model.pneumatics import Pneumatics, relax_pressures
 from apam_gym.model.statics import member_geometry
 from apam_gym.scene import Scene
 from apam_gym.sim.chipmunk import state as pymunk_state
-from apam_gym.sim.stability import omega_bound, stable_substep
+from apam_gym.sim.stability import adaptive_substep
 from apam_gym.sim.substep_kernels import kick_was_impact, project_onto_limits
 from apam_gym.sim.substep_kernels import phi_chi as _phi_chi
 from apam_gym.sim.truss import (
@@ -72,7 +72,6 @@ from apam_gym.sim.truss import (
     IMPACT_RATIO,
     JOINT_ERROR_BIAS,
     PROJECTION_ITERATIONS,
-    PROJECTION_SLACK,
     SERIES_NORM,
     TrussTables,
     kernel_tables,
@@ -89,22 +88,6 @@ from apam_gym.sim.truss_world import (
 __all__ = ["TAUT_MARGIN", "Contacts", "MemberModel", "StepReport", "World", "add_ground", "exponential_damping",
            "member_model"]
 
-# h * omega_max of the adaptive substeps (semi-implicit Euler is stable below 2; omega_max
-# is a bound at the step's worst pressures, above the true frequency). Measured on the
-# accuracy bench's trajectory (adaptive RMS apex error, mm) and the random-action triangle
-# (substeps per step), with the Gershgorin bound this module had first: 0.05 gave single
-# 0.0021, triangle 0.0017, tower 0.038 at 130 substeps; 0.2 gave 0.0054, 0.0032, 0.10 at
-# 45 (tripod 0.0030); 0.5 gave triangle 0.013, tower 0.24 at 31. With the eigenvalue bound
-# (``stability.omega_bound``, 1.6x to 1.9x tighter), 0.2 gives 0.0115, 0.0084, 0.045 (tripod 0.0079)
-# at 24. The bound is 0.5 mm and 1 % of the motion: 0.2 keeps every scene 10x inside it.
-STABILITY_MARGIN = 0.2
-# Largest change of an APAM's length within one adaptive substep near a limit, as a
-# fraction of its stroke (26 um for the paper's 4-cell actuator): bounds how far a member
-# overshoots a length limit before its joint acts, which is the simulator's contact timing
-# error. Contact-rich motion (the tower rocking on its taut limits) needs it this small: on
-# the accuracy bench's trajectory, with this constant patched, the tower's adaptive RMS
-# apex error was 0.58 mm at 2e-3, 0.29 mm at 5e-4 and 0.19 mm at 2e-4 (1.8x the substeps).
-MOTION_FRACTION = 2e-4
 # Iterations of pymunk's constraint solver per substep (its default is 10): coupled limits
 # and rigid members (the tower locked at its taut limits) need more to converge.
 SOLVER_ITERATIONS = 20
@@ -175,23 +158,6 @@ def add_ground(space: pymunk.Space, bodies: list[pymunk.Body], height: float,
     space.collision_slop = GROUND_SLOP
     space.collision_bias = JOINT_ERROR_BIAS
     space.add(*shapes)
-
-
-def _arrival_substep(rate: float, acceleration: float, gap: float, motion: float,
-                     span: float) -> float:
-    """Longest substep (s) with which a distance ``gap`` (m) closing at ``rate`` (m/s) with
-    up to ``acceleration`` (m/s^2) is crossed by at most ``motion`` (m) per substep at
-    arrival, or inf if it cannot close within ``span`` (s).
-
-    The fastest arrival is ``v^2 = rate^2 + 2 a gap``; a substep there moves it by
-    ``h v + h^2 a`` past the limit (``h^2 a``: held on the limit by a force, a soft joint
-    gives way by one substep's kick each substep).
-    """
-    if rate * span + acceleration * span * span / 2 < gap:
-        return math.inf
-    arrival = math.sqrt(rate * rate + 2 * acceleration * gap)
-    root = math.sqrt(arrival * arrival + 4 * acceleration * motion)
-    return 2 * motion / max(arrival + root, 1e-300)
 
 
 class World(TrussWorld):
@@ -499,66 +465,15 @@ class World(TrussWorld):
     def _substep_lengths(self, command: np.ndarray | None, span: float | None
                          ) -> tuple[float, float]:
         """``substep_length``, and the largest stable substep (``stability.stable_substep``)."""
-        span = self.scene.time_step if span is None else span
         positions, velocities = self._node_states()
-        bounds = self._step_bounds(command, positions)
-        tensions, _, geometry = bounds
-        omega = omega_bound(self.tables, bounds, positions)
-        stable = stable_substep(self.tables, bounds, omega)
-        h = STABILITY_MARGIN / max(omega, 1e-12)
-        inverse_mass = self.inverse_masses.tolist()
         kicks = None
         if self._kick_step is not None and self._last_kick is not None:
             # the last substep's kick, with a factor 2 for the pressures still changing
             kicks = [(0.0, 0.0)] * len(positions)
             for node, (kx, ky) in zip(self.free, self._last_kick, strict=True):
                 kicks[node] = (2 * kx / self._kick_step, 2 * ky / self._kick_step)
-        # From rest, after an impact, and for a member resting on a limit (whose measured
-        # kick the joint cancels, while the joint gives way by h^2 times the force pressing
-        # it on): the largest acceleration the forces can give, per node every member
-        # tension's bound there and the load at the apex (a member pushed onto its limit
-        # by the others carries their forces).
-        gravity = 0.0 if self.scene.gravity is None else math.hypot(*self.scene.gravity)
-        node_force = [0.0] * len(positions)
-        for (a, b), tension in zip(self._member_nodes, tensions, strict=True):
-            node_force[a] += tension
-            node_force[b] += tension
-        node_force[self.scene.apex] += math.hypot(*self.external_force)
-        for (a, b), (L, ux, uy), low, high in zip(
-                self._member_nodes, geometry, self.min_lengths.tolist(),
-                self.max_lengths.tolist(), strict=True):
-            rate = abs(ux * (velocities[b][0] - velocities[a][0])
-                       + uy * (velocities[b][1] - velocities[a][1]))
-            slack = PROJECTION_SLACK * (high - low)
-            resting = L <= low + slack or L >= high - slack
-            if kicks is None or resting:
-                acceleration = (node_force[a] * inverse_mass[a] + node_force[b] * inverse_mass[b]
-                                + gravity)
-            else:
-                acceleration = abs(ux * (kicks[b][0] - kicks[a][0])
-                                   + uy * (kicks[b][1] - kicks[a][1]))
-            gap = max(min(L - low, high - L), 0.0)
-            h = min(h, _arrival_substep(rate, acceleration, gap, MOTION_FRACTION * (high - low),
-                                        span))
-        if self.scene.ground is not None:  # the ground is one more limit of every free node
-            # the vertical force bound: every member tension's bound times its vertical
-            # share at the node, the load's vertical part, and gravity's
-            vertical = [0.0] * len(positions)
-            for (a, b), tension, (_, _, uy) in zip(self._member_nodes, tensions, geometry,
-                                                   strict=True):
-                vertical[a] += tension * abs(uy)
-                vertical[b] += tension * abs(uy)
-            vertical[self.scene.apex] += abs(self.external_force[1])
-            g_y = 0.0 if self.scene.gravity is None else abs(self.scene.gravity[1])
-            for node, scale in zip(self.free, self._ground_scale, strict=True):
-                gap = max(positions[node][1] - self.scene.ground, 0.0)
-                if kicks is None or gap <= PROJECTION_SLACK * scale:
-                    acceleration = vertical[node] * inverse_mass[node] + g_y
-                else:
-                    acceleration = abs(kicks[node][1])
-                h = min(h, _arrival_substep(abs(velocities[node][1]), acceleration, gap,
-                                            MOTION_FRACTION * scale, span))
-        return h, stable
+        return adaptive_substep(self.tables, command, self.pressures, self.scene.time_step if span is None else span,
+                                positions, velocities, kicks, self.external_force)
 
     def step(self, command: np.ndarray, pneumatics: Pneumatics) -> StepReport:
         """Advance one env step toward the commanded chamber pressures (n, 2).

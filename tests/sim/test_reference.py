@@ -28,7 +28,8 @@ from apam_gym.reports.bench import (
     simulate,
 )
 from apam_gym.sim.reference import ReferenceSimulation
-from apam_gym.sim.world import GROUND_SLOP, MOTION_FRACTION
+from apam_gym.sim.stability import MOTION_FRACTION
+from apam_gym.sim.truss import GROUND_SLOP
 
 
 def _held(env: ApamEnv, pressures: np.ndarray, steps: int) -> np.ndarray:
