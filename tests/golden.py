@@ -1,7 +1,7 @@
 """Seeded trajectories of every id (``gym.make``, both integrators) and of the native
 vector env, recorded before the re-cut of issue 29 and replayed by tests/test_golden.py.
 
-``python -m tests.golden`` rewrites ``tests/data/golden.npz`` (only when the physics is
+``python -m tests.golden --write`` rewrites ``tests/data/golden.npz`` (only when the physics is
 meant to change: say why in the commit). Each run: a fixed seed, uniform random actions
 from their own seeded generator, the observations, rewards, truncations and the info
 arrays that carry the state (apex position, pressures, lengths, tensions, apex stiffness,
@@ -109,7 +109,13 @@ def record(name: str) -> dict[str, np.ndarray]:
     return single_run(env_id, kwargs, steps) if kind == "single" else vector_run(env_id, steps)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m tests.golden", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--write", action="store_true", help=f"rewrite {PATH.name} (the physics meant to change)")
+    if not parser.parse_args(argv).write:
+        parser.error("nothing done: pass --write to rewrite the recorded trajectories")
     arrays = {"fingerprint": np.array(fingerprint())}
     for name in runs():
         for key, value in record(name).items():
