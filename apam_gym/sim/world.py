@@ -53,6 +53,7 @@ change of substep length first takes one substep of the old length (``World.step
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pymunk
@@ -85,8 +86,17 @@ from apam_gym.sim.truss_world import (
 )
 
 # MemberModel, member_model and TAUT_MARGIN live in apam_gym.model.member_model (pure numpy)
-__all__ = ["TAUT_MARGIN", "Contacts", "MemberModel", "StepReport", "World", "add_ground", "exponential_damping",
-           "member_model"]
+__all__ = [
+    "TAUT_MARGIN",
+    "Contacts",
+    "MemberModel",
+    "StepReport",
+    "World",
+    "add_ground",
+    "exponential_damping",
+    "member_model",
+    "world_space",
+]
 
 # Iterations of pymunk's constraint solver per substep (its default is 10): coupled limits
 # and rigid members (the tower locked at its taut limits) need more to converge.
@@ -160,6 +170,58 @@ def add_ground(space: pymunk.Space, bodies: list[pymunk.Body], height: float,
     space.add(*shapes)
 
 
+def world_space(tables: TrussTables, spring_force: Callable[[int], Callable]
+                ) -> tuple[pymunk.Space, list[pymunk.Body | None]]:
+    """World's pymunk space of a truss, and its bodies by node (None for a fixed node): a
+    body per free node; per APAM a ``DampedSpring`` of no stiffness or damping of its own,
+    whose force callback is ``spring_force(i)``, and a ``SlideJoint`` of its length limits;
+    a ``PinJoint`` per rigid member, a ``GrooveJoint`` per guide, and the ground's contact
+    shapes (``add_ground``)."""
+    scene = tables.scene
+    space = pymunk.Space()
+    if scene.gravity is not None:
+        space.gravity = scene.gravity
+    space.iterations = SOLVER_ITERATIONS
+    static = space.static_body
+    bodies: list[pymunk.Body | None] = []
+    for node in scene.nodes:
+        if node.fixed:
+            bodies.append(None)
+            continue
+        body = pymunk.Body(node.mass, math.inf)
+        body.position = node.position
+        space.add(body)
+        bodies.append(body)
+
+    def attach(i: int) -> tuple[pymunk.Body, tuple[float, float]]:
+        body = bodies[i]
+        return (static, scene.nodes[i].position) if body is None else (body, (0.0, 0.0))
+
+    for i, (a, b) in enumerate(tables.members):
+        (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
+        # damping 0: the force callback applies the exactly integrated damping instead
+        spring = pymunk.DampedSpring(body_a, body_b, anchor_a, anchor_b, 0.0, 0.0, 0.0)
+        spring.force_func = spring_force(i)
+        limit = pymunk.SlideJoint(body_a, body_b, anchor_a, anchor_b,
+                                  float(tables.min_lengths[i]), float(tables.max_lengths[i]))
+        limit.error_bias = JOINT_ERROR_BIAS
+        space.add(spring, limit)
+    for a, b in tables.rigid:
+        (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
+        pin = pymunk.PinJoint(body_a, body_b, anchor_a, anchor_b)
+        pin.error_bias = JOINT_ERROR_BIAS
+        space.add(pin)
+    for i, direction in tables.guides:
+        start = np.array(scene.nodes[i].position)
+        groove = pymunk.GrooveJoint(static, bodies[i], tuple(start - 10 * direction),
+                                    tuple(start + 10 * direction), (0.0, 0.0))
+        groove.error_bias = JOINT_ERROR_BIAS
+        space.add(groove)
+    if scene.ground is not None:
+        add_ground(space, [body for body in bodies if body is not None], scene.ground)
+    return space, bodies
+
+
 class World(TrussWorld):
     """The adaptive integrator: a pymunk space built from a Scene, stepped in substeps
     chosen at every quarter step from the step's own stiffness bound and shortened near a
@@ -195,68 +257,24 @@ class World(TrussWorld):
         self._kernel, self._free_nodes = kernel_tables(t), np.array(self.free, dtype=np.int64)
 
     def _build_space(self) -> None:
-        scene = self.scene
-        space = pymunk.Space()
-        if scene.gravity is not None:
-            space.gravity = scene.gravity
-        space.iterations = SOLVER_ITERATIONS
-        static = space.static_body
-        self._bodies: list[pymunk.Body | None] = []
-        for node in scene.nodes:
-            if node.fixed:
-                self._bodies.append(None)
-                continue
-            body = pymunk.Body(node.mass, math.inf)
-            body.position = node.position
-            space.add(body)
-            self._bodies.append(body)
-
-        def attach(i: int) -> tuple[pymunk.Body, tuple[float, float]]:
-            body = self._bodies[i]
-            return (static, scene.nodes[i].position) if body is None else (body, (0.0, 0.0))
-
+        self._callback_errors: list[BaseException] = []  # (the force callbacks keep this list)
+        self.space, self._bodies = world_space(self.tables, self._spring_force)
+        self._free_bodies = [body for body in self._bodies if body is not None]
         # Pressures the callbacks read during a substep, one [p_in, p_out] list per member;
         # the substep length, the apex load, and the member forces of the substep (None
         # until its first spring callback computes them all).
         self._substep_pressures: list[list[float]] = self.pressures.tolist()
         self._substep_length = 0.0
-        self._substep_accelerations: list[tuple[float, float]] = []
         self._forces: list[float] | None = None
         # the last substep: node velocities at its force evaluation, its length and its
         # damping tensions (None before the first substep from a set state)
         self._previous: tuple[list, float, list[float]] | None = None
         self._overshoot = False
-        self._callback_errors: list[BaseException] = []
-        for i, (a, b) in enumerate(self.members):
-            (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
-            # damping 0: the force callback applies the exactly integrated damping instead
-            spring = pymunk.DampedSpring(body_a, body_b, anchor_a, anchor_b, 0.0, 0.0, 0.0)
-            spring.force_func = self._spring_force(i)
-            limit = pymunk.SlideJoint(body_a, body_b, anchor_a, anchor_b,
-                                      float(self.min_lengths[i]), float(self.max_lengths[i]))
-            limit.error_bias = JOINT_ERROR_BIAS
-            space.add(spring, limit)
-        for a, b in self.rigid:
-            (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
-            pin = pymunk.PinJoint(body_a, body_b, anchor_a, anchor_b)
-            pin.error_bias = JOINT_ERROR_BIAS
-            space.add(pin)
-        for i, direction in self.guides:
-            start = np.array(scene.nodes[i].position)
-            groove = pymunk.GrooveJoint(static, self._bodies[i], tuple(start - 10 * direction),
-                                        tuple(start + 10 * direction), (0.0, 0.0))
-            groove.error_bias = JOINT_ERROR_BIAS
-            space.add(groove)
-        self._free_bodies = [body for body in self._bodies if body is not None]
-        if scene.ground is not None:
-            add_ground(space, self._free_bodies, scene.ground)
-        self.space = space
         self._substep_accelerations = self._external_accelerations((0.0, 0.0))
         # Leapfrog bookkeeping: the last substep (None: velocities are true velocities)
         # and the velocity change of the last substep of each body.
         self._kick_step: float | None = None
         self._last_kick: list[tuple[float, float]] | None = [(0.0, 0.0)] * len(self._free_bodies)
-
 
     def _external_accelerations(self, apex_force: tuple[float, float]) -> list[tuple[float, float]]:
         """Per node, the acceleration of gravity and the apex load (zero for fixed nodes)."""
