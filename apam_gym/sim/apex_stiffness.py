@@ -1,5 +1,6 @@
-"""The batch's apex stiffness, compiled with numba: ``BatchWorld.apex_stiffness`` for every
-truss in one call (``World.apex_stiffness_at``, truss by truss, in scalar code).
+"""The apex stiffness and the held contacts of a state, compiled with numba: every truss of
+a ``BatchWorld`` in one call, and one truss for ``TrussWorld.apex_stiffness_at`` and
+``contacts`` (both integrators answer with it).
 
 Pure physics (numpy and numba, no pymunk). Per truss: the contact candidates (an APAM
 within ``contact_fraction`` of its stroke of a limit, a free node as near the ground),
@@ -10,8 +11,8 @@ tension, the rigid members' geometric stiffness from their tensions) and the com
 along the direction under the held constraints, a KKT solve; ``inf`` where the
 constraints alone hold the apex along it. Where those systems are exactly singular
 (dependent constraints; a mechanism, such as an APAM of zero axial stiffness), the truss
-takes ``World``'s own formulation instead: the reactions as the least-squares (minimum
-norm) solution of the statics, the compliance on the null space of the held constraints
+takes the least-squares formulation instead: the reactions as the minimum-norm solution
+of the statics, the compliance on the null space of the held constraints
 (``statics.directional_stiffness``; 0 for a mechanism). Every truss is answered here.
 """
 
@@ -160,9 +161,11 @@ def apex_stiffnesses(positions, pressures, load, directions, free_nodes, apex_fr
                      member_group, model_scalars, model_values, model_tangents, min_lengths, max_lengths,
                      rigid_a, rigid_b, guide_nodes, guide_directions, has_ground, ground, ground_scale, weights,
                      contact_fraction, reaction_tolerance, held_tolerance, reduced_rcond, mechanism_residual,
-                     stiffness):
+                     stiffness, held_rows, held_reactions):
     """Every truss's apex stiffness (N/m) along its unit direction into ``stiffness``
-    (module docstring)."""
+    (module docstring), and its held constraints into ``held_rows`` (N, R) with their reactions
+    into ``held_reactions`` (N, R; 0 where not held): rows rigid members, APAMs, guides,
+    ground nodes."""
     N, nodes = positions.shape[0], positions.shape[1]
     F, n, r = free_nodes.shape[0], member_a.shape[0], rigid_a.shape[0]
     G = guide_nodes.shape[0]
@@ -260,6 +263,9 @@ def apex_stiffnesses(positions, pressures, load, directions, free_nodes, apex_fr
             if worst < 0 or lowest > threshold:
                 break
             active[worst] = False
+        for row in range(R):
+            held_rows[k, row] = active[row]
+            held_reactions[k, row] = reactions[row] if active[row] else 0.0
         # the tangent stiffness: APAMs with their total tension (model plus the limit's
         # reaction where held), rigid members' geometric stiffness from their tensions
         K[:, :] = 0.0

@@ -30,7 +30,6 @@ import pymunk
 
 from apam_gym.model.member_model import TAUT_MARGIN
 from apam_gym.model.pneumatics import Pneumatics, relaxation_factors
-from apam_gym.model.statics import HELD_TOLERANCE, MECHANISM_RESIDUAL, REDUCED_RCOND
 from apam_gym.scene import Scene
 from apam_gym.sim.apex_stiffness import apex_stiffnesses
 from apam_gym.sim.chipmunk import layout as chipmunk
@@ -55,7 +54,7 @@ from apam_gym.sim.truss import (
     kernel_tables,
     truss_tables,
 )
-from apam_gym.sim.truss_world import CONTACT_FRACTION, LIMIT_TOLERANCE, REACTION_TOLERANCE, WORKSPACE, failure_reason
+from apam_gym.sim.truss_world import LIMIT_TOLERANCE, WORKSPACE, apex_stiffness_arguments, failure_reason
 
 __all__ = ["BATCH_SOLVER_ITERATIONS", "BATCH_STABILITY", "RIGID_BATCH_STABILITY", "TRUSS_SPACING", "BatchWorld"]
 
@@ -151,6 +150,10 @@ class BatchWorld:
         self._check_arguments = (self._ground_scale, WORKSPACE, self._frozen, LIMIT_TOLERANCE,
                                  np.empty(N, dtype=bool), np.empty(N, dtype=bool), np.empty(N), np.empty(N))
         self._velocities_at_forces = np.zeros((N, F, 2))  # _finish_step's scratch
+        # the compiled statics' constant arguments and its held rows' outputs (apex_stiffness)
+        self._statics = apex_stiffness_arguments(self._kernel, self.tables)
+        R = len(self.rigid) + n + len(t.guides) + (F if scene.ground is not None else 0)
+        self._held, self._held_reactions = np.zeros((N, R), dtype=bool), np.zeros((N, R))
         self.substeps_per_step()  # (a scene too stiff for its max_substeps is refused here)
 
     # -- construction ------------------------------------------------------------------
@@ -389,14 +392,9 @@ class BatchWorld:
         (dependent contacts, a mechanism), World's least-squares and null-space forms.
         """
         directions = np.ascontiguousarray(directions, dtype=float)
-        c = self._kernel
         stiffness = np.empty(self.num_trusses)
-        apex_stiffnesses(
-            self.positions, self.pressures, np.ascontiguousarray(self.load), directions, self.free, self._apex_free,
-            c.member_a, c.member_b, c.member_group, c.model_scalars, c.model_values, c.model_tangents,
-            self.min_lengths, self.max_lengths, c.rigid_a, c.rigid_b, c.guide_nodes, c.guide_directions,
-            c.has_ground, c.ground_height, self._ground_scale, c.weights, CONTACT_FRACTION, REACTION_TOLERANCE,
-            HELD_TOLERANCE, REDUCED_RCOND, MECHANISM_RESIDUAL, stiffness)
+        apex_stiffnesses(self.positions, self.pressures, np.ascontiguousarray(self.load), directions,
+                         *self._statics, stiffness, self._held, self._held_reactions)
         return stiffness
 
     def substeps_per_step(self) -> int:

@@ -12,10 +12,16 @@ import numpy as np
 
 from apam_gym.model.member_model import TAUT_MARGIN
 from apam_gym.model.pneumatics import Pneumatics
-from apam_gym.model.statics import apex_stiffness, constraint_matrix, jacobian, member_geometry
+from apam_gym.model.statics import (
+    HELD_TOLERANCE,
+    MECHANISM_RESIDUAL,
+    REDUCED_RCOND,
+    member_geometry,
+)
 from apam_gym.scene import Scene
+from apam_gym.sim.apex_stiffness import apex_stiffnesses
 from apam_gym.sim.stability import omega_bound, stable_substep_from, step_bounds
-from apam_gym.sim.truss import TrussTables, truss_tables
+from apam_gym.sim.truss import KernelTables, TrussTables, kernel_tables, truss_tables
 
 __all__ = ["CONTACT_FRACTION", "LIMIT_TOLERANCE", "REACTION_TOLERANCE", "WORKSPACE", "Contacts", "StepReport",
            "TrussWorld", "failure_reason"]
@@ -45,9 +51,6 @@ CONTACT_FRACTION = 1e-3
 REACTION_TOLERANCE = 1e-9
 # A node farther than this (m) from the origin ends the episode as a numerical failure.
 WORKSPACE = 100.0
-# A node held on the ground is, for the statics and the stiffness, a node on a horizontal
-# guide (constraint_matrix's row for it is the ground's normal).
-_GROUND_GUIDE = np.array([1.0, 0.0])
 
 
 def failure_reason(finite: bool, far: bool = False, beyond: float = 0.0, below: float = 0.0) -> str | None:
@@ -103,6 +106,18 @@ class Contacts:
     rigid_tensions: np.ndarray
 
 
+def apex_stiffness_arguments(kernel: KernelTables, tables: TrussTables) -> tuple:
+    """The constant arguments of the compiled statics (``sim.apex_stiffness.apex_stiffnesses``)
+    for a truss: between the state (positions, pressures, load, directions) and the outputs
+    (stiffness, held, reactions)."""
+    free = np.array(tables.free, dtype=np.int64)
+    return (free, int(np.flatnonzero(free == tables.scene.apex)[0]), kernel.member_a, kernel.member_b,
+            kernel.member_group, kernel.model_scalars, kernel.model_values, kernel.model_tangents,
+            tables.min_lengths, tables.max_lengths, kernel.rigid_a, kernel.rigid_b, kernel.guide_nodes,
+            kernel.guide_directions, kernel.has_ground, kernel.ground_height, np.array(tables.ground_scale),
+            kernel.weights, CONTACT_FRACTION, REACTION_TOLERANCE, HELD_TOLERANCE, REDUCED_RCOND, MECHANISM_RESIDUAL)
+
+
 class TrussWorld:
     """One truss of a Scene: its tables (``sim.truss``), its state, and the model's statics
     at a state.
@@ -124,6 +139,7 @@ class TrussWorld:
         self.min_lengths, self.max_lengths, self.damping = t.min_lengths, t.max_lengths, t.damping
         self.masses, self.inverse_masses, self.guides = t.masses, t.inverse_masses, t.guides
         self.external_force = np.zeros(2)
+        self._statics: tuple | None = None  # the compiled statics' constant arguments, once asked for
 
     # -- dynamics (the integrator's) ---------------------------------------------------------
     def positions(self) -> np.ndarray:
@@ -180,7 +196,8 @@ class TrussWorld:
         ``REACTION_TOLERANCE`` of the forces is dropped, the most wrong one first, and the
         statics solved again without it (an active set), until every remaining one holds.
         Where the held contacts make the truss statically indeterminate, the reactions are
-        the least-squares (minimum norm) ones. It is a static estimate: in motion the
+        the least-squares (minimum norm) ones. The compiled statics compute them, the same
+        call that gives the apex stiffness (``sim.apex_stiffness``). It is a static estimate: in motion the
         imbalance of the forces is inertia, so a node falling within ``CONTACT_FRACTION``
         of the ground (0.13 mm on the shipped strokes) already counts as held by it; at
         rest and in slow motion, where a stiffness is meaningful, it is exact.
@@ -191,56 +208,35 @@ class TrussWorld:
             The held members and ground nodes with their reactions, and the rigid members'
             tensions from the same statics.
         """
-        positions = self.positions()
-        lengths = member_geometry(positions, self.members)[0]
-        tension, _ = self.tensions_and_stiffnesses(lengths)
-        return self._contacts(positions, lengths, tension, self.external_force)
-
-    def _contacts(self, positions: np.ndarray, lengths: np.ndarray, tension: np.ndarray,
-                  load: np.ndarray) -> Contacts:
-        stroke = self.max_lengths - self.min_lengths
-        margin = CONTACT_FRACTION * stroke
-        # (index, sign): the reaction times the sign is positive where the contact holds
-        members = [(i, 1.0) if L >= high - d else (i, -1.0)
-                   for i, (L, low, high, d) in enumerate(zip(
-                       lengths.tolist(), self.min_lengths.tolist(), self.max_lengths.tolist(),
-                       margin.tolist(), strict=True))
-                   if L >= high - d or L <= low + d]
-        ground = self.scene.ground
-        nodes = [] if ground is None else [
-            node for node, scale in zip(self.free, self.tables.ground_scale, strict=True)
-            if positions[node][1] <= ground + CONTACT_FRACTION * scale]
-        external = self.gravity_forces()
-        external[self.scene.apex] += load
-        free = list(self.free)
-        f = external[free].ravel() - jacobian(positions, self.members, free).T @ tension
-        force_scale = max(float(np.max(np.abs(external[free]), initial=0.0)),
-                          float(np.max(np.abs(tension), initial=0.0)))
-        n_rigid = len(self.rigid)
-        while True:
-            held = np.array([i for i, _ in members], dtype=int)
-            rows = constraint_matrix(
-                positions, np.vstack([self.rigid, self.members[held].reshape(-1, 2)]), free,
-                self.guides + tuple((node, _GROUND_GUIDE) for node in nodes))
-            reactions = np.linalg.lstsq(rows.T, f, rcond=None)[0] if len(rows) else np.zeros(0)
-            # a ground row is +y, its reaction on the node -w: upward where w < 0
-            ground_at = n_rigid + len(members) + len(self.guides)
-            signed = ([sign * reactions[n_rigid + k] for k, (_, sign) in enumerate(members)]
-                      + [-reactions[ground_at + k] for k in range(len(nodes))])
-            if not signed or min(signed) > REACTION_TOLERANCE * force_scale:
-                break
-            worst = int(np.argmin(signed))
-            if worst < len(members):
-                del members[worst]
-            else:
-                del nodes[worst - len(members)]
+        _, held, reactions = self._held(self.positions(), self.pressures, self.external_force,
+                                        np.array([0.0, 1.0]))
+        r, n, G = len(self.rigid), len(self.members), len(self.guides)
+        members = [i for i in range(n) if held[r + i]]
+        ground = [j for j in range(len(held) - r - n - G) if held[r + n + G + j]]
         return Contacts(
-            members=tuple(i for i, _ in members),
-            member_reactions=reactions[n_rigid:n_rigid + len(members)].copy(),
-            ground_nodes=tuple(nodes),
-            ground_reactions=-reactions[ground_at:ground_at + len(nodes)],
-            rigid_tensions=reactions[:n_rigid].copy(),
+            members=tuple(members),
+            member_reactions=reactions[[r + i for i in members]],
+            ground_nodes=tuple(self.free[j] for j in ground),
+            ground_reactions=-reactions[[r + n + G + j for j in ground]],
+            rigid_tensions=reactions[:r].copy(),
         )
+
+    def _held(self, positions: np.ndarray, pressures: np.ndarray, load: np.ndarray, direction: np.ndarray
+              ) -> tuple[float, np.ndarray, np.ndarray]:
+        """The apex stiffness along ``direction`` at a state, and the held constraints and
+        their reactions (rows: rigid members, APAMs, guides, ground nodes), from the
+        compiled statics the batch answers with (``sim.apex_stiffness``)."""
+        if self._statics is None:
+            self._statics = apex_stiffness_arguments(kernel_tables(self.tables), self.tables)
+        t = self.tables
+        R = len(t.rigid) + len(t.members) + len(t.guides) + (len(t.free) if self.scene.ground is not None else 0)
+        stiffness, held, reactions = np.empty(1), np.zeros((1, R), dtype=bool), np.zeros((1, R))
+        apex_stiffnesses(np.ascontiguousarray(positions, dtype=float)[None],
+                         np.ascontiguousarray(pressures, dtype=float).reshape(1, -1, 2),
+                         np.ascontiguousarray(load, dtype=float).reshape(1, 2),
+                         np.ascontiguousarray(direction, dtype=float).reshape(1, 2),
+                         *self._statics, stiffness, held, reactions)
+        return float(stiffness[0]), held[0], reactions[0]
 
     def apex_stiffness(self, direction: np.ndarray) -> float:
         """Model apex stiffness along ``direction`` at the current state (N/m).
@@ -259,19 +255,8 @@ class TrussWorld:
     def apex_stiffness_at(self, positions: np.ndarray, pressures: np.ndarray,
                           load: np.ndarray, direction: np.ndarray) -> float:
         """``apex_stiffness`` at the node positions (N, 2), chamber pressures (n, 2) and
-        apex load (2,) given, not the world's own (the batched world's trusses)."""
-        lengths = member_geometry(positions, self.members)[0]
-        tension, stiffness = self.tensions_and_stiffnesses(lengths, pressures)
-        held = self._contacts(positions, lengths, tension, load)
-        total = tension.copy()
-        total[list(held.members)] += held.member_reactions
-        return apex_stiffness(
-            positions, np.vstack([self.members, self.rigid]), self.free, self.scene.apex,
-            np.concatenate([stiffness, np.zeros(len(self.rigid))]),
-            np.concatenate([total, held.rigid_tensions]), direction,
-            np.vstack([self.rigid, self.members[list(held.members)].reshape(-1, 2)]),
-            self.guides + tuple((node, _GROUND_GUIDE) for node in held.ground_nodes),
-        )
+        apex load (2,) given, not the world's own."""
+        return self._held(positions, pressures, load, direction)[0]
 
     def _step_bounds(self, command: np.ndarray | None, positions: list, pressures: np.ndarray | None = None
                      ) -> tuple[list[float], list[float], list[tuple[float, float, float]]]:

@@ -12,6 +12,7 @@ from apam_gym.envs.apam_env import ApamEnv
 from apam_gym.sim.batch_world import BatchWorld
 from apam_gym.sim.stability import scene_omega_bound
 from apam_gym.sim.world import TAUT_MARGIN, World
+from tests.sim.statics_reference import reference_apex_stiffness
 from tests.sim.support import SCENES, start_state
 
 
@@ -54,7 +55,8 @@ def test_batch_world_follows_the_world(scene):
 @pytest.mark.parametrize("scene", SCENES)
 def test_batched_apex_stiffness_is_the_worlds(scene):
     """The batched apex stiffness (one compiled pass over the trusses, its own linear
-    algebra) equals World.apex_stiffness_at (numpy and scipy) truss by truss, in random
+    algebra) equals an independent computation in numpy and scipy
+    (tests/sim/statics_reference.py, World's statics before the kernel served both) truss by truss, in random
     states under random loads and directions, half the trusses driven bang-bang (onto
     their limits, and the single's APAM to zero axial stiffness: a mechanism, whose
     singular system the compiled code solves in World's null-space form): to 1e-9
@@ -69,7 +71,7 @@ def test_batched_apex_stiffness_is_the_worlds(scene):
     env = ApamEnv(scene)
     count = 16
     batch = BatchWorld(env.scene, count)
-    statics_world = World(env.scene, tables=batch.tables)  # World's Python statics on the batch's tables
+    statics_world = World(env.scene, tables=batch.tables)  # the truss, for the numpy reference
     batch.set_state(np.arange(count), *start_state(env, count))
     rng = np.random.default_rng(5)
     mechanisms = 0
@@ -82,8 +84,8 @@ def test_batched_apex_stiffness_is_the_worlds(scene):
         directions = np.column_stack([np.cos(angle), np.sin(angle)])
         stiffness = batch.apex_stiffness(directions)
         for k in range(count):
-            expected = statics_world.apex_stiffness_at(batch.positions[k], batch.pressures[k],
-                                                        batch.load[k], directions[k])
+            expected = reference_apex_stiffness(statics_world, batch.positions[k], batch.pressures[k],
+                                                batch.load[k], directions[k])
             if np.isinf(expected):
                 assert stiffness[k] == expected
             elif expected == 0.0:

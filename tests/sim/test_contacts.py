@@ -154,8 +154,9 @@ def _stiffness_ignoring_limits(world: World, direction: np.ndarray) -> float:
 
 
 def _stiffness_held_at(world: World, direction: np.ndarray, force: str) -> float:
-    """World.apex_stiffness with the held members' geometric stiffness from a chosen force:
-    ``"total"`` (model tension plus the limit's reaction: World.apex_stiffness itself),
+    """World.apex_stiffness recomputed by numpy (``model.statics``) with the held members'
+    geometric stiffness from a chosen force: ``"total"`` (model tension plus the limit's
+    reaction: what World.apex_stiffness takes),
     ``"model"`` (the reaction left out) or ``"none"`` (no geometric term)."""
     positions = world.positions()
     tension, stiffness = world.tensions_and_stiffnesses()
@@ -195,7 +196,9 @@ def test_apex_stiffness_with_a_member_on_its_limit_matches_a_load_probe(case):
         assert contacts.members == (member,) and contacts.ground_nodes == ()
         assert contacts.member_reactions[0] == pytest.approx(reaction, rel=1e-6)
     model = base.apex_stiffness(e)
-    assert model == _stiffness_held_at(base, e, "total")
+    # (the compiled statics against numpy's: to rounding, 1e-9 relative as in
+    # tests/sim/test_batch_world.py; measured 1e-15 here)
+    assert model == pytest.approx(_stiffness_held_at(base, e, "total"), rel=1e-9)
     ignoring = _stiffness_ignoring_limits(base, e)
     assert 0 < ignoring < math.inf
     moved = (plus.positions()[base.scene.apex] - minus.positions()[base.scene.apex]) @ e
