@@ -8,7 +8,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from apam_gym.envs.config import EnvConfig, EnvModel, reset_pressures, start_pressures
+from apam_gym.envs.config import RENDER_MODES, EnvConfig, EnvModel, reset_pressures, start_pressures
 from apam_gym.envs.observation import flat_observations, goal_observations, goal_reward, goal_reward_terms
 from apam_gym.model.pneumatics import clamp
 from apam_gym.scene import Scene
@@ -162,7 +162,7 @@ class ApamEnv(gym.Env):
       `integrator="adaptive"`).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 50}
 
     def __init__(
         self,

@@ -20,7 +20,8 @@ from apam_gym.model.pneumatics import Pneumatics
 from apam_gym.scene import SCENE_OVERRIDES, Scene, load_scene
 from apam_gym.task.tracking import TaskConfig
 
-__all__ = ["INTEGRATORS", "OBSERVATION_MODES", "EnvConfig", "EnvModel", "reset_pressures", "start_pressures"]
+__all__ = ["INTEGRATORS", "OBSERVATION_MODES", "RENDER_MODES", "EnvConfig", "EnvModel", "reset_pressures",
+           "start_pressures"]
 
 # the single env's worlds (its ``integrator`` kwarg): one truss of the vector env's engine,
 # and World's adaptive substeps
