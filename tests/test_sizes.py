@@ -17,9 +17,11 @@ MAX_FUNCTION_LINES = 150
 # issue 29: being split. Modules (relative to the repository root) over a limit today; a
 # violation in any other module fails the test, and so does an entry here that has none.
 # Both are compiled kernels whose split into compiled helpers was measured and cost time
-# (vector env at 256 triangles: member_forces split, 41k to 98k env steps/s against 140k
-# to 206k unsplit, inlined or not; apex_stiffnesses split, 213 to 243 us a call against
-# 148 to 183 us), so they stay whole until a split that costs nothing is found.
+# (vector env at 256 triangles: member_forces split per truss, 41k to 98k env steps/s
+# against 140k to 206k unsplit, inlined or not; split by phase, its damping one call per
+# substep over every truss, 160k to 175k against 207k to 211k; apex_stiffnesses split,
+# 213 to 243 us a call against 148 to 183 us), so they stay whole until a split that
+# costs nothing is found.
 PENDING = {
     "apam_gym/sim/apex_stiffness.py",
     "apam_gym/sim/substep_kernels.py",
