@@ -73,11 +73,14 @@ class ApamVectorEnv(VectorEnv):
     ## Arguments
 
     ``num_envs``, ``max_episode_steps``, ``autoreset_mode``, and every kwarg of
-    ``gym.make`` (scene, task and actuator options, ``reset_noise``).
+    ``gym.make`` (scene, task and actuator options, ``reset_noise``, ``observation_mode``),
+    checked as ``gym.make`` checks them (``envs.config.EnvConfig``) but for two it refuses
+    with a ValueError: a ``render_mode`` (render a single env) and
+    ``integrator="adaptive"`` (the vector env is the batch engine).
 
     ## Version History
 
-    * v0: initial release.
+    * v0: initial release; goal mode (``observation_mode="goal"``) since 0.2.0.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
