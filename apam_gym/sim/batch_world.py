@@ -152,7 +152,7 @@ class BatchWorld:
         self._velocities_at_forces = np.zeros((N, F, 2))  # _finish_step's scratch
         # the compiled statics' constant arguments and its held rows' outputs (apex_stiffness)
         self._statics = apex_stiffness_arguments(self._kernel, self.tables)
-        R = len(self.rigid) + n + len(t.guides) + (F if scene.ground is not None else 0)
+        R = t.constraint_rows
         self._held, self._held_reactions = np.zeros((N, R), dtype=bool), np.zeros((N, R))
         self.substeps_per_step()  # (a scene too stiff for its max_substeps is refused here)
 

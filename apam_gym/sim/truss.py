@@ -87,6 +87,13 @@ class TrussTables:
     ground_table: tuple[tuple[int, float], ...]  # (node, ground - slack) of every free node (none without)
     ground_projected: tuple[tuple[int, float, float], ...]  # (node, ground, precision)
 
+    @property
+    def constraint_rows(self) -> int:
+        """The rows of the truss's statics (``sim.apex_stiffness``): its rigid members, APAMs
+        (held on a limit), guides and, with a ground, its free nodes."""
+        ground = len(self.free) if self.scene.ground is not None else 0
+        return len(self.rigid) + len(self.members) + len(self.guides) + ground
+
     def gravity_forces(self) -> np.ndarray:
         """(nodes, 2) weight of every node (N); zero without gravity."""
         g = np.zeros(2) if self.scene.gravity is None else np.array(self.scene.gravity)

@@ -228,8 +228,7 @@ class TrussWorld:
         compiled statics the batch answers with (``sim.apex_stiffness``)."""
         if self._statics is None:
             self._statics = apex_stiffness_arguments(kernel_tables(self.tables), self.tables)
-        t = self.tables
-        R = len(t.rigid) + len(t.members) + len(t.guides) + (len(t.free) if self.scene.ground is not None else 0)
+        R = self.tables.constraint_rows
         stiffness, held, reactions = np.empty(1), np.zeros((1, R), dtype=bool), np.zeros((1, R))
         apex_stiffnesses(np.ascontiguousarray(positions, dtype=float)[None],
                          np.ascontiguousarray(pressures, dtype=float).reshape(1, -1, 2),
