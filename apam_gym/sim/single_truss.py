@@ -35,6 +35,7 @@ class BatchedWorld(TrussWorld):
     def _build(self) -> None:
         self.batch = BatchWorld(self.scene, 1, taut_margin=self.taut_margin, tables=self.tables)
         self.space = self.batch.space
+        self._statics = self.batch._statics  # (the compiled statics' arguments: the same tables')
 
     @property
     def pressures(self) -> np.ndarray:

@@ -208,6 +208,7 @@ class TrussWorld:
             The held members and ground nodes with their reactions, and the rigid members'
             tensions from the same statics.
         """
+        # (the held set and the reactions do not depend on the stiffness's direction)
         _, held, reactions = self._held(self.positions(), self.pressures, self.external_force,
                                         np.array([0.0, 1.0]))
         r, n, G = len(self.rigid), len(self.members), len(self.guides)

@@ -126,6 +126,13 @@ def test_copies_continue_bit_exactly(env_id, integrator):
                                   expected, got, strict=True):
                 _assert_same(a, b, f"{name}, step {k}, {part}")
     assert limits_hit > AFTER // 10  # the limits acted through the continuation
+    # the copies answer the statics of their state as the original does (a copy rebuilt
+    # without the compiled statics' arguments would fail here)
+    held = env.unwrapped.world.contacts()
+    for name, other in copies.items():
+        theirs = other.unwrapped.world.contacts()
+        assert theirs.members == held.members and theirs.ground_nodes == held.ground_nodes, name
+        np.testing.assert_array_equal(theirs.member_reactions, held.member_reactions, err_msg=name)
 
 
 # -- the contact path on plain pymunk spaces ---------------------------------------------
