@@ -77,7 +77,7 @@ class ApamEnv(gym.Env):
     k_apex is `info["apex_stiffness"]` (N/m): the model's apex stiffness along the load
     direction (the `stiffness_direction` without a load) of the truss as it is, its guides,
     rigid members, members held on a length limit and nodes resting on the ground acting
-    as constraints (`World.apex_stiffness`). It is `inf` where the constraints hold the
+    as constraints (`TrussWorld.apex_stiffness`, `apam_gym.sim.truss_world`). It is `inf` where the constraints hold the
     apex rigidly along that direction (across the single scene's guide; along an apex
     member held on a limit), 0 for a mechanism, negative where the configuration is
     unstable. The logs above clip it to [1e-3, 1e12] N/m (`task.STIFFNESS_FLOOR`,

@@ -358,7 +358,7 @@ class TrainingShare:
 def grounded_trusses(world) -> int:
     """How many of a batch's trusses have a free node on their ground (0 without one): by
     the statics' criterion, within ``CONTACT_FRACTION`` of the node's members' smallest
-    stroke of it or below (``World.contacts``: 0.13 mm on the shipped strokes)."""
+    stroke of it or below (``TrussWorld.contacts``: 0.13 mm on the shipped strokes)."""
     if world.scene.ground is None:
         return 0
     heights = world.positions[:, world.free, 1] - world.scene.ground

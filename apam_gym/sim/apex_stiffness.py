@@ -102,8 +102,8 @@ def _active_rows(C, active):
 @njit(cache=True, error_model="numpy")
 def _minimum_norm_multipliers(C, active, v, out):
     """``_multipliers`` where the active rows depend on each other: the least-squares,
-    minimum-norm solution of ``Ca^T out = v`` (LAPACK's gelsd, as ``World.contacts``
-    takes it with numpy), zero on inactive rows."""
+    minimum-norm solution of ``Ca^T out = v`` (LAPACK's gelsd, through numpy's lstsq),
+    zero on inactive rows."""
     rows = _active_rows(C, active)
     out[:] = 0.0
     if rows.shape[0] == 0:

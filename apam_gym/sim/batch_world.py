@@ -8,7 +8,7 @@ guides, World's frictionless, perfectly inelastic ground, and the projection of 
 found beyond a limit back onto it. What differs is how the member forces reach pymunk,
 how the ground is built and how long a substep is:
 
-``BatchedWorld`` is one truss of this engine with World's interface: the single env's
+``BatchedWorld`` is one truss of this engine as a ``TrussWorld``: the single env's
 world (``ApamEnv(integrator="batch")``, the default).
 
 numba caches the compiled functions by their own file: ``_substeps`` calls
@@ -382,8 +382,8 @@ class BatchWorld:
     def apex_stiffness(self, directions: np.ndarray) -> np.ndarray:
         """(N,) model apex stiffness (N/m) of every truss along its unit direction (N, 2).
 
-        ``World.apex_stiffness`` for all trusses in one compiled call, step by step the
-        same (``batch_statics.apex_stiffnesses``): the contact candidates, their reactions
+        ``TrussWorld.apex_stiffness`` for all trusses in one compiled call
+        (``sim.apex_stiffness.apex_stiffnesses``, which answers for one truss too): the contact candidates, their reactions
         with the rigid members' and guides' from the least-squares statics (here the
         normal equations, rows of non-candidates masked out), the active set dropping the
         most wrong contact until every reaction holds; then the tangent stiffness and the

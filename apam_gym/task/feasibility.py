@@ -324,7 +324,7 @@ class Configuration:
     then rigid members) for a unit axial stiffness and for a unit tension, built by
     ``statics.stiffness_matrix``; ``apex`` (2, d) the apex rows of Z. The tangent
     stiffness on the constraints is ``sum_i k_i axial_i + T_i geometric_i`` (rigid
-    members: k = 0), as ``World.apex_stiffness`` builds it.
+    members: k = 0), as ``TrussWorld.apex_stiffness`` builds it.
     """
 
     positions: np.ndarray

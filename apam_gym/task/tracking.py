@@ -49,7 +49,7 @@ _SMALLEST_NORMAL = float(np.finfo(float).tiny)
 STIFFNESS_FLOOR = 1e-3
 SMALLEST_STIFFNESS_GOAL = STIFFNESS_FLOOR * 1000.0
 # ... and ceils it here (N/m), 1000x the largest goal (1e9): an infinite apex stiffness (a
-# direction constraints hold rigidly, World.apex_stiffness) keeps the logs finite and
+# direction constraints hold rigidly, TrussWorld.apex_stiffness) keeps the logs finite and
 # costs the full cap in the goal reward as in the flat one.
 STIFFNESS_CEILING = 1e12
 
