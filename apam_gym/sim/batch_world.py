@@ -383,8 +383,9 @@ class BatchWorld:
         """(N,) model apex stiffness (N/m) of every truss along its unit direction (N, 2).
 
         ``TrussWorld.apex_stiffness`` for all trusses in one compiled call
-        (``sim.apex_stiffness.apex_stiffnesses``, which answers for one truss too): the contact candidates, their reactions
-        with the rigid members' and guides' from the least-squares statics (here the
+        (``sim.apex_stiffness.apex_stiffnesses``, which answers for one truss too): the
+        contact candidates, their reactions with the rigid members' and guides' from the
+        least-squares statics (here the
         normal equations, rows of non-candidates masked out), the active set dropping the
         most wrong contact until every reaction holds; then the tangent stiffness and the
         compliance along the direction under the held constraints (``inf`` where the
