@@ -232,7 +232,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=20, help="seeded episodes per condition")
     parser.add_argument("--first-seed", type=int, default=0, help="the first episode's seed (then +1 each)")
     parser.add_argument("--conditions", default=",".join(CONDITIONS),
-                        help=f"comma-separated, from: {', '.join(CONDITIONS)}")
+                        help=f"comma-separated, from: {', '.join(CONDITIONS)}".replace("%", "%%"))
     parser.add_argument("--plots", default=PLOTS,
                         help=f"prefix of the PNGs, directories created ('' for none; default {PLOTS})")
     parser.add_argument("--no-true-model", action="store_true",

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import gymnasium as gym
+import pytest
 
 from apam_gym.evaluate import evaluate
 
@@ -77,3 +78,17 @@ def test_evaluate_reports_each_episode_as_it_ends():
     assert seen == list(result.records)
     assert [(r.condition, r.seed) for r in seen] == [("nominal", 0), ("nominal", 1), ("paper mass 200 g", 0),
                                                      ("paper mass 200 g", 1)]
+
+
+COMMANDS = ("apam_gym", "apam_gym.reports.bench", "apam_gym.reports.membrane_report", "apam_gym.render.renderer",
+            "agents.compare", "agents.ppo")
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_every_command_answers_help_and_writes_nothing(command, tmp_path):
+    """``python -m <command> --help`` prints its usage and writes nothing: the renderer took
+    ``--help`` for its output directory (and wrote the frames into ``./--help/``), and
+    agents.compare's help failed on a ``%`` in a condition's name."""
+    result = _run(tmp_path, command, "--help")
+    assert result.stdout.startswith("usage: python -m ")
+    assert _files(tmp_path) == []

@@ -13,7 +13,8 @@ a legend. The view is fitted once per scene to the truss's whole reach
 
 from __future__ import annotations
 
-import sys
+import argparse
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -439,6 +440,14 @@ def write_scene_frames(directory: str | Path, steps: int = 30, seed: int = 0) ->
     return written
 
 
-if __name__ == "__main__":
-    for written_path in write_scene_frames(sys.argv[1] if len(sys.argv) > 1 else "docs/frames"):
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m apam_gym.render.renderer [OUT]``: a frame of every registered scene."""
+    parser = argparse.ArgumentParser(prog="python -m apam_gym.render.renderer",
+                                     description="Write one frame of every registered scene (the README's frames).")
+    parser.add_argument("out", nargs="?", default="docs/frames", help="directory of the PNGs (default docs/frames)")
+    for written_path in write_scene_frames(parser.parse_args(argv).out):
         print(written_path)
+
+
+if __name__ == "__main__":
+    main()
