@@ -598,7 +598,7 @@ def _run(args: argparse.Namespace) -> None:
             for env_id in ("apam_gym/Single-v0", "apam_gym/Triangle-v0"):
                 runs = training_shares(env_id, args.repeats, timesteps=args.train_steps)
                 share = runs[len(runs) // 2]
-                print(f"SB3 PPO on {env_id}, {share.num_envs} trusses, {share.timesteps:,} steps: "
+                print(f"- SB3 PPO on {env_id}, {share.num_envs} trusses, {share.timesteps:,} steps: "
                       f"{share.wall_seconds:.1f} s wall ({share.timesteps / share.wall_seconds:,.0f} steps/s), "
                       f"the env {share.env_seconds:.2f} s = {100 * share.env_share:.1f} %; on average "
                       f"{share.grounded:.1f} of the {share.num_envs} trusses rested on their ground (the warm-up "
