@@ -41,8 +41,11 @@ import pymunk
 
 import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym.envs.apam_env import ApamEnv
+from apam_gym.sim.single_truss import BatchedWorld
+from apam_gym.sim.substep_loop import _substeps
 from apam_gym.sim.truss_world import LIMIT_TOLERANCE
 from apam_gym.sim.world import World
+from tests.pymunk_substeps import substeps_through_pymunks_api
 
 IDS = ("Single", "Triangle", "Tripod", "Tower")
 
@@ -137,7 +140,7 @@ class EnergyLedger:
         world = self.env.world
         if world is self.world:
             return
-        assert type(world) is World, "the ledger observes World's substeps: integrator='adaptive'"
+        self._observe(world)
         self.world = world
         scene = self.env.scene
         self.apams = scene.apam_models
@@ -201,8 +204,19 @@ class EnergyLedger:
         world.space.step = substep
         world.step = step
 
+    def _observe(self, world) -> None:
+        assert type(world) is World, "the ledger observes World's substeps: integrator='adaptive'"
+
     # World's state within a step and its leapfrog's last substep (the ledger holds the
     # adaptive World: ``make``)
+    def _limit_joints(self) -> list:
+        return [c for c in self.world.space.constraints if isinstance(c, pymunk.SlideJoint)]
+
+    def _ground_impulse(self, node: int, body) -> float:
+        arbiters = []
+        body.each_arbiter(arbiters.append)
+        return sum(abs(arbiter.total_impulse.y) for arbiter in arbiters)
+
     def _state(self) -> tuple[np.ndarray, np.ndarray]:
         return self.world.positions(), self.world.velocities()
 
@@ -262,7 +276,7 @@ class EnergyLedger:
         delta = positions[self.members[:, 1]] - positions[self.members[:, 0]]
         lengths = np.hypot(delta[:, 0], delta[:, 1])
         tensions, _ = world.tensions_and_stiffnesses(lengths)
-        limits = [c for c in world.space.constraints if isinstance(c, pymunk.SlideJoint)]
+        limits = self._limit_joints()
         give = {}
         for i, (joint, L, low, high, tension) in enumerate(zip(limits, lengths, self.low, self.high,
                                                                tensions, strict=True)):
@@ -275,10 +289,7 @@ class EnergyLedger:
             for node, body in zip(world.free, self._free_bodies(), strict=True):
                 d = ground - positions[node, 1]
                 if d > 0:
-                    arbiters = []
-                    body.each_arbiter(arbiters.append)
-                    impulse = sum(abs(arbiter.total_impulse.y) for arbiter in arbiters)
-                    give["ground", node] = (impulse / h, d)
+                    give["ground", node] = (self._ground_impulse(node, body) / h, d)
         return give
 
     def _synchronous_velocities(self) -> np.ndarray:
@@ -304,6 +315,50 @@ class EnergyLedger:
             -dissipation / allowance)
         assert dissipation >= -allowance, (
             f"the step created {-dissipation:.6g} J of energy (energy flow {flow:.6g} J)")
+
+
+class BatchEnergyLedger(EnergyLedger):
+    """EnergyLedger on a BatchedWorld (integrator="batch"): its compiled substep loop
+    replaced by the same loop through pymunk's API (tests/pymunk_substeps.py, held to it
+    bit for bit), whose ``space.step`` the ledger wraps as it wraps World's."""
+
+    def _observe(self, world) -> None:
+        assert type(world) is BatchedWorld, type(world)
+        batch = world.batch
+        if batch._run_substeps is _substeps:
+            batch._run_substeps = substeps_through_pymunks_api(batch, self.env.pneumatics.time_constant)
+
+    def _state(self) -> tuple[np.ndarray, np.ndarray]:  # mid-step: from the bodies
+        batch = self.world.batch
+        positions, velocities = batch.start_positions.copy(), np.zeros_like(batch.start_positions)
+        for node, body in zip(batch.free.tolist(), batch._bodies[0], strict=True):
+            positions[node] = tuple(body.position - tuple(batch.origins[0]))
+            velocities[node] = tuple(body.velocity)
+        return positions, velocities
+
+    def _substep_pressures(self) -> list:
+        return self.world.batch._substep_pressures[0].tolist()
+
+    def _substep_length(self) -> float:
+        return self.world.batch._substep_length or 0.0
+
+    def _free_bodies(self) -> list:
+        return self.world.batch._bodies[0]
+
+    def _last_kick(self):
+        batch = self.world.batch
+        return batch._last_kick[0].tolist() if batch._kick_valid[0] else None
+
+    def _limit_joints(self) -> list:
+        return self.world.batch._joints[0][:len(self.members)]
+
+    def _ground_impulse(self, node: int, body) -> float:
+        batch = self.world.batch
+        return abs(batch._ground_joints[0][batch._bodies[0].index(body)].impulse)
+
+
+def ledger_for(env, **kwargs) -> EnergyLedger:
+    return (BatchEnergyLedger if type(env.unwrapped.world) is BatchedWorld else EnergyLedger)(env, **kwargs)
 
 
 def non_finite(value, path: str = "") -> list[str]:
@@ -413,7 +468,7 @@ def run_episode(env, steps: int, policy: Policy, *, seed: int = 0,
     """
     obs, info = env.reset(seed=seed)
     assert_sane(env, obs, info)
-    ledger = EnergyLedger(env) if energy else None
+    ledger = ledger_for(env) if energy else None
     if ledger:
         ledger.attach()
     run = Run()
@@ -447,7 +502,9 @@ def make(env_id: str, integrator: str = "adaptive", **kwargs) -> ApamEnv:
     """The registered env, unwrapped (no TimeLimit, no checker), with overrides, on World's
     adaptive substeps unless told otherwise: the energy balance holds the adaptive World
     to ``ENERGY_RTOL``. The batch engine (``integrator="batch"``, gym.make's default and
-    the vector env's) runs the same extremes in ``test_extremes_on_the_batch_engine``."""
+    the vector env's) runs the same extremes in ``test_extremes_on_the_batch_engine``, and
+    its energy balance at fixed substeps in tests/sim/stress/test_energy.py
+    (``BatchEnergyLedger``)."""
     return gym.make(f"apam_gym/{env_id}-v0", integrator=integrator, **kwargs).unwrapped
 
 

@@ -10,20 +10,20 @@ import numpy as np
 import pytest
 
 import apam_gym  # noqa: F401  (registers the ids)
-from tests.sim.stress.harness import IDS, EnergyLedger, actions_for, make
+from tests.sim.stress.harness import IDS, EnergyLedger, actions_for, ledger_for, make
 
 
-def _held_oscillation(env_id: str, damping: float) -> EnergyLedger:
+def _held_oscillation(env_id: str, damping: float, integrator: str = "adaptive") -> EnergyLedger:
     """60 steps of held pressures (tau = 0) from the start, away from the length limits:
     the truss swings about its rest state. At 150 fixed substeps per step (h omega about
     0.05): the leapfrog's bounded energy error scales as (h omega)^2, and the default
     adaptive substeps (h omega_max = STABILITY_MARGIN = 0.2 against a bound above omega)
     would make it 2e-4 of the swing a step, the size of the pumping these tests must
-    catch."""
-    env = make(env_id, damping=damping, tau_inner=0.0, tau_outer=0.0, load="none", substeps=150)
+    catch. On either integrator: the batch engine's through ``BatchEnergyLedger``."""
+    env = make(env_id, integrator, damping=damping, tau_inner=0.0, tau_outer=0.0, load="none", substeps=150)
     held = actions_for(env, 2_000.0, 12_000.0)
     env.reset(seed=0)
-    ledger = EnergyLedger(env, track_damping=True)
+    ledger = ledger_for(env, track_damping=True)
     ledger.attach()
     for _ in range(60):
         *_, truncated, info = env.step(held)
@@ -32,14 +32,17 @@ def _held_oscillation(env_id: str, damping: float) -> EnergyLedger:
     return ledger
 
 
+@pytest.mark.parametrize("integrator", ["adaptive", "batch"])
 @pytest.mark.parametrize("env_id", ["Single", "Triangle", "Tripod"])
-def test_energy_is_conserved_without_damping(env_id):
+def test_energy_is_conserved_without_damping(env_id, integrator):
     """No damping, pressures held, no limit reached: the mechanical energy is conserved, up
     to the leapfrog's bounded energy error, which does not drift. Measured: |D| per step
     below 8e-7 of the swing's kinetic energy, and the energy after 60 steps within 3e-7 of
-    it; an integrator that pumps or bleeds 1e-4 of the energy a step
+    it, on both integrators at these fixed substeps (the batch engine's energy read
+    through its loop on pymunk's API, ``BatchEnergyLedger``: 1.5e-7 to 7.3e-7 a step, as
+    World's); an integrator that pumps or bleeds 1e-4 of the energy a step
     fails both by orders of magnitude."""
-    ledger = _held_oscillation(env_id, damping=0.0)
+    ledger = _held_oscillation(env_id, damping=0.0, integrator=integrator)
     dissipation = np.array([d for d, _ in ledger.dissipation])
     swing = max(flow for _, flow in ledger.dissipation)
     assert swing > 1e-3  # it really swings
@@ -47,15 +50,16 @@ def test_energy_is_conserved_without_damping(env_id):
     assert abs(np.sum(dissipation)) < 3e-5 * swing
 
 
+@pytest.mark.parametrize("integrator", ["adaptive", "batch"])
 @pytest.mark.parametrize("env_id", ["Single", "Triangle", "Tripod"])
-def test_damping_dissipates_what_its_force_removes(env_id):
+def test_damping_dissipates_what_its_force_removes(env_id, integrator):
     """With damping c on, pressures held and no limit reached, the energy lost each step is
     the damping's dissipation, the integral of c (dL/dt)^2 (summed here over the substeps
     from the synchronous velocities): a damping force integrated with the wrong weight, or
     acting on the wrong velocity, breaks the equality. Measured agreement: 2e-5 to 6e-5
     relative (the rectangle rule over the substeps, and the energy error of the undamped
     case)."""
-    ledger = _held_oscillation(env_id, damping=5.0)
+    ledger = _held_oscillation(env_id, damping=5.0, integrator=integrator)
     lost = sum(d for d, _ in ledger.dissipation)
     assert lost > 1e-3  # the swing really decays
     assert lost == pytest.approx(ledger.damping_loss, rel=5e-4)
