@@ -1,5 +1,6 @@
-"""Bang-bang actions on every id: 1,000-step soaks on World's adaptive substeps, the
-vector env, and the extremes on the batch engine (``run_episode``'s checks, harness.py)."""
+"""Bang-bang actions on every id: 1,000-step soaks on World's adaptive substeps and on the
+batch engine (with the energy ledger), the vector env, and the extremes on the batch
+engine (``run_episode``'s checks, harness.py)."""
 
 from __future__ import annotations
 
@@ -19,6 +20,33 @@ def test_bang_bang_1000_steps(env_id):
     step's energy balance, lengths and ground checked (``run_episode``). The run must
     really be violent: members reach both limits, and a scene with a ground lands on it."""
     env = make(env_id)
+    run = run_episode(env, 1_000, bang_bang(env, seed=1), seed=1)
+    lengths = np.array(run.lengths)
+    low, high = env.world.min_lengths, env.world.max_lengths
+    stroke = high - low
+    assert np.any(lengths >= high - 1e-3 * stroke) and np.any(lengths <= low + 1e-3 * stroke)
+    if env.scene.ground is not None:
+        assert min(run.lowest) <= env.scene.ground + 1e-9
+
+
+# The batch engine's soak holds the energy ledger at this multiple of its default substeps:
+# at the default count, a step in which a tripod member leaves its taut limit creates up to
+# 3x the ledger's allowance (the leapfrog's bounded error at h omega near 1.8, World at the
+# same count the same; docs/numerics.md), at 4x the worst step over the four soaks used
+# 0.17 of it (measured with BatchEnergyLedger).
+BATCH_LEDGER_MULTIPLE = 4
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", IDS)
+def test_bang_bang_1000_steps_on_the_batch_engine(env_id):
+    """The 1,000-step bang-bang soak on the batch engine (gym.make's default), every step's
+    energy balance checked by the ledger through the batch's loop on pymunk's API
+    (``BatchEnergyLedger``) at ``BATCH_LEDGER_MULTIPLE`` times its default substeps, with
+    the lengths and the ground; violent as World's: both limits reached, the ground met."""
+    default = make(env_id, "batch")
+    count = BATCH_LEDGER_MULTIPLE * default.world.substeps_per_step()
+    env = make(env_id, "batch", substeps=count, max_substeps=max(count, default.scene.max_substeps))
     run = run_episode(env, 1_000, bang_bang(env, seed=1), seed=1)
     lengths = np.array(run.lengths)
     low, high = env.world.min_lengths, env.world.max_lengths
