@@ -14,6 +14,8 @@ import pytest
 from apam_gym.model import statics
 from apam_gym.model.pneumatics import Pneumatics
 from apam_gym.scene import Scene, load_scene, scene_from_dict
+from apam_gym.sim.single_truss import BatchedWorld
+from apam_gym.sim.truss_world import TrussWorld
 from apam_gym.sim.world import World
 from tests.envs.support import G, documented_command
 
@@ -214,10 +216,11 @@ def test_apex_stiffness_with_a_member_on_its_limit_matches_a_load_probe(case):
         assert abs(bug / measured - 1) > 10 * LIMIT_PROBE_TOLERANCE, bug
 
 
-def _placed(scene: Scene, apex_position, pressures, load=(0.0, 0.0)) -> World:
-    """A World of ``scene`` with its apex placed at ``apex_position``, at rest, at the
-    chamber ``pressures`` (Pa) under the apex ``load`` (N): statics only, no step."""
-    world = World(scene)
+def _placed(scene: Scene, apex_position, pressures, load=(0.0, 0.0), world_class=World) -> TrussWorld:
+    """A world of ``scene`` (World, or the batch engine's BatchedWorld) with its apex placed
+    at ``apex_position``, at rest, at the chamber ``pressures`` (Pa) under the apex ``load``
+    (N): statics only, no step."""
+    world = world_class(scene)
     positions = np.array([node.position for node in scene.nodes])
     positions[scene.apex] = apex_position
     world.set_state(positions, np.zeros_like(positions), np.array(pressures, dtype=float))
@@ -225,7 +228,8 @@ def _placed(scene: Scene, apex_position, pressures, load=(0.0, 0.0)) -> World:
     return world
 
 
-def test_a_length_limit_holds_only_while_its_reaction_has_the_limit_sign():
+@pytest.mark.parametrize("world_class", [World, BatchedWorld])
+def test_a_length_limit_holds_only_while_its_reaction_has_the_limit_sign(world_class):
     """The single scene's mass placed on the disk stack at full vacuum (the model pulls
     with T): the stack pushes with T + m g and holds it, so the stiffness is inf along the
     member as across the guide. An upward load above T + m g would need the stack to pull:
@@ -233,14 +237,15 @@ def test_a_length_limit_holds_only_while_its_reaction_has_the_limit_sign():
     taut membrane with an inflated member (T = -p_in A < 0, k = 0) the membrane pulls with
     -T - m g; a downward load above that needs it to push: no limit, and k = 0 leaves a
     mechanism along the guide (0). A member is on a limit within 1e-3 of its stroke (world
-    CONTACT_FRACTION): at 0.5e-3 inside it still counts, at 2e-3 it does not."""
+    CONTACT_FRACTION): at 0.5e-3 inside it still counts, at 2e-3 it does not. On both
+    integrators: World, and the batch engine's BatchedWorld (gym.make's default)."""
     scene = load_scene("single")
     low, high = World(scene).min_lengths[0], World(scene).max_lengths[0]
     stroke, weight = high - low, 0.2 * G
     down, across = np.array([0.0, -1.0]), np.array([1.0, 0.0])
     vacuum = [[-101325.0, 10e3]]
     for inside in (0.0, 0.5e-3):
-        world = _placed(scene, (0.0, low + inside * stroke), vacuum)
+        world = _placed(scene, (0.0, low + inside * stroke), vacuum, world_class=world_class)
         (T,), (k,) = world.tensions_and_stiffnesses()
         assert T > 0 and k > 0
         contacts = world.contacts()
@@ -251,12 +256,12 @@ def test_a_length_limit_holds_only_while_its_reaction_has_the_limit_sign():
         assert world.contacts().members == ()
         assert world.apex_stiffness(down) == pytest.approx(k, rel=1e-12)
         assert world.apex_stiffness(across) == math.inf  # the guide
-    world = _placed(scene, (0.0, low + 2e-3 * stroke), vacuum)
+    world = _placed(scene, (0.0, low + 2e-3 * stroke), vacuum, world_class=world_class)
     assert world.contacts().members == ()
     assert 0 < world.apex_stiffness(down) < math.inf
 
     inflated = [[15e3, 0.0]]
-    world = _placed(scene, (0.0, high), inflated)
+    world = _placed(scene, (0.0, high), inflated, world_class=world_class)
     (T,), (k,) = world.tensions_and_stiffnesses()
     assert T < 0 and k == 0
     assert world.contacts().members == (0,)
@@ -267,14 +272,15 @@ def test_a_length_limit_holds_only_while_its_reaction_has_the_limit_sign():
     assert world.apex_stiffness(down) == 0.0
 
 
-def test_a_node_resting_on_the_ground_is_held_while_the_ground_pushes_up():
+@pytest.mark.parametrize("world_class", [World, BatchedWorld])
+def test_a_node_resting_on_the_ground_is_held_while_the_ground_pushes_up(world_class):
     """An apex on the ground line between two horizontal APAMs (equal pressures, so
     their tensions T cancel along x): the ground carries the weight and holds the apex
     vertically, and the members resist along x with their axial stiffness, so k = 2 k_m
     along x, inf along y, 2 k_m / e_x^2 along e. Lifted by an upward load above its weight
     the apex leaves the ground's hold: then y is resisted by the members' geometric
     stiffness 2 T / L only, K = diag(2 k_m, 2 T / L) and k_e = 1 / (e^T K^-1 e). A scene
-    without a ground, same state: the geometric case at once."""
+    without a ground, same state: the geometric case at once. On both integrators."""
     data = {
         "name": "flat", "gravity": [0.0, -G], "ground": 0.0, "apex": "apex",
         "nodes": [{"name": "left", "position": [-0.06, 0.0], "fixed": True},
@@ -286,7 +292,7 @@ def test_a_node_resting_on_the_ground_is_held_while_the_ground_pushes_up():
     e = np.array([0.6, -0.8])
     for ground in (0.0, None):
         scene = scene_from_dict({**data, "ground": ground})
-        world = _placed(scene, (0.0, 0.0), pressures)
+        world = _placed(scene, (0.0, 0.0), pressures, world_class=world_class)
         (T, _), (k, _) = world.tensions_and_stiffnesses()
         assert T > 0 and k > 0
         geometric = np.diag([2 * k, 2 * T / 0.06])
