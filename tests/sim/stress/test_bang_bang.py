@@ -13,13 +13,10 @@ from apam_gym.model.actuator import VACUUM_PA
 from tests.sim.stress.harness import IDS, LENGTH_TOLERANCE, actions_for, bang_bang, constant, make, run_episode
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("env_id", IDS)
-def test_bang_bang_1000_steps(env_id):
-    """Random corners of the action box every step for 1,000 steps (20 s simulated), every
-    step's energy balance, lengths and ground checked (``run_episode``). The run must
-    really be violent: members reach both limits, and a scene with a ground lands on it."""
-    env = make(env_id)
+def _soak(env) -> None:
+    """1,000 steps of random corners of the action box (20 s simulated), every step's energy
+    balance, lengths and ground checked (``run_episode``); the run must really be violent:
+    members reach both limits, and a scene with a ground lands on it."""
     run = run_episode(env, 1_000, bang_bang(env, seed=1), seed=1)
     lengths = np.array(run.lengths)
     low, high = env.world.min_lengths, env.world.max_lengths
@@ -27,6 +24,16 @@ def test_bang_bang_1000_steps(env_id):
     assert np.any(lengths >= high - 1e-3 * stroke) and np.any(lengths <= low + 1e-3 * stroke)
     if env.scene.ground is not None:
         assert min(run.lowest) <= env.scene.ground + 1e-9
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", IDS)
+def test_bang_bang_1000_steps(env_id):
+    """Random corners of the action box every step for 1,000 steps (20 s simulated), every
+    step's energy balance, lengths and ground checked (``run_episode``). The run must
+    really be violent: members reach both limits, and a scene with a ground lands on it."""
+    env = make(env_id)
+    _soak(env)
 
 
 # The batch engine's soak holds the energy ledger at this multiple of its default substeps:
@@ -47,13 +54,7 @@ def test_bang_bang_1000_steps_on_the_batch_engine(env_id):
     default = make(env_id, "batch")
     count = BATCH_LEDGER_MULTIPLE * default.world.substeps_per_step()
     env = make(env_id, "batch", substeps=count, max_substeps=max(count, default.scene.max_substeps))
-    run = run_episode(env, 1_000, bang_bang(env, seed=1), seed=1)
-    lengths = np.array(run.lengths)
-    low, high = env.world.min_lengths, env.world.max_lengths
-    stroke = high - low
-    assert np.any(lengths >= high - 1e-3 * stroke) and np.any(lengths <= low + 1e-3 * stroke)
-    if env.scene.ground is not None:
-        assert min(run.lowest) <= env.scene.ground + 1e-9
+    _soak(env)
 
 
 def _finite_info(info: dict) -> bool:
