@@ -11,7 +11,7 @@ from apam_gym.sim.batch_world import BatchWorld
 from apam_gym.sim.chipmunk import state as pymunk_state
 from apam_gym.sim.joint_table import GROUND_ANCHOR_DEPTH, IDLE_MARGIN
 from apam_gym.sim.substep_kernels import member_forces
-from apam_gym.sim.world import GROUND_SLOP, JOINT_ERROR_BIAS
+from apam_gym.sim.truss import GROUND_SLOP, JOINT_ERROR_BIAS
 
 
 def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, used: dict[str, int] | None = None):
@@ -86,7 +86,7 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
             external, previous_h, start_positions, records, row_guides, row_guided, kick_constants, arguments,
             limit_joints):
         ends = (np.arange(1, substeps + 1) * h)[:, None, None, None]
-        ends[-1] = world.scene.time_step
+        ends[-1] = world.span  # (BatchWorld.advance's: an env step, or a part of one)
         schedule = relax_pressures(start_pressures[None], command[None], ends, time_constant)
         a = arguments
         origins, free, damped, fresh, frozen = a.origins, a.free_nodes, a.damped, a.fresh, a.frozen

@@ -11,12 +11,12 @@ integration error that would hide and far inside the accuracy bench's bound (0.1
 more.
 
 One difference of the merged physics is stated here, not recorded over: the adaptive
-World's apex stiffness now comes from the compiled statics the batch answers with (the
-normal equations of the held constraints, where World took numpy's least squares), so in
-its runs the apex stiffness and what is computed from it (the observation's stiffness
-rows, the reward's stiffness term) agree with the recording to rounding: measured at most
-2.2e-14 relative (Tripod), checked to 1e-12 relative. Its trajectory (positions,
-pressures, lengths, tensions, substeps) is still bit for bit the recorded one.
+integrator is now the batch engine's (``AdaptiveWorld``: the batch's compiled member
+forces, ground joints and statics, its substeps chosen as World chose them), where it was
+World's Python force callbacks and contact shapes. Its runs take the recorded substeps
+exactly and agree with the recording to rounding: measured at most 7e-12 of each array's
+scale (Tower's observation; positions 5e-13, pressures 4e-16), checked to 1e-10, which a
+changed force law, substep choice or limit (1e-3 or more) cannot pass.
 """
 
 from __future__ import annotations
@@ -28,9 +28,9 @@ from tests import golden
 
 STORED = np.load(golden.PATH)
 SAME_MACHINE = str(STORED["fingerprint"]) == golden.fingerprint()
-# (run, key) the merged statics move by rounding: the adaptive World's apex stiffness and
-# what it enters (the module docstring)
-MERGED_STATICS = {"apex_stiffness", "obs", "reward"}
+# the adaptive runs' agreement with their recording, relative to each array's scale (the
+# module docstring)
+MERGED_ADAPTIVE_RTOL = 1e-10
 
 
 @pytest.mark.parametrize("name", list(golden.runs()))
@@ -39,16 +39,13 @@ def test_trajectory_reproduced(name: str) -> None:
     for key, value in recorded.items():
         expected = STORED[f"{name}/{key}"]
         assert value.shape == expected.shape, f"{name}/{key}"
-        if SAME_MACHINE and not (name.endswith("/adaptive") and key in MERGED_STATICS):
+        exact = value.dtype.kind in "biu"  # (substeps, flags)
+        if exact or (SAME_MACHINE and not name.endswith("/adaptive")):
             np.testing.assert_array_equal(value, expected, err_msg=f"{name}/{key}")
-        elif SAME_MACHINE:
-            np.testing.assert_array_equal(np.isfinite(value), np.isfinite(expected), err_msg=f"{name}/{key}")
-            finite = np.isfinite(expected)
-            np.testing.assert_allclose(value[finite], expected[finite], rtol=1e-12, atol=1e-12,
-                                       err_msg=f"{name}/{key}")
         else:
+            rtol = MERGED_ADAPTIVE_RTOL if SAME_MACHINE else 1e-6
             finite = np.isfinite(expected)
             np.testing.assert_array_equal(np.isfinite(value), finite, err_msg=f"{name}/{key}")
             scale = np.max(np.abs(expected[finite]), initial=1.0)
-            np.testing.assert_allclose(value[finite], expected[finite], rtol=1e-6, atol=1e-6 * scale,
+            np.testing.assert_allclose(value[finite], expected[finite], rtol=rtol, atol=rtol * scale,
                                        err_msg=f"{name}/{key}")

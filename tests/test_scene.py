@@ -9,6 +9,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import pymunk
 import pytest
 import yaml
 
@@ -87,14 +88,12 @@ def test_make_overrides_reach_the_scene_and_the_world():
     assert env.unwrapped.world.masses[scene.apex] == 0.5
     assert all(m.actuator.damping == 3.0 and m.actuator.cells == 5 for m in scene.apams)
     assert scene.time_step == 0.01
-    # the worlds integrate the damping themselves (pymunk's spring damping is off): the
-    # batch engine applies the member forces as body forces, with no spring; the
-    # adaptive World's springs carry no damping
-    assert list(env.unwrapped.world.damping) == [3.0, 3.0]
-    assert not [c for c in env.unwrapped.world.space.constraints if hasattr(c, "damping")]
-    adaptive = gym.make("apam_gym/Triangle-v0", damping=3.0, integrator="adaptive").unwrapped.world
-    springs = [c for c in adaptive.space.constraints if hasattr(c, "damping")]
-    assert len(springs) == 2 and all(s.damping == 0.0 for s in springs)
+    # the engine integrates the damping itself (pymunk's spring damping is not used): it
+    # applies the member forces as body forces, with no spring, on both integrators
+    for integrator in ("batch", "adaptive"):
+        world = gym.make("apam_gym/Triangle-v0", damping=3.0, integrator=integrator).unwrapped.world
+        assert list(world.damping) == [3.0, 3.0]
+        assert not [c for c in world.space.constraints if hasattr(c, "damping")]
     assert all(a.cells == 5 for a in env.unwrapped.model.apams)
     # the registered scene itself is untouched
     assert load_scene("triangle").nodes[2].mass == 0.2
@@ -129,19 +128,27 @@ def test_observation_size_follows_the_task(name):
 
 
 def test_grounded_scenes_stand_on_a_ground_and_single_has_none():
-    """Triangle, Tripod and Tower declare a ground through their grounded nodes; the World
-    builds it (one static segment, a circle per free node) and nothing for Single."""
-    from apam_gym.sim.world import World
+    """Triangle, Tripod and Tower declare a ground through their grounded nodes; the world
+    builds it (a ground joint under every free node: a SlideJoint from a static anchor
+    GROUND_ANCHOR_DEPTH under it, with no greatest length) and nothing for Single."""
+    from apam_gym.sim.joint_table import GROUND_ANCHOR_DEPTH
+    from apam_gym.sim.single_truss import BatchedWorld
+
+    def ground_joints(world: BatchedWorld) -> list:
+        return [c for c in world.space.constraints if isinstance(c, pymunk.SlideJoint)
+                and c.a is world.space.static_body and c.max == math.inf and c.min == GROUND_ANCHOR_DEPTH]
 
     for name in ("triangle", "tripod", "tower"):
         scene = load_scene(name)
         assert scene.ground == 0.0
         assert all(node.position[1] == scene.ground for node in scene.nodes if node.fixed)
-        shapes = World(scene).space.shapes
-        assert len(shapes) == 1 + len(scene.free_nodes)
+        world = BatchedWorld(scene)
+        joints = ground_joints(world)
+        assert sorted(id(joint.b) for joint in joints) == sorted(id(body) for body in world.space.bodies)
+        assert len(joints) == len(scene.free_nodes) and not world.space.shapes
     scene = load_scene("single")
     assert scene.ground is None
-    assert len(World(scene).space.shapes) == 0
+    assert not ground_joints(BatchedWorld(scene))
 
 
 # -- bad scene files ---------------------------------------------------------------------

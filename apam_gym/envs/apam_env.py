@@ -12,16 +12,16 @@ from apam_gym.envs.config import RENDER_MODES, EnvConfig, EnvModel, reset_pressu
 from apam_gym.envs.observation import flat_observations, goal_observations, goal_reward, goal_reward_terms
 from apam_gym.model.pneumatics import clamp
 from apam_gym.scene import Scene
+from apam_gym.sim.adaptive_world import AdaptiveWorld
 from apam_gym.sim.single_truss import BatchedWorld
 from apam_gym.sim.truss_world import TrussWorld
-from apam_gym.sim.world import World
 from apam_gym.task.tracking import Task
 
 __all__ = ["ApamEnv", "ApamGoalEnv", "EnvModel", "make_env", "start_pressures"]
 
 # the world of each ``integrator`` (envs.config.INTEGRATORS): one truss of the vector env's
 # engine, and World's adaptive substeps
-WORLDS: dict[str, type[TrussWorld]] = {"batch": BatchedWorld, "adaptive": World}
+WORLDS: dict[str, type[TrussWorld]] = {"batch": BatchedWorld, "adaptive": AdaptiveWorld}
 
 
 class ApamEnv(gym.Env):

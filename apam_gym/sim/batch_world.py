@@ -34,8 +34,8 @@ from apam_gym.scene import Scene
 from apam_gym.sim.apex_stiffness import apex_stiffnesses
 from apam_gym.sim.chipmunk import layout as chipmunk
 from apam_gym.sim.chipmunk import state as pymunk_state
-from apam_gym.sim.joint_table import ground_joint, limit_joints
-from apam_gym.sim.stability import scene_omega_bound, stable_substep_from
+from apam_gym.sim.joint_table import limit_joints, truss_joints
+from apam_gym.sim.stability import BATCH_STABILITY, RIGID_BATCH_STABILITY, default_substeps, stable_substep_from
 from apam_gym.sim.substep_kernels import (
     ForceArguments,
     member_lengths,
@@ -46,7 +46,6 @@ from apam_gym.sim.substep_loop import _finish_step, _read_trusses, _substeps
 from apam_gym.sim.truss import (
     IMPACT_FLOOR,
     IMPACT_RATIO,
-    JOINT_ERROR_BIAS,
     PROJECTION_ITERATIONS,
     PROJECTION_SLACK,
     SERIES_NORM,
@@ -58,18 +57,8 @@ from apam_gym.sim.truss_world import LIMIT_TOLERANCE, WORKSPACE, apex_stiffness_
 
 __all__ = ["BATCH_SOLVER_ITERATIONS", "BATCH_STABILITY", "RIGID_BATCH_STABILITY", "TRUSS_SPACING", "BatchWorld"]
 
-# h * omega_scene of the batch's default substeps (the leapfrog is stable below 2, and
-# omega_scene bounds the frequency of every state, so every truss stays below 1.8), and of
-# a scene with rigid members, whose pin joints make the scheme first order. On the accuracy
-# bench's trajectory (python -m apam_gym.reports.bench accuracy, the "vector env" rows), RMS apex
-# error: 1.8 gives single 0.018, triangle 0.041, tripod 0.056 mm at 19, 24 and 23 substeps
-# (1.5: 0.019, 0.028, 0.020 at 22, 29, 27; 1.95: 0.026, 0.048, 0.074; 1.0: 0.008, 0.013,
-# 0.015 at 1.5x the substeps of 1.5), against the bound of 0.5 mm; the tower's
-# contact-rich rocking took 0.52 mm at 1.0 and 8.6 mm at 0.75 but 0.13 to 0.24 mm at every
-# margin from 0.45 to 0.6 (0.10 at 0.5).
-BATCH_STABILITY = 1.8
-RIGID_BATCH_STABILITY = 0.5
-# pymunk's solver iterations in the batch's space (World takes world.SOLVER_ITERATIONS = 20).
+# pymunk's solver iterations in the batch's space (the adaptive world takes
+# adaptive_world.ADAPTIVE_SOLVER_ITERATIONS = 20).
 # Each iteration visits every joint and contact of every truss: at 64 triangles pymunk took
 # 0.43 us of a truss-substep at 10 iterations, 0.21 us at one. On the accuracy bench's
 # trajectory (python -m apam_gym.reports.bench accuracy, the "vector env" rows) the RMS apex error
@@ -80,12 +69,6 @@ BATCH_SOLVER_ITERATIONS = 7
 # Distance (m) between the origins of neighbouring trusses of a batch: far beyond the
 # reach of any of them (the shipped strokes are 13 cm).
 TRUSS_SPACING = 2.0
-# the default substeps per (scene, taut margin): scene_omega_bound takes milliseconds, and
-# every env built of a scene builds a batch of it. The _DEFAULT_SUBSTEPS_KEPT scenes used
-# last are kept (a program that builds a new scene per episode must not grow it without
-# bound); a use moves a scene to the end of the dict's order.
-_DEFAULT_SUBSTEPS: dict[tuple[Scene, float], int] = {}
-_DEFAULT_SUBSTEPS_KEPT = 64
 
 
 class BatchWorld:
@@ -97,14 +80,20 @@ class BatchWorld:
     """
 
     def __init__(self, scene: Scene, num_trusses: int, *, taut_margin: float = TAUT_MARGIN,
-                 tables: TrussTables | None = None) -> None:
+                 tables: TrussTables | None = None, default_substeps: bool = True,
+                 solver_iterations: int = BATCH_SOLVER_ITERATIONS) -> None:
         """``tables``: the scene's truss tables (``sim.truss.truss_tables``; built here if
-        None, ``BatchedWorld`` passes its own)."""
+        None, ``BatchedWorld`` passes its own). ``default_substeps``: whether ``step`` will
+        take the batch's default count, which a scene too stiff for its ``max_substeps``
+        is refused for here; False for a batch stepped through ``advance`` alone
+        (``AdaptiveWorld``'s). ``solver_iterations``: pymunk's constraint iterations per
+        substep."""
         if not isinstance(num_trusses, int) or isinstance(num_trusses, bool) or num_trusses < 1:
             raise ValueError(f"num_trusses must be an integer >= 1, got {num_trusses!r}")
         self.scene = scene
         self.num_trusses = N = num_trusses
         self.taut_margin = taut_margin
+        self.solver_iterations = solver_iterations
         self.tables = t = truss_tables(scene, taut_margin) if tables is None else tables
         self.members, self.rigid, self.free = t.members, t.rigid, np.array(t.free, dtype=int)
         self.member_models = t.member_models
@@ -154,7 +143,9 @@ class BatchWorld:
         self._statics = apex_stiffness_arguments(self._kernel, self.tables)
         R = t.constraint_rows
         self._held, self._held_reactions = np.zeros((N, R), dtype=bool), np.zeros((N, R))
-        self.substeps_per_step()  # (a scene too stiff for its max_substeps is refused here)
+        self.default_substeps = default_substeps
+        if default_substeps:
+            self.substeps_per_step()  # (a scene too stiff for its max_substeps is refused here)
 
     # -- construction ------------------------------------------------------------------
     def _build_damping(self, t: TrussTables) -> None:
@@ -197,54 +188,23 @@ class BatchWorld:
             free_of, np.empty((11, n)), np.empty(len(self._pair_i)), np.empty((len(self.start_positions), 2)))
 
     def _build_space(self) -> None:
-        scene, N = self.scene, self.num_trusses
+        N = self.num_trusses
         space = pymunk.Space()
         space.gravity = tuple(self.gravity)
-        space.iterations = BATCH_SOLVER_ITERATIONS
+        space.iterations = self.solver_iterations
         if hasattr(space, "solver_mode"):  # pymunk >= 7.4: its baseline contact solver, whatever its default
             # (the accelerated one, which it may take in a step without constraints, as
             # _select_joints can leave one, orders the contacts otherwise)
             space.solver_mode = pymunk.SolverMode.BASELINE
-        static = space.static_body
         columns = math.ceil(math.sqrt(N))
         self.origins = np.array([(TRUSS_SPACING * (k % columns), TRUSS_SPACING * (k // columns))
                                  for k in range(N)], dtype=float)
         self._bodies: list[list[pymunk.Body]] = []
         self._joints: list[list[pymunk.Constraint]] = []  # per truss: members, rigid members, guides
         self._ground_joints: list[list[pymunk.SlideJoint]] = []  # per truss: one per free node
-        masses = [node.mass for node in scene.nodes]
-        for k in range(N):
-            origin = self.origins[k]
-            bodies: dict[int, pymunk.Body] = {}
-            for node in self.free.tolist():
-                body = pymunk.Body(masses[node], math.inf)
-                body.position = tuple(origin + self.start_positions[node])
-                bodies[node] = body
-            space.add(*bodies.values())
-
-            def attach(i: int, bodies=bodies, origin=origin):
-                body = bodies.get(i)
-                return (static, tuple(origin + self.start_positions[i])) if body is None else (body, (0.0, 0.0))
-
-            # the ground first, as pymunk solves its contacts before its joints
-            ground = ([] if scene.ground is None else
-                      [ground_joint(static, body, origin[1] + scene.ground) for body in bodies.values()])
-            joints: list[pymunk.Constraint] = []
-            for i, (a, b) in enumerate(self.members.tolist()):
-                (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
-                joints.append(pymunk.SlideJoint(body_a, body_b, anchor_a, anchor_b,
-                                                float(self.min_lengths[i]), float(self.max_lengths[i])))
-            for a, b in self.rigid.tolist():
-                (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
-                joints.append(pymunk.PinJoint(body_a, body_b, anchor_a, anchor_b))
-            for i, direction in self.tables.guides:
-                start = origin + self.start_positions[i]
-                joints.append(pymunk.GrooveJoint(static, bodies[i], tuple(start - 10 * direction),
-                                                 tuple(start + 10 * direction), (0.0, 0.0)))
-            for joint in joints:
-                joint.error_bias = JOINT_ERROR_BIAS
-            space.add(*ground, *joints)
-            self._bodies.append(list(bodies.values()))
+        for origin in self.origins:
+            bodies, joints, ground = truss_joints(space, self.tables, origin)
+            self._bodies.append(bodies)
             self._joints.append(joints)
             self._ground_joints.append(ground)
         self.space = space
@@ -337,10 +297,12 @@ class BatchWorld:
         """A copy is a new batch of the same scene in the same state: pymunk's space and the
         addresses of its bodies, which the compiled loop writes through, are rebuilt."""
         return {"scene": self.scene, "num_trusses": self.num_trusses, "taut_margin": self.taut_margin,
+                "default_substeps": self.default_substeps, "solver_iterations": self.solver_iterations,
                 "state": self.dynamic_state()}
 
     def __setstate__(self, state: dict) -> None:
-        self.__init__(state["scene"], state["num_trusses"], taut_margin=state["taut_margin"])
+        self.__init__(state["scene"], state["num_trusses"], taut_margin=state["taut_margin"],
+                      default_substeps=state["default_substeps"], solver_iterations=state["solver_iterations"])
         self.restore_dynamic_state(state["state"])
 
     def restore_dynamic_state(self, state: dict) -> None:
@@ -407,18 +369,7 @@ class BatchWorld:
             return self.scene.substeps
         if self._default_substeps is not None:
             return self._default_substeps
-        key = (self.scene, self.taut_margin)  # (hashing a scene takes microseconds)
-        margin = RIGID_BATCH_STABILITY if len(self.rigid) else BATCH_STABILITY
-        if key in _DEFAULT_SUBSTEPS:
-            _DEFAULT_SUBSTEPS[key] = _DEFAULT_SUBSTEPS.pop(key)  # used last
-        else:
-            # the frequency bound alone suffices for stability (World._stable_substep also
-            # accepts an overdamped node's creep criterion, which only ever allows more)
-            omega = scene_omega_bound(self.scene, self.member_models, *self._chamber_limits())
-            if len(_DEFAULT_SUBSTEPS) >= _DEFAULT_SUBSTEPS_KEPT:
-                del _DEFAULT_SUBSTEPS[next(iter(_DEFAULT_SUBSTEPS))]  # the one used longest ago
-            _DEFAULT_SUBSTEPS[key] = max(math.ceil(self.scene.time_step * omega / margin), 1)
-        count = _DEFAULT_SUBSTEPS[key]
+        count, margin = default_substeps(self.tables, self.taut_margin)
         if count > self.scene.max_substeps:
             raise ValueError(
                 f"scene {self.scene.name!r}: the batch's substeps for it are {count} per env step (h omega = "
@@ -427,20 +378,16 @@ class BatchWorld:
         self._default_substeps = count
         return count
 
-    def _chamber_limits(self) -> tuple[np.ndarray, np.ndarray]:
-        limits = [m.actuator.limits for m in self.scene.apams]
-        return np.array([lim.lower for lim in limits]), np.array([lim.upper for lim in limits])
-
     # -- stepping ----------------------------------------------------------------------
-    def _decays(self, substeps: int, h: float, time_constant: np.ndarray) -> np.ndarray:
+    def _decays(self, substeps: int, span: float, time_constant: np.ndarray) -> np.ndarray:
         """(substeps, n, 2) ``relax_pressures``'s factors ``exp(-t_j / tau)`` at every
-        substep's end ``t_j`` (the last one the step's end exactly), per chamber: the
-        pressures of substep j are ``command + (start - command) * decay[j]``, computed in
-        the compiled loop. Kept for the last (substeps, h, tau)."""
-        key = (substeps, h, time_constant.tobytes())
+        substep's end ``t_j = j span / substeps`` (the last one ``span`` exactly), per
+        chamber: the pressures of substep j are ``command + (start - command) * decay[j]``,
+        computed in the compiled loop. Kept for the last (substeps, span, tau)."""
+        key = (substeps, span, time_constant.tobytes())
         if self._decay_key != key:
-            ends = (np.arange(1, substeps + 1) * h)[:, None, None]
-            ends[-1] = self.scene.time_step
+            ends = (np.arange(1, substeps + 1) * (span / substeps))[:, None, None]
+            ends[-1] = span
             self._decay = relaxation_factors(ends, time_constant)
             self._decay_key = key
         return self._decay
@@ -448,13 +395,30 @@ class BatchWorld:
     def step(self, command: np.ndarray, load: np.ndarray, pneumatics: Pneumatics
              ) -> tuple[int, list[str | None]]:
         """One env step of every truss toward ``command`` (N, n, 2) Pa under apex
-        ``load`` (N, 2) N. Returns the substeps taken and, per truss, why its state cannot
-        go on (``check``; with a fixed ``substeps``, also a substep too long for the
-        stability of its step), or None: such a truss must be placed anew."""
+        ``load`` (N, 2) N, at the batch's substeps (``substeps_per_step``). Returns the
+        substeps taken and, per truss, why its state cannot go on (``check``; with a fixed
+        ``substeps``, also a substep too long for the stability of its step), or None:
+        such a truss must be placed anew."""
         command = pneumatics.clip(command)
-        self.load = np.array(load, dtype=float).reshape(self.num_trusses, 2)  # (a copy: kept over the step)
         substeps = self.substeps_per_step()
-        span = self.scene.time_step
+        reasons = self.advance(command, load, pneumatics, substeps, self.scene.time_step)
+        if self.scene.substeps > 0:
+            for k in np.flatnonzero(self._unstable(command, self.scene.time_step / substeps)).tolist():
+                reasons[k] = reasons[k] or (
+                    f"substeps = {substeps} is too few to integrate this step stably")
+        return substeps, reasons
+
+    def advance(self, command: np.ndarray, load: np.ndarray, pneumatics: Pneumatics, substeps: int,
+                span: float) -> list[str | None]:
+        """``substeps`` equal substeps over ``span`` seconds of every truss toward
+        ``command`` (N, n, 2) Pa, within the chamber limits (``Pneumatics.clip``'s), under
+        apex ``load`` (N, 2) N: ``step`` is one over an env step, ``AdaptiveWorld`` takes
+        several of its own lengths. The chambers relax exactly over the span from their
+        pressures at its start. Returns, per truss, ``check``'s reason or None. Where the
+        substep differs from the last one taken, the velocities are first re-centred by
+        the last smooth kick (the leapfrog's half-step velocities)."""
+        self.load = np.array(load, dtype=float).reshape(self.num_trusses, 2)  # (a copy: kept over the step)
+        self.span = span  # (s: of the advance under way, or the last)
         h = span / substeps
         self._sync()
         self.step_start = (self.positions.copy(), self.velocities.copy())
@@ -471,7 +435,7 @@ class BatchWorld:
         try:
             previous_h = self._run_substeps(self._step_address, self._space_address, self._body_addresses, substeps,
                                             h, self.start_pressures, command,
-                                            self._decays(substeps, h, pneumatics.time_constant),
+                                            self._decays(substeps, span, pneumatics.time_constant),
                                             self._substep_pressures, self.load, external, previous_h,
                                             self.step_start[0], self._substep_records, self._row_guides,
                                             self._row_guided, self._kick_constants, self._force_arguments,
@@ -482,19 +446,34 @@ class BatchWorld:
         self._previous_h = None if previous_h < 0 else previous_h
         self._fresh[:] = False
         self._substep_length = h
-        self.pressures = self._substep_pressures.copy()  # the last substep's: the step's end
+        self.pressures = self._substep_pressures.copy()  # the last substep's: the span's end
         c = self._kernel
         landing = h * self._kick_constants[3]
         failing = _finish_step(self._body_addresses, self.origins, self.free, self.positions, self.velocities,
                                self._velocities_at_forces, c.member_a, c.member_b, self.min_lengths,
                                self.max_lengths, c.has_ground, c.ground_height, landing, self._last_kick,
                                self._kick_valid, *self._check_arguments)
-        reasons = self._reasons(failing)
-        if self.scene.substeps > 0:
-            for k in np.flatnonzero(self._unstable(command, h)).tolist():
-                reasons[k] = reasons[k] or (
-                    f"substeps = {substeps} is too few to integrate this step stably")
-        return substeps, reasons
+        return self._reasons(failing)
+
+    @property
+    def substep_length(self) -> float | None:
+        """The length (s) of the last substep taken (None before the first)."""
+        return self._substep_length
+
+    def kick_accelerations(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N, nodes, 2) every node's velocity change in the last substep over its length
+        (zero for fixed nodes), and (N,) whether it was smooth: False after an impact (a
+        kick in which a length limit or the ground acted along its contact) and for a
+        truss placed anew that has not stepped since."""
+        accelerations = np.zeros_like(self.positions)
+        if self._substep_length is not None:
+            accelerations[:, self.free] = self._last_kick / self._substep_length
+        return accelerations, self._kick_valid & ~self._fresh
+
+    def kick_was_impact(self) -> np.ndarray:
+        """(N,) whether the last substep's kick was an impact (``kick_accelerations``' not
+        smooth, on a truss that has stepped since it was placed)."""
+        return ~self._kick_valid & ~self._fresh
 
     def _external_accelerations(self) -> np.ndarray:
         """(N, nodes, 2) every node's acceleration from gravity and the apex ``load``."""

@@ -1,6 +1,7 @@
-"""The batch's joints as its compiled loop sees them: the ground as a joint under a node
-(``ground_joint``), and the table of the space's constraints the loop hands pymunk's step
-(``LimitJoints``, built by ``limit_joints``)."""
+"""The batch's joints as its compiled loop sees them: a truss's bodies and joints in a
+space (``truss_joints``), the ground as a joint under a node (``ground_joint``), and the
+table of the space's constraints the loop hands pymunk's step (``LimitJoints``, built by
+``limit_joints``)."""
 
 from __future__ import annotations
 
@@ -12,9 +13,9 @@ import pymunk
 
 from apam_gym.sim.chipmunk import layout as chipmunk
 from apam_gym.sim.chipmunk import state as pymunk_state
-from apam_gym.sim.truss import GROUND_SLOP, JOINT_ERROR_BIAS
+from apam_gym.sim.truss import GROUND_SLOP, JOINT_ERROR_BIAS, TrussTables
 
-__all__ = ["GROUND_ANCHOR_DEPTH", "IDLE_MARGIN", "LimitJoints", "ground_joint", "limit_joints"]
+__all__ = ["GROUND_ANCHOR_DEPTH", "IDLE_MARGIN", "LimitJoints", "ground_joint", "limit_joints", "truss_joints"]
 
 # Depth (m) of a ground joint's anchor under its node (``ground_joint``): any length beyond
 # the deepest a node goes before the batch reports the ground given way (a fraction of a
@@ -29,6 +30,46 @@ GROUND_ANCHOR_DEPTH = 1.0
 # node's ground scale (World's: the shortest stroke of its members), where its length
 # rounds to 1e-16 m.
 IDLE_MARGIN = 1e-9
+
+
+def truss_joints(space: pymunk.Space, tables: TrussTables, origin: np.ndarray
+                 ) -> tuple[list[pymunk.Body], list[pymunk.Constraint], list[pymunk.SlideJoint]]:
+    """One truss of ``tables`` added to ``space`` with its origin at ``origin`` (m): its free
+    nodes' bodies (point masses, in ``tables.free``'s order), its joints (a ``SlideJoint``
+    per APAM member between its length limits, a ``PinJoint`` per rigid member, a
+    ``GrooveJoint`` per guide, in that order, each at ``JOINT_ERROR_BIAS``) and its ground
+    joints (``ground_joint``, one per free node; none without a ground), added ground
+    first, as pymunk solves its contacts before its joints. A fixed node is a point of the
+    space's static body."""
+    scene, static = tables.scene, space.static_body
+    start = [origin + np.array(node.position, dtype=float) for node in scene.nodes]
+    bodies: dict[int, pymunk.Body] = {}
+    for node in tables.free:
+        body = pymunk.Body(scene.nodes[node].mass, math.inf)
+        body.position = tuple(start[node])
+        bodies[node] = body
+    space.add(*bodies.values())
+
+    def attach(i: int) -> tuple[pymunk.Body, tuple[float, float]]:
+        body = bodies.get(i)
+        return (static, tuple(start[i])) if body is None else (body, (0.0, 0.0))
+
+    ground = ([] if scene.ground is None else
+              [ground_joint(static, body, origin[1] + scene.ground) for body in bodies.values()])
+    joints: list[pymunk.Constraint] = []
+    for (a, b), low, high in zip(tables.members.tolist(), tables.min_lengths, tables.max_lengths, strict=True):
+        (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
+        joints.append(pymunk.SlideJoint(body_a, body_b, anchor_a, anchor_b, float(low), float(high)))
+    for a, b in tables.rigid.tolist():
+        (body_a, anchor_a), (body_b, anchor_b) = attach(a), attach(b)
+        joints.append(pymunk.PinJoint(body_a, body_b, anchor_a, anchor_b))
+    for i, direction in tables.guides:
+        joints.append(pymunk.GrooveJoint(static, bodies[i], tuple(start[i] - 10 * direction),
+                                         tuple(start[i] + 10 * direction), (0.0, 0.0)))
+    for joint in joints:
+        joint.error_bias = JOINT_ERROR_BIAS
+    space.add(*ground, *joints)
+    return list(bodies.values()), joints, ground
 
 
 def ground_joint(static_body: pymunk.Body, body: pymunk.Body, height: float) -> pymunk.SlideJoint:

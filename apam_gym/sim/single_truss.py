@@ -33,9 +33,12 @@ class BatchedWorld(TrussWorld):
         self._build()
 
     def _build(self) -> None:
-        self.batch = BatchWorld(self.scene, 1, taut_margin=self.taut_margin, tables=self.tables)
+        self.batch = self._new_batch()
         self.space = self.batch.space
         self._statics = self.batch._statics  # (the compiled statics' arguments: the same tables')
+
+    def _new_batch(self) -> BatchWorld:
+        return BatchWorld(self.scene, 1, taut_margin=self.taut_margin, tables=self.tables)
 
     @property
     def pressures(self) -> np.ndarray:

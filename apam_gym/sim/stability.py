@@ -3,7 +3,8 @@ largest natural frequency of a truss over one step (``step_bounds``, ``omega_bou
 the longest substep it is stable for (``stable_substep``: World's adaptive substeps, and a
 fixed count's check in the batch), and the bound over every state a scene's truss can
 reach (every length between its limits, every pressure within the chamber limits:
-``scene_omega_bound``), from which ``BatchWorld`` takes its one substep length per scene."""
+``scene_omega_bound``), from which ``BatchWorld`` takes its one substep length per scene
+(``default_substeps``)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,8 @@ from apam_gym.model.statics import stiffness_matrix
 from apam_gym.scene import Scene
 from apam_gym.sim.truss import PROJECTION_SLACK, TrussTables
 
-__all__ = ["MOTION_FRACTION", "STABILITY_MARGIN", "STABLE_FRACTION", "adaptive_substep", "omega_bound",
+__all__ = ["BATCH_STABILITY", "MOTION_FRACTION", "RIGID_BATCH_STABILITY", "STABILITY_MARGIN", "STABLE_FRACTION",
+           "adaptive_substep", "default_substeps", "omega_bound",
            "scene_omega_bound", "stable_substep", "stable_substep_from", "step_bounds"]
 
 # A substep longer than STABLE_FRACTION of the leapfrog's stability limit (from bounds on
@@ -38,6 +40,24 @@ STABILITY_MARGIN = 0.2
 # the accuracy bench's trajectory, with this constant patched, the tower's adaptive RMS
 # apex error was 0.58 mm at 2e-3, 0.29 mm at 5e-4 and 0.19 mm at 2e-4 (1.8x the substeps).
 MOTION_FRACTION = 2e-4
+
+# h * omega_scene of the batch's default substeps (the leapfrog is stable below 2, and
+# omega_scene bounds the frequency of every state, so every truss stays below 1.8), and of
+# a scene with rigid members, whose pin joints make the scheme first order. On the accuracy
+# bench's trajectory (python -m apam_gym.reports.bench accuracy, the "vector env" rows), RMS apex
+# error: 1.8 gives single 0.018, triangle 0.041, tripod 0.056 mm at 19, 24 and 23 substeps
+# (1.5: 0.019, 0.028, 0.020 at 22, 29, 27; 1.95: 0.026, 0.048, 0.074; 1.0: 0.008, 0.013,
+# 0.015 at 1.5x the substeps of 1.5), against the bound of 0.5 mm; the tower's
+# contact-rich rocking took 0.52 mm at 1.0 and 8.6 mm at 0.75 but 0.13 to 0.24 mm at every
+# margin from 0.45 to 0.6 (0.10 at 0.5).
+BATCH_STABILITY = 1.8
+RIGID_BATCH_STABILITY = 0.5
+# the default substeps per (scene, taut margin): scene_omega_bound takes milliseconds, and
+# every env built of a scene builds a batch of it. The _DEFAULT_SUBSTEPS_KEPT scenes used
+# last are kept (a program that builds a new scene per episode must not grow it without
+# bound); a use moves a scene to the end of the dict's order.
+_DEFAULT_SUBSTEPS: dict[tuple[Scene, float], int] = {}
+_DEFAULT_SUBSTEPS_KEPT = 64
 
 _SAMPLES = 4001  # lengths per member on which scene_omega_bound takes the model's maximum
 _GRID = 401  # lattice points per axis of a single free node's positions (scene_omega_bound)
@@ -315,3 +335,25 @@ def adaptive_substep(tables: TrussTables, command: np.ndarray | None, pressures:
             h = min(h, _arrival_substep(abs(velocities[node][1]), acceleration, gap,
                                         MOTION_FRACTION * scale, span))
     return h, stable
+
+
+def default_substeps(tables: TrussTables, taut_margin: float) -> tuple[int, float]:
+    """The batch's default substeps per env step for the truss of ``tables`` (built at
+    ``taut_margin``), ``ceil(time_step omega_scene / margin)``, and the margin
+    (``BATCH_STABILITY``, ``RIGID_BATCH_STABILITY`` with rigid members); kept per scene
+    (``_DEFAULT_SUBSTEPS``)."""
+    scene = tables.scene
+    key = (scene, taut_margin)  # (hashing a scene takes microseconds)
+    margin = RIGID_BATCH_STABILITY if len(tables.rigid) else BATCH_STABILITY
+    if key in _DEFAULT_SUBSTEPS:
+        _DEFAULT_SUBSTEPS[key] = _DEFAULT_SUBSTEPS.pop(key)  # used last
+    else:
+        # the frequency bound alone suffices for stability (stable_substep also accepts
+        # an overdamped node's creep criterion, which only ever allows more)
+        limits = [m.actuator.limits for m in scene.apams]
+        omega = scene_omega_bound(scene, tables.member_models, np.array([lim.lower for lim in limits]),
+                                  np.array([lim.upper for lim in limits]))
+        if len(_DEFAULT_SUBSTEPS) >= _DEFAULT_SUBSTEPS_KEPT:
+            del _DEFAULT_SUBSTEPS[next(iter(_DEFAULT_SUBSTEPS))]  # the one used longest ago
+        _DEFAULT_SUBSTEPS[key] = max(math.ceil(scene.time_step * omega / margin), 1)
+    return _DEFAULT_SUBSTEPS[key], margin

@@ -120,10 +120,7 @@ def test_a_state_that_cannot_be_integrated_ends_the_episode(monkeypatch, integra
             return result
         return poisoned
 
-    if integrator == "batch":  # the compiled substep loop, whole
-        monkeypatch.setattr(u.world.batch, "_run_substeps", poison(u.world.batch._run_substeps))
-    else:  # each of pymunk's steps
-        monkeypatch.setattr(u.world.space, "step", poison(u.world.space.step))
+    monkeypatch.setattr(u.world.batch, "_run_substeps", poison(u.world.batch._run_substeps))  # (the whole loop)
     observation, reward, terminated, truncated, info = env.step(env.action_space.sample())
     assert truncated is True and terminated is False
     assert info["numerical_failure"] is True and isinstance(info["failure_reason"], str)

@@ -166,7 +166,7 @@ def test_the_default_substeps_are_kept_for_a_bounded_number_of_scenes(monkeypatc
     dropped from it gets its count anew."""
     import dataclasses
 
-    from apam_gym.sim import batch_world
+    from apam_gym.sim import stability
     base = ApamEnv("triangle").scene
     expected = BatchWorld(base, 1).substeps_per_step()
     computed = []
@@ -175,15 +175,15 @@ def test_the_default_substeps_are_kept_for_a_bounded_number_of_scenes(monkeypatc
         computed.append(scene)
         return scene_omega_bound(scene, *arguments)
 
-    monkeypatch.setattr(batch_world, "scene_omega_bound", counted)
-    kept = batch_world._DEFAULT_SUBSTEPS_KEPT
+    monkeypatch.setattr(stability, "scene_omega_bound", counted)
+    kept = stability._DEFAULT_SUBSTEPS_KEPT
     scenes = [dataclasses.replace(base, description=f"copy {i}") for i in range(kept + 5)]
     for scene in scenes:
         assert BatchWorld(scene, 1).substeps_per_step() == expected
         assert BatchWorld(scenes[0], 1).substeps_per_step() == expected  # in use throughout
-        assert len(batch_world._DEFAULT_SUBSTEPS) <= kept
+        assert len(stability._DEFAULT_SUBSTEPS) <= kept
     assert computed == scenes  # each once: the table was read, and scenes[0] stayed in it
-    assert (scenes[1], TAUT_MARGIN) not in batch_world._DEFAULT_SUBSTEPS  # (BatchWorld's default margin)
+    assert (scenes[1], TAUT_MARGIN) not in stability._DEFAULT_SUBSTEPS  # (BatchWorld's default margin)
     assert BatchWorld(scenes[1], 1).substeps_per_step() == expected
     assert computed[-1] == scenes[1]
 

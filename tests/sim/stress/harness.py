@@ -323,7 +323,7 @@ class BatchEnergyLedger(EnergyLedger):
     bit for bit), whose ``space.step`` the ledger wraps as it wraps World's."""
 
     def _observe(self, world) -> None:
-        assert type(world) is BatchedWorld, type(world)
+        assert isinstance(world, BatchedWorld), type(world)
         batch = world.batch
         if batch._run_substeps is _substeps:
             batch._run_substeps = substeps_through_pymunks_api(batch, self.env.pneumatics.time_constant)
@@ -358,7 +358,7 @@ class BatchEnergyLedger(EnergyLedger):
 
 
 def ledger_for(env, **kwargs) -> EnergyLedger:
-    return (BatchEnergyLedger if type(env.unwrapped.world) is BatchedWorld else EnergyLedger)(env, **kwargs)
+    return (BatchEnergyLedger if isinstance(env.unwrapped.world, BatchedWorld) else EnergyLedger)(env, **kwargs)
 
 
 def non_finite(value, path: str = "") -> list[str]:
