@@ -1,4 +1,4 @@
-"""Scene schema: the truss a World is built from, as small frozen dataclasses.
+"""Scene schema: the truss a world is built from, as small frozen dataclasses.
 
 A scene is read from YAML (``apam_gym/scenes/*.yaml``, shipped with the package and
 linked from ``configs/scenes``) and validated key by key: an unknown key, a missing

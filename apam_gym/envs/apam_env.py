@@ -1,5 +1,5 @@
-"""The Gymnasium environment: the robot's world (the batch engine's BatchedWorld, or the adaptive
-World) and a Task, glued together."""
+"""The Gymnasium environment: the robot's world (the batch engine's BatchedWorld, or its
+AdaptiveWorld) and a Task, glued together."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from apam_gym.task.tracking import Task
 __all__ = ["ApamEnv", "ApamGoalEnv", "EnvModel", "make_env", "start_pressures"]
 
 # the world of each ``integrator`` (envs.config.INTEGRATORS): one truss of the vector env's
-# engine, and World's adaptive substeps
+# engine at its default count, and the same engine at adaptive substeps
 WORLDS: dict[str, type[TrussWorld]] = {"batch": BatchedWorld, "adaptive": AdaptiveWorld}
 
 
@@ -136,13 +136,12 @@ class ApamEnv(gym.Env):
     the stiffness any state of the scene can reach (`substeps=0`; a scene whose count
     exceeds `max_substeps` is refused with a ValueError when the env is built), pymunk's
     step and the member forces run from compiled code, so that a single env and a truss of
-    `gym.make_vec` follow the same trajectory bit for bit. `integrator="adaptive"` is
-    `apam_gym.sim.world.World`: substeps chosen at every quarter step from the step's own
-    stiffness bound and shortened where a member or node nears a limit (`max_substeps`
-    caps them), with per-member force callbacks in Python: 9x to 50x slower on the
-    shipped scenes (`python -m apam_gym.reports.bench speed`), and the
-    smaller integration error at contacts (both within the accuracy bench's bound:
-    `python -m apam_gym.reports.bench accuracy`).
+    `gym.make_vec` follow the same trajectory bit for bit. `integrator="adaptive"` is the
+    same engine (`apam_gym.sim.adaptive_world.AdaptiveWorld`) with its substeps chosen at
+    every quarter step from the step's own stiffness bound and shortened where a member
+    or node nears a limit (`max_substeps` caps them): 2x to 5x more accurate at contacts,
+    at several times the substeps and the wall time (both within the accuracy bench's
+    bound: `python -m apam_gym.reports.bench accuracy`).
 
     The task defaults are TaskConfig's (`target="random"`, `load="random"` with
     `load_random_max=3.0` N, `stiffness_goal="random"`) with the `stiffness_goal_range` its
@@ -158,8 +157,8 @@ class ApamEnv(gym.Env):
       goal); the triangle, tripod and tower stand on a ground; an apex on a guide gets
       its targets on the guide; `info["apex_stiffness"]` counts members held on a length
       limit, and the ground, as the constraints they are; the default integrator is the
-      vector env's (`integrator="batch"`; the adaptive World stays as
-      `integrator="adaptive"`).
+      vector env's (`integrator="batch"`; the adaptive substeps stay as
+      `integrator="adaptive"`, on the same engine since 0.2.0).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 50}

@@ -24,7 +24,7 @@ __all__ = ["INTEGRATORS", "OBSERVATION_MODES", "RENDER_MODES", "EnvConfig", "Env
            "start_pressures"]
 
 # the single env's worlds (its ``integrator`` kwarg): one truss of the vector env's engine,
-# and World's adaptive substeps
+# and the same engine at adaptive substeps (AdaptiveWorld)
 INTEGRATORS = ("batch", "adaptive")
 OBSERVATION_MODES = ("flat", "goal")
 RENDER_MODES = ("rgb_array", "human")

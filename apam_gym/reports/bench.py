@@ -48,9 +48,10 @@ from apam_gym.model.member_model import TAUT_MARGIN, member_model
 from apam_gym.model.pneumatics import Pneumatics
 from apam_gym.reports.docs_tables import add_docs_option, capture, check_block, command_line, write_block
 from apam_gym.scene import Scene, available_scenes
+from apam_gym.sim.adaptive_world import AdaptiveWorld
 from apam_gym.sim.batch_world import BatchWorld
 from apam_gym.sim.reference import ReferenceChatterError, ReferenceSimulation
-from apam_gym.sim.world import World
+from apam_gym.sim.single_truss import BatchedWorld
 from apam_gym.task.feasibility import Truss
 from apam_gym.task.feasibility_grid import FeasibilityGrid, feasibility_grid
 
@@ -124,8 +125,11 @@ def _run_reference(scene: Scene, pneumatics: Pneumatics, commands: np.ndarray,
 def simulate(scene: Scene, pneumatics: Pneumatics, commands: np.ndarray,
              loads: np.ndarray, start: np.ndarray | None = None) -> tuple[np.ndarray, int, str | None]:
     """Apex positions (K+1, 2) of the pymunk simulator, total substeps, failure reason;
-    from rest at the scene's positions and ``start`` pressures (default: the env's)."""
-    world = World(scene)
+    from rest at the scene's positions and ``start`` pressures (default: the env's): at
+    the scene's fixed ``substeps`` the default engine's world (``BatchedWorld``, as
+    ``gym.make(..., substeps=N)``), at ``substeps = 0`` the adaptive one
+    (``AdaptiveWorld``, ``integrator="adaptive"``)."""
+    world = BatchedWorld(scene) if scene.substeps > 0 else AdaptiveWorld(scene)
     positions = np.array([node.position for node in scene.nodes])
     world.set_state(positions, np.zeros_like(positions),
                     start_pressures(pneumatics) if start is None else start)
@@ -228,8 +232,8 @@ class AccuracyRow:
 
 def accuracy_rows(scene_name: str, repeats: int = 3, fixed: Sequence[int] = FIXED_SUBSTEPS,
                   vector_fractions: Sequence[float] = VECTOR_FRACTIONS) -> tuple[list[AccuracyRow], dict]:
-    """Rows of the accuracy table of one scene, and facts about its reference run: World
-    at each ``fixed`` count and adaptive, the vector env's world at its default and at
+    """Rows of the accuracy table of one scene, and facts about its reference run: the
+    simulator at each ``fixed`` count and adaptive (``simulate``), the vector env's world at its default and at
     each of ``vector_fractions`` of its default count."""
     scene, pneumatics, commands, loads = _benchmark_trajectory(scene_name)
     started = time.perf_counter()

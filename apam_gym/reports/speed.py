@@ -10,7 +10,7 @@ median over repeats of:
   ``DampedSpring`` linearised from the model once per env step (rest length and
   stiffness of the model's tangent at the current length and pressures, the member's
   damping), stepped the same number of substeps. Everything the env does beyond that
-  (the model's tensions at every substep, the exact damping, the adaptive substeps, the
+  (the model's tensions at every substep, the exact damping, the projection, the
   pressures, the observation, the reward) is its overhead: the ratio of the two rates;
 * the native vector env at ``VECTOR_SIZES`` trusses against its batched floor;
 * where a vector step's time goes (``StepBreakdown``): pymunk's steps, the member forces,
@@ -41,11 +41,9 @@ from numba import njit
 from apam_gym.envs.apam_env import ApamEnv
 from apam_gym.sim.chipmunk import layout as chipmunk
 from apam_gym.sim.joint_table import ground_joint
-from apam_gym.sim.single_truss import BatchedWorld
 from apam_gym.sim.substep_kernels import member_forces
 from apam_gym.sim.truss import JOINT_ERROR_BIAS
 from apam_gym.sim.truss_world import CONTACT_FRACTION
-from apam_gym.sim.world import add_ground
 
 __all__ = ["BREAKDOWN_SIZES", "VECTOR_SIZES", "SingleEnvRow", "StepBreakdown", "TrainingShare", "VectorEnvRow",
            "batched_floor_steps_per_second", "floor_steps_per_second", "format_breakdown_table",
@@ -122,7 +120,7 @@ def _random_stepper(env: gym.Env, seed: int):
 def _bare_space(env: ApamEnv) -> tuple[pymunk.Space, list[pymunk.DampedSpring]]:
     """The env's truss in plain pymunk: bodies, built-in springs, limits, pins, guides,
     and its world's ground: the batch's ground joints (their anchors stay where they
-    were built, which costs pymunk the same) or World's contact shapes."""
+    were built, which costs pymunk the same)."""
     scene, world = env.scene, env.world
     space = pymunk.Space()
     if scene.gravity is not None:
@@ -160,11 +158,7 @@ def _bare_space(env: ApamEnv) -> tuple[pymunk.Space, list[pymunk.DampedSpring]]:
         joint.error_bias = JOINT_ERROR_BIAS
         space.add(joint)
     if scene.ground is not None:  # the world's own ground
-        free_bodies = [body for body in bodies if body is not None]
-        if isinstance(world, BatchedWorld):
-            space.add(*(ground_joint(space.static_body, body, scene.ground) for body in free_bodies))
-        else:
-            add_ground(space, free_bodies, scene.ground)
+        space.add(*(ground_joint(space.static_body, body, scene.ground) for body in bodies if body is not None))
     return space, springs
 
 

@@ -1,15 +1,37 @@
-"""Many trusses of one Scene in one pymunk space, stepped together: the vector env's world.
+"""Many trusses of one Scene in one pymunk space, stepped together: the engine of every
+integrator (the vector env's world; ``BatchedWorld`` is one truss of it, the single env's
+world, ``AdaptiveWorld`` the same at adaptive substeps).
 
-The physics is ``World``'s (apam_gym/sim/world.py), vectorised over trusses: the model
-tensions of the tabulated ``MemberModel``, the exactly integrated member damping (its
-elongation acceleration read from the last substep's kick unless that kick was an
-impact), ``SlideJoint`` length limits, pin joints for rigid members, groove joints for
-guides, World's frictionless, perfectly inelastic ground, and the projection of a member
-found beyond a limit back onto it. What differs is how the member forces reach pymunk,
-how the ground is built and how long a substep is:
+Each node is a point mass (a pymunk body with infinite moment); grounded nodes are points
+on the space's static body. Each APAM member's force (the model's tension at the current
+length and chamber pressures, ``MemberModel``, plus its axial viscous damping) is
+computed by the compiled loop (``substep_loop``, ``substep_kernels.member_forces``) and
+applied as body forces; a ``pymunk.SlideJoint`` per member enforces its hard length
+limits (the disk stack below, the taut membrane above); rigid members are pin joints;
+guided nodes slide in a groove joint; a scene's ground is a joint under every free node
+(``joint_table.ground_joint``), frictionless and perfectly inelastic. A member found
+beyond a limit by more than ``PROJECTION_SLACK`` of its stroke is projected back onto it
+after the substep.
 
-``BatchedWorld`` is one truss of this engine as a ``TrussWorld``: the single env's
-world (``ApamEnv(integrator="batch")``, the default).
+Damping: pymunk's spring damping multiplies the relative velocity by ``exp(-c h / m)``
+after the spring force's kick, so it also damps the kick it did not cause: a first-order
+error, and with ``c h / m >> 1`` (a light, heavily damped node) it removes the whole kick
+and freezes a node that should creep at force over damping. The engine integrates the
+damping exactly instead, for the forces held over the substep: in member space, with
+``W = G M^-1 G^T`` the inverse mass seen by the member elongations ``r = G v`` and ``s`` the
+elongation acceleration of every other force (tensions, gravity, load and the
+constraints: read from the last substep's kick), the damping tensions
+``c^1/2 [phi(S) c^1/2 r + h chi(S) c^1/2 s]`` with ``S = h c^1/2 W c^1/2``,
+``phi(x) = (1 - e^-x) / x`` and ``chi(x) = (x - 1 + e^-x) / x^2`` give the new elongation
+rates ``exp(-h W c) r + h phi(h W c) s``: the exact solution of ``r' = s - W c r``. The
+leapfrog stays second order (``python -m apam_gym.reports.bench convergence``), and a node
+with ``c h / m >> 1`` creeps at ``F / c``. The constraints themselves (rigid members,
+guides, limits) are pymunk's joints, solved at the velocity level: a truss with a rigid
+member converges at first order.
+
+Substeps: ``step`` takes ``substeps_per_step`` equal substeps (the scene's fixed count, or
+the default from ``stability.default_substeps``); ``advance`` takes any count over any
+span, which ``AdaptiveWorld`` chooses.
 
 numba caches the compiled functions by their own file: ``_substeps`` calls
 ``substep.member_forces`` and ``chipmunk``'s intrinsics and reads its offsets, ``_finish_step`` calls
@@ -352,7 +374,7 @@ class BatchWorld:
         most wrong contact until every reaction holds; then the tangent stiffness and the
         compliance along the direction under the held constraints (``inf`` where the
         constraints alone hold the apex along it). Where those systems are exactly singular
-        (dependent contacts, a mechanism), World's least-squares and null-space forms.
+        (dependent contacts, a mechanism), the least-squares and null-space forms.
         """
         directions = np.ascontiguousarray(directions, dtype=float)
         stiffness = np.empty(self.num_trusses)
@@ -489,7 +511,7 @@ class BatchWorld:
 
     # -- checks ------------------------------------------------------------------------
     def check(self) -> list[str | None]:
-        """Per truss, why its state cannot go on (World._check's reasons), or None."""
+        """Per truss, why its state cannot go on (``failure_reason``'s reasons), or None."""
         c = self._kernel
         return self._reasons(truss_checks(self.positions, self.velocities, self.free, c.member_a, c.member_b,
                                           self.min_lengths, self.max_lengths, c.has_ground, c.ground_height,
@@ -510,7 +532,7 @@ class BatchWorld:
 
     def _unstable(self, command: np.ndarray, h: float) -> np.ndarray:
         """(N,) trusses for which ``h`` is longer than their step's stable substep
-        (``World._stable_substep`` at the step's start, the fixed-count case only)."""
+        (``stable_substep_from`` at the step's start, the fixed-count case only)."""
         out = np.zeros(self.num_trusses, dtype=bool)
         for k, (positions, start_pressures) in enumerate(zip(self.step_start[0], self.start_pressures,
                                                              strict=True)):

@@ -27,7 +27,7 @@ GROUND_ANCHOR_DEPTH = 1.0
 # this. The loop's length of the joint differs from the one pymunk's pre-step computes from
 # the same positions by rounding alone, some 1e-17 m (1e-16 of a stroke); 1e-9 of a 13 cm
 # stroke is 0.13 nm. A ground joint is idle above the ground by this fraction of its
-# node's ground scale (World's: the shortest stroke of its members), where its length
+# node's ground scale (the shortest stroke of its members), where its length
 # rounds to 1e-16 m.
 IDLE_MARGIN = 1e-9
 

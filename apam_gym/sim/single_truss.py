@@ -22,9 +22,8 @@ class BatchedWorld(TrussWorld):
     ``tensions_and_stiffnesses``, ``apex_stiffness``), the dynamics the batch's (its fixed
     substeps per scene, ``substeps = 0`` meaning the scene's default, and its compiled
     substep loop), so the single env and every truss of the vector env integrate alike,
-    bit for bit from the same state. ``World``, with its adaptive substeps, stays the
-    accuracy bench's and the tests' second integrator of the same equations. ``space``
-    is the batch's.
+    bit for bit from the same state. ``AdaptiveWorld`` is the same world at substeps
+    chosen within each step. ``space`` is the batch's.
     """
 
     def __init__(self, scene: Scene, *, taut_margin: float = TAUT_MARGIN, tables: TrussTables | None = None
@@ -75,7 +74,7 @@ class BatchedWorld(TrussWorld):
         return self.batch.substeps_per_step()
 
     # the queries of every env step, answered by the batch's compiled code (the vector
-    # env's): World's to rounding (tests/sim/test_batch_world.py), at a fraction of the cost
+    # env's), checked against independent computations (tests/sim/test_batch_world.py)
     def lengths(self, positions: np.ndarray | None = None) -> np.ndarray:
         """(n,) APAM member lengths (m)."""
         return self.batch.lengths(None if positions is None else np.asarray(positions, dtype=float)[None])[0]

@@ -1,6 +1,6 @@
 """The stability bound and the substep choice, once for every integrator: the bound on the
 largest natural frequency of a truss over one step (``step_bounds``, ``omega_bound``) and
-the longest substep it is stable for (``stable_substep``: World's adaptive substeps, and a
+the longest substep it is stable for (``stable_substep``: the adaptive substeps, and a
 fixed count's check in the batch), and the bound over every state a scene's truss can
 reach (every length between its limits, every pressure within the chamber limits:
 ``scene_omega_bound``), from which ``BatchWorld`` takes its one substep length per scene
@@ -101,7 +101,7 @@ def _single_node_omega_bound(scene: Scene, member_models, lower: np.ndarray, upp
     other ends fixed): over a ``grid`` x ``grid`` lattice of the node's positions where
     every member length lies within its limits, the largest eigenvalue of
     ``sum_i K_i u_i u_i^T + G_i (I - u_i u_i^T)`` over the node's mass (each member's
-    tangent stiffness lies between minus and plus its block: ``World._omega_bound``). Each
+    tangent stiffness lies between minus and plus its block: ``omega_bound``). Each
     ``K_i``, ``G_i`` is its bound's largest value over the lengths within one lattice
     diagonal of the point's, so the lattice misses no peak in length; ``_GRID_MARGIN`` on
     omega^2 covers the members' directions between lattice points."""
@@ -276,7 +276,7 @@ def _arrival_substep(rate: float, acceleration: float, gap: float, motion: float
 def adaptive_substep(tables: TrussTables, command: np.ndarray | None, pressures: np.ndarray, span: float,
                      positions: list, velocities: list, kicks: list | None, external_force: np.ndarray
                      ) -> tuple[float, float]:
-    """World's adaptive substep (s) for the next ``span`` seconds from the state
+    """The adaptive substep (s) for the next ``span`` seconds from the state
     (``positions``, ``velocities``, ``pressures``; ``kicks`` the last substep's per node,
     doubled over its length, or None from rest or after an impact), and the largest stable
     substep (``stable_substep``): stable for the stiffness the step can reach

@@ -4,10 +4,9 @@ the kick record and the failure checks of a step.
 
 Pure physics (numpy and numba, no pymunk): ``BatchWorld`` (apam_gym/sim/batch_world.py)
 hands these functions the records of every node body (read from pymunk by its compiled
-substep loop) and the scene's constants as arrays (``sim.truss.kernel_tables``). The
-projection onto the limits and the impact test are World's too (the adaptive integrator
-calls them); the member forces compute what ``World._member_forces`` does in its force
-callbacks, and the checks what ``World._check`` does, truss by truss in scalar code:
+substep loop) and the scene's constants as arrays (``sim.truss.kernel_tables``); the
+statics' reference (tests/sim/statics_reference.py) and the energy ledger
+(tests/sim/stress/harness.py) check them from outside. Truss by truss in scalar code:
 numpy on arrays of a few members per truss spent most of a substep in
 call overhead (CHANGELOG.md, 0.1.0, records the loop's timings before and after).
 
@@ -137,7 +136,7 @@ def model_tensions(lengths, pressures, member_group, model_scalars, model_values
 def member_forces(records, pressures, load, external, h, previous_h, has_previous, use_fresh, start_positions,
                   arguments):
     """Every truss's member forces at the substep's new positions (``BatchWorld``'s
-    substep loop; ``World._member_forces`` per truss).
+    substep loop).
 
     Reads the free nodes' state from ``records`` into ``positions``/``velocities``; a
     truss with a non-finite state is marked ``frozen`` and read as its step's start at
@@ -364,7 +363,7 @@ def _times_s(h, damping, root_damping, w_diagonal, pair_i, pair_j, W, v, result)
 def project_onto_limits(X, limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides,
                         guided, ground_nodes, ground_heights, ground_precision, iterations):
     """The projection onto the limits of one truss's node positions ``X`` (nodes, 2), in
-    place (the batch's where a truss overshot, World's ``_project_onto_limits``): Gauss-
+    place (where a truss overshot): Gauss-
     Seidel sweeps of mass-weighted projections of every limited length
     (``limit_*``: the APAM limits, then the rigid members at their built length) and of
     the free nodes onto the ground, a ``guided`` node moving along its guide (``guides``
@@ -417,7 +416,7 @@ def record_kicks(positions, velocities, velocities_at_forces, free_nodes, member
                  max_lengths, has_ground, ground, landing, kicks, kick_valid):
     """The last substep's kick of every truss's free nodes (``velocities`` after it minus
     ``velocities_at_forces`` (N, F, 2) before it) into ``kicks``, and ``kick_valid``
-    unless it was an impact (World's ``_record_kick`` test too): a member beyond a limit
+    unless it was an impact (``kick_was_impact``): a member beyond a limit
     whose elongation rate the kick changed by more than ``landing``, or a node on the
     ground whose vertical velocity it did."""
     N, nodes = positions.shape[0], positions.shape[1]
@@ -437,8 +436,7 @@ def record_kicks(positions, velocities, velocities_at_forces, free_nodes, member
 def kick_was_impact(X, kick, free_nodes, member_a, member_b, min_lengths, max_lengths, has_ground, ground,
                     landing):
     """Whether one truss's substep kick ``kick`` (nodes, 2; zero at fixed nodes), at the
-    node positions ``X`` (nodes, 2) after it, was an impact (World's ``_record_kick``
-    test too): a member beyond a limit whose elongation rate it changed by more than
+    node positions ``X`` (nodes, 2) after it, was an impact: a member beyond a limit whose elongation rate it changed by more than
     ``landing``, or a node on the ground whose vertical velocity it did."""
     for i in range(member_a.shape[0]):
         a, b = member_a[i], member_b[i]

@@ -1,7 +1,8 @@
 """The batch's compiled substep loop: one call per env step for every truss of a
 ``BatchWorld`` (``_substeps``), and the compiled helpers it runs between pymunk's steps.
 
-How it differs from ``World``'s per-member callbacks:
+How it reaches pymunk (where a force callback per member would cost a Python call per
+member and substep):
 
 - **One compiled loop per env step for the whole batch** (``_substeps``). Before each of
   pymunk's substeps it reads every node body's position, velocity and contact bias
@@ -10,7 +11,7 @@ How it differs from ``World``'s per-member callbacks:
   (``substep.member_forces``), and writes them as body forces; then it calls
   ``cpSpaceStep`` itself. pymunk moves every body first and sums the body forces into
   the velocities after its constraints' pre-step, so the forces are evaluated at the
-  new positions, as ``World``'s per-member callbacks evaluate them, and the scheme is
+  new positions, as per-member force callbacks would evaluate them, and the scheme is
   the same leapfrog: bit for bit what a force callback inside pymunk's step gives
   (tests/sim/test_substep_loop.py), without a Python call per substep. pymunk moves no
   position after that, so the same call also projects an overshooting truss onto its
@@ -25,7 +26,7 @@ How it differs from ``World``'s per-member callbacks:
   (``_select_joints``): the step does the same arithmetic on every body, in the same
   order, as with all of them (tests/sim/test_substep_loop.py holds the loop to pymunk's own
   API bit for bit). Most member joints are idle most of the time.
-- **The ground is a joint under every free node** (``ground_joint``), not World's
+- **The ground is a joint under every free node** (``ground_joint``), not pymunk's
   contact shapes. pymunk's contact of a circle with a segment costs it about 0.3 us a
   node-substep (its collision detection, arbiter bookkeeping and contact solve): more
   than half of a triangle's substep when its apex rests on the ground, as it mostly does
@@ -59,14 +60,14 @@ How it differs from ``World``'s per-member callbacks:
   ``scene_omega_bound``). Every truss is then stable in every state, so none makes the
   others take more substeps, and none fails for want of them. The margin was chosen on
   the accuracy bench (``python -m apam_gym.reports.bench accuracy`` prints the row): a fixed
-  count leaves contact timing to the projection, where ``World``'s adaptive substeps
-  shorten near a limit.
+  count leaves contact timing to the projection, where the adaptive substeps
+  (``AdaptiveWorld``) shorten near a limit.
 - **A failure stays with its truss.** A truss whose state turns non-finite is frozen
   at its step's start for the rest of the step (its forces zero, its bodies held), so that
   the shared space never sees a NaN, and reported failed; ``check`` names the failures of
-  the others (a limit's joint or the ground given way, the workspace left), as
-  ``World._check`` does.
-- **A truss placed anew starts as World does**: its first substep from its true
+  the others (a limit's joint or the ground given way, the workspace left:
+  ``failure_reason``).
+- **A truss placed anew starts afresh**: its first substep from its true
   velocities, then the leapfrog's missing half kick from that substep's measured kick,
   the member damping integrated exactly in it (``_start_leapfrog``).
 
@@ -105,7 +106,7 @@ def _substeps(step_address, space_address, bodies, substeps, h, start_pressures,
     deeper than the slop gets the contact's bias velocity (``_correct_ground_depths``).
     A truss ``member_forces`` froze is held at its step's start, at rest. A truss placed
     anew (``fresh``) takes its first substep from its true velocities and then gets the
-    leapfrog's missing half kick (``_start_leapfrog``, ``World._start_leapfrog``'s). Each
+    leapfrog's missing half kick (``_start_leapfrog``). Each
     step runs the space's
     constraints without the idle member and ground joints (``_select_joints``: the space
     points at ``limit_joints``'s array for the loop, at its own again after it), and
@@ -398,7 +399,7 @@ def _start_leapfrog(bodies, origin, velocities_before, free_nodes, member_a, mem
     """After a truss's first substep, taken from its true velocities (``velocities_before``,
     nodes x 2): add the leapfrog's missing half kick, ``h kick / 2`` to the positions and
     ``kick / 2`` to the velocities, where the kick is the substep's velocity change with
-    the member damping integrated exactly in it (``World._start_leapfrog``). A kick that
+    the member damping integrated exactly in it. A kick that
     was an impact (``substep.kick_was_impact``) is left as it is. (An undamped
     half kick of the free forces instead throws an overdamped light node at ``h F / 2 m``,
     where it should creep at ``F / c``.) ``X`` (nodes x 2) is scratch holding the fixed

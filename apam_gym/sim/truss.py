@@ -36,8 +36,8 @@ IMPACT_FLOOR = 1.0
 # is taken from its series to S^2 (scalar code) rather than an eigen-decomposition.
 SERIES_NORM = 0.1
 # Depth (m) to which a node sinks into the ground before the contact's position correction
-# acts: without any, a node corrected back to exactly touching (circle and segment at
-# distance NODE_RADIUS, to the last bit) is not in contact in the next substep and falls
+# acts: without any, a node corrected back to exactly touching (pymunk's circle and
+# segment at their contact distance, to the last bit) is not in contact in the next substep and falls
 # freely through it, which a 100 N load turns into 0.65 J of kinetic energy from nothing.
 GROUND_SLOP = 1e-9
 
@@ -61,7 +61,7 @@ class TrussTables:
     """A scene's truss as the simulation steps it (``truss_tables`` builds it).
 
     Arrays over the APAMs (n), the rigid members, the nodes; tuples where scalar code
-    (World's callbacks, the stability bound) reads them entry by entry."""
+    (the stability bound, the adaptive substep) reads them entry by entry."""
 
     scene: Scene
     taut_margin: float
@@ -182,7 +182,7 @@ class KernelTables:
     ground_precision: np.ndarray
     rigid_a: np.ndarray  # (rigid,) end nodes of every rigid member
     rigid_b: np.ndarray
-    guide_nodes: np.ndarray  # (guides,) in World.guides' order
+    guide_nodes: np.ndarray  # (guides,) in TrussTables.guides' order
     guide_directions: np.ndarray  # (guides, 2) their unit directions
     weights: np.ndarray  # (F, 2) every free node's weight (N)
     has_ground: bool

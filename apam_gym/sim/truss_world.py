@@ -1,8 +1,8 @@
 """One truss of a scene as both integrators step it (``TrussWorld``): the interface the
 single env, the renderer and the controllers read, and the statics of a state from the
 model (lengths, tensions, contacts, apex stiffness, the frequency bound, the checks'
-measures), written once for ``World`` (the adaptive integrator, Python force callbacks)
-and ``BatchedWorld`` (one truss of the batch engine), which implement the dynamics."""
+measures), written once for ``BatchedWorld`` (one truss of the batch engine) and its
+``AdaptiveWorld``, which implement the dynamics."""
 
 from __future__ import annotations
 
@@ -57,7 +57,7 @@ def failure_reason(finite: bool, far: bool = False, beyond: float = 0.0, below: 
     """Why a truss's state cannot go on, from its checks (the first that fails, in this
     order), or None: a non-finite node state, a node beyond the ``WORKSPACE``, a length
     limit (``beyond``) or the ground (``below``) given way by more than ``LIMIT_TOLERANCE``
-    of the stroke. World's and the batch's failures, in the same words."""
+    of the stroke. Every integrator's failures, in the same words."""
     if not finite:
         return "non-finite node state"
     if far:

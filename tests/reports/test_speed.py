@@ -39,8 +39,8 @@ def test_floor_builds_the_worlds_truss(name):
     env = gym.make(f"apam_gym/{name}-v0").unwrapped
     env.reset(seed=0)
     space, springs = _bare_space(env)
-    # the world's joints and shapes, and a built-in spring per APAM (where the batch engine
-    # applies its member forces as body forces, the adaptive World through springs)
+    # the world's joints and shapes, and a built-in spring per APAM (where the engine
+    # applies its member forces as body forces)
     world_kinds = {kind: count for kind, count in _kinds(env.world.space).items() if kind != "DampedSpring"}
     assert _kinds(space) == {**world_kinds, "DampedSpring": len(env.scene.apams)}
     assert space.iterations == env.world.space.iterations

@@ -14,8 +14,10 @@ import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym.envs.apam_env import ApamEnv
 from apam_gym.sim.batch_world import BatchWorld
 from apam_gym.sim.substep_loop import _select_joints
-from apam_gym.sim.world import GROUND_SLOP, JOINT_ERROR_BIAS, NODE_RADIUS
+from apam_gym.sim.truss import GROUND_SLOP, JOINT_ERROR_BIAS
 from tests.sim.support import start_state
+
+FALL_PER_SUBSTEP = 3e-3  # m: the fast landing's fall in one substep
 
 
 def _two_landings() -> tuple[ApamEnv, BatchWorld, np.ndarray]:
@@ -28,7 +30,7 @@ def _two_landings() -> tuple[ApamEnv, BatchWorld, np.ndarray]:
     positions, velocities, pressures = start_state(env, 2)
     h = env.scene.time_step / world.substeps_per_step()
     apex = env.scene.apex
-    speed = 3 * NODE_RADIUS / h
+    speed = FALL_PER_SUBSTEP / h
     positions[:, apex, 1] = env.scene.ground + 0.5 * speed * h
     velocities[0, apex, 1] = -speed
     pressures[:, :, :] = 0.0

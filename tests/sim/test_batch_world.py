@@ -1,6 +1,6 @@
-"""The batched world (apam_gym/sim/batch_world.py) against the World's physics: the same
-equations by the same scheme, the same apex stiffness, lengths and answers about a state,
-and the frequency bound its default substeps come from."""
+"""The batched world (apam_gym/sim/batch_world.py): its trusses alike wherever they sit,
+its apex stiffness, lengths and tensions against independent computations, and the
+frequency bound its default substeps come from."""
 
 from __future__ import annotations
 
@@ -11,67 +11,56 @@ import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym.envs.apam_env import ApamEnv
 from apam_gym.sim.batch_world import BatchWorld
 from apam_gym.sim.stability import scene_omega_bound
-from apam_gym.sim.world import TAUT_MARGIN, World
+from apam_gym.model.member_model import TAUT_MARGIN
+from apam_gym.sim.single_truss import BatchedWorld
 from tests.sim.statics_reference import reference_apex_stiffness
 from tests.sim.support import SCENES, start_state
 
 
 @pytest.mark.parametrize("scene", SCENES)
-def test_batch_world_follows_the_world(scene):
-    """Every truss of a batch integrates the World's equations by the World's scheme: at
-    the same fixed substeps, commands and loads (random, limits and ground in play), its
-    apex follows a World's. The two start their leapfrog differently (the batch from the
-    forces at the start, the World from its first kick), which differs by up to 2e-5 m in
-    the first steps and is damped out; from step 40 on they agree to 1e-6 m for the truss
-    at the origin, though World's ground is pymunk's contact and the batch's a joint
-    under each node with the contact's slop and bias velocity (measured 7e-17 m on the
-    single, 6e-14 m on the triangle, 1e-11 m on the tower, 5e-9 m on the tripod, nodes
-    resting on the ground in almost every step of the last three). The others sit
-    elsewhere in the space, so their coordinates round differently: they agree with it to
-    1e-6 m (measured 1e-7 m at worst, the tripod's; 1e-14 m on the others). A wrong
-    damping coupling, force sign, load, body order or ground (a joint that corrects its
-    own depth: 1.2e-5 m on the tripod) differs by more."""
+def test_every_truss_of_a_batch_follows_the_same_trajectory(scene):
+    """Trusses of a batch given the same start, commands and loads (random, limits and
+    ground in play) follow the same trajectory, though they sit elsewhere in the space,
+    so that their coordinates round differently: to 1e-6 m (measured 1e-7 m at worst, the
+    tripod's; 1e-14 m on the others). A truss reading another's bodies, forces or joints
+    (a body order or a joint table off by one) differs by the motion itself, centimetres."""
     env = ApamEnv(scene, substeps=100)
     count = 3
     batch = BatchWorld(env.scene, count)
     batch.set_state(np.arange(count), *start_state(env, count))
-    world = World(env.scene)
-    positions, velocities, pressures = start_state(env, 1)
-    world.set_state(positions[0], velocities[0], pressures[0])
     rng = np.random.default_rng(3)
-    for step in range(100):
+    moved = 0.0
+    for _ in range(100):
         command = env.pneumatics.command_from_action(rng.uniform(-1, 1, size=2 * env.pneumatics.n))
         load = rng.uniform(-2.0, 2.0, size=2)
-        world.external_force = load
-        assert world.step(command, env.pneumatics).failure is None
         _, reasons = batch.step(np.repeat(command[None], count, axis=0), np.repeat(load[None], count, axis=0),
                                 env.pneumatics)
         assert reasons == [None] * count
-        if step >= 40:
-            assert np.max(np.abs(batch.positions[0] - world.positions())) <= 1e-6
         assert np.max(np.abs(batch.positions - batch.positions[0])) <= 1e-6
+        moved = max(moved, float(np.max(np.abs(batch.positions[0] - batch.start_positions))))
+    assert moved > 1e-2  # (the trajectory went somewhere)
 
 
 @pytest.mark.parametrize("scene", SCENES)
-def test_batched_apex_stiffness_is_the_worlds(scene):
+def test_batched_apex_stiffness_is_the_references(scene):
     """The batched apex stiffness (one compiled pass over the trusses, its own linear
     algebra) equals an independent computation in numpy and scipy
     (tests/sim/statics_reference.py, World's statics before the kernel served both) truss by truss, in random
     states under random loads and directions, half the trusses driven bang-bang (onto
     their limits, and the single's APAM to zero axial stiffness: a mechanism, whose
-    singular system the compiled code solves in World's null-space form): to 1e-9
+    singular system the compiled code solves in the reference's null-space form): to 1e-9
     relative (measured 2.2e-11 on the single, 4e-13 on the triangle, 5e-13 on the tripod,
     1.0e-10 on the tower, at an apex stiffness of 2.4e7 N/m, where the system is nearly
     singular: a state the tower reached once the batch's ground became joints, which moved
     its trajectory in the last bits; 5e-11 before; a wrong term differs by more than
-    1e-3), exactly inf where the World says so, and 0 to 1e-12 N/m where it finds a
+    1e-3), exactly inf where the reference says so, and 0 to 1e-12 N/m where it finds a
     mechanism (single: 158 inf and 12 mechanisms of 480 states; triangle 40 inf, tripod
     217, tower none; one mechanism's mass, 2e-21 m off its guide's line, read -1.6e-53 N/m,
     where a wrong term is off by more than 1e-3 of the 10 to 1e4 N/m of the others)."""
     env = ApamEnv(scene)
     count = 16
     batch = BatchWorld(env.scene, count)
-    statics_world = World(env.scene, tables=batch.tables)  # the truss, for the numpy reference
+    statics_world = BatchedWorld(env.scene, tables=batch.tables)  # the truss, for the numpy reference
     batch.set_state(np.arange(count), *start_state(env, count))
     rng = np.random.default_rng(5)
     mechanisms = 0
@@ -189,12 +178,14 @@ def test_the_default_substeps_are_kept_for_a_bounded_number_of_scenes(monkeypatc
 
 
 @pytest.mark.parametrize("scene", SCENES)
-def test_batched_world_answers_as_a_world_in_the_same_state(scene):
-    """The single env's world (``BatchedWorld``) answers World's questions about its state
-    as a World placed in the same state does, after random steps under a random load:
-    positions, lengths and tensions exactly; the apex stiffness (the batch's compiled
-    statics) to 1e-10 relative; ``omega_max`` and ``contacts`` exactly (World's own code on
-    this state). Setting ``pressures`` sets what it steps from."""
+def test_batched_world_answers_about_its_state_as_independent_computations(scene):
+    """The single env's world (``BatchedWorld``, the batch's compiled queries) answers
+    about its state, after random steps under a random load, as computations from the
+    state itself do: lengths as the node distances (numpy's norm; 1e-15 m), tensions and
+    stiffnesses as the model's (``MemberModel.tension_and_stiffness``, the table the
+    compiled code reads, in Python; 1e-12 relative to the member's scale), the apex
+    stiffness as the numpy reference (tests/sim/statics_reference.py; 1e-9 relative).
+    Setting ``pressures`` sets what it steps from."""
     env = ApamEnv(scene)
     world = env.world
     rng = np.random.default_rng(4)
@@ -202,17 +193,20 @@ def test_batched_world_answers_as_a_world_in_the_same_state(scene):
         world.external_force = rng.uniform(-2.0, 2.0, size=2)
         world.step(env.pneumatics.command_from_action(rng.uniform(-1, 1, size=2 * env.pneumatics.n)),
                    env.pneumatics)
-    twin = World(env.scene)
-    twin.set_state(world.positions(), world.velocities(), world.pressures)
-    twin.external_force = world.external_force
-    assert np.array_equal(world.lengths(), twin.lengths())
-    assert np.array_equal(world.tensions_and_stiffnesses()[0], twin.tensions_and_stiffnesses()[0])
+    positions, pressures = world.positions(), world.pressures.copy()
+    a, b = world.members[:, 0], world.members[:, 1]
+    lengths = np.linalg.norm(positions[b] - positions[a], axis=1)
+    np.testing.assert_allclose(world.lengths(), lengths, rtol=0, atol=1e-15)
+    tensions, stiffnesses = world.tensions_and_stiffnesses()
+    for model, L, (p_in, p_out), tension, stiffness in zip(world.member_models, world.lengths(), pressures,
+                                                           tensions, stiffnesses, strict=True):
+        expected_tension, expected_stiffness = model.tension_and_stiffness(float(L), float(p_in), float(p_out))
+        assert abs(tension - expected_tension) <= 1e-12 * max(abs(expected_tension), 1.0)
+        assert abs(stiffness - expected_stiffness) <= 1e-12 * max(abs(expected_stiffness), 1.0)
     for angle in rng.uniform(0, 2 * np.pi, 4):
         direction = np.array([np.cos(angle), np.sin(angle)])
-        mine, expected = world.apex_stiffness(direction), twin.apex_stiffness(direction)
-        assert mine == expected if np.isinf(expected) else abs(mine - expected) <= 1e-10 * abs(expected)
-    command = env.pneumatics.command_from_action(np.zeros(2 * env.pneumatics.n))
-    assert world.omega_max(command) == twin.omega_max(command)
-    assert world.contacts().members == twin.contacts().members
+        mine = world.apex_stiffness(direction)
+        expected = reference_apex_stiffness(world, positions, pressures, world.external_force, direction)
+        assert mine == expected if np.isinf(expected) else abs(mine - expected) <= 1e-9 * abs(expected)
     world.pressures = env.pneumatics.lower.copy()
     assert np.array_equal(world.batch.pressures[0], env.pneumatics.lower)

@@ -1,6 +1,6 @@
-"""Members on their length limits and nodes on the ground (``World.contacts``): the
-limit holds only while its reaction has the limit's sign, and ``World.apex_stiffness``
-with a member on its limit matches a load probe of a World stepped directly."""
+"""Members on their length limits and nodes on the ground (``TrussWorld.contacts``): the
+limit holds only while its reaction has the limit's sign, and ``TrussWorld.apex_stiffness``
+with a member on its limit matches a load probe of the world stepped directly."""
 
 from __future__ import annotations
 
@@ -16,17 +16,17 @@ from apam_gym.model.pneumatics import Pneumatics
 from apam_gym.scene import Scene, load_scene, scene_from_dict
 from apam_gym.sim.single_truss import BatchedWorld
 from apam_gym.sim.truss_world import TrussWorld
-from apam_gym.sim.world import World
 from tests.envs.support import G, documented_command
 
 # A member resting on a length limit is a constraint while the limit's reaction holds it
-# there (World.contacts): these probe the simulator itself, a World stepped directly.
+# there (TrussWorld.contacts): these probe the simulator itself, the world stepped directly.
 # Settle 150 steps at a fixed 200 substeps per step, then 40 at 1000 (the probe's own
 # substep), then 40 more from there under F + dF e and under F - dF e: k_fd = 2 dF / (e .
 # (u+ - u-)). The substep is fixed because a soft joint holding a member on its limit gives
 # way by about one substep's kick (h^2 F / m) and chatters by that: 1.4e-5 m of apex motion
 # on the triangle case at the adaptive 68 substeps per step, 1.6e-6 m at 200, 6e-8 m at
-# 1000 (measured), against 2 dF / k ~ 2e-4 m. dF = 0.04 N: the probe's error on the
+# 1000 (measured on World, the adaptive integrator before it ran on the batch engine),
+# against 2 dF / k ~ 2e-4 m. dF = 0.04 N: the probe's error on the
 # triangle was 4e-6 at 0.02 N, 3e-5 at 0.04 N and 8e-5 at 0.1 N (the central difference's
 # truncation grows as dF^2, the settle's residual motion weighs more as dF shrinks), and
 # 0.04 N is under a two-hundredth of the smallest limit reaction (9.7 N), which keeps every
@@ -49,7 +49,7 @@ LIMIT_CASES = {
     "tower-stack": ("tower", (0.75, 1.0) * 3 + (-1.0, -1.0, 0.75, 1.0), (0.5, -1.0), (0.5, -1.0), 3,
                     "min", 40.0),
 }
-# |k_fd / k - 1| measured: triangle 1.7e-5, tripod 6.7e-6, tower 2.1e-5 (the settle's
+# |k_fd / k - 1| measured: triangle 1.9e-5, tripod 6.7e-6, tower 2.1e-5 (the settle's
 # residual motion and the dF^2 truncation). 2e-4 is 8x the worst and 70x below the
 # smallest error of the bugs it is there to catch: the limit ignored (the old
 # apex_stiffness, the model stiffness of every member: 29, 47 and 65 % off), the held
@@ -64,10 +64,11 @@ def _pneumatics(scene: Scene) -> Pneumatics:
                                   [s.tau_outer for s in specs])
 
 
-def _hold(scene: Scene, state: tuple, command: np.ndarray, load, steps: int) -> World:
-    """A World of ``scene`` from ``state`` (positions, velocities, pressures) after holding
-    ``command`` (Pa) and the apex ``load`` (N) for ``steps`` env steps."""
-    world = World(scene)
+def _hold(scene: Scene, state: tuple, command: np.ndarray, load, steps: int) -> TrussWorld:
+    """The batch engine's world of ``scene`` (at its fixed substeps) from ``state``
+    (positions, velocities, pressures) after holding ``command`` (Pa) and the apex
+    ``load`` (N) for ``steps`` env steps."""
+    world = BatchedWorld(scene)
     world.set_state(*state)
     world.external_force = np.asarray(load, dtype=float)
     pneumatics = _pneumatics(scene)
@@ -77,14 +78,14 @@ def _hold(scene: Scene, state: tuple, command: np.ndarray, load, steps: int) -> 
     return world
 
 
-def _state(world: World) -> tuple:
+def _state(world: TrussWorld) -> tuple:
     return world.positions(), world.velocities(), world.pressures
 
 
 class LimitProbe(NamedTuple):
-    base: World
-    plus: World
-    minus: World
+    base: TrussWorld
+    plus: TrussWorld
+    minus: TrussWorld
     direction: np.ndarray
 
 
@@ -103,7 +104,7 @@ def _limit_probe(case: str) -> LimitProbe:
     return LimitProbe(base, plus, minus, e)
 
 
-def _limit_reaction(world: World, member: int) -> tuple[float, float]:
+def _limit_reaction(world: TrussWorld, member: int) -> tuple[float, float]:
     """The reaction (as a tension, N: + pulls) a length limit of ``member`` must give for the
     free nodes to balance their weights, the apex load and the model tensions, with the
     rigid members and guides taking what they can (least squares over their directions),
@@ -135,8 +136,8 @@ def _limit_reaction(world: World, member: int) -> tuple[float, float]:
     return float(reactions[len(world.rigid)]), residual
 
 
-def _stiffness_ignoring_limits(world: World, direction: np.ndarray) -> float:
-    """The apex stiffness as World.apex_stiffness gave it before it knew of limits: the
+def _stiffness_ignoring_limits(world: TrussWorld, direction: np.ndarray) -> float:
+    """The apex stiffness as the world's apex_stiffness gave it before it knew of limits: the
     members' model stiffnesses and tensions, the rigid members' tensions from statics
     without the limits."""
     positions = world.positions()
@@ -155,10 +156,10 @@ def _stiffness_ignoring_limits(world: World, direction: np.ndarray) -> float:
         np.concatenate([tension, rigid_tension]), direction, world.rigid, world.guides)
 
 
-def _stiffness_held_at(world: World, direction: np.ndarray, force: str) -> float:
-    """World.apex_stiffness recomputed by numpy (``model.statics``) with the held members'
+def _stiffness_held_at(world: TrussWorld, direction: np.ndarray, force: str) -> float:
+    """TrussWorld.apex_stiffness recomputed by numpy (``model.statics``) with the held members'
     geometric stiffness from a chosen force: ``"total"`` (model tension plus the limit's
-    reaction: what World.apex_stiffness takes),
+    reaction: what TrussWorld.apex_stiffness takes),
     ``"model"`` (the reaction left out) or ``"none"`` (no geometric term)."""
     positions = world.positions()
     tension, stiffness = world.tensions_and_stiffnesses()
@@ -176,7 +177,7 @@ def _stiffness_held_at(world: World, direction: np.ndarray, force: str) -> float
 @pytest.mark.parametrize("case", list(LIMIT_CASES))
 def test_apex_stiffness_with_a_member_on_its_limit_matches_a_load_probe(case):
     """A member resting on its disk stack or held taut by its membrane is rigid in that
-    direction while the limit's reaction holds it: World.apex_stiffness must give the
+    direction while the limit's reaction holds it: TrussWorld.apex_stiffness must give the
     stiffness the simulator shows under a small extra apex load (k_fd, LIMIT_CASES above),
     to LIMIT_PROBE_TOLERANCE where it is finite. On the single scene the limit and the
     guide hold the mass in every direction: the model says inf, and the probe's mass does
@@ -216,11 +217,12 @@ def test_apex_stiffness_with_a_member_on_its_limit_matches_a_load_probe(case):
         assert abs(bug / measured - 1) > 10 * LIMIT_PROBE_TOLERANCE, bug
 
 
-def _placed(scene: Scene, apex_position, pressures, load=(0.0, 0.0), world_class=World) -> TrussWorld:
-    """A world of ``scene`` (World, or the batch engine's BatchedWorld) with its apex placed
+def _placed(scene: Scene, apex_position, pressures, load=(0.0, 0.0)) -> TrussWorld:
+    """A world of ``scene`` (the batch engine's; the statics are TrussWorld's, one code for
+    both integrators) with its apex placed
     at ``apex_position``, at rest, at the chamber ``pressures`` (Pa) under the apex ``load``
     (N): statics only, no step."""
-    world = world_class(scene)
+    world = BatchedWorld(scene)
     positions = np.array([node.position for node in scene.nodes])
     positions[scene.apex] = apex_position
     world.set_state(positions, np.zeros_like(positions), np.array(pressures, dtype=float))
@@ -228,8 +230,7 @@ def _placed(scene: Scene, apex_position, pressures, load=(0.0, 0.0), world_class
     return world
 
 
-@pytest.mark.parametrize("world_class", [World, BatchedWorld])
-def test_a_length_limit_holds_only_while_its_reaction_has_the_limit_sign(world_class):
+def test_a_length_limit_holds_only_while_its_reaction_has_the_limit_sign():
     """The single scene's mass placed on the disk stack at full vacuum (the model pulls
     with T): the stack pushes with T + m g and holds it, so the stiffness is inf along the
     member as across the guide. An upward load above T + m g would need the stack to pull:
@@ -237,15 +238,14 @@ def test_a_length_limit_holds_only_while_its_reaction_has_the_limit_sign(world_c
     taut membrane with an inflated member (T = -p_in A < 0, k = 0) the membrane pulls with
     -T - m g; a downward load above that needs it to push: no limit, and k = 0 leaves a
     mechanism along the guide (0). A member is on a limit within 1e-3 of its stroke (world
-    CONTACT_FRACTION): at 0.5e-3 inside it still counts, at 2e-3 it does not. On both
-    integrators: World, and the batch engine's BatchedWorld (gym.make's default)."""
+    CONTACT_FRACTION): at 0.5e-3 inside it still counts, at 2e-3 it does not."""
     scene = load_scene("single")
-    low, high = World(scene).min_lengths[0], World(scene).max_lengths[0]
+    low, high = BatchedWorld(scene).min_lengths[0], BatchedWorld(scene).max_lengths[0]
     stroke, weight = high - low, 0.2 * G
     down, across = np.array([0.0, -1.0]), np.array([1.0, 0.0])
     vacuum = [[-101325.0, 10e3]]
     for inside in (0.0, 0.5e-3):
-        world = _placed(scene, (0.0, low + inside * stroke), vacuum, world_class=world_class)
+        world = _placed(scene, (0.0, low + inside * stroke), vacuum)
         (T,), (k,) = world.tensions_and_stiffnesses()
         assert T > 0 and k > 0
         contacts = world.contacts()
@@ -256,12 +256,12 @@ def test_a_length_limit_holds_only_while_its_reaction_has_the_limit_sign(world_c
         assert world.contacts().members == ()
         assert world.apex_stiffness(down) == pytest.approx(k, rel=1e-12)
         assert world.apex_stiffness(across) == math.inf  # the guide
-    world = _placed(scene, (0.0, low + 2e-3 * stroke), vacuum, world_class=world_class)
+    world = _placed(scene, (0.0, low + 2e-3 * stroke), vacuum)
     assert world.contacts().members == ()
     assert 0 < world.apex_stiffness(down) < math.inf
 
     inflated = [[15e3, 0.0]]
-    world = _placed(scene, (0.0, high), inflated, world_class=world_class)
+    world = _placed(scene, (0.0, high), inflated)
     (T,), (k,) = world.tensions_and_stiffnesses()
     assert T < 0 and k == 0
     assert world.contacts().members == (0,)
@@ -272,15 +272,14 @@ def test_a_length_limit_holds_only_while_its_reaction_has_the_limit_sign(world_c
     assert world.apex_stiffness(down) == 0.0
 
 
-@pytest.mark.parametrize("world_class", [World, BatchedWorld])
-def test_a_node_resting_on_the_ground_is_held_while_the_ground_pushes_up(world_class):
+def test_a_node_resting_on_the_ground_is_held_while_the_ground_pushes_up():
     """An apex on the ground line between two horizontal APAMs (equal pressures, so
     their tensions T cancel along x): the ground carries the weight and holds the apex
     vertically, and the members resist along x with their axial stiffness, so k = 2 k_m
     along x, inf along y, 2 k_m / e_x^2 along e. Lifted by an upward load above its weight
     the apex leaves the ground's hold: then y is resisted by the members' geometric
     stiffness 2 T / L only, K = diag(2 k_m, 2 T / L) and k_e = 1 / (e^T K^-1 e). A scene
-    without a ground, same state: the geometric case at once. On both integrators."""
+    without a ground, same state: the geometric case at once."""
     data = {
         "name": "flat", "gravity": [0.0, -G], "ground": 0.0, "apex": "apex",
         "nodes": [{"name": "left", "position": [-0.06, 0.0], "fixed": True},
@@ -292,7 +291,7 @@ def test_a_node_resting_on_the_ground_is_held_while_the_ground_pushes_up(world_c
     e = np.array([0.6, -0.8])
     for ground in (0.0, None):
         scene = scene_from_dict({**data, "ground": ground})
-        world = _placed(scene, (0.0, 0.0), pressures, world_class=world_class)
+        world = _placed(scene, (0.0, 0.0), pressures)
         (T, _), (k, _) = world.tensions_and_stiffnesses()
         assert T > 0 and k > 0
         geometric = np.diag([2 * k, 2 * T / 0.06])

@@ -15,7 +15,6 @@ from apam_gym.envs.apam_env import ApamEnv
 from apam_gym.sim.batch_world import BatchWorld
 from apam_gym.sim.chipmunk import layout as chipmunk
 from apam_gym.sim.chipmunk import state as pymunk_state
-from apam_gym.sim.world import NODE_RADIUS
 from tests.pymunk_substeps import substeps_through_pymunks_api
 from tests.sim.support import IDS, SCENES, start_state
 
@@ -88,8 +87,8 @@ def test_compiled_substeps_are_pymunks_own_steps():
             world._run_substeps = substeps_through_pymunks_api(world, env.pneumatics.time_constant, used)
         positions, velocities, pressures = start_state(env, 2)
         h = env.scene.time_step / world.substeps_per_step()
-        positions[:, env.scene.apex, 1] = env.scene.ground + 1.5 * NODE_RADIUS
-        velocities[0, env.scene.apex, 1] = -3 * NODE_RADIUS / h
+        positions[:, env.scene.apex, 1] = env.scene.ground + 1.5e-3
+        velocities[0, env.scene.apex, 1] = -3e-3 / h
         world.set_state(np.arange(2), positions, velocities, pressures)
         for _ in range(3):
             world.step(pressures, np.zeros((2, 2)), env.pneumatics)

@@ -1,7 +1,8 @@
 """The step-to-step state of a pymunk space that pymunk does not let a copy keep.
 
-Why this module exists: ``World`` pickles by rebuilding its pymunk space (pymunk cannot
-pickle the members' force callbacks) and setting the node positions and velocities. But
+Why this module exists: a world pickles by rebuilding its pymunk space (pymunk cannot
+pickle a space whose bodies the compiled loop writes through) and setting the node
+positions and velocities. But
 pymunk's solver (Munk2D, a Chipmunk 7 fork) carries more from one step to the next, and
 a copy that loses it continues differently in the last bits (1e-21 to 1e-14 m after a few
 steps of a truss resting on a joint):
@@ -29,7 +30,7 @@ that layout against the values pymunk's API reports for the same object (a joint
 bodies, anchors, distance or limits, error bias, and ``|jnAcc|`` = ``impulse``; a body's
 mass, position and velocity; the space's settings, counters, body and constraint
 arrays), and raises ``LayoutError`` where they differ: a pymunk whose layout changed
-refuses to copy a World instead of silently corrupting its state. The arbiter struct is
+refuses to copy a world instead of silently corrupting its state. The arbiter struct is
 declared in pymunk's cffi definitions and is accessed by field name.
 """
 
@@ -107,7 +108,7 @@ def _check(condition: bool, what: str) -> None:
         raise LayoutError(
             f"pymunk {pymunk.version}: {what} does not read back as pymunk reports it, so "
             "its memory layout is not the Munk2D layout apam_gym/sim/chipmunk/state.py was "
-            "written for (pymunk 7.4): a World cannot be copied exactly with this pymunk"
+            "written for (pymunk 7.4): a world cannot be copied exactly with this pymunk"
         )
 
 

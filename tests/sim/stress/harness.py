@@ -44,7 +44,6 @@ from apam_gym.envs.apam_env import ApamEnv
 from apam_gym.sim.single_truss import BatchedWorld
 from apam_gym.sim.substep_loop import _substeps
 from apam_gym.sim.truss_world import LIMIT_TOLERANCE
-from apam_gym.sim.world import World
 from tests.pymunk_substeps import substeps_through_pymunks_api
 
 IDS = ("Single", "Triangle", "Tripod", "Tower")
@@ -97,7 +96,9 @@ STATS = {
 
 
 class EnergyLedger:
-    """The energy balance of every env step of an env's World.
+    """The energy balance of every env step of an env's world (either integrator: the
+    batch engine's substep loop replaced by the same loop through pymunk's API,
+    tests/pymunk_substeps.py, held to it bit for bit, whose ``space.step`` it observes).
 
     E = kinetic + gravity (-m g . x) + load (-F . x_apex, the step's load) + sum over APAMs
     of U(L; p) = integral of T dL from the disk stack: with T = -p_in A + g dV_out/dL and
@@ -125,8 +126,8 @@ class EnergyLedger:
 
     Kinetic energy uses the velocity at the positions' time: the mean of the leapfrog's
     half-step velocities on either side (the reported velocities are half a substep ahead).
-    Installed by wrapping the World's ``step`` and its space's ``step``; ``attach`` again
-    after a reset, which builds a new World.
+    Installed by wrapping the world's ``step`` and its space's ``step``; ``attach`` again
+    after a reset, which builds a new world.
     """
 
     def __init__(self, env, track_damping: bool = False) -> None:
@@ -204,34 +205,41 @@ class EnergyLedger:
         world.space.step = substep
         world.step = step
 
+    # the world's state within a step and its leapfrog's last substep, read from the batch
+    # of one it steps (its substep loop through pymunk's API: ``_observe``)
     def _observe(self, world) -> None:
-        assert type(world) is World, "the ledger observes World's substeps: integrator='adaptive'"
+        assert isinstance(world, BatchedWorld), type(world)
+        batch = world.batch
+        if batch._run_substeps is _substeps:
+            batch._run_substeps = substeps_through_pymunks_api(batch, self.env.pneumatics.time_constant)
 
-    # World's state within a step and its leapfrog's last substep (the ledger holds the
-    # adaptive World: ``make``)
-    def _limit_joints(self) -> list:
-        return [c for c in self.world.space.constraints if isinstance(c, pymunk.SlideJoint)]
-
-    def _ground_impulse(self, node: int, body) -> float:
-        arbiters = []
-        body.each_arbiter(arbiters.append)
-        return sum(abs(arbiter.total_impulse.y) for arbiter in arbiters)
-
-    def _state(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.world.positions(), self.world.velocities()
+    def _state(self) -> tuple[np.ndarray, np.ndarray]:  # mid-step: from the bodies
+        batch = self.world.batch
+        positions, velocities = batch.start_positions.copy(), np.zeros_like(batch.start_positions)
+        for node, body in zip(batch.free.tolist(), batch._bodies[0], strict=True):
+            positions[node] = tuple(body.position - tuple(batch.origins[0]))
+            velocities[node] = tuple(body.velocity)
+        return positions, velocities
 
     def _substep_pressures(self) -> list:
-        return self.world._substep_pressures
+        return self.world.batch._substep_pressures[0].tolist()
 
     def _substep_length(self) -> float:
-        return self.world._substep_length
+        return self.world.batch._substep_length or 0.0
 
     def _free_bodies(self) -> list:
-        return list(self.world.space.bodies)  # (World's bodies are its free nodes', in order)
+        return self.world.batch._bodies[0]
 
     def _last_kick(self):
-        """The last substep's velocity change per free node, or None (an impact, a fresh start)."""
-        return self.world._last_kick if self.world._kick_step is not None else None
+        batch = self.world.batch
+        return batch._last_kick[0].tolist() if batch._kick_valid[0] else None
+
+    def _limit_joints(self) -> list:
+        return self.world.batch._joints[0][:len(self.members)]
+
+    def _ground_impulse(self, node: int, body) -> float:
+        batch = self.world.batch
+        return abs(batch._ground_joints[0][batch._bodies[0].index(body)].impulse)
 
     def _exact_volume(self, lengths: np.ndarray) -> np.ndarray:
         """V_out of every member, interpolated in a table of the exact model's values at
@@ -315,50 +323,6 @@ class EnergyLedger:
             -dissipation / allowance)
         assert dissipation >= -allowance, (
             f"the step created {-dissipation:.6g} J of energy (energy flow {flow:.6g} J)")
-
-
-class BatchEnergyLedger(EnergyLedger):
-    """EnergyLedger on a BatchedWorld (integrator="batch"): its compiled substep loop
-    replaced by the same loop through pymunk's API (tests/pymunk_substeps.py, held to it
-    bit for bit), whose ``space.step`` the ledger wraps as it wraps World's."""
-
-    def _observe(self, world) -> None:
-        assert isinstance(world, BatchedWorld), type(world)
-        batch = world.batch
-        if batch._run_substeps is _substeps:
-            batch._run_substeps = substeps_through_pymunks_api(batch, self.env.pneumatics.time_constant)
-
-    def _state(self) -> tuple[np.ndarray, np.ndarray]:  # mid-step: from the bodies
-        batch = self.world.batch
-        positions, velocities = batch.start_positions.copy(), np.zeros_like(batch.start_positions)
-        for node, body in zip(batch.free.tolist(), batch._bodies[0], strict=True):
-            positions[node] = tuple(body.position - tuple(batch.origins[0]))
-            velocities[node] = tuple(body.velocity)
-        return positions, velocities
-
-    def _substep_pressures(self) -> list:
-        return self.world.batch._substep_pressures[0].tolist()
-
-    def _substep_length(self) -> float:
-        return self.world.batch._substep_length or 0.0
-
-    def _free_bodies(self) -> list:
-        return self.world.batch._bodies[0]
-
-    def _last_kick(self):
-        batch = self.world.batch
-        return batch._last_kick[0].tolist() if batch._kick_valid[0] else None
-
-    def _limit_joints(self) -> list:
-        return self.world.batch._joints[0][:len(self.members)]
-
-    def _ground_impulse(self, node: int, body) -> float:
-        batch = self.world.batch
-        return abs(batch._ground_joints[0][batch._bodies[0].index(body)].impulse)
-
-
-def ledger_for(env, **kwargs) -> EnergyLedger:
-    return (BatchEnergyLedger if isinstance(env.unwrapped.world, BatchedWorld) else EnergyLedger)(env, **kwargs)
 
 
 def non_finite(value, path: str = "") -> list[str]:
@@ -468,7 +432,7 @@ def run_episode(env, steps: int, policy: Policy, *, seed: int = 0,
     """
     obs, info = env.reset(seed=seed)
     assert_sane(env, obs, info)
-    ledger = ledger_for(env) if energy else None
+    ledger = EnergyLedger(env) if energy else None
     if ledger:
         ledger.attach()
     run = Run()
@@ -499,12 +463,11 @@ def run_episode(env, steps: int, policy: Policy, *, seed: int = 0,
 
 
 def make(env_id: str, integrator: str = "adaptive", **kwargs) -> ApamEnv:
-    """The registered env, unwrapped (no TimeLimit, no checker), with overrides, on World's
-    adaptive substeps unless told otherwise: the energy balance holds the adaptive World
-    to ``ENERGY_RTOL``. The batch engine (``integrator="batch"``, gym.make's default and
-    the vector env's) runs the same extremes in ``test_extremes_on_the_batch_engine``, and
-    its energy balance at fixed substeps in tests/sim/stress/test_energy.py
-    (``BatchEnergyLedger``)."""
+    """The registered env, unwrapped (no TimeLimit, no checker), with overrides, on the
+    adaptive substeps unless told otherwise: the energy balance holds them to
+    ``ENERGY_RTOL``. The default count (``integrator="batch"``, gym.make's default and the
+    vector env's) runs the same extremes in ``test_extremes_on_the_batch_engine``, and its
+    energy balance in tests/sim/stress/test_energy.py and test_bang_bang.py."""
     return gym.make(f"apam_gym/{env_id}-v0", integrator=integrator, **kwargs).unwrapped
 
 

@@ -1,5 +1,5 @@
-"""Bang-bang actions on every id: 1,000-step soaks on World's adaptive substeps and on the
-batch engine (with the energy ledger), the vector env, and the extremes on the batch
+"""Bang-bang actions on every id: 1,000-step soaks on the adaptive substeps and at the
+batch engine's default count (with the energy ledger), the vector env, and the extremes on the batch
 engine (``run_episode``'s checks, harness.py)."""
 
 from __future__ import annotations
@@ -38,9 +38,9 @@ def test_bang_bang_1000_steps(env_id):
 
 # The batch engine's soak holds the energy ledger at this multiple of its default substeps:
 # at the default count, a step in which a tripod member leaves its taut limit creates up to
-# 3x the ledger's allowance (the leapfrog's bounded error at h omega near 1.8, World at the
-# same count the same; docs/numerics.md), at 4x the worst step over the four soaks used
-# 0.17 of it (measured with BatchEnergyLedger).
+# 3x the ledger's allowance (the leapfrog's bounded error at h omega near 1.8, the Python
+# World at the same count the same; docs/numerics.md), at 4x the worst step over the four
+# soaks used 0.17 of it.
 BATCH_LEDGER_MULTIPLE = 4
 
 
@@ -48,9 +48,9 @@ BATCH_LEDGER_MULTIPLE = 4
 @pytest.mark.parametrize("env_id", IDS)
 def test_bang_bang_1000_steps_on_the_batch_engine(env_id):
     """The 1,000-step bang-bang soak on the batch engine (gym.make's default), every step's
-    energy balance checked by the ledger through the batch's loop on pymunk's API
-    (``BatchEnergyLedger``) at ``BATCH_LEDGER_MULTIPLE`` times its default substeps, with
-    the lengths and the ground; violent as World's: both limits reached, the ground met."""
+    energy balance checked by the ledger at ``BATCH_LEDGER_MULTIPLE`` times its default
+    substeps, with the lengths and the ground; violent as the adaptive soak: both limits
+    reached, the ground met."""
     default = make(env_id, "batch")
     count = BATCH_LEDGER_MULTIPLE * default.world.substeps_per_step()
     env = make(env_id, "batch", substeps=count, max_substeps=max(count, default.scene.max_substeps))
@@ -120,8 +120,8 @@ def test_extremes_on_the_batch_engine(env_id, case):
     checks (no NaN, lengths and ground within ``LENGTH_TOLERANCE``, pressures within
     their limits), never a numerical failure. Not the energy balance: the batch's fixed
     substeps (h omega up to ``BATCH_STABILITY``) leave per-step energy errors of a few
-    per cent of a step's energy flow where a member meets its taut limit (World at the
-    same fixed count shows the same: measured 3.0x ``ENERGY_RTOL``'s allowance on
+    per cent of a step's energy flow where a member meets its taut limit (the Python
+    World at the same fixed count showed the same: measured 3.0x ``ENERGY_RTOL``'s allowance on
     Single-v0 for both, 0.01x at four times the substeps); the accuracy bench bounds
     what that does to the trajectory."""
     options = {"vacuum": {"inner_min": VACUUM_PA}, "light": {"apex_mass": 0.001},

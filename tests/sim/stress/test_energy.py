@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import apam_gym  # noqa: F401  (registers the ids)
-from tests.sim.stress.harness import IDS, EnergyLedger, actions_for, ledger_for, make
+from tests.sim.stress.harness import IDS, EnergyLedger, actions_for, make
 
 
 def _held_oscillation(env_id: str, damping: float, integrator: str = "adaptive") -> EnergyLedger:
@@ -19,11 +19,12 @@ def _held_oscillation(env_id: str, damping: float, integrator: str = "adaptive")
     0.05): the leapfrog's bounded energy error scales as (h omega)^2, and the default
     adaptive substeps (h omega_max = STABILITY_MARGIN = 0.2 against a bound above omega)
     would make it 2e-4 of the swing a step, the size of the pumping these tests must
-    catch. On either integrator: the batch engine's through ``BatchEnergyLedger``."""
+    catch. On either integrator (the ledger reads both through the batch's loop on
+    pymunk's API)."""
     env = make(env_id, integrator, damping=damping, tau_inner=0.0, tau_outer=0.0, load="none", substeps=150)
     held = actions_for(env, 2_000.0, 12_000.0)
     env.reset(seed=0)
-    ledger = ledger_for(env, track_damping=True)
+    ledger = EnergyLedger(env, track_damping=True)
     ledger.attach()
     for _ in range(60):
         *_, truncated, info = env.step(held)
@@ -38,9 +39,8 @@ def test_energy_is_conserved_without_damping(env_id, integrator):
     """No damping, pressures held, no limit reached: the mechanical energy is conserved, up
     to the leapfrog's bounded energy error, which does not drift. Measured: |D| per step
     below 8e-7 of the swing's kinetic energy, and the energy after 60 steps within 3e-7 of
-    it, on both integrators at these fixed substeps (the batch engine's energy read
-    through its loop on pymunk's API, ``BatchEnergyLedger``: 1.5e-7 to 7.3e-7 a step, as
-    World's); an integrator that pumps or bleeds 1e-4 of the energy a step
+    it, on both integrators at these fixed substeps (1.5e-7 to 7.3e-7 a step, as the
+    Python World the adaptive integrator was before); an integrator that pumps or bleeds 1e-4 of the energy a step
     fails both by orders of magnitude."""
     ledger = _held_oscillation(env_id, damping=0.0, integrator=integrator)
     dissipation = np.array([d for d, _ in ledger.dissipation])
@@ -67,7 +67,7 @@ def test_damping_dissipates_what_its_force_removes(env_id, integrator):
 
 @pytest.mark.parametrize("env_id", IDS)
 def test_adaptive_frequency_bound_is_above_every_frequency_the_step_can_reach(env_id):
-    """``World.omega_max(command)``, which sets the adaptive substeps, is above the largest
+    """``TrussWorld.omega_max(command)``, which sets the adaptive substeps, is above the largest
     natural frequency of the truss at the current geometry for every chamber pressure the
     step can pass through: the corners of the box between the current pressures and the
     command (the eigenvalues of M^-1 K, K the statics tangent stiffness at those

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import apam_gym  # noqa: F401  (registers the ids)
-from apam_gym.sim.world import ADAPTIVE_CHUNKS
+from apam_gym.sim.adaptive_world import ADAPTIVE_CHUNKS
 from tests.sim.stress.harness import IDS, actions_for, bang_bang, constant, make, run_episode
 
 
