@@ -436,8 +436,9 @@ def record_kicks(positions, velocities, velocities_at_forces, free_nodes, member
 def kick_was_impact(X, kick, free_nodes, member_a, member_b, min_lengths, max_lengths, has_ground, ground,
                     landing):
     """Whether one truss's substep kick ``kick`` (nodes, 2; zero at fixed nodes), at the
-    node positions ``X`` (nodes, 2) after it, was an impact: a member beyond a limit whose elongation rate it changed by more than
-    ``landing``, or a node on the ground whose vertical velocity it did."""
+    node positions ``X`` (nodes, 2) after it, was an impact: a member beyond a limit
+    whose elongation rate it changed by more than ``landing``, or a node on the ground
+    whose vertical velocity it did."""
     for i in range(member_a.shape[0]):
         a, b = member_a[i], member_b[i]
         dx, dy = X[b, 0] - X[a, 0], X[b, 1] - X[a, 1]

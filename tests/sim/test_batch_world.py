@@ -9,10 +9,10 @@ import pytest
 
 import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym.envs.apam_env import ApamEnv
-from apam_gym.sim.batch_world import BatchWorld
-from apam_gym.sim.stability import scene_omega_bound
 from apam_gym.model.member_model import TAUT_MARGIN
+from apam_gym.sim.batch_world import BatchWorld
 from apam_gym.sim.single_truss import BatchedWorld
+from apam_gym.sim.stability import scene_omega_bound
 from tests.sim.statics_reference import reference_apex_stiffness
 from tests.sim.support import SCENES, start_state
 

@@ -37,7 +37,6 @@ from dataclasses import dataclass, field
 
 import gymnasium as gym
 import numpy as np
-import pymunk
 
 import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym.envs.apam_env import ApamEnv
