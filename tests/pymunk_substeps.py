@@ -32,16 +32,16 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
     their limits, no rigid member, the node between its groove's ends) is made inert
     (its warm start zeroed through pymunk_state's view of the joint, its ``max_force`` 0)
     and its node's velocity across the groove set to the joint's bias velocity after it.
-    ``used`` counts the branches taken. Install it as the batch's ``_run_substeps``."""
+    ``used`` counts the branches taken. Install it as the batch's ``substep_loop``."""
     used = {"projected": 0, "landed": 0, "frozen": 0} if used is None else used
-    bodies = [body for truss in world._bodies for body in truss]
+    bodies = [body for truss in world.bodies for body in truss]
     spring = pymunk.DampedSpring(world.space.static_body, bodies[0], (0.0, 0.0), (0.0, 0.0), 0.0, 0.0, 0.0)
     world.space.add(spring)
     errors = []
     F = len(world.free)
     # (joint, body, its record, the body's memory) of every ground joint
-    grounds = [(joint, world._bodies[k][j], k * F + j, pymunk_state._body(world._bodies[k][j]))
-               for k, joints in enumerate(world._ground_joints) for j, joint in enumerate(joints)]
+    grounds = [(joint, world.bodies[k][j], k * F + j, pymunk_state._body(world.bodies[k][j]))
+               for k, joints in enumerate(world.ground_joints) for j, joint in enumerate(joints)]
     bias_index = pymunk_state._BODY_BIAS
     memories = [pymunk_state._body(body) for body in bodies]
     row_of = {id(body): r for r, body in enumerate(bodies)}
@@ -52,22 +52,22 @@ def substeps_through_pymunks_api(world: BatchWorld, time_constant: np.ndarray, u
         """(member joint, idle between) of truss k's joints (but ``itself``) at ``body``;
         None where a rigid member or guide holds it."""
         mine = [(other, world.min_lengths[i] + margin[i], world.max_lengths[i] - margin[i]) if i < n else None
-                for i, other in enumerate(world._joints[k]) if other is not itself and body in (other.a, other.b)]
+                for i, other in enumerate(world.joints[k]) if other is not itself and body in (other.a, other.b)]
         return None if any(entry is None for entry in mine) else mine
 
-    partners = [joints_at(k, world._bodies[k][j])  # per ground joint
-                for k, joints in enumerate(world._ground_joints) for j in range(len(joints))]
+    partners = [joints_at(k, world.bodies[k][j])  # per ground joint
+                for k, joints in enumerate(world.ground_joints) for j in range(len(joints))]
 
     # per guide: (joint, its record, its normal, its line's offset, its memory, its partners:
     # (member or ground joint, idle between) at its node, None where a rigid member holds it)
     guides = []
     first_guide = n + len(world.rigid)
-    for k, joints in enumerate(world._joints):
+    for k, joints in enumerate(world.joints):
         for joint in joints[first_guide:]:
-            j = world._bodies[k].index(joint.b)
+            j = world.bodies[k].index(joint.b)
             mine = joints_at(k, joint.b, itself=joint)
-            if mine is not None and world._ground_joints[k]:
-                mine.append((world._ground_joints[k][j],
+            if mine is not None and world.ground_joints[k]:
+                mine.append((world.ground_joints[k][j],
                              GROUND_ANCHOR_DEPTH + IDLE_MARGIN * world._ground_scale[j], np.inf))
             nx, ny = pymunk_state.groove_normal(joint)
             words, index, _ = pymunk_state._joint(joint)

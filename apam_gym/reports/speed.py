@@ -270,7 +270,7 @@ def batched_floor_steps_per_second(env, steps: int, repeats: int, seed: int = 0)
     space = world.space
     springs = []
     n = len(world.members)
-    for joints in world._joints:
+    for joints in world.joints:
         for limit, c in zip(joints[:n], world.tables.damping.tolist(), strict=True):
             spring = pymunk.DampedSpring(limit.a, limit.b, limit.anchor_a, limit.anchor_b, 0.0, 0.0, float(c))
             springs.append(spring)
@@ -463,7 +463,7 @@ def _member_forces_seconds(world, substeps: int, repeats: int) -> float:
     or reads numba's cache.)"""
     arguments = type(world._force_arguments)(*[np.copy(value) if isinstance(value, np.ndarray) else value
                                                for value in world._force_arguments])
-    call = (world._substep_records.copy(), world._substep_pressures.copy(), world.load.copy(),
+    call = (world._substep_records.copy(), world.substep_pressures.copy(), world.load.copy(),
             world._external_accelerations(), world.scene.time_step / substeps, world.step_start[0].copy(),
             arguments)
     timings = []
@@ -488,13 +488,13 @@ def rigid_space(world) -> pymunk.Space:
     if hasattr(space, "solver_mode"):
         space.solver_mode = world.space.solver_mode
     copies = {id(world.space.static_body): space.static_body}
-    for body in (body for bodies in world._bodies for body in bodies):
+    for body in (body for bodies in world.bodies for body in bodies):
         copy = pymunk.Body(body.mass, body.moment)
         copy.position, copy.velocity = body.position, body.velocity
         copies[id(body)] = copy
         space.add(copy)
     n = len(world.members)
-    for joints in world._joints:
+    for joints in world.joints:
         for joint in joints[n:n + len(world.rigid)]:  # after the members' limits, before the guides
             copy = pymunk.PinJoint(copies[id(joint.a)], copies[id(joint.b)], joint.anchor_a, joint.anchor_b)
             copy.distance = joint.distance
@@ -538,7 +538,7 @@ def vector_step_breakdown(env_id: str, num_envs: int = 64, steps: int = 200, see
     venv.reset()
     world = venv.env.world
     spent = {"loop": 0.0, "statics": 0.0}
-    world._run_substeps = _timed(world._run_substeps, spent, "loop")
+    world.substep_loop = _timed(world.substep_loop, spent, "loop")
     world.apex_stiffness = _timed(world.apex_stiffness, spent, "statics")
     substeps = world.substeps_per_step()
     space = venv.action_space

@@ -144,14 +144,16 @@ class BatchWorld:
         self._overshoot = np.zeros(N, dtype=bool)
         self.load = np.zeros((N, 2))
         self._frozen = np.zeros(N, dtype=bool)
-        self._substep_pressures = np.zeros_like(self.pressures)  # the compiled loop's, per substep
+        self.substep_pressures = np.zeros_like(self.pressures)  # the substep's under way (Pa), written by the loop
         self._gravity_accelerations = np.zeros_like(self.positions)  # of every free node
         self._gravity_accelerations[:, self.free] = self.gravity
         self._decay_key: tuple | None = None
         self._default_substeps: int | None = None
-        # the substep loop (``_substeps``); the tests put pymunk's own stepping in its place
-        # (a Python loop of Space.step, which they can observe substep by substep)
-        self._run_substeps = _substeps
+        # the substep loop, ``substep_loop._substeps``, called once per ``advance`` with its
+        # arguments; a caller may put another loop of the same signature in its place (the
+        # tests put pymunk's own stepping there, a Python loop of Space.step, which they can
+        # observe substep by substep; the speed bench a timed wrapper)
+        self.substep_loop = _substeps
         self._build_force_arguments()
         c = self._kernel
         self._kick_constants = (self.min_lengths, self.max_lengths, c.ground_height,
@@ -162,7 +164,7 @@ class BatchWorld:
                                  np.empty(N, dtype=bool), np.empty(N, dtype=bool), np.empty(N), np.empty(N))
         self._velocities_at_forces = np.zeros((N, F, 2))  # _finish_step's scratch
         # the compiled statics' constant arguments and its held rows' outputs (apex_stiffness)
-        self._statics = apex_stiffness_arguments(self._kernel, self.tables)
+        self.statics_arguments = apex_stiffness_arguments(self._kernel, self.tables)
         R = t.constraint_rows
         self._held, self._held_reactions = np.zeros((N, R), dtype=bool), np.zeros((N, R))
         self.default_substeps = default_substeps
@@ -221,28 +223,30 @@ class BatchWorld:
         columns = math.ceil(math.sqrt(N))
         self.origins = np.array([(TRUSS_SPACING * (k % columns), TRUSS_SPACING * (k // columns))
                                  for k in range(N)], dtype=float)
-        self._bodies: list[list[pymunk.Body]] = []
-        self._joints: list[list[pymunk.Constraint]] = []  # per truss: members, rigid members, guides
-        self._ground_joints: list[list[pymunk.SlideJoint]] = []  # per truss: one per free node
+        # per truss, its pymunk objects (``joint_table.truss_joints``): its free nodes' bodies,
+        # its joints (members, rigid members, guides) and its ground joints (one per free node)
+        self.bodies: list[list[pymunk.Body]] = []
+        self.joints: list[list[pymunk.Constraint]] = []
+        self.ground_joints: list[list[pymunk.SlideJoint]] = []
         for origin in self.origins:
             bodies, joints, ground = truss_joints(space, self.tables, origin)
-            self._bodies.append(bodies)
-            self._joints.append(joints)
-            self._ground_joints.append(ground)
+            self.bodies.append(bodies)
+            self.joints.append(joints)
+            self.ground_joints.append(ground)
         self.space = space
         # every node body's cpBody, truss-major (record k * F + j: free node j of truss k):
         # the compiled substep loop reads and writes them in place (apam_gym.sim.chipmunk.layout)
         chipmunk.check_layout()
-        self._body_addresses = chipmunk.body_addresses([body for bodies in self._bodies for body in bodies])
+        self._body_addresses = chipmunk.body_addresses([body for bodies in self.bodies for body in bodies])
         self._space_address = chipmunk.address(space._space)
         self._step_address = chipmunk.space_step_address()
-        self._limit_joints = limit_joints(space, self._bodies, self._joints, self._ground_joints, self.members,
+        self.limit_joints = limit_joints(space, self.bodies, self.joints, self.ground_joints, self.members,
                                           self.rigid, self.free, self.origins, self.start_positions,
                                           self.min_lengths, self.max_lengths, self._ground_scale)
         # per truss, the addresses of its pymunk state a reset clears (its warm starts)
         self._warm_starts = np.array([pymunk_state.warm_start_addresses(ground + joints, bodies)
-                                      for ground, joints, bodies in zip(self._ground_joints, self._joints,
-                                                                        self._bodies, strict=True)],
+                                      for ground, joints, bodies in zip(self.ground_joints, self.joints,
+                                                                        self.bodies, strict=True)],
                                      dtype=np.int64)
         R = len(self._body_addresses)
         self._substep_records = np.zeros((R, 4))
@@ -261,7 +265,7 @@ class BatchWorld:
     def _restore_constraints(self) -> None:
         """Point the space at its own constraint array again (the loop does, unless it
         raised)."""
-        chipmunk.set_word(self._limit_joints.slot, self._limit_joints.own)
+        chipmunk.set_word(self.limit_joints.slot, self.limit_joints.own)
 
     # -- state -------------------------------------------------------------------------
     def _write(self, positions: np.ndarray, velocities: np.ndarray) -> None:
@@ -379,7 +383,7 @@ class BatchWorld:
         directions = np.ascontiguousarray(directions, dtype=float)
         stiffness = np.empty(self.num_trusses)
         apex_stiffnesses(self.positions, self.pressures, np.ascontiguousarray(self.load), directions,
-                         *self._statics, stiffness, self._held, self._held_reactions)
+                         *self.statics_arguments, stiffness, self._held, self._held_reactions)
         return stiffness
 
     def substeps_per_step(self) -> int:
@@ -453,22 +457,22 @@ class BatchWorld:
         if self.space.sleep_time_threshold != math.inf:
             raise ValueError("a BatchWorld's space must not sleep (sleep_time_threshold must stay inf): "
                              "its substep loop leaves idle joints out of pymunk's constraint array")
-        self._limit_joints.contacts[0] = bool(self.space.shapes)  # (shapes added since it was built)
+        self.limit_joints.contacts[0] = bool(self.space.shapes)  # (shapes added since it was built)
         try:
-            previous_h = self._run_substeps(self._step_address, self._space_address, self._body_addresses, substeps,
-                                            h, self.start_pressures, command,
-                                            self._decays(substeps, span, pneumatics.time_constant),
-                                            self._substep_pressures, self.load, external, previous_h,
-                                            self.step_start[0], self._substep_records, self._row_guides,
-                                            self._row_guided, self._kick_constants, self._force_arguments,
-                                            self._limit_joints)
+            previous_h = self.substep_loop(self._step_address, self._space_address, self._body_addresses, substeps,
+                                           h, self.start_pressures, command,
+                                           self._decays(substeps, span, pneumatics.time_constant),
+                                           self.substep_pressures, self.load, external, previous_h,
+                                           self.step_start[0], self._substep_records, self._row_guides,
+                                           self._row_guided, self._kick_constants, self._force_arguments,
+                                           self.limit_joints)
         except BaseException:
             self._restore_constraints()
             raise
         self._previous_h = None if previous_h < 0 else previous_h
         self._fresh[:] = False
         self._substep_length = h
-        self.pressures = self._substep_pressures.copy()  # the last substep's: the span's end
+        self.pressures = self.substep_pressures.copy()  # the last substep's: the span's end
         c = self._kernel
         landing = h * self._kick_constants[3]
         failing = _finish_step(self._body_addresses, self.origins, self.free, self.positions, self.velocities,

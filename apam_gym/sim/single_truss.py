@@ -34,7 +34,7 @@ class BatchedWorld(TrussWorld):
     def _build(self) -> None:
         self.batch = self._new_batch()
         self.space = self.batch.space
-        self._statics = self.batch._statics  # (the compiled statics' arguments: the same tables')
+        self._statics = self.batch.statics_arguments  # (the compiled statics' arguments: the same tables')
 
     def _new_batch(self) -> BatchWorld:
         return BatchWorld(self.scene, 1, taut_margin=self.taut_margin, tables=self.tables)

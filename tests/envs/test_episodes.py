@@ -120,7 +120,7 @@ def test_a_state_that_cannot_be_integrated_ends_the_episode(monkeypatch, integra
             return result
         return poisoned
 
-    monkeypatch.setattr(u.world.batch, "_run_substeps", poison(u.world.batch._run_substeps))  # (the whole loop)
+    monkeypatch.setattr(u.world.batch, "substep_loop", poison(u.world.batch.substep_loop))  # (the whole loop)
     observation, reward, terminated, truncated, info = env.step(env.action_space.sample())
     assert truncated is True and terminated is False
     assert info["numerical_failure"] is True and isinstance(info["failure_reason"], str)

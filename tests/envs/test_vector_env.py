@@ -153,7 +153,7 @@ def test_a_copied_vector_env_steps_its_own_space_alike(copy_with):
     for _ in range(20):
         env.step(rng.uniform(-1, 1, size=env.action_space.shape))
     other = pickle.loads(pickle.dumps(env)) if copy_with == "pickle" else copy.deepcopy(env)
-    assert other.unwrapped.world._space_address != env.unwrapped.world._space_address
+    assert other.unwrapped.world.space is not env.unwrapped.world.space
     held = other.unwrapped.world.positions.copy()
     action = rng.uniform(-1, 1, size=env.action_space.shape)
     env.step(action)

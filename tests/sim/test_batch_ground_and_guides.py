@@ -88,7 +88,7 @@ def test_a_guide_off_its_grooves_ends_is_left_to_pymunk():
     member joint's limits are widened here to let the node get there idle.)"""
     world = BatchWorld(ApamEnv("single").scene, 1)
     world.set_state(np.arange(1), *start_state(ApamEnv("single"), 1))
-    joints = world._limit_joints
+    joints = world.limit_joints
     widened = joints._replace(inner_low=np.where(joints.member, -np.inf, joints.inner_low),
                               inner_high=np.where(joints.member, np.inf, joints.inner_high))
     (guide,) = joints.guide_rows
@@ -111,7 +111,7 @@ def _loop_against_pymunks_solve(env: ApamEnv, scene, start, seed: int) -> tuple[
     trusses bang-bang, onto their limits): how many joints the first left to its loop (at
     each step's last substep), and the largest distance between the two batches' nodes."""
     worlds = [BatchWorld(scene, 4) for _ in range(2)]
-    worlds[1]._limit_joints.held[:] = True
+    worlds[1].limit_joints.held[:] = True
     for world in worlds:
         world.set_state(np.arange(4), *start)
     rng = np.random.default_rng(seed)
@@ -123,9 +123,9 @@ def _loop_against_pymunks_solve(env: ApamEnv, scene, start, seed: int) -> tuple[
         for world in worlds:
             _, reasons = world.step(command, np.zeros((4, 2)), env.pneumatics)
             assert reasons == [None] * 4
-        lone += int(worlds[0]._limit_joints.alone.sum())
+        lone += int(worlds[0].limit_joints.alone.sum())
         difference = max(difference, float(np.max(np.abs(worlds[0].positions - worlds[1].positions))))
-    assert not worlds[1]._limit_joints.alone.any()
+    assert not worlds[1].limit_joints.alone.any()
     return lone, difference
 
 

@@ -64,7 +64,7 @@ def test_compiled_substeps_are_pymunks_own_steps():
             env = gym.make_vec(env_id, num_envs=3)
             world = env.unwrapped.world
             if through_api:
-                world._run_substeps = substeps_through_pymunks_api(world, env.unwrapped.pneumatics.time_constant,
+                world.substep_loop = substeps_through_pymunks_api(world, env.unwrapped.pneumatics.time_constant,
                                                                    used)
             observations, _ = env.reset(seed=11)
             env.action_space.seed(12)
@@ -84,7 +84,7 @@ def test_compiled_substeps_are_pymunks_own_steps():
     for through_api in (False, True):
         world = BatchWorld(env.scene, 2)
         if through_api:
-            world._run_substeps = substeps_through_pymunks_api(world, env.pneumatics.time_constant, used)
+            world.substep_loop = substeps_through_pymunks_api(world, env.pneumatics.time_constant, used)
         positions, velocities, pressures = start_state(env, 2)
         h = env.scene.time_step / world.substeps_per_step()
         positions[:, env.scene.apex, 1] = env.scene.ground + 1.5e-3
@@ -109,7 +109,7 @@ def test_idle_limit_joints_are_left_out_of_pymunks_step():
     world = BatchWorld(env.scene, 2)
     positions, velocities, pressures = start_state(env, 2)
     world.set_state(np.arange(2), positions, velocities, pressures)
-    joints = world._limit_joints
+    joints = world.limit_joints
     no_load = np.zeros((2, 2))
     world.step(pressures, no_load, env.pneumatics)
     assert joints.counts[0] == 0
@@ -118,7 +118,7 @@ def test_idle_limit_joints_are_left_out_of_pymunks_step():
     for _ in range(10):
         world.step(command, no_load, env.pneumatics)
     assert np.max(world.lengths()[1] - world.max_lengths) > -1e-12  # on a taut limit
-    truss_1 = {chipmunk.address(joint._constraint) for joint in world._joints[1]}
+    truss_1 = {chipmunk.address(joint._constraint) for joint in world.joints[1]}
     assert joints.counts[0] == 2
     assert set(joints.elements[:2].tolist()) == truss_1
     _, own, constraints = pymunk_state.constraint_array(world.space)
@@ -139,7 +139,7 @@ def test_the_batch_loop_leaves_out_only_joints_that_act_on_nothing():
         world = BatchWorld(env.scene, 4)
         world.set_state(np.arange(4), *start_state(env, 4))
         rng = np.random.default_rng(3)
-        joints, left_out = world._limit_joints, 0
+        joints, left_out = world.limit_joints, 0
         by_address = {chipmunk.address(j._constraint): j for j in world.space.constraints}
         for _ in range(40):
             command = rng.uniform(env.pneumatics.lower, env.pneumatics.upper, size=(4, *env.pneumatics.lower.shape))
@@ -167,10 +167,10 @@ def test_the_batch_loop_leaves_out_only_joints_that_act_on_nothing():
 
     world = BatchWorld(env.scene, 2)
     world.set_state(np.arange(2), *start_state(env, 2))
-    world._run_substeps = failing
+    world.substep_loop = failing
     with pytest.raises(RuntimeError, match="inside the loop"):
         world.step(pressures, np.zeros((2, 2)), env.pneumatics)
-    assert pymunk_state.constraint_array(world.space)[1] == world._limit_joints.own
+    assert pymunk_state.constraint_array(world.space)[1] == world.limit_joints.own
 
 
 @numba.njit

@@ -209,36 +209,37 @@ class EnergyLedger:
     def _observe(self, world) -> None:
         assert isinstance(world, BatchedWorld), type(world)
         batch = world.batch
-        if batch._run_substeps is _substeps:
-            batch._run_substeps = substeps_through_pymunks_api(batch, self.env.pneumatics.time_constant)
+        if batch.substep_loop is _substeps:
+            batch.substep_loop = substeps_through_pymunks_api(batch, self.env.pneumatics.time_constant)
 
     def _state(self) -> tuple[np.ndarray, np.ndarray]:  # mid-step: from the bodies
         batch = self.world.batch
         positions, velocities = batch.start_positions.copy(), np.zeros_like(batch.start_positions)
-        for node, body in zip(batch.free.tolist(), batch._bodies[0], strict=True):
+        for node, body in zip(batch.free.tolist(), batch.bodies[0], strict=True):
             positions[node] = tuple(body.position - tuple(batch.origins[0]))
             velocities[node] = tuple(body.velocity)
         return positions, velocities
 
     def _substep_pressures(self) -> list:
-        return self.world.batch._substep_pressures[0].tolist()
+        return self.world.batch.substep_pressures[0].tolist()
 
     def _substep_length(self) -> float:
-        return self.world.batch._substep_length or 0.0
+        return self.world.batch.substep_length or 0.0
 
     def _free_bodies(self) -> list:
-        return self.world.batch._bodies[0]
+        return self.world.batch.bodies[0]
 
     def _last_kick(self):
         batch = self.world.batch
-        return batch._last_kick[0].tolist() if batch._kick_valid[0] else None
+        accelerations, smooth = batch.kick_accelerations()
+        return (accelerations[0, batch.free] * batch.substep_length).tolist() if smooth[0] else None
 
     def _limit_joints(self) -> list:
-        return self.world.batch._joints[0][:len(self.members)]
+        return self.world.batch.joints[0][:len(self.members)]
 
     def _ground_impulse(self, node: int, body) -> float:
         batch = self.world.batch
-        return abs(batch._ground_joints[0][batch._bodies[0].index(body)].impulse)
+        return abs(batch.ground_joints[0][batch.bodies[0].index(body)].impulse)
 
     def _exact_volume(self, lengths: np.ndarray) -> np.ndarray:
         """V_out of every member, interpolated in a table of the exact model's values at

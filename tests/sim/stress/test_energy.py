@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import apam_gym  # noqa: F401  (registers the ids)
+from apam_gym.sim.stability import step_bounds
 from tests.sim.stress.harness import IDS, EnergyLedger, actions_for, make
 
 
@@ -102,7 +103,7 @@ def test_adaptive_frequency_bound_is_above_every_frequency_the_step_can_reach(en
                 omega = np.sqrt(np.max(np.abs(np.linalg.eigvalsh(K / np.sqrt(np.outer(masses, masses))))))
                 largest = max(largest, float(omega))
         world.pressures = now
-        _, stiffnesses, _ = world._step_bounds(command, positions.tolist())
+        _, stiffnesses, _ = step_bounds(world.tables, command, positions.tolist(), world.pressures)
         rate = np.zeros(len(env.scene.nodes))
         for (a, b), k in zip(world.members.tolist(), stiffnesses, strict=True):
             rate[a] += 2 * k
