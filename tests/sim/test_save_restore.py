@@ -60,9 +60,9 @@ def _assert_same(a, b, where: str) -> None:
 
 
 def _warm_starts(world) -> dict[str, float]:
-    """The largest accumulated impulse of each kind of joint (the batch's ground joints as
-    "ground"), and the contacts (World's ground)."""
-    ground = {id(joint) for truss in getattr(getattr(world, "batch", None), "_ground_joints", []) for joint in truss}
+    """The largest accumulated impulse of each kind of joint (the ground joints as
+    "ground"), and pymunk's contacts (none: the engine's ground is joints)."""
+    ground = {id(joint) for truss in world.batch.ground_joints for joint in truss}
     out: dict[str, float] = {}
     for constraint in world.space.constraints:
         if not isinstance(constraint, pymunk.DampedSpring):
@@ -78,8 +78,8 @@ def _warm_starts(world) -> dict[str, float]:
                           for i in IDS] + [("apam_gym/Single-v0", "adaptive"),
                                            pytest.param("apam_gym/Tower-v0", "adaptive", marks=pytest.mark.slow)])
 def test_copies_continue_bit_exactly(env_id, integrator):
-    """On both integrators: the batch engine's copy rebuilds its space and restores its
-    dynamic state (``BatchWorld.dynamic_state``), World's its own (``pymunk_state``)."""
+    """On both integrators: the copy rebuilds its space and restores the batch's dynamic
+    state (``BatchWorld.dynamic_state``, pymunk's solver state through ``pymunk_state``)."""
     # (one step more than the run: the wrapped copies are not truncated where the
     # unwrapped ones are not)
     env = gym.make(env_id, load="random", max_episode_steps=BEFORE + AFTER + 1, integrator=integrator)
