@@ -20,8 +20,13 @@ MAX_FUNCTION_LINES = 150
 # (vector env at 256 triangles: member_forces split per truss, 41k to 98k env steps/s
 # against 140k to 206k unsplit, inlined or not; split by phase, its damping one call per
 # substep over every truss, 160k to 175k against 207k to 211k; apex_stiffnesses split,
-# 213 to 243 us a call against 148 to 183 us), so they stay whole until a split that
-# costs nothing is found.
+# 213 to 243 us a call against 148 to 183 us; measured again after the adaptive integrator
+# moved onto the engine, member_forces split into five per-truss helpers (the state read,
+# the model tensions, the elongation accelerations, the damping, the forces) with the
+# eigen-decomposition in a sixth, bit for bit the same trajectories: 55k env steps/s
+# against 206k, 64k inlined ("always"), tower 3.5k to 3.9k against 7.0k, the calls'
+# reference counting on every array argument), so they stay whole until a split that costs
+# nothing is found.
 PENDING = {
     "apam_gym/sim/apex_stiffness.py",
     "apam_gym/sim/substep_kernels.py",

@@ -57,7 +57,7 @@ from scipy.optimize import minimize
 
 from apam_gym.model.actuator import Apam
 
-__all__ = ["CHAMBER_ANGLES", "BendingCell", "SettledCell", "planar_chambers"]
+__all__ = ["CHAMBER_ANGLES", "BendingCell", "SettledCell", "planar_chambers", "settled_device"]
 
 # The outer chambers' centres around the disk (rad), each covering a third of the tube:
 # chamber 0 faces +x, the plane of bending's positive side.
@@ -235,3 +235,22 @@ class BendingCell:
         a, beta = pose(best.x)
         return SettledCell(a=a, beta=beta, near_chord=float(best.x[0]), far_chord=float(best.x[1]),
                            energy=self.energy(a, beta, 0.0, p_in, p_chambers))
+
+
+def settled_device(cell: BendingCell, cells: int, p_in: float, p_chambers) -> np.ndarray:
+    """(cells + 1, 3) the disks' poses ``(x, y, theta)`` (m, rad) of a device of ``cells``
+    identical cells at rest under its pressures without gravity or load, its base disk at
+    the origin pointing up (``theta = 0``): every cell settles alone
+    (``BendingCell.settled_cell``), each disk turned by ``-beta`` from the one below and
+    its centre ``a`` along the mean frame's axis. A model-only shape (the paper's Fig. 14):
+    what gravity and a tip load add is the simulator's."""
+    if isinstance(cells, bool) or not isinstance(cells, (int, np.integer)) or cells < 1:
+        raise ValueError(f"cells must be an integer >= 1, got {cells!r}")
+    settled = cell.settled_cell(p_in, p_chambers)
+    poses = np.zeros((cells + 1, 3))
+    for i in range(cells):
+        x, y, theta = poses[i]
+        mean = theta - settled.beta / 2
+        poses[i + 1] = (x - settled.a * math.sin(mean), y + settled.a * math.cos(mean), theta - settled.beta)
+    return poses
+

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from apam_gym.model.actuator import VACUUM_PA, Apam
+from apam_gym.model.bending import BendingCell, planar_chambers, settled_device
 from apam_gym.model.pneumatics import MATERIALS, ChamberLimits
 from apam_gym.reports.paper import (
     _MATERIAL_LABELS,
@@ -53,8 +54,8 @@ from apam_gym.reports.paper import (
     volume_curves,
 )
 
-__all__ = ["FIG3_CELL_LENGTHS", "FIG6_CONTOUR_LENGTHS", "main", "plot_fig3", "plot_fig5", "plot_fig6", "plot_fig7",
-           "plot_fig10", "plot_fig11", "plot_fig12", "summary_table", "write_figures"]
+__all__ = ["FIG3_CELL_LENGTHS", "FIG6_CONTOUR_LENGTHS", "FIG14_CASES", "main", "plot_fig3", "plot_fig5", "plot_fig6",
+           "plot_fig7", "plot_fig10", "plot_fig11", "plot_fig12", "plot_fig14", "summary_table", "write_figures"]
 
 _CM, _KPA, _N_PER_CM = 1e2, 1e-3, 1e-2
 _MATERIAL_COLOURS = ("tab:orange", "tab:green")
@@ -64,6 +65,11 @@ FIG3_CELL_LENGTHS = (0.020, 0.0243, 0.028, 0.032, 0.036)
 """Cell lengths (m) of Fig. 3: contact regime, the contact boundary, free arcs."""
 FIG6_CONTOUR_LENGTHS = (0.010, 0.020, 0.0243, 0.030, 0.035)
 """Lengths (m) whose constant-length contours are fitted with lines in the table."""
+FIG14_CELLS = 6
+FIG14_CASES = ((5e3, 15e3), (-5e3, 15e3))
+"""Fig. 14's two configurations: (inner pressure, the one pressurised outer chamber's) in
+Pa, the other two outer chambers vented; the paper gives no pressures, these are the
+bending device's checks (tests/model/test_bending.py)."""
 
 
 def _fmt_intervals(intervals: Sequence[tuple[float, float]], taut: float) -> str:
@@ -432,8 +438,47 @@ def plot_fig12(apam: Apam, limits: ChamberLimits, default_stack: float, path: Pa
     return _save(figure, path)
 
 
+def plot_fig14(cell: BendingCell, path: Path, cells: int = FIG14_CELLS) -> Path:
+    """Fig. 14 from the model: the bending device with one outer chamber pressurised (shaded,
+    the +x side of every cell), its inner chamber inflated (a: it bends toward the
+    chamber) and under vacuum (b: away from it), each cell at rest without gravity
+    (``bending.settled_device``)."""
+    plt = _pyplot()
+    figure, axes = plt.subplots(1, 2, figsize=(7.0, 4.2))
+    R = cell.radius
+    titles = ("(a) inner chamber inflated: toward the chamber", "(b) inner chamber under vacuum: away from it")
+    for axis, (p_in, p_chamber), title in zip(axes, FIG14_CASES, titles, strict=True):
+        poses = settled_device(cell, cells, p_in, planar_chambers(p_chamber, 0.0))
+        centres, angles = poses[:, :2], poses[:, 2]
+        sides = np.column_stack([np.cos(angles), np.sin(angles)])
+
+        def edge(x: float, centres=centres, sides=sides) -> np.ndarray:
+            return centres + x * sides
+
+        for i in range(cells):  # the pressurised chamber's sector (x from R/2 to R) of each cell
+            quad = np.array([edge(R / 2)[i], edge(R)[i], edge(R)[i + 1], edge(R / 2)[i + 1]])
+            axis.fill(*(_CM * quad).T, color="tab:red", alpha=0.35, linewidth=0)
+        for x in (-R, R):  # the membrane's edge strips
+            axis.plot(*(_CM * edge(x)).T, color="0.25", linewidth=1.0)
+        axis.plot(*(_CM * centres).T, color="tab:blue", linewidth=0.8, linestyle="--")
+        for i in range(cells + 1):
+            disk = np.array([edge(-R)[i], edge(R)[i]])
+            axis.plot(*(_CM * disk).T, color="black", linewidth=2.5 if i else 4.0, solid_capstyle="butt")
+        bend = np.degrees(-angles[-1])
+        axis.set_title(f"{title}\np_in = {p_in * _KPA:+.0f} kPa, chamber {p_chamber * _KPA:.0f} kPa: "
+                       f"{bend:+.1f} deg", fontsize=8)
+        axis.set_aspect("equal")
+        axis.set_xlabel("x (cm)")
+        axis.set_ylabel("y (cm)")
+    limits = [max(abs(v) for a in axes for v in a.get_xlim())]
+    for axis in axes:
+        axis.set_xlim(-limits[0], limits[0])
+    axes[1].set_ylim(axes[0].get_ylim())
+    return _save(figure, path)
+
+
 def write_figures(out: str | Path, *, min_cell_length: float | None = None) -> list[Path]:
-    """Write fig03_membrane.png ... fig12_strain.png into ``out`` (created if needed); returns
+    """Write fig03_membrane.png ... fig14_bending.png into ``out`` (created if needed); returns
     their paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -461,6 +506,8 @@ def write_figures(out: str | Path, *, min_cell_length: float | None = None) -> l
         plot_fig11(regions, demonstrations(cell, "reinforced_nylon", min_cell_length=stack), cell,
                    out / "fig11_length_stiffness.png"),
         plot_fig12(actuator, nylon, stack, out / "fig12_strain.png"),
+        plot_fig14(BendingCell(radius=cell.radius, membrane_length=cell.membrane_length, min_cell_length=stack),
+                   out / "fig14_bending.png"),
     ]
 
 

@@ -3,13 +3,14 @@ must reduce to, the symmetries of the device and the paper's Fig. 14 sign law.""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
 import pytest
 
 from apam_gym.model.actuator import Apam
-from apam_gym.model.bending import CHAMBER_ANGLES, BendingCell, planar_chambers
+from apam_gym.model.bending import CHAMBER_ANGLES, BendingCell, planar_chambers, settled_device
 
 R, L0, STACK = 0.0254, 0.0381, 0.005  # the shipped APAM's geometry (scene defaults)
 CELL = BendingCell(radius=R, membrane_length=L0, min_cell_length=STACK)
@@ -140,3 +141,24 @@ def test_bad_geometry_and_pressures_are_refused_naming_the_field():
         BendingCell(radius=0.01, membrane_length=0.03, min_cell_length=0.005)
     with pytest.raises(ValueError, match="pressures must be finite"):
         CELL.energy(0.02, 0.0, 0.0, math.nan, [0.0, 0.0, 0.0])
+
+
+def test_a_settled_device_chains_its_settled_cells():
+    """``settled_device``: every cell of the chain has the settled cell's gap and bend and
+    no shear (each pair of disks' relative pose, read back through the mean frame, to
+    1e-12 m and rad), its base at the origin pointing up; the tip has turned by the cells'
+    bends summed (Fig. 14's curvature: every cell alike without gravity)."""
+    cells, p_in, chambers = 6, 5e3, planar_chambers(15e3, 0.0)
+    settled = CELL.settled_cell(p_in, chambers)
+    poses = settled_device(CELL, cells, p_in, chambers)
+    assert poses.shape == (cells + 1, 3)
+    np.testing.assert_array_equal(poses[0], 0.0)
+    for lower, upper in itertools.pairwise(poses):
+        mean = (lower[2] + upper[2]) / 2
+        delta = upper[:2] - lower[:2]
+        assert float(delta @ [-math.sin(mean), math.cos(mean)]) == pytest.approx(settled.a, abs=1e-12)
+        assert abs(float(delta @ [math.cos(mean), math.sin(mean)])) < 1e-12
+        assert lower[2] - upper[2] == pytest.approx(settled.beta, abs=1e-12)
+    assert -poses[-1, 2] == pytest.approx(cells * settled.beta, abs=1e-12)
+    with pytest.raises(ValueError, match="cells must be an integer >= 1"):
+        settled_device(CELL, 0, p_in, chambers)
