@@ -369,6 +369,7 @@ def project_onto_limits(X, limit_a, limit_b, limit_low, limit_high, limit_precis
     the free nodes onto the ground, a ``guided`` node moving along its guide (``guides``
     (nodes, 2)) only, until nothing is beyond its limit by more than its precision or
     ``iterations`` sweeps."""
+    start = X.copy()
     for _ in range(iterations):
         worst = 0.0
         for q in range(limit_a.shape[0]):
@@ -408,7 +409,89 @@ def project_onto_limits(X, limit_a, limit_b, limit_low, limit_high, limit_precis
             X[node, 0] -= excess * gx / gy
             X[node, 1] -= excess
         if worst == 0.0:
-            break
+            return
+    # Gauss-Seidel converges as cos^2 of the angle between two active limits' gradients a
+    # sweep: two near-parallel ones (a node held between a taut member and a stacked one
+    # 12 degrees apart) kept 11 % of their excess after 50 sweeps. Newton on the active set
+    # takes them onto their limits together, from where the sweeps started (not where they
+    # drifted to along the limits).
+    X[:, :] = start
+    _project_active_set(X, start, limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides,
+                        guided, ground_nodes, ground_heights, ground_precision, iterations)
+
+
+@njit(cache=True, error_model="numpy")
+def _project_active_set(X, start, limit_a, limit_b, limit_low, limit_high, limit_precision, inverse_masses, guides,
+                        guided, ground_nodes, ground_heights, ground_precision, iterations):
+    """``project_onto_limits``' fallback where its sweeps did not converge: the mass-weighted
+    nearest point to ``start`` on every limit beyond or on its bound (within 2x its
+    precision) at once, held at that bound from then on (dropping one that went slack
+    made two near-parallel limits take turns), by projections of ``start`` onto the limits linearised at ``X``,
+    ``X = start - W J^T (J W J^T)^-1 (e + J (start - X))`` (``J`` the limits' gradients,
+    along the guide for a guided node, ``W`` the inverse masses, ``e`` the excesses), whose
+    fixed point is the nearest point's first-order condition; until nothing is beyond its
+    limit by more than its precision or ``iterations`` steps."""
+    nodes, Q, G = X.shape[0], limit_a.shape[0], ground_nodes.shape[0]
+    J = np.zeros((Q + G, 2 * nodes))
+    e = np.zeros(Q + G)
+    side = np.zeros(Q + G, dtype=np.int64)  # a limit once held stays held: 1 its upper bound, -1 its lower
+    for _ in range(iterations):
+        m, worst = 0, 0.0
+        J[:, :] = 0.0
+        for q in range(Q):
+            a, b = limit_a[q], limit_b[q]
+            dx, dy = X[b, 0] - X[a, 0], X[b, 1] - X[a, 1]
+            L = math.sqrt(dx * dx + dy * dy)
+            if L == 0:
+                continue
+            above, below = L - limit_high[q], L - limit_low[q]
+            if side[q] == 0:
+                side[q] = 1 if above >= -2 * limit_precision[q] else (-1 if below <= 2 * limit_precision[q] else 0)
+            if side[q] == 0:
+                continue
+            excess = above if side[q] == 1 else below
+            worst = max(worst, max(above, -below) - limit_precision[q])
+            ux, uy = dx / L, dy / L
+            for node, sign in ((a, -1.0), (b, 1.0)):
+                gx, gy = sign * ux, sign * uy
+                if guided[node]:
+                    along = gx * guides[node, 0] + gy * guides[node, 1]
+                    gx, gy = along * guides[node, 0], along * guides[node, 1]
+                J[m, 2 * node] += gx
+                J[m, 2 * node + 1] += gy
+            e[m] = excess
+            m += 1
+        for q in range(G):
+            node = ground_nodes[q]
+            excess = X[node, 1] - ground_heights[q]
+            if side[Q + q] == 0 and excess > 2 * ground_precision[q]:
+                continue
+            side[Q + q] = -1
+            worst = max(worst, -excess - ground_precision[q])
+            gx, gy = (guides[node, 1] * guides[node, 0], guides[node, 1] * guides[node, 1]) if guided[node] \
+                else (0.0, 1.0)
+            J[m, 2 * node], J[m, 2 * node + 1] = gx, gy
+            e[m] = excess
+            m += 1
+        if worst <= 0.0 or m == 0:
+            return
+        A = np.zeros((m, m))
+        for r in range(m):
+            for c in range(m):
+                total = 0.0
+                for k in range(2 * nodes):
+                    total += J[r, k] * inverse_masses[k // 2] * J[c, k]
+                A[r, c] = total
+        # the linearised limits at X, measured from the start: X = start - W J^T multipliers
+        for r in range(m):
+            for k in range(2 * nodes):
+                e[r] += J[r, k] * (start[k // 2, k % 2] - X[k // 2, k % 2])
+        multipliers = np.linalg.lstsq(A, e[:m])[0]
+        for k in range(2 * nodes):
+            step = 0.0
+            for r in range(m):
+                step += J[r, k] * multipliers[r]
+            X[k // 2, k % 2] = start[k // 2, k % 2] - inverse_masses[k // 2] * step
 
 
 @njit(cache=True, error_model="numpy")

@@ -50,7 +50,9 @@ GROUND_SLOP = 1e-9
 # only at their bias rate (50/s). Where the substeps cannot resolve a contact (the
 # max_substeps cap, or a fixed count), the projection keeps the limit, as the reference
 # does at every contact. PROJECTION_ITERATIONS Gauss-Seidel sweeps over the APAM limits
-# and the rigid members reach PROJECTION_PRECISION of the stroke.
+# and the rigid members reach PROJECTION_PRECISION of the stroke, or, where they do not
+# (near-parallel limits acting at once), as many Newton steps on the active set
+# (substep_kernels._project_active_set).
 PROJECTION_SLACK = 2e-4
 PROJECTION_ITERATIONS = 50
 PROJECTION_PRECISION = 1e-9
