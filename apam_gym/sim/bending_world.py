@@ -1,0 +1,319 @@
+"""The soft bending device (paper section III-F, Fig. 14) in pymunk: rigid disks joined by
+the planar cells of ``apam_gym.model.bending``.
+
+A device of ``cells`` cells has ``cells + 1`` disks; the base disk is clamped (a segment on
+the space's static body, at ``base`` and ``base_angle``), the others are rigid bodies of
+mass ``disk_mass`` (the tip disk carries ``tip_mass`` more) and the moment of a thin disk
+about a diameter, ``m R^2 / 4``: in the plane a disk is seen edge on, a segment of length
+``2 R``, and it rotates. Per substep every cell's wrench on its two disks is computed at
+once in compiled code (``cell_wrenches``): the gradient of the cell's energy under its
+chamber pressures (``BendingCell``'s reduction, its strips' outer volume slopes from the
+tabulated, taut-regularised ``MemberModel`` of one cell, as the truss engine evaluates
+its members), a shear stiffness ``shear_stiffness`` (the strip reduction alone leaves a
+pushing cell unstable in shear: the device's membranes hold it) and viscous damping on
+the cell's gap, bend and shear rates. A disk's wrench enters pymunk as its body force
+and torque.
+
+Limits: every strip of a cell lies between its edge strips' chords (``x = +-R``), so a
+``SlideJoint`` between the two disks' edges at each side holds the taut membrane
+(``membrane_length``); the disk stack is a real contact: each disk's segment has the
+radius ``min_cell_length / 2``, frictionless and perfectly inelastic, so two disks meet
+at a gap of ``min_cell_length`` and cannot pass through each other (distance joints
+alone cannot tell a cell from its mirror image: vacuum cells passed through each other
+with them).
+
+Substeps: ``substeps_per_step`` equal substeps, from a bound on the largest frequency over
+every state (``omega_bound``: the strips' largest axial stiffness at the largest pressure
+difference over the lightest disk, its bend over the disk's moment, the shear stiffness),
+at ``h omega = DEVICE_STABILITY``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+from numba import njit
+
+from apam_gym.model.actuator import VACUUM_PA, Apam
+from apam_gym.model.bending import CHAMBER_ANGLES, BendingCell
+from apam_gym.model.member_model import member_model
+from apam_gym.sim.substep_kernels import cell_slope_and_curvature
+from apam_gym.sim.truss import GROUND_SLOP, JOINT_ERROR_BIAS
+
+__all__ = ["DEVICE_STABILITY", "BendingDevice", "BendingWorld", "cell_wrenches"]
+
+# h omega of the device's substeps (the leapfrog is stable below 2; omega bounds every state)
+DEVICE_STABILITY = 1.5
+_QUADRATURE_POINTS = 24  # per chamber sector (model.bending's: 1e-15 relative)
+_SOLVER_ITERATIONS = 20
+# A disk's face (its segment shape's radius) as a fraction of half the disk stack: the edge
+# joints hold the stack at both edges (a segment pair nearly parallel gives pymunk one
+# contact point at a time, alternating between the edges, and a cell on its stack rocked
+# through it); the faces meet only where the joints give way, and keep a cell from
+# passing through its neighbour, which distance joints alone cannot tell from its mirror.
+FACE_FRACTION = 0.9
+
+
+@dataclass(frozen=True)
+class BendingDevice:
+    """A bending device: ``cells`` cells of ``radius`` R and ``membrane_length`` L0 (m) on
+    a disk stack of ``min_cell_length`` (m), disks of ``disk_mass`` (kg), a ``tip_mass``
+    (kg) on the last, clamped at ``base`` (m) with its axis at ``base_angle`` (rad from
+    +y, counter-clockwise); ``shear_stiffness`` (N/m) and the damping of the cells' gap
+    (N s/m), bend (N m s) and shear (N s/m) rates; ``gravity`` (m/s^2, or None);
+    ``time_step`` (s) and ``substeps`` per step (0: ``substeps_per_step``'s bound); the
+    pressure limits (Pa) the frequency bound covers: inner in ``[inner_min,
+    inner_max]``, outer chambers in ``[0, outer_max]``."""
+
+    cells: int = 6
+    radius: float = 0.0254
+    membrane_length: float = 0.0381
+    min_cell_length: float = 0.005
+    disk_mass: float = 0.005
+    tip_mass: float = 0.0
+    base: tuple[float, float] = (0.0, 0.0)
+    base_angle: float = 0.0
+    shear_stiffness: float = 2.0e4
+    gap_damping: float = 0.5
+    bend_damping: float = 2.0e-4
+    shear_damping: float = 0.5
+    gravity: tuple[float, float] | None = (0.0, -9.81)
+    time_step: float = 0.02
+    substeps: int = 0
+    inner_min: float = VACUUM_PA
+    inner_max: float = 20_000.0
+    outer_max: float = 20_000.0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.cells, bool) or not isinstance(self.cells, int) or not 1 <= self.cells <= 64:
+            raise ValueError(f"cells must be an integer in [1, 64], got {self.cells!r}")
+        for name in ("disk_mass", "shear_stiffness", "time_step"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        for name in ("tip_mass", "gap_damping", "bend_damping", "shear_damping"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if isinstance(self.substeps, bool) or not isinstance(self.substeps, int) or not 0 <= self.substeps <= 100_000:
+            raise ValueError(f"substeps must be an integer in [0, 100000] (0 = the bound's), got {self.substeps!r}")
+        _ = self.cell  # (checks the geometry: BendingCell's errors name the field)
+
+    @property
+    def cell(self) -> BendingCell:
+        return BendingCell(radius=self.radius, membrane_length=self.membrane_length,
+                           min_cell_length=self.min_cell_length)
+
+
+@njit(cache=True, error_model="numpy")
+def cell_wrenches(poses, velocities, p_in, p_chambers, offsets, weights, radius, area, model_scalars, model_values,
+                  model_tangents, shear_stiffness, gap_damping, bend_damping, shear_damping, out):
+    """Every cell's wrench on its disks, summed per disk into ``out`` (disks, 3: fx, fy,
+    torque), from the disks' ``poses`` and ``velocities`` (disks, 3: x, y, theta and their
+    rates): minus the gradient of the cell energy (``model.bending``'s, the strips' slopes
+    from model row 0 of the tables, one cell) plus the shear stiffness's, and minus the
+    damping of the gap, bend and shear rates, through the cell's mean frame
+    (``BendingCell.disk_wrenches``' chain rule)."""
+    out[:, :] = 0.0
+    excess = np.empty(3)
+    for k in range(3):
+        excess[k] = max(p_chambers[k] - p_in, 0.0)
+    for i in range(poses.shape[0] - 1):
+        x0, y0, t0 = poses[i, 0], poses[i, 1], poses[i, 2]
+        x1, y1, t1 = poses[i + 1, 0], poses[i + 1, 1], poses[i + 1, 2]
+        mean = (t0 + t1) / 2
+        nx, ny, ex, ey = -math.sin(mean), math.cos(mean), math.cos(mean), math.sin(mean)
+        dx, dy = x1 - x0, y1 - y0
+        a, s, beta = dx * nx + dy * ny, dx * ex + dy * ey, t0 - t1
+        half = beta / 2
+        chord = math.sqrt(a * a + s * s)
+        if abs(half) < 1e-4:
+            g, dg = 1.0 + half * half / 6, half / 6
+        else:
+            g, dg = half / math.sin(half), (math.sin(half) - half * math.cos(half)) / (2 * math.sin(half) ** 2)
+        pressure = -p_in * area
+        unit_a, unit_s = (a / chord, s / chord) if chord > 0 else (1.0, 0.0)
+        u_a, u_beta, u_s = pressure * g * unit_a, pressure * chord * dg, pressure * g * unit_s
+        sin_half, cos_half = math.sin(half), math.cos(half)
+        for k in range(3):
+            if excess[k] == 0.0:
+                continue
+            weight = -excess[k] / (2 * math.pi)
+            for q in range(offsets.shape[1]):
+                x = offsets[k, q]
+                along = a - 2 * x * sin_half
+                d = math.sqrt(along * along + s * s)
+                slope, _ = cell_slope_and_curvature(d, 0, model_scalars, model_values, model_tangents)
+                factor = weight * weights[q] * slope / max(d, 1e-300)
+                u_a += factor * along
+                u_beta += factor * along * (-x * cos_half)
+                u_s += factor * s
+        u_s += shear_stiffness * s
+        # the rates: a' = dv . n - s mean', s' = dv . e + a mean', beta' = w0 - w1
+        spin = (velocities[i, 2] + velocities[i + 1, 2]) / 2
+        dvx, dvy = velocities[i + 1, 0] - velocities[i, 0], velocities[i + 1, 1] - velocities[i, 1]
+        u_a += gap_damping * (dvx * nx + dvy * ny - s * spin)
+        u_s += shear_damping * (dvx * ex + dvy * ey + a * spin)
+        u_beta += bend_damping * (velocities[i, 2] - velocities[i + 1, 2])
+        fx, fy = -(u_a * nx + u_s * ex), -(u_a * ny + u_s * ey)
+        turning = -(-u_a * s + u_s * a) / 2
+        out[i, 0] -= fx
+        out[i, 1] -= fy
+        out[i, 2] += turning - u_beta
+        out[i + 1, 0] += fx
+        out[i + 1, 1] += fy
+        out[i + 1, 2] += turning + u_beta
+
+
+class BendingWorld:
+    """A ``BendingDevice`` in a pymunk space (the module docstring). State: the disks' poses
+    and velocities (``poses``, ``velocities``: (cells + 1, 3), the base's fixed) and the
+    chamber pressures ``(p_in, p_0, p_1, p_2)`` (Pa), held over a ``step``."""
+
+    def __init__(self, device: BendingDevice) -> None:
+        self.device = d = device
+        self.cell = d.cell
+        apam = Apam(radius=d.radius, membrane_length=d.membrane_length, cells=1)
+        model = member_model(apam)
+        self._tables = (np.array([model.kernel_scalars], dtype=float), np.array([model.kernel_values]),
+                        np.array([model.kernel_tangents]))
+        nodes, weights = np.polynomial.legendre.leggauss(_QUADRATURE_POINTS)
+        self._offsets = np.array([d.radius * np.cos(c + math.pi / 3 * nodes) for c in CHAMBER_ANGLES])
+        self._weights = math.pi / 3 * weights
+        self._area = apam.area
+        self.pressures = np.zeros(4)
+        self._build_space()
+        self._wrenches = np.zeros((d.cells + 1, 3))
+        self._substeps = d.substeps or max(math.ceil(d.time_step * self.omega_bound() / DEVICE_STABILITY), 1)
+
+    def _build_space(self) -> None:
+        d = self.device
+        space = pymunk.Space()
+        space.iterations = _SOLVER_ITERATIONS
+        # the disk contact's slop (pymunk's default is 0.1, in m here) and position correction:
+        # the ground's (GROUND_SLOP, at the joints' rate)
+        space.collision_slop = GROUND_SLOP
+        space.collision_bias = JOINT_ERROR_BIAS
+        if d.gravity is not None:
+            space.gravity = d.gravity
+        self.space = space
+        R, thickness = d.radius, FACE_FRACTION * d.min_cell_length / 2
+        self.bodies: list[pymunk.Body] = [space.static_body]
+        base = space.static_body
+        shapes = [self._disk_shape(base, d.base, d.base_angle, thickness)]
+        start = self.cell.apam.critical_length  # straight, every cell at L_crit
+        axis = np.array([-math.sin(d.base_angle), math.cos(d.base_angle)])
+        for i in range(1, d.cells + 1):
+            mass = d.disk_mass + (d.tip_mass if i == d.cells else 0.0)
+            body = pymunk.Body(mass, mass * R * R / 4)
+            body.position = tuple(np.array(d.base) + i * start * axis)
+            body.angle = d.base_angle
+            space.add(body)
+            shapes.append(self._disk_shape(body, (0.0, 0.0), 0.0, thickness))
+            self.bodies.append(body)
+        space.add(*shapes)
+        self.joints = []
+        for lower, upper in zip(self.bodies[:-1], self.bodies[1:], strict=True):
+            for side in (-R, R):
+                anchor_lower = self._local_point(lower, side)
+                joint = pymunk.SlideJoint(lower, upper, anchor_lower, (side, 0.0), d.min_cell_length,
+                                          d.membrane_length)
+                joint.error_bias = JOINT_ERROR_BIAS
+                self.joints.append(joint)
+        space.add(*self.joints)
+
+    def _local_point(self, body: pymunk.Body, side: float) -> tuple[float, float]:
+        """The disk edge at ``side`` (m along its +x side) in ``body``'s frame (the static
+        base's frame is the space's)."""
+        if body.body_type == pymunk.Body.STATIC:
+            d = self.device
+            return (d.base[0] + side * math.cos(d.base_angle), d.base[1] + side * math.sin(d.base_angle))
+        return (side, 0.0)
+
+    def _disk_shape(self, body: pymunk.Body, centre, angle: float, thickness: float) -> pymunk.Segment:
+        R = self.device.radius
+        side = np.array([math.cos(angle), math.sin(angle)])
+        shape = pymunk.Segment(body, tuple(np.array(centre) - R * side), tuple(np.array(centre) + R * side),
+                               thickness)
+        shape.friction, shape.elasticity = 0.0, 0.0
+        return shape
+
+    # -- state ---------------------------------------------------------------------------
+    @property
+    def poses(self) -> np.ndarray:
+        """(cells + 1, 3) every disk's (x, y, theta) (m, rad), the base's first."""
+        d = self.device
+        rows = [(d.base[0], d.base[1], d.base_angle)]
+        rows += [(b.position.x, b.position.y, b.angle) for b in self.bodies[1:]]
+        return np.array(rows)
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """(cells + 1, 3) every disk's velocity and spin (m/s, rad/s); zero for the base."""
+        rows = [(0.0, 0.0, 0.0)] + [(b.velocity.x, b.velocity.y, b.angular_velocity) for b in self.bodies[1:]]
+        return np.array(rows)
+
+    def cell_coordinates(self) -> np.ndarray:
+        """(cells, 3) every cell's (a, beta, s): gap (m), bend (rad, toward chamber 0) and
+        shear (m), in its mean frame."""
+        poses = self.poses
+        mean = (poses[:-1, 2] + poses[1:, 2]) / 2
+        delta = poses[1:, :2] - poses[:-1, :2]
+        a = -delta[:, 0] * np.sin(mean) + delta[:, 1] * np.cos(mean)
+        s = delta[:, 0] * np.cos(mean) + delta[:, 1] * np.sin(mean)
+        return np.column_stack([a, poses[:-1, 2] - poses[1:, 2], s])
+
+    # -- dynamics ------------------------------------------------------------------------
+    def omega_bound(self) -> float:
+        """A bound (rad/s) on the device's largest natural frequency in any state: every
+        strip's axial stiffness at most ``|dp|max |V''|max`` (the largest pressure
+        difference, the model's largest curvature over the stroke), acting on the lightest
+        disk from both of its cells, axially and, at the lever R, on its moment; the shear
+        stiffness likewise."""
+        d = self.device
+        model = member_model(self.cell.apam)
+        lengths = np.linspace(d.min_cell_length, d.membrane_length, 2001)
+        curvature = float(np.max(np.abs(model.cell_slopes(lengths)[1])))
+        pressure = max(d.outer_max - d.inner_min, abs(d.inner_min), d.inner_max)
+        axial = pressure * curvature + pressure * self._area / d.min_cell_length  # + the geometric |T| / l
+        mass = d.disk_mass
+        moment = mass * d.radius**2 / 4
+        return math.sqrt(2 * max(axial / mass, axial * d.radius**2 / moment, d.shear_stiffness / mass))
+
+    def substeps_per_step(self) -> int:
+        return self._substeps
+
+    def step(self, pressures) -> None:
+        """One step of ``time_step`` at the chamber pressures ``(p_in, p_0, p_1, p_2)`` (Pa),
+        held over it, in ``substeps_per_step`` substeps."""
+        pressures = np.asarray(pressures, dtype=float).reshape(4)
+        if not np.all(np.isfinite(pressures)):
+            raise ValueError(f"pressures must be finite (Pa), got {pressures!r}")
+        self.pressures = pressures.copy()
+        h = self.device.time_step / self._substeps
+        for _ in range(self._substeps):
+            # pymunk moves every body (p += v h) before it sums the forces into the
+            # velocities: the forces of the leapfrog are those at the positions it reaches
+            velocities = self.velocities
+            self.wrenches(self.poses + h * velocities, velocities, pressures, out=self._wrenches)
+            for body, (fx, fy, torque) in zip(self.bodies[1:], self._wrenches[1:].tolist(), strict=True):
+                body.force = (fx, fy)
+                body.torque = torque
+            self.space.step(h)
+
+    def wrenches(self, poses: np.ndarray, velocities: np.ndarray, pressures, out: np.ndarray | None = None
+                 ) -> np.ndarray:
+        """(cells + 1, 3) every disk's ``(fx, fy, torque)`` (N, N m) from its cells at the
+        disks' ``poses`` and ``velocities`` (``poses``' layout) under ``pressures``
+        ``(p_in, p_0, p_1, p_2)`` (Pa): the compiled ``cell_wrenches``, gravity left out."""
+        d = self.device
+        pressures = np.asarray(pressures, dtype=float).reshape(4)
+        out = np.zeros((d.cells + 1, 3)) if out is None else out
+        scalars, values, tangents = self._tables
+        cell_wrenches(np.ascontiguousarray(poses, dtype=float), np.ascontiguousarray(velocities, dtype=float),
+                      pressures[0], pressures[1:], self._offsets, self._weights, d.radius, self._area, scalars,
+                      values, tangents, d.shear_stiffness, d.gap_damping, d.bend_damping, d.shear_damping, out)
+        return out

@@ -1,0 +1,154 @@
+"""The bending device in pymunk (apam_gym/sim/bending_world.py): its compiled cell wrenches
+against the model's exact gradient, its damping against what damping must do, its settled
+shape against the model's statics, and its disk stack holding through a collapse."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from apam_gym.model.bending import planar_chambers, settled_device
+from apam_gym.sim.bending_world import BendingDevice, BendingWorld
+
+DEVICE = BendingDevice()
+CELL = DEVICE.cell
+
+
+def _wrenches(world: BendingWorld, poses, velocities, pressures) -> np.ndarray:
+    return world.wrenches(poses, velocities, pressures)
+
+
+def _random_poses(rng, cells: int) -> np.ndarray:
+    """A device bent and sheared at random, every strip inside the stroke."""
+    poses = np.zeros((cells + 1, 3))
+    for i in range(cells):
+        a, beta, s = rng.uniform(0.012, 0.030), rng.uniform(-0.25, 0.25), rng.uniform(-1e-3, 1e-3)
+        theta = poses[i, 2]
+        mean = theta - beta / 2
+        axis, side = np.array([-math.sin(mean), math.cos(mean)]), np.array([math.cos(mean), math.sin(mean)])
+        poses[i + 1, :2] = poses[i, :2] + a * axis + s * side
+        poses[i + 1, 2] = theta - beta
+    return poses
+
+
+@pytest.mark.parametrize("pressures", [(5e3, 15e3, 0.0, 0.0), (-10e3, 0.0, 12e3, 3e3), (-30e3, 5e3, 5e3, 5e3)])
+def test_compiled_wrenches_are_the_models_gradient(pressures):
+    """Without damping (at any velocities), every disk's compiled wrench is ``BendingCell.disk_wrenches``
+    (the exact dV_out/dl) of its two cells plus the shear stiffness's: to 1e-12 of the
+    largest (measured 5e-15: inside the stroke MemberModel's slopes are exact), on random
+    bent and sheared devices."""
+    world = BendingWorld(dataclasses.replace(DEVICE, gap_damping=0.0, bend_damping=0.0, shear_damping=0.0))
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        poses = _random_poses(rng, DEVICE.cells)
+        compiled = _wrenches(world, poses, rng.normal(size=poses.shape), pressures)
+        expected = np.zeros_like(poses)
+        for i in range(DEVICE.cells):
+            lower, upper = CELL.disk_wrenches(tuple(poses[i]), tuple(poses[i + 1]), pressures[0], pressures[1:])
+            # the shear stiffness k s through the same mean frame: U = k s^2 / 2
+            mean = (poses[i, 2] + poses[i + 1, 2]) / 2
+            axis, side = np.array([-math.sin(mean), math.cos(mean)]), np.array([math.cos(mean), math.sin(mean)])
+            delta = poses[i + 1, :2] - poses[i, :2]
+            a, s = delta @ axis, delta @ side
+            u_s = DEVICE.shear_stiffness * s
+            force = -u_s * side
+            turning = -(u_s * a) / 2
+            expected[i] += lower + np.array([-force[0], -force[1], turning])
+            expected[i + 1] += upper + np.array([force[0], force[1], turning])
+        scale = np.abs(expected).max(axis=0)
+        assert np.all(np.abs(compiled - expected) <= 1e-12 * scale), (compiled - expected) / scale
+
+
+def test_damping_dissipates_and_ignores_rigid_motion():
+    """The damping wrench (with minus without) does negative work at any disk velocities,
+    and none at all when the whole device translates and spins as one rigid body (its
+    rates are the cells' own, in their frames: to 1e-9 of the damping's scale)."""
+    world = BendingWorld(DEVICE)
+    rng = np.random.default_rng(5)
+    pressures = (5e3, 15e3, 0.0, 0.0)
+    for _ in range(5):
+        poses = _random_poses(rng, DEVICE.cells)
+        velocities = rng.normal(size=poses.shape) * [0.1, 0.1, 5.0]
+        damping = _wrenches(world, poses, velocities, pressures) - _wrenches(world, poses, velocities * 0, pressures)
+        assert float(np.sum(damping * velocities)) < 0
+        spin, drift = rng.normal() * 5.0, rng.normal(size=2) * 0.1
+        rigid = np.column_stack([drift[0] - spin * poses[:, 1], drift[1] + spin * poses[:, 0],
+                                 np.full(poses.shape[0], spin)])
+        damping = _wrenches(world, poses, rigid, pressures) - _wrenches(world, poses, rigid * 0, pressures)
+        typical = DEVICE.gap_damping * 0.1
+        assert np.abs(damping[:, :2]).max() < 1e-9 * typical
+        assert np.abs(damping[:, 2]).max() < 1e-9 * typical * DEVICE.radius
+
+
+@pytest.mark.parametrize("p_in", [5e3, -5e3])
+def test_the_settled_device_is_the_models_statics(p_in):
+    """Without gravity, one outer chamber at 15 kPa, the device at rest after 8 s (100
+    substeps a step) bends every cell by ``BendingCell.settled_cell``'s angle within 0.2
+    degrees (the issue's bound; measured 0.005): +5.6 degrees a cell with the inner chamber
+    inflated, -18.4 under vacuum (Fig. 14's reversal)."""
+    device = BendingDevice(gravity=None, substeps=100, bend_damping=1e-3)
+    world = BendingWorld(device)
+    chambers = planar_chambers(15e3, 0.0)
+    for _ in range(400):
+        world.step([p_in, *chambers])
+    expected = -np.diff(settled_device(device.cell, device.cells, p_in, chambers)[:, 2])
+    simulated = world.cell_coordinates()[:, 1]
+    assert np.all(np.abs(np.degrees(simulated - expected)) < 0.2), np.degrees(simulated - expected)
+    assert np.abs(world.velocities).max() < 0.05  # nearly at rest (measured 0.014 rad/s)
+
+
+def _edge_gaps(poses: np.ndarray, radius: float) -> np.ndarray:
+    """(cells, 2) the signed gaps between neighbouring disks' edges (x = -R, +R), along the
+    cell's mean axis: negative where a cell has inverted (one disk through the other)."""
+    gaps = np.zeros((poses.shape[0] - 1, 2))
+    for i in range(poses.shape[0] - 1):
+        mean = (poses[i, 2] + poses[i + 1, 2]) / 2
+        axis = np.array([-math.sin(mean), math.cos(mean)])
+        for j, side in enumerate((-radius, radius)):
+            edges = [poses[k, :2] + side * np.array([math.cos(poses[k, 2]), math.sin(poses[k, 2])])
+                     for k in (i, i + 1)]
+            gaps[i, j] = (edges[1] - edges[0]) @ axis
+    return gaps
+
+
+def test_no_cell_inverts_from_inflated_to_full_vacuum():
+    """With gravity, inflated (+20 kPa inside, one chamber at 20 kPa) then a step to full
+    vacuum inside with every outer chamber at 20 kPa (the hardest collapse the limits
+    allow): at the bound's substep count no cell passes through its disk stack: every edge
+    gap stays above the disk faces' contact (0.9 of the stack; measured 0.95) and the device ends
+    straight, finite, at the model's settled gap (5.24 mm, just off the 5 mm stack) within
+    2 % (gravity's share: measured 0.6 to 1 %)."""
+    world = BendingWorld(DEVICE)
+    for _ in range(50):
+        world.step([20e3, 20e3, 0.0, 0.0])
+    worst = np.inf
+    for _ in range(50):
+        world.step([DEVICE.inner_min, 20e3, 20e3, 20e3])
+        poses = world.poses
+        assert np.all(np.isfinite(poses)) and np.all(np.isfinite(world.velocities))
+        worst = min(worst, float(_edge_gaps(poses, DEVICE.radius).min()))
+    assert worst > 0.9 * DEVICE.min_cell_length, worst
+    final = _edge_gaps(world.poses, DEVICE.radius)
+    settled = CELL.settled_cell(DEVICE.inner_min, [20e3] * 3)
+    np.testing.assert_allclose(final, settled.a, rtol=0.02)
+
+
+@pytest.mark.parametrize(("field", "value", "message"), [
+    ("cells", 0, "cells must be an integer in \\[1, 64\\]"),
+    ("disk_mass", -1.0, "disk_mass must be a finite number > 0"),
+    ("gap_damping", float("nan"), "gap_damping must be a finite number >= 0"),
+    ("substeps", 2.5, "substeps must be an integer in \\[0, 100000\\]"),
+    ("min_cell_length", 0.03, "min_cell_length must be in"),
+])
+def test_bad_device_fields_are_named(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        BendingDevice(**{field: value})
+
+
+def test_bad_pressures_are_refused():
+    world = BendingWorld(DEVICE)
+    with pytest.raises(ValueError, match="pressures must be finite"):
+        world.step([float("nan"), 0.0, 0.0, 0.0])
