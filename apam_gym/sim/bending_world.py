@@ -12,7 +12,11 @@ tabulated, taut-regularised ``MemberModel`` of one cell, as the truss engine eva
 its members), a shear stiffness ``shear_stiffness`` (the strip reduction alone leaves a
 pushing cell unstable in shear: the device's membranes hold it) and viscous damping on
 the cell's gap, bend and shear rates. A disk's wrench enters pymunk as its body force
-and torque.
+and torque, written in place by one compiled call per step for every device of the
+world (``bending_substeps``, through ``apam_gym.sim.chipmunk.layout``, as the truss batch's
+loop does: bit for bit pymunk's API step, tests/sim/test_bending_world.py). Each device has
+a space of its own: a device that fails is rebuilt at its last finite state without
+touching the others.
 
 Limits: every strip of a cell lies between its edge strips' chords (``x = +-R``), so a
 ``SlideJoint`` between the two disks' edges at each side holds the taut membrane
@@ -30,6 +34,7 @@ at ``h omega = DEVICE_STABILITY``.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -40,10 +45,22 @@ from numba import njit
 from apam_gym.model.actuator import VACUUM_PA, Apam
 from apam_gym.model.bending import CHAMBER_ANGLES, BendingCell
 from apam_gym.model.member_model import member_model
+from apam_gym.sim.chipmunk import layout as chipmunk
+from apam_gym.sim.chipmunk.layout import (
+    ANGLE,
+    ANGULAR_VELOCITY,
+    FORCE,
+    POSITION,
+    TORQUE,
+    VELOCITY,
+    load,
+    space_step,
+    store,
+)
 from apam_gym.sim.substep_kernels import cell_slope_and_curvature
 from apam_gym.sim.truss import GROUND_SLOP, JOINT_ERROR_BIAS
 
-__all__ = ["DEVICE_STABILITY", "BendingDevice", "BendingWorld", "cell_wrenches"]
+__all__ = ["DEVICE_STABILITY", "BendingDevice", "BendingWorld", "bending_substeps", "cell_wrenches"]
 
 # h omega of the device's substeps (the leapfrog is stable below 2; omega bounds every state)
 DEVICE_STABILITY = 1.5
@@ -168,13 +185,67 @@ def cell_wrenches(poses, velocities, p_in, p_chambers, offsets, weights, radius,
         out[i + 1, 2] += turning + u_beta
 
 
-class BendingWorld:
-    """A ``BendingDevice`` in a pymunk space (the module docstring). State: the disks' poses
-    and velocities (``poses``, ``velocities``: (cells + 1, 3), the base's fixed) and the
-    chamber pressures ``(p_in, p_0, p_1, p_2)`` (Pa), held over a ``step``."""
+@njit(cache=True, error_model="numpy")
+def bending_substeps(step_address, spaces, bodies, base_poses, substeps, h, pressures, tip_loads, offsets, weights,
+                     radius, area, model_scalars, model_values, model_tangents, shear_stiffness, gap_damping,
+                     bend_damping, shear_damping, failed, poses, velocities, wrenches):
+    """``substeps`` of ``h`` (s) of every device ``n`` (its space at address ``spaces[n]``,
+    its disks' cpBody structs at ``bodies[n]``, its clamped base at ``base_poses[n]``)
+    under its ``pressures[n]`` ``(p_in, p_0, p_1, p_2)`` (Pa) and ``tip_loads[n]`` (N),
+    without Python: per substep, the disks read in place, the cells' wrenches at the poses
+    pymunk's position update is about to reach (``cell_wrenches``), written as body force
+    and torque, then ``cpSpaceStep``. A device whose state turns non-finite is marked in
+    ``failed`` and no longer stepped. ``poses``, ``velocities``, ``wrenches`` (cells + 1,
+    3) are work space."""
+    cells = bodies.shape[1]
+    for _ in range(substeps):
+        for n in range(bodies.shape[0]):
+            if failed[n]:
+                continue
+            poses[0, 0], poses[0, 1], poses[0, 2] = base_poses[n, 0], base_poses[n, 1], base_poses[n, 2]
+            velocities[0, :] = 0.0
+            finite = True
+            for c in range(cells):
+                where = bodies[n, c]
+                vx, vy, w = load(where + VELOCITY), load(where + VELOCITY + 8), load(where + ANGULAR_VELOCITY)
+                # pymunk moves every body (p += v h) before it sums the forces into the
+                # velocities: the forces of the leapfrog are those at the positions it reaches
+                poses[c + 1, 0] = load(where + POSITION) + h * vx
+                poses[c + 1, 1] = load(where + POSITION + 8) + h * vy
+                poses[c + 1, 2] = load(where + ANGLE) + h * w
+                velocities[c + 1, 0], velocities[c + 1, 1], velocities[c + 1, 2] = vx, vy, w
+                for k in range(3):
+                    finite = finite and math.isfinite(poses[c + 1, k]) and math.isfinite(velocities[c + 1, k])
+            if not finite:
+                failed[n] = True
+                continue
+            cell_wrenches(poses, velocities, pressures[n, 0], pressures[n, 1:], offsets, weights, radius, area,
+                          model_scalars, model_values, model_tangents, shear_stiffness, gap_damping,
+                          bend_damping, shear_damping, wrenches)
+            wrenches[cells, 0] += tip_loads[n, 0]
+            wrenches[cells, 1] += tip_loads[n, 1]
+            for c in range(cells):
+                where = bodies[n, c]
+                store(where + FORCE, wrenches[c + 1, 0])
+                store(where + FORCE + 8, wrenches[c + 1, 1])
+                store(where + TORQUE, wrenches[c + 1, 2])
+            space_step(step_address, spaces[n], h)
 
-    def __init__(self, device: BendingDevice) -> None:
+
+class BendingWorld:
+    """``count`` identical ``BendingDevice``s, each in a pymunk space of its own (the module
+    docstring), stepped together by one compiled call per step (``bending_substeps``).
+    State: the disks' poses and velocities (``poses``, ``velocities``: (count, cells + 1,
+    3), the base's fixed), the chamber pressures ``(p_in, p_0, p_1, p_2)`` (Pa) and the tip
+    loads (N) of every device, held over a ``step``; ``failed``, the devices whose state
+    turned non-finite (held at their last finite state until ``reset``)."""
+
+    def __init__(self, device: BendingDevice, count: int = 1) -> None:
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
+            raise ValueError(f"count must be an integer >= 1, got {count!r}")
+        chipmunk.check_layout()
         self.device = d = device
+        self.count = int(count)
         self.cell = d.cell
         apam = Apam(radius=d.radius, membrane_length=d.membrane_length, cells=1)
         model = member_model(apam)
@@ -184,12 +255,38 @@ class BendingWorld:
         self._offsets = np.array([d.radius * np.cos(c + math.pi / 3 * nodes) for c in CHAMBER_ANGLES])
         self._weights = math.pi / 3 * weights
         self._area = apam.area
-        self.pressures = np.zeros(4)
-        self._build_space()
-        self._wrenches = np.zeros((d.cells + 1, 3))
         self._substeps = d.substeps or max(math.ceil(d.time_step * self.omega_bound() / DEVICE_STABILITY), 1)
+        self._step_address = chipmunk.space_step_address()
+        self._base_poses = np.tile([d.base[0], d.base[1], d.base_angle], (self.count, 1)).astype(float)
+        self.pressures = np.zeros((self.count, 4))
+        self.tip_loads = np.zeros((self.count, 2))
+        self.failed = np.zeros(self.count, dtype=bool)
+        self._work = np.zeros((3, d.cells + 1, 3))
+        self.spaces: list[pymunk.Space] = [None] * self.count
+        self.bodies: list[list[pymunk.Body]] = [None] * self.count
+        self._space_addresses = np.zeros(self.count, dtype=np.int64)
+        self._body_addresses = np.zeros((self.count, d.cells), dtype=np.int64)
+        for n in range(self.count):
+            self.reset(n)
 
-    def _build_space(self) -> None:
+    def reset(self, n: int, poses: np.ndarray | None = None) -> None:
+        """Device ``n`` built anew (its space, its solver's warm starts cleared), at rest at
+        ``poses`` ((cells + 1, 3); by default straight, every cell at L_crit)."""
+        space, bodies = self._build_space()
+        self.spaces[n], self.bodies[n] = space, bodies
+        self._space_addresses[n] = chipmunk.address(space._space)
+        self._body_addresses[n] = chipmunk.body_addresses(bodies[1:])
+        self.failed[n] = False
+        if poses is not None:
+            poses = np.asarray(poses, dtype=float)
+            if poses.shape != (self.device.cells + 1, 3) or not np.all(np.isfinite(poses)):
+                raise ValueError(f"poses must be finite, of shape {(self.device.cells + 1, 3)}, got {poses!r}")
+            for body, (x, y, angle) in zip(bodies[1:], poses[1:].tolist(), strict=True):
+                body.position, body.angle = (x, y), angle
+            for body in bodies[1:]:
+                space.reindex_shapes_for_body(body)
+
+    def _build_space(self) -> tuple[pymunk.Space, list[pymunk.Body]]:
         d = self.device
         space = pymunk.Space()
         space.iterations = _SOLVER_ITERATIONS
@@ -199,10 +296,9 @@ class BendingWorld:
         space.collision_bias = JOINT_ERROR_BIAS
         if d.gravity is not None:
             space.gravity = d.gravity
-        self.space = space
         R, thickness = d.radius, FACE_FRACTION * d.min_cell_length / 2
-        self.bodies: list[pymunk.Body] = [space.static_body]
         base = space.static_body
+        bodies: list[pymunk.Body] = [base]
         shapes = [self._disk_shape(base, d.base, d.base_angle, thickness)]
         start = self.cell.apam.critical_length  # straight, every cell at L_crit
         axis = np.array([-math.sin(d.base_angle), math.cos(d.base_angle)])
@@ -213,17 +309,17 @@ class BendingWorld:
             body.angle = d.base_angle
             space.add(body)
             shapes.append(self._disk_shape(body, (0.0, 0.0), 0.0, thickness))
-            self.bodies.append(body)
+            bodies.append(body)
         space.add(*shapes)
-        self.joints = []
-        for lower, upper in zip(self.bodies[:-1], self.bodies[1:], strict=True):
+        joints = []
+        for lower, upper in itertools.pairwise(bodies):
             for side in (-R, R):
-                anchor_lower = self._local_point(lower, side)
-                joint = pymunk.SlideJoint(lower, upper, anchor_lower, (side, 0.0), d.min_cell_length,
-                                          d.membrane_length)
+                joint = pymunk.SlideJoint(lower, upper, self._local_point(lower, side), (side, 0.0),
+                                          d.min_cell_length, d.membrane_length)
                 joint.error_bias = JOINT_ERROR_BIAS
-                self.joints.append(joint)
-        space.add(*self.joints)
+                joints.append(joint)
+        space.add(*joints)
+        return space, bodies
 
     def _local_point(self, body: pymunk.Body, side: float) -> tuple[float, float]:
         """The disk edge at ``side`` (m along its +x side) in ``body``'s frame (the static
@@ -244,27 +340,31 @@ class BendingWorld:
     # -- state ---------------------------------------------------------------------------
     @property
     def poses(self) -> np.ndarray:
-        """(cells + 1, 3) every disk's (x, y, theta) (m, rad), the base's first."""
-        d = self.device
-        rows = [(d.base[0], d.base[1], d.base_angle)]
-        rows += [(b.position.x, b.position.y, b.angle) for b in self.bodies[1:]]
-        return np.array(rows)
+        """(count, cells + 1, 3) every disk's (x, y, theta) (m, rad), the base's first."""
+        out = np.empty((self.count, self.device.cells + 1, 3))
+        out[:, 0] = self._base_poses
+        for n, bodies in enumerate(self.bodies):
+            out[n, 1:] = [(b.position.x, b.position.y, b.angle) for b in bodies[1:]]
+        return out
 
     @property
     def velocities(self) -> np.ndarray:
-        """(cells + 1, 3) every disk's velocity and spin (m/s, rad/s); zero for the base."""
-        rows = [(0.0, 0.0, 0.0)] + [(b.velocity.x, b.velocity.y, b.angular_velocity) for b in self.bodies[1:]]
-        return np.array(rows)
+        """(count, cells + 1, 3) every disk's velocity and spin (m/s, rad/s); zero for the
+        base."""
+        out = np.zeros((self.count, self.device.cells + 1, 3))
+        for n, bodies in enumerate(self.bodies):
+            out[n, 1:] = [(b.velocity.x, b.velocity.y, b.angular_velocity) for b in bodies[1:]]
+        return out
 
     def cell_coordinates(self) -> np.ndarray:
-        """(cells, 3) every cell's (a, beta, s): gap (m), bend (rad, toward chamber 0) and
-        shear (m), in its mean frame."""
+        """(count, cells, 3) every cell's (a, beta, s): gap (m), bend (rad, toward chamber
+        0) and shear (m), in its mean frame."""
         poses = self.poses
-        mean = (poses[:-1, 2] + poses[1:, 2]) / 2
-        delta = poses[1:, :2] - poses[:-1, :2]
-        a = -delta[:, 0] * np.sin(mean) + delta[:, 1] * np.cos(mean)
-        s = delta[:, 0] * np.cos(mean) + delta[:, 1] * np.sin(mean)
-        return np.column_stack([a, poses[:-1, 2] - poses[1:, 2], s])
+        mean = (poses[:, :-1, 2] + poses[:, 1:, 2]) / 2
+        delta = poses[:, 1:, :2] - poses[:, :-1, :2]
+        a = -delta[..., 0] * np.sin(mean) + delta[..., 1] * np.cos(mean)
+        s = delta[..., 0] * np.cos(mean) + delta[..., 1] * np.sin(mean)
+        return np.stack([a, poses[:, :-1, 2] - poses[:, 1:, 2], s], axis=-1)
 
     # -- dynamics ------------------------------------------------------------------------
     def omega_bound(self) -> float:
@@ -286,29 +386,36 @@ class BendingWorld:
     def substeps_per_step(self) -> int:
         return self._substeps
 
-    def step(self, pressures) -> None:
-        """One step of ``time_step`` at the chamber pressures ``(p_in, p_0, p_1, p_2)`` (Pa),
-        held over it, in ``substeps_per_step`` substeps."""
-        pressures = np.asarray(pressures, dtype=float).reshape(4)
-        if not np.all(np.isfinite(pressures)):
-            raise ValueError(f"pressures must be finite (Pa), got {pressures!r}")
-        self.pressures = pressures.copy()
-        h = self.device.time_step / self._substeps
-        for _ in range(self._substeps):
-            # pymunk moves every body (p += v h) before it sums the forces into the
-            # velocities: the forces of the leapfrog are those at the positions it reaches
-            velocities = self.velocities
-            self.wrenches(self.poses + h * velocities, velocities, pressures, out=self._wrenches)
-            for body, (fx, fy, torque) in zip(self.bodies[1:], self._wrenches[1:].tolist(), strict=True):
-                body.force = (fx, fy)
-                body.torque = torque
-            self.space.step(h)
+    def step(self, pressures, tip_loads=None) -> None:
+        """One step of ``time_step`` of every device at its chamber pressures ``(p_in, p_0,
+        p_1, p_2)`` (Pa; (count, 4), or (4,) for all) and tip loads (N; (count, 2), or
+        (2,), default none), held over it, in ``substeps_per_step`` substeps. A device that
+        fails in it (``failed``) is put back at its state at the step's start, at rest."""
+        pressures = np.broadcast_to(np.asarray(pressures, dtype=float), (self.count, 4))
+        loads = np.broadcast_to(np.asarray(0.0 if tip_loads is None else tip_loads, dtype=float), (self.count, 2))
+        for name, value in (("pressures", pressures), ("tip_loads", loads)):
+            if not np.all(np.isfinite(value)):
+                raise ValueError(f"{name} must be finite, got {value!r}")
+        self.pressures, self.tip_loads = pressures.copy(), loads.copy()
+        before = self.poses
+        was_failed = self.failed.copy()
+        scalars, values, tangents = self._tables
+        d = self.device
+        bending_substeps(self._step_address, self._space_addresses, self._body_addresses, self._base_poses,
+                         self._substeps, d.time_step / self._substeps, self.pressures, self.tip_loads,
+                         self._offsets, self._weights, d.radius, self._area, scalars, values, tangents,
+                         d.shear_stiffness, d.gap_damping, d.bend_damping, d.shear_damping, self.failed,
+                         *self._work)
+        for n in np.flatnonzero(self.failed & ~was_failed):
+            self.reset(n, before[n])
+            self.failed[n] = True
 
     def wrenches(self, poses: np.ndarray, velocities: np.ndarray, pressures, out: np.ndarray | None = None
                  ) -> np.ndarray:
-        """(cells + 1, 3) every disk's ``(fx, fy, torque)`` (N, N m) from its cells at the
-        disks' ``poses`` and ``velocities`` (``poses``' layout) under ``pressures``
-        ``(p_in, p_0, p_1, p_2)`` (Pa): the compiled ``cell_wrenches``, gravity left out."""
+        """(cells + 1, 3) every disk's ``(fx, fy, torque)`` (N, N m) of one device from its
+        cells at the disks' ``poses`` and ``velocities`` ((cells + 1, 3)) under
+        ``pressures`` ``(p_in, p_0, p_1, p_2)`` (Pa): the compiled ``cell_wrenches``,
+        gravity and tip load left out."""
         d = self.device
         pressures = np.asarray(pressures, dtype=float).reshape(4)
         out = np.zeros((d.cells + 1, 3)) if out is None else out

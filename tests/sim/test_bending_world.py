@@ -95,7 +95,7 @@ def test_the_settled_device_is_the_models_statics(p_in):
     for _ in range(400):
         world.step([p_in, *chambers])
     expected = -np.diff(settled_device(device.cell, device.cells, p_in, chambers)[:, 2])
-    simulated = world.cell_coordinates()[:, 1]
+    simulated = world.cell_coordinates()[0, :, 1]
     assert np.all(np.abs(np.degrees(simulated - expected)) < 0.2), np.degrees(simulated - expected)
     assert np.abs(world.velocities).max() < 0.05  # nearly at rest (measured 0.014 rad/s)
 
@@ -127,11 +127,11 @@ def test_no_cell_inverts_from_inflated_to_full_vacuum():
     worst = np.inf
     for _ in range(50):
         world.step([DEVICE.inner_min, 20e3, 20e3, 20e3])
-        poses = world.poses
-        assert np.all(np.isfinite(poses)) and np.all(np.isfinite(world.velocities))
+        poses = world.poses[0]
+        assert np.all(np.isfinite(poses)) and np.all(np.isfinite(world.velocities)) and not world.failed[0]
         worst = min(worst, float(_edge_gaps(poses, DEVICE.radius).min()))
     assert worst > 0.9 * DEVICE.min_cell_length, worst
-    final = _edge_gaps(world.poses, DEVICE.radius)
+    final = _edge_gaps(world.poses[0], DEVICE.radius)
     settled = CELL.settled_cell(DEVICE.inner_min, [20e3] * 3)
     np.testing.assert_allclose(final, settled.a, rtol=0.02)
 
@@ -148,7 +148,58 @@ def test_bad_device_fields_are_named(field, value, message):
         BendingDevice(**{field: value})
 
 
-def test_bad_pressures_are_refused():
+def test_bad_pressures_and_loads_are_refused():
     world = BendingWorld(DEVICE)
     with pytest.raises(ValueError, match="pressures must be finite"):
         world.step([float("nan"), 0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="tip_loads must be finite"):
+        world.step([0.0] * 4, [float("inf"), 0.0])
+    with pytest.raises(ValueError, match="count must be an integer >= 1"):
+        BendingWorld(DEVICE, count=0)
+
+
+def _api_step(world: BendingWorld, n: int, pressures, tip_load) -> None:
+    """One step of device ``n`` through pymunk's Python API: per substep, the wrenches at
+    the poses the position update reaches, set as body force and torque, then
+    ``Space.step`` (what the compiled loop does in place)."""
+    h = world.device.time_step / world.substeps_per_step()
+    bodies = world.bodies[n]
+    for _ in range(world.substeps_per_step()):
+        poses, velocities = world.poses[n], world.velocities[n]
+        wrenches = world.wrenches(poses + h * velocities, velocities, pressures)
+        wrenches[-1, :2] += tip_load
+        for body, (fx, fy, torque) in zip(bodies[1:], wrenches[1:].tolist(), strict=True):
+            body.force, body.torque = (fx, fy), torque
+        world.spaces[n].step(h)
+
+
+def test_the_compiled_loop_is_pymunks_api_step_bit_for_bit():
+    """Two devices, one stepped by the compiled loop and one through pymunk's API, same
+    pressures and tip load, bent and loaded for 10 steps: the same poses and velocities to
+    the last bit, and the other device of the compiled pair (other pressures) apart."""
+    compiled, api = BendingWorld(DEVICE, count=2), BendingWorld(DEVICE, count=1)
+    pressures = np.array([[5e3, 15e3, 0.0, 0.0], [-10e3, 0.0, 8e3, 8e3]])
+    load = np.array([[0.3, -0.2], [0.0, 0.0]])
+    for _ in range(10):
+        compiled.step(pressures, load)
+        _api_step(api, 0, pressures[0], load[0])
+    np.testing.assert_array_equal(compiled.poses[0], api.poses[0])
+    np.testing.assert_array_equal(compiled.velocities[0], api.velocities[0])
+    assert np.abs(compiled.poses[1] - compiled.poses[0]).max() > 1e-3
+    assert not compiled.failed.any()
+
+
+def test_a_device_that_fails_is_held_at_its_last_finite_state_alone():
+    """Far too few substeps (40 where the bound asks 770) blow a bent device up: it is
+    marked failed and put back, finite, at its state before the failing step, while the
+    batch's other device, at rest and unpressurised, goes on."""
+    world = BendingWorld(dataclasses.replace(DEVICE, substeps=40, gravity=None), count=2)
+    pressures = np.array([[-20e3, 20e3, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]])
+    start = world.poses
+    for _ in range(5):
+        world.step(pressures)
+    assert world.failed.tolist() == [True, False]
+    assert np.all(np.isfinite(world.poses)) and np.all(np.isfinite(world.velocities))
+    assert np.abs(world.poses[1] - start[1]).max() < 1e-3  # near its start, finite, stepped
+    world.reset(0)
+    assert not world.failed[0]

@@ -32,7 +32,7 @@ def test_chipmunk_layout_is_proved_on_the_running_pymunk():
     (two fields swapped, or an offset 8 or 16 bytes away), naming the field: a pymunk whose
     structs moved would otherwise be misread silently."""
     offsets = chipmunk.LAYOUT
-    assert set(offsets) == {"mass", "position", "velocity", "force", "angle", "transform", "velocity bias"}
+    assert set(offsets) == {"mass", "position", "velocity", "force", "angle", "torque", "transform", "velocity bias"}
     assert chipmunk.layout_mismatches(offsets) == []
     chipmunk.check_layout()
     for name in offsets:

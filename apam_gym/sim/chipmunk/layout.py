@@ -38,6 +38,7 @@ __all__ = [
     "LAYOUT",
     "MASS",
     "POSITION",
+    "TORQUE",
     "TRANSFORM",
     "VELOCITY",
     "VELOCITY_BIAS",
@@ -67,6 +68,7 @@ VELOCITY = 80  # cpVect v
 FORCE = 96  # cpVect f: summed into the velocity update, cleared after it
 ANGLE = 112  # cpFloat a, then w (angular velocity) at 120
 ANGULAR_VELOCITY = 120
+TORQUE = 128  # cpFloat t: summed into the spin update, cleared after it
 TRANSFORM = 136  # cpTransform (a, b, c, d, tx, ty): body.position reads tx, ty
 VELOCITY_BIAS = 192  # cpVect v_bias: the contacts' position correction, spent by the next step
 
@@ -189,7 +191,7 @@ def _read_field(where, offset, out):
 _checked: bool = False
 # every offset above, by the name layout_mismatches checks it under
 LAYOUT = {"mass": MASS, "position": POSITION, "velocity": VELOCITY, "force": FORCE, "angle": ANGLE,
-          "transform": TRANSFORM, "velocity bias": VELOCITY_BIAS}
+          "torque": TORQUE, "transform": TRANSFORM, "velocity bias": VELOCITY_BIAS}
 
 
 def check_layout() -> None:
@@ -211,7 +213,8 @@ def layout_mismatches(offsets: dict[str, int]) -> list[str]:
 
     Every field set through pymunk's API must read back from memory at its offset (the
     mass's pair: mass and inverse; the angle's: angle and angular velocity; the
-    transform's rotation and translation, which pymunk derives from angle and position),
+    torque's: angular velocity and torque; the transform's rotation and translation, which
+    pymunk derives from angle and position),
     and a state written by ``write_bodies`` must read back through the API. The bias
     velocity has no API: a circle pressed into a static segment deeper than the space's
     ``collision_slop`` gets one from its contact's correction, and the next step must
@@ -225,6 +228,7 @@ def layout_mismatches(offsets: dict[str, int]) -> list[str]:
     body.force = (3.0, 4.0)
     body.angle = 0.125
     body.angular_velocity = -0.625
+    body.torque = 1.75
     circle = pymunk.Circle(body, 0.3)
     ground = pymunk.Segment(space.static_body, (-1.0, -1.55), (1.0, -1.55), 0.0)
     space.add(body, circle, ground)
@@ -235,7 +239,7 @@ def layout_mismatches(offsets: dict[str, int]) -> list[str]:
     for name, shift, expected in (
             ("mass", 0, (body.mass, 1.0 / body.mass)), ("position", 0, body.position),
             ("velocity", 0, body.velocity), ("force", 0, body.force),
-            ("angle", 0, (body.angle, body.angular_velocity)),
+            ("angle", 0, (body.angle, body.angular_velocity)), ("torque", -8, (body.angular_velocity, body.torque)),
             ("transform", 0, rotation), ("transform", 16, (-rotation[1], rotation[0])),  # a, b; c, d
             ("transform", 32, body.position)):  # tx, ty: what cpBodyGetPosition reads
         _read_field(where, offsets[name] + shift, pair)
@@ -245,6 +249,7 @@ def layout_mismatches(offsets: dict[str, int]) -> list[str]:
     body.angle = 0.0
     body.angular_velocity = 0.0
     body.force = (0.0, 0.0)
+    body.torque = 0.0
     write_bodies(np.array([where], dtype=np.int64), np.array([[0.0, -1.5, 0.0, 0.0]]))
     if tuple(body.position) != (0.0, -1.5) or tuple(body.velocity) != (0.0, 0.0):
         mismatches.append(f"a written state read back as {tuple(body.position)}, {tuple(body.velocity)}")
