@@ -237,20 +237,75 @@ class BendingCell:
                            energy=self.energy(a, beta, 0.0, p_in, p_chambers))
 
 
-def settled_device(cell: BendingCell, cells: int, p_in: float, p_chambers) -> np.ndarray:
+def settled_device(cell: BendingCell, cells: int, p_in: float, p_chambers, *, masses=None, gravity=None,
+                   tip_load=None, base_pose=(0.0, 0.0, 0.0)) -> np.ndarray:
     """(cells + 1, 3) the disks' poses ``(x, y, theta)`` (m, rad) of a device of ``cells``
-    identical cells at rest under its pressures without gravity or load, its base disk at
-    the origin pointing up (``theta = 0``): every cell settles alone
-    (``BendingCell.settled_cell``), each disk turned by ``-beta`` from the one below and
-    its centre ``a`` along the mean frame's axis. A model-only shape (the paper's Fig. 14):
-    what gravity and a tip load add is the simulator's."""
+    identical cells at rest under its pressures, its base disk clamped at ``base_pose``
+    (``theta = 0``: pointing up, the axis along ``(-sin theta, cos theta)``).
+
+    Without ``gravity`` (m/s^2, a pair) and ``tip_load`` (N, a pair on the last disk)
+    every cell settles alone (``BendingCell.settled_cell``): each disk turned by ``-beta``
+    from the one below and its centre ``a`` along the mean frame's axis (the paper's Fig.
+    14). With them, the minimum over every cell's edge chords (each in ``[min_cell_length,
+    L0]``, no shear) of the cells' energies plus the potential of gravity on the disks'
+    ``masses`` (kg, one per disk above the base) and of the tip load, from that shape."""
     if isinstance(cells, bool) or not isinstance(cells, (int, np.integer)) or cells < 1:
         raise ValueError(f"cells must be an integer >= 1, got {cells!r}")
     settled = cell.settled_cell(p_in, p_chambers)
-    poses = np.zeros((cells + 1, 3))
-    for i in range(cells):
-        x, y, theta = poses[i]
-        mean = theta - settled.beta / 2
-        poses[i + 1] = (x - settled.a * math.sin(mean), y + settled.a * math.cos(mean), theta - settled.beta)
-    return poses
+    chords = np.tile([settled.near_chord, settled.far_chord], cells)
+    gravity = np.zeros(2) if gravity is None else np.asarray(gravity, dtype=float).reshape(2)
+    tip_load = np.zeros(2) if tip_load is None else np.asarray(tip_load, dtype=float).reshape(2)
+    masses = np.zeros(cells) if masses is None else np.broadcast_to(np.asarray(masses, dtype=float), (cells,))
+    # the external force on every disk above the base
+    forces = masses[:, None] * gravity
+    forces[-1] += tip_load
+    if not (np.all(np.isfinite(forces)) and np.all(np.isfinite(base_pose))):
+        raise ValueError(f"masses, gravity, tip_load and base_pose must be finite, got {masses!r}, {gravity!r}, "
+                         f"{tip_load!r}, {base_pose!r}")
+    if np.any(forces != 0):
+        R = cell.radius
+        scale = 1e3  # (J to mJ: a well-scaled objective for L-BFGS-B)
 
+        def objective(z: np.ndarray) -> tuple[float, np.ndarray]:
+            a, beta = _chords_to_cells(z, R)
+            poses = _chain(a, beta, base_pose)
+            energy, gradient = 0.0, np.zeros(2 * cells)
+            for j in range(cells):
+                u_a, u_beta, _ = cell.generalized_forces(a[j], beta[j], 0.0, p_in, p_chambers)
+                energy += cell.energy(a[j], beta[j], 0.0, p_in, p_chambers)
+                # the external potential -sum F_i . p_i: every disk above cell j moves with
+                # its gap along the cell's axis, and turns about the cell's two disks with its bend
+                mean = poses[j, 2] - beta[j] / 2
+                axis = np.array([-math.sin(mean), math.cos(mean)])
+                above = poses[j + 1:, :2]
+                u_a -= float(np.sum(forces[j:] @ axis))
+                turn = (above - poses[j, :2]) + (above - poses[j + 1, :2])
+                u_beta -= float(np.sum(forces[j:, 0] * turn[:, 1] - forces[j:, 1] * turn[:, 0])) / 2
+                # d/dnear = u_a / 2 - u_beta / (2 R cos), d/dfar = u_a / 2 + u_beta / (2 R cos)
+                turn_rate = u_beta / (2 * R * math.cos(beta[j] / 2))
+                gradient[2 * j:2 * j + 2] = (u_a / 2 - turn_rate, u_a / 2 + turn_rate)
+            energy -= float(np.sum(forces * poses[1:, :2]))
+            return scale * energy, scale * gradient
+
+        bounds = [(cell.min_cell_length, cell.membrane_length)] * (2 * cells)
+        result = minimize(objective, chords, jac=True, method="L-BFGS-B", bounds=bounds,
+                          options={"ftol": 1e-15, "gtol": 1e-12, "maxiter": 5000})
+        chords = result.x
+    return _chain(*_chords_to_cells(chords, cell.radius), base_pose)
+
+
+def _chords_to_cells(chords: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Every cell's gap and bend from its edge chords ``(near, far)`` in turn (s = 0)."""
+    near, far = chords[0::2], chords[1::2]
+    return (near + far) / 2, 2 * np.arcsin((far - near) / (4 * radius))
+
+
+def _chain(a: np.ndarray, beta: np.ndarray, base_pose) -> np.ndarray:
+    """(cells + 1, 3) the disks' poses from the cells' gaps and bends (no shear)."""
+    poses = np.zeros((len(a) + 1, 3))
+    poses[0] = base_pose
+    for i in range(len(a)):
+        x, y, theta = poses[i]
+        mean = theta - beta[i] / 2
+        poses[i + 1] = (x - a[i] * math.sin(mean), y + a[i] * math.cos(mean), theta - beta[i])
+    return poses

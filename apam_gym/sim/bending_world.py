@@ -29,7 +29,13 @@ with them).
 Substeps: ``substeps_per_step`` equal substeps, from a bound on the largest frequency over
 every state (``omega_bound``: the strips' largest axial stiffness at the largest pressure
 difference over the lightest disk, its bend over the disk's moment, the shear stiffness),
-at ``h omega = DEVICE_STABILITY``.
+at ``h omega = DEVICE_STABILITY``, and on the explicit damping's rate
+(``damping_rate_bound``, at ``h rate <= 1``).
+
+Damping: the defaults settle the device, 10 g on its tip under gravity, to 1 mm of its
+statics within 3 s in every state tried (the taut-bound rocking at +10 kPa inside is the
+slowest mode; at a bend damping of 2e-4 N m s it still rocked by 14 mm after 5 s, energy
+falling all along: a passive, lightly damped mode, not a numerical one).
 """
 
 from __future__ import annotations
@@ -95,7 +101,7 @@ class BendingDevice:
     base_angle: float = 0.0
     shear_stiffness: float = 2.0e4
     gap_damping: float = 0.5
-    bend_damping: float = 2.0e-4
+    bend_damping: float = 5.0e-3
     shear_damping: float = 0.5
     gravity: tuple[float, float] | None = (0.0, -9.81)
     time_step: float = 0.02
@@ -255,7 +261,8 @@ class BendingWorld:
         self._offsets = np.array([d.radius * np.cos(c + math.pi / 3 * nodes) for c in CHAMBER_ANGLES])
         self._weights = math.pi / 3 * weights
         self._area = apam.area
-        self._substeps = d.substeps or max(math.ceil(d.time_step * self.omega_bound() / DEVICE_STABILITY), 1)
+        self._substeps = d.substeps or max(math.ceil(d.time_step * self.omega_bound() / DEVICE_STABILITY),
+                                           math.ceil(d.time_step * self.damping_rate_bound()), 1)
         self._step_address = chipmunk.space_step_address()
         self._base_poses = np.tile([d.base[0], d.base[1], d.base_angle], (self.count, 1)).astype(float)
         self.pressures = np.zeros((self.count, 4))
@@ -382,6 +389,15 @@ class BendingWorld:
         mass = d.disk_mass
         moment = mass * d.radius**2 / 4
         return math.sqrt(2 * max(axial / mass, axial * d.radius**2 / moment, d.shear_stiffness / mass))
+
+    def damping_rate_bound(self) -> float:
+        """A bound (1/s) on the rate at which the cells' explicit damping acts on the
+        lightest disk, from both of its cells: the gap's and the shear's over its mass, the
+        bend's over its moment. Explicit damping is stable for ``h rate < 2``; the substeps
+        keep ``h rate <= 1``."""
+        d = self.device
+        moment = d.disk_mass * d.radius**2 / 4
+        return 2 * max(d.gap_damping / d.disk_mass, d.shear_damping / d.disk_mass, d.bend_damping / moment)
 
     def substeps_per_step(self) -> int:
         return self._substeps

@@ -203,3 +203,28 @@ def test_a_device_that_fails_is_held_at_its_last_finite_state_alone():
     assert np.abs(world.poses[1] - start[1]).max() < 1e-3  # near its start, finite, stepped
     world.reset(0)
     assert not world.failed[0]
+
+
+@pytest.mark.parametrize(("pressures", "tip_load"), [
+    ((-10e3, 0.0, 12e3, 12e3), (0.0, -0.2)),  # under vacuum, the opposite pair pressurised, pressed down
+    ((-30e3, 20e3, 0.0, 0.0), (0.0, 0.0)),  # deep vacuum, bent away from chamber 0
+    ((10e3, 20e3, 0.0, 0.0), (-0.15, 0.05)),  # inflated, bent toward chamber 0 against a side load
+])
+def test_the_settled_device_under_gravity_and_a_tip_load_is_the_models_statics(pressures, tip_load):
+    """With gravity, a 10 g tip mass and a tip load, the device at rest after 8 s bends
+    every cell as ``settled_device``'s minimum of the cells' energies and the external
+    potential (no shear) within 0.2 degrees (measured 1e-4 to 2.5e-3), and its tip lies
+    within 0.2 mm of the model's (measured 0.02 to 0.08: the cells' shear, microns each, is
+    the model's omission)."""
+    device = dataclasses.replace(DEVICE, tip_mass=0.01)
+    world = BendingWorld(device)
+    for _ in range(400):
+        world.step(pressures, tip_load)
+    masses = np.full(device.cells, device.disk_mass)
+    masses[-1] += device.tip_mass
+    expected = settled_device(device.cell, device.cells, pressures[0], pressures[1:], masses=masses,
+                              gravity=device.gravity, tip_load=tip_load)
+    simulated = world.poses[0]
+    bends = np.degrees(np.diff(simulated[:, 2]) - np.diff(expected[:, 2]))
+    assert np.abs(bends).max() < 0.2, bends
+    assert np.linalg.norm(simulated[-1, :2] - expected[-1, :2]) < 2e-4
