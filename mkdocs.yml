@@ -74,6 +74,7 @@ nav:
       - apam_gym/Triangle-v0: envs/triangle.md
       - apam_gym/Tripod-v0: envs/tripod.md
       - apam_gym/Tower-v0: envs/tower.md
+      - apam_gym/Bender-v0: envs/bender.md
       - The vector env: vector-env.md
       - stable-baselines3 and rl-zoo: sb3.md
   - Baselines and their comparison: controllers.md

@@ -42,6 +42,7 @@ import numpy as np
 from tqdm import tqdm
 
 import apam_gym  # noqa: F401  (registers the ids)
+from agents.bender_inverse import BenderInverseController
 from agents.inverse import InverseController
 from agents.ppo import MODELS, PPOPolicy
 from apam_gym.evaluate import (
@@ -87,12 +88,17 @@ def _shipped_ppo(env: gym.Env) -> PPOPolicy:
 
 
 CONTROLLERS = {"inverse": InverseController, "ppo": _shipped_ppo, "zero action": ZeroAction}
+# the bending device: its own inverse controller; only the nominal condition (the mismatch
+# conditions and the stiffness demonstration are the trusses')
+BENDER = "apam_gym/Bender-v0"
+BENDER_CONTROLLERS = {"inverse": BenderInverseController, "ppo": _shipped_ppo, "zero action": ZeroAction}
 
 
 def _controllers(env_id: str) -> dict:
     """The controllers for ``env_id``: PPO where a model for it is shipped."""
     shipped = (MODELS / env_id.split("/")[-1] / "model.zip").exists()
-    return {name: make for name, make in CONTROLLERS.items() if name != "ppo" or shipped}
+    controllers = BENDER_CONTROLLERS if env_id == BENDER else CONTROLLERS
+    return {name: make for name, make in controllers.items() if name != "ppo" or shipped}
 
 
 def true_model_evaluation(env_id: str, seeds: Sequence[int], conditions: Sequence[str],
@@ -126,15 +132,16 @@ def reach_markdown(nominal_model: Evaluation, true_model: Evaluation, distance: 
 
 def _trajectory(controller_name: str, env_id: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
     env = gym.make(env_id)
-    policy = CONTROLLERS[controller_name](env)
+    policy = _controllers(env_id)[controller_name](env)
     observation, info = env.reset(seed=seed)
-    apex, target, start, state = [info["apex_position"]], [info["target"]], True, None
+    key = "tip_position" if env_id == BENDER else "apex_position"
+    apex, target, start, state = [info[key]], [info["target"]], True, None
     while True:
         # the state goes back in: a rate policy's held command is its state (PPOPolicy)
         action, state = policy.predict(observation, state=state, episode_start=np.array([start]))
         start = False
         observation, _, terminated, truncated, info = env.step(action)
-        apex.append(info["apex_position"])
+        apex.append(info[key])
         target.append(info["target"])
         if terminated or truncated:
             return np.array(apex), np.array(target)
@@ -276,19 +283,23 @@ def _run(args: argparse.Namespace, env_ids: Sequence[str], seeds: Sequence[int],
     for env_id in env_ids:
         begin = len(printed.getvalue()) if printed is not None else 0
         results[env_id] = {}
+        bender = env_id == BENDER
+        id_conditions = [c for c in conditions if c == "nominal"] if bender else conditions
+        if bender and id_conditions != conditions:
+            status.say(f"{env_id}: the nominal condition only (the others are the trusses')")
         for name, make in _controllers(env_id).items():
-            with status.episodes(f"{name} on {env_id}", conditions, len(seeds)) as progress:
-                result = evaluate(make(gym.make(env_id)), env_id, seeds, conditions, progress=progress)
+            with status.episodes(f"{name} on {env_id}", id_conditions, len(seeds)) as progress:
+                result = evaluate(make(gym.make(env_id)), env_id, seeds, id_conditions, progress=progress)
             results[env_id][name] = result
             print(result.markdown(name), end="\n\n", flush=True)
-        mismatched = [c for c in conditions if c.startswith("mismatch")]
+        mismatched = [c for c in id_conditions if c.startswith("mismatch")]
         if mismatched and not args.no_true_model and "inverse" in results[env_id]:
             with status.episodes(f"inverse, true model, on {env_id}", mismatched, len(seeds)) as progress:
                 truth = true_model_evaluation(env_id, seeds, mismatched, progress=progress)
             print(truth.markdown("inverse, true model"), end="\n\n")
             print(f"Reach under mismatch on `{env_id}`:\n\n" + reach_markdown(results[env_id]["inverse"], truth),
                   end="\n\n", flush=True)
-        if not args.no_demonstration:
+        if not args.no_demonstration and not bender:
             print(f"The paper's stiffness demonstration on `{env_id}` (7.5 N, the command held):\n")
             for name, make in _controllers(env_id).items():
                 status.say(f"stiffness demonstration: {name} on {env_id} (a low and a high goal, then 7.5 N) ...")

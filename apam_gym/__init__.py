@@ -38,3 +38,8 @@ for _name, (_scene, _steps) in ENVIRONMENTS.items():
     if _id not in registry:  # importing twice (or reloading) must not register twice
         register(id=_id, entry_point="apam_gym.envs.apam_env:make_env", kwargs={"scene": _scene},
                  max_episode_steps=_steps, vector_entry_point="apam_gym.envs.apam_vector_env:make_vector_env")
+
+# the paper's soft bending device (its Fig. 14): one id, its own env and vector env
+if "apam_gym/Bender-v0" not in registry:
+    register(id="apam_gym/Bender-v0", entry_point="apam_gym.envs.bender_env:BenderEnv", max_episode_steps=200,
+             vector_entry_point="apam_gym.envs.bender_vector_env:BenderVectorEnv")

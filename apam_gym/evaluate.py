@@ -179,11 +179,21 @@ def _checked_action(action: Any, space: gym.spaces.Box) -> np.ndarray:
     return action
 
 
+def _pressure_limits(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
+    """The command ranges shaped as ``info["pressures"]``: a truss env's pneumatics' (n, 2),
+    the bending device's three commands'."""
+    pneumatics = getattr(env, "pneumatics", None)
+    if pneumatics is not None:
+        return pneumatics.lower, pneumatics.upper
+    return env.config.lower, env.config.upper
+
+
 def run_episode(policy: Policy, env: gym.Env, env_id: str, condition: str, seed: int) -> EpisodeRecord:
     """One seeded episode of ``policy`` on ``env`` (made for ``condition``)."""
     observation, info = env.reset(seed=seed)
-    pneumatics = env.unwrapped.pneumatics
-    span = pneumatics.upper - pneumatics.lower
+    lower, upper = _pressure_limits(env.unwrapped)
+    span = upper - lower
+    error_key = "apex_error" if "apex_error" in info else "tip_error"  # a truss's apex, the bender's tip
     state, start = None, True
     errors, at_limit, spent = [], [], 0.0
     failure = None
@@ -195,10 +205,10 @@ def run_episode(policy: Policy, env: gym.Env, env_id: str, condition: str, seed:
         action = _checked_action(action, env.action_space)
         start = False
         observation, _, terminated, truncated, info = env.step(action)
-        errors.append(info["apex_error"])
+        errors.append(info[error_key])
         pressures = info["pressures"]
-        at_limit.append(np.mean((pressures - pneumatics.lower <= LIMIT_FRACTION * span)
-                                | (pneumatics.upper - pressures <= LIMIT_FRACTION * span)))
+        at_limit.append(np.mean((pressures - lower <= LIMIT_FRACTION * span)
+                                | (upper - pressures <= LIMIT_FRACTION * span)))
         if info.get("numerical_failure"):
             failure = info.get("failure_reason", "numerical failure")
         if terminated or truncated:

@@ -5,6 +5,7 @@
   scene's nodes and APAMs) and ``ApamEnv``'s docstring, whose ``##`` sections are the
   environment's reference (action and observation spaces, rewards, starting state,
   episode end, arguments, version history).
+- ``envs/bender.md``: ``apam_gym/Bender-v0``'s, from ``BenderEnv``'s docstring likewise.
 - ``changelog.md``: the repository's ``CHANGELOG.md``.
 
 Nothing is written into docs/: the pages exist only in the build.
@@ -102,10 +103,48 @@ def env_page(name: str, scene_name: str) -> str:
     return "\n".join(lines)
 
 
+def bender_page() -> str:
+    """The Markdown of ``apam_gym/Bender-v0``'s page, from its registration, ``gym.make`` and
+    ``BenderEnv``'s docstring."""
+    import gymnasium as gym
+
+    import apam_gym  # noqa: F401  (registers the ids)
+    from apam_gym.envs.bender_env import BenderEnv
+
+    env_id = "apam_gym/Bender-v0"
+    spec = gym.spec(env_id)
+    env = gym.make(env_id)
+    try:
+        device, config = env.unwrapped.config.device, env.unwrapped.config
+        action_space, observation_space = env.action_space, env.observation_space
+    finally:
+        env.close()
+    duration = spec.max_episode_steps * device.time_step
+    lines = [
+        f"# {env_id}", "", "![the bending device](../frames/bender.png)", "",
+        "| | |", "|---|---|",
+        f"| Make | `gym.make(\"{env_id}\")`, `gym.make_vec(\"{env_id}\", num_envs=n)` |",
+        f"| Action space | `{action_space}`: `[p_in, p_near, p_opposite]` |",
+        f"| Observation space | `{observation_space}` |",
+        f"| Episode | {spec.max_episode_steps} steps of {device.time_step:g} s ({duration:g} s), truncated |",
+        f"| Device | {device.cells} cells, R {_mm(device.radius)}, L0 {_mm(device.membrane_length)} per cell, "
+        f"stack {_mm(device.min_cell_length)}; disks {1e3 * device.disk_mass:g} g, tip "
+        f"{1e3 * device.tip_mass:g} g more |",
+        f"| Gravity | {'off' if device.gravity is None else f'{device.gravity} m/s^2'} |",
+        f"| Substeps per step | {env.unwrapped.world.substeps_per_step()} (the device's bound) |",
+        f"| Default task | random reachable targets, random tip loads up to {config.task.load_random_max:g} N "
+        f"held {config.task.load_hold:g} s, success within {1e3 * config.task.success_distance:g} mm |",
+        f"| Entry points | `{spec.entry_point}`, vector `{spec.vector_entry_point}` |",
+        "", "(The table is computed from the registration and `gym.make` when the docs are built:",
+        "`docs/hooks.py`.)", "", inspect.getdoc(BenderEnv), ""]
+    return "\n".join(lines)
+
+
 def on_files(files, config):
     from apam_gym import ENVIRONMENTS
 
     for name, (scene_name, _steps) in ENVIRONMENTS.items():
         files.append(File.generated(config, f"envs/{scene_name}.md", content=env_page(name, scene_name)))
+    files.append(File.generated(config, "envs/bender.md", content=bender_page()))
     files.append(File.generated(config, "changelog.md", content=(ROOT / "CHANGELOG.md").read_text()))
     return files

@@ -50,9 +50,10 @@ from apam_gym.model.pneumatics import Pneumatics
 
 __all__ = ["FactoryVecEnv", "PressureRateCommand", "PressureRateVecEnv", "SB3VecEnv", "make_sb3_vec_env"]
 
-# per-truss info keys copied into SB3's per-env info dicts (every step's info has them;
-# SB3VecEnv.step_wait writes them in this order)
-_INFO_KEYS = ("is_success", "apex_error", "apex_stiffness", "numerical_failure")
+# per-env info keys copied into SB3's per-env info dicts, those an env's info has (a
+# truss's: all but the tip's error; the bending device's: the tip's error, no stiffness)
+_INFO_KEYS = ("is_success", "apex_error", "tip_error", "apex_stiffness", "numerical_failure")
+_TRUSS_KEYS = ("is_success", "apex_error", "apex_stiffness", "numerical_failure")
 
 
 def _float32(observation: np.ndarray | dict[str, np.ndarray]) -> np.ndarray | dict[str, np.ndarray]:
@@ -89,11 +90,17 @@ class SB3VecEnv(VecEnv):
         # per env, the info keys' entries as Python scalars: one tolist per key (indexing
         # numpy arrays env by env cost more than the rest of the adapter) and a dict display
         # per env (dict(zip(keys, values)) took 2.7x as long at 64 envs)
-        success, error, stiffness, failure = (info[key].tolist() for key in _INFO_KEYS)
-        infos: list[dict[str, Any]] = [
-            {"is_success": s, "apex_error": e, "apex_stiffness": k, "numerical_failure": f}
-            for s, e, k, f in zip(success, error, stiffness, failure, strict=True)]
-        if self.env.observation_mode == "goal":  # what compute_reward reads of a stored transition (HER)
+        keys = [key for key in _INFO_KEYS if key in info]
+        if keys == list(_TRUSS_KEYS):
+            success, error, stiffness, failure = (info[key].tolist() for key in keys)
+            infos: list[dict[str, Any]] = [
+                {"is_success": s, "apex_error": e, "apex_stiffness": k, "numerical_failure": f}
+                for s, e, k, f in zip(success, error, stiffness, failure, strict=True)]
+        else:
+            columns = [info[key].tolist() for key in keys]
+            infos = [dict(zip(keys, values, strict=True)) for values in zip(*columns, strict=True)]
+        # what compute_reward reads of a stored transition (HER)
+        if getattr(self.env, "observation_mode", "flat") == "goal":
             for entry, smoothness in zip(infos, info["reward_terms"]["smoothness"].tolist(), strict=True):
                 entry["reward_terms"] = {"smoothness": smoothness}
         if done.any():
@@ -102,7 +109,7 @@ class SB3VecEnv(VecEnv):
             for k in np.flatnonzero(done).tolist():
                 infos[k]["TimeLimit.truncated"] = bool(truncated[k] and not terminated[k])
                 infos[k]["terminal_observation"] = _float32(final[k])
-                for key in _INFO_KEYS:
+                for key in keys:
                     if key in final_info:
                         infos[k][key] = final_info[key][k].item()
         return _float32(observation), reward.astype(np.float32), done, infos

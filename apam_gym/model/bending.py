@@ -136,44 +136,49 @@ class BendingCell:
     # -- energy and forces -------------------------------------------------------------
     def energy(self, a: float, beta: float, s: float, p_in: float, p_chambers) -> float:
         """U (J) of the cell at (``a``, ``beta``, ``s``) under the inner pressure ``p_in``
-        and the three outer chamber pressures ``p_chambers`` (Pa; the module docstring)."""
-        excess = self._excess(p_in, p_chambers)
-        u = -p_in * self._apam.area * self.centreline(a, beta, s)
-        for k in range(3):
-            if excess[k] > 0:
-                d = self.chords(a, beta, s, self._offsets[k])
-                u -= excess[k] * float(np.dot(self._weights, self._apam.outer_volume(d))) / (2 * math.pi)
-        return float(u)
+        and the three outer chamber pressures ``p_chambers`` (Pa; the module docstring);
+        ``a``, ``beta``, ``s`` may be arrays of many cells (broadcast), U then one per cell."""
+        return _scalar_or_array(self._terms(a, beta, s, p_in, p_chambers, gradient=False)[0])
 
     def generalized_forces(self, a: float, beta: float, s: float, p_in: float, p_chambers
                            ) -> tuple[float, float, float]:
         """``(dU/da, dU/dbeta, dU/ds)``: the cell's tension (N, positive pulls the disks
         together), its moment (N m, positive bends it further toward chamber 0) and its
         shear force (N), exactly (the chords' derivatives times ``Apam``'s exact
-        dV_out/dl)."""
+        dV_out/dl); of many cells at once for arrays (as ``energy``)."""
+        _, force_a, moment, force_s = self._terms(a, beta, s, p_in, p_chambers, gradient=True)
+        return _scalar_or_array(force_a), _scalar_or_array(moment), _scalar_or_array(force_s)
+
+    def _terms(self, a, beta, s, p_in: float, p_chambers, gradient: bool) -> tuple[np.ndarray, ...]:
+        """U and (with ``gradient``) its three derivatives, of the cells broadcast from
+        ``a``, ``beta``, ``s``: the strips of every sector at once."""
         excess = self._excess(p_in, p_chambers)
+        a, beta, s = (np.asarray(v, dtype=float) for v in np.broadcast_arrays(a, beta, s))
         half = beta / 2
-        chord = math.hypot(a, s)
-        if abs(half) < 1e-4:  # l = chord g(beta), g = (beta/2) / sin(beta/2)
-            g, dg = 1.0 + half * half / 6, half / 6
-        else:
-            g = half / math.sin(half)
-            dg = (math.sin(half) - half * math.cos(half)) / (2 * math.sin(half) ** 2)
+        chord = np.hypot(a, s)
+        small = np.abs(half) < 1e-4  # l = chord g(beta), g = (beta/2) / sin(beta/2)
+        sin_half = np.sin(half)
+        safe = np.where(small, 1.0, sin_half)
+        g = np.where(small, 1.0 + half * half / 6, half / safe)
         pressure = -p_in * self._apam.area
-        unit_a, unit_s = (a / chord, s / chord) if chord > 0 else (1.0, 0.0)
-        force_a, moment, force_s = pressure * g * unit_a, pressure * chord * dg, pressure * g * unit_s
-        for k in range(3):
-            if excess[k] == 0:
-                continue
-            x = self._offsets[k]
-            along = a - 2 * x * math.sin(half)
-            d = np.sqrt(along * along + s * s)
-            slope = self._weights * self._apam.d_outer_volume(d) / np.maximum(d, 1e-300)
-            weight = -excess[k] / (2 * math.pi)
-            force_a += weight * float(np.dot(slope, along))
-            moment += weight * float(np.dot(slope, along * (-x * math.cos(half))))
-            force_s += weight * float(np.dot(slope, np.full_like(d, s)))
-        return float(force_a), float(moment), float(force_s)
+        energy = pressure * chord * g
+        x = self._offsets[excess > 0]  # (sectors, points): the pressurised sectors' strips
+        weight = -excess[excess > 0] / (2 * math.pi)
+        along = a[..., None, None] - 2 * x * sin_half[..., None, None]
+        d = np.sqrt(along * along + (s * s)[..., None, None])
+        volume = np.asarray(self._apam.outer_volume(d)).reshape(d.shape)
+        energy = energy + np.einsum("k,...kq,q->...", weight, volume, self._weights)
+        if not gradient:
+            return (energy,)
+        dg = np.where(small, half / 6, (sin_half - half * np.cos(half)) / (2 * safe**2))
+        unit_a = np.where(chord > 0, a / np.where(chord > 0, chord, 1.0), 1.0)
+        unit_s = np.where(chord > 0, s / np.where(chord > 0, chord, 1.0), 0.0)
+        slope = (np.asarray(self._apam.d_outer_volume(d)).reshape(d.shape) / np.maximum(d, 1e-300)
+                 * self._weights * weight[:, None])
+        force_a = pressure * g * unit_a + np.sum(slope * along, axis=(-2, -1))
+        moment = pressure * chord * dg + np.sum(slope * along * (-x * np.cos(half)[..., None, None]), axis=(-2, -1))
+        force_s = pressure * g * unit_s + np.sum(slope, axis=(-2, -1)) * s
+        return energy, force_a, moment, force_s
 
     def straight_moment(self, a: float, p_in: float, p_chambers) -> float:
         """The closed form of a straight cell's moment ``dU/dbeta`` at ``beta = s = 0`` (N m):
@@ -238,7 +243,7 @@ class BendingCell:
 
 
 def settled_device(cell: BendingCell, cells: int, p_in: float, p_chambers, *, masses=None, gravity=None,
-                   tip_load=None, base_pose=(0.0, 0.0, 0.0)) -> np.ndarray:
+                   tip_load=None, base_pose=(0.0, 0.0, 0.0), start: np.ndarray | None = None) -> np.ndarray:
     """(cells + 1, 3) the disks' poses ``(x, y, theta)`` (m, rad) of a device of ``cells``
     identical cells at rest under its pressures, its base disk clamped at ``base_pose``
     (``theta = 0``: pointing up, the axis along ``(-sin theta, cos theta)``).
@@ -248,11 +253,10 @@ def settled_device(cell: BendingCell, cells: int, p_in: float, p_chambers, *, ma
     from the one below and its centre ``a`` along the mean frame's axis (the paper's Fig.
     14). With them, the minimum over every cell's edge chords (each in ``[min_cell_length,
     L0]``, no shear) of the cells' energies plus the potential of gravity on the disks'
-    ``masses`` (kg, one per disk above the base) and of the tip load, from that shape."""
+    ``masses`` (kg, one per disk above the base) and of the tip load, from that shape (or
+    from ``start``, the poses of a nearby state: a solve warm-started from the last)."""
     if isinstance(cells, bool) or not isinstance(cells, (int, np.integer)) or cells < 1:
         raise ValueError(f"cells must be an integer >= 1, got {cells!r}")
-    settled = cell.settled_cell(p_in, p_chambers)
-    chords = np.tile([settled.near_chord, settled.far_chord], cells)
     gravity = np.zeros(2) if gravity is None else np.asarray(gravity, dtype=float).reshape(2)
     tip_load = np.zeros(2) if tip_load is None else np.asarray(tip_load, dtype=float).reshape(2)
     masses = np.zeros(cells) if masses is None else np.broadcast_to(np.asarray(masses, dtype=float), (cells,))
@@ -262,29 +266,40 @@ def settled_device(cell: BendingCell, cells: int, p_in: float, p_chambers, *, ma
     if not (np.all(np.isfinite(forces)) and np.all(np.isfinite(base_pose))):
         raise ValueError(f"masses, gravity, tip_load and base_pose must be finite, got {masses!r}, {gravity!r}, "
                          f"{tip_load!r}, {base_pose!r}")
-    if np.any(forces != 0):
+    loaded = bool(np.any(forces != 0))
+    if start is None or not loaded:
+        settled = cell.settled_cell(p_in, p_chambers)
+        chords = np.tile([settled.near_chord, settled.far_chord], cells)
+    else:
+        start = np.asarray(start, dtype=float)
+        beta = start[:-1, 2] - start[1:, 2]
+        mean = start[:-1, 2] - beta / 2
+        delta = start[1:, :2] - start[:-1, :2]
+        a = -delta[:, 0] * np.sin(mean) + delta[:, 1] * np.cos(mean)
+        offset = 2 * cell.radius * np.sin(beta / 2)
+        chords = np.clip(np.column_stack([a - offset, a + offset]).ravel(), cell.min_cell_length,
+                         cell.membrane_length)
+    if loaded:
         R = cell.radius
         scale = 1e3  # (J to mJ: a well-scaled objective for L-BFGS-B)
 
         def objective(z: np.ndarray) -> tuple[float, np.ndarray]:
             a, beta = _chords_to_cells(z, R)
             poses = _chain(a, beta, base_pose)
-            energy, gradient = 0.0, np.zeros(2 * cells)
-            for j in range(cells):
-                u_a, u_beta, _ = cell.generalized_forces(a[j], beta[j], 0.0, p_in, p_chambers)
-                energy += cell.energy(a[j], beta[j], 0.0, p_in, p_chambers)
-                # the external potential -sum F_i . p_i: every disk above cell j moves with
-                # its gap along the cell's axis, and turns about the cell's two disks with its bend
-                mean = poses[j, 2] - beta[j] / 2
-                axis = np.array([-math.sin(mean), math.cos(mean)])
-                above = poses[j + 1:, :2]
-                u_a -= float(np.sum(forces[j:] @ axis))
-                turn = (above - poses[j, :2]) + (above - poses[j + 1, :2])
-                u_beta -= float(np.sum(forces[j:, 0] * turn[:, 1] - forces[j:, 1] * turn[:, 0])) / 2
-                # d/dnear = u_a / 2 - u_beta / (2 R cos), d/dfar = u_a / 2 + u_beta / (2 R cos)
-                turn_rate = u_beta / (2 * R * math.cos(beta[j] / 2))
-                gradient[2 * j:2 * j + 2] = (u_a / 2 - turn_rate, u_a / 2 + turn_rate)
-            energy -= float(np.sum(forces * poses[1:, :2]))
+            energies, u_a, u_beta, _ = cell._terms(a, beta, 0.0, p_in, p_chambers, gradient=True)
+            # the external potential -sum F_i . p_i: every disk above cell j moves with its gap
+            # along the cell's axis, and turns about the cell's two disks with its bend
+            mean = poses[:-1, 2] - beta / 2
+            axes = np.column_stack([-np.sin(mean), np.cos(mean)])
+            above = np.cumsum((forces[::-1]), axis=0)[::-1]  # the force on every disk above cell j
+            moments = np.cumsum((_cross(poses[1:, :2], forces))[::-1])[::-1]  # sum over i > j of p_i x F_i
+            u_a = u_a - np.sum(above * axes, axis=1)
+            # sum_{i > j} F_i x ((p_i - p_j) + (p_i - p_{j+1})) / 2, with x the plane's cross product
+            u_beta = u_beta + (moments - (_cross(poses[:-1, :2], above) + _cross(poses[1:, :2], above)) / 2)
+            # d/dnear = u_a / 2 - u_beta / (2 R cos), d/dfar = u_a / 2 + u_beta / (2 R cos)
+            turn_rate = u_beta / (2 * R * np.cos(beta / 2))
+            gradient = np.column_stack([u_a / 2 - turn_rate, u_a / 2 + turn_rate]).ravel()
+            energy = float(np.sum(energies)) - float(np.sum(forces * poses[1:, :2]))
             return scale * energy, scale * gradient
 
         bounds = [(cell.min_cell_length, cell.membrane_length)] * (2 * cells)
@@ -292,6 +307,15 @@ def settled_device(cell: BendingCell, cells: int, p_in: float, p_chambers, *, ma
                           options={"ftol": 1e-15, "gtol": 1e-12, "maxiter": 5000})
         chords = result.x
     return _chain(*_chords_to_cells(chords, cell.radius), base_pose)
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The plane's cross product ``u_x v_y - u_y v_x`` of rows of vectors."""
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+def _scalar_or_array(value: np.ndarray) -> np.ndarray | float:
+    return float(value) if np.ndim(value) == 0 else value
 
 
 def _chords_to_cells(chords: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:

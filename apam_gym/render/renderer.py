@@ -25,7 +25,7 @@ from apam_gym.render.geometry import membrane_outline, reach_box
 from apam_gym.scene import ActuatorSpec, Scene
 from apam_gym.sim.truss_world import TrussWorld
 
-__all__ = ["FRAME_SIZE", "TrussRenderer", "pressure_colour", "write_scene_frames"]
+__all__ = ["FRAME_SIZE", "TrussRenderer", "draw_arrow", "draw_cross", "pressure_colour", "write_scene_frames"]
 
 FRAME_SIZE = (640, 480)
 """Width and height of every frame (px); divisible by 16, as video encoders want."""
@@ -256,7 +256,7 @@ class TrussRenderer:
         direction = np.array([load[0], -load[1]]) / force  # pixel y points down
         tip = tip - 7 * direction  # stop at the node's rim
         tail = tip - LOAD_PIXELS_PER_NEWTON * force * direction
-        _arrow(self.surface, LOAD, tail, tip, 3)
+        draw_arrow(self.surface, LOAD, tail, tip, 3)
         label = self.font.render(f"{force:.1f} N", True, LOAD)
         side = np.array([-direction[1], direction[0]])
         middle = (tail + tip) / 2
@@ -326,10 +326,10 @@ class TrussRenderer:
         for row, key in enumerate(keys):
             y = box.top + 18 * row
             if key == "target":
-                _cross(surface, TARGET, (x + 8, y))
+                draw_cross(surface, TARGET, (x + 8, y))
                 text = "target"
             elif key == "load":
-                _arrow(surface, LOAD, np.array([x - 2.0, y]), np.array([x + 18.0, y]), 3)
+                draw_arrow(surface, LOAD, np.array([x - 2.0, y]), np.array([x + 18.0, y]), 3)
                 text = "load, length ~ force"
             elif key == "rigid bar":
                 pygame.draw.line(surface, INK, (x - 1, y), (x + 17, y), 9)
@@ -388,7 +388,7 @@ def _blit_on_patch(surface: pygame.Surface, label: pygame.Surface, box: pygame.R
     surface.blit(label, box)
 
 
-def _arrow(surface: pygame.Surface, colour, tail: np.ndarray, tip: np.ndarray, width: int) -> None:
+def draw_arrow(surface: pygame.Surface, colour, tail: np.ndarray, tip: np.ndarray, width: int) -> None:
     direction = tip - tail
     size = float(np.hypot(*direction))
     if size == 0:
@@ -401,7 +401,7 @@ def _arrow(surface: pygame.Surface, colour, tail: np.ndarray, tip: np.ndarray, w
                                           tip - head * direction - 0.45 * head * side])
 
 
-def _cross(surface: pygame.Surface, colour, centre: tuple[float, float]) -> None:
+def draw_cross(surface: pygame.Surface, colour, centre: tuple[float, float]) -> None:
     x, y = centre
     pygame.draw.circle(surface, colour, (x, y), 6, 2)
     pygame.draw.line(surface, colour, (x - 10, y), (x + 10, y), 2)
@@ -409,7 +409,8 @@ def _cross(surface: pygame.Surface, colour, centre: tuple[float, float]) -> None
 
 
 def write_scene_frames(directory: str | Path, steps: int = 30, seed: int = 0) -> list[Path]:
-    """One PNG per registered scene, ``directory/<scene>.png``, after a short seeded episode.
+    """One PNG per registered scene, ``directory/<scene>.png``, after a short seeded episode,
+    and one of the bending device, ``directory/bender.png``.
 
     Every APAM is commanded the pressures whose rest length is its start length at a
     member stiffness of HOLD_STIFFNESS (``Apam.pressures_for``), under a constant 1 N, -3 N
@@ -437,6 +438,17 @@ def write_scene_frames(directory: str | Path, steps: int = 30, seed: int = 0) ->
         path = directory / f"{name}.png"
         pygame.image.save(pygame.surfarray.make_surface(np.transpose(frame, (1, 0, 2))), path)
         written.append(path)
+    # the bending device: bent under vacuum, one side pressurised, against a target
+    env = gym.make("apam_gym/Bender-v0", render_mode="rgb_array", load="constant", load_force=(0.0, -0.03))
+    env.reset(seed=seed)
+    action = env.unwrapped.config.actions_from_commands(np.array([-12e3, 0.0, 15e3]))
+    for _ in range(3 * steps):
+        env.step(action)
+    frame = env.render()
+    env.close()
+    path = directory / "bender.png"
+    pygame.image.save(pygame.surfarray.make_surface(np.transpose(frame, (1, 0, 2))), path)
+    written.append(path)
     return written
 
 

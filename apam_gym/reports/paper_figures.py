@@ -55,7 +55,8 @@ from apam_gym.reports.paper import (
 )
 
 __all__ = ["FIG3_CELL_LENGTHS", "FIG6_CONTOUR_LENGTHS", "FIG14_CASES", "main", "plot_fig3", "plot_fig5", "plot_fig6",
-           "plot_fig7", "plot_fig10", "plot_fig11", "plot_fig12", "plot_fig14", "summary_table", "write_figures"]
+           "plot_fig7", "plot_fig10", "plot_fig11", "plot_fig12", "plot_fig14", "plot_fig14_frames", "summary_table",
+           "write_figures"]
 
 _CM, _KPA, _N_PER_CM = 1e2, 1e-3, 1e-2
 _MATERIAL_COLOURS = ("tab:orange", "tab:green")
@@ -477,6 +478,32 @@ def plot_fig14(cell: BendingCell, path: Path, cells: int = FIG14_CELLS) -> Path:
     return _save(figure, path)
 
 
+def plot_fig14_frames(cell: BendingCell, path: Path, cells: int = FIG14_CELLS) -> Path:
+    """Fig. 14 simulated: the device of ``plot_fig14`` in the simulator
+    (``sim.bending_world``, without gravity), driven from straight to each configuration
+    and left 6 s to settle, drawn as the env draws it (``render.bender_frames``)."""
+    import dataclasses
+
+    from apam_gym.render.bender_frames import device_frame
+    from apam_gym.sim.bending_world import BendingDevice, BendingWorld
+
+    plt = _pyplot()
+    device = BendingDevice(cells=cells, radius=cell.radius, membrane_length=cell.membrane_length,
+                           min_cell_length=cell.min_cell_length, gravity=None)
+    figure, axes = plt.subplots(1, 2, figsize=(7.0, 3.6))
+    titles = ("(a) inflated: toward the chamber", "(b) under vacuum: away from it")
+    for axis, (p_in, p_chamber), title in zip(axes, FIG14_CASES, titles, strict=True):
+        world = BendingWorld(dataclasses.replace(device))
+        for _ in range(300):
+            world.step([p_in, *planar_chambers(p_chamber, 0.0)])
+        poses = world.poses[0]
+        frame = device_frame(device, poses, None, (p_in, p_chamber, 0.0))
+        axis.imshow(frame[150:])
+        axis.set_axis_off()
+        axis.set_title(f"{title}: {np.degrees(-poses[-1, 2]):+.1f} deg", fontsize=8)
+    return _save(figure, path)
+
+
 def write_figures(out: str | Path, *, min_cell_length: float | None = None) -> list[Path]:
     """Write fig03_membrane.png ... fig14_bending.png into ``out`` (created if needed); returns
     their paths."""
@@ -508,6 +535,8 @@ def write_figures(out: str | Path, *, min_cell_length: float | None = None) -> l
         plot_fig12(actuator, nylon, stack, out / "fig12_strain.png"),
         plot_fig14(BendingCell(radius=cell.radius, membrane_length=cell.membrane_length, min_cell_length=stack),
                    out / "fig14_bending.png"),
+        plot_fig14_frames(BendingCell(radius=cell.radius, membrane_length=cell.membrane_length,
+                                      min_cell_length=stack), out / "fig14_frames.png"),
     ]
 
 

@@ -70,7 +70,6 @@ __all__ = ["DEVICE_STABILITY", "BendingDevice", "BendingWorld", "bending_substep
 
 # h omega of the device's substeps (the leapfrog is stable below 2; omega bounds every state)
 DEVICE_STABILITY = 1.5
-_QUADRATURE_POINTS = 24  # per chamber sector (model.bending's: 1e-15 relative)
 _SOLVER_ITERATIONS = 20
 # A disk's face (its segment shape's radius) as a fraction of half the disk stack: the edge
 # joints hold the stack at both edges (a segment pair nearly parallel gives pymunk one
@@ -89,7 +88,8 @@ class BendingDevice:
     (N s/m), bend (N m s) and shear (N s/m) rates; ``gravity`` (m/s^2, or None);
     ``time_step`` (s) and ``substeps`` per step (0: ``substeps_per_step``'s bound); the
     pressure limits (Pa) the frequency bound covers: inner in ``[inner_min,
-    inner_max]``, outer chambers in ``[0, outer_max]``."""
+    inner_max]``, outer chambers in ``[0, outer_max]``; ``quadrature_points`` strips per
+    chamber sector."""
 
     cells: int = 6
     radius: float = 0.0254
@@ -109,6 +109,10 @@ class BendingDevice:
     inner_min: float = VACUUM_PA
     inner_max: float = 20_000.0
     outer_max: float = 20_000.0
+    # Gauss-Legendre strips per chamber sector: 8 give every wrench within 2.6e-4 of 24's
+    # (model.bending's, 1e-15 of exact) on random bent and sheared devices, at half the
+    # step's cost (the strips were two thirds of it); the settled tip moved by 0.4 um
+    quadrature_points: int = 8
 
     def __post_init__(self) -> None:
         if isinstance(self.cells, bool) or not isinstance(self.cells, int) or not 1 <= self.cells <= 64:
@@ -123,6 +127,9 @@ class BendingDevice:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if isinstance(self.substeps, bool) or not isinstance(self.substeps, int) or not 0 <= self.substeps <= 100_000:
             raise ValueError(f"substeps must be an integer in [0, 100000] (0 = the bound's), got {self.substeps!r}")
+        if isinstance(self.quadrature_points, bool) or not isinstance(self.quadrature_points, int) or not (
+                2 <= self.quadrature_points <= 64):
+            raise ValueError(f"quadrature_points must be an integer in [2, 64], got {self.quadrature_points!r}")
         _ = self.cell  # (checks the geometry: BendingCell's errors name the field)
 
     @property
@@ -257,7 +264,7 @@ class BendingWorld:
         model = member_model(apam)
         self._tables = (np.array([model.kernel_scalars], dtype=float), np.array([model.kernel_values]),
                         np.array([model.kernel_tangents]))
-        nodes, weights = np.polynomial.legendre.leggauss(_QUADRATURE_POINTS)
+        nodes, weights = np.polynomial.legendre.leggauss(d.quadrature_points)
         self._offsets = np.array([d.radius * np.cos(c + math.pi / 3 * nodes) for c in CHAMBER_ANGLES])
         self._weights = math.pi / 3 * weights
         self._area = apam.area

@@ -36,11 +36,13 @@ def _random_poses(rng, cells: int) -> np.ndarray:
 
 @pytest.mark.parametrize("pressures", [(5e3, 15e3, 0.0, 0.0), (-10e3, 0.0, 12e3, 3e3), (-30e3, 5e3, 5e3, 5e3)])
 def test_compiled_wrenches_are_the_models_gradient(pressures):
-    """Without damping (at any velocities), every disk's compiled wrench is ``BendingCell.disk_wrenches``
+    """Without damping (at any velocities), at the model's 24 strips a sector, every disk's
+    compiled wrench is ``BendingCell.disk_wrenches``
     (the exact dV_out/dl) of its two cells plus the shear stiffness's: to 1e-12 of the
     largest (measured 5e-15: inside the stroke MemberModel's slopes are exact), on random
     bent and sheared devices."""
-    world = BendingWorld(dataclasses.replace(DEVICE, gap_damping=0.0, bend_damping=0.0, shear_damping=0.0))
+    world = BendingWorld(dataclasses.replace(DEVICE, gap_damping=0.0, bend_damping=0.0, shear_damping=0.0,
+                                             quadrature_points=24))
     rng = np.random.default_rng(3)
     for _ in range(5):
         poses = _random_poses(rng, DEVICE.cells)
@@ -60,6 +62,21 @@ def test_compiled_wrenches_are_the_models_gradient(pressures):
             expected[i + 1] += upper + np.array([force[0], force[1], turning])
         scale = np.abs(expected).max(axis=0)
         assert np.all(np.abs(compiled - expected) <= 1e-12 * scale), (compiled - expected) / scale
+
+
+def test_the_simulators_eight_strips_a_sector_are_within_3e_4_of_the_models_24():
+    """The default quadrature (8 Gauss points a chamber sector) against 24 on random bent
+    and sheared devices at pressures inflated, under vacuum and mixed: every wrench within
+    1e-3 of the largest (measured 2.6e-4)."""
+    plain = dataclasses.replace(DEVICE, gap_damping=0.0, bend_damping=0.0, shear_damping=0.0)
+    fine, coarse = BendingWorld(dataclasses.replace(plain, quadrature_points=24)), BendingWorld(plain)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        poses = _random_poses(rng, DEVICE.cells)
+        for pressures in ((5e3, 15e3, 0, 0), (-10e3, 0, 12e3, 3e3), (-30e3, 5e3, 5e3, 5e3), (2e3, 20e3, 20e3, 0)):
+            exact = fine.wrenches(poses, poses * 0, pressures)
+            error = np.abs(coarse.wrenches(poses, poses * 0, pressures) - exact)
+            assert np.all(error <= 1e-3 * np.abs(exact).max(axis=0))
 
 
 def test_damping_dissipates_and_ignores_rigid_motion():
@@ -85,11 +102,11 @@ def test_damping_dissipates_and_ignores_rigid_motion():
 
 @pytest.mark.parametrize("p_in", [5e3, -5e3])
 def test_the_settled_device_is_the_models_statics(p_in):
-    """Without gravity, one outer chamber at 15 kPa, the device at rest after 8 s (100
-    substeps a step) bends every cell by ``BendingCell.settled_cell``'s angle within 0.2
-    degrees (the issue's bound; measured 0.005): +5.6 degrees a cell with the inner chamber
-    inflated, -18.4 under vacuum (Fig. 14's reversal)."""
-    device = BendingDevice(gravity=None, substeps=100, bend_damping=1e-3)
+    """Without gravity, one outer chamber at 15 kPa, the device at rest after 8 s bends
+    every cell by ``BendingCell.settled_cell``'s angle within 0.2 degrees (the issue's
+    bound; measured 0.005): +5.6 degrees a cell with the inner chamber inflated, -18.4
+    under vacuum (Fig. 14's reversal)."""
+    device = BendingDevice(gravity=None)
     world = BendingWorld(device)
     chambers = planar_chambers(15e3, 0.0)
     for _ in range(400):
@@ -141,6 +158,7 @@ def test_no_cell_inverts_from_inflated_to_full_vacuum():
     ("disk_mass", -1.0, "disk_mass must be a finite number > 0"),
     ("gap_damping", float("nan"), "gap_damping must be a finite number >= 0"),
     ("substeps", 2.5, "substeps must be an integer in \\[0, 100000\\]"),
+    ("quadrature_points", 1, "quadrature_points must be an integer in \\[2, 64\\]"),
     ("min_cell_length", 0.03, "min_cell_length must be in"),
 ])
 def test_bad_device_fields_are_named(field, value, message):

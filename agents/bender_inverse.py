@@ -1,0 +1,109 @@
+"""A model-based inverse controller for the bending device: ``BenderInverseController(env)``.
+
+It knows what the env's config says (the device, the pneumatic limits, the observation
+layout) and reads the rest from the observation: never the simulator's state or
+``info``. Whenever the target or the tip load it observes changes, it solves the model's
+statics for the commands that hold the tip there: the device at rest under gravity and
+that load (``apam_gym.model.bending.settled_device``), its tip on the target, over the
+inner command and one outer side's (chamber 0, or chambers 1 and 2; the other vented),
+as the paper's Fig. 14 drives the device; with ``angle_goal`` over all three commands
+for the tip's position and angle. Of the two sides' solutions (scipy's bounded least
+squares from a few starts each) it keeps the one whose tip lies nearest the target. The
+commands are then held; the chambers reach them in a few time constants.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from scipy.optimize import least_squares
+
+from apam_gym.envs.bender_env import LOAD_SCALE, POSITION_SCALE
+
+__all__ = ["BenderInverseController"]
+
+# the solves' starts: inner command (Pa) and the pressurised side's (fraction of its
+# range); an inner command below about -45 kPa collapses the device (a flat residual)
+_STARTS = ((-20e3, 0.5), (-5e3, 0.5), (5e3, 0.8))
+_PRESSURE_SCALE = 1e4  # Pa: the least squares' unknowns in tens of kPa
+
+
+class BenderInverseController:
+    """``predict(observation)`` as stable-baselines3's policies, for ``apam_gym/Bender-v0``."""
+
+    def __init__(self, env: gym.Env) -> None:
+        unwrapped = env.unwrapped
+        self.config = config = unwrapped.config
+        self.task = config.new_task()  # (the model's statics: no world)
+        self.tip_start = config.tip_start
+        self.lower, self.upper = config.lower, config.upper
+        self._key: tuple | None = None
+        self._action = np.zeros(3)
+        self.residual = 0.0  # m: the last solve's tip distance from the target, in the model
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        observation = np.asarray(observation, dtype=float)
+        if observation.ndim == 2:
+            actions = [self.predict(row)[0] for row in observation]
+            return np.array(actions), state
+        tip = self.tip_start + observation[0:2] * POSITION_SCALE
+        target = tip + observation[4:6] * POSITION_SCALE
+        load = observation[-2:] * LOAD_SCALE if self.config.task.load != "none" else np.zeros(2)
+        target_angle = None
+        if self.config.task.angle_goal:
+            target_angle = observation[6] + observation[7]
+        key = (*np.round(target, 9), *np.round(load, 9), None if target_angle is None else round(target_angle, 9))
+        if key != self._key:
+            self._key = key
+            commands = self.commands_for(target, load, target_angle)
+            self._action = self.config.actions_from_commands(commands)
+        return self._action.astype(np.float32), state
+
+    def commands_for(self, target: np.ndarray, load: np.ndarray, target_angle: float | None = None) -> np.ndarray:
+        """The commands ``(p_in, p_near, p_opposite)`` (Pa) whose settled tip under gravity
+        and ``load`` lies on ``target`` (and at ``target_angle``, rad, if given)."""
+        best, best_cost = None, np.inf
+        sides = ((1, 2),) if target_angle is not None else ((1,), (2,))
+        for side in sides:
+            free = [0, *side]
+            for start in _STARTS:
+                guess = self.lower.copy()
+                guess[0] = np.clip(start[0], self.lower[0], self.upper[0])
+                for k in side:
+                    guess[k] = self.lower[k] + start[1] * (self.upper[k] - self.lower[k])
+                residual = self._residual(free, target, load, target_angle)
+                result = least_squares(residual, guess[free] / _PRESSURE_SCALE,
+                                       bounds=(self.lower[free] / _PRESSURE_SCALE, self.upper[free] / _PRESSURE_SCALE),
+                                       diff_step=1e-4, xtol=1e-10, ftol=1e-12, gtol=1e-12, max_nfev=60)
+                if result.cost < best_cost:
+                    best_cost = result.cost
+                    best = np.zeros(3)
+                    best[free] = result.x * _PRESSURE_SCALE
+                if best_cost < 1e-12:  # (within a micron: no other start will do better)
+                    break
+            if best_cost < 1e-12:
+                break
+        self.residual = float(np.sqrt(2 * best_cost))
+        return best
+
+    def _residual(self, free: list[int], target: np.ndarray, load: np.ndarray, target_angle: float | None):
+        """The tip's error (m; the angle's at 1 deg ~ 0.17 mm) as a function of the ``free``
+        commands (tens of kPa), the others vented: one least-squares run's. Each statics
+        solve of a run starts from the run's last (a fifth of a cold one); each run starts
+        cold, on the cells' own shapes (a device under gravity can rest in more than one
+        shape: a history across runs and solves led the least squares astray)."""
+        commands, last = np.zeros(3), [None]
+
+        def residual(u: np.ndarray) -> np.ndarray:
+            commands[free] = u * _PRESSURE_SCALE
+            last[0] = poses = self.task.settled_poses(commands, load, start=last[0])
+            x, y, theta = poses[-1]
+            error = [x - target[0], y - target[1]]
+            if target_angle is not None:
+                error.append((theta - target_angle) * 0.01)
+            return np.array(error)
+
+        return residual
