@@ -24,8 +24,10 @@ stdout gets the tables only; stderr says what runs (the numba kernels' warm-up, 
 on the first run after an install or an edit, about a minute; then each controller and
 condition, with a progress bar over its episodes) and where the plots went (``--quiet``:
 nothing). ``--docs [PAGE]`` writes the tables, as printed, into ``docs/controllers.md`` (or
-PAGE) too: ``apam_gym/Tripod-v0``'s into its block ``compare:tripod``, every other id's into
-``compare`` (``apam_gym.reports.docs_tables``).
+PAGE) too: ``apam_gym/Tripod-v0``'s into its block ``compare:tripod``, ``apam_gym/Bender-v0``'s
+into ``compare:bender`` (the nominal condition only: the mismatch conditions and the
+stiffness demonstration are the trusses'), every other id's into ``compare``
+(``apam_gym.reports.docs_tables``).
 """
 
 from __future__ import annotations
@@ -64,7 +66,7 @@ PLOTS = "runs/compare_"
 # `--docs`: the page, and its block for an id's tables (the tripod's own, every other id's
 # in `compare`, in the order run).
 DOCS_PAGE = "docs/controllers.md"
-DOCS_BLOCKS = {"apam_gym/Tripod-v0": "compare:tripod"}
+DOCS_BLOCKS = {"apam_gym/Tripod-v0": "compare:tripod", "apam_gym/Bender-v0": "compare:bender"}
 
 
 def docs_block(env_id: str) -> str:

@@ -40,6 +40,7 @@ COMPILED_DEPENDENCIES: dict[str, tuple[str, ...]] = {
     "sim.substep_loop": ("sim.chipmunk.layout", "sim.joint_table", "sim.substep_kernels"),
     "envs.observation": ("model.pneumatics",),
     "reports.speed": ("sim.chipmunk.layout", "sim.substep_kernels"),
+    "sim.bending_world": ("sim.chipmunk.layout", "sim.substep_kernels"),
 }
 _STAMP_SUFFIX = ".dependencies"  # a module's stamp: the digest of its dependencies' sources
 

@@ -409,16 +409,18 @@ def test_ppo_policy_applies_the_models_command_layer():
 @pytest.mark.slow
 def test_bender_inverse_controller_holds_the_tip_in_95_percent_of_nominal_episodes():
     """The issue's figure for apam_gym/Bender-v0: the model-based inverse controller ends
-    within 2 mm of the target in >= 95 % of 20 seeded nominal episodes of the default task
-    (random reachable targets, random tip loads up to 0.05 N held 1 s, gravity; measured
-    20 of 20, final errors 0.001 to 0.3 mm), without a numerical failure."""
+    within 2 mm of the target in >= 95 % of seeded nominal episodes of the default task
+    (random reachable targets, random tip loads up to 0.05 N held 1 s, gravity): here all
+    of 10 (a minute; ``python -m agents.compare --env apam_gym/Bender-v0`` runs 20, seeds 0
+    to 19, and met 20; seeds 100 to 119 met 20 with final errors 0.001 to 0.3 mm), without
+    a numerical failure."""
     from agents.bender_inverse import BenderInverseController
 
     controller = BenderInverseController(gym.make("apam_gym/Bender-v0"))
-    result = evaluate(controller, "apam_gym/Bender-v0", seeds=range(100, 120))
+    result = evaluate(controller, "apam_gym/Bender-v0", seeds=range(100, 110))
     assert all(record.failure is None for record in result.records)
     within = [record.final_error <= 2e-3 for record in result.records]
-    assert sum(within) >= 19, [round(1e3 * record.final_error, 3) for record in result.records]
+    assert all(within), [round(1e3 * record.final_error, 3) for record in result.records]
     assert all(record.success == ok for record, ok in zip(result.records, within, strict=True))
 
 

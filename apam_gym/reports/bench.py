@@ -574,8 +574,11 @@ def _run(args: argparse.Namespace) -> None:
     if args.command == "speed":
         from apam_gym import ENVIRONMENTS
         from apam_gym.reports.speed import (
+            BENDER_SIZES,
             BREAKDOWN_SIZES,
             VECTOR_SIZES,
+            bender_row,
+            format_bender_table,
             format_breakdown_table,
             format_single_env_table,
             format_vector_env_table,
@@ -587,6 +590,8 @@ def _run(args: argparse.Namespace) -> None:
         )
 
         ids = [f"apam_gym/{name}-v0" for name in ENVIRONMENTS]
+        print(format_bender_table([bender_row(size, max(args.steps // 50, 5), args.repeats)
+                                   for size in BENDER_SIZES]), end="\n\n", flush=True)
         print(format_single_env_table([single_env_row(i, args.steps, args.repeats) for i in ids]),
               end="\n\n", flush=True)
         vector_rows = []

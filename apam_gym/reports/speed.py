@@ -527,6 +527,67 @@ def rigid_space_steps_per_second(world, steps: int, repeats: int) -> float:
     return _rate(run, steps, repeats) * world.num_trusses
 
 
+# -- the bending device ------------------------------------------------------------------
+
+BENDER_SIZES = (1, 16, 64)
+
+
+@dataclass(frozen=True)
+class BenderRow:
+    """Throughput of ``apam_gym/Bender-v0`` at one batch size (1: ``gym.make``)."""
+
+    devices: int
+    steps_per_second: float  # env steps (devices x vector steps) per second
+    substeps: int
+    floor_steps_per_second: float  # the devices' spaces stepped alone, at the same substeps
+
+    @property
+    def microseconds_per_device_substep(self) -> float:
+        return 1e6 / (self.steps_per_second * self.substeps)
+
+
+def bender_row(devices: int, steps: int = 20, repeats: int = 3, seed: int = 0) -> BenderRow:
+    """Env steps per second of the bending device with random actions (``gym.make`` for one
+    device, ``gym.make_vec`` for more), and its floor: every device's space stepped by
+    ``cpSpaceStep`` from compiled code without the cells' forces (at rest, straight)."""
+    env_id = "apam_gym/Bender-v0"
+    env = gym.make(env_id) if devices == 1 else gym.make_vec(env_id, num_envs=devices)
+    actions = _action_pool(env.action_space, seed)
+    env.reset(seed=seed)
+
+    def run(count: int) -> None:
+        for _ in range(count):
+            env.step(next(actions))
+
+    run(2)
+    rate = _rate(run, steps, repeats) * devices
+    world = env.unwrapped.world if devices == 1 else env.rows.world
+    substeps = world.substeps_per_step()
+    bare = type(world)(world.device, devices)
+    h = world.device.time_step / substeps
+    step_address = chipmunk.space_step_address()
+    addresses = [chipmunk.address(space._space) for space in bare.spaces]
+
+    def floor(count: int) -> None:
+        for _ in range(count):
+            for address in addresses:
+                _space_steps(step_address, address, substeps, h)
+
+    floor(1)
+    return BenderRow(devices, rate, substeps, _rate(floor, steps, repeats) * devices)
+
+
+def format_bender_table(rows: Sequence[BenderRow]) -> str:
+    lines = ["| `apam_gym/Bender-v0` | env steps/s | substeps | us per device-substep | floor steps/s "
+             "| env / floor |", "|---|---:|---:|---:|---:|---:|"]
+    for row in rows:
+        label = "`gym.make`" if row.devices == 1 else f"`make_vec`, {row.devices} devices"
+        lines.append(f"| {label} | {row.steps_per_second:,.0f} | {row.substeps} | "
+                     f"{row.microseconds_per_device_substep:.2f} | {row.floor_steps_per_second:,.0f} | "
+                     f"{row.floor_steps_per_second / row.steps_per_second:.1f}x |")
+    return "\n".join(lines)
+
+
 def vector_step_breakdown(env_id: str, num_envs: int = 64, steps: int = 200, seed: int = 0) -> StepBreakdown:
     """``StepBreakdown`` of ``steps`` adapter steps of random actions after a warm-up: the
     substep loop and the statics timed around their calls in the step, the member forces
