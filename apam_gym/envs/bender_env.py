@@ -167,21 +167,20 @@ class BenderRows:
         """Row ``n``'s chamber pressures ``(p_in, p_near, p_opposite)`` (Pa)."""
         return self.pressures[n].ravel()[[0, 1, 3]]
 
-    def step(self, actions: np.ndarray, rows: np.ndarray | None = None) -> None:
-        """One env step of every row (of ``rows``, if given; the others hold) at
-        ``actions`` (count, 3) in [-1, 1] (clipped; NaN raises)."""
+    def step(self, actions: np.ndarray) -> None:
+        """One env step of every row at ``actions`` (count, 3) in [-1, 1] (clipped; NaN
+        raises): the chambers relax toward their commands over the step (first order,
+        ``Pneumatics.step``), then the devices move under the pressures reached and the
+        step's tip loads."""
         config = self.config
         actions = np.asarray(actions, dtype=float).reshape(self.count, 3)
-        four = actions[:, [0, 1, 0, 2]]
-        command = config.pneumatics.command_from_action(four)  # (count, 2, 2); raises on NaN
-        active = np.ones(self.count, dtype=bool) if rows is None else rows
-        for n in np.flatnonzero(active):
-            self.loads[n] = self.tasks[n].load(int(self.steps[n]))
-        self.pressures[active] = config.pneumatics.step(self.pressures[active], command[active],
-                                                        config.device.time_step)
+        command = config.pneumatics.command_from_action(actions[:, [0, 1, 0, 2]])  # (count, 2, 2); raises on NaN
+        for n, task in enumerate(self.tasks):
+            self.loads[n] = task.load(int(self.steps[n]))
+        self.pressures = config.pneumatics.step(self.pressures, command, config.device.time_step)
         commands = self.pressures.reshape(self.count, 4)[:, [0, 1, 3]]
         self.world.step(_chambers(commands), self.loads)
-        self.steps[active] += 1
+        self.steps += 1
 
     def observe(self, clipped: np.ndarray | None) -> tuple[np.ndarray, list[dict[str, Any]]]:
         """Every row's observation (count, d) and info, with the reward terms and
