@@ -24,7 +24,8 @@ the chamber limits allow over its target disk for every load its task draws
 (``apam_gym.task.feasibility``), against the id's stiffness goal range.
 ``python -m apam_gym.reports.bench speed`` prints, per registered id, env steps per second through
 ``gym.make`` and of ``env.unwrapped.step`` against the bare-pymunk floor at the same
-substeps (``apam_gym.reports.speed``).
+substeps (``apam_gym.reports.speed``). ``python -m apam_gym.reports.bench bender-accuracy`` runs
+the bending device against its scipy reference (``apam_gym.reports.bender_accuracy``).
 
 Every command takes ``--docs [PAGE]``: after printing, it writes what it printed into its
 block ``<!-- bench:<command>:start -->`` ... ``<!-- bench:<command>:end -->`` of its docs page
@@ -72,6 +73,7 @@ DOCS_PAGES = {
     "paper": "docs/paper.md",
     "feasibility": "docs/feasibility.md",
     "speed": "docs/benchmarks/throughput.md",
+    "bender-accuracy": "docs/benchmarks/accuracy.md",
 }
 PHASE_SECONDS = 0.4
 
@@ -538,6 +540,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     paper.add_argument("--out", default="docs/paper", help="directory for the PNGs")
     commands.add_parser("feasibility", help="apex stiffness the chamber limits allow, per id, "
                                           "against its stiffness goal range")
+    bender = commands.add_parser("bender-accuracy", help="the bending device against its scipy reference")
+    bender.add_argument("--steps", type=int, default=25, help="steps of 0.02 s of the scripted trajectory")
     speed = commands.add_parser("speed", help="env steps per second against the bare-pymunk floor")
     speed.add_argument("--steps", type=int, default=1000,
                        help="timed env steps per repeat of a single env (a vector env: a twentieth, at least 10)")
@@ -560,6 +564,9 @@ def main(argv: Sequence[str] | None = None) -> None:
 
 def _run(args: argparse.Namespace) -> None:
     """The command `args` names: print its tables (and write its plots)."""
+    if args.command == "bender-accuracy":
+        from apam_gym.reports.bender_accuracy import bender_accuracy_rows, format_bender_accuracy_table
+        print(format_bender_accuracy_table(bender_accuracy_rows(args.steps), args.steps))
     if args.command == "paper":
         from apam_gym.reports import paper_figures
         paper_figures.main(args.out)
