@@ -130,6 +130,19 @@ class BendingDevice:
         if isinstance(self.quadrature_points, bool) or not isinstance(self.quadrature_points, int) or not (
                 2 <= self.quadrature_points <= 64):
             raise ValueError(f"quadrature_points must be an integer in [2, 64], got {self.quadrature_points!r}")
+        for name in ("base", "gravity"):
+            value = getattr(self, name)
+            if value is None and name == "gravity":
+                continue
+            if (isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2
+                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                               for v in value)):
+                raise ValueError(f"{name} must be a pair of finite numbers" + (" or None" if name == "gravity" else "")
+                                 + f", got {value!r}")
+            object.__setattr__(self, name, (float(value[0]), float(value[1])))
+        if isinstance(self.base_angle, bool) or not isinstance(self.base_angle, (int, float)) or not math.isfinite(
+                self.base_angle):
+            raise ValueError(f"base_angle must be a finite number (rad), got {self.base_angle!r}")
         _ = self.cell  # (checks the geometry: BendingCell's errors name the field)
 
     @property

@@ -160,6 +160,9 @@ def test_no_cell_inverts_from_inflated_to_full_vacuum():
     ("substeps", 2.5, "substeps must be an integer in \\[0, 100000\\]"),
     ("quadrature_points", 1, "quadrature_points must be an integer in \\[2, 64\\]"),
     ("min_cell_length", 0.03, "min_cell_length must be in"),
+    ("gravity", (0.0, float("nan")), "gravity must be a pair of finite numbers or None"),
+    ("base", "origin", "base must be a pair of finite numbers"),
+    ("base_angle", float("inf"), "base_angle must be a finite number"),
 ])
 def test_bad_device_fields_are_named(field, value, message):
     with pytest.raises(ValueError, match=message):
@@ -246,3 +249,19 @@ def test_the_settled_device_under_gravity_and_a_tip_load_is_the_models_statics(p
     bends = np.degrees(np.diff(simulated[:, 2]) - np.diff(expected[:, 2]))
     assert np.abs(bends).max() < 0.2, bends
     assert np.linalg.norm(simulated[-1, :2] - expected[-1, :2]) < 2e-4
+
+
+def test_a_device_clamped_elsewhere_and_turned_settles_as_the_model_turned():
+    """The base at (0.1, 0.2) m turned by 0.4 rad, no gravity: the settled device is the
+    model's shape from that base pose (``settled_device``'s ``base_pose``), within 0.2
+    degrees a cell and 0.1 mm at the tip (measured 1e-7 deg, 3e-7 mm)."""
+    device = dataclasses.replace(DEVICE, base=(0.1, 0.2), base_angle=0.4, gravity=None)
+    world = BendingWorld(device)
+    pressures = (-8e3, 14e3, 0.0, 0.0)
+    for _ in range(300):
+        world.step(pressures)
+    expected = settled_device(device.cell, device.cells, pressures[0], pressures[1:], base_pose=(0.1, 0.2, 0.4))
+    simulated = world.poses[0]
+    np.testing.assert_allclose(simulated[0], (0.1, 0.2, 0.4))
+    assert np.degrees(np.abs(np.diff(simulated[:, 2]) - np.diff(expected[:, 2]))).max() < 0.2
+    assert np.linalg.norm(simulated[-1, :2] - expected[-1, :2]) < 1e-4
