@@ -296,7 +296,7 @@ class BenderEnv(gym.Env):
     `load_random_max` (0.05 N), `load_hold` (1 s), the reward weights and success
     thresholds), every `BendingDevice` field (`cells` (6), `radius`, `membrane_length`,
     `min_cell_length`, `disk_mass` (5 g), `tip_mass` (10 g), `base`, `base_angle`,
-    `shear_stiffness`, the dampings, `gravity`, `time_step` (0.02 s), `substeps` (0: the
+    `shear_stiffness`, the dampings, `quadrature_points`, `gravity`, `time_step` (0.02 s), `substeps` (0: the
     bound's)), the pneumatics (`material`, `inner_min`, `inner_max`, `outer_max`,
     `tau_inner`, `tau_outer` (0.05 s)), `reset_noise` and `render_mode` (None or
     `"rgb_array"`). An unknown kwarg raises ValueError listing the allowed ones.
