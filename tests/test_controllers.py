@@ -278,7 +278,8 @@ def test_the_ppo_config_is_a_valid_zoo_config(tmp_path):
     (a misspelt one would reach PPO as an error only at training time), its callbacks
     build, and its env_kwargs are options the env accepts; a ``lin_`` schedule goes from
     its value to 0 as the zoo's does, anything else is refused; its vec_env_wrappers wrap
-    the id's vec env."""
+    the id's vec env (every truss id's: the pressure-rate layer; the bending device trains
+    on its absolute actions)."""
     import inspect
 
     import yaml
@@ -297,8 +298,11 @@ def test_the_ppo_config_is_a_valid_zoo_config(tmp_path):
         config_callbacks(entry)  # builds, or raises
         inner = make_sb3_vec_env(env_id, num_envs=1, **entry.get("env_kwargs", {}))
         venv = wrap_vec_env(inner, entry.get("vec_env_wrapper"))
-        assert isinstance(venv, PressureRateVecEnv), env_id
-        assert venv.reset().shape == (1, inner.observation_space.shape[0] + inner.action_space.shape[0])
+        if env_id == "apam_gym/Bender-v0":
+            assert entry.get("vec_env_wrapper") is None and venv.reset().shape == (1, 24)
+        else:
+            assert isinstance(venv, PressureRateVecEnv), env_id
+            assert venv.reset().shape == (1, inner.observation_space.shape[0] + inner.action_space.shape[0])
         venv.close()
     (tmp_path / "lin.yml").write_text("apam_gym/Single-v0: {learning_rate: lin_0.001, clip_range: 0.2}\n")
     schedule = load_hyperparameters("apam_gym/Single-v0", tmp_path / "lin.yml")["learning_rate"]

@@ -37,3 +37,20 @@ apam_gym/Single-v0:
 apam_gym/Tripod-v0:
   <<: *defaults
 
+# the bending device: absolute actions (its three commands: the pressure-rate layer is the
+# trusses' APAM pairs'), the task's own reward; the shipped model is the checkpoint at
+# 600,000 steps of `python -m agents.ppo --env apam_gym/Bender-v0` (agents/models/Bender-v0)
+apam_gym/Bender-v0:
+  n_envs: 32
+  n_timesteps: !!float 2e6
+  policy: 'MlpPolicy'
+  normalize: "{'norm_obs': True, 'norm_reward': True}"
+  n_steps: 64
+  batch_size: 512
+  n_epochs: 10
+  gamma: 0.95
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[128, 128], vf=[128, 128]))"
