@@ -75,12 +75,12 @@ class BenderConfig:
     @property
     def lower(self) -> np.ndarray:
         """The commands' lowest ``(p_in, p_near, p_opposite)`` (Pa)."""
-        return self.pneumatics.lower.ravel()[[0, 1, 3]]
+        return _commands(self.pneumatics.lower)
 
     @property
     def upper(self) -> np.ndarray:
         """The commands' highest ``(p_in, p_near, p_opposite)`` (Pa)."""
-        return self.pneumatics.upper.ravel()[[0, 1, 3]]
+        return _commands(self.pneumatics.upper)
 
     @property
     def observation_size(self) -> int:
@@ -103,22 +103,27 @@ class BenderConfig:
     def new_task(self) -> BenderTask:
         """A ``BenderTask`` of this device and task (its statics, targets and loads)."""
         d = self.device
-        return BenderTask(self.task, d.cell, d.cells, self.masses(), d.gravity, self.lower, self.upper,
+        return BenderTask(self.task, d.cell, d.cells, d.masses, d.gravity, self.lower, self.upper,
                           d.time_step)
 
     def actions_from_commands(self, commands: np.ndarray) -> np.ndarray:
         """The actions (..., 3) in [-1, 1] that command ``commands`` (..., 3) ``(p_in,
         p_near, p_opposite)`` (Pa), clipped: ``Pneumatics.action_from_command``'s."""
-        commands = np.asarray(commands, dtype=float)
-        two_rows = np.stack([commands[..., [0, 1]], commands[..., [0, 2]]], axis=-2)
-        return self.pneumatics.action_from_command(two_rows)[..., [0, 1, 3]]
+        return _commands(self.pneumatics.action_from_command(_two_rows(commands)))
 
-    def masses(self) -> np.ndarray:
-        """(cells,) the disks' masses above the base (kg)."""
-        d = self.device
-        masses = np.full(d.cells, d.disk_mass)
-        masses[-1] += d.tip_mass
-        return masses
+
+def _commands(two_rows: np.ndarray) -> np.ndarray:
+    """(..., 3) ``(p_in, p_near, p_opposite)`` from the pneumatics' (..., 2, 2) rows
+    ``[[p_in, p_near], [p_in, p_opposite]]`` (the inner chamber one, in both)."""
+    two_rows = np.asarray(two_rows)
+    return two_rows.reshape(*two_rows.shape[:-2], 4)[..., [0, 1, 3]]
+
+
+def _two_rows(commands: np.ndarray) -> np.ndarray:
+    """The pneumatics' (..., 2, 2) rows of (..., 3) commands or actions (``_commands``'
+    inverse)."""
+    commands = np.asarray(commands, dtype=float)
+    return commands[..., [0, 1, 0, 2]].reshape(*commands.shape[:-1], 2, 2)
 
 
 def _chambers(commands: np.ndarray) -> np.ndarray:
@@ -165,7 +170,7 @@ class BenderRows:
 
     def commands(self, n: int) -> np.ndarray:
         """Row ``n``'s chamber pressures ``(p_in, p_near, p_opposite)`` (Pa)."""
-        return self.pressures[n].ravel()[[0, 1, 3]]
+        return _commands(self.pressures[n])
 
     def step(self, actions: np.ndarray) -> None:
         """One env step of every row at ``actions`` (count, 3) in [-1, 1] (clipped; NaN
@@ -174,12 +179,12 @@ class BenderRows:
         step's tip loads."""
         config = self.config
         actions = np.asarray(actions, dtype=float).reshape(self.count, 3)
-        command = config.pneumatics.command_from_action(actions[:, [0, 1, 0, 2]])  # (count, 2, 2); raises on NaN
+        # (count, 2, 2), from the (count, 4) actions of the two rows; raises on NaN
+        command = config.pneumatics.command_from_action(_two_rows(actions).reshape(self.count, 4))
         for n, task in enumerate(self.tasks):
             self.loads[n] = task.load(int(self.steps[n]))
         self.pressures = config.pneumatics.step(self.pressures, command, config.device.time_step)
-        commands = self.pressures.reshape(self.count, 4)[:, [0, 1, 3]]
-        self.world.step(_chambers(commands), self.loads)
+        self.world.step(_chambers(_commands(self.pressures)), self.loads)
         self.steps += 1
 
     def observe(self, clipped: np.ndarray | None) -> tuple[np.ndarray, list[dict[str, Any]]]:
@@ -190,7 +195,7 @@ class BenderRows:
         d = config.device
         poses, velocities, cells = world.poses, world.velocities, world.cell_coordinates()
         tips, tip_velocities = poses[:, -1], velocities[:, -1]
-        commands = self.pressures.reshape(self.count, 4)[:, [0, 1, 3]]
+        commands = _commands(self.pressures)
         lower, upper = config.lower, config.upper
         columns = [(tips[:, :2] - self.tip_start) / POSITION_SCALE, tip_velocities[:, :2] / VELOCITY_SCALE]
         targets = np.array([task.target for task in self.tasks])

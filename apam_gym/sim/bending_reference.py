@@ -34,8 +34,7 @@ class BendingReference:
     def __init__(self, device: BendingDevice, rtol: float = 1e-10, atol: float = 1e-13, method: str = "DOP853") -> None:
         self.device = d = device
         self.cell = d.cell
-        self.masses = np.full(d.cells, d.disk_mass)
-        self.masses[-1] += d.tip_mass
+        self.masses = d.masses
         self.moments = self.masses * d.radius**2 / 4
         self.gravity = np.zeros(2) if d.gravity is None else np.asarray(d.gravity, dtype=float)
         self.rtol, self.atol, self.method = rtol, atol, method

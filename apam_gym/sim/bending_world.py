@@ -146,6 +146,14 @@ class BendingDevice:
         _ = self.cell  # (checks the geometry: BendingCell's errors name the field)
 
     @property
+    def masses(self) -> np.ndarray:
+        """(cells,) the disks' masses above the base (kg): ``disk_mass``, the tip's with
+        ``tip_mass`` more."""
+        masses = np.full(self.cells, self.disk_mass)
+        masses[-1] += self.tip_mass
+        return masses
+
+    @property
     def cell(self) -> BendingCell:
         return BendingCell(radius=self.radius, membrane_length=self.membrane_length,
                            min_cell_length=self.min_cell_length)
@@ -329,8 +337,7 @@ class BendingWorld:
         shapes = [self._disk_shape(base, d.base, d.base_angle, thickness)]
         start = self.cell.apam.critical_length  # straight, every cell at L_crit
         axis = np.array([-math.sin(d.base_angle), math.cos(d.base_angle)])
-        for i in range(1, d.cells + 1):
-            mass = d.disk_mass + (d.tip_mass if i == d.cells else 0.0)
+        for i, mass in enumerate(d.masses.tolist(), start=1):
             body = pymunk.Body(mass, mass * R * R / 4)
             body.position = tuple(np.array(d.base) + i * start * axis)
             body.angle = d.base_angle

@@ -144,7 +144,8 @@ class BenderTask:
         self.config = config
         self._statics = dict(cell=cell, cells=cells, masses=np.asarray(masses, dtype=float), gravity=gravity)
         self.lower, self.upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
-        self._tracking = Task(config.tracking, time_step)
+        self._tracking_config = config.tracking  # (built and checked once: outcome runs every step)
+        self._tracking = Task(self._tracking_config, time_step)
         self.target = np.zeros(2)
         self.target_angle = 0.0
         self.target_command = np.array(config.target_command)
@@ -187,7 +188,8 @@ class BenderTask:
                 ) -> tuple[dict[str, float], bool]:
         """The named reward terms and ``is_success`` (module docstring) of one step."""
         config = self.config
-        terms, success = outcome_rows(config.tracking, np.asarray(tip, dtype=float)[None], self.target[None],
+        terms, success = outcome_rows(self._tracking_config, np.asarray(tip, dtype=float)[None],
+                                      self.target[None],
                                       np.zeros(1), None, np.asarray(action, dtype=float)[None],
                                       np.asarray(previous_action, dtype=float)[None])
         result = {"position": float(terms["position"][0])}
