@@ -22,6 +22,12 @@ apams:
 
 Every APAM takes the scene's ``actuator`` defaults (the paper's geometry: R = 2.54 cm,
 L0 = 3.81 cm, 4 cells, LDPE limits) unless its own entry overrides a field.
+
+The paper's other robot, its soft bending device, has a schema of its own
+(``BendingDevice``): its file says ``kind: bending_device`` (a truss's ``kind`` is
+``truss``, the default) and holds the device's fields; ``load_device`` reads it
+(``bender.yaml``), ``load_scene`` reads trusses only, and each refuses the other's file
+by name.
 """
 
 from __future__ import annotations
@@ -34,18 +40,22 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
-from apam_gym.model.actuator import Apam
+from apam_gym.model.actuator import VACUUM_PA, Apam
+from apam_gym.model.bending import BendingCell
 from apam_gym.model.pneumatics import ChamberLimits, material_limits
 
 __all__ = [
     "ActuatorSpec",
     "ApamMember",
+    "BendingDevice",
     "Node",
     "RigidMember",
     "Scene",
     "available_scenes",
+    "load_device",
     "load_scene",
     "scene_from_dict",
 ]
@@ -259,6 +269,95 @@ SCENE_OVERRIDES = frozenset(
 every ActuatorSpec field (applied to every APAM)."""
 
 
+@dataclass(frozen=True)
+class BendingDevice:
+    """A bending device: ``cells`` cells of ``radius`` R and ``membrane_length`` L0 (m) on
+    a disk stack of ``min_cell_length`` (m), disks of ``disk_mass`` (kg), a ``tip_mass``
+    (kg) on the last, clamped at ``base`` (m) with its axis at ``base_angle`` (rad from
+    +y, counter-clockwise); ``shear_stiffness`` (N/m) and the damping of the cells' gap
+    (N s/m), bend (N m s) and shear (N s/m) rates; ``gravity`` (m/s^2, or None);
+    ``time_step`` (s) and ``substeps`` per step (0: ``substeps_per_step``'s bound); the
+    pressure limits (Pa) the frequency bound covers: inner in ``[inner_min,
+    inner_max]``, outer chambers in ``[0, outer_max]``; ``quadrature_points`` strips per
+    chamber sector; a ``name`` and free-text ``description``, as a truss scene's.
+
+    Read from YAML by ``load_device`` (``apam_gym/scenes/bender.yaml``, its file marked
+    ``kind: bending_device``); the pressure limits are the pneumatics' (the env sets them
+    from its material), not a scene key."""
+
+    name: str = "bender"
+    cells: int = 6
+    radius: float = 0.0254
+    membrane_length: float = 0.0381
+    min_cell_length: float = 0.005
+    disk_mass: float = 0.005
+    tip_mass: float = 0.0
+    base: tuple[float, float] = (0.0, 0.0)
+    base_angle: float = 0.0
+    shear_stiffness: float = 2.0e4
+    gap_damping: float = 0.5
+    bend_damping: float = 5.0e-3
+    shear_damping: float = 0.5
+    gravity: tuple[float, float] | None = (0.0, -9.81)
+    time_step: float = 0.02
+    substeps: int = 0
+    inner_min: float = VACUUM_PA
+    inner_max: float = 20_000.0
+    outer_max: float = 20_000.0
+    # Gauss-Legendre strips per chamber sector: 8 give every wrench within 2.6e-4 of 24's
+    # (model.bending's, 1e-15 of exact) on random bent and sheared devices, at half the
+    # step's cost (the strips were two thirds of it); the settled tip moved by 0.4 um
+    quadrature_points: int = 8
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        for name in ("name", "description"):
+            if not isinstance(getattr(self, name), str):
+                raise ValueError(f"{name} must be a string, got {getattr(self, name)!r}")
+        if isinstance(self.cells, bool) or not isinstance(self.cells, int) or not 1 <= self.cells <= 64:
+            raise ValueError(f"cells must be an integer in [1, 64], got {self.cells!r}")
+        for name in ("disk_mass", "shear_stiffness", "time_step"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        for name in ("tip_mass", "gap_damping", "bend_damping", "shear_damping"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if isinstance(self.substeps, bool) or not isinstance(self.substeps, int) or not 0 <= self.substeps <= 100_000:
+            raise ValueError(f"substeps must be an integer in [0, 100000] (0 = the bound's), got {self.substeps!r}")
+        if isinstance(self.quadrature_points, bool) or not isinstance(self.quadrature_points, int) or not (
+                2 <= self.quadrature_points <= 64):
+            raise ValueError(f"quadrature_points must be an integer in [2, 64], got {self.quadrature_points!r}")
+        for name in ("base", "gravity"):
+            value = getattr(self, name)
+            if value is None and name == "gravity":
+                continue
+            if (isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2
+                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                               for v in value)):
+                raise ValueError(f"{name} must be a pair of finite numbers" + (" or None" if name == "gravity" else "")
+                                 + f", got {value!r}")
+            object.__setattr__(self, name, (float(value[0]), float(value[1])))
+        if isinstance(self.base_angle, bool) or not isinstance(self.base_angle, (int, float)) or not math.isfinite(
+                self.base_angle):
+            raise ValueError(f"base_angle must be a finite number (rad), got {self.base_angle!r}")
+        _ = self.cell  # (checks the geometry: BendingCell's errors name the field)
+
+    @property
+    def masses(self) -> np.ndarray:
+        """(cells,) the disks' masses above the base (kg): ``disk_mass``, the tip's with
+        ``tip_mass`` more."""
+        masses = np.full(self.cells, self.disk_mass)
+        masses[-1] += self.tip_mass
+        return masses
+
+    @property
+    def cell(self) -> BendingCell:
+        return BendingCell(radius=self.radius, membrane_length=self.membrane_length,
+                           min_cell_length=self.min_cell_length)
+
+
 def _check_keys(where: str, data: Any, allowed: set[str], required: set[str]) -> None:
     if not isinstance(data, Mapping):
         raise ValueError(f"{where} must be a mapping, got {data!r}")
@@ -409,22 +508,73 @@ def _scene_dir() -> Path:
     return Path(str(resources.files("apam_gym") / "scenes"))
 
 
-def available_scenes() -> tuple[str, ...]:
-    """Names of the scenes shipped with the package."""
-    return tuple(sorted(p.stem for p in _scene_dir().glob("*.yaml")))
+# a scene file's ``kind``: the robot it describes and the loader that reads it
+SCENE_KINDS = ("truss", "bending_device")
+# the keys of a bending device's scene file: BendingDevice's fields but the pneumatics'
+_DEVICE_KEYS = ({f.name for f in dataclasses.fields(BendingDevice)} - {"inner_min", "inner_max", "outer_max"}
+                | {"kind"})
 
 
-def load_scene(name_or_path: str | Path) -> Scene:
-    """Load a shipped scene by name (``"triangle"``) or any scene YAML file by path."""
+def _read(name_or_path: str | Path) -> dict[str, Any]:
+    """A scene file's mapping, by shipped name or path, with its ``kind`` checked."""
     path = Path(name_or_path)
     if path.suffix not in (".yaml", ".yml"):
-        if str(name_or_path) not in available_scenes():
-            raise ValueError(
-                f"scene must be one of {list(available_scenes())} or a path to a .yaml file, "
-                f"got {name_or_path!r}"
-            )
+        names = sorted(p.stem for p in _scene_dir().glob("*.yaml"))
+        if str(name_or_path) not in names:
+            raise ValueError(f"scene must be one of {names} or a path to a .yaml file, got {name_or_path!r}")
         path = _scene_dir() / f"{name_or_path}.yaml"
     with open(path, encoding="utf-8") as stream:
         data = yaml.safe_load(stream)
+    if not isinstance(data, Mapping):
+        raise ValueError(f"scene {str(name_or_path)!r} must be a mapping, got {data!r}")
+    kind = data.get("kind", "truss")
+    if kind not in SCENE_KINDS:
+        raise _fail("kind", f"one of {list(SCENE_KINDS)}", kind)
+    return dict(data)
+
+
+def available_scenes(kind: str = "truss") -> tuple[str, ...]:
+    """Names of the scenes of ``kind`` (``"truss"`` or ``"bending_device"``) shipped with
+    the package."""
+    if kind not in SCENE_KINDS:
+        raise _fail("kind", f"one of {list(SCENE_KINDS)}", kind)
+    return tuple(sorted(p.stem for p in _scene_dir().glob("*.yaml") if _read(p).get("kind", "truss") == kind))
+
+
+def load_scene(name_or_path: str | Path) -> Scene:
+    """Load a shipped truss scene by name (``"triangle"``) or any truss scene YAML file by
+    path."""
+    data = _read(name_or_path)
+    if data.pop("kind", "truss") != "truss":
+        raise ValueError(f"scene {str(name_or_path)!r} is a bending device, not a truss: load it with "
+                         "load_device, or gym.make('apam_gym/Bender-v0', scene=...)")
     return scene_from_dict(data)
 
+
+def device_from_dict(data: Mapping[str, Any]) -> BendingDevice:
+    """Validate a bending device's mapping (as read from YAML) and build the BendingDevice;
+    an unknown key, or a field out of its range, raises ValueError naming it."""
+    _check_keys("scene", data, _DEVICE_KEYS, {"name", "kind"})
+    if data["kind"] != "bending_device":
+        raise _fail("kind", "'bending_device' in a bending device's scene", data["kind"])
+    fields = {key: value for key, value in data.items() if key != "kind"}
+    fields.update({key: tuple(fields[key]) for key in ("base", "gravity")
+                   if isinstance(fields.get(key), list)})
+    return BendingDevice(**fields)
+
+
+def device_to_dict(device: BendingDevice) -> dict[str, Any]:
+    """The plain mapping device_from_dict reads back into an equal BendingDevice (the
+    pneumatics' pressure limits left out)."""
+    data = {key: value for key, value in dataclasses.asdict(device).items() if key in _DEVICE_KEYS}
+    return {**data, "kind": "bending_device"}
+
+
+def load_device(name_or_path: str | Path) -> BendingDevice:
+    """Load a shipped bending device by name (``"bender"``) or any bending device's scene
+    YAML file (``kind: bending_device``) by path."""
+    data = _read(name_or_path)
+    if data.get("kind", "truss") != "bending_device":
+        raise ValueError(f"scene {str(name_or_path)!r} is a truss, not a bending device (kind: bending_device): "
+                         "load it with load_scene")
+    return device_from_dict(data)

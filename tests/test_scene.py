@@ -218,3 +218,78 @@ def test_a_valid_custom_yaml_scene_runs_through_make(tmp_path):
     env.reset(seed=0)
     observation, _, _, truncated, _ = env.step(env.action_space.sample())
     assert np.all(np.isfinite(observation)) and not truncated
+
+
+# -- the bending device's scene ----------------------------------------------------------
+
+
+def _bender_dict() -> dict:
+    with open(REPO / "apam_gym" / "scenes" / "bender.yaml", encoding="utf-8") as stream:
+        return yaml.safe_load(stream)
+
+
+def test_the_bender_scene_is_the_papers_device_with_a_10_g_tip():
+    from apam_gym.scene import BendingDevice, load_device
+
+    device = load_device("bender")
+    # the paper's APAM geometry, six cells clamped upright under gravity; every other field
+    # the schema's default (the file states them so a reader can change them)
+    assert (device.radius, device.membrane_length, device.cells) == (0.0254, 0.0381, 6)
+    assert device.tip_mass == 0.01 and device.base == (0.0, 0.0) and device.base_angle == 0.0
+    assert device == BendingDevice(tip_mass=0.01, description=device.description)
+    assert available_scenes("bending_device") == ("bender",)
+    assert "bender" not in available_scenes() and set(SHIPPED) == set(available_scenes("truss"))
+
+
+def test_a_device_scene_round_trips_and_runs_through_make(tmp_path):
+    from apam_gym.scene import device_from_dict, device_to_dict, load_device
+
+    data = _bender_dict()
+    data.update(name="short", cells=4, base_angle=0.3, gravity=None)
+    path = _write(tmp_path, data)
+    device = load_device(path)
+    assert (device.name, device.cells, device.base_angle, device.gravity) == ("short", 4, 0.3, None)
+    assert device_from_dict(device_to_dict(device)) == device
+    env = gym.make("apam_gym/Bender-v0", scene=str(path), tip_mass=0.02)
+    device = env.unwrapped.config.device
+    # the file's fields, a kwarg over them, the pneumatics' limits
+    assert (device.cells, device.base_angle, device.tip_mass) == (4, 0.3, 0.02)
+    assert device.inner_max == env.unwrapped.config.pneumatics.upper[0, 0]
+    observation, _ = env.reset(seed=0)
+    assert observation.shape == env.observation_space.shape == (7 + 3 + 2 * 4 + 2,)
+
+
+BAD_DEVICES = {
+    "unknown key": ({"colour": "red"}, r"unknown key\(s\) \['colour'\] in scene"),
+    "pressure limit": ({"inner_max": 1e4}, r"unknown key\(s\) \['inner_max'\]"),
+    "cells": ({"cells": 0}, r"cells must be an integer in \[1, 64\]"),
+    "tip mass": ({"tip_mass": -0.01}, r"tip_mass must be a finite number >= 0"),
+    "base": ({"base": [0.0]}, r"base must be a pair of finite numbers"),
+    "kind": ({"kind": "arm"}, r"kind must be one of \['truss', 'bending_device'\]"),
+    "radius": ({"radius": -1.0}, r"radius"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_DEVICES))
+def test_bad_device_yaml_names_the_field(case, tmp_path):
+    from apam_gym.scene import load_device
+
+    change, pattern = BAD_DEVICES[case]
+    path = _write(tmp_path, {**_bender_dict(), **change})
+    with pytest.raises(ValueError, match=pattern):
+        load_device(path)
+    with pytest.raises(ValueError, match=pattern):
+        gym.make("apam_gym/Bender-v0", scene=str(path))
+
+
+def test_a_truss_and_a_device_refuse_each_others_scene():
+    from apam_gym.scene import load_device
+
+    with pytest.raises(ValueError, match=r"'bender' is a bending device, not a truss"):
+        load_scene("bender")
+    with pytest.raises(ValueError, match=r"'bender' is a bending device"):
+        gym.make("apam_gym/Triangle-v0", scene="bender")
+    with pytest.raises(ValueError, match=r"'triangle' is a truss, not a bending device"):
+        load_device("triangle")
+    with pytest.raises(ValueError, match=r"'triangle' is a truss"):
+        gym.make("apam_gym/Bender-v0", scene="triangle")

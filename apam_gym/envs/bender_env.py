@@ -7,34 +7,36 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 
 from apam_gym.model.pneumatics import Pneumatics, clamp, material_limits
-from apam_gym.sim.bending_world import BendingDevice, BendingWorld
+from apam_gym.scene import BendingDevice, load_device
+from apam_gym.sim.bending_world import BendingWorld
 from apam_gym.task.bending import BenderTask, BenderTaskConfig, wrap_angle
 
 __all__ = ["BenderConfig", "BenderEnv", "BenderRows"]
 
 # observation scales: positions and errors (m), velocities (m/s), bends (rad), loads (N)
 POSITION_SCALE, VELOCITY_SCALE, BEND_SCALE, LOAD_SCALE = 0.05, 0.5, 0.3, 0.1
-# the device fields gym.make takes (the pressure limits come from the pneumatics)
+# the device fields gym.make takes over its scene's (the pressure limits come from the
+# pneumatics)
 DEVICE_FIELDS = tuple(f.name for f in dataclasses.fields(BendingDevice)
-                      if f.name not in ("inner_min", "inner_max", "outer_max"))
+                      if f.name not in ("inner_min", "inner_max", "outer_max", "name", "description"))
 TASK_FIELDS = tuple(f.name for f in dataclasses.fields(BenderTaskConfig))
 PNEUMATIC_FIELDS = ("material", "inner_min", "inner_max", "outer_max", "tau_inner", "tau_outer")
-# the env's defaults where they differ from BendingDevice's: a 10 g end effector
-DEVICE_DEFAULTS = {"tip_mass": 0.01}
 
 
 @dataclass(frozen=True)
 class BenderConfig:
     """Every kwarg of ``gym.make("apam_gym/Bender-v0", ...)`` and ``make_vec``, checked once:
-    the device, its pneumatics (three commands: the inner chamber, chamber 0 and the tied
-    opposite pair, each with its material's range and a first-order time constant) and the
-    task."""
+    the device (its ``scene``: a shipped name, a YAML path or a ``BendingDevice``, with any
+    of its fields replaced by a kwarg of the same name), its pneumatics (three commands:
+    the inner chamber, chamber 0 and the tied opposite pair, each with its material's range
+    and a first-order time constant) and the task."""
 
     device: BendingDevice
     pneumatics: Pneumatics
@@ -43,12 +45,12 @@ class BenderConfig:
     render_mode: str | None
 
     @classmethod
-    def from_kwargs(cls, render_mode: str | None = None, reset_noise: float = 0.0, **options: Any
-                    ) -> BenderConfig:
+    def from_kwargs(cls, scene: str | Path | BendingDevice = "bender", render_mode: str | None = None,
+                    reset_noise: float = 0.0, **options: Any) -> BenderConfig:
         allowed = set(DEVICE_FIELDS) | set(TASK_FIELDS) | set(PNEUMATIC_FIELDS)
         unknown = set(options) - allowed
         if unknown:
-            raise ValueError(f"unknown option(s) {sorted(unknown)}; allowed: render_mode, reset_noise, "
+            raise ValueError(f"unknown option(s) {sorted(unknown)}; allowed: scene, render_mode, reset_noise, "
                              f"{sorted(allowed)}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
@@ -66,9 +68,10 @@ class BenderConfig:
             taus.append(float(tau))
         # two rows [p_in, p_near] and [p_in, p_opposite]: the inner chamber is one, in both
         pneumatics = Pneumatics.from_limits([limits, limits], *taus)
-        device_options = {**DEVICE_DEFAULTS, **{name: options[name] for name in DEVICE_FIELDS if name in options}}
-        device = BendingDevice(**device_options, inner_min=limits.inner_min, inner_max=limits.inner_max,
-                               outer_max=limits.outer_max)
+        base = scene if isinstance(scene, BendingDevice) else load_device(scene)
+        device = dataclasses.replace(base, **{name: options[name] for name in DEVICE_FIELDS if name in options},
+                                     inner_min=limits.inner_min, inner_max=limits.inner_max,
+                                     outer_max=limits.outer_max)
         task = BenderTaskConfig(**{name: options[name] for name in TASK_FIELDS if name in options})
         return cls(device, pneumatics, task, float(reset_noise), render_mode)
 
@@ -299,10 +302,12 @@ class BenderEnv(gym.Env):
     `gym.make("apam_gym/Bender-v0", **kwargs)`: every `BenderTaskConfig` field (`target`,
     `target_command`, `angle_goal`, `load`, `load_force`, `load_step_time`,
     `load_random_max` (0.05 N), `load_hold` (1 s), the reward weights and success
-    thresholds), every `BendingDevice` field (`cells` (6), `radius`, `membrane_length`,
+    thresholds), `scene` (`"bender"`: `apam_gym/scenes/bender.yaml`; or the path of a
+    device's YAML file with `kind: bending_device`, or a `BendingDevice`), every
+    `BendingDevice` field over the scene's (`cells` (6), `radius`, `membrane_length`,
     `min_cell_length`, `disk_mass` (5 g), `tip_mass` (10 g), `base`, `base_angle`,
-    `shear_stiffness`, the dampings, `quadrature_points`, `gravity`, `time_step` (0.02 s), `substeps` (0: the
-    bound's)), the pneumatics (`material`, `inner_min`, `inner_max`, `outer_max`,
+    `shear_stiffness`, the dampings, `quadrature_points`, `gravity`, `time_step` (0.02 s),
+    `substeps` (0: the bound's)), the pneumatics (`material`, `inner_min`, `inner_max`, `outer_max`,
     `tau_inner`, `tau_outer` (0.05 s)), `reset_noise` and `render_mode` (None or
     `"rgb_array"`). An unknown kwarg raises ValueError listing the allowed ones.
 

@@ -28,7 +28,7 @@ from apam_gym.render.renderer import (
     draw_cross,
     pressure_colour,
 )
-from apam_gym.sim.bending_world import BendingDevice
+from apam_gym.scene import BendingDevice
 
 __all__ = ["FRAME_SIZE", "device_frame"]
 

@@ -19,8 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from apam_gym.scene import BendingDevice
 from apam_gym.sim.bending_reference import BendingReference
-from apam_gym.sim.bending_world import BendingDevice, BendingWorld
+from apam_gym.sim.bending_world import BendingWorld
 
 __all__ = ["BenderAccuracyRow", "bender_accuracy_rows", "format_bender_accuracy_table", "scripted_trajectory"]
 

@@ -485,7 +485,8 @@ def plot_fig14_frames(cell: BendingCell, path: Path, cells: int = FIG14_CELLS) -
     import dataclasses
 
     from apam_gym.render.bender_frames import device_frame
-    from apam_gym.sim.bending_world import BendingDevice, BendingWorld
+    from apam_gym.scene import BendingDevice
+    from apam_gym.sim.bending_world import BendingWorld
 
     plt = _pyplot()
     device = BendingDevice(cells=cells, radius=cell.radius, membrane_length=cell.membrane_length,

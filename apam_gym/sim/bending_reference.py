@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from apam_gym.sim.bending_world import BendingDevice
+from apam_gym.scene import BendingDevice
 
 __all__ = ["BendingReference", "LimitReached"]
 

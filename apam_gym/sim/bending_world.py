@@ -42,15 +42,15 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pymunk
 from numba import njit
 
-from apam_gym.model.actuator import VACUUM_PA, Apam
-from apam_gym.model.bending import CHAMBER_ANGLES, BendingCell
+from apam_gym.model.actuator import Apam
+from apam_gym.model.bending import CHAMBER_ANGLES
 from apam_gym.model.member_model import member_model
+from apam_gym.scene import BendingDevice
 from apam_gym.sim.chipmunk import layout as chipmunk
 from apam_gym.sim.chipmunk.layout import (
     ANGLE,
@@ -66,7 +66,7 @@ from apam_gym.sim.chipmunk.layout import (
 from apam_gym.sim.substep_kernels import cell_slope_and_curvature
 from apam_gym.sim.truss import GROUND_SLOP, JOINT_ERROR_BIAS
 
-__all__ = ["DEVICE_STABILITY", "BendingDevice", "BendingWorld", "bending_substeps", "cell_wrenches"]
+__all__ = ["DEVICE_STABILITY", "BendingWorld", "bending_substeps", "cell_wrenches"]
 
 # h omega of the device's substeps (the leapfrog is stable below 2; omega bounds every state)
 DEVICE_STABILITY = 1.5
@@ -77,86 +77,6 @@ _SOLVER_ITERATIONS = 20
 # through it); the faces meet only where the joints give way, and keep a cell from
 # passing through its neighbour, which distance joints alone cannot tell from its mirror.
 FACE_FRACTION = 0.9
-
-
-@dataclass(frozen=True)
-class BendingDevice:
-    """A bending device: ``cells`` cells of ``radius`` R and ``membrane_length`` L0 (m) on
-    a disk stack of ``min_cell_length`` (m), disks of ``disk_mass`` (kg), a ``tip_mass``
-    (kg) on the last, clamped at ``base`` (m) with its axis at ``base_angle`` (rad from
-    +y, counter-clockwise); ``shear_stiffness`` (N/m) and the damping of the cells' gap
-    (N s/m), bend (N m s) and shear (N s/m) rates; ``gravity`` (m/s^2, or None);
-    ``time_step`` (s) and ``substeps`` per step (0: ``substeps_per_step``'s bound); the
-    pressure limits (Pa) the frequency bound covers: inner in ``[inner_min,
-    inner_max]``, outer chambers in ``[0, outer_max]``; ``quadrature_points`` strips per
-    chamber sector."""
-
-    cells: int = 6
-    radius: float = 0.0254
-    membrane_length: float = 0.0381
-    min_cell_length: float = 0.005
-    disk_mass: float = 0.005
-    tip_mass: float = 0.0
-    base: tuple[float, float] = (0.0, 0.0)
-    base_angle: float = 0.0
-    shear_stiffness: float = 2.0e4
-    gap_damping: float = 0.5
-    bend_damping: float = 5.0e-3
-    shear_damping: float = 0.5
-    gravity: tuple[float, float] | None = (0.0, -9.81)
-    time_step: float = 0.02
-    substeps: int = 0
-    inner_min: float = VACUUM_PA
-    inner_max: float = 20_000.0
-    outer_max: float = 20_000.0
-    # Gauss-Legendre strips per chamber sector: 8 give every wrench within 2.6e-4 of 24's
-    # (model.bending's, 1e-15 of exact) on random bent and sheared devices, at half the
-    # step's cost (the strips were two thirds of it); the settled tip moved by 0.4 um
-    quadrature_points: int = 8
-
-    def __post_init__(self) -> None:
-        if isinstance(self.cells, bool) or not isinstance(self.cells, int) or not 1 <= self.cells <= 64:
-            raise ValueError(f"cells must be an integer in [1, 64], got {self.cells!r}")
-        for name in ("disk_mass", "shear_stiffness", "time_step"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-        for name in ("tip_mass", "gap_damping", "bend_damping", "shear_damping"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        if isinstance(self.substeps, bool) or not isinstance(self.substeps, int) or not 0 <= self.substeps <= 100_000:
-            raise ValueError(f"substeps must be an integer in [0, 100000] (0 = the bound's), got {self.substeps!r}")
-        if isinstance(self.quadrature_points, bool) or not isinstance(self.quadrature_points, int) or not (
-                2 <= self.quadrature_points <= 64):
-            raise ValueError(f"quadrature_points must be an integer in [2, 64], got {self.quadrature_points!r}")
-        for name in ("base", "gravity"):
-            value = getattr(self, name)
-            if value is None and name == "gravity":
-                continue
-            if (isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2
-                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                               for v in value)):
-                raise ValueError(f"{name} must be a pair of finite numbers" + (" or None" if name == "gravity" else "")
-                                 + f", got {value!r}")
-            object.__setattr__(self, name, (float(value[0]), float(value[1])))
-        if isinstance(self.base_angle, bool) or not isinstance(self.base_angle, (int, float)) or not math.isfinite(
-                self.base_angle):
-            raise ValueError(f"base_angle must be a finite number (rad), got {self.base_angle!r}")
-        _ = self.cell  # (checks the geometry: BendingCell's errors name the field)
-
-    @property
-    def masses(self) -> np.ndarray:
-        """(cells,) the disks' masses above the base (kg): ``disk_mass``, the tip's with
-        ``tip_mass`` more."""
-        masses = np.full(self.cells, self.disk_mass)
-        masses[-1] += self.tip_mass
-        return masses
-
-    @property
-    def cell(self) -> BendingCell:
-        return BendingCell(radius=self.radius, membrane_length=self.membrane_length,
-                           min_cell_length=self.min_cell_length)
 
 
 @njit(cache=True, error_model="numpy")

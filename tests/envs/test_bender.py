@@ -25,7 +25,7 @@ def test_registered_and_passes_gymnasiums_checker():
 
 
 def test_bad_kwargs_name_the_field():
-    with pytest.raises(ValueError, match=r"unknown option.*'colour'.*allowed: render_mode, reset_noise"):
+    with pytest.raises(ValueError, match=r"unknown option.*'colour'.*allowed: scene, render_mode, reset_noise"):
         gym.make("apam_gym/Bender-v0", colour="red")
     with pytest.raises(ValueError, match=r"cells must be an integer in \[1, 64\]"):
         gym.make("apam_gym/Bender-v0", cells=0)

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from apam_gym.reports.bender_accuracy import scripted_trajectory
+from apam_gym.scene import BendingDevice
 from apam_gym.sim.bending_reference import BendingReference, LimitReached
-from apam_gym.sim.bending_world import BendingDevice, BendingWorld
+from apam_gym.sim.bending_world import BendingWorld
 from tests.sim.test_bending_world import _random_poses
 
 DEVICE = BendingDevice(tip_mass=0.01)

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from apam_gym.model.bending import planar_chambers, settled_device
-from apam_gym.sim.bending_world import BendingDevice, BendingWorld
+from apam_gym.scene import BendingDevice
+from apam_gym.sim.bending_world import BendingWorld
 
 DEVICE = BendingDevice()
 CELL = DEVICE.cell
