@@ -7,9 +7,12 @@ statics for the commands that hold the tip there: the device at rest under gravi
 that load (``apam_gym.model.bending.settled_device``), its tip on the target, over the
 inner command and one outer side's (chamber 0, or chambers 1 and 2; the other vented),
 as the paper's Fig. 14 drives the device; with ``angle_goal`` over all three commands
-for the tip's position and angle. Of the two sides' solutions (scipy's bounded least
-squares from a few starts each) it keeps the one whose tip lies nearest the target. The
-commands are then held; the chambers reach them in a few time constants.
+for the tip's position and angle, and with ``stiffness_goal`` over all three for its
+position and its lateral stiffness (the model's, ``BendingWorld.tip_stiffness`` of the
+settled shape: a world of the config's device held as the model, never stepped). Of the
+two sides' solutions (scipy's bounded least squares from a few starts each) it keeps the
+one whose tip lies nearest the target. The commands are then held; the chambers reach
+them in a few time constants.
 """
 
 from __future__ import annotations
@@ -20,7 +23,8 @@ import gymnasium as gym
 import numpy as np
 from scipy.optimize import least_squares
 
-from apam_gym.envs.bender_env import LOAD_SCALE, POSITION_SCALE
+from apam_gym.envs.bender_env import LOAD_SCALE, POSITION_SCALE, STIFFNESS_SCALE
+from apam_gym.sim.bending_world import BendingWorld
 
 __all__ = ["BenderInverseController"]
 
@@ -28,6 +32,8 @@ __all__ = ["BenderInverseController"]
 # range); an inner command below about -45 kPa collapses the device (a flat residual)
 _STARTS = ((-20e3, 0.5), (-5e3, 0.5), (5e3, 0.8))
 _PRESSURE_SCALE = 1e4  # Pa: the least squares' unknowns in tens of kPa
+# the stiffness residual: m per unit of ln(k / k_goal) (10 % of the goal ~ 1 mm of the tip)
+_LOG_STIFFNESS_WEIGHT = 0.01
 
 
 class BenderInverseController:
@@ -36,7 +42,9 @@ class BenderInverseController:
     def __init__(self, env: gym.Env) -> None:
         unwrapped = env.unwrapped
         self.config = config = unwrapped.config
-        self.task = config.new_task()  # (the model's statics: no world)
+        self.task = config.new_task()  # (the model's statics)
+        # the stiffness model's kernel, with a stiffness goal (its state is never read)
+        self._stiffness_model = BendingWorld(config.device, 1) if config.task.stiffness_goal else None
         self.tip_start = config.tip_start
         self.lower, self.upper = config.lower, config.upper
         self._key: tuple | None = None
@@ -51,22 +59,30 @@ class BenderInverseController:
             return np.array(actions), state
         tip = self.tip_start + observation[0:2] * POSITION_SCALE
         target = tip + observation[4:6] * POSITION_SCALE
-        load = observation[-2:] * LOAD_SCALE if self.config.task.load != "none" else np.zeros(2)
-        target_angle = None
-        if self.config.task.angle_goal:
+        task = self.config.task
+        end = len(observation) - 2 * task.stiffness_goal
+        load = observation[end - 2:end] * LOAD_SCALE if task.load != "none" else np.zeros(2)
+        target_angle = stiffness_goal = None
+        if task.angle_goal:
             target_angle = observation[6] + observation[7]
-        key = (*np.round(target, 9), *np.round(load, 9), None if target_angle is None else round(target_angle, 9))
+        if task.stiffness_goal:
+            stiffness_goal = STIFFNESS_SCALE * float(np.exp(observation[end]))
+        key = (*np.round(target, 9), *np.round(load, 9), None if target_angle is None else round(target_angle, 9),
+               None if stiffness_goal is None else round(stiffness_goal, 6))
         if key != self._key:
             self._key = key
-            commands = self.commands_for(target, load, target_angle)
+            commands = self.commands_for(target, load, target_angle, stiffness_goal)
             self._action = self.config.actions_from_commands(commands)
         return self._action.astype(np.float32), state
 
-    def commands_for(self, target: np.ndarray, load: np.ndarray, target_angle: float | None = None) -> np.ndarray:
+    def commands_for(self, target: np.ndarray, load: np.ndarray, target_angle: float | None = None,
+                     stiffness_goal: float | None = None) -> np.ndarray:
         """The commands ``(p_in, p_near, p_opposite)`` (Pa) whose settled tip under gravity
-        and ``load`` lies on ``target`` (and at ``target_angle``, rad, if given)."""
+        and ``load`` lies on ``target`` (and at ``target_angle``, rad, if given; with the
+        lateral stiffness ``stiffness_goal``, N/m, if given)."""
         best, best_cost = None, np.inf
-        sides = ((1, 2),) if target_angle is not None else ((1,), (2,))
+        both = target_angle is not None or stiffness_goal is not None
+        sides = ((1, 2),) if both else ((1,), (2,))
         for side in sides:
             free = [0, *side]
             for start in _STARTS:
@@ -74,7 +90,7 @@ class BenderInverseController:
                 guess[0] = np.clip(start[0], self.lower[0], self.upper[0])
                 for k in side:
                     guess[k] = self.lower[k] + start[1] * (self.upper[k] - self.lower[k])
-                residual = self._residual(free, target, load, target_angle)
+                residual = self._residual(free, target, load, target_angle, stiffness_goal)
                 result = least_squares(residual, guess[free] / _PRESSURE_SCALE,
                                        bounds=(self.lower[free] / _PRESSURE_SCALE, self.upper[free] / _PRESSURE_SCALE),
                                        diff_step=1e-4, xtol=1e-10, ftol=1e-12, gtol=1e-12, max_nfev=60)
@@ -89,7 +105,8 @@ class BenderInverseController:
         self.residual = float(np.sqrt(2 * best_cost))
         return best
 
-    def _residual(self, free: list[int], target: np.ndarray, load: np.ndarray, target_angle: float | None):
+    def _residual(self, free: list[int], target: np.ndarray, load: np.ndarray, target_angle: float | None,
+                  stiffness_goal: float | None = None):
         """The tip's error (m; the angle's at 1 deg ~ 0.17 mm) as a function of the ``free``
         commands (tens of kPa), the others vented: one least-squares run's. Each statics
         solve of a run starts from the run's last (a fifth of a cold one); each run starts
@@ -104,6 +121,10 @@ class BenderInverseController:
             error = [x - target[0], y - target[1]]
             if target_angle is not None:
                 error.append((theta - target_angle) * 0.01)
+            if stiffness_goal is not None:
+                k = self._stiffness_model.tip_stiffness(poses=poses, pressures=commands[[0, 1, 2, 2]],
+                                                        tip_loads=load)[0]
+                error.append(_LOG_STIFFNESS_WEIGHT * np.log(max(k, 1e-3) / stiffness_goal))
             return np.array(error)
 
         return residual

@@ -17,11 +17,13 @@ from apam_gym.model.pneumatics import Pneumatics, clamp, material_limits
 from apam_gym.scene import BendingDevice, load_device
 from apam_gym.sim.bending_world import BendingWorld
 from apam_gym.task.bending import BenderTask, BenderTaskConfig, wrap_angle
+from apam_gym.task.tracking import STIFFNESS_CEILING, STIFFNESS_FLOOR
 
 __all__ = ["BenderConfig", "BenderEnv", "BenderRows"]
 
-# observation scales: positions and errors (m), velocities (m/s), bends (rad), loads (N)
-POSITION_SCALE, VELOCITY_SCALE, BEND_SCALE, LOAD_SCALE = 0.05, 0.5, 0.3, 0.1
+# observation scales: positions and errors (m), velocities (m/s), bends (rad), loads (N),
+# the tip's stiffness goal (N/m, its log observed)
+POSITION_SCALE, VELOCITY_SCALE, BEND_SCALE, LOAD_SCALE, STIFFNESS_SCALE = 0.05, 0.5, 0.3, 0.1, 100.0
 # the device fields gym.make takes over its scene's (the pressure limits come from the
 # pneumatics)
 DEVICE_FIELDS = tuple(f.name for f in dataclasses.fields(BendingDevice)
@@ -87,7 +89,8 @@ class BenderConfig:
 
     @property
     def observation_size(self) -> int:
-        return 7 + self.task.angle_goal + 3 + 2 * self.device.cells + 2 * (self.task.load != "none")
+        return (7 + self.task.angle_goal + 3 + 2 * self.device.cells + 2 * (self.task.load != "none")
+                + 2 * self.task.stiffness_goal)
 
     def action_space(self) -> gym.spaces.Box:
         return gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
@@ -167,7 +170,11 @@ class BenderRows:
             pressures = p.clip(pressures)
         self.pressures[n] = pressures
         self.previous_actions[n] = config.actions_from_commands(self.commands(n))
-        self.tasks[n].reset(rng, self.tip_start)
+        task = self.tasks[n]
+        task.reset(rng, self.tip_start)
+        if config.task.stiffness_goal:  # the target's own stiffness, at rest without load
+            task.stiffness_goal_value = float(self.world.tip_stiffness(
+                poses=task.target_poses, pressures=_chambers(task.target_command))[0])
         self.steps[n] = 0
         self.loads[n] = self.tasks[n].load(0)
 
@@ -211,6 +218,12 @@ class BenderRows:
                     cells[..., 1] / BEND_SCALE]
         if config.task.load != "none":
             columns.append(self.loads / LOAD_SCALE)
+        stiffness = np.full(self.count, math.nan)
+        if config.task.stiffness_goal:
+            stiffness = world.tip_stiffness()
+            goals = np.array([task.stiffness_goal_value for task in self.tasks])
+            columns += [np.log(goals / STIFFNESS_SCALE)[:, None],
+                        np.log(np.clip(stiffness, STIFFNESS_FLOOR, STIFFNESS_CEILING) / goals)[:, None]]
         observations = np.concatenate(columns, axis=1)
         infos = []
         for n in range(self.count):
@@ -223,8 +236,11 @@ class BenderRows:
                 "cell_coordinates": cells[n].copy(), "substeps": world.substeps_per_step(),
                 "numerical_failure": bool(world.failed[n]),
             }
+            if config.task.stiffness_goal:
+                info["tip_stiffness"], info["stiffness_goal"] = float(stiffness[n]), task.stiffness_goal_value
             action = self.previous_actions[n] if clipped is None else clipped[n]
-            terms, info["is_success"] = task.outcome(tips[n, :2], tips[n, 2], action, self.previous_actions[n])
+            terms, info["is_success"] = task.outcome(tips[n, :2], tips[n, 2], action, self.previous_actions[n],
+                                                     float(stiffness[n]))
             info["reward_terms"] = terms if clipped is not None else {}
             infos.append(info)
         return observations, infos
@@ -270,17 +286,25 @@ class BenderEnv(gym.Env):
     | cells   | every cell's gap, stack -> -1, taut -> +1                    | limits       |
     | cells   | every cell's bend                                            | / 0.3 rad    |
     | 2       | tip load (only when the task has loads)                      | / 0.1 N      |
+    | 2       | ln(k_goal / 100 N/m), ln(k_tip / k_goal) (with `stiffness_goal`) | log       |
 
-    so d = 10 + 2 cells (+1 with the angle goal, +2 with loads: 24 by default).
+    so d = 10 + 2 cells (+1 with the angle goal, +2 with loads, +2 with the stiffness goal:
+    24 by default). `k_tip` is the tip's lateral stiffness (N/m, along the clamp's +x side)
+    at the present state, its limits held where they carry force
+    (`BendingWorld.tip_stiffness`), clipped into [1e-3, 1e12] for the log.
 
     ## Rewards
 
     The sum of named terms, each in `info["reward_terms"]` (`apam_gym.task.bending`):
     `position = -position_weight * |tip - target| / position_scale`, `angle =
     -angle_weight * |theta_tip - theta_target| / angle_scale` (with `angle_goal`),
-    `smoothness = -smoothness_weight * mean((a_t - a_{t-1})^2)`. `info["is_success"]`: the
-    tip within `success_distance` (2 mm) of the target (and within `success_angle`, 2
-    degrees, of its angle with the goal).
+    `stiffness = -stiffness_weight * min(|ln(k_tip / k_goal)|, ln 1000)` (with
+    `stiffness_goal`: the goal is the target's own stiffness, the device at rest at the
+    target's commands), `smoothness = -smoothness_weight * mean((a_t - a_{t-1})^2)`.
+    `info["is_success"]`: the tip within `success_distance` (2 mm) of the target (and
+    within `success_angle`, 2 degrees, of its angle with the goal; within
+    `success_stiffness_ratio`, 10 %, of the stiffness goal with that goal); with the goal,
+    `info["tip_stiffness"]` and `info["stiffness_goal"]` (N/m).
 
     ## Starting State
 
@@ -300,8 +324,8 @@ class BenderEnv(gym.Env):
     ## Arguments
 
     `gym.make("apam_gym/Bender-v0", **kwargs)`: every `BenderTaskConfig` field (`target`,
-    `target_command`, `angle_goal`, `load`, `load_force`, `load_step_time`,
-    `load_random_max` (0.05 N), `load_hold` (1 s), the reward weights and success
+    `target_command`, `angle_goal`, `stiffness_goal` (False), `stiffness_weight`, `load`,
+    `load_force`, `load_step_time`, `load_random_max` (0.05 N), `load_hold` (1 s), the reward weights and success
     thresholds), `scene` (`"bender"`: `apam_gym/scenes/bender.yaml`; or the path of a
     device's YAML file with `kind: bending_device`, or a `BendingDevice`), every
     `BendingDevice` field over the scene's (`cells` (6), `radius`, `membrane_length`,

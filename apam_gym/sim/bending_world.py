@@ -66,7 +66,7 @@ from apam_gym.sim.chipmunk.layout import (
 from apam_gym.sim.substep_kernels import cell_slope_and_curvature
 from apam_gym.sim.truss import GROUND_SLOP, JOINT_ERROR_BIAS
 
-__all__ = ["DEVICE_STABILITY", "BendingWorld", "bending_substeps", "cell_wrenches"]
+__all__ = ["DEVICE_STABILITY", "BendingWorld", "bending_substeps", "cell_wrenches", "tip_stiffnesses"]
 
 # h omega of the device's substeps (the leapfrog is stable below 2; omega bounds every state)
 DEVICE_STABILITY = 1.5
@@ -137,6 +137,134 @@ def cell_wrenches(poses, velocities, p_in, p_chambers, offsets, weights, radius,
         out[i + 1, 0] += fx
         out[i + 1, 1] += fy
         out[i + 1, 2] += turning + u_beta
+
+
+# the tip stiffness: its Hessian's finite-difference step (m and rad; central differences of
+# the exact wrench, each entry's error far below the model's own), and how near its bound
+# (relative) an edge chord counts as held there (pymunk's taut joints sit 1e-5 to 3e-5 past
+# L0 at rest, a disk stack within 1e-5 of its length)
+STIFFNESS_STEP = 1e-7
+LIMIT_TOLERANCE = 2e-4
+
+
+@njit(cache=True, error_model="numpy")
+def _edge_chords(poses, radius, lengths, gradients):
+    """Every cell's two edge chords (at ``x = -R`` then ``+R``: the ``SlideJoint``s'
+    lengths) into ``lengths`` (2 cells,) and their gradients over the free disks' poses
+    into ``gradients`` (2 cells, 3 cells)."""
+    gradients[:, :] = 0.0
+    for i in range(poses.shape[0] - 1):
+        for e in range(2):
+            side = radius * (2 * e - 1)
+            c0, s0 = math.cos(poses[i, 2]), math.sin(poses[i, 2])
+            c1, s1 = math.cos(poses[i + 1, 2]), math.sin(poses[i + 1, 2])
+            dx = poses[i + 1, 0] + side * c1 - poses[i, 0] - side * c0
+            dy = poses[i + 1, 1] + side * s1 - poses[i, 1] - side * s0
+            length = math.sqrt(dx * dx + dy * dy)
+            ux, uy = dx / length, dy / length
+            row = 2 * i + e
+            lengths[row] = length
+            if i > 0:
+                gradients[row, 3 * i - 3] = -ux
+                gradients[row, 3 * i - 2] = -uy
+                gradients[row, 3 * i - 1] = -side * (-ux * s0 + uy * c0)
+            gradients[row, 3 * i] = ux
+            gradients[row, 3 * i + 1] = uy
+            gradients[row, 3 * i + 2] = side * (-ux * s1 + uy * c1)
+
+
+@njit(cache=True, error_model="numpy")
+def tip_stiffnesses(poses, pressures, forces, direction, offsets, weights, radius, area, scalars, values, tangents,
+                    shear_stiffness, min_length, max_length, out):
+    """Every device's tip stiffness (N/m) along the unit ``direction`` into ``out``
+    (count,): the force along it over the tip's displacement along it, for a small force
+    on the tip at the disks' ``poses`` (count, cells + 1, 3) under ``pressures`` (count, 4)
+    and the external ``forces`` (count, cells, 2; gravity and the tip load) on the disks
+    above the base. The Hessian of the cells' energy over the free disks' poses (central
+    differences of ``cell_wrenches``); every edge chord at a bound (``LIMIT_TOLERANCE``)
+    and pulling (taut) or pushing (on the stack) held there, its multiplier from the
+    statics (the least-squares balance of the wrenches, the forces and the held chords;
+    a chord whose multiplier would pull on the stack or push at L0 is let go, one at a
+    time) and its curvature times the multiplier added to the Hessian; the compliance the
+    solution of that constrained system. A non-positive compliance (an unstable state)
+    gives a non-positive stiffness; a direction the limits hold rigidly, inf."""
+    count, disks = poses.shape[0], poses.shape[1]
+    n = 3 * (disks - 1)
+    zero = np.zeros((disks, 3))
+    wrench, plus, minus = np.empty((disks, 3)), np.empty((disks, 3)), np.empty((disks, 3))
+    lengths, gradients = np.empty(2 * (disks - 1)), np.empty((2 * (disks - 1), n))
+    lengths_shifted, gradients_plus, gradients_minus = (np.empty(2 * (disks - 1)), np.empty((2 * (disks - 1), n)),
+                                                        np.empty((2 * (disks - 1), n)))
+    h = STIFFNESS_STEP
+    for m in range(count):
+        pose = poses[m].copy()
+        p_in, p_chambers = pressures[m, 0], pressures[m, 1:]
+        hessian = np.empty((n, n))
+        for j in range(n):
+            disk, k = 1 + j // 3, j % 3
+            pose[disk, k] += h
+            cell_wrenches(pose, zero, p_in, p_chambers, offsets, weights, radius, area, scalars, values, tangents,
+                          shear_stiffness, 0.0, 0.0, 0.0, plus)
+            pose[disk, k] -= 2 * h
+            cell_wrenches(pose, zero, p_in, p_chambers, offsets, weights, radius, area, scalars, values, tangents,
+                          shear_stiffness, 0.0, 0.0, 0.0, minus)
+            pose[disk, k] += h
+            for i in range(n):
+                hessian[i, j] = -(plus[1 + i // 3, i % 3] - minus[1 + i // 3, i % 3]) / (2 * h)
+        hessian = (hessian + hessian.T) / 2
+        # the statics: the gradient of the potential, the cells' energy less the forces' work
+        cell_wrenches(pose, zero, p_in, p_chambers, offsets, weights, radius, area, scalars, values, tangents,
+                      shear_stiffness, 0.0, 0.0, 0.0, wrench)
+        gradient = np.empty(n)
+        for i in range(n):
+            disk, k = 1 + i // 3, i % 3
+            gradient[i] = -(wrench[disk, k] + (forces[m, disk - 1, k] if k < 2 else 0.0))
+        _edge_chords(pose, radius, lengths, gradients)
+        held = np.zeros(lengths.shape[0], dtype=np.bool_)
+        for e in range(lengths.shape[0]):
+            held[e] = (lengths[e] >= max_length * (1 - LIMIT_TOLERANCE)
+                       or lengths[e] <= min_length * (1 + LIMIT_TOLERANCE))
+        multipliers = np.zeros(0)
+        rows = np.flatnonzero(held)
+        while rows.shape[0] > 0:
+            constraint = np.ascontiguousarray(gradients[rows])
+            multipliers = np.linalg.lstsq(constraint.T, -gradient)[0]
+            # a taut chord pulls (its multiplier >= 0 on d(length)), a stack pushes (<= 0)
+            worst, wrong = -1, 0.0
+            for r in range(rows.shape[0]):
+                taut = lengths[rows[r]] > (min_length + max_length) / 2
+                excess = -multipliers[r] if taut else multipliers[r]
+                if excess > wrong:
+                    worst, wrong = r, excess
+            if worst < 0:
+                break
+            held[rows[worst]] = False
+            rows = np.flatnonzero(held)
+            multipliers = np.zeros(0)
+        # the held chords' curvature, weighted by their multipliers
+        if rows.shape[0] > 0:
+            for j in range(n):
+                disk, k = 1 + j // 3, j % 3
+                pose[disk, k] += h
+                _edge_chords(pose, radius, lengths_shifted, gradients_plus)
+                pose[disk, k] -= 2 * h
+                _edge_chords(pose, radius, lengths_shifted, gradients_minus)
+                pose[disk, k] += h
+                for r in range(rows.shape[0]):
+                    for i in range(n):
+                        hessian[i, j] += multipliers[r] * (gradients_plus[rows[r], i]
+                                                           - gradients_minus[rows[r], i]) / (2 * h)
+        size = n + rows.shape[0]
+        system = np.zeros((size, size))
+        system[:n, :n] = hessian
+        for r in range(rows.shape[0]):
+            system[:n, n + r] = gradients[rows[r]]
+            system[n + r, :n] = gradients[rows[r]]
+        load = np.zeros(size)
+        load[n - 3], load[n - 2] = direction[0], direction[1]
+        displacement = np.linalg.lstsq(system, load)[0]
+        compliance = direction[0] * displacement[n - 3] + direction[1] * displacement[n - 2]
+        out[m] = np.inf if compliance == 0.0 else 1.0 / compliance
 
 
 @njit(cache=True, error_model="numpy")
@@ -386,4 +514,35 @@ class BendingWorld:
         cell_wrenches(np.ascontiguousarray(poses, dtype=float), np.ascontiguousarray(velocities, dtype=float),
                       pressures[0], pressures[1:], self._offsets, self._weights, d.radius, self._area, scalars,
                       values, tangents, d.shear_stiffness, d.gap_damping, d.bend_damping, d.shear_damping, out)
+        return out
+
+    def tip_stiffness(self, direction=None, *, poses=None, pressures=None, tip_loads=None) -> np.ndarray:
+        """(count,) every device's tip stiffness (N/m) along the unit ``direction`` (default
+        the lateral: the clamp's +x side, perpendicular to its axis) at its present poses,
+        pressures and tip load, with gravity: the compiled ``tip_stiffnesses`` (its limits
+        held as constraints where they carry force). Given ``poses`` (m, cells + 1, 3),
+        ``pressures`` (m, 4) ``(p_in, p_0, p_1, p_2)`` and ``tip_loads`` (m, 2; default
+        none), the (m,) stiffnesses of those states instead (a settled shape's, say)."""
+        d = self.device
+        if direction is None:
+            direction = (math.cos(d.base_angle), math.sin(d.base_angle))
+        direction = np.asarray(direction, dtype=float).reshape(2)
+        norm = math.hypot(*direction)
+        if not (math.isfinite(norm) and norm > 0):
+            raise ValueError(f"direction must be a finite non-zero pair, got {direction!r}")
+        if poses is None:
+            poses, pressures, tip_loads = self.poses, self.pressures, self.tip_loads
+        poses = np.ascontiguousarray(poses, dtype=float).reshape(-1, d.cells + 1, 3)
+        count = poses.shape[0]
+        pressures = np.ascontiguousarray(np.broadcast_to(np.asarray(pressures, dtype=float), (count, 4)))
+        tip_loads = np.broadcast_to(np.asarray(0.0 if tip_loads is None else tip_loads, dtype=float), (count, 2))
+        forces = np.zeros((count, d.cells, 2))
+        if d.gravity is not None:
+            forces += d.masses[:, None] * np.array(d.gravity)
+        forces[:, -1] += tip_loads
+        out = np.empty(count)
+        scalars, values, tangents = self._tables
+        tip_stiffnesses(poses, pressures, forces, direction / norm, self._offsets, self._weights, d.radius,
+                        self._area, scalars, values, tangents, d.shear_stiffness, d.min_cell_length,
+                        d.membrane_length, out)
         return out

@@ -15,10 +15,20 @@ smoothness terms are the truss task's (``task.tracking``: one source of the sche
 the reward arithmetic); the angle term and its success threshold are this task's, for
 ``angle_goal=True``.
 
+With ``stiffness_goal=True`` the target also carries a stiffness: the tip's lateral
+stiffness (N/m, along the clamp's +x side) of the device at rest at the target's commands,
+which the env computes with the simulator's model (``BendingWorld.tip_stiffness``) and
+hands to the task (``stiffness_goal_value``); such targets draw the opposite side too, below
+the driving one (co-contraction: at one tip position the device spans a range of
+stiffnesses), so a goal is reachable by construction. The stiffness term is the truss
+task's (``-stiffness_weight * min(|ln(k / k_goal)|, ln 1000)``) and so is its success
+threshold (``success_stiffness_ratio``).
+
 Reward per step, a sum of named terms (returned in ``info["reward_terms"]``):
 
     position   = -position_weight   * |tip - target| / position_scale
     angle      = -angle_weight      * |wrap(theta_tip - theta_target)| / angle_scale   (angle goal)
+    stiffness  = -stiffness_weight  * min(|ln(k_tip / k_goal)|, ln 1000)              (stiffness goal)
     smoothness = -smoothness_weight * mean((action - previous_action)^2)
 """
 
@@ -64,6 +74,9 @@ class BenderTaskConfig:
     | `smoothness_weight`  | weight of the action-smoothness term                           | 0.05                 |
     | `success_distance`   | `is_success` tip distance (m)                                  | 0.002                |
     | `success_angle`      | `is_success` angle error (deg, with `angle_goal`)              | 2.0                  |
+    | `stiffness_goal`     | a goal for the tip's lateral stiffness (module docstring)      | False                |
+    | `stiffness_weight`   | weight of the stiffness term (with `stiffness_goal`)           | 0.5                  |
+    | `success_stiffness_ratio` | `is_success` relative stiffness error (with the goal)     | 0.1                  |
     """
 
     target: str = "random"
@@ -83,14 +96,18 @@ class BenderTaskConfig:
     smoothness_weight: float = 0.05
     success_distance: float = 0.002
     success_angle: float = 2.0
+    stiffness_goal: bool = False
+    stiffness_weight: float = 0.5
+    success_stiffness_ratio: float = 0.1
 
     def __post_init__(self) -> None:
         if self.target not in BENDER_TARGETS:
             raise ValueError(f"target must be one of {list(BENDER_TARGETS)}, got {self.target!r}")
         if self.load not in LOADS:
             raise ValueError(f"load must be one of {list(LOADS)}, got {self.load!r}")
-        if not isinstance(self.angle_goal, bool):
-            raise ValueError(f"angle_goal must be True or False, got {self.angle_goal!r}")
+        for name in ("angle_goal", "stiffness_goal"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         for name, low, high in (("load_random_max", 0.0, 10.0), ("target_inner_gap", 0.0, 1e5),
                                 ("angle_scale", 1e-6, 10.0), ("angle_weight", 0.0, 1e6),
                                 ("success_angle", 0.0, 180.0)):
@@ -115,7 +132,9 @@ class BenderTaskConfig:
         """The truss task's config for the loads and the position and smoothness terms."""
         return TaskConfig(target="fixed", load=self.load, load_force=self.load_force,
                           load_step_time=self.load_step_time, load_random_max=self.load_random_max,
-                          load_hold=self.load_hold, stiffness_goal="none", position_scale=self.position_scale,
+                          load_hold=self.load_hold, stiffness_goal="constant" if self.stiffness_goal else "none",
+                          stiffness_weight=self.stiffness_weight,
+                          success_stiffness_ratio=self.success_stiffness_ratio, position_scale=self.position_scale,
                           position_weight=self.position_weight, smoothness_weight=self.smoothness_weight,
                           success_distance=self.success_distance)
 
@@ -149,6 +168,10 @@ class BenderTask:
         self.target = np.zeros(2)
         self.target_angle = 0.0
         self.target_command = np.array(config.target_command)
+        self.target_poses = np.zeros((cells + 1, 3))
+        # the tip's lateral stiffness goal (N/m), set by the env from the target's poses
+        # (``stiffness_goal=True``; the simulator's model holds the stiffness)
+        self.stiffness_goal_value = math.nan
 
     def settled_poses(self, command, tip_load=None, start: np.ndarray | None = None) -> np.ndarray:
         """(cells + 1, 3) the disks' poses (m, rad) of the device at rest at ``command``
@@ -174,25 +197,39 @@ class BenderTask:
             draw = rng.uniform(low, high - (cut_high - cut_low))
             self.target_command[0] = draw if draw < cut_low else draw + (cut_high - cut_low)
             self.target_command[side] = rng.uniform(self.lower[side], self.upper[side])
+            if self.config.stiffness_goal:  # the antagonist below the driving side
+                other = 3 - side
+                self.target_command[other] = rng.uniform(self.lower[other],
+                                                         max(self.target_command[side], self.lower[other]))
         else:
             self.target_command = np.clip(np.array(self.config.target_command), self.lower, self.upper)
-        x, y, theta = self.settled_tip(self.target_command)
+        self.target_poses = self.settled_poses(self.target_command)
+        x, y, theta = self.target_poses[-1]
         self.target, self.target_angle = np.array([x, y]), float(theta)
+        self.stiffness_goal_value = math.nan
         self._tracking.reset(rng, np.asarray(tip_start, dtype=float))
 
     def load(self, step: int) -> np.ndarray:
         """The tip load (N) held over env step ``step`` (the truss task's schedules)."""
         return self._tracking.load(step)
 
-    def outcome(self, tip: np.ndarray, tip_angle: float, action: np.ndarray, previous_action: np.ndarray
-                ) -> tuple[dict[str, float], bool]:
-        """The named reward terms and ``is_success`` (module docstring) of one step."""
+    def outcome(self, tip: np.ndarray, tip_angle: float, action: np.ndarray, previous_action: np.ndarray,
+                tip_stiffness: float = math.nan) -> tuple[dict[str, float], bool]:
+        """The named reward terms and ``is_success`` (module docstring) of one step; the
+        tip's lateral stiffness (N/m) ``tip_stiffness`` with a stiffness goal."""
         config = self.config
+        goal = None
+        if config.stiffness_goal:
+            if not math.isfinite(self.stiffness_goal_value):
+                raise ValueError("a stiffness goal needs stiffness_goal_value, the env's, set after reset")
+            goal = np.array([self.stiffness_goal_value])
         terms, success = outcome_rows(self._tracking_config, np.asarray(tip, dtype=float)[None],
-                                      self.target[None],
-                                      np.zeros(1), None, np.asarray(action, dtype=float)[None],
+                                      self.target[None], np.array([float(tip_stiffness)]), goal,
+                                      np.asarray(action, dtype=float)[None],
                                       np.asarray(previous_action, dtype=float)[None])
         result = {"position": float(terms["position"][0])}
+        if config.stiffness_goal:
+            result["stiffness"] = float(terms["stiffness"][0])
         success = bool(success[0])
         if config.angle_goal:
             error = abs(float(wrap_angle(tip_angle - self.target_angle)))

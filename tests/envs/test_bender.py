@@ -33,6 +33,10 @@ def test_bad_kwargs_name_the_field():
         gym.make("apam_gym/Bender-v0", load_random_max=-1.0)
     with pytest.raises(ValueError, match=r"tau_inner must be a finite number in \[0, 3600\]"):
         gym.make("apam_gym/Bender-v0", tau_inner=-0.1)
+    with pytest.raises(ValueError, match="stiffness_goal must be True or False"):
+        gym.make("apam_gym/Bender-v0", stiffness_goal="random")
+    with pytest.raises(ValueError, match=r"stiffness_weight must be"):
+        gym.make("apam_gym/Bender-v0", stiffness_goal=True, stiffness_weight=-1.0)
     with pytest.raises(ValueError, match="target_inner_range must be a pair"):
         gym.make("apam_gym/Bender-v0", target_inner_range=(5e3, -5e3))
     with pytest.raises(ValueError, match="action must be finite"):
@@ -105,6 +109,34 @@ def test_random_targets_are_the_settled_tips_of_their_commands():
                              gravity=d.gravity)[-1]
         np.testing.assert_allclose(info["target"], tip[:2], atol=1e-12)
         assert info["target_angle"] == pytest.approx(tip[2], abs=1e-12)
+
+
+def test_the_stiffness_goal_is_observed_rewarded_and_reachable():
+    """With ``stiffness_goal``: two more entries, ln(goal / 100 N/m) and ln(k / goal), k the
+    info's tip stiffness, which is the world's at the step's state; the term is -0.5
+    |ln(k / goal)|; the goal is the world's stiffness of the target's settled shape. And
+    the goal is reachable: holding the target's commands, without load, brings the tip to
+    its target and its stiffness to the goal (within 10 % and 2 mm: success) at every
+    seed tried, though the antagonist side now also carries pressure."""
+    env = gym.make("apam_gym/Bender-v0", stiffness_goal=True, load="none")
+    unwrapped = env.unwrapped
+    for seed in range(4):
+        observation, info = env.reset(seed=seed)
+        assert observation.shape == env.observation_space.shape == (24,)  # 22 without loads, + 2
+        task = unwrapped.task
+        command = task.target_command
+        assert abs(command[0]) >= 3e3 and min(command[1:]) <= max(command[1:])
+        goal = unwrapped.world.tip_stiffness(poses=task.target_poses, pressures=command[[0, 1, 2, 2]])[0]
+        assert info["stiffness_goal"] == goal > 0
+        hold = unwrapped.config.actions_from_commands(command)
+        for _ in range(150):
+            observation, reward, _, _, info = env.step(hold)
+        k = info["tip_stiffness"]
+        assert k == pytest.approx(unwrapped.world.tip_stiffness()[0], rel=1e-12)
+        np.testing.assert_allclose(observation[-2:], [math.log(goal / 100.0), math.log(k / goal)], rtol=1e-12)
+        assert info["reward_terms"]["stiffness"] == pytest.approx(-0.5 * abs(math.log(k / goal)))
+        assert reward == pytest.approx(sum(info["reward_terms"].values()))
+        assert info["tip_error"] < 2e-3 and abs(k / goal - 1) < 0.1 and info["is_success"]
 
 
 def test_a_numerical_failure_truncates_with_a_finite_observation():

@@ -266,3 +266,38 @@ def test_a_device_clamped_elsewhere_and_turned_settles_as_the_model_turned():
     np.testing.assert_allclose(simulated[0], (0.1, 0.2, 0.4))
     assert np.degrees(np.abs(np.diff(simulated[:, 2]) - np.diff(expected[:, 2]))).max() < 0.2
     assert np.linalg.norm(simulated[-1, :2] - expected[-1, :2]) < 1e-4
+
+
+# commands (p_in, p_near, p_opposite) (Pa) of settled states: two edges on the disk stack,
+# a device near collapse, off every limit, inflated, and bent the other way (each at rest
+# within 8 s; a device bent far onto its stack, (-14.4, 19.0, 2.9) kPa, chattered at 1 mm/s
+# after 20 s, its stiffness within 0.8 % of the measure)
+STIFFNESS_COMMANDS = [(-17325.0, 2681.0, 8062.0), (-38622.0, 15070.0, 10763.0), (-23513.0, 15769.0, 6064.0),
+                      (8083.0, 14496.0, 10825.0), (-10353.0, 5202.0, 16798.0)]
+
+
+def test_the_tip_stiffness_is_the_settled_devices_response_to_a_small_lateral_load():
+    """``tip_stiffness`` at rest against an independent measure: the simulation itself,
+    settled under a lateral tip load of +-2 mN and without, its tip's displacement over
+    the load (pymunk's joints and contacts, not the kernel's constraints). Measured: within
+    2e-4 at each command after 8 s (the central difference over +-2 mN). Leaving out the
+    held limits' curvature (their multipliers' term) put a taut state 3.7x off."""
+    device = dataclasses.replace(DEVICE, tip_mass=0.01)
+    commands = np.array(STIFFNESS_COMMANDS)
+    count, load = len(commands), 2e-3
+    world = BendingWorld(device, 3 * count)
+    pressures = np.tile(commands[:, [0, 1, 2, 2]], (3, 1))
+    loads = np.zeros((3 * count, 2))
+    loads[count:2 * count, 0], loads[2 * count:, 0] = load, -load
+    for _ in range(400):
+        world.step(pressures, loads)
+    assert np.abs(world.velocities).max() < 1e-4
+    tips = world.poses[:, -1, 0]
+    measured = 2 * load / (tips[count:2 * count] - tips[2 * count:])
+    stiffness = world.tip_stiffness()[:count]
+    np.testing.assert_allclose(stiffness, measured, rtol=2e-3)
+    # the same through given states, and along a given direction (the clamp's +x here)
+    np.testing.assert_array_equal(world.tip_stiffness((2.0, 0.0), poses=world.poses[:count],
+                                                      pressures=pressures[:count]), stiffness)
+    with pytest.raises(ValueError, match="direction must be a finite non-zero pair"):
+        world.tip_stiffness((0.0, 0.0))

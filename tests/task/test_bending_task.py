@@ -45,7 +45,7 @@ def test_bad_task_fields_are_named():
     with pytest.raises(ValueError, match=r"success_distance must be a finite number in \[0.0, 10.0\]"):
         BenderTaskConfig(success_distance=-1.0)  # (the truss task's check, named)
     with pytest.raises(ValueError, match="unknown task option"):
-        BenderTaskConfig().replace({"stiffness_goal": "random"})
+        BenderTaskConfig().replace({"stiffness_direction": (0.0, -1.0)})
 
 
 def test_wrap_angle_wraps_into_minus_pi_to_pi():
