@@ -95,7 +95,8 @@ def test_installed_wheel_makes_every_env_outside_the_repo(wheel, tmp_path):
         "    env.reset(seed=0)\n"
         "    observation, reward, terminated, truncated, info = env.step(env.action_space.sample())\n"
         "    steps[name] = [len(observation), reward, bool(terminated or truncated)]\n"
-        "print(json.dumps({'file': apam_gym.__file__, 'scenes': list(available_scenes()),\n"
+        "print(json.dumps({'file': apam_gym.__file__,\n"
+        "                  'scenes': list(available_scenes('truss')) + list(available_scenes('bending_device')),\n"
         "                  'steps': steps}))\n"
     )
     result = _run([python, "-c", script], cwd=tmp_path)
