@@ -11,8 +11,9 @@ for the tip's position and angle, and with ``stiffness_goal`` over all three for
 position and its lateral stiffness (the model's, ``BendingWorld.tip_stiffness`` of the
 settled shape: a world of the config's device held as the model, never stepped). Of the
 two sides' solutions (scipy's bounded least squares from a few starts each) it keeps the
-one whose tip lies nearest the target. The commands are then held; the chambers reach
-them in a few time constants.
+one whose tip lies nearest the target; each solve tries the last solution first (a new
+load on the same target is a small change of it: within a micron, the solve stops there).
+The commands are then held; the chambers reach them in a few time constants.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ class BenderInverseController:
         self.tip_start = config.tip_start
         self.lower, self.upper = config.lower, config.upper
         self._key: tuple | None = None
+        self._previous: tuple[tuple[int, ...], np.ndarray] | None = None
         self._action = np.zeros(3)
         self.residual = 0.0  # m: the last solve's tip distance from the target, in the model
 
@@ -83,27 +85,50 @@ class BenderInverseController:
         best, best_cost = None, np.inf
         both = target_angle is not None or stiffness_goal is not None
         sides = ((1, 2),) if both else ((1,), (2,))
+        candidates = []  # (free commands, first guess): the last solution's first
+        if self._previous is not None and (len(self._previous[0]) == 3) == both:
+            candidates.append(self._previous)
         for side in sides:
-            free = [0, *side]
             for start in _STARTS:
                 guess = self.lower.copy()
                 guess[0] = np.clip(start[0], self.lower[0], self.upper[0])
                 for k in side:
                     guess[k] = self.lower[k] + start[1] * (self.upper[k] - self.lower[k])
-                residual = self._residual(free, target, load, target_angle, stiffness_goal)
-                result = least_squares(residual, guess[free] / _PRESSURE_SCALE,
-                                       bounds=(self.lower[free] / _PRESSURE_SCALE, self.upper[free] / _PRESSURE_SCALE),
-                                       diff_step=1e-4, xtol=1e-10, ftol=1e-12, gtol=1e-12, max_nfev=60)
-                if result.cost < best_cost:
-                    best_cost = result.cost
-                    best = np.zeros(3)
-                    best[free] = result.x * _PRESSURE_SCALE
-                if best_cost < 1e-12:  # (within a micron: no other start will do better)
-                    break
-            if best_cost < 1e-12:
+                candidates.append(((0, *side), guess))
+        best_free = ()
+        for free, guess in candidates:
+            cost, commands = self._solve(list(free), guess, target, load, target_angle, stiffness_goal)
+            if cost < best_cost:
+                best_cost, best, best_free = cost, commands, tuple(free)
+            if best_cost < 1e-12:  # (within a micron: no other start will do better)
                 break
+        if stiffness_goal is not None and best_cost >= 1e-12:
+            # continuation: from the position's own solution (one side, the other vented),
+            # toward the stiffness by the antagonist (the three commands' least squares
+            # alone can stall at a local minimum a millimetre off)
+            previous = self._previous
+            self._previous = None
+            position = self.commands_for(target, load)
+            self._previous = previous
+            cost, commands = self._solve([0, 1, 2], position, target, load, target_angle, stiffness_goal)
+            if cost < best_cost:
+                best_cost, best, best_free = cost, commands, (0, 1, 2)
+        # the next solve (a new load on the same target, mostly) starts here
+        self._previous = (best_free, best.copy())
         self.residual = float(np.sqrt(2 * best_cost))
         return best
+
+    def _solve(self, free: list[int], guess: np.ndarray, target: np.ndarray, load: np.ndarray,
+               target_angle: float | None, stiffness_goal: float | None) -> tuple[float, np.ndarray]:
+        """One bounded least-squares run over the ``free`` commands from ``guess`` (Pa):
+        its cost (half the squared residual, m^2) and its commands."""
+        residual = self._residual(free, target, load, target_angle, stiffness_goal)
+        result = least_squares(residual, guess[free] / _PRESSURE_SCALE,
+                               bounds=(self.lower[free] / _PRESSURE_SCALE, self.upper[free] / _PRESSURE_SCALE),
+                               diff_step=1e-4, xtol=1e-10, ftol=1e-12, gtol=1e-12, max_nfev=60)
+        commands = np.zeros(3)
+        commands[free] = result.x * _PRESSURE_SCALE
+        return float(result.cost), commands
 
     def _residual(self, free: list[int], target: np.ndarray, load: np.ndarray, target_angle: float | None,
                   stiffness_goal: float | None = None):

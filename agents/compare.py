@@ -27,7 +27,9 @@ nothing). ``--docs [PAGE]`` writes the tables, as printed, into ``docs/controlle
 PAGE) too: ``apam_gym/Tripod-v0``'s into its block ``compare:tripod``, ``apam_gym/Bender-v0``'s
 into ``compare:bender`` (the nominal condition only: the mismatch conditions and the
 stiffness demonstration are the trusses'), every other id's into ``compare``
-(``apam_gym.reports.docs_tables``).
+(``apam_gym.reports.docs_tables``). ``--make KEY=VALUE`` runs every id with a ``gym.make``
+kwarg (``--env apam_gym/Bender-v0 --make stiffness_goal=true``: the bending device's
+stiffness goal), the tables printed only.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import yaml
 from tqdm import tqdm
 
 import apam_gym  # noqa: F401  (registers the ids)
@@ -96,9 +99,12 @@ BENDER = "apam_gym/Bender-v0"
 BENDER_CONTROLLERS = {"inverse": BenderInverseController, "ppo": _shipped_ppo, "zero action": ZeroAction}
 
 
-def _controllers(env_id: str) -> dict:
-    """The controllers for ``env_id``: PPO where a model for it is shipped."""
+def _controllers(env_id: str, make_kwargs: dict | None = None) -> dict:
+    """The controllers for ``env_id``: PPO where a model for it is shipped and the env made
+    with ``make_kwargs`` observes what the model was trained on."""
     shipped = (MODELS / env_id.split("/")[-1] / "model.zip").exists()
+    if shipped and make_kwargs:
+        shipped = gym.make(env_id, **make_kwargs).observation_space == gym.make(env_id).observation_space
     controllers = BENDER_CONTROLLERS if env_id == BENDER else CONTROLLERS
     return {name: make for name, make in controllers.items() if name != "ppo" or shipped}
 
@@ -248,8 +254,22 @@ def main(argv: Sequence[str] | None = None) -> None:
                         help="skip the inverse controller on the mismatched envs themselves")
     parser.add_argument("--no-demonstration", action="store_true", help="skip the stiffness demonstration")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr (the tables only)")
+    parser.add_argument("--make", action="append", default=[], metavar="KEY=VALUE",
+                        help="a gym.make kwarg for every id and controller (a YAML value: stiffness_goal=true); "
+                             "a shipped PPO model whose observation it changes is left out; not with --docs, "
+                             "and without the mismatch's true model, the stiffness demonstration and the plots")
     add_docs_option(parser, DOCS_PAGE)
     args = parser.parse_args(argv)
+    args.make_kwargs = {}
+    for item in args.make:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            parser.error(f"--make takes KEY=VALUE, got {item!r}")
+        args.make_kwargs[key] = yaml.safe_load(value)
+    if args.make_kwargs and args.docs is not None:
+        parser.error("--make changes the task: its tables are not the docs' (leave out --docs)")
+    if args.make_kwargs:
+        args.plots = ""
     env_ids = args.env or ["apam_gym/Triangle-v0"]
     if args.episodes < 1 or args.first_seed < 0:
         parser.error(f"--episodes must be >= 1 and --first-seed >= 0, got {args.episodes} and {args.first_seed}")
@@ -289,19 +309,21 @@ def _run(args: argparse.Namespace, env_ids: Sequence[str], seeds: Sequence[int],
         id_conditions = [c for c in conditions if c == "nominal"] if bender else conditions
         if bender and id_conditions != conditions:
             status.say(f"{env_id}: the nominal condition only (the others are the trusses')")
-        for name, make in _controllers(env_id).items():
+        kwargs = args.make_kwargs
+        for name, make in _controllers(env_id, kwargs).items():
             with status.episodes(f"{name} on {env_id}", id_conditions, len(seeds)) as progress:
-                result = evaluate(make(gym.make(env_id)), env_id, seeds, id_conditions, progress=progress)
+                result = evaluate(make(gym.make(env_id, **kwargs)), env_id, seeds, id_conditions, progress=progress,
+                                  **kwargs)
             results[env_id][name] = result
             print(result.markdown(name), end="\n\n", flush=True)
         mismatched = [c for c in id_conditions if c.startswith("mismatch")]
-        if mismatched and not args.no_true_model and "inverse" in results[env_id]:
+        if mismatched and not args.no_true_model and "inverse" in results[env_id] and not kwargs:
             with status.episodes(f"inverse, true model, on {env_id}", mismatched, len(seeds)) as progress:
                 truth = true_model_evaluation(env_id, seeds, mismatched, progress=progress)
             print(truth.markdown("inverse, true model"), end="\n\n")
             print(f"Reach under mismatch on `{env_id}`:\n\n" + reach_markdown(results[env_id]["inverse"], truth),
                   end="\n\n", flush=True)
-        if not args.no_demonstration and not bender:
+        if not args.no_demonstration and not bender and not kwargs:
             print(f"The paper's stiffness demonstration on `{env_id}` (7.5 N, the command held):\n")
             for name, make in _controllers(env_id).items():
                 status.say(f"stiffness demonstration: {name} on {env_id} (a low and a high goal, then 7.5 N) ...")

@@ -193,7 +193,9 @@ def run_episode(policy: Policy, env: gym.Env, env_id: str, condition: str, seed:
     observation, info = env.reset(seed=seed)
     lower, upper = _pressure_limits(env.unwrapped)
     span = upper - lower
-    error_key = "apex_error" if "apex_error" in info else "tip_error"  # a truss's apex, the bender's tip
+    # a truss's apex, the bender's tip
+    error_key, stiffness_key = ("apex_error", "apex_stiffness") if "apex_error" in info else ("tip_error",
+                                                                                             "tip_stiffness")
     state, start = None, True
     errors, at_limit, spent = [], [], 0.0
     failure = None
@@ -215,7 +217,7 @@ def run_episode(policy: Policy, env: gym.Env, env_id: str, condition: str, seed:
             break
     errors = np.array(errors)
     goal = info.get("stiffness_goal")
-    stiffness_error = math.nan if goal is None else abs(info["apex_stiffness"] / goal - 1.0)
+    stiffness_error = math.nan if goal is None else abs(info[stiffness_key] / goal - 1.0)
     return EpisodeRecord(env_id, condition, int(seed), len(errors), float(np.sqrt(np.mean(errors**2))),
                          float(errors[-1]), float(np.percentile(errors, 95)), float(stiffness_error),
                          bool(info["is_success"]), float(np.mean(at_limit)), spent / len(errors), failure)

@@ -279,7 +279,9 @@ class BendingDevice:
     ``time_step`` (s) and ``substeps`` per step (0: ``substeps_per_step``'s bound); the
     pressure limits (Pa) the frequency bound covers: inner in ``[inner_min,
     inner_max]``, outer chambers in ``[0, outer_max]``; ``quadrature_points`` strips per
-    chamber sector; a ``name`` and free-text ``description``, as a truss scene's.
+    chamber sector; ``solver_iterations`` of pymunk's solver a substep (its edge joints and
+    disk contacts: 20; a collapse of every cell at once wants more,
+    docs/benchmarks/accuracy.md); a ``name`` and free-text ``description``, as a truss scene's.
 
     Read from YAML by ``load_device`` (``apam_gym/scenes/bender.yaml``, its file marked
     ``kind: bending_device``); the pressure limits are the pneumatics' (the env sets them
@@ -308,6 +310,7 @@ class BendingDevice:
     # (model.bending's, 1e-15 of exact) on random bent and sheared devices, at half the
     # step's cost (the strips were two thirds of it); the settled tip moved by 0.4 um
     quadrature_points: int = 8
+    solver_iterations: int = 20
     description: str = ""
 
     def __post_init__(self) -> None:
@@ -329,6 +332,9 @@ class BendingDevice:
         if isinstance(self.quadrature_points, bool) or not isinstance(self.quadrature_points, int) or not (
                 2 <= self.quadrature_points <= 64):
             raise ValueError(f"quadrature_points must be an integer in [2, 64], got {self.quadrature_points!r}")
+        if isinstance(self.solver_iterations, bool) or not isinstance(self.solver_iterations, int) or not (
+                1 <= self.solver_iterations <= 1000):
+            raise ValueError(f"solver_iterations must be an integer in [1, 1000], got {self.solver_iterations!r}")
         for name in ("base", "gravity"):
             value = getattr(self, name)
             if value is None and name == "gravity":

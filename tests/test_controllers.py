@@ -205,6 +205,29 @@ def test_compare_runs_every_controller_on_the_same_episodes(tmp_path, capsys):
     assert (tmp_path / "c_error_vs_compute.png").stat().st_size > 0
 
 
+def test_compare_makes_every_env_with_its_make_kwargs(capsys):
+    """``--make stiffness_goal=true`` on the bending device: the inverse controller's row is
+    the episode of that seed with the goal (``evaluate`` with the same kwarg, run here),
+    its stiffness-goal error filled; the shipped PPO model, trained without the goal's two
+    observations, is left out; with ``--docs`` or without ``=`` the command refuses."""
+    from agents.bender_inverse import BenderInverseController
+    from agents.compare import main
+
+    main(["--env", "apam_gym/Bender-v0", "--make", "stiffness_goal=true", "--episodes", "1", "--first-seed", "1005",
+          "--quiet"])
+    out = capsys.readouterr().out
+    assert "| inverse on `apam_gym/Bender-v0`" in out and "| ppo on" not in out
+    env_id = "apam_gym/Bender-v0"
+    alone = evaluate(BenderInverseController(gym.make(env_id, stiffness_goal=True)), env_id, seeds=[1005],
+                     stiffness_goal=True)
+    record = alone.records[0]
+    assert record.success and record.stiffness_error < 0.1
+    assert alone.markdown("inverse").splitlines()[2].rsplit("|", 2)[0] in out
+    for bad in (["--make", "stiffness_goal"], ["--make", "stiffness_goal=true", "--docs"]):
+        with pytest.raises(SystemExit):
+            main(["--env", env_id, "--episodes", "1", "--quiet", *bad])
+
+
 def test_stiffness_demonstration_deflects_by_load_over_stiffness():
     """The paper's stiffness demonstration at a small load, against the linear spring: the
     inverse controller holds the target at a low and a high goal, the command is then held

@@ -267,6 +267,7 @@ BAD_DEVICES = {
     "base": ({"base": [0.0]}, r"base must be a pair of finite numbers"),
     "kind": ({"kind": "arm"}, r"kind must be one of \['truss', 'bending_device'\]"),
     "radius": ({"radius": -1.0}, r"radius"),
+    "solver iterations": ({"solver_iterations": 0}, r"solver_iterations must be an integer in \[1, 1000\]"),
 }
 
 

@@ -325,14 +325,15 @@ class BenderEnv(gym.Env):
 
     `gym.make("apam_gym/Bender-v0", **kwargs)`: every `BenderTaskConfig` field (`target`,
     `target_command`, `angle_goal`, `stiffness_goal` (False), `stiffness_weight`, `load`,
-    `load_force`, `load_step_time`, `load_random_max` (0.05 N), `load_hold` (1 s), the reward weights and success
-    thresholds), `scene` (`"bender"`: `apam_gym/scenes/bender.yaml`; or the path of a
-    device's YAML file with `kind: bending_device`, or a `BendingDevice`), every
-    `BendingDevice` field over the scene's (`cells` (6), `radius`, `membrane_length`,
-    `min_cell_length`, `disk_mass` (5 g), `tip_mass` (10 g), `base`, `base_angle`,
-    `shear_stiffness`, the dampings, `quadrature_points`, `gravity`, `time_step` (0.02 s),
-    `substeps` (0: the bound's)), the pneumatics (`material`, `inner_min`, `inner_max`, `outer_max`,
-    `tau_inner`, `tau_outer` (0.05 s)), `reset_noise` and `render_mode` (None or
+    `load_force`, `load_step_time`, `load_random_max` (0.05 N), `load_hold` (1 s), the
+    reward weights and success thresholds), `scene` (`"bender"`:
+    `apam_gym/scenes/bender.yaml`; or the path of a device's YAML file with `kind:
+    bending_device`, or a `BendingDevice`), every `BendingDevice` field over the scene's
+    (`cells` (6), `radius`, `membrane_length`, `min_cell_length`, `disk_mass` (5 g),
+    `tip_mass` (10 g), `base`, `base_angle`, `shear_stiffness`, the dampings,
+    `quadrature_points`, `solver_iterations` (20), `gravity`, `time_step` (0.02 s),
+    `substeps` (0: the bound's)), the pneumatics (`material`, `inner_min`, `inner_max`,
+    `outer_max`, `tau_inner`, `tau_outer` (0.05 s)), `reset_noise` and `render_mode` (None or
     `"rgb_array"`). An unknown kwarg raises ValueError listing the allowed ones.
 
     ## Version History

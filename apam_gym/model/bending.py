@@ -140,18 +140,23 @@ class BendingCell:
         ``a``, ``beta``, ``s`` may be arrays of many cells (broadcast), U then one per cell."""
         return _scalar_or_array(self._terms(a, beta, s, p_in, p_chambers, gradient=False)[0])
 
-    def generalized_forces(self, a: float, beta: float, s: float, p_in: float, p_chambers
+    def generalized_forces(self, a: float, beta: float, s: float, p_in: float, p_chambers, volume_slope=None
                            ) -> tuple[float, float, float]:
         """``(dU/da, dU/dbeta, dU/ds)``: the cell's tension (N, positive pulls the disks
         together), its moment (N m, positive bends it further toward chamber 0) and its
         shear force (N), exactly (the chords' derivatives times ``Apam``'s exact
-        dV_out/dl); of many cells at once for arrays (as ``energy``)."""
-        _, force_a, moment, force_s = self._terms(a, beta, s, p_in, p_chambers, gradient=True)
+        dV_out/dl, or ``volume_slope(d)``'s where given: the simulator's tabulated,
+        taut-regularised slope, ``MemberModel.cell_slopes``, say); of many cells at once
+        for arrays (as ``energy``)."""
+        _, force_a, moment, force_s = self._terms(a, beta, s, p_in, p_chambers, gradient=True,
+                                                  volume_slope=volume_slope)
         return _scalar_or_array(force_a), _scalar_or_array(moment), _scalar_or_array(force_s)
 
-    def _terms(self, a, beta, s, p_in: float, p_chambers, gradient: bool) -> tuple[np.ndarray, ...]:
+    def _terms(self, a, beta, s, p_in: float, p_chambers, gradient: bool, volume_slope=None
+               ) -> tuple[np.ndarray, ...]:
         """U and (with ``gradient``) its three derivatives, of the cells broadcast from
-        ``a``, ``beta``, ``s``: the strips of every sector at once."""
+        ``a``, ``beta``, ``s``: the strips of every sector at once (the derivatives through
+        ``volume_slope``, dV_out/dl of a chord, where given; U stays the exact volume's)."""
         excess = self._excess(p_in, p_chambers)
         a, beta, s = (np.asarray(v, dtype=float) for v in np.broadcast_arrays(a, beta, s))
         half = beta / 2
@@ -173,7 +178,8 @@ class BendingCell:
         dg = np.where(small, half / 6, (sin_half - half * np.cos(half)) / (2 * safe**2))
         unit_a = np.where(chord > 0, a / np.where(chord > 0, chord, 1.0), 1.0)
         unit_s = np.where(chord > 0, s / np.where(chord > 0, chord, 1.0), 0.0)
-        slope = (np.asarray(self._apam.d_outer_volume(d)).reshape(d.shape) / np.maximum(d, 1e-300)
+        slope_of = self._apam.d_outer_volume if volume_slope is None else volume_slope
+        slope = (np.asarray(slope_of(d)).reshape(d.shape) / np.maximum(d, 1e-300)
                  * self._weights * weight[:, None])
         force_a = pressure * g * unit_a + np.sum(slope * along, axis=(-2, -1))
         moment = pressure * chord * dg + np.sum(slope * along * (-x * np.cos(half)[..., None, None]), axis=(-2, -1))

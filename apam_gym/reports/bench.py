@@ -541,7 +541,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     commands.add_parser("feasibility", help="apex stiffness the chamber limits allow, per id, "
                                           "against its stiffness goal range")
     bender = commands.add_parser("bender-accuracy", help="the bending device against its scipy reference")
-    bender.add_argument("--steps", type=int, default=25, help="steps of 0.02 s of the scripted trajectory")
+    bender.add_argument("--steps", type=int, default=25, help="steps of 0.02 s of each scripted trajectory")
+    bender.add_argument("--trajectory", action="append", choices=("free", "taut", "stack", "collapse"),
+                        help="the scripted trajectories (default: all; apam_gym.reports.bender_accuracy)")
     speed = commands.add_parser("speed", help="env steps per second against the bare-pymunk floor")
     speed.add_argument("--steps", type=int, default=1000,
                        help="timed env steps per repeat of a single env (a vector env: a twentieth, at least 10)")
@@ -565,8 +567,10 @@ def main(argv: Sequence[str] | None = None) -> None:
 def _run(args: argparse.Namespace) -> None:
     """The command `args` names: print its tables (and write its plots)."""
     if args.command == "bender-accuracy":
-        from apam_gym.reports.bender_accuracy import bender_accuracy_rows, format_bender_accuracy_table
-        print(format_bender_accuracy_table(bender_accuracy_rows(args.steps), args.steps))
+        from apam_gym.reports.bender_accuracy import TRAJECTORIES, bender_accuracy_rows, format_bender_accuracy_table
+        for kind in args.trajectory or TRAJECTORIES:
+            print(format_bender_accuracy_table(bender_accuracy_rows(args.steps, kind=kind), args.steps, kind),
+                  end="\n\n", flush=True)
     if args.command == "paper":
         from apam_gym.reports import paper_figures
         paper_figures.main(args.out)

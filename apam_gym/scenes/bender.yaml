@@ -25,3 +25,5 @@ shear_damping: 0.5
 time_step: 0.02
 substeps: 0
 quadrature_points: 8
+# pymunk's solver iterations a substep (its edge joints and disk contacts)
+solver_iterations: 20

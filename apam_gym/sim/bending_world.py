@@ -70,7 +70,6 @@ __all__ = ["DEVICE_STABILITY", "BendingWorld", "bending_substeps", "cell_wrenche
 
 # h omega of the device's substeps (the leapfrog is stable below 2; omega bounds every state)
 DEVICE_STABILITY = 1.5
-_SOLVER_ITERATIONS = 20
 # A disk's face (its segment shape's radius) as a fraction of half the disk stack: the edge
 # joints hold the stack at both edges (a segment pair nearly parallel gives pymunk one
 # contact point at a time, alternating between the edges, and a cell on its stack rocked
@@ -372,7 +371,7 @@ class BendingWorld:
     def _build_space(self) -> tuple[pymunk.Space, list[pymunk.Body]]:
         d = self.device
         space = pymunk.Space()
-        space.iterations = _SOLVER_ITERATIONS
+        space.iterations = d.solver_iterations
         # the disk contact's slop (pymunk's default is 0.1, in m here) and position correction:
         # the ground's (GROUND_SLOP, at the joints' rate)
         space.collision_slop = GROUND_SLOP
