@@ -285,7 +285,8 @@ def test_the_reference_and_the_pure_physics_need_no_pymunk():
     """The reference integrators and the pure physics modules (docs/architecture.md) import
     without pymunk: the references are independent checks of the pymunk worlds, and the
     member model, statics and the batch's compiled kernels are shared by both."""
-    modules = ["sim.reference", "sim.bending_reference", "sim.contact_dynamics", "model.bending", "model.member_model", "model.actuator", "model.membrane", "model.pneumatics",
+    modules = ["sim.reference", "sim.bending_reference", "sim.contact_dynamics", "model.bending",
+               "model.member_model", "model.actuator", "model.membrane", "model.pneumatics",
                "model.statics", "task.feasibility", "task.tracking", "sim.substep_kernels", "sim.apex_stiffness"]
     code = ("import sys\n" + "".join(f"import apam_gym.{name}\n" for name in modules)
             + "print('pymunk' in sys.modules)\n")
