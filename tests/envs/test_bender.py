@@ -165,14 +165,15 @@ def test_rgb_array_frames_draw_the_device():
     assert np.sum(np.all(frame == inner, axis=2)) > 100  # its inner chamber, in its pressure's colour
 
 
-def test_the_vector_envs_rows_are_single_envs_of_the_same_seed():
+@pytest.mark.parametrize("kwargs", [{}, {"stiffness_goal": True}])
+def test_the_vector_envs_rows_are_single_envs_of_the_same_seed(kwargs):
     """Row 0 of ``make_vec`` and a single env, both seeded 7, under the same actions: the
-    same target, loads and observations bit for bit (one core, one compiled loop); row 1
-    draws its own target. NEXT_STEP autoreset: the step after truncation resets the row
-    with reward 0."""
+    same target, loads and observations bit for bit (one core, one compiled loop), the
+    stiffness goal's too; row 1 draws its own target. NEXT_STEP autoreset: the step after
+    truncation resets the row with reward 0."""
     vector = gym.make_vec("apam_gym/Bender-v0", num_envs=2, vectorization_mode="vector_entry_point",
-                          max_episode_steps=12)
-    single = gym.make("apam_gym/Bender-v0", max_episode_steps=12)
+                          max_episode_steps=12, **kwargs)
+    single = gym.make("apam_gym/Bender-v0", max_episode_steps=12, **kwargs)
     observations, infos = vector.reset(seed=7)
     observation, _ = single.reset(seed=7)
     np.testing.assert_array_equal(observations[0], observation)
