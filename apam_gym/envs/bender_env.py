@@ -24,6 +24,8 @@ __all__ = ["BenderConfig", "BenderEnv", "BenderRows"]
 # observation scales: positions and errors (m), velocities (m/s), bends (rad), loads (N),
 # the tip's stiffness goal (N/m, its log observed)
 POSITION_SCALE, VELOCITY_SCALE, BEND_SCALE, LOAD_SCALE, STIFFNESS_SCALE = 0.05, 0.5, 0.3, 0.1, 100.0
+# draws of a target with a stiffness goal until its rest is stable (a positive stiffness)
+GOAL_DRAWS = 20
 # the device fields gym.make takes over its scene's (the pressure limits come from the
 # pneumatics)
 DEVICE_FIELDS = tuple(f.name for f in dataclasses.fields(BendingDevice)
@@ -172,11 +174,23 @@ class BenderRows:
         self.previous_actions[n] = config.actions_from_commands(self.commands(n))
         task = self.tasks[n]
         task.reset(rng, self.tip_start)
-        if config.task.stiffness_goal:  # the target's own stiffness, at rest without load
-            task.stiffness_goal_value = float(self.world.tip_stiffness(
-                poses=task.target_poses, pressures=_chambers(task.target_command))[0])
+        if config.task.stiffness_goal:
+            self._set_stiffness_goal(task, rng)
         self.steps[n] = 0
         self.loads[n] = self.tasks[n].load(0)
+
+    def _set_stiffness_goal(self, task: BenderTask, rng: np.random.Generator) -> None:
+        """The target's own stiffness as its goal: the device at rest at the target's
+        commands, without load; a target whose rest is not stable (no positive, finite
+        stiffness) is drawn again, up to ``GOAL_DRAWS`` times."""
+        for _ in range(GOAL_DRAWS):
+            goal = float(self.world.tip_stiffness(poses=task.target_poses,
+                                                  pressures=_chambers(task.target_command))[0])
+            if math.isfinite(goal) and goal > 0:
+                task.stiffness_goal_value = goal
+                return
+            task.reset(rng, self.tip_start)
+        raise RuntimeError(f"no target with a stable rest in {GOAL_DRAWS} draws (the device's scene?)")
 
     def commands(self, n: int) -> np.ndarray:
         """Row ``n``'s chamber pressures ``(p_in, p_near, p_opposite)`` (Pa)."""

@@ -139,6 +139,28 @@ def test_the_stiffness_goal_is_observed_rewarded_and_reachable():
         assert info["tip_error"] < 2e-3 and abs(k / goal - 1) < 0.1 and info["is_success"]
 
 
+def test_a_target_whose_rest_is_unstable_is_drawn_again(monkeypatch):
+    """A stiffness goal that is not positive (an unstable rest) never reaches the
+    observation: the target is drawn again from the same generator (here the world's
+    stiffness is made to say -1 N/m for the first draw)."""
+    from apam_gym.sim.bending_world import BendingWorld
+
+    env = gym.make("apam_gym/Bender-v0", stiffness_goal=True)
+    _, plain = env.reset(seed=5)
+    calls = []
+    real = BendingWorld.tip_stiffness
+
+    def unstable_first(self, *args, **kwargs):
+        calls.append(kwargs.get("poses") is not None)
+        value = real(self, *args, **kwargs)
+        return -np.ones_like(value) if calls.count(True) == 1 and kwargs.get("poses") is not None else value
+
+    monkeypatch.setattr(BendingWorld, "tip_stiffness", unstable_first)
+    observation, info = env.reset(seed=5)
+    assert calls.count(True) == 2 and np.all(np.isfinite(observation)) and info["stiffness_goal"] > 0
+    assert not np.array_equal(info["target"], plain["target"])  # the second draw's target
+
+
 def test_a_numerical_failure_truncates_with_a_finite_observation():
     env = gym.make("apam_gym/Bender-v0", substeps=40)  # the bound asks 770
     env.reset(seed=0)
