@@ -106,10 +106,8 @@ class BenderInverseController:
             # continuation: from the position's own solution (one side, the other vented),
             # toward the stiffness by the antagonist (the three commands' least squares
             # alone can stall at a local minimum a millimetre off)
-            previous = self._previous
-            self._previous = None
+            # (the position's solve passes over the last solution: it is of all three)
             position = self.commands_for(target, load)
-            self._previous = previous
             cost, commands = self._solve([0, 1, 2], position, target, load, target_angle, stiffness_goal)
             if cost < best_cost:
                 best_cost, best, best_free = cost, commands, (0, 1, 2)

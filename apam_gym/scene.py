@@ -563,10 +563,8 @@ def device_from_dict(data: Mapping[str, Any]) -> BendingDevice:
     _check_keys("scene", data, _DEVICE_KEYS, {"name", "kind"})
     if data["kind"] != "bending_device":
         raise _fail("kind", "'bending_device' in a bending device's scene", data["kind"])
-    fields = {key: value for key, value in data.items() if key != "kind"}
-    fields.update({key: tuple(fields[key]) for key in ("base", "gravity")
-                   if isinstance(fields.get(key), list)})
-    return BendingDevice(**fields)
+    # (BendingDevice takes YAML's lists for its pairs: it stores them as tuples of floats)
+    return BendingDevice(**{key: value for key, value in data.items() if key != "kind"})
 
 
 def device_to_dict(device: BendingDevice) -> dict[str, Any]:

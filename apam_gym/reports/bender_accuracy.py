@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from apam_gym.scene import BendingDevice
+from apam_gym.scene import load_device
 from apam_gym.sim.bending_reference import BendingReference
 from apam_gym.sim.bending_world import BendingWorld
 
@@ -73,7 +73,7 @@ def bender_accuracy_rows(steps: int = 25, fractions=(1.0, 0.5), kind: str = "fre
     """The simulator at ``fractions`` of its default substeps, at its default substeps with
     pymunk's solver at ``iterations`` a substep in place of the device's 20, and the
     reference's own row, on trajectory ``kind``."""
-    device = BendingDevice(tip_mass=0.01)
+    device = load_device("bender")
     world = BendingWorld(device)
     start = world.poses[0]
     pressures, loads = scripted_trajectory(steps, kind)

@@ -69,10 +69,6 @@ class ContactDynamics:
         """Rows, bias terms and residuals of the bilateral constraints (none by default)."""
         return [], [], []
 
-    @property
-    def _bilateral_count(self) -> int:
-        return 0
-
     def _lower_only(self, key) -> bool:
         """Whether limit ``key`` has a lower side only (a ground); none by default."""
         return False
@@ -265,7 +261,7 @@ class ContactDynamics:
         reaching either limit, each active limit's multiplier turning to release."""
         half = len(y) // 2
         start, _ = self._node_state(y[:half], y[half:])
-        start_multipliers = self._accelerations(y, state_pressure(t), load, active)[1]
+        _, start_multipliers, kinds, _ = self._accelerations(y, state_pressure(t), load, active)
         functions = []
         memo: dict[str, object] = {"key": None, "multipliers": None}
 
@@ -281,7 +277,7 @@ class ContactDynamics:
         for i in self.contacts:
             if i in active:
                 side = active[i]
-                index = self._bilateral_count + list(active).index(i)
+                index = kinds.index((i, side))  # (its row, after the bilateral constraints')
                 sign = 1.0 if side == "max" else -1.0
                 # A multiplier accepted as holding to within rounding may start on the
                 # releasing side of zero: its surface starts there, so that it still fires.

@@ -153,10 +153,6 @@ class ReferenceSimulation(ContactDynamics):
             residuals.append(float(normal @ (positions[node] - start)))
         return rows, bias, residuals
 
-    @property
-    def _bilateral_count(self) -> int:
-        return len(self.rigid) + len(self.guides)
-
     def _lower_only(self, key) -> bool:
         return key >= len(self.members)  # the ground
 
