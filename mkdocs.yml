@@ -76,6 +76,7 @@ nav:
       - apam_gym/Tower-v0: envs/tower.md
       - apam_gym/Bender-v0: envs/bender.md
       - The vector env: vector-env.md
+      - Domain randomisation: randomization.md
       - stable-baselines3 and rl-zoo: sb3.md
   - Baselines and their comparison: controllers.md
   - The APAM model: model.md

@@ -2,20 +2,25 @@
 
 Each controller goes through ``apam_gym.evaluate`` on the same seeds and conditions
 (nominal, model mismatch of +-10 % and +-20 %, the paper's load cases) per env id; the
-command prints a markdown table per env and controller and writes two PNGs: the apex
-trajectory of one episode against its target, and the tracking error against the
-compute time per action (under ``runs/`` by default, ``--plots PREFIX``). Controllers: the
-model-based inverse controller
-(``agents/inverse.py``), the shipped PPO model of the id (``agents/models/<Id-v0>``, from
-``agents/ppo.py``; SB3 files are pickles, loaded here because they are this repository's
-own) and the zero action (every chamber at the middle of its range).
+command prints a markdown table per env and controller and writes three PNGs: the apex
+trajectory of one episode against its target, the tracking error against the compute
+time per action, and the robustness plot (success and final error against the mismatch
+factor, a line per controller, a column per id) (under ``runs/`` by default, ``--plots
+PREFIX``). Controllers: the model-based inverse controller (``agents/inverse.py``), the
+shipped PPO model of the id (``agents/models/<Id-v0>``, from ``agents/ppo.py``; SB3 files
+are pickles, loaded here because they are this repository's own), the robust PPO model
+(``agents/models/<Id-v0>-robust``, trained on the randomised task: ``configs/ppo/robust.yml``)
+and the zero action (every chamber at the middle of its range). The conditions are
+``apam_gym.evaluate``'s: nominal, the fixed mismatches, the paper's load cases, a robot
+drawn per episode, sensor noise and an actuation delay.
 
 Two more tables per env:
 
 - **reach under mismatch**: the inverse controller built on the mismatched env itself
-  ("inverse, true model"), on the same seeds; where even it misses a target, the
-  mismatched robot cannot hold that target under those loads, and the nominal-model
-  controller is counted against it only where it can (``--no-true-model`` skips this);
+  ("inverse, true model"; under drawn robots, on each episode's robot), on the same
+  seeds; where even it misses a target, the mismatched robot cannot hold that target
+  under those loads, and the nominal-model controller is counted against it only where it
+  can (``--no-true-model`` skips this);
 - **the paper's stiffness demonstration** (``apam_gym.evaluate.stiffness_demonstration``):
   each controller holds one apex target at a low and at a high stiffness goal, then its
   command is held under the paper's 7.5 N load; the deflections against ``load / k``.
@@ -54,13 +59,15 @@ from apam_gym.evaluate import (
     CONDITIONS,
     EpisodeRecord,
     Evaluation,
+    Summary,
     deflection_markdown,
     evaluate,
     stiffness_demonstration,
 )
 from apam_gym.reports.docs_tables import add_docs_option, capture, check_block, command_line, write_block
+from apam_gym.task.randomization import Randomization, robot_generators
 
-__all__ = ["REACH_DISTANCE", "ZeroAction", "main", "true_model_evaluation"]
+__all__ = ["PPO_MODELS", "REACH_DISTANCE", "ZeroAction", "main", "mismatch_factor", "true_model_evaluation"]
 
 # The issue's bound on the final apex error under model mismatch (m).
 REACH_DISTANCE = 0.003
@@ -88,38 +95,72 @@ class ZeroAction:
         return np.zeros(self.shape, dtype=np.float32), state
 
 
-def _shipped_ppo(env: gym.Env) -> PPOPolicy:
-    return PPOPolicy(MODELS / env.spec.id.split("/")[-1])
+# the shipped PPO models of an id: agents/models/<Id-v0><suffix> (the robust ones trained on
+# the randomised task, configs/ppo/robust.yml)
+PPO_MODELS = {"ppo": "", "robust ppo": "-robust"}
 
 
-CONTROLLERS = {"inverse": InverseController, "ppo": _shipped_ppo, "zero action": ZeroAction}
+def _model_directory(env_id: str, name: str) -> Path:
+    return MODELS / (env_id.split("/")[-1] + PPO_MODELS[name])
+
+
+def _shipped(name: str):
+    def make(env: gym.Env) -> PPOPolicy:
+        return PPOPolicy(_model_directory(env.spec.id, name))
+    return make
+
+
+CONTROLLERS = {"inverse": InverseController, "ppo": _shipped("ppo"), "robust ppo": _shipped("robust ppo"),
+               "zero action": ZeroAction}
 # the bending device: its own inverse controller; only the nominal condition (the mismatch
 # conditions and the stiffness demonstration are the trusses')
 BENDER = "apam_gym/Bender-v0"
-BENDER_CONTROLLERS = {"inverse": BenderInverseController, "ppo": _shipped_ppo, "zero action": ZeroAction}
+BENDER_CONTROLLERS = {"inverse": BenderInverseController, "ppo": _shipped("ppo"), "zero action": ZeroAction}
 
 
 def _controllers(env_id: str, make_kwargs: dict | None = None) -> dict:
-    """The controllers for ``env_id``: PPO where a model for it is shipped and the env made
+    """The controllers for ``env_id``: each PPO model where it is shipped and the env made
     with ``make_kwargs`` observes what the model was trained on."""
-    shipped = (MODELS / env_id.split("/")[-1] / "model.zip").exists()
-    if shipped and make_kwargs:
-        shipped = gym.make(env_id, **make_kwargs).observation_space == gym.make(env_id).observation_space
     controllers = BENDER_CONTROLLERS if env_id == BENDER else CONTROLLERS
-    return {name: make for name, make in controllers.items() if name != "ppo" or shipped}
+    same_observation = not make_kwargs or (gym.make(env_id, **make_kwargs).observation_space
+                                           == gym.make(env_id).observation_space)
+    return {name: make for name, make in controllers.items()
+            if name not in PPO_MODELS or (same_observation and (_model_directory(env_id, name) / "model.zip").exists())}
+
+
+def true_model(env_id: str, condition: str, seed: int) -> dict:
+    """The ``gym.make`` kwargs of the robot episode ``seed`` of ``condition`` meets: the
+    condition's own, with a drawn robot's values in place of its randomisation (the draw
+    the env makes at that seed: ``task.randomization.robot_generators``)."""
+    kwargs = CONDITIONS[condition].kwargs_for(env_id)
+    randomization = Randomization.of(kwargs.pop("randomization", None))
+    if randomization.physical:
+        robot = randomization.draw(robot_generators(seed, 1, np.random.default_rng())[0])
+        kwargs.update(robot.scene_overrides(gym.make(env_id).unwrapped.scene))
+    return kwargs
+
+
+def is_robot_condition(condition: str) -> bool:
+    """Whether ``condition`` changes the robot (a fixed mismatch or drawn robots)."""
+    randomization = Randomization.of(CONDITIONS[condition].env_kwargs.get("randomization"))
+    return bool(CONDITIONS[condition].scale) or randomization.physical
 
 
 def true_model_evaluation(env_id: str, seeds: Sequence[int], conditions: Sequence[str],
                           progress: Callable[[EpisodeRecord], object] | None = None) -> Evaluation:
-    """The inverse controller built on each condition's own env (it knows the mismatch):
-    what the mismatched robot can reach. ``progress`` as for ``evaluate``."""
+    """The inverse controller built on the robot of each condition and episode (it knows
+    the mismatch, or the drawn robot): what that robot can reach. ``progress`` as for
+    ``evaluate``."""
     records, summaries = [], []
     for condition in conditions:
-        env = gym.make(env_id, **CONDITIONS[condition].kwargs_for(env_id))
-        result = evaluate(InverseController(env), env_id, seeds, [condition], progress=progress)
-        env.close()
-        records += result.records
-        summaries += result.summaries
+        drawn = Randomization.of(CONDITIONS[condition].env_kwargs.get("randomization")).physical
+        mine = []
+        for group in ([[seed] for seed in seeds] if drawn else [list(seeds)]):
+            env = gym.make(env_id, **true_model(env_id, condition, group[0]))
+            mine += evaluate(InverseController(env), env_id, group, [condition], progress=progress).records
+            env.close()
+        records += mine
+        summaries.append(Summary.of(condition, mine))
     return Evaluation(env_id, tuple(records), tuple(summaries))
 
 
@@ -194,7 +235,54 @@ def _plots(results: dict[str, dict[str, Evaluation]], env_ids: Sequence[str], se
     figure.savefig(path, dpi=110)
     plt.close(figure)
     written.append(path)
-    return written
+    robustness = _robustness_plot(results, env_ids, prefix)
+    return written + ([robustness] if robustness else [])
+
+
+def mismatch_factor(condition: str) -> float | None:
+    """The scale factor of a fixed-mismatch condition (``mismatch +10%`` -> 1.1, nominal -> 1);
+    None for the others."""
+    if condition == "nominal":
+        return 1.0
+    if condition.startswith("mismatch ") and condition.endswith("%"):
+        return 1.0 + float(condition[len("mismatch "):-1]) / 100
+    return None
+
+
+def _robustness_plot(results: dict[str, dict[str, Evaluation]], env_ids: Sequence[str], prefix: str) -> str | None:
+    """Success and median final error against the mismatch factor, a line per controller,
+    a column per id (those run under fixed mismatches); the path, or None without them."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ids = [env_id for env_id in env_ids if any(
+        mismatch_factor(s.condition) not in (None, 1.0) for result in results[env_id].values()
+        for s in result.summaries)]
+    if not ids:
+        return None
+    figure, axes = plt.subplots(2, len(ids), figsize=(4.5 * len(ids), 6.5), squeeze=False, sharex=True)
+    for column, env_id in enumerate(ids):
+        for name, result in results[env_id].items():
+            points = sorted((mismatch_factor(s.condition), s) for s in result.summaries
+                            if mismatch_factor(s.condition) is not None)
+            factors = [factor for factor, _ in points]
+            axes[0, column].plot(factors, [100 * s.success_rate for _, s in points], "o-", label=name)
+            axes[1, column].semilogy(factors, [1e3 * max(s.final_error, 1e-4) for _, s in points], "o-", label=name)
+        axes[0, column].set_title(env_id)
+        axes[0, column].set_ylabel("success (%)")
+        axes[0, column].set_ylim(-5, 105)
+        axes[1, column].set_ylabel("final apex error, median (mm)")
+        axes[1, column].set_xlabel("mismatch factor (geometry, apex mass, time constants)")
+        for axis in axes[:, column]:
+            axis.grid(True, which="both", alpha=0.3)
+        axes[0, column].legend(fontsize=8)
+    figure.tight_layout()
+    path = f"{prefix}robustness.png"
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path
 
 
 class _Status:
@@ -316,7 +404,7 @@ def _run(args: argparse.Namespace, env_ids: Sequence[str], seeds: Sequence[int],
                                   **kwargs)
             results[env_id][name] = result
             print(result.markdown(name), end="\n\n", flush=True)
-        mismatched = [c for c in id_conditions if c.startswith("mismatch")]
+        mismatched = [c for c in id_conditions if is_robot_condition(c)]
         if mismatched and not args.no_true_model and "inverse" in results[env_id] and not kwargs:
             with status.episodes(f"inverse, true model, on {env_id}", mismatched, len(seeds)) as progress:
                 truth = true_model_evaluation(env_id, seeds, mismatched, progress=progress)

@@ -16,7 +16,14 @@ controller built on the nominal env keeps its nominal model under model mismatch
 - ``mismatch +10%`` (``-10%``, ``+20%``, ``-20%``): every APAM's disk radius and membrane
   length, the apex mass and both chambers' time constants scaled by 1 + that fraction;
 - ``paper load 7.5 N``: the paper's 7.5 N downward load on the apex throughout;
-- ``paper mass 200 g``: the paper's 200 g apex mass and no other load.
+- ``paper mass 200 g``: the paper's 200 g apex mass and no other load;
+- ``randomized robot +-20%``: a robot drawn per episode (seeded: the episode's seed draws
+  it), every factor of ``task.randomization`` (geometry, apex mass, time constants,
+  damping) uniform in [0.8, 1.2];
+- ``sensor noise``: the observed positions and lengths with 0.5 mm of Gaussian noise, the
+  pressures with 100 Pa (``randomization.position_noise``, ``pressure_noise``);
+- ``delay 2 steps``: every action reaches the chambers two env steps (40 ms) late
+  (``randomization.action_delay``).
 
 Every condition keeps the default task's observation layout (loads observed, a stiffness
 goal drawn), so that one policy runs under all of them.
@@ -42,6 +49,8 @@ from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
+
+from apam_gym.task.randomization import FACTOR_BOUNDS
 
 __all__ = ["CONDITIONS", "Condition", "DeflectionRecord", "EpisodeRecord", "Evaluation", "Policy", "Summary",
            "deflection_markdown", "evaluate", "stiffness_demonstration"]
@@ -95,6 +104,12 @@ CONDITIONS: dict[str, Condition] = {
                   {"load": "constant", "load_force": (0.0, -7.5)}),
         Condition("paper mass 200 g", "the paper's 200 g apex mass and no other load",
                   {"apex_mass": 0.2, "load": "constant", "load_force": (0.0, 0.0)}),
+        Condition("randomized robot +-20%", "a robot per episode, every randomisation factor uniform in [0.8, 1.2]",
+                  {"randomization": {name: (0.8, 1.2) for name in FACTOR_BOUNDS}}),
+        Condition("sensor noise", "0.5 mm on the observed positions and lengths, 100 Pa on the pressures",
+                  {"randomization": {"position_noise": 5e-4, "pressure_noise": 100.0}}),
+        Condition("delay 2 steps", "every action reaches the chambers two env steps late",
+                  {"randomization": {"action_delay": 2}}),
     )
 }
 
@@ -115,6 +130,7 @@ class EpisodeRecord:
     limit_fraction: float
     action_time: float  # mean wall time of one predict call
     failure: str | None
+    robot: Mapping[str, float] | None = None  # the drawn robot's factors (info["robot"]), if randomised
 
 
 @dataclass(frozen=True)
@@ -220,7 +236,8 @@ def run_episode(policy: Policy, env: gym.Env, env_id: str, condition: str, seed:
     stiffness_error = math.nan if goal is None else abs(info[stiffness_key] / goal - 1.0)
     return EpisodeRecord(env_id, condition, int(seed), len(errors), float(np.sqrt(np.mean(errors**2))),
                          float(errors[-1]), float(np.percentile(errors, 95)), float(stiffness_error),
-                         bool(info["is_success"]), float(np.mean(at_limit)), spent / len(errors), failure)
+                         bool(info["is_success"]), float(np.mean(at_limit)), spent / len(errors), failure,
+                         info.get("robot"))
 
 
 def evaluate(policy: Policy, env_id: str, seeds: Iterable[int],

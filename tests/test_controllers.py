@@ -272,6 +272,46 @@ def test_deflection_table_prints_a_still_apex_as_zero_and_no_ratio_without_a_lin
                     "| 188 | 187.5 | 0.00 | 7.5 | 52.0 | 40.0 | 1.30 | no | no |"]
 
 
+def test_the_true_model_of_a_drawn_robot_is_the_robot_its_episode_meets():
+    """Under drawn robots the true-model controller is built, episode by episode, on the
+    robot the env draws at that seed: its make kwargs give a scene of that robot's values."""
+    from agents.compare import is_robot_condition, true_model
+
+    env_id = "apam_gym/Triangle-v0"
+    condition = "randomized robot +-20%"
+    assert is_robot_condition(condition) and is_robot_condition("mismatch -10%")
+    assert not is_robot_condition("sensor noise") and not is_robot_condition("paper load 7.5 N")
+    drawn = gym.make(env_id, **CONDITIONS[condition].kwargs_for(env_id))
+    for seed in (4, 11):
+        robot = drawn.reset(seed=seed)[1]["robot"]
+        fixed = gym.make(env_id, **true_model(env_id, condition, seed)).unwrapped
+        scene = fixed.scene
+        nominal = gym.make(env_id).unwrapped.scene
+        assert scene.apams[0].actuator.radius == pytest.approx(nominal.apams[0].actuator.radius * robot["geometry"])
+        assert scene.nodes[scene.apex].mass == pytest.approx(nominal.nodes[nominal.apex].mass * robot["apex_mass"])
+        assert scene.apams[0].actuator.damping == pytest.approx(nominal.apams[0].actuator.damping * robot["damping"])
+
+
+def test_robustness_plot_draws_every_controller_against_the_mismatch_factor(tmp_path):
+    from agents.compare import _robustness_plot, mismatch_factor
+
+    assert [mismatch_factor(c) for c in ("nominal", "mismatch +10%", "mismatch -20%", "sensor noise")] == [
+        1.0, 1.1, 0.8, None]
+
+    def evaluation(conditions):
+        records = tuple(EpisodeRecord("x", c, 0, 1, 0.001, 0.001, 0.001, 0.0, True, 0.0, 0.0, None)
+                        for c in conditions)
+        from apam_gym.evaluate import Summary
+        return Evaluation("x", records, tuple(Summary.of(c, [r]) for c, r in zip(conditions, records, strict=True)))
+
+    conditions = ["nominal", "mismatch +10%", "mismatch -10%", "sensor noise"]
+    results = {"a": {"inverse": evaluation(conditions), "ppo": evaluation(conditions)},
+               "b": {"inverse": evaluation(["nominal"])}}
+    path = _robustness_plot(results, ["a", "b"], str(tmp_path / "c_"))
+    assert path == str(tmp_path / "c_robustness.png") and (tmp_path / "c_robustness.png").stat().st_size > 0
+    assert _robustness_plot({"b": results["b"]}, ["b"], str(tmp_path / "d_")) is None  # no mismatch run
+
+
 def test_reach_counts_the_nominal_model_only_where_the_true_model_reaches():
     from agents.compare import reach_markdown
 
@@ -296,8 +336,9 @@ def test_main_job_holds_the_target_with_the_stiffness_goal(capsys):
     assert final <= 1.0  # mm, the model inverse at steady state (measured 0.33 mm)
 
 
-def test_the_ppo_config_is_a_valid_zoo_config(tmp_path):
-    """Every entry of configs/ppo/apam_gym.yml has the zoo's keys or PPO's own arguments
+@pytest.mark.parametrize("config", ["apam_gym.yml", "robust.yml"])
+def test_the_ppo_config_is_a_valid_zoo_config(tmp_path, config):
+    """Every entry of configs/ppo/apam_gym.yml (and robust.yml) has the zoo's keys or PPO's own arguments
     (a misspelt one would reach PPO as an error only at training time), its callbacks
     build, and its env_kwargs are options the env accepts; a ``lin_`` schedule goes from
     its value to 0 as the zoo's does, anything else is refused; its vec_env_wrappers wrap
@@ -312,11 +353,12 @@ def test_the_ppo_config_is_a_valid_zoo_config(tmp_path):
     from apam_gym.integrations.sb3 import PressureRateVecEnv, make_sb3_vec_env
 
     arguments = set(inspect.signature(PPO.__init__).parameters) - {"self", "env"}
-    with open(CONFIG) as stream:
+    path = CONFIG.with_name(config)
+    with open(path) as stream:
         ids = list(yaml.safe_load(stream))
     assert {"apam_gym/Single-v0", "apam_gym/Triangle-v0"} <= set(ids)
     for env_id in ids:
-        entry = load_hyperparameters(env_id)
+        entry = load_hyperparameters(env_id, path)
         assert set(entry) - ZOO_KEYS <= arguments, env_id
         config_callbacks(entry)  # builds, or raises
         inner = make_sb3_vec_env(env_id, num_envs=1, **entry.get("env_kwargs", {}))
@@ -372,7 +414,7 @@ def test_training_script_runs_end_to_end(tmp_path):
         train("apam_gym/Single-v0", timesteps=64, out=tmp_path / "bad", resume=tmp_path / "model.zip")
 
 
-SHIPPED = sorted(p for p in (Path(__file__).resolve().parents[1] / "agents" / "models").glob("*-v0")
+SHIPPED = sorted(p for p in (Path(__file__).resolve().parents[1] / "agents" / "models").glob("*-v0*")
                  if (p / "model.zip").exists())
 
 
@@ -387,7 +429,7 @@ def test_shipped_ppo_models_beat_the_zero_action(directory):
     from agents.compare import ZeroAction
     from agents.ppo import PPOPolicy
 
-    env_id = f"apam_gym/{directory.name}"
+    env_id = f"apam_gym/{directory.name.removesuffix('-robust')}"
     ppo = evaluate(PPOPolicy(directory), env_id, seeds=range(5))
     zero = evaluate(ZeroAction(gym.make(env_id)), env_id, seeds=range(5))
     assert ppo.summaries[0].tracking_rmse < 0.5 * zero.summaries[0].tracking_rmse
@@ -467,3 +509,41 @@ def test_bender_inverse_controller_uses_only_the_model_and_the_observation():
     commands = controller.commands_for(info["target"], info["load"])
     tip = env.unwrapped.config.new_task().settled_tip(commands, info["load"])
     assert np.hypot(*(tip[:2] - info["target"])) < 1e-5
+
+
+def test_a_settled_apex_gives_away_its_robots_geometry_and_mass():
+    """The estimate (agents/robot_estimate.py) from a settled state of a drawn triangle:
+    its geometry factor and apex mass, from the observation alone, within 1e-5 (measured
+    1e-8 and 1e-7 relative: the balance it solves is the simulator's statics); a scene
+    whose apex is not its only free node is refused."""
+    from agents.robot_estimate import balance_residual, estimate_rows
+
+    (row,) = estimate_rows("apam_gym/Triangle-v0", [3])
+    assert abs(row["robot"]["geometry"] - 1) > 0.01  # (a robot off the nominal one)
+    assert row["geometry"] == pytest.approx(row["robot"]["geometry"], abs=1e-5)
+    assert row["apex_mass"] == pytest.approx(row["robot"]["apex_mass"], rel=1e-5)
+    assert row["residual"] < 1e-6 and row["speed"] < 1e-5
+    with pytest.raises(ValueError, match="only free node"):
+        balance_residual(gym.make("apam_gym/Tower-v0").unwrapped.model, np.zeros(2), np.zeros((5, 2)), np.zeros(2),
+                         1.0, 0.2)
+
+
+def test_pick_checkpoint_scores_every_checkpoint_as_evaluate_does(tmp_path):
+    """A run of two checkpoints (the shipped robust triangle's files, saved as agents.ppo
+    saves them) and a final model: a row each, the success rates evaluate gives."""
+    import shutil
+
+    from agents.pick_checkpoint import checkpoint_rows
+    from agents.ppo import MODELS, PPOPolicy
+
+    shipped = MODELS / "Triangle-v0-robust"
+    (tmp_path / "checkpoints").mkdir()
+    for steps in (100, 200):
+        shutil.copy(shipped / "model.zip", tmp_path / "checkpoints" / f"ppo_{steps}_steps.zip")
+        shutil.copy(shipped / "vecnormalize.pkl", tmp_path / "checkpoints" / f"ppo_vecnormalize_{steps}_steps.pkl")
+    for name in ("model.zip", "vecnormalize.pkl", "training.json"):
+        shutil.copy(shipped / name, tmp_path / name)
+    rows = checkpoint_rows(tmp_path, "apam_gym/Triangle-v0", [101], ["nominal", "mismatch -20%"], first=150)
+    expected = [s.success_rate for s in evaluate(PPOPolicy(shipped), "apam_gym/Triangle-v0", [101],
+                                                 ["nominal", "mismatch -20%"]).summaries]
+    assert rows == [("200", expected), ("final", expected)]

@@ -13,8 +13,10 @@ from apam_gym.envs.observation import flat_observations, goal_observations, goal
 from apam_gym.model.pneumatics import clamp
 from apam_gym.scene import Scene
 from apam_gym.sim.adaptive_world import AdaptiveWorld
+from apam_gym.sim.robot_batch import robot_pneumatics, robot_substeps, robot_tables
 from apam_gym.sim.single_truss import BatchedWorld
 from apam_gym.sim.truss_world import TrussWorld
+from apam_gym.task.randomization import NOMINAL, CommandDelay, noise_generator, robot_generators
 from apam_gym.task.tracking import Task
 
 __all__ = ["ApamEnv", "ApamGoalEnv", "EnvModel", "make_env", "start_pressures"]
@@ -110,8 +112,11 @@ class ApamEnv(gym.Env):
     `gym.make("apam_gym/Triangle-v0", **kwargs)`; every TaskConfig field (`target`,
     `target_offset`, `target_radius`, `target_period`, `load`, `load_force`,
     `load_step_time`, `load_random_max`, `load_hold`, `stiffness_direction`,
-    `stiffness_goal`, `stiffness_goal_value`, `stiffness_goal_range`, the reward weights and
-    success thresholds) and these:
+    `stiffness_goal`, `stiffness_goal_value`, `stiffness_goal_range`, the reward weights,
+    success thresholds and `randomization`: domain randomisation, off by default, a robot
+    drawn per episode (APAM geometry, apex mass, time constants, damping), observation
+    noise and an actuation delay, the draws in `info["robot"]`: `task.randomization`) and
+    these:
 
     | kwarg              | meaning                                                   | default       |
     |--------------------|-----------------------------------------------------------|---------------|
@@ -180,7 +185,18 @@ class ApamEnv(gym.Env):
         self.observation_mode = observation_mode
         self.reset_noise = config.reset_noise
         self.integrator = integrator
+        self.randomization = randomization = config.task.randomization
+        # with drawn robots every one takes the substeps of the randomisation's stiffest
+        self._substeps = None
         self.world = WORLDS[integrator](self.scene)
+        if randomization.physical:
+            self._substeps = robot_substeps(self.world.tables, randomization)
+            self.world = WORLDS[integrator](self.scene, tables=self.world.tables, substeps=self._substeps)
+        self._nominal_tables = self.world.tables
+        self.robot, self._robot_pneumatics = NOMINAL, self.pneumatics
+        self._robot_rng: np.random.Generator | None = None
+        self._noise_rng: np.random.Generator | None = None
+        self._delay = CommandDelay(1, (config.apams, 2), randomization.action_delay)
         self.model = config.model(self.world.member_models)
         self.task = Task(self.task_config, self.scene.time_step,
                          self.scene.nodes[self.scene.apex].guide)
@@ -195,7 +211,18 @@ class ApamEnv(gym.Env):
     # -- gymnasium API -----------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if self.integrator != "batch":
+        randomization = self.randomization
+        if randomization.active and (seed is not None or self._robot_rng is None):
+            self._robot_rng = robot_generators(seed, 1, self.np_random)[0]
+            self._noise_rng = noise_generator(seed, self.np_random)
+        if randomization.physical:
+            robot = randomization.draw(self._robot_rng)
+            if robot != self.robot or robot != NOMINAL or self.integrator != "batch":
+                tables = robot_tables(self._nominal_tables, robot)
+                self.world = WORLDS[self.integrator](tables.scene, tables=tables, substeps=self._substeps)
+                self._robot_pneumatics = robot_pneumatics(tables.scene)
+            self.robot = robot
+        elif self.integrator != "batch":
             # a fresh space: pymunk keeps solver warm starts and contacts from step to step
             self.world = WORLDS[self.integrator](self.scene)
         # (the batch's world is placed anew below: its set_state clears the truss's warm
@@ -205,6 +232,7 @@ class ApamEnv(gym.Env):
         positions = np.array([node.position for node in self.scene.nodes])
         self.world.set_state(positions, np.zeros_like(positions), pressures)
         self._command = pressures.copy()
+        self._delay.reset(np.zeros(1, dtype=int), pressures[None])
         self.task.reset(self.np_random, positions[self.scene.apex])
         self._step = 0
         self._previous_action = self.pneumatics.action_from_command(pressures)
@@ -222,7 +250,8 @@ class ApamEnv(gym.Env):
         self._load = self.task.load(self._step)
         self.world.external_force = self._load
         last_good = (self.world.positions(), self.world.velocities(), self.world.pressures)
-        report = self.world.step(command, self.pneumatics)
+        command = self._delay.push(command[None])[0]  # (the same commands without a delay)
+        report = self.world.step(command, self._robot_pneumatics)
         if report.failure is not None:
             self.world.set_state(*last_good)
         self._step += 1
@@ -270,15 +299,21 @@ class ApamEnv(gym.Env):
         }
         if task.stiffness_goal is not None:
             info["stiffness_goal"] = float(task.stiffness_goal)
+        if self.randomization.physical:
+            info["robot"] = self.robot.as_dict()
         if actions is None:
             terms, info["is_success"] = {}, task.is_success(apex, target, k_apex)
         else:
             terms, info["is_success"] = task.outcome(apex, target, k_apex, *actions)
 
         goal = None if task.stiffness_goal is None else np.array([task.stiffness_goal], dtype=float)
-        flat = flat_observations(self.pneumatics, apex[None], task.start[None], world.velocities()[None, scene.apex],
-                                 target[None], world.pressures[None], lengths[None], world.min_lengths,
-                                 world.max_lengths, self._load[None] if self.task_config.has_load else None, goal,
+        seen_apex, seen_lengths, seen_pressures = apex[None], lengths[None], world.pressures[None]
+        if self.randomization.noisy:  # (the observation's copies: the state and info keep the truss's own)
+            seen_apex, seen_lengths, seen_pressures = self.randomization.noise(
+                self._noise_rng, seen_apex, seen_lengths, seen_pressures)
+        flat = flat_observations(self.pneumatics, seen_apex, task.start[None], world.velocities()[None, scene.apex],
+                                 target[None], seen_pressures, seen_lengths, world.min_lengths, world.max_lengths,
+                                 self._load[None] if self.task_config.has_load else None, goal,
                                  np.array([k_apex]))
         if self.observation_mode == "flat":
             observation = flat[0]

@@ -17,7 +17,9 @@ from apam_gym.envs.config import EnvConfig, reset_pressures
 from apam_gym.envs.observation import flat_observations, goal_observations, goal_reward, goal_reward_terms
 from apam_gym.model.pneumatics import clamp
 from apam_gym.sim.batch_world import BatchWorld
+from apam_gym.sim.robot_batch import RobotBatch
 from apam_gym.task import tracking as task_module
+from apam_gym.task.randomization import CommandDelay, noise_generator, robot_generators
 from apam_gym.task.tracking import Task, stiffness_direction
 
 __all__ = ["ApamVectorEnv"]
@@ -102,7 +104,12 @@ class ApamVectorEnv(VectorEnv):
         self.scene, self.pneumatics, self.task_config = config.scene, config.pneumatics, config.task
         self.reset_noise = config.reset_noise
         self.observation_mode = config.observation_mode
+        self.randomization = randomization = config.task.randomization
         self.world = BatchWorld(self.scene, num_envs)
+        if randomization.physical:  # every truss its own robot
+            self.world = RobotBatch(self.world.tables, num_envs, randomization)
+        self._robot_rngs: list[np.random.Generator] | None = None
+        self._noise_rng: np.random.Generator | None = None
         self.model = config.model(self.world.member_models)
         self.num_envs = num_envs
         self.max_episode_steps = max_episode_steps
@@ -126,6 +133,7 @@ class ApamVectorEnv(VectorEnv):
         self._targets = np.zeros((num_envs, 2))
         self._goals = np.zeros(num_envs)  # every truss's stiffness goal (with a goal)
         self._mask_keys: dict[tuple[str, ...], list[str]] = {}  # the info's "_key" masks, by its keys
+        self._delay = CommandDelay(num_envs, (n, 2), randomization.action_delay)
 
     # -- reset -------------------------------------------------------------------------
     def _reset_trusses(self, trusses: np.ndarray) -> None:
@@ -135,7 +143,10 @@ class ApamVectorEnv(VectorEnv):
             return
         pressures = reset_pressures(self.pneumatics, self.reset_noise, self.np_random, len(trusses))
         positions = np.repeat(self.world.start_positions[None], len(trusses), axis=0)
+        if self.randomization.physical:
+            self.world.set_robots(trusses, [self.randomization.draw(self._robot_rngs[k]) for k in trusses.tolist()])
         self.world.set_state(trusses, positions, np.zeros_like(positions), pressures)
+        self._delay.reset(trusses, pressures)
         apex_start = self.world.start_positions[self.scene.apex]
         for k in trusses.tolist():
             self.tasks[k].reset(self.np_random, apex_start)
@@ -152,6 +163,10 @@ class ApamVectorEnv(VectorEnv):
         if isinstance(seed, list):
             raise ValueError("seed must be an int or None: the trusses share one generator")
         super().reset(seed=seed)
+        if self.randomization.active and (seed is not None or self._robot_rngs is None):
+            # truss k's robots are the single env's seeded with seed + k
+            self._robot_rngs = robot_generators(seed, self.num_envs, self.np_random)
+            self._noise_rng = noise_generator(seed, self.np_random)
         self._reset_trusses(np.arange(self.num_envs))
         self.world.load = self._loads.copy()
         self._done[:] = False
@@ -167,6 +182,7 @@ class ApamVectorEnv(VectorEnv):
         next_step = self.autoreset_mode is AutoresetMode.NEXT_STEP
         restarting = np.flatnonzero(self._done) if next_step else np.zeros(0, dtype=int)
         self._update_loads()
+        commands = self._delay.push(commands)
         substeps, reasons = self.world.step(commands, self._loads, self.pneumatics)
         failed = (np.zeros(self.num_envs, dtype=bool) if reasons.count(None) == self.num_envs
                   else np.array([reason is not None for reason in reasons], dtype=bool))
@@ -260,6 +276,8 @@ class ApamVectorEnv(VectorEnv):
                                                              self._previous_action)
         if goals is not None:
             info["stiffness_goal"] = goals
+        if self.randomization.physical:
+            info["robot"] = world.factors
         if failed.any():
             info["failure_reason"] = np.array([reason or "" for reason in reasons], dtype=object)
             info["_failure_reason"] = failed.copy()
@@ -268,8 +286,12 @@ class ApamVectorEnv(VectorEnv):
         if unmasked is None:  # (the keys of a config's info, with or without a failure: two sets)
             unmasked = self._mask_keys[keys] = [f"_{key}" for key in keys if key[0] != "_" and f"_{key}" not in info]
         info.update(zip(unmasked, np.ones((len(unmasked), self.num_envs), dtype=bool), strict=True))  # all have them
-        observation = flat_observations(self.pneumatics, apex, self._starts, world.velocities[:, scene.apex], target,
-                                        world.pressures, lengths, world.min_lengths, world.max_lengths,
+        seen_apex, seen_lengths, seen_pressures = apex, lengths, world.pressures
+        if self.randomization.noisy:  # (the observation's copies: the state and info keep the trusses' own)
+            seen_apex, seen_lengths, seen_pressures = self.randomization.noise(self._noise_rng, apex, lengths,
+                                                                               world.pressures)
+        observation = flat_observations(self.pneumatics, seen_apex, self._starts, world.velocities[:, scene.apex],
+                                        target, seen_pressures, seen_lengths, world.min_lengths, world.max_lengths,
                                         self._loads if config.has_load else None, goals, k_apex)
         if self.observation_mode == "goal":  # the single goal env's Dict and reward terms, row by row
             observation = goal_observations(observation, apex, target, k_apex, goals)

@@ -13,10 +13,12 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from apam_gym.model.pneumatics import Pneumatics, clamp, material_limits
+from apam_gym.model.pneumatics import Pneumatics, clamp, material_limits, relax_pressures
 from apam_gym.scene import BendingDevice, load_device
 from apam_gym.sim.bending_world import BendingWorld
+from apam_gym.sim.robot_batch import BendingRobots
 from apam_gym.task.bending import BenderTask, BenderTaskConfig, wrap_angle
+from apam_gym.task.randomization import CommandDelay, Randomization, noise_generator, robot_generators
 from apam_gym.task.tracking import STIFFNESS_CEILING, STIFFNESS_FLOOR
 
 __all__ = ["BenderConfig", "BenderEnv", "BenderRows"]
@@ -40,18 +42,20 @@ class BenderConfig:
     the device (its ``scene``: a shipped name, a YAML path or a ``BendingDevice``, with any
     of its fields replaced by a kwarg of the same name), its pneumatics (three commands:
     the inner chamber, chamber 0 and the tied opposite pair, each with its material's range
-    and a first-order time constant) and the task."""
+    and a first-order time constant), the task and its ``randomization``
+    (``task.randomization``: drawn devices, noise, delay; none by default)."""
 
     device: BendingDevice
     pneumatics: Pneumatics
     task: BenderTaskConfig
     reset_noise: float
     render_mode: str | None
+    randomization: Randomization = dataclasses.field(default_factory=Randomization)
 
     @classmethod
     def from_kwargs(cls, scene: str | Path | BendingDevice = "bender", render_mode: str | None = None,
-                    reset_noise: float = 0.0, **options: Any) -> BenderConfig:
-        allowed = set(DEVICE_FIELDS) | set(TASK_FIELDS) | set(PNEUMATIC_FIELDS)
+                    reset_noise: float = 0.0, randomization: Any = None, **options: Any) -> BenderConfig:
+        allowed = set(DEVICE_FIELDS) | set(TASK_FIELDS) | set(PNEUMATIC_FIELDS) | {"randomization"}
         unknown = set(options) - allowed
         if unknown:
             raise ValueError(f"unknown option(s) {sorted(unknown)}; allowed: scene, render_mode, reset_noise, "
@@ -77,7 +81,7 @@ class BenderConfig:
                                      inner_min=limits.inner_min, inner_max=limits.inner_max,
                                      outer_max=limits.outer_max)
         task = BenderTaskConfig(**{name: options[name] for name in TASK_FIELDS if name in options})
-        return cls(device, pneumatics, task, float(reset_noise), render_mode)
+        return cls(device, pneumatics, task, float(reset_noise), render_mode, Randomization.of(randomization))
 
     @property
     def lower(self) -> np.ndarray:
@@ -147,7 +151,14 @@ class BenderRows:
     def __init__(self, config: BenderConfig, count: int) -> None:
         self.config = config
         self.count = count
-        self.world = BendingWorld(config.device, count)
+        self.randomization = randomization = config.randomization
+        # with drawn devices every row its own (BendingRobots), and its own time constants
+        self.world = (BendingRobots(config.device, count, randomization) if randomization.physical
+                      else BendingWorld(config.device, count))
+        self._time_constants = np.repeat(config.pneumatics.time_constant[None], count, axis=0)
+        self._robot_rngs: list[np.random.Generator] | None = None
+        self._noise_rng: np.random.Generator | None = None
+        self._delay = CommandDelay(count, (2, 2), randomization.action_delay)
         self.tasks = [config.new_task() for _ in range(count)]
         self.pressures = np.zeros((count, 2, 2))  # per row: [[p_in, p_near], [p_in, p_opposite]]
         self.previous_actions = np.zeros((count, 3))
@@ -155,11 +166,23 @@ class BenderRows:
         self.steps = np.zeros(count, dtype=np.int64)
         self.tip_start = config.tip_start
 
+    def seed_randomization(self, seed: int | None, parent: np.random.Generator) -> None:
+        """At an env's reset: the randomisation's generators, seeded (row n's robots those
+        of a single env seeded ``seed + n``), or, unseeded, kept from the last seeded reset."""
+        if self.randomization.active and (seed is not None or self._robot_rngs is None):
+            self._robot_rngs = robot_generators(seed, self.count, parent)
+            self._noise_rng = noise_generator(seed, parent)
+
     def reset_row(self, n: int, rng: np.random.Generator) -> None:
         """Row ``n`` straight and at rest, every cell at L_crit, its inner chamber at 0 Pa
         and the outer ones at mid-range (the straight device's rest state), within
-        ``reset_noise`` of the ranges; a new target and load schedule."""
+        ``reset_noise`` of the ranges; a new target and load schedule (and, randomised, a
+        new robot)."""
         config = self.config
+        if self.randomization.physical:
+            robot = self.randomization.draw(self._robot_rngs[n])
+            self.world.set_robot(n, robot)
+            self._time_constants[n] = config.pneumatics.time_constant * robot.time_constants
         self.world.reset(n)
         p = self.config.pneumatics
         pressures = np.array([[0.0, 0.0], [0.0, 0.0]])
@@ -171,6 +194,7 @@ class BenderRows:
             pressures[:, 1] += noise[1:]
             pressures = p.clip(pressures)
         self.pressures[n] = pressures
+        self._delay.reset(np.array([n]), pressures[None])
         self.previous_actions[n] = config.actions_from_commands(self.commands(n))
         task = self.tasks[n]
         task.reset(rng, self.tip_start)
@@ -207,7 +231,12 @@ class BenderRows:
         command = config.pneumatics.command_from_action(_two_rows(actions).reshape(self.count, 4))
         for n, task in enumerate(self.tasks):
             self.loads[n] = task.load(int(self.steps[n]))
-        self.pressures = config.pneumatics.step(self.pressures, command, config.device.time_step)
+        command = self._delay.push(command)
+        if self.randomization.physical:  # every row at its robot's time constants
+            self.pressures = relax_pressures(self.pressures, config.pneumatics.clip(command), config.device.time_step,
+                                             self._time_constants)
+        else:
+            self.pressures = config.pneumatics.step(self.pressures, command, config.device.time_step)
         self.world.step(_chambers(_commands(self.pressures)), self.loads)
         self.steps += 1
 
@@ -221,13 +250,16 @@ class BenderRows:
         tips, tip_velocities = poses[:, -1], velocities[:, -1]
         commands = _commands(self.pressures)
         lower, upper = config.lower, config.upper
-        columns = [(tips[:, :2] - self.tip_start) / POSITION_SCALE, tip_velocities[:, :2] / VELOCITY_SCALE]
+        seen_tips, seen_commands = tips[:, :2], commands
+        if self.randomization.noisy:  # (the observation's copies: the state and info keep the rows' own)
+            seen_tips, _, seen_commands = self.randomization.noise(self._noise_rng, seen_tips, cells[..., 0], commands)
+        columns = [(seen_tips - self.tip_start) / POSITION_SCALE, tip_velocities[:, :2] / VELOCITY_SCALE]
         targets = np.array([task.target for task in self.tasks])
         target_angles = np.array([task.target_angle for task in self.tasks])
-        columns += [(targets - tips[:, :2]) / POSITION_SCALE, tips[:, 2:3]]
+        columns += [(targets - seen_tips) / POSITION_SCALE, tips[:, 2:3]]
         if config.task.angle_goal:
             columns.append(wrap_angle(target_angles - tips[:, 2])[:, None])
-        columns.append(2 * (commands - lower) / (upper - lower) - 1)
+        columns.append(2 * (seen_commands - lower) / (upper - lower) - 1)
         columns += [2 * (cells[..., 0] - d.min_cell_length) / (d.membrane_length - d.min_cell_length) - 1,
                     cells[..., 1] / BEND_SCALE]
         if config.task.load != "none":
@@ -252,6 +284,8 @@ class BenderRows:
             }
             if config.task.stiffness_goal:
                 info["tip_stiffness"], info["stiffness_goal"] = float(stiffness[n]), task.stiffness_goal_value
+            if self.randomization.physical:
+                info["robot"] = self.world.draws[n].as_dict()
             action = self.previous_actions[n] if clipped is None else clipped[n]
             terms, info["is_success"] = task.outcome(tips[n, :2], tips[n, 2], action, self.previous_actions[n],
                                                      float(stiffness[n]))
@@ -347,8 +381,11 @@ class BenderEnv(gym.Env):
     `tip_mass` (10 g), `base`, `base_angle`, `shear_stiffness`, the dampings,
     `quadrature_points`, `solver_iterations` (20), `gravity`, `time_step` (0.02 s),
     `substeps` (0: the bound's)), the pneumatics (`material`, `inner_min`, `inner_max`,
-    `outer_max`, `tau_inner`, `tau_outer` (0.05 s)), `reset_noise` and `render_mode` (None or
-    `"rgb_array"`). An unknown kwarg raises ValueError listing the allowed ones.
+    `outer_max`, `tau_inner`, `tau_outer` (0.05 s)), `reset_noise`, `render_mode` (None or
+    `"rgb_array"`) and `randomization` (none: domain randomisation, `task.randomization`: a
+    device drawn per episode, its cells' R and L0, its tip mass, its time constants and
+    dampings scaled; noise on the observed tip and commands; a delay of the commands; the
+    draws in `info["robot"]`). An unknown kwarg raises ValueError listing the allowed ones.
 
     ## Version History
 
@@ -375,6 +412,7 @@ class BenderEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        self.rows.seed_randomization(seed, self.np_random)
         self.rows.reset_row(0, self.np_random)
         observations, infos = self.rows.observe(None)
         return observations[0], infos[0]

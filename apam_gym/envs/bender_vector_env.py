@@ -70,6 +70,7 @@ class BenderVectorEnv(VectorEnv):
         if isinstance(seed, list):
             raise ValueError("seed must be an int or None: the devices share one generator")
         super().reset(seed=seed)
+        self.rows.seed_randomization(seed, self.np_random)
         for n in range(self.num_envs):
             self.rows.reset_row(n, self.np_random)
         self._done[:] = False
@@ -121,10 +122,10 @@ class BenderVectorEnv(VectorEnv):
 
 def _stacked(infos: list[dict[str, Any]]) -> dict[str, Any]:
     """The rows' infos as Gymnasium's vector info: each key's values stacked, with its
-    ``_key`` mask (every row has every key); ``reward_terms`` a dict of arrays."""
+    ``_key`` mask (every row has every key); ``reward_terms`` and ``robot`` dicts of arrays."""
     out: dict[str, Any] = {}
     for key in infos[0]:
-        if key == "reward_terms":
+        if isinstance(infos[0][key], dict):  # reward_terms, robot
             names = infos[0][key].keys()
             out[key] = {name: np.array([info[key][name] for info in infos]) for name in names}
         else:

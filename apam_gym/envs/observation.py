@@ -44,9 +44,12 @@ def flat_observations(pneumatics: Pneumatics, apex: np.ndarray, apex_start: np.n
                       apex_stiffness: np.ndarray) -> np.ndarray:
     """``(M, 6 + 3 n [+ 2] [+ 2])`` observations of M trusses (the module docstring): apex,
     apex_start, apex_velocity, target and load ``(M, 2)``, pressures ``(M, n, 2)`` within the
-    chamber limits, lengths ``(M, n)``, stiffness_goal and apex_stiffness ``(M,)``; ``load`` None
-    without loads, ``stiffness_goal`` None without a goal."""
+    chamber limits, lengths ``(M, n)`` within their limits ``(n,)`` (every truss's) or ``(M, n)``
+    (a row per truss: drawn robots'), stiffness_goal and apex_stiffness ``(M,)``; ``load``
+    None without loads, ``stiffness_goal`` None without a goal."""
     M, n = lengths.shape
+    if min_lengths.ndim == 1:  # (a view: no copy)
+        min_lengths, max_lengths = min_lengths[None], max_lengths[None]
     width = 6 + 3 * n + (load is not None) * 2 + (stiffness_goal is not None) * 2
     out = np.empty((M, width))
     _write_observations(out, apex, apex_start, apex_velocity, target, pressures, pneumatics.lower,
@@ -65,7 +68,9 @@ def _write_observations(out, apex, apex_start, apex_velocity, target, pressures,
     """``flat_observations``' rows into ``out``. The pressures' row is
     ``Pneumatics.action_from_command``'s, chamber by chamber (``chamber_action``)."""
     n = lengths.shape[1]
+    shared = min_lengths.shape[0] == 1  # one row of limits for every truss
     for k in range(out.shape[0]):
+        row = 0 if shared else k
         for c in range(2):
             out[k, c] = (apex[k, c] - apex_start[k, c]) / position_scale
             out[k, 2 + c] = apex_velocity[k, c] / velocity_scale
@@ -73,7 +78,8 @@ def _write_observations(out, apex, apex_start, apex_velocity, target, pressures,
         for i in range(n):
             for c in range(2):
                 out[k, 6 + 2 * i + c] = chamber_action(pressures[k, i, c], lower[i, c], upper[i, c])
-            out[k, 6 + 2 * n + i] = 2 * (lengths[k, i] - min_lengths[i]) / (max_lengths[i] - min_lengths[i]) - 1
+            low = min_lengths[row, i]
+            out[k, 6 + 2 * n + i] = 2 * (lengths[k, i] - low) / (max_lengths[row, i] - low) - 1
         column = 6 + 3 * n
         if has_load:
             out[k, column] = load[k, 0] / load_scale

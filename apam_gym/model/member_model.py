@@ -81,6 +81,31 @@ class MemberModel:
         object.__setattr__(self, "_area", self.apam.area)
         object.__setattr__(self, "_cells", self.apam.cells)
 
+    def scaled(self, factor: float) -> MemberModel:
+        """The model of this geometry scaled by ``factor`` (R and L0 both), without a new
+        table: in ``u = sqrt(1 - l / L0)`` a cell of scale s has the slope dV/dl = s^2 times
+        the nominal cell's at the same u (volumes scale as s^3, lengths as s), so the values
+        and tangents scale by s^2, the taut cell length by s, its curvature by s, the area by
+        s^2. Agrees with a model tabulated for the scaled geometry to rounding
+        (tests/model/test_member_model.py)."""
+        if factor == 1.0:
+            return self
+        apam = Apam(radius=self.apam.radius * factor, membrane_length=self.apam.membrane_length * factor,
+                    cells=self.apam.cells)
+        model = object.__new__(MemberModel)
+        area = factor * factor
+        for name, value in (("apam", apam), ("taut_margin", self.taut_margin), ("intervals", self.intervals),
+                            ("_u0", self._u0), ("_du", self._du), ("_value_array", self._value_array * area),
+                            ("_tangent_array", self._tangent_array * area),
+                            ("_taut_cell_length", self._taut_cell_length * factor),
+                            ("_taut_slope", self._taut_slope * area),
+                            ("_taut_curvature", self._taut_curvature * factor),
+                            ("_area", apam.area), ("_cells", self._cells)):
+            object.__setattr__(model, name, value)
+        object.__setattr__(model, "_values", model._value_array.tolist())
+        object.__setattr__(model, "_tangents", model._tangent_array.tolist())
+        return model
+
     @property
     def kernel_scalars(self) -> list[float]:
         """The model's scalars as compiled code takes them (``sim.substep_kernels.MODEL_FIELDS``):

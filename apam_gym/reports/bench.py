@@ -26,6 +26,8 @@ the chamber limits allow over its target disk for every load its task draws
 ``gym.make`` and of ``env.unwrapped.step`` against the bare-pymunk floor at the same
 substeps (``apam_gym.reports.speed``). ``python -m apam_gym.reports.bench bender-accuracy`` runs
 the bending device against its scipy reference (``apam_gym.reports.bender_accuracy``).
+``python -m apam_gym.reports.bench randomization`` prints the cost of domain randomisation: a
+reset and a step with drawn robots, and with noise and delay, against none.
 
 Every command takes ``--docs [PAGE]``: after printing, it writes what it printed into its
 block ``<!-- bench:<command>:start -->`` ... ``<!-- bench:<command>:end -->`` of its docs page
@@ -73,6 +75,7 @@ DOCS_PAGES = {
     "paper": "docs/paper.md",
     "feasibility": "docs/feasibility.md",
     "speed": "docs/benchmarks/throughput.md",
+    "randomization": "docs/benchmarks/throughput.md",
     "bender-accuracy": "docs/benchmarks/accuracy.md",
 }
 PHASE_SECONDS = 0.4
@@ -551,6 +554,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     speed.add_argument("--plot", default="runs/speed.png", help="PNG of vector env steps/s against trusses")
     speed.add_argument("--train-steps", type=int, default=32_768,
                        help="PPO timesteps of the env's share of a training run (0: skip)")
+    randomization = commands.add_parser("randomization", help="the cost of domain randomisation: reset and step "
+                                                              "with drawn robots, noise and delay against none")
+    randomization.add_argument("--steps", type=int, default=400, help="timed single-env steps per repeat")
+    randomization.add_argument("--repeats", type=int, default=5, help="timed repeats, in turn (median)")
     for name, command in commands.choices.items():
         add_docs_option(command, DOCS_PAGES[name])
     args = parser.parse_args(argv)
@@ -624,6 +631,13 @@ def _run(args: argparse.Namespace) -> None:
                       f"{share.grounded:.1f} of the {share.num_envs} trusses rested on their ground (the warm-up "
                       f"step before the run: {1e3 * share.first_step_seconds:.0f} ms); the median of {len(runs)} "
                       f"runs: {', '.join(f'{100 * run.env_share:.1f}' for run in runs)} %", flush=True)
+    if args.command == "randomization":
+        from apam_gym.reports.randomization_cost import RANDOMIZATIONS, format_randomization_table, randomization_row
+
+        # (the ids of the robust baselines; the tower's built lengths allow no geometry below 0.93)
+        print(format_randomization_table([randomization_row(f"apam_gym/{name}-v0", kind, args.steps, args.repeats)
+                                          for name in ("Single", "Triangle", "Tripod") for kind in RANDOMIZATIONS]),
+              flush=True)
     if args.command == "regularisation":
         print(regularisation_table())
     if args.command == "accuracy":

@@ -22,6 +22,9 @@ median over repeats of:
   repeated runs, ``training_shares``), and how many of
   its trusses rest on their ground there (``grounded_trusses``): a contact costs pymunk
   more than anything else of an idle truss.
+
+The cost of domain randomisation is ``apam_gym.reports.randomization_cost``'s
+(``python -m apam_gym.reports.bench randomization``).
 """
 
 from __future__ import annotations
@@ -667,3 +670,4 @@ def plot_vector_rows(rows: Sequence[VectorEnvRow], path: str) -> None:
     figure.tight_layout()
     figure.savefig(path, dpi=120)
     plt.close(figure)
+

@@ -103,13 +103,13 @@ class BatchWorld:
 
     def __init__(self, scene: Scene, num_trusses: int, *, taut_margin: float = TAUT_MARGIN,
                  tables: TrussTables | None = None, default_substeps: bool = True,
-                 solver_iterations: int = BATCH_SOLVER_ITERATIONS) -> None:
+                 solver_iterations: int = BATCH_SOLVER_ITERATIONS, substeps: int | None = None) -> None:
         """``tables``: the scene's truss tables (``sim.truss.truss_tables``; built here if
         None, ``BatchedWorld`` passes its own). ``default_substeps``: whether ``step`` will
         take the batch's default count, which a scene too stiff for its ``max_substeps``
         is refused for here; False for a batch stepped through ``advance`` alone
         (``AdaptiveWorld``'s). ``solver_iterations``: pymunk's constraint iterations per
-        substep."""
+        substep. ``substeps``: the count instead of the scene's bound's (``sim.robot_batch``)."""
         if not isinstance(num_trusses, int) or isinstance(num_trusses, bool) or num_trusses < 1:
             raise ValueError(f"num_trusses must be an integer >= 1, got {num_trusses!r}")
         self.scene = scene
@@ -148,7 +148,7 @@ class BatchWorld:
         self._gravity_accelerations = np.zeros_like(self.positions)  # of every free node
         self._gravity_accelerations[:, self.free] = self.gravity
         self._decay_key: tuple | None = None
-        self._default_substeps: int | None = None
+        self._default_substeps: int | None = substeps
         # the substep loop, ``substep_loop._substeps``, called once per ``advance`` with its
         # arguments; a caller may put another loop of the same signature in its place (the
         # tests put pymunk's own stepping there, a Python loop of Space.step, which they can
@@ -324,11 +324,12 @@ class BatchWorld:
         addresses of its bodies, which the compiled loop writes through, are rebuilt."""
         return {"scene": self.scene, "num_trusses": self.num_trusses, "taut_margin": self.taut_margin,
                 "default_substeps": self.default_substeps, "solver_iterations": self.solver_iterations,
-                "state": self.dynamic_state()}
+                "substeps": self._default_substeps, "tables": self.tables, "state": self.dynamic_state()}
 
     def __setstate__(self, state: dict) -> None:
         self.__init__(state["scene"], state["num_trusses"], taut_margin=state["taut_margin"],
-                      default_substeps=state["default_substeps"], solver_iterations=state["solver_iterations"])
+                      default_substeps=state["default_substeps"], solver_iterations=state["solver_iterations"],
+                      substeps=state["substeps"], tables=state["tables"])
         self.restore_dynamic_state(state["state"])
 
     def restore_dynamic_state(self, state: dict) -> None:

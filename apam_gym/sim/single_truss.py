@@ -26,9 +26,12 @@ class BatchedWorld(TrussWorld):
     chosen within each step. ``space`` is the batch's.
     """
 
-    def __init__(self, scene: Scene, *, taut_margin: float = TAUT_MARGIN, tables: TrussTables | None = None
-                 ) -> None:
+    def __init__(self, scene: Scene, *, taut_margin: float = TAUT_MARGIN, tables: TrussTables | None = None,
+                 substeps: int | None = None) -> None:
+        """``substeps``: the count per env step instead of the scene's bound's
+        (``BatchWorld``'s)."""
         super().__init__(scene, taut_margin=taut_margin, tables=tables)
+        self.substeps = substeps
         self._build()
 
     def _build(self) -> None:
@@ -37,7 +40,7 @@ class BatchedWorld(TrussWorld):
         self._statics = self.batch.statics_arguments  # (the compiled statics' arguments: the same tables')
 
     def _new_batch(self) -> BatchWorld:
-        return BatchWorld(self.scene, 1, taut_margin=self.taut_margin, tables=self.tables)
+        return BatchWorld(self.scene, 1, taut_margin=self.taut_margin, tables=self.tables, substeps=self.substeps)
 
     @property
     def pressures(self) -> np.ndarray:
@@ -108,4 +111,4 @@ class BatchedWorld(TrussWorld):
 # load; the batch is rebuilt from the scene, its state restored
 _WORLD_STATE = frozenset({"scene", "tables", "members", "rigid", "free", "taut_margin", "member_models",
                           "min_lengths", "max_lengths", "damping", "masses", "inverse_masses", "guides",
-                          "external_force"})
+                          "external_force", "substeps"})

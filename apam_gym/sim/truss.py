@@ -102,13 +102,19 @@ class TrussTables:
         return self.masses[:, None] * g
 
 
-def truss_tables(scene: Scene, taut_margin: float = TAUT_MARGIN) -> TrussTables:
-    """The tables of ``scene``'s truss, its member models tabulated at ``taut_margin``."""
+def truss_tables(scene: Scene, taut_margin: float = TAUT_MARGIN,
+                 member_models: tuple[MemberModel, ...] | None = None) -> TrussTables:
+    """The tables of ``scene``'s truss, its member models tabulated at ``taut_margin``
+    (or ``member_models``, one per APAM, where the caller has them: a drawn robot's, scaled
+    from the nominal ones, ``MemberModel.scaled``)."""
     members = np.array([m.nodes for m in scene.apams], dtype=int)
     member_nodes = tuple(tuple(m.nodes) for m in scene.apams)
     rigid = np.array([m.nodes for m in scene.rigid_members], dtype=int).reshape(-1, 2)
     free = scene.free_nodes
-    member_models = tuple(member_model(apam, taut_margin) for apam in scene.apam_models)
+    if member_models is None:
+        member_models = tuple(member_model(apam, taut_margin) for apam in scene.apam_models)
+    elif len(member_models) != len(scene.apams):
+        raise ValueError(f"member_models must have one model per APAM ({len(scene.apams)}), got {len(member_models)}")
     min_lengths = np.array([m.actuator.min_length for m in scene.apams])
     max_lengths = np.array([m.actuator.max_length for m in scene.apams])
     damping = np.array([m.actuator.damping for m in scene.apams])

@@ -25,12 +25,14 @@ import dataclasses
 import functools
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike
+
+from apam_gym.task.randomization import Randomization
 
 __all__ = ["LOADS", "LOG_STIFFNESS_CAP", "SMALLEST_STIFFNESS_GOAL", "STIFFNESS_CEILING", "STIFFNESS_FLOOR",
            "STIFFNESS_GOALS", "TARGETS", "Task", "TaskConfig", "is_success", "log_stiffness_errors", "outcome_rows",
@@ -80,6 +82,8 @@ class TaskConfig:
     | `smoothness_weight`        | weight of the action-smoothness term                        | 0.05         |
     | `success_distance`         | `is_success` apex distance (m)                              | 0.005        |
     | `success_stiffness_ratio`  | `is_success` relative stiffness error                       | 0.1          |
+    | `randomization`            | drawn robots, observation noise, actuation delay: a mapping | {}           |
+    |                            | of ``task.randomization.Randomization``'s fields ({}: none) |              |
 
     The defaults are the full task: a random target, random loads and a random stiffness
     goal along the load. A random load is drawn uniformly from the disk of radius
@@ -109,8 +113,10 @@ class TaskConfig:
     smoothness_weight: float = 0.05
     success_distance: float = 0.005
     success_stiffness_ratio: float = 0.1
+    randomization: Randomization = field(default_factory=Randomization)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "randomization", Randomization.of(self.randomization))
         for name, choices in (("target", TARGETS), ("load", LOADS),
                               ("stiffness_goal", STIFFNESS_GOALS)):
             if getattr(self, name) not in choices:

@@ -20,6 +20,7 @@ import pytest
 import apam_gym
 from apam_gym.envs.apam_env import ApamEnv
 from apam_gym.scene import ActuatorSpec, Scene, load_scene
+from apam_gym.task.randomization import Randomization
 from apam_gym.task.tracking import TaskConfig
 from tests.envs.support import APAMS, GOAL_RANGES, IDS, NAMES, START_PRESSURE, documented_action, run_python
 
@@ -46,8 +47,11 @@ def _documented_defaults(doc: str) -> dict[str, Any]:
 def test_documented_defaults_equal_the_code():
     for cls in (TaskConfig, ActuatorSpec):
         documented = _documented_defaults(cls.__doc__)
-        fields = {f.name: f.default for f in dataclasses.fields(cls)}
+        fields = {f.name: f.default if f.default is not dataclasses.MISSING else f.default_factory()
+                  for f in dataclasses.fields(cls)}
         assert set(documented) == set(fields), cls
+        if "randomization" in documented:  # (a mapping of Randomization's fields)
+            documented["randomization"] = Randomization.of(documented["randomization"])
         for name, default in fields.items():
             # None: the chamber limit comes from the material preset
             assert documented[name] == ("material" if default is None else default), name

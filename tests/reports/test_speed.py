@@ -167,3 +167,18 @@ def test_grounded_trusses_counts_the_trusses_on_their_ground():
         world.set_state(np.array([0]), placed, np.zeros_like(placed), start[:1])
         assert grounded_trusses(world) == count, height
     assert grounded_trusses(BatchWorld(ApamEnv("single").scene, 2)) == 0
+
+
+def test_randomization_cost_times_both_envs_of_every_row():
+    import math
+
+    """Every timing of the randomisation table is finite and positive, the plain and the
+    randomised env each timed (the ratios the table prints are theirs)."""
+    from apam_gym.reports.randomization_cost import RANDOMIZATIONS, format_randomization_table, randomization_row
+
+    rows = [randomization_row("apam_gym/Triangle-v0", name, steps=20, repeats=1) for name in RANDOMIZATIONS]
+    for row in rows:
+        for pair in (row.reset_us, row.step_us, row.vector_steps_per_second):
+            assert all(math.isfinite(value) and value > 0 for value in pair)
+    table = format_randomization_table(rows).splitlines()
+    assert len(table) == 2 + len(RANDOMIZATIONS) and all(name in "".join(table) for name in RANDOMIZATIONS)
