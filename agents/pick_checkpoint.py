@@ -2,8 +2,8 @@
 
 Every checkpoint of ``RUN`` (``RUN/checkpoints/ppo_<n>_steps.zip`` with its normalisation
 statistics, as ``agents.ppo`` saves them; and ``RUN/model.zip``, "final") from ``--from``
-steps on, through ``apam_gym.evaluate`` on the seeds and conditions given (default: seeds
-0 to 19, the nominal task, the four fixed mismatches and the paper's 7.5 N load), prints
+steps on, through ``apam_gym.evaluate`` on the seeds given (default 0 to 19) and
+``CONDITIONS`` (the nominal task, the four fixed mismatches and the paper's 7.5 N load), prints
 its success per condition and the worst of them. The shipped robust models are the
 checkpoints with the best worst case (configs/ppo/robust.yml, docs/controllers.md); the
 seeds they are reported on are others.

@@ -250,9 +250,10 @@ class BenderRows:
         tips, tip_velocities = poses[:, -1], velocities[:, -1]
         commands = _commands(self.pressures)
         lower, upper = config.lower, config.upper
-        seen_tips, seen_commands = tips[:, :2], commands
+        seen_tips, seen_gaps, seen_commands = tips[:, :2], cells[..., 0], commands
         if self.randomization.noisy:  # (the observation's copies: the state and info keep the rows' own)
-            seen_tips, _, seen_commands = self.randomization.noise(self._noise_rng, seen_tips, cells[..., 0], commands)
+            seen_tips, seen_gaps, seen_commands = self.randomization.noise(self._noise_rng, seen_tips, seen_gaps,
+                                                                           commands)
         columns = [(seen_tips - self.tip_start) / POSITION_SCALE, tip_velocities[:, :2] / VELOCITY_SCALE]
         targets = np.array([task.target for task in self.tasks])
         target_angles = np.array([task.target_angle for task in self.tasks])
@@ -260,7 +261,7 @@ class BenderRows:
         if config.task.angle_goal:
             columns.append(wrap_angle(target_angles - tips[:, 2])[:, None])
         columns.append(2 * (seen_commands - lower) / (upper - lower) - 1)
-        columns += [2 * (cells[..., 0] - d.min_cell_length) / (d.membrane_length - d.min_cell_length) - 1,
+        columns += [2 * (seen_gaps - d.min_cell_length) / (d.membrane_length - d.min_cell_length) - 1,
                     cells[..., 1] / BEND_SCALE]
         if config.task.load != "none":
             columns.append(self.loads / LOAD_SCALE)

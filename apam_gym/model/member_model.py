@@ -87,7 +87,7 @@ class MemberModel:
         the nominal cell's at the same u (volumes scale as s^3, lengths as s), so the values
         and tangents scale by s^2, the taut cell length by s, its curvature by s, the area by
         s^2. Agrees with a model tabulated for the scaled geometry to rounding
-        (tests/model/test_member_model.py)."""
+        (tests/envs/test_randomization.py)."""
         if factor == 1.0:
             return self
         apam = Apam(radius=self.apam.radius * factor, membrane_length=self.apam.membrane_length * factor,

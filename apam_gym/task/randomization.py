@@ -19,23 +19,35 @@ tension of a cell of scale s at length l is s^2 times the nominal cell's at l / 
 drawn geometry scales the nominal member model's table (``MemberModel.scaled``) instead
 of tabulating a new one. (A change of L0 / R is a different actuator: a scene of its own.)
 The disk stack (``min_cell_length``) is not scaled, as ``apam_gym.evaluate``'s fixed
-mismatches do not scale it: a drawn robot at factor f is the mismatch f.
+mismatches do not scale it: a drawn robot at factors f is ``gym.make`` with the scene's
+values times f, bit for bit where both take the same substeps (the mismatches also leave
+the damping as it is). Drawn robots need a scene whose APAMs share one actuator, as every
+shipped scene's do (another is refused).
 
 The bending device (``apam_gym/Bender-v0``) takes the same option: its cells' R and L0 for
 the geometry, its end effector's mass (``tip_mass``) for the apex mass, its three
-commands' time constants and its cells' gap, bend and shear damping; the noise on its
-tip's position and its commands, the delay on its commands.
+commands' time constants and its cells' gap, bend and shear damping; the position noise
+on its tip's position and its cells' gaps, the pressure noise on its commands, the delay
+on its commands. Its task stays the nominal device's (its targets, its observation's
+origin and the gaps' scale), where a truss's observation scales its lengths by the drawn
+robot's own limits.
 
 The noise moves only the observation: the state, the reward and ``info`` are the
-truss's own. The delay holds each action for ``action_delay`` steps before it reaches the
-chambers; until the first one arrives the chambers hold the reset's commands.
+truss's own. (In the goal mode, ``observation_mode="goal"``, the noise is in the
+``observation`` entry; ``achieved_goal``, which the reward is computed from, is the true
+apex. The pressures' rows clip a noisy pressure to its chamber's range, as every
+pressure observed, so a chamber held at a limit sees one-sided noise.)
+
+The delay holds each action for ``action_delay`` steps before it reaches the chambers;
+until the first one arrives the chambers hold the reset's commands.
 
 Robots come from a generator of their own per truss (``robot_generators``): the robot of
 truss k of a vector env reset with seed s is the single env's reset with seed s + k
 (Gymnasium's convention for the seeds of a vector env's copies). The noise comes from one
-generator per env (``noise_generator``), drawn for all its trusses at once. Neither
-touches the env's own generator: turning randomisation on leaves the task's draws
-(targets, loads, goals) as they were.
+generator per env (``noise_generator``), drawn for all its trusses at once. After a seeded
+reset neither touches the env's own generator, so turning randomisation on leaves a
+seed's task draws (targets, loads, goals) as they were; an unseeded first reset seeds
+them from it.
 """
 
 from __future__ import annotations
@@ -74,6 +86,9 @@ class RobotDraw:
         """The ``Scene.with_overrides`` kwargs of this robot of ``scene`` (whose APAMs share
         one actuator, as every shipped scene's): its scaled values."""
         actuator = scene.apams[0].actuator
+        if any(member.actuator != actuator for member in scene.apams):
+            raise ValueError(f"randomization draws robots of a scene whose APAMs share one actuator; scene "
+                             f"{scene.name!r} has several (give each its own scene, or randomise none)")
         return {"radius": actuator.radius * self.geometry,
                 "membrane_length": actuator.membrane_length * self.geometry,
                 "apex_mass": scene.nodes[scene.apex].mass * self.apex_mass,

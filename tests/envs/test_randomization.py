@@ -342,3 +342,18 @@ def test_bad_bender_randomization_raises_naming_the_field():
         gym.make("apam_gym/Bender-v0", randomization={"geometry": (0.1, 1.0)})
     with pytest.raises(ValueError, match="unknown randomization field"):
         gym.make("apam_gym/Bender-v0", randomization={"tip": (1.0, 1.0)})
+
+
+def test_drawn_robots_of_a_scene_of_several_actuators_are_refused():
+    """One factor per parameter for every APAM: a scene whose APAMs differ would be
+    flattened onto its first APAM's values, so it is refused, naming why."""
+    from apam_gym.scene import scene_from_dict, scene_to_dict
+
+    data = scene_to_dict(load_scene("triangle"))
+    data.pop("actuator", None)
+    data["apams"][1]["damping"] = 2.0
+    scene = scene_from_dict(data)
+    assert scene.apams[0].actuator != scene.apams[1].actuator
+    with pytest.raises(ValueError, match="share one actuator"):
+        gym.make("apam_gym/Triangle-v0", scene=scene, randomization={"geometry": (0.9, 1.1)})
+    gym.make("apam_gym/Triangle-v0", scene=scene, randomization={"position_noise": 1e-4})  # (noise alone is fine)
