@@ -45,7 +45,7 @@ import yaml
 
 from apam_gym.model.actuator import VACUUM_PA, Apam
 from apam_gym.model.bending import BendingCell
-from apam_gym.model.pneumatics import ChamberLimits, material_limits
+from apam_gym.model.pneumatics import ChamberLimits, Pneumatics, material_limits
 
 __all__ = [
     "ActuatorSpec",
@@ -233,6 +233,13 @@ class Scene:
     @property
     def apam_models(self) -> tuple[Apam, ...]:
         return tuple(member.actuator.apam for member in self.apams)
+
+    @property
+    def pneumatics(self) -> Pneumatics:
+        """Every APAM's chambers: their limits and time constants."""
+        specs = [member.actuator for member in self.apams]
+        return Pneumatics.from_limits([s.limits for s in specs], [s.tau_inner for s in specs],
+                                      [s.tau_outer for s in specs])
 
     def with_overrides(self, **changes: Any) -> Scene:
         """A copy with scene fields, or ``actuator`` fields for every APAM, replaced.

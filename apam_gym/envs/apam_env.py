@@ -13,8 +13,9 @@ from apam_gym.envs.observation import flat_observations, goal_observations, goal
 from apam_gym.model.pneumatics import clamp
 from apam_gym.scene import Scene
 from apam_gym.sim.adaptive_world import AdaptiveWorld
-from apam_gym.sim.robot_batch import robot_pneumatics, robot_substeps, robot_tables
+from apam_gym.sim.robot_batch import robot_substeps, robot_tables
 from apam_gym.sim.single_truss import BatchedWorld
+from apam_gym.sim.truss import truss_tables
 from apam_gym.sim.truss_world import TrussWorld
 from apam_gym.task.randomization import NOMINAL, CommandDelay, noise_generator, robot_generators
 from apam_gym.task.tracking import Task
@@ -187,12 +188,9 @@ class ApamEnv(gym.Env):
         self.integrator = integrator
         self.randomization = randomization = config.task.randomization
         # with drawn robots every one takes the substeps of the randomisation's stiffest
-        self._substeps = None
-        self.world = WORLDS[integrator](self.scene)
-        if randomization.physical:
-            self._substeps = robot_substeps(self.world.tables, randomization)
-            self.world = WORLDS[integrator](self.scene, tables=self.world.tables, substeps=self._substeps)
-        self._nominal_tables = self.world.tables
+        self._nominal_tables = tables = truss_tables(self.scene)
+        self._substeps = robot_substeps(tables, randomization) if randomization.physical else None
+        self.world = WORLDS[integrator](self.scene, tables=tables, substeps=self._substeps)
         self.robot, self._robot_pneumatics = NOMINAL, self.pneumatics
         self._robot_rng: np.random.Generator | None = None
         self._noise_rng: np.random.Generator | None = None
@@ -220,7 +218,7 @@ class ApamEnv(gym.Env):
             if robot != self.robot or robot != NOMINAL or self.integrator != "batch":
                 tables = robot_tables(self._nominal_tables, robot)
                 self.world = WORLDS[self.integrator](tables.scene, tables=tables, substeps=self._substeps)
-                self._robot_pneumatics = robot_pneumatics(tables.scene)
+                self._robot_pneumatics = tables.scene.pneumatics
             self.robot = robot
         elif self.integrator != "batch":
             # a fresh space: pymunk keeps solver warm starts and contacts from step to step

@@ -18,6 +18,7 @@ from apam_gym.envs.observation import flat_observations, goal_observations, goal
 from apam_gym.model.pneumatics import clamp
 from apam_gym.sim.batch_world import BatchWorld
 from apam_gym.sim.robot_batch import RobotBatch
+from apam_gym.sim.truss import truss_tables
 from apam_gym.task import tracking as task_module
 from apam_gym.task.randomization import CommandDelay, noise_generator, robot_generators
 from apam_gym.task.tracking import Task, stiffness_direction
@@ -105,9 +106,10 @@ class ApamVectorEnv(VectorEnv):
         self.reset_noise = config.reset_noise
         self.observation_mode = config.observation_mode
         self.randomization = randomization = config.task.randomization
-        self.world = BatchWorld(self.scene, num_envs)
-        if randomization.physical:  # every truss its own robot
-            self.world = RobotBatch(self.world.tables, num_envs, randomization)
+        tables = truss_tables(self.scene)
+        # every truss its own robot, or the nominal robot's in one space
+        self.world = (RobotBatch(tables, num_envs, randomization) if randomization.physical
+                      else BatchWorld(self.scene, num_envs, tables=tables))
         self._robot_rngs: list[np.random.Generator] | None = None
         self._noise_rng: np.random.Generator | None = None
         self.model = config.model(self.world.member_models)

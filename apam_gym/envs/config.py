@@ -72,11 +72,7 @@ class EnvConfig:
         task_options = {k: v for k, v in options.items() if k in _TASK_OPTIONS}
         if scene.stiffness_goals is not None:  # the scene's feasible goals by default
             task_options.setdefault("stiffness_goal_range", scene.stiffness_goals)
-        specs = [member.actuator for member in scene.apams]
-        pneumatics = Pneumatics.from_limits(
-            [s.limits for s in specs], [s.tau_inner for s in specs], [s.tau_outer for s in specs]
-        )
-        return cls(scene, TaskConfig().replace(task_options), pneumatics, observation_mode,
+        return cls(scene, TaskConfig().replace(task_options), scene.pneumatics, observation_mode,
                    float(reset_noise), integrator, render_mode)
 
     @property

@@ -6,9 +6,9 @@ A drawn robot is built, not patched: its scene is the nominal one with the drawn
 (``Scene.with_overrides``, the path of ``gym.make(radius=...)``), so a robot drawn at
 factor f is the fixed mismatch f; only its member models come by scaling the nominal
 tables (``MemberModel.scaled``), not by tabulating anew. A robot's one-truss batch takes
-about 2 ms to build (pymunk's bodies and joints), once per episode
-(``python -m apam_gym.reports.bench speed`` measures a reset and a step with randomisation
-on and off). The trusses of a ``RobotBatch`` are one-truss batches, stepped one after
+about 1 ms to build (its scene checked, pymunk's bodies and joints), once per episode
+(``python -m apam_gym.reports.bench randomization`` measures a reset and a step with
+randomisation on and off). The trusses of a ``RobotBatch`` are one-truss batches, stepped one after
 another: the single env's world is the same one-truss batch, so the single env and truss
 k of the vector env follow the same robot alike. ``BendingRobots`` does the same for the
 bending device, whose devices each have a pymunk space of their own anyway.
@@ -27,9 +27,9 @@ from apam_gym.sim.batch_world import BatchWorld
 from apam_gym.sim.bending_world import BendingWorld
 from apam_gym.sim.stability import default_substeps
 from apam_gym.sim.truss import TrussTables, truss_tables
-from apam_gym.task.randomization import NOMINAL, Randomization, RobotDraw
+from apam_gym.task.randomization import NOMINAL, Randomization, RobotDraw, draw_arrays
 
-__all__ = ["BendingRobots", "RobotBatch", "robot_pneumatics", "robot_substeps", "robot_tables"]
+__all__ = ["BendingRobots", "RobotBatch", "robot_substeps", "robot_tables"]
 
 
 def robot_tables(tables: TrussTables, draw: RobotDraw) -> TrussTables:
@@ -41,13 +41,6 @@ def robot_tables(tables: TrussTables, draw: RobotDraw) -> TrussTables:
     models: dict[int, object] = {}  # alike APAMs keep one model
     scaled = tuple(models.setdefault(id(model), model.scaled(draw.geometry)) for model in tables.member_models)
     return truss_tables(scene, tables.taut_margin, scaled)
-
-
-def robot_pneumatics(scene: Scene) -> Pneumatics:
-    """A scene's pneumatics (limits and time constants), as ``EnvConfig`` builds them."""
-    specs = [member.actuator for member in scene.apams]
-    return Pneumatics.from_limits([s.limits for s in specs], [s.tau_inner for s in specs],
-                                  [s.tau_outer for s in specs])
 
 
 def robot_substeps(tables: TrussTables, randomization: Randomization) -> int:
@@ -97,7 +90,7 @@ class RobotBatch:
         self.start_positions = np.array([node.position for node in self.scene.nodes], dtype=float)
         self.draws = [NOMINAL] * num_trusses
         self.worlds = [self._world(NOMINAL) for _ in range(num_trusses)]
-        self.pneumatics = [robot_pneumatics(self.scene)] * num_trusses
+        self.pneumatics = [self.scene.pneumatics] * num_trusses
         self.load = np.zeros((num_trusses, 2))
         self._gather()
         self._gather_limits()
@@ -121,7 +114,7 @@ class RobotBatch:
         for k, draw in zip(np.asarray(trusses, dtype=int).tolist(), draws, strict=True):
             if draw != self.draws[k] or draw != NOMINAL:
                 self.worlds[k] = self._world(draw)
-                self.pneumatics[k] = robot_pneumatics(self.worlds[k].scene)
+                self.pneumatics[k] = self.worlds[k].scene.pneumatics
             self.draws[k] = draw
         self._gather_limits()
 
@@ -179,7 +172,7 @@ class RobotBatch:
     @property
     def factors(self) -> dict[str, np.ndarray]:
         """(N,) every truss's drawn factor of each parameter (``RobotDraw``'s fields)."""
-        return {name: np.array([getattr(d, name) for d in self.draws]) for name in NOMINAL.as_dict()}
+        return draw_arrays(self.draws)
 
 
 def _drawn_device(device: BendingDevice, draw: RobotDraw, substeps: int) -> BendingDevice:
@@ -248,4 +241,4 @@ class BendingRobots:
 
     @property
     def factors(self) -> dict[str, np.ndarray]:
-        return {name: np.array([getattr(d, name) for d in self.draws]) for name in NOMINAL.as_dict()}
+        return draw_arrays(self.draws)

@@ -59,8 +59,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FACTOR_BOUNDS", "NOMINAL", "CommandDelay", "Randomization", "RobotDraw", "noise_generator",
-           "robot_generators"]
+__all__ = ["FACTOR_BOUNDS", "NOMINAL", "CommandDelay", "Randomization", "RobotDraw", "draw_arrays",
+           "noise_generator", "robot_generators"]
 
 # every physical factor's allowed range (a range outside it is refused, naming the field)
 FACTOR_BOUNDS: dict[str, tuple[float, float]] = {
@@ -110,6 +110,11 @@ class RobotDraw:
 
 
 NOMINAL = RobotDraw()
+
+
+def draw_arrays(draws: list[RobotDraw]) -> dict[str, np.ndarray]:
+    """(N,) every row's factor of each parameter of ``draws`` (a vector env's info)."""
+    return {f.name: np.array([getattr(d, f.name) for d in draws]) for f in fields(RobotDraw)}
 
 
 def _range(name: str, value: Any) -> tuple[float, float]:
