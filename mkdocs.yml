@@ -78,6 +78,7 @@ nav:
       - The vector env: vector-env.md
       - Domain randomisation: randomization.md
       - stable-baselines3 and rl-zoo: sb3.md
+      - "Scaling: all cores, Ray RLlib": scaling.md
   - Baselines and their comparison: controllers.md
   - The APAM model: model.md
   - The paper, reproduced: paper.md
@@ -96,6 +97,6 @@ nav:
       - Model: reference/model.md
       - Task: reference/task.md
       - Simulation: reference/sim.md
-      - Scenes, evaluation, rendering: reference/misc.md
+      - Scenes, evaluation, rendering, warm-up: reference/misc.md
       - Reports: reference/reports.md
   - Changelog: changelog.md

@@ -9,6 +9,7 @@ and no worker gets a batch of them.
 
 from __future__ import annotations
 
+import importlib.util
 import sys
 from pathlib import Path
 
@@ -19,6 +20,11 @@ import pytest
 _REPO = str(Path(__file__).resolve().parents[1])
 if _REPO not in sys.path:
     sys.path.insert(0, _REPO)
+
+# tests/rllib needs the rllib extra, whose ray[rllib] pins gymnasium 1.2.2: .ci/run runs it
+# in an environment of its own (python -m pytest tests/rllib); where ray is not installed
+# (the main suite's environment, on the newest gymnasium) it is left out of collection.
+collect_ignore = [] if importlib.util.find_spec("ray") is not None else ["rllib"]
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

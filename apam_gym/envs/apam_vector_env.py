@@ -17,7 +17,9 @@ from apam_gym.envs.config import EnvConfig, reset_pressures
 from apam_gym.envs.observation import flat_observations, goal_observations, goal_reward, goal_reward_terms
 from apam_gym.model.pneumatics import clamp
 from apam_gym.sim.batch_world import BatchWorld
-from apam_gym.sim.robot_batch import RobotBatch
+from apam_gym.sim.robot_batch import RobotBatch, robot_substeps
+from apam_gym.sim.shards import BatchShards, check_threads
+from apam_gym.sim.stability import default_substeps
 from apam_gym.sim.truss import truss_tables
 from apam_gym.task import tracking as task_module
 from apam_gym.task.randomization import CommandDelay, noise_generator, robot_generators
@@ -67,6 +69,17 @@ class ApamVectorEnv(VectorEnv):
     the others pay for its stiffness, and none fails for want of substeps. ``substeps=k``
     fixes k per env step instead (a truss that k cannot integrate stably then fails).
 
+    ## Threads
+
+    ``num_threads=k`` steps the trusses as k shards of consecutive trusses, each a batch of
+    its own in a pymunk space of its own, on k threads (``apam_gym.sim.shards``: the
+    compiled substep loop and apex statics release the GIL). A truss's trajectory does not
+    depend on k: the same seed and actions give the same bits at any count. None (the
+    default): a thread per available core, but no more than one per 2,000 member-substeps
+    of a step's work (``shards.default_threads``: the triangle takes 2 on 2 cores from 84
+    trusses, the tower from 2). Ray's runners and other processes that share the
+    machine's cores should take ``num_threads=1``.
+
     ## Info
 
     Gymnasium's vector layout: every key of the single env's info as an array over the
@@ -75,7 +88,7 @@ class ApamVectorEnv(VectorEnv):
 
     ## Arguments
 
-    ``num_envs``, ``max_episode_steps``, ``autoreset_mode``, and every kwarg of
+    ``num_envs``, ``max_episode_steps``, ``autoreset_mode``, ``num_threads``, and every kwarg of
     ``gym.make`` (scene, task and actuator options, ``reset_noise``, ``observation_mode``),
     checked as ``gym.make`` checks them (``envs.config.EnvConfig``) but for two it refuses
     with a ValueError: a ``render_mode`` (render a single env) and
@@ -90,7 +103,7 @@ class ApamVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, scene: str = "triangle", max_episode_steps: int = 200,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-                 observation_mode: str = "flat", **kwargs: Any) -> None:
+                 observation_mode: str = "flat", num_threads: int | None = None, **kwargs: Any) -> None:
         if not isinstance(max_episode_steps, int) or max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}")
         autoreset_mode = AutoresetMode(autoreset_mode)
@@ -107,9 +120,17 @@ class ApamVectorEnv(VectorEnv):
         self.observation_mode = config.observation_mode
         self.randomization = randomization = config.task.randomization
         tables = truss_tables(self.scene)
-        # every truss its own robot, or the nominal robot's in one space
-        self.world = (RobotBatch(tables, num_envs, randomization) if randomization.physical
-                      else BatchWorld(self.scene, num_envs, tables=tables))
+        substeps = (robot_substeps(tables, randomization) if randomization.physical
+                    else self.scene.substeps or default_substeps(tables, tables.taut_margin)[0])
+        self.num_threads = threads = check_threads(num_threads, num_envs,
+                                                   substeps * (len(tables.members) + len(tables.rigid)))
+        # every truss its own robot, or the nominal robot's: in one space, or a shard per thread
+        if randomization.physical:
+            self.world = RobotBatch(tables, num_envs, randomization, threads)
+        elif threads > 1:
+            self.world = BatchShards.of_scene(self.scene, num_envs, threads, tables)
+        else:
+            self.world = BatchWorld(self.scene, num_envs, tables=tables)
         self._robot_rngs: list[np.random.Generator] | None = None
         self._noise_rng: np.random.Generator | None = None
         self.model = config.model(self.world.member_models)
@@ -302,6 +323,11 @@ class ApamVectorEnv(VectorEnv):
         info["reward_terms"] = {name: value.copy() for name, value in terms.items()}
         info["_reward_terms"] = np.ones(self.num_envs, dtype=bool)
         return observation, info, terms
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Stop the shards' threads (with ``num_threads`` > 1)."""
+        if isinstance(self.world, BatchShards):
+            self.world.close()
 
     def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray:
         """The goal mode's step reward for any goals (HER relabelling), as the single goal

@@ -28,6 +28,9 @@ substeps (``apam_gym.reports.speed``). ``python -m apam_gym.reports.bench bender
 the bending device against its scipy reference (``apam_gym.reports.bender_accuracy``).
 ``python -m apam_gym.reports.bench randomization`` prints the cost of domain randomisation: a
 reset and a step with drawn robots, and with noise and delay, against none.
+``python -m apam_gym.reports.bench threads`` prints the native vector env's steps per second
+at 64 and 256 trusses on 1 to all cores' threads, against one thread timed beside it
+(``apam_gym.reports.threads``).
 
 Every command takes ``--docs [PAGE]``: after printing, it writes what it printed into its
 block ``<!-- bench:<command>:start -->`` ... ``<!-- bench:<command>:end -->`` of its docs page
@@ -76,6 +79,7 @@ DOCS_PAGES = {
     "feasibility": "docs/feasibility.md",
     "speed": "docs/benchmarks/throughput.md",
     "randomization": "docs/benchmarks/throughput.md",
+    "threads": "docs/benchmarks/throughput.md",
     "bender-accuracy": "docs/benchmarks/accuracy.md",
 }
 PHASE_SECONDS = 0.4
@@ -554,6 +558,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     speed.add_argument("--plot", default="runs/speed.png", help="PNG of vector env steps/s against trusses")
     speed.add_argument("--train-steps", type=int, default=32_768,
                        help="PPO timesteps of the env's share of a training run (0: skip)")
+    threads = commands.add_parser("threads", help="the vector env on 1 to all cores' threads against one "
+                                                  "(apam_gym.sim.shards)")
+    threads.add_argument("--steps", type=int, default=50, help="timed vector steps per repeat")
+    threads.add_argument("--repeats", type=int, default=7, help="timed repeats, every count in turn (median)")
     randomization = commands.add_parser("randomization", help="the cost of domain randomisation: reset and step "
                                                               "with drawn robots, noise and delay against none")
     randomization.add_argument("--steps", type=int, default=400, help="timed single-env steps per repeat")
@@ -631,6 +639,13 @@ def _run(args: argparse.Namespace) -> None:
                       f"{share.grounded:.1f} of the {share.num_envs} trusses rested on their ground (the warm-up "
                       f"step before the run: {1e3 * share.first_step_seconds:.0f} ms); the median of {len(runs)} "
                       f"runs: {', '.join(f'{100 * run.env_share:.1f}' for run in runs)} %", flush=True)
+    if args.command == "threads":
+        from apam_gym import ENVIRONMENTS
+        from apam_gym.reports.threads import THREAD_SIZES, format_thread_table, thread_counts, thread_rows
+
+        print(format_thread_table([row for name in ENVIRONMENTS for size in THREAD_SIZES
+                                   for row in thread_rows(f"apam_gym/{name}-v0", size, thread_counts(), args.steps,
+                                                          args.repeats)]), flush=True)
     if args.command == "randomization":
         from apam_gym.reports.randomization_cost import RANDOMIZATIONS, format_randomization_table, randomization_row
 

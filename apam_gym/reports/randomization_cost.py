@@ -47,7 +47,8 @@ def randomization_row(env_id: str, name: str, steps: int = 200, repeats: int = 3
     randomization = RANDOMIZATIONS[name]
     singles = [gym.make(env_id).unwrapped, gym.make(env_id, randomization=randomization).unwrapped]
     vectors = [gym.make_vec(env_id, num_envs=RANDOMIZATION_TRUSSES, vectorization_mode="vector_entry_point",
-                            **kwargs) for kwargs in ({}, {"randomization": randomization})]
+                            num_threads=1, **kwargs)  # (one thread each: the same engine's cost)
+               for kwargs in ({}, {"randomization": randomization})]
     steppers = [_random_stepper(env, seed)[0] for env in singles]
     seeds = itertools.count(seed)
 

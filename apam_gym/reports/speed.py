@@ -12,7 +12,8 @@ median over repeats of:
   damping), stepped the same number of substeps. Everything the env does beyond that
   (the model's tensions at every substep, the exact damping, the projection, the
   pressures, the observation, the reward) is its overhead: the ratio of the two rates;
-* the native vector env at ``VECTOR_SIZES`` trusses against its batched floor;
+* the native vector env at ``VECTOR_SIZES`` trusses against its batched floor, on one
+  thread (its threads: ``python -m apam_gym.reports.bench threads``, ``apam_gym.reports.threads``);
 * where a vector step's time goes (``StepBreakdown``): pymunk's steps, the member forces,
   the apex statics and the Python around them, the rates pymunk's steps alone and the
   member forces alone would allow, and pymunk's least: a space of the batch's bodies and
@@ -303,8 +304,9 @@ def batched_floor_steps_per_second(env, steps: int, repeats: int, seed: int = 0)
 
 
 def vector_env_row(env_id: str, num_envs: int, steps: int = 100, repeats: int = 3, seed: int = 0) -> VectorEnvRow:
-    """Throughput of ``gym.make_vec(env_id, num_envs)`` with random actions, and its floor."""
-    env = gym.make_vec(env_id, num_envs=num_envs)
+    """Throughput of ``gym.make_vec(env_id, num_envs, num_threads=1)`` with random actions,
+    and its floor (one thread: the threaded rows are ``thread_rows``')."""
+    env = gym.make_vec(env_id, num_envs=num_envs, num_threads=1)
     actions = _action_pool(env.action_space, seed)
     env.reset(seed=seed)
     info: dict = {}
@@ -317,7 +319,8 @@ def vector_env_row(env_id: str, num_envs: int, steps: int = 100, repeats: int = 
     run(5)
     rate = _rate(run, steps, repeats) * num_envs
     substeps = int(info["substeps"][0])
-    floor = batched_floor_steps_per_second(gym.make_vec(env_id, num_envs=num_envs), steps, repeats, seed)
+    floor = batched_floor_steps_per_second(gym.make_vec(env_id, num_envs=num_envs, num_threads=1), steps, repeats,
+                                           seed)
     return VectorEnvRow(env_id, num_envs, rate, substeps, floor)
 
 
@@ -346,6 +349,7 @@ class TrainingShare:
     env_seconds: float
     grounded: float  # mean over the run's env steps of grounded_trusses
     first_step_seconds: float  # the warm-up step before the run (numba's cache read), not in the run
+    num_threads: int = 1  # the vector env's
 
     @property
     def env_share(self) -> float:
@@ -358,11 +362,13 @@ def grounded_trusses(world) -> int:
     stroke of it or below (``TrussWorld.contacts``: 0.13 mm on the shipped strokes)."""
     if world.scene.ground is None:
         return 0
-    heights = world.positions[:, world.free, 1] - world.scene.ground
-    return int(np.count_nonzero(np.any(heights <= CONTACT_FRACTION * world._ground_scale, axis=1)))
+    t = world.tables
+    heights = world.positions[:, list(t.free), 1] - world.scene.ground
+    return int(np.count_nonzero(np.any(heights <= CONTACT_FRACTION * np.array(t.ground_scale), axis=1)))
 
 
-def training_share(env_id: str, num_envs: int = 64, timesteps: int = 32_768, seed: int = 0) -> TrainingShare:
+def training_share(env_id: str, num_envs: int = 64, timesteps: int = 32_768, seed: int = 0,
+                   num_threads: int = 1) -> TrainingShare:
     """Train SB3 PPO (its default hyperparameters but a rollout of 2048 steps over the
     batch and minibatches of 256) on the SB3 adapter of the native vector env, and time
     the adapter's ``step_wait`` calls: the env's share of the run's wall time. Counts the
@@ -371,13 +377,14 @@ def training_share(env_id: str, num_envs: int = 64, timesteps: int = 32_768, see
     One step before the run warms the env up, as every other rate of the bench is taken
     after a warm-up: a process's first step reads the compiled loop from numba's cache
     (about 70 ms, a tenth of the env's time in a run of 32,768 steps, once in a run of
-    any length). It is reported, not counted: ``first_step_seconds``."""
+    any length). It is reported, not counted: ``first_step_seconds``. ``num_threads``: the
+    vector env's (torch keeps its own default)."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from apam_gym.integrations.sb3 import make_sb3_vec_env
 
-    venv = make_sb3_vec_env(env_id, num_envs=num_envs)
+    venv = make_sb3_vec_env(env_id, num_envs=num_envs, num_threads=num_threads)
     venv.seed(seed)
     venv.reset()
     started = time.perf_counter()
@@ -397,7 +404,8 @@ def training_share(env_id: str, num_envs: int = 64, timesteps: int = 32_768, see
     started = time.perf_counter()
     model.learn(timesteps)
     wall = time.perf_counter() - started
-    return TrainingShare(env_id, num_envs, timesteps, wall, spent["env"], statistics.fmean(grounded), first_step)
+    return TrainingShare(env_id, num_envs, timesteps, wall, spent["env"], statistics.fmean(grounded), first_step,
+                         num_threads)
 
 
 def training_shares(env_id: str, repeats: int = 3, **kwargs) -> list[TrainingShare]:
@@ -597,7 +605,7 @@ def vector_step_breakdown(env_id: str, num_envs: int = 64, steps: int = 200, see
     re-run after each step on copies of the batch's state."""
     from apam_gym.integrations.sb3 import make_sb3_vec_env
 
-    venv = make_sb3_vec_env(env_id, num_envs=num_envs)
+    venv = make_sb3_vec_env(env_id, num_envs=num_envs, num_threads=1)
     venv.seed(seed)
     venv.reset()
     world = venv.env.world

@@ -156,7 +156,7 @@ def _reduced_stiffness(K, C, active, load, held_tolerance, rcond, mechanism_resi
     return 1.0 / compliance
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def apex_stiffnesses(positions, pressures, load, directions, free_nodes, apex_free, member_a, member_b,
                      member_group, model_scalars, model_values, model_tangents, min_lengths, max_lengths,
                      rigid_a, rigid_b, guide_nodes, guide_directions, has_ground, ground, ground_scale, weights,

@@ -77,7 +77,8 @@ from apam_gym.sim.truss import (
 )
 from apam_gym.sim.truss_world import LIMIT_TOLERANCE, WORKSPACE, apex_stiffness_arguments, failure_reason
 
-__all__ = ["BATCH_SOLVER_ITERATIONS", "BATCH_STABILITY", "RIGID_BATCH_STABILITY", "TRUSS_SPACING", "BatchWorld"]
+__all__ = ["BATCH_SOLVER_ITERATIONS", "BATCH_STABILITY", "RIGID_BATCH_STABILITY", "TRUSS_SPACING", "BatchWorld",
+           "grid_origins"]
 
 # pymunk's solver iterations in the batch's space (the adaptive world takes
 # adaptive_world.ADAPTIVE_SOLVER_ITERATIONS = 20).
@@ -93,6 +94,14 @@ BATCH_SOLVER_ITERATIONS = 7
 TRUSS_SPACING = 2.0
 
 
+def grid_origins(num_trusses: int) -> np.ndarray:
+    """(num_trusses, 2) a batch's truss origins (m): a square grid ``TRUSS_SPACING`` apart,
+    row by row."""
+    columns = math.ceil(math.sqrt(num_trusses))
+    k = np.arange(num_trusses)
+    return TRUSS_SPACING * np.stack([k % columns, k // columns], axis=1).astype(float)
+
+
 class BatchWorld:
     """``num_trusses`` copies of a Scene's truss in one pymunk space.
 
@@ -103,19 +112,22 @@ class BatchWorld:
 
     def __init__(self, scene: Scene, num_trusses: int, *, taut_margin: float = TAUT_MARGIN,
                  tables: TrussTables | None = None, default_substeps: bool = True,
-                 solver_iterations: int = BATCH_SOLVER_ITERATIONS, substeps: int | None = None) -> None:
+                 solver_iterations: int = BATCH_SOLVER_ITERATIONS, substeps: int | None = None,
+                 origins: np.ndarray | None = None) -> None:
         """``tables``: the scene's truss tables (``sim.truss.truss_tables``; built here if
         None, ``BatchedWorld`` passes its own). ``default_substeps``: whether ``step`` will
         take the batch's default count, which a scene too stiff for its ``max_substeps``
         is refused for here; False for a batch stepped through ``advance`` alone
         (``AdaptiveWorld``'s). ``solver_iterations``: pymunk's constraint iterations per
-        substep. ``substeps``: the count instead of the scene's bound's (``sim.robot_batch``)."""
+        substep. ``substeps``: the count instead of the scene's bound's (``sim.robot_batch``).
+        ``origins``: (num_trusses, 2) the trusses' places (m), not ``grid_origins``' (a shard's, ``sim.shards``)."""
         if not isinstance(num_trusses, int) or isinstance(num_trusses, bool) or num_trusses < 1:
             raise ValueError(f"num_trusses must be an integer >= 1, got {num_trusses!r}")
         self.scene = scene
         self.num_trusses = N = num_trusses
         self.taut_margin = taut_margin
         self.solver_iterations = solver_iterations
+        self.origins = grid_origins(N) if origins is None else np.array(origins, dtype=float).reshape(N, 2)
         self.tables = t = truss_tables(scene, taut_margin) if tables is None else tables
         self.members, self.rigid, self.free = t.members, t.rigid, np.array(t.free, dtype=int)
         self.member_models = t.member_models
@@ -212,7 +224,6 @@ class BatchWorld:
             free_of, np.empty((11, n)), np.empty(len(self._pair_i)), np.empty((len(self.start_positions), 2)))
 
     def _build_space(self) -> None:
-        N = self.num_trusses
         space = pymunk.Space()
         space.gravity = tuple(self.gravity)
         space.iterations = self.solver_iterations
@@ -220,9 +231,6 @@ class BatchWorld:
             # (the accelerated one, which it may take in a step without constraints, as
             # _select_joints can leave one, orders the contacts otherwise)
             space.solver_mode = pymunk.SolverMode.BASELINE
-        columns = math.ceil(math.sqrt(N))
-        self.origins = np.array([(TRUSS_SPACING * (k % columns), TRUSS_SPACING * (k // columns))
-                                 for k in range(N)], dtype=float)
         # per truss, its pymunk objects (``joint_table.truss_joints``): its free nodes' bodies,
         # its joints (members, rigid members, guides) and its ground joints (one per free node)
         self.bodies: list[list[pymunk.Body]] = []
@@ -324,12 +332,13 @@ class BatchWorld:
         addresses of its bodies, which the compiled loop writes through, are rebuilt."""
         return {"scene": self.scene, "num_trusses": self.num_trusses, "taut_margin": self.taut_margin,
                 "default_substeps": self.default_substeps, "solver_iterations": self.solver_iterations,
-                "substeps": self._default_substeps, "tables": self.tables, "state": self.dynamic_state()}
+                "substeps": self._default_substeps, "tables": self.tables, "origins": self.origins,
+                "state": self.dynamic_state()}
 
     def __setstate__(self, state: dict) -> None:
         self.__init__(state["scene"], state["num_trusses"], taut_margin=state["taut_margin"],
                       default_substeps=state["default_substeps"], solver_iterations=state["solver_iterations"],
-                      substeps=state["substeps"], tables=state["tables"])
+                      substeps=state["substeps"], tables=state["tables"], origins=state["origins"])
         self.restore_dynamic_state(state["state"])
 
     def restore_dynamic_state(self, state: dict) -> None:

@@ -8,9 +8,10 @@ factor f is the fixed mismatch f; only its member models come by scaling the nom
 tables (``MemberModel.scaled``), not by tabulating anew. A robot's one-truss batch takes
 about 1 ms to build (its scene checked, pymunk's bodies and joints), once per episode
 (``python -m apam_gym.reports.bench randomization`` measures a reset and a step with
-randomisation on and off). The trusses of a ``RobotBatch`` are one-truss batches, stepped one after
-another: the single env's world is the same one-truss batch, so the single env and truss
-k of the vector env follow the same robot alike. ``BendingRobots`` does the same for the
+randomisation on and off). The trusses of a ``RobotBatch`` are one-truss batches
+(``sim.shards.BatchShards``, a shard per truss, the shards grouped over its threads): the
+single env's world is the same one-truss batch, so the single env and truss k of the
+vector env follow the same robot alike. ``BendingRobots`` does the same for the
 bending device, whose devices each have a pymunk space of their own anyway.
 """
 
@@ -25,6 +26,7 @@ from apam_gym.model.pneumatics import Pneumatics
 from apam_gym.scene import BendingDevice, Scene
 from apam_gym.sim.batch_world import BatchWorld
 from apam_gym.sim.bending_world import BendingWorld
+from apam_gym.sim.shards import BatchShards
 from apam_gym.sim.stability import default_substeps
 from apam_gym.sim.truss import TrussTables, truss_tables
 from apam_gym.task.randomization import NOMINAL, Randomization, RobotDraw, draw_arrays
@@ -75,99 +77,40 @@ def _check_geometry(scene: Scene, geometry: tuple[float, float]) -> None:
                          f"APAMs are built at lengths a smaller membrane could not reach), got {geometry!r}")
 
 
-class RobotBatch:
+class RobotBatch(BatchShards):
     """``num_trusses`` trusses, each its own drawn robot (a one-truss ``BatchWorld``), with
-    the interface of ``BatchWorld`` the vector env steps: state arrays over the trusses,
-    ``set_state``, ``step``, the queries of an env step. ``set_robots`` gives trusses new
-    robots. Its length limits are every truss's own (N, n), as a fixed mismatch's env
-    scales its observation by its robot's; its member models are the nominal robot's (what
-    a model-based controller knows: ``EnvConfig.model``)."""
+    the interface of ``BatchWorld`` the vector env steps (``BatchShards``, on
+    ``num_threads`` threads). ``set_robots`` gives trusses new robots. Its length limits
+    are every truss's own (N, n), as a fixed mismatch's env scales its observation by its
+    robot's; its member models are the nominal robot's (what a model-based controller
+    knows: ``EnvConfig.model``)."""
 
-    def __init__(self, tables: TrussTables, num_trusses: int, randomization: Randomization) -> None:
-        self.tables, self.scene, self.num_trusses = tables, tables.scene, num_trusses
+    def __init__(self, tables: TrussTables, num_trusses: int, randomization: Randomization,
+                 num_threads: int = 1) -> None:
         self.substeps = robot_substeps(tables, randomization)
-        self.member_models = tables.member_models
-        self.start_positions = np.array([node.position for node in self.scene.nodes], dtype=float)
         self.draws = [NOMINAL] * num_trusses
-        self.worlds = [self._world(NOMINAL) for _ in range(num_trusses)]
+        super().__init__(tables, [self._world(tables, NOMINAL) for _ in range(num_trusses)], num_threads)
         self.pneumatics = [self.scene.pneumatics] * num_trusses
-        self.load = np.zeros((num_trusses, 2))
-        self._gather()
-        self._gather_limits()
 
-    def _world(self, draw: RobotDraw) -> BatchWorld:
-        tables = robot_tables(self.tables, draw)
+    def _world(self, tables: TrussTables, draw: RobotDraw) -> BatchWorld:
+        tables = robot_tables(tables, draw)
         return BatchWorld(tables.scene, 1, taut_margin=tables.taut_margin, tables=tables, substeps=self.substeps)
 
-    def _gather(self) -> None:
-        self.positions = np.concatenate([w.positions for w in self.worlds])
-        self.velocities = np.concatenate([w.velocities for w in self.worlds])
-        self.pressures = np.concatenate([w.pressures for w in self.worlds])
-
-    def _gather_limits(self) -> None:
-        self.min_lengths = np.array([w.min_lengths for w in self.worlds])
-        self.max_lengths = np.array([w.max_lengths for w in self.worlds])
-
     def set_robots(self, trusses: np.ndarray, draws: list[RobotDraw]) -> None:
-        """Give trusses ``trusses`` the robots ``draws`` (new one-truss batches; the nominal
-        robot's is built once and kept)."""
+        """Give trusses ``trusses`` the robots ``draws`` (new one-truss batches)."""
         for k, draw in zip(np.asarray(trusses, dtype=int).tolist(), draws, strict=True):
             if draw != self.draws[k] or draw != NOMINAL:
-                self.worlds[k] = self._world(draw)
+                self.worlds[k] = self._world(self.tables, draw)
                 self.pneumatics[k] = self.worlds[k].scene.pneumatics
             self.draws[k] = draw
         self._gather_limits()
 
-    def set_state(self, trusses: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
-                  pressures: np.ndarray) -> None:
-        """``BatchWorld.set_state`` of each truss in its own batch."""
-        one = np.zeros(1, dtype=int)
-        for row, k in enumerate(np.asarray(trusses, dtype=int).tolist()):
-            self.worlds[k].set_state(one, positions[row:row + 1], velocities[row:row + 1], pressures[row:row + 1])
-        self._gather()
-
-    def step(self, command: np.ndarray, load: np.ndarray, pneumatics: Pneumatics) -> tuple[int, list[str | None]]:
-        """``BatchWorld.step`` of every truss, toward ``command`` within ``pneumatics``'
-        limits (every robot's), its chambers at its own robot's time constants."""
-        command = pneumatics.clip(command)
-        self.load = np.array(load, dtype=float).reshape(self.num_trusses, 2)
-        reasons: list[str | None] = []
-        substeps = self.substeps
-        for k, world in enumerate(self.worlds):
-            substeps, (reason,) = world.step(command[k:k + 1], self.load[k:k + 1], self.pneumatics[k])
-            reasons.append(reason)
-        self._gather()
-        return substeps, reasons
-
-    @property
-    def step_start(self) -> tuple[np.ndarray, np.ndarray]:
-        starts = [w.step_start for w in self.worlds]
-        return np.concatenate([s[0] for s in starts]), np.concatenate([s[1] for s in starts])
-
-    @property
-    def start_pressures(self) -> np.ndarray:
-        return np.concatenate([w.start_pressures for w in self.worlds])
+    def _pneumatics(self, shard: int, pneumatics: Pneumatics) -> Pneumatics:
+        """Its robot's (the chambers at its own time constants)."""
+        return self.pneumatics[shard]
 
     def substeps_per_step(self) -> int:
         return self.substeps
-
-    def lengths(self) -> np.ndarray:
-        """(N, n) APAM lengths (m)."""
-        return np.concatenate([w.lengths() for w in self.worlds])
-
-    def tensions_and_stiffnesses(self, lengths: np.ndarray, pressures: np.ndarray
-                                 ) -> tuple[np.ndarray, np.ndarray]:
-        """(N, n) every truss's tensions (N) and axial stiffnesses (N/m) by its own robot's model."""
-        parts = [w.tensions_and_stiffnesses(lengths[k:k + 1], pressures[k:k + 1]) for k, w in enumerate(self.worlds)]
-        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
-
-    def apex_stiffness(self, directions: np.ndarray) -> np.ndarray:
-        """(N,) every truss's apex stiffness (N/m) by its own robot's model, under its load."""
-        out = np.empty(self.num_trusses)
-        for k, world in enumerate(self.worlds):
-            world.load[0] = self.load[k]
-            out[k] = world.apex_stiffness(directions[k:k + 1])[0]
-        return out
 
     @property
     def factors(self) -> dict[str, np.ndarray]:

@@ -85,7 +85,7 @@ from apam_gym.sim.joint_table import GROUND_ANCHOR_DEPTH
 from apam_gym.sim.substep_kernels import kick_was_impact, member_forces, record_kicks, truss_checks
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _substeps(step_address, space_address, bodies, substeps, h, start_pressures, command, decay, pressures, load,
               external, previous_h, start_positions, records, row_guides, row_guided, kick_constants,
               force_arguments, limit_joints):

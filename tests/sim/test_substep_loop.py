@@ -61,7 +61,7 @@ def test_compiled_substeps_are_pymunks_own_steps():
     for env_id in IDS:
         trajectories = []
         for through_api in (False, True):
-            env = gym.make_vec(env_id, num_envs=3)
+            env = gym.make_vec(env_id, num_envs=3, num_threads=1)  # (one batch: the loop swapped in)
             world = env.unwrapped.world
             if through_api:
                 world.substep_loop = substeps_through_pymunks_api(world, env.unwrapped.pneumatics.time_constant,

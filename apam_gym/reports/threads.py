@@ -1,0 +1,77 @@
+"""The native vector env on several threads (``apam_gym.sim.shards``) against one, for the
+speed bench (``python -m apam_gym.reports.bench speed``): env steps per second of the same
+seeded random actions at 1 to the available cores' threads, timed in turn in every
+repeat, and each rate's median ratio to one thread's.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import gymnasium as gym
+
+from apam_gym.reports.speed import _action_pool
+from apam_gym.sim.shards import available_cores
+
+__all__ = ["THREAD_SIZES", "ThreadRow", "format_thread_table", "thread_counts", "thread_rows"]
+
+
+# the batch sizes and thread counts of the threaded rows (``thread_rows``): PPO's 64 and the
+# largest of VECTOR_SIZES; one thread and every count up to the cores (at least 2)
+THREAD_SIZES = (64, 256)
+
+
+def thread_counts() -> tuple[int, ...]:
+    """1 to the available cores (at least 1 and 2)."""
+    return tuple(range(1, max(2, available_cores()) + 1))
+
+
+@dataclass(frozen=True)
+class ThreadRow:
+    """Throughput of the native vector env of one id at one batch size on ``num_threads``
+    threads (``apam_gym.sim.shards``), against one thread in the same run."""
+
+    env_id: str
+    num_envs: int
+    num_threads: int
+    steps_per_second: float  # env steps (trusses x vector steps) per second, the median
+    speedup: float  # the median over repeats of the rate over one thread's, timed beside it
+
+
+def thread_rows(env_id: str, num_envs: int, counts: Sequence[int], steps: int = 100, repeats: int = 5,
+                seed: int = 0) -> list[ThreadRow]:
+    """``gym.make_vec(env_id, num_envs, num_threads=k)`` for every k of ``counts``, the same
+    seeded random actions, timed in turn in every repeat (interleaved: the machine's
+    phases move every rate, not the ratios)."""
+    envs = {k: gym.make_vec(env_id, num_envs=num_envs, num_threads=k) for k in counts}
+    pools = {k: _action_pool(env.action_space, seed) for k, env in envs.items()}
+    for k, env in envs.items():
+        env.reset(seed=seed)
+        for _ in range(5):
+            env.step(next(pools[k]))
+    rates: dict[int, list[float]] = {k: [] for k in counts}
+    for _ in range(repeats):
+        for k, env in envs.items():
+            start = time.perf_counter()
+            for _ in range(steps):
+                env.step(next(pools[k]))
+            rates[k].append(steps * num_envs / (time.perf_counter() - start))
+    for env in envs.values():
+        env.close()
+    base = rates[counts[0]]
+    return [ThreadRow(env_id, num_envs, k, statistics.median(rates[k]),
+                      statistics.median(r / b for r, b in zip(rates[k], base, strict=True))) for k in counts]
+
+
+def format_thread_table(rows: Sequence[ThreadRow]) -> str:
+    lines = [
+        f"| env id | trusses | threads | env steps/s | against 1 thread (cores: {available_cores()}) |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for row in rows:
+        lines.append(f"| `{row.env_id}` | {row.num_envs} | {row.num_threads} | {row.steps_per_second:,.0f} | "
+                     f"{row.speedup:.2f}x |")
+    return "\n".join(lines)
