@@ -6,8 +6,8 @@ about a minute on 2 cores, in every process that starts cold (each Ray runner, e
 ``SubprocVecEnv`` worker). Run this once where the package is installed (a cluster
 node's image, a container's build) and every later process reads the kernels from the
 cache in milliseconds. ``warm_up_env`` does the same inside a process, for one env
-(``apam_gym.integrations.rllib`` runs it when a runner builds its env, before the
-runner's first sample is timed).
+(``apam_gym.integrations.rllib.warm_up_runner_env`` runs it when a runner builds its env,
+before the runner's first sample is timed).
 
 It steps every registered id's single env and native vector env (two trusses) a few
 steps with random actions, and prints the seconds each took: a cold cache takes tens of

@@ -81,7 +81,7 @@ def test_evaluate_reports_each_episode_as_it_ends():
 
 
 COMMANDS = ("apam_gym", "apam_gym.reports.bench", "apam_gym.reports.membrane_report", "apam_gym.render.renderer",
-            "agents.compare", "agents.ppo")
+            "apam_gym.warm_up", "agents.compare", "agents.ppo", "agents.rllib_ppo")
 
 
 @pytest.mark.parametrize("command", COMMANDS)
@@ -91,4 +91,14 @@ def test_every_command_answers_help_and_writes_nothing(command, tmp_path):
     agents.compare's help failed on a ``%`` in a condition's name."""
     result = _run(tmp_path, command, "--help")
     assert result.stdout.startswith("usage: python -m ")
+    assert _files(tmp_path) == []
+
+
+def test_the_warm_up_steps_each_id_and_says_so(tmp_path):
+    """``python -m apam_gym.warm_up`` (a node's or image's one-off compile) prints a line per
+    id and writes nothing where it runs."""
+    result = _run(tmp_path, "apam_gym.warm_up", "--env", "apam_gym/Triangle-v0", "--env", "apam_gym/Bender-v0")
+    lines = result.stdout.splitlines()
+    assert [line.split(":")[0] for line in lines[:2]] == ["apam_gym/Triangle-v0", "apam_gym/Bender-v0"]
+    assert lines[2].startswith("compiled kernels ready in numba's cache")
     assert _files(tmp_path) == []

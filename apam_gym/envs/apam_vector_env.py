@@ -77,7 +77,7 @@ class ApamVectorEnv(VectorEnv):
     depend on k: the same seed and actions give the same bits at any count. None (the
     default): a thread per available core, but no more than one per 2,000 member-substeps
     of a step's work (``shards.default_threads``: the triangle takes 2 on 2 cores from 84
-    trusses, the tower from 2). Ray's runners and other processes that share the
+    trusses, the tower from 3). Ray's runners and other processes that share the
     machine's cores should take ``num_threads=1``.
 
     ## Info

@@ -21,10 +21,11 @@ What goes wrong without it, and what each piece here does about it:
   next episode). The creator refuses any other ``autoreset_mode`` with a ValueError.
 * A runner that starts with a cold numba cache compiles the kernels in its first sample
   (75 to 113 s on 2 cores), past RLlib's default ``sample_timeout_s`` (60 s): its first
-  iteration returns no samples, with only a warning. ``python -m apam_gym warm-up`` (run
-  once per machine or image, ``warm_up``) fills the cache; ``environment_config`` also
-  raises ``sample_timeout_s``, so that a runner on a machine the cache missed still
-  returns its samples.
+  iteration returns no samples, with only a warning. ``python -m apam_gym.warm_up`` (run
+  once per machine or image) fills the cache; ``environment_config`` has every runner warm
+  its env up when it builds it (``warm_up_runner_env``, RLlib's ``on_environment_created``:
+  before any sample is timed) and raises ``sample_timeout_s`` besides, so that a runner on
+  a machine the cache missed still returns its samples.
 * Each runner is a process of its own: its vector env takes ``num_threads=1`` unless the
   config says otherwise, so that the runners, not their threads, share the cores.
 
@@ -39,13 +40,16 @@ from typing import Any
 import gymnasium as gym
 from gymnasium.vector import AutoresetMode
 
-__all__ = ["ENV_NAME", "SAMPLE_TIMEOUT_S", "env_creator", "environment_config", "register"]
+__all__ = ["ENV_NAME", "SAMPLE_TIMEOUT_S", "TRUSS_VECTOR_ENTRY_POINT", "env_creator", "environment_config", "register",
+           "warm_up_runner_env"]
 
 # the name ``register`` gives the creator in Ray's registry (config.environment(env=...))
 ENV_NAME = "apam_gym"
 # seconds a runner's sample may take before RLlib gives up on it: longer than a cold
 # compile of the kernels on 2 cores (75 to 113 s measured), RLlib's default being 60
 SAMPLE_TIMEOUT_S = 300.0
+# the trusses' vector env (``num_threads``), as the ids register it
+TRUSS_VECTOR_ENTRY_POINT = "apam_gym.envs.apam_vector_env:make_vector_env"
 
 
 def env_creator(env_config: dict[str, Any]) -> gym.Env | gym.vector.VectorEnv:
@@ -71,9 +75,20 @@ def env_creator(env_config: dict[str, Any]) -> gym.Env | gym.vector.VectorEnv:
         config.pop("num_threads", None)
         return gym.make(env_id, **config)
     num_envs = config.pop("num_envs")
-    config.setdefault("num_threads", 1)
+    if gym.spec(env_id).vector_entry_point == TRUSS_VECTOR_ENTRY_POINT:  # (the bending device's has no threads)
+        config.setdefault("num_threads", 1)
     return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
                         autoreset_mode=AutoresetMode.NEXT_STEP, **config)
+
+
+def warm_up_runner_env(*, env: Any, **kwargs: Any) -> None:
+    """RLlib's ``on_environment_created``: ``apam_gym.warm_up.warm_up_env`` of the runner's
+    new env, so that its kernels are compiled (or read from the cache) while the runner is
+    built, not in its first timed sample. The runner resets its envs, seeded, before it
+    samples."""
+    from apam_gym.warm_up import warm_up_env
+
+    warm_up_env(env)
 
 
 def register(name: str = ENV_NAME) -> str:
@@ -90,9 +105,11 @@ def environment_config(config: Any, env_id: str = "apam_gym/Triangle-v0", num_en
     """An RLlib ``AlgorithmConfig`` set up for the native vector env of ``env_id``: the
     creator registered and named (``register``), ``env_id`` and ``env_kwargs`` its
     ``env_config``, ``gym_env_vectorize_mode="vector_entry_point"`` with
-    ``num_envs_per_env_runner`` trusses per runner, and ``sample_timeout_s`` past a cold
-    compile. Returns ``config``."""
+    ``num_envs_per_env_runner`` trusses per runner, every runner's env warmed up as it is
+    built (``warm_up_runner_env``) and ``sample_timeout_s`` past a cold compile. Returns
+    ``config``."""
     config.environment(env=register(), env_config={"env_id": env_id, **env_kwargs})
     config.env_runners(num_envs_per_env_runner=num_envs_per_env_runner,
                        gym_env_vectorize_mode="vector_entry_point", sample_timeout_s=SAMPLE_TIMEOUT_S)
+    config.callbacks(on_environment_created=warm_up_runner_env)
     return config

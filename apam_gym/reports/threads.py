@@ -1,5 +1,5 @@
-"""The native vector env on several threads (``apam_gym.sim.shards``) against one, for the
-speed bench (``python -m apam_gym.reports.bench speed``): env steps per second of the same
+"""The native vector env on several threads (``apam_gym.sim.shards``) against one
+(``python -m apam_gym.reports.bench threads``): env steps per second of the same
 seeded random actions at 1 to the available cores' threads, timed in turn in every
 repeat, and each rate's median ratio to one thread's.
 """

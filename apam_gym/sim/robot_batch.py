@@ -81,9 +81,9 @@ class RobotBatch(BatchShards):
     """``num_trusses`` trusses, each its own drawn robot (a one-truss ``BatchWorld``), with
     the interface of ``BatchWorld`` the vector env steps (``BatchShards``, on
     ``num_threads`` threads). ``set_robots`` gives trusses new robots. Its length limits
-    are every truss's own (N, n), as a fixed mismatch's env scales its observation by its
-    robot's; its member models are the nominal robot's (what a model-based controller
-    knows: ``EnvConfig.model``)."""
+    are every truss's own (N, n) (the scene's (n,) while every robot is nominal), as a fixed
+    mismatch's env scales its observation by its robot's; its member models are the
+    nominal robot's (what a model-based controller knows: ``EnvConfig.model``)."""
 
     def __init__(self, tables: TrussTables, num_trusses: int, randomization: Randomization,
                  num_threads: int = 1) -> None:

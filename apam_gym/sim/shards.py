@@ -18,8 +18,11 @@ any shard: ``tests/sim/test_shards.py`` holds the vector env's trajectories at 1
 threads to each other. ``RobotBatch`` (drawn robots) is one shard per truss, grouped over
 the threads.
 
-What a thread costs: ``python -m apam_gym.reports.bench speed`` prints the vector env's
-rows at 1 and 2 threads (docs/benchmarks/throughput.md).
+What a thread costs: ``python -m apam_gym.reports.bench threads`` prints the vector env's
+rates at 1 to all cores' threads (docs/benchmarks/throughput.md). A ``BatchShards`` has
+the part of ``BatchWorld``'s interface the vector env uses, not the batch's internals (its
+space, joints, substep loop): code that reaches into ``env.unwrapped.world`` for those
+takes ``num_threads=1``.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from __future__ import annotations
 import itertools
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from typing import Any
 
 import numpy as np
@@ -105,6 +108,7 @@ class BatchShards:
         self._set_slices()
         self.load = np.zeros((N, 2))
         self._pool: ThreadPoolExecutor | None = None
+        self._pool_pid = os.getpid()
         self._gather()
         self._gather_limits()
 
@@ -132,16 +136,20 @@ class BatchShards:
         of its own, the first on the calling one."""
         if self.num_threads == 1:
             return [work(j) for j in range(len(self.worlds))]
-        if self._pool is None:
+        if self._pool is None or self._pool_pid != os.getpid():  # (a forked copy has none of its threads)
             self._pool = ThreadPoolExecutor(self.num_threads - 1, thread_name_prefix="apam_gym-shard")
+            self._pool_pid = os.getpid()
 
         def group(shards: range) -> list[Any]:
             return [work(j) for j in shards]
 
         futures = [self._pool.submit(group, shards) for shards in self._groups[1:]]
-        results = group(self._groups[0])
-        for future in futures:  # (every one joined, so that none runs on past an error)
-            results.extend(future.result())
+        try:
+            results = group(self._groups[0])
+        finally:  # every thread joined before anything goes on, an error or not: none steps past it
+            wait(futures)
+        for future in futures:
+            results.extend(future.result())  # (the first error, raised)
         return results
 
     def close(self) -> None:

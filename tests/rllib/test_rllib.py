@@ -29,6 +29,8 @@ def test_the_creator_builds_one_native_vector_env_per_runner():
     assert env.task_config.stiffness_weight == 3.0
     single = env_creator({"env_id": ENV_ID})  # RLlib's "sync" mode asks for single envs
     assert isinstance(single.unwrapped, gym.Env) and single.spec.max_episode_steps == 200
+    bender = env_creator({"env_id": "apam_gym/Bender-v0", "num_envs": 2})  # (its vector env has no threads)
+    assert bender.num_envs == 2
 
 
 @pytest.mark.parametrize("mode", ["SameStep", "Disabled", "sometimes"])
@@ -64,9 +66,9 @@ def test_the_cluster_recipe_runs_as_written(tmp_path):
     auto``, unchanged but for the address."""
     ray = str(Path(sys.executable).with_name("ray"))
     env = {"RAY_USAGE_STATS_ENABLED": "0", "PATH": str(Path(sys.executable).parent), "HOME": str(Path.home())}
-    subprocess.run([ray, "start", "--head", "--num-cpus", "2", "--disable-usage-stats"], check=True, env=env,
-                   cwd=tmp_path, capture_output=True, timeout=120)
     try:
+        subprocess.run([ray, "start", "--head", "--num-cpus", "2", "--disable-usage-stats"], check=True, env=env,
+                       cwd=tmp_path, capture_output=True, timeout=120)
         done = subprocess.run([sys.executable, "-m", "agents.rllib_ppo", "--env", ENV_ID, "--address", "auto",
                                "--iterations", "2", "--env-runners", "2", "--envs-per-runner", "8"],
                               cwd=REPO, capture_output=True, text=True, timeout=600, env=env)

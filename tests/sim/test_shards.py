@@ -111,3 +111,26 @@ def test_shard_sizes_split_in_order(count, parts):
     sizes = shard_sizes(count, parts)
     assert sum(sizes) == count and len(sizes) == parts and max(sizes) - min(sizes) <= 1
     assert sizes == sorted(sizes, reverse=True)
+
+
+@pytest.mark.parametrize("failing", [0, 1])  # the calling thread's shard, a pool thread's
+def test_an_error_in_a_shard_reaches_the_caller_after_every_shard_stopped(failing):
+    env = gym.make_vec("apam_gym/Triangle-v0", num_envs=NUM_ENVS, num_threads=2)
+    env.reset(seed=0)
+    world = env.unwrapped.world
+    finished = []
+    for j, shard in enumerate(world.worlds):
+        step = shard.step
+
+        def counted(*args, _step=step, _j=j):
+            if _j == failing:
+                raise RuntimeError(f"shard {_j} failed")
+            result = _step(*args)
+            finished.append(_j)
+            return result
+
+        shard.step = counted
+    with pytest.raises(RuntimeError, match=f"shard {failing} failed"):
+        env.step(np.zeros(env.action_space.shape))
+    assert finished == [1 - failing]  # the other shard ran its step to the end before the error came out
+    env.close()
