@@ -338,7 +338,7 @@ class BatchWorld:
     def __setstate__(self, state: dict) -> None:
         self.__init__(state["scene"], state["num_trusses"], taut_margin=state["taut_margin"],
                       default_substeps=state["default_substeps"], solver_iterations=state["solver_iterations"],
-                      substeps=state["substeps"], tables=state["tables"], origins=state["origins"])
+                      substeps=state["substeps"], tables=state["tables"], origins=state.get("origins"))
         self.restore_dynamic_state(state["state"])
 
     def restore_dynamic_state(self, state: dict) -> None:
