@@ -57,6 +57,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback,
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
 import apam_gym  # noqa: F401  (registers the ids)
+from apam_gym.envs.apam_vector_env import takes_threads
 from apam_gym.integrations.sb3 import PressureRateCommand, PressureRateVecEnv, make_sb3_vec_env
 
 __all__ = ["CONFIG", "PPOPolicy", "config_callbacks", "load_hyperparameters", "main", "train", "wrap_vec_env"]
@@ -172,7 +173,10 @@ def train(env_id: str, seed: int = 0, timesteps: int | None = None, out: Path | 
     normalize = {"norm_obs": True, "norm_reward": True} if normalize is True else dict(normalize)
     env_kwargs = dict(entry.get("env_kwargs") or {})  # the zoo's key: the training env only
     wrappers = entry.get("vec_env_wrapper")
-    train_env = wrap_vec_env(VecMonitor(make_sb3_vec_env(env_id, num_envs=n_envs, **env_kwargs)), wrappers)
+    # (torch on `threads` threads, one by default: the env's own can then take the other cores)
+    threading = {"num_threads": None} if takes_threads(env_id) else {}
+    train_env = wrap_vec_env(VecMonitor(make_sb3_vec_env(env_id, num_envs=n_envs, **threading, **env_kwargs)),
+                             wrappers)
     train_env.seed(seed)
     eval_env = wrap_vec_env(VecMonitor(make_sb3_vec_env(env_id, num_envs=min(n_envs, 8))), wrappers)
     eval_env.seed(seed + 10_000)

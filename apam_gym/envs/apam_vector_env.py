@@ -25,7 +25,7 @@ from apam_gym.task import tracking as task_module
 from apam_gym.task.randomization import CommandDelay, noise_generator, robot_generators
 from apam_gym.task.tracking import Task, stiffness_direction
 
-__all__ = ["ApamVectorEnv"]
+__all__ = ["ApamVectorEnv", "make_vector_env", "takes_threads"]
 
 
 class ApamVectorEnv(VectorEnv):
@@ -75,10 +75,11 @@ class ApamVectorEnv(VectorEnv):
     its own in a pymunk space of its own, on k threads (``apam_gym.sim.shards``: the
     compiled substep loop and apex statics release the GIL). A truss's trajectory does not
     depend on k: the same seed and actions give the same bits at any count. None (the
-    default): a thread per available core, but no more than one per 2,000 member-substeps
-    of a step's work (``shards.default_threads``: the triangle takes 2 on 2 cores from 84
-    trusses, the tower from 3). Ray's runners and other processes that share the
-    machine's cores should take ``num_threads=1``.
+    default): a thread per available core, but no more than one per 4,000 member-substeps
+    of a step's work (``shards.default_threads``: the triangle takes 2 on 2 cores from 167
+    trusses, the tripod from 116, the single from 422, the tower from 6). Ray's runners and
+    other processes that share the machine's cores should take ``num_threads=1``; beside
+    torch's default threads the env's lose (``integrations.sb3.make_sb3_vec_env``).
 
     ## Info
 
@@ -348,4 +349,10 @@ class ApamVectorEnv(VectorEnv):
 def make_vector_env(num_envs: int = 1, **kwargs: Any) -> gym.vector.VectorEnv:
     """The registered ``vector_entry_point``."""
     return ApamVectorEnv(num_envs=num_envs, **kwargs)
+
+
+def takes_threads(env_id: str) -> bool:
+    """Whether ``env_id``'s vector env is this one, which takes ``num_threads`` (the trusses'
+    ids; the bending device's vector env has no threads)."""
+    return gym.spec(env_id).vector_entry_point == f"{__name__}:make_vector_env"
 

@@ -40,16 +40,15 @@ from typing import Any
 import gymnasium as gym
 from gymnasium.vector import AutoresetMode
 
-__all__ = ["ENV_NAME", "SAMPLE_TIMEOUT_S", "TRUSS_VECTOR_ENTRY_POINT", "env_creator", "environment_config", "register",
-           "warm_up_runner_env"]
+from apam_gym.envs.apam_vector_env import takes_threads
+
+__all__ = ["ENV_NAME", "SAMPLE_TIMEOUT_S", "env_creator", "environment_config", "register", "warm_up_runner_env"]
 
 # the name ``register`` gives the creator in Ray's registry (config.environment(env=...))
 ENV_NAME = "apam_gym"
 # seconds a runner's sample may take before RLlib gives up on it: longer than a cold
 # compile of the kernels on 2 cores (75 to 113 s measured), RLlib's default being 60
 SAMPLE_TIMEOUT_S = 300.0
-# the trusses' vector env (``num_threads``), as the ids register it
-TRUSS_VECTOR_ENTRY_POINT = "apam_gym.envs.apam_vector_env:make_vector_env"
 
 
 def env_creator(env_config: dict[str, Any]) -> gym.Env | gym.vector.VectorEnv:
@@ -75,7 +74,7 @@ def env_creator(env_config: dict[str, Any]) -> gym.Env | gym.vector.VectorEnv:
         config.pop("num_threads", None)
         return gym.make(env_id, **config)
     num_envs = config.pop("num_envs")
-    if gym.spec(env_id).vector_entry_point == TRUSS_VECTOR_ENTRY_POINT:  # (the bending device's has no threads)
+    if takes_threads(env_id):
         config.setdefault("num_threads", 1)
     return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
                         autoreset_mode=AutoresetMode.NEXT_STEP, **config)

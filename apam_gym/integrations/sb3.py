@@ -45,7 +45,7 @@ from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from apam_gym.envs.apam_env import start_pressures
-from apam_gym.envs.apam_vector_env import ApamVectorEnv
+from apam_gym.envs.apam_vector_env import ApamVectorEnv, takes_threads
 from apam_gym.model.pneumatics import Pneumatics
 
 __all__ = ["FactoryVecEnv", "PressureRateCommand", "PressureRateVecEnv", "SB3VecEnv", "make_sb3_vec_env"]
@@ -170,7 +170,16 @@ class FactoryVecEnv(SB3VecEnv):
 
 
 def make_sb3_vec_env(env_id: str, num_envs: int, **kwargs: Any) -> SB3VecEnv:
-    """``gym.make_vec(env_id, num_envs, autoreset_mode=SAME_STEP, **kwargs)`` for SB3."""
+    """``gym.make_vec(env_id, num_envs, autoreset_mode=SAME_STEP, **kwargs)`` for SB3.
+
+    The trusses' vector env on one thread unless ``num_threads`` says otherwise: beside
+    torch's own threads (its default, one per core) the env's threads lose. Measured in an
+    SB3 PPO run on 2 cores (``python -m apam_gym.reports.bench threads``): the tower's env
+    at 64 trusses took 1.6x less time on 2 threads with torch on one, and more with
+    torch's default. ``agents.ppo`` sets torch to one thread and asks for the default
+    count (``num_threads=None``)."""
+    if takes_threads(env_id):
+        kwargs.setdefault("num_threads", 1)
     env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
                        autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
     return SB3VecEnv(env)

@@ -641,11 +641,19 @@ def _run(args: argparse.Namespace) -> None:
                       f"runs: {', '.join(f'{100 * run.env_share:.1f}' for run in runs)} %", flush=True)
     if args.command == "threads":
         from apam_gym import ENVIRONMENTS
-        from apam_gym.reports.threads import THREAD_SIZES, format_thread_table, thread_counts, thread_rows
+        from apam_gym.reports.threads import (
+            THREAD_SIZES,
+            format_thread_table,
+            format_training_thread_table,
+            thread_counts,
+            thread_rows,
+            training_thread_rows,
+        )
 
         print(format_thread_table([row for name in ENVIRONMENTS for size in THREAD_SIZES
                                    for row in thread_rows(f"apam_gym/{name}-v0", size, thread_counts(), args.steps,
-                                                          args.repeats)]), flush=True)
+                                                          args.repeats)]), end="\n\n", flush=True)
+        print(format_training_thread_table(training_thread_rows()), flush=True)
     if args.command == "randomization":
         from apam_gym.reports.randomization_cost import RANDOMIZATIONS, format_randomization_table, randomization_row
 

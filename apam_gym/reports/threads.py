@@ -1,7 +1,9 @@
 """The native vector env on several threads (``apam_gym.sim.shards``) against one
 (``python -m apam_gym.reports.bench threads``): env steps per second of the same
 seeded random actions at 1 to the available cores' threads, timed in turn in every
-repeat, and each rate's median ratio to one thread's.
+repeat, and each rate's median ratio to one thread's; and the env's time in an SB3 PPO
+run (``speed.training_share``) on 1 and 2 threads, with torch on one thread and on its
+default (one per core), where torch's idle threads compete for the cores.
 """
 
 from __future__ import annotations
@@ -13,10 +15,11 @@ from dataclasses import dataclass
 
 import gymnasium as gym
 
-from apam_gym.reports.speed import _action_pool
+from apam_gym.reports.speed import _action_pool, training_share
 from apam_gym.sim.shards import available_cores
 
-__all__ = ["THREAD_SIZES", "ThreadRow", "format_thread_table", "thread_counts", "thread_rows"]
+__all__ = ["THREAD_SIZES", "ThreadRow", "TrainingThreadRow", "format_thread_table", "format_training_thread_table",
+           "thread_counts", "thread_rows", "training_thread_rows"]
 
 
 # the batch sizes and thread counts of the threaded rows (``thread_rows``): PPO's 64 and the
@@ -74,4 +77,51 @@ def format_thread_table(rows: Sequence[ThreadRow]) -> str:
     for row in rows:
         lines.append(f"| `{row.env_id}` | {row.num_envs} | {row.num_threads} | {row.steps_per_second:,.0f} | "
                      f"{row.speedup:.2f}x |")
+    return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class TrainingThreadRow:
+    """The env's seconds in an SB3 PPO run on ``num_threads`` env threads, torch on
+    ``torch_threads`` (the median of the repeats)."""
+
+    env_id: str
+    num_envs: int
+    timesteps: int
+    torch_threads: int
+    num_threads: int
+    env_seconds: float
+    wall_seconds: float
+
+
+def training_thread_rows(env_id: str = "apam_gym/Tower-v0", num_envs: int = 64, timesteps: int = 8192,
+                         repeats: int = 3) -> list[TrainingThreadRow]:
+    """``speed.training_share`` at 1 and 2 env threads (in turn in every repeat), torch on
+    one thread and on its default count; torch's count restored after."""
+    import torch
+
+    default = torch.get_num_threads()
+    rows = []
+    try:
+        for torch_threads in (1, default):
+            torch.set_num_threads(torch_threads)
+            runs: dict[int, list] = {1: [], 2: []}
+            for _ in range(repeats):
+                for threads in runs:
+                    runs[threads].append(training_share(env_id, num_envs, timesteps, num_threads=threads))
+            rows += [TrainingThreadRow(env_id, num_envs, timesteps, torch_threads, threads,
+                                       statistics.median(run.env_seconds for run in shares),
+                                       statistics.median(run.wall_seconds for run in shares))
+                     for threads, shares in runs.items()]
+    finally:
+        torch.set_num_threads(default)
+    return rows
+
+
+def format_training_thread_table(rows: Sequence[TrainingThreadRow]) -> str:
+    lines = ["| env id | trusses | PPO steps | torch threads | env threads | the env's time (s) | wall time (s) |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for row in rows:
+        lines.append(f"| `{row.env_id}` | {row.num_envs} | {row.timesteps:,} | {row.torch_threads} | "
+                     f"{row.num_threads} | {row.env_seconds:.2f} | {row.wall_seconds:.1f} |")
     return "\n".join(lines)

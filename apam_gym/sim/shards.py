@@ -46,11 +46,12 @@ __all__ = ["MIN_WORK_PER_THREAD", "BatchShards", "available_cores", "check_threa
 # The least work a thread of the default count takes (``default_threads``), in member-
 # substeps per env step (trusses x substeps x members, rigid ones included): below it a
 # thread's hand-over (a pool round trip, about 80 us here, and the step waiting for its
-# slower shard) outweighs what it saves. From the speed bench's threaded rows (2 threads
-# on 2 cores against 1): the single at 64 trusses (1,216 a step) 0.74x, at 256 (4,864)
-# 1.25x; the triangle at 64 (3,072) 0.91x, at 256 (12,288) 1.1x to 1.4x; the tripod at 64
-# (4,416) 1.21x; the tower at 64 (93,312) 1.8x.
-MIN_WORK_PER_THREAD = 2_000
+# slower shard) outweighs what it saves. From the threaded rows of two runs of
+# ``python -m apam_gym.reports.bench threads`` (2 threads on 2 cores against 1): at 64
+# trusses the single (1,216 a step) 0.79x to 0.80x, the triangle (3,072) 0.78x to 0.88x,
+# the tripod (4,416) 0.96x to 1.18x, the tower (93,312) 1.31x to 1.73x; at 256 every id
+# gains (the single's 4,864: 1.22x to 1.36x). 4,000 keeps the first three on one thread.
+MIN_WORK_PER_THREAD = 4_000
 
 
 def available_cores() -> int:
