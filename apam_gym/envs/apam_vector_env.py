@@ -127,7 +127,7 @@ class ApamVectorEnv(VectorEnv):
                                                    substeps * (len(tables.members) + len(tables.rigid)))
         # every truss its own robot, or the nominal robot's: in one space, or a shard per thread
         if randomization.physical:
-            self.world = RobotBatch(tables, num_envs, randomization, threads)
+            self.world = RobotBatch(tables, num_envs, randomization, threads, substeps)
         elif threads > 1:
             self.world = BatchShards.of_scene(self.scene, num_envs, threads, tables)
         else:

@@ -86,8 +86,10 @@ class RobotBatch(BatchShards):
     nominal robot's (what a model-based controller knows: ``EnvConfig.model``)."""
 
     def __init__(self, tables: TrussTables, num_trusses: int, randomization: Randomization,
-                 num_threads: int = 1) -> None:
-        self.substeps = robot_substeps(tables, randomization)
+                 num_threads: int = 1, substeps: int | None = None) -> None:
+        """``substeps``: ``robot_substeps(tables, randomization)``, where the caller has it
+        (the vector env, for its thread count); computed here if None."""
+        self.substeps = robot_substeps(tables, randomization) if substeps is None else substeps
         self.draws = [NOMINAL] * num_trusses
         super().__init__(tables, [self._world(tables, NOMINAL) for _ in range(num_trusses)], num_threads)
         self.pneumatics = [self.scene.pneumatics] * num_trusses
@@ -108,9 +110,6 @@ class RobotBatch(BatchShards):
     def _pneumatics(self, shard: int, pneumatics: Pneumatics) -> Pneumatics:
         """Its robot's (the chambers at its own time constants)."""
         return self.pneumatics[shard]
-
-    def substeps_per_step(self) -> int:
-        return self.substeps
 
     @property
     def factors(self) -> dict[str, np.ndarray]:

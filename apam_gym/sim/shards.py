@@ -198,9 +198,8 @@ class BatchShards:
 
     def step(self, command: np.ndarray, load: np.ndarray, pneumatics: Pneumatics) -> tuple[int, list[str | None]]:
         """``BatchWorld.step`` of every shard toward its rows of ``command`` (N, n, 2) Pa
-        under its rows of ``load`` (N, 2) N; the substeps taken and every truss's reason
-        (or None)."""
-        command = pneumatics.clip(command)
+        under its rows of ``load`` (N, 2) N (each shard's batch clips its rows to its
+        pneumatics' limits); the substeps taken and every truss's reason (or None)."""
         self.load = np.array(load, dtype=float).reshape(self.num_trusses, 2)
 
         def work(j: int) -> tuple[int, list[str | None]]:
