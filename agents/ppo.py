@@ -225,7 +225,8 @@ class PPOPolicy:
     same command layer here: ``predict`` keeps the command as the policy's ``state``,
     restarts it at each ``episode_start`` and returns it as the env's action. Callers
     must pass the returned state back in, as SB3's recurrent policies require; a
-    directory without ``training.json`` has no layer."""
+    directory without ``training.json`` has no layer. A layer with ``error_decay`` keeps
+    its error integral in the state too (a pair: the command, the integral)."""
 
     def __init__(self, directory: str | Path) -> None:
         directory = Path(directory)
@@ -251,13 +252,26 @@ class PPOPolicy:
             return self.model.predict(normalised, state=state, episode_start=episode_start,
                                       deterministic=deterministic)
         batch = observation.reshape(-1, observation.shape[-1])
-        command = np.repeat(self.layer.start[None], len(batch), axis=0) if state is None else np.array(state)
+        integrating = self.layer.error_decay is not None
+        if state is None:
+            command, integral = np.repeat(self.layer.start[None], len(batch), axis=0), None
+        else:
+            command, integral = (np.array(state[0]), np.array(state[1])) if integrating else (np.array(state), None)
+        started = np.full(len(batch), state is None)
         if episode_start is not None:
-            command[np.asarray(episode_start, dtype=bool).reshape(-1)] = self.layer.start
-        normalised = self.statistics.normalize_obs(self.layer.observe(batch, command))
-        action, _ = self.model.predict(normalised, deterministic=deterministic)
+            started |= np.asarray(episode_start, dtype=bool).reshape(-1)
+        command[started] = self.layer.start
+        if integrating:
+            fresh = self.layer.integrate(None, batch)
+            integral = fresh if integral is None else np.where(started[:, None], fresh,
+                                                                 self.layer.integrate(integral, batch))
+            layered = self.layer.observe(batch, command, integral)
+        else:
+            layered = self.layer.observe(batch, command)
+        action, _ = self.model.predict(self.statistics.normalize_obs(layered), deterministic=deterministic)
         command = self.layer.advance(command, action)
-        return command.reshape(*observation.shape[:-1], -1).copy(), command
+        state = (command, integral) if integrating else command
+        return command.reshape(*observation.shape[:-1], -1).copy(), state
 
 
 def main(argv: Sequence[str] | None = None) -> None:

@@ -367,7 +367,9 @@ def test_the_ppo_config_is_a_valid_zoo_config(tmp_path, config):
             assert entry.get("vec_env_wrapper") is None and venv.reset().shape == (1, 24)
         else:
             assert isinstance(venv, PressureRateVecEnv), env_id
-            assert venv.reset().shape == (1, inner.observation_space.shape[0] + inner.action_space.shape[0])
+            integral = 0 if venv.layer.error_decay is None else 2  # the command, then the error integral
+            assert venv.reset().shape == (1, inner.observation_space.shape[0] + inner.action_space.shape[0]
+                                          + integral)
         venv.close()
     (tmp_path / "lin.yml").write_text("apam_gym/Single-v0: {learning_rate: lin_0.001, clip_range: 0.2}\n")
     schedule = load_hyperparameters("apam_gym/Single-v0", tmp_path / "lin.yml")["learning_rate"]
@@ -436,11 +438,30 @@ def test_shipped_ppo_models_beat_the_zero_action(directory):
     assert sum(record.success for record in ppo.records) >= 3
 
 
-def test_ppo_policy_applies_the_models_command_layer():
+def _tiny_integrating_model(directory):
+    """A PPO model trained 256 steps inside a pressure-rate layer with an error integral
+    (configs/ppo/robust.yml's Single-v0 entry, but for the steps, trusses and layer)."""
+    import yaml
+
+    from agents.ppo import train
+
+    entry = {"n_envs": 4, "n_timesteps": 256, "policy": "MlpPolicy", "n_steps": 32, "batch_size": 64,
+             "n_epochs": 1, "normalize": "{'norm_obs': True, 'norm_reward': True}",
+             "vec_env_wrapper": [{"apam_gym.integrations.sb3.PressureRateVecEnv":
+                                  {"rate": 1000.0, "gap_rate": 0.5, "error_decay": 0.9}}]}
+    config = directory / "config.yml"
+    config.write_text(yaml.safe_dump({"apam_gym/Single-v0": entry}))
+    train("apam_gym/Single-v0", timesteps=256, out=directory, eval_freq=10_000, config=config)
+    return directory
+
+
+@pytest.mark.parametrize("model", ["Triangle-v0", "tiny integrating"])
+def test_ppo_policy_applies_the_models_command_layer(model, tmp_path):
     """``PPOPolicy`` on a model trained inside ``PressureRateVecEnv`` commands what the
     training stack (VecNormalize over the layer, the model's action) applies, step by
-    step on the same observations and across an episode's end (the command restarts at
-    ``episode_start``); the state handed in is not changed."""
+    step on the same observations and across an episode's end (the command, and the
+    error integral of a layer with one, restart at ``episode_start``); the state handed in
+    is not changed. The shipped Triangle model, and a tiny one with an error integral."""
     import json
 
     from stable_baselines3.common.vec_env import VecNormalize
@@ -448,11 +469,12 @@ def test_ppo_policy_applies_the_models_command_layer():
     from agents.ppo import MODELS, PPOPolicy, wrap_vec_env
     from apam_gym.integrations.sb3 import make_sb3_vec_env
 
-    directory = MODELS / "Triangle-v0"
+    directory = MODELS / model if model == "Triangle-v0" else _tiny_integrating_model(tmp_path)
+    facts = json.loads((directory / "training.json").read_text())
+    env_id = facts["env_id"]
     policy = PPOPolicy(directory)
-    assert policy.layer is not None
-    wrappers = json.loads((directory / "training.json").read_text())["vec_env_wrapper"]
-    layered = wrap_vec_env(make_sb3_vec_env("apam_gym/Triangle-v0", num_envs=1, max_episode_steps=4), wrappers)
+    assert policy.layer is not None and (policy.layer.error_decay is None) == (model == "Triangle-v0")
+    layered = wrap_vec_env(make_sb3_vec_env(env_id, num_envs=1, max_episode_steps=4), facts["vec_env_wrapper"])
     stack = VecNormalize.load(str(directory / "vecnormalize.pkl"), layered)
     stack.training, stack.norm_reward = False, False
     stack.seed(5)
@@ -462,10 +484,11 @@ def test_ppo_policy_applies_the_models_command_layer():
     for _ in range(7):
         action, _ = policy.model.predict(normalised, deterministic=True)
         raw = stack.get_original_obs()[0, :inner]
-        handed = None if state is None else np.array(state)
+        parts = () if state is None else state if isinstance(state, tuple) else (state,)
+        handed = [np.array(part) for part in parts]
         command, state_out = policy.predict(raw, state=state, episode_start=np.array([start]))
-        if state is not None:
-            np.testing.assert_array_equal(state, handed)
+        for part, copy in zip(parts, handed, strict=True):
+            np.testing.assert_array_equal(part, copy)
         stack.step_async(action)
         applied = layered.commands[0].copy()
         normalised, _, done, _ = stack.step_wait()

@@ -46,6 +46,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from apam_gym.envs.apam_env import start_pressures
 from apam_gym.envs.apam_vector_env import ApamVectorEnv, takes_threads
+from apam_gym.envs.observation import TARGET_COLUMNS
 from apam_gym.model.pneumatics import Pneumatics
 
 __all__ = ["FactoryVecEnv", "PressureRateCommand", "PressureRateVecEnv", "SB3VecEnv", "make_sb3_vec_env"]
@@ -207,25 +208,54 @@ class PressureRateCommand:
     the env's starting command (``start_pressures``; with ``reset_noise`` the chambers
     start elsewhere, and move toward that command).
 
+    With ``error_decay`` the layer also keeps a leaky integral of the apex's target error,
+    the observation's ``(target - apex) / POSITION_SCALE`` row (``TARGET_COLUMNS``):
+    ``I_t = error_decay * I_(t-1) + e_t`` from ``I = 0`` before an episode's first
+    observation, in units of that row times env steps (at most ``1 / (1 - error_decay)``
+    times the row). A policy that sees it can tell a steady error from a transient one:
+    a command that a robot unlike the model holds off the target leaves ``I`` growing,
+    where a new load's transient passes (the integral term of a PI controller).
+
     Arguments: ``pneumatics``, the env's; ``rate`` in Pa per env step; ``gap_rate``, the
-    largest change of the gap's natural logarithm per env step.
+    largest change of the gap's natural logarithm per env step; ``error_decay``, the
+    integral's factor per env step in [0, 1) (None: no integral).
     """
 
     GAP_FLOOR = 1.0  # Pa
 
-    def __init__(self, pneumatics: Pneumatics, rate: float, gap_rate: float) -> None:
+    def __init__(self, pneumatics: Pneumatics, rate: float, gap_rate: float,
+                 error_decay: float | None = None) -> None:
         for name, value, high, unit in (("rate", rate, math.inf, "Pa per env step"),
                                         ("gap_rate", gap_rate, 10.0, "per env step")):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (0 < value <= high):
                 raise ValueError(f"{name} must be a number in (0, {high:g}] ({unit}), got {value!r}")
+        if error_decay is not None and (isinstance(error_decay, bool) or not isinstance(error_decay, (int, float))
+                                        or not 0.0 <= error_decay < 1.0):
+            raise ValueError(f"error_decay must be None or a number in [0, 1) (per env step), got {error_decay!r}")
         self.rate, self.gap_rate = float(rate), float(gap_rate)
+        self.error_decay = None if error_decay is None else float(error_decay)
         self.pneumatics = pneumatics
         self.n = pneumatics.n
         self.start = pneumatics.action_from_command(start_pressures(pneumatics)).ravel()
+        # the entries the layer appends to the env's observation: the command, the integral
+        self.size = self.start.size + (0 if error_decay is None else TARGET_COLUMNS.stop - TARGET_COLUMNS.start)
 
-    def observe(self, observation: np.ndarray, command: np.ndarray) -> np.ndarray:
-        """The policy's observation ``(..., d + 2 n)``, float32: the env's, then the command."""
-        return np.concatenate([observation, command], axis=-1).astype(np.float32)
+    def observe(self, observation: np.ndarray, command: np.ndarray, integral: np.ndarray | None = None
+                ) -> np.ndarray:
+        """The policy's observation ``(..., d + size)``, float32: the env's, the command, and
+        with ``error_decay`` the error integral (``integrate``'s, of this observation)."""
+        if (integral is None) != (self.error_decay is None):
+            raise ValueError("observe takes the error integral exactly when the layer has error_decay")
+        parts = [observation, command] + ([] if integral is None else [integral])
+        return np.concatenate(parts, axis=-1).astype(np.float32)
+
+    def integrate(self, integral: np.ndarray | None, observation: np.ndarray) -> np.ndarray:
+        """The error integral ``(..., 2)`` after ``observation`` (the env's), from the one
+        before it (None: an episode's first observation)."""
+        if self.error_decay is None:
+            raise ValueError("integrate needs a layer with error_decay")
+        error = np.asarray(observation, dtype=float)[..., TARGET_COLUMNS]
+        return error if integral is None else self.error_decay * np.asarray(integral, dtype=float) + error
 
     def advance(self, command: np.ndarray, action: np.ndarray) -> np.ndarray:
         """The command ``(..., 2 n)`` one env step after ``command`` under ``action``."""
@@ -247,25 +277,40 @@ class PressureRateVecEnv(VecEnvWrapper):
 
     The wrapper holds every env's command and steps the env with it. It appends the
     command to the observation (2 n entries in [-1, 1]), and to ``terminal_observation``
-    (the command of the episode's last step). An env whose episode ends starts again
-    at the starting command. Usable as rl-baselines3-zoo's ``vec_env_wrapper``:
+    (the command of the episode's last step); with ``error_decay``, the error integral
+    after them (2 entries). An env whose episode ends starts again at the starting command
+    (and a new integral). Usable as rl-baselines3-zoo's ``vec_env_wrapper``:
     ``{apam_gym.integrations.sb3.PressureRateVecEnv: {rate: 1000.0, gap_rate: 0.5}}``.
     """
 
-    def __init__(self, venv: VecEnv, rate: float, gap_rate: float) -> None:
-        self.layer = PressureRateCommand(venv.get_attr("pneumatics", indices=[0])[0], rate, gap_rate)
-        size = self.layer.start.size
+    def __init__(self, venv: VecEnv, rate: float, gap_rate: float, error_decay: float | None = None) -> None:
+        self.layer = PressureRateCommand(venv.get_attr("pneumatics", indices=[0])[0], rate, gap_rate, error_decay)
         inner = venv.observation_space
-        observation_space = spaces.Box(np.concatenate([inner.low, -np.ones(size)]).astype(np.float32),
-                                       np.concatenate([inner.high, np.ones(size)]).astype(np.float32),
+        if error_decay is not None and not isinstance(inner, spaces.Box):
+            raise ValueError("error_decay needs the flat observation (a Box), not the goal mode's Dict")
+        size = self.layer.size
+        observation_space = spaces.Box(np.concatenate([inner.low, -np.ones(self.layer.start.size),
+                                                       np.full(size - self.layer.start.size, -np.inf)]
+                                                      ).astype(np.float32),
+                                       np.concatenate([inner.high, np.ones(self.layer.start.size),
+                                                       np.full(size - self.layer.start.size, np.inf)]
+                                                      ).astype(np.float32),
                                        dtype=np.float32)
         super().__init__(venv, observation_space=observation_space)
         self.commands = np.repeat(self.layer.start[None], venv.num_envs, axis=0)
+        self.integrals: np.ndarray | None = None
+
+    def _observe(self, observation: np.ndarray) -> np.ndarray:
+        if self.layer.error_decay is None:
+            return self.layer.observe(observation, self.commands)
+        return self.layer.observe(observation, self.commands, self.integrals)
 
     def reset(self) -> np.ndarray:
         observation = self.venv.reset()
         self.commands[:] = self.layer.start
-        return self.layer.observe(observation, self.commands)
+        if self.layer.error_decay is not None:
+            self.integrals = self.layer.integrate(None, observation)
+        return self._observe(observation)
 
     def step_async(self, actions: np.ndarray) -> None:
         self.commands = self.layer.advance(self.commands, actions)
@@ -273,7 +318,18 @@ class PressureRateVecEnv(VecEnvWrapper):
 
     def step_wait(self):
         observation, reward, done, infos = self.venv.step_wait()
+        integrating = self.layer.error_decay is not None
+        if integrating:
+            integrals = self.layer.integrate(self.integrals, observation)
         for k in np.flatnonzero(done).tolist():
-            infos[k]["terminal_observation"] = self.layer.observe(infos[k]["terminal_observation"], self.commands[k])
+            terminal = infos[k]["terminal_observation"]
+            if integrating:
+                last = self.layer.integrate(self.integrals[k], terminal)
+                infos[k]["terminal_observation"] = self.layer.observe(terminal, self.commands[k], last)
+                integrals[k] = self.layer.integrate(None, observation[k])
+            else:
+                infos[k]["terminal_observation"] = self.layer.observe(terminal, self.commands[k])
             self.commands[k] = self.layer.start
-        return self.layer.observe(observation, self.commands), reward, done, infos
+        if integrating:
+            self.integrals = integrals
+        return self._observe(observation), reward, done, infos

@@ -31,14 +31,21 @@ apam_gym/Triangle-v0: &defaults
   vec_env_wrapper:
     - apam_gym.integrations.sb3.PressureRateVecEnv: {rate: 1000.0, gap_rate: 0.5}
 
-# the single: wider ranges and a learning rate decaying to 0 (chosen over the triangle's
-# settings on seeds 0 to 19: 50 % against 45 % worst-case success)
+# the single: wider ranges, a learning rate decaying to 0, the position term twice the
+# task's (training only), the error integral in the rate layer (error_decay: a steady
+# position error grows it, a load's transient passes) and its observation clipped at 3
+# standard deviations of training's (the paper's 7.5 N load, 2.5 times training's largest,
+# is 7 of them): chosen on seeds 0 to 19 over the settings docs/controllers.md lists
 apam_gym/Single-v0:
   <<: *defaults
+  normalize: "{'norm_obs': True, 'norm_reward': True, 'clip_obs': 3.0}"
   learning_rate: lin_3e-4
   env_kwargs:
     stiffness_weight: 3.0
+    position_weight: 2.0
     randomization: {geometry: [0.7, 1.3], apex_mass: [0.7, 1.3], time_constants: [0.7, 1.3], damping: [0.7, 1.3]}
+  vec_env_wrapper:
+    - apam_gym.integrations.sb3.PressureRateVecEnv: {rate: 1000.0, gap_rate: 0.5, error_decay: 0.95}
 
 # the tripod's APAMs are built at lengths a membrane below 0.79 of its own cannot reach
 # (apam_gym.sim.robot_batch refuses a geometry range below that): its geometry from 0.8

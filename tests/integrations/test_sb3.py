@@ -168,3 +168,59 @@ def test_pressure_rate_vec_env_holds_observes_and_restarts_its_commands():
                 expected[k] = venv.layer.start
             np.testing.assert_allclose(observation[k, inner:], expected[k], rtol=1e-6)
     assert ends.tolist() == [3, 2]
+
+
+def test_pressure_rate_layer_integrates_the_target_error_and_restarts_it():
+    """With ``error_decay`` the layer appends ``I_t = decay I_(t-1) + e_t`` after the
+    command, e the apex's target error over POSITION_SCALE (found here in the env's own
+    ``info``, not in the observation), ``I`` starting at the episode's first ``e``: in
+    ``PressureRateVecEnv``'s observations and terminal observations, restarting where an
+    episode ends; the command entries are as without the integral; bad decays raise."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from apam_gym.envs.observation import POSITION_SCALE
+    from apam_gym.integrations.sb3 import PressureRateCommand, PressureRateVecEnv
+
+    def error(info):
+        return (info["target"] - info["apex_position"]) / POSITION_SCALE
+
+    decay = 0.9
+    lengths = (5, 8)
+    venv = PressureRateVecEnv(DummyVecEnv([lambda n=n: gym.make("apam_gym/Single-v0", max_episode_steps=n)
+                                           for n in lengths]), rate=1500.0, gap_rate=0.4, error_decay=decay)
+    venv.seed(1)
+    observation = venv.reset()
+    infos = venv.venv.reset_infos  # the DummyVecEnv's: the wrapper keeps none of its own
+    inner = venv.venv.observation_space.shape[0]
+    assert observation.shape == (2, inner + 4) and venv.observation_space.shape == (inner + 4,)
+    expected = np.array([error(info) for info in infos])
+    np.testing.assert_allclose(observation[:, inner + 2:], expected, rtol=1e-5, atol=1e-6)
+    commands = np.repeat(venv.layer.start[None], 2, axis=0)
+    rng = np.random.default_rng(0)
+    ends = np.zeros(2, dtype=int)
+    for _ in range(17):
+        actions = rng.uniform(-1.0, 1.0, size=(2, 2))
+        commands = venv.layer.advance(commands, actions)
+        observation, _, done, infos = venv.step(actions)
+        for k in range(2):
+            if done[k]:
+                ends[k] += 1
+                terminal = infos[k]["terminal_observation"]
+                last = decay * expected[k] + error(infos[k])  # the last step's info
+                np.testing.assert_allclose(terminal[inner:inner + 2], commands[k], rtol=1e-6)
+                np.testing.assert_allclose(terminal[inner + 2:], last, rtol=1e-5, atol=1e-6)
+                expected[k] = error(venv.venv.reset_infos[k])  # the next episode's first
+                commands[k] = venv.layer.start
+            else:
+                expected[k] = decay * expected[k] + error(infos[k])
+            np.testing.assert_allclose(observation[k, inner:inner + 2], commands[k], rtol=1e-6)
+            np.testing.assert_allclose(observation[k, inner + 2:], expected[k], rtol=1e-5, atol=1e-6)
+    assert ends.tolist() == [3, 2]
+
+    pneumatics = gym.make("apam_gym/Single-v0").unwrapped.pneumatics
+    for bad in (1.0, -0.1, math.nan, True, "0.9"):
+        with pytest.raises(ValueError, match=r"error_decay must be None or a number in \[0, 1\)"):
+            PressureRateCommand(pneumatics, rate=1.0, gap_rate=0.1, error_decay=bad)
+    plain = PressureRateCommand(pneumatics, rate=1.0, gap_rate=0.1)
+    with pytest.raises(ValueError, match="exactly when the layer has error_decay"):
+        plain.observe(np.zeros(10), plain.start, np.zeros(2))
