@@ -261,13 +261,11 @@ class PPOPolicy:
         if episode_start is not None:
             started |= np.asarray(episode_start, dtype=bool).reshape(-1)
         command[started] = self.layer.start
-        if integrating:
+        if integrating:  # an episode's first observation starts its integral
             fresh = self.layer.integrate(None, batch)
             integral = fresh if integral is None else np.where(started[:, None], fresh,
                                                                  self.layer.integrate(integral, batch))
-            layered = self.layer.observe(batch, command, integral)
-        else:
-            layered = self.layer.observe(batch, command)
+        layered = self.layer.observe(batch, command, integral)
         action, _ = self.model.predict(self.statistics.normalize_obs(layered), deterministic=deterministic)
         command = self.layer.advance(command, action)
         state = (command, integral) if integrating else command

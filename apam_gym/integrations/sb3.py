@@ -288,29 +288,21 @@ class PressureRateVecEnv(VecEnvWrapper):
         inner = venv.observation_space
         if error_decay is not None and not isinstance(inner, spaces.Box):
             raise ValueError("error_decay needs the flat observation (a Box), not the goal mode's Dict")
-        size = self.layer.size
-        observation_space = spaces.Box(np.concatenate([inner.low, -np.ones(self.layer.start.size),
-                                                       np.full(size - self.layer.start.size, -np.inf)]
-                                                      ).astype(np.float32),
-                                       np.concatenate([inner.high, np.ones(self.layer.start.size),
-                                                       np.full(size - self.layer.start.size, np.inf)]
-                                                      ).astype(np.float32),
-                                       dtype=np.float32)
+        command, integral = self.layer.start.size, self.layer.size - self.layer.start.size
+        observation_space = spaces.Box(
+            np.concatenate([inner.low, -np.ones(command), np.full(integral, -np.inf)]).astype(np.float32),
+            np.concatenate([inner.high, np.ones(command), np.full(integral, np.inf)]).astype(np.float32),
+            dtype=np.float32)
         super().__init__(venv, observation_space=observation_space)
         self.commands = np.repeat(self.layer.start[None], venv.num_envs, axis=0)
-        self.integrals: np.ndarray | None = None
-
-    def _observe(self, observation: np.ndarray) -> np.ndarray:
-        if self.layer.error_decay is None:
-            return self.layer.observe(observation, self.commands)
-        return self.layer.observe(observation, self.commands, self.integrals)
+        self.integrals: np.ndarray | None = None  # (num_envs, 2) with error_decay
 
     def reset(self) -> np.ndarray:
         observation = self.venv.reset()
         self.commands[:] = self.layer.start
         if self.layer.error_decay is not None:
             self.integrals = self.layer.integrate(None, observation)
-        return self._observe(observation)
+        return self.layer.observe(observation, self.commands, self.integrals)
 
     def step_async(self, actions: np.ndarray) -> None:
         self.commands = self.layer.advance(self.commands, actions)
@@ -319,17 +311,13 @@ class PressureRateVecEnv(VecEnvWrapper):
     def step_wait(self):
         observation, reward, done, infos = self.venv.step_wait()
         integrating = self.layer.error_decay is not None
-        if integrating:
-            integrals = self.layer.integrate(self.integrals, observation)
+        integrals = self.layer.integrate(self.integrals, observation) if integrating else None
         for k in np.flatnonzero(done).tolist():
             terminal = infos[k]["terminal_observation"]
-            if integrating:
-                last = self.layer.integrate(self.integrals[k], terminal)
-                infos[k]["terminal_observation"] = self.layer.observe(terminal, self.commands[k], last)
+            last = self.layer.integrate(self.integrals[k], terminal) if integrating else None
+            infos[k]["terminal_observation"] = self.layer.observe(terminal, self.commands[k], last)
+            if integrating:  # the next episode's first observation starts its integral
                 integrals[k] = self.layer.integrate(None, observation[k])
-            else:
-                infos[k]["terminal_observation"] = self.layer.observe(terminal, self.commands[k])
             self.commands[k] = self.layer.start
-        if integrating:
-            self.integrals = integrals
-        return self._observe(observation), reward, done, infos
+        self.integrals = integrals
+        return self.layer.observe(observation, self.commands, integrals), reward, done, infos

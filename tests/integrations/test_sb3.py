@@ -123,14 +123,10 @@ def test_pressure_rate_command_moves_shift_and_gap():
         layer.advance(start, np.zeros(3))
 
 
-def test_pressure_rate_vec_env_holds_observes_and_restarts_its_commands():
+def test_pressure_rate_vec_env_holds_and_observes_its_commands():
     """``PressureRateVecEnv`` steps the env with the command it holds (the chambers settle
-    on it under zero actions), appends it to the observation and to the terminal
-    observation (the command of the last step), and restarts an ended episode, and only
-    that one, at the starting command. Two envs whose episodes end on different steps,
-    random actions throughout, the commands followed by ``PressureRateCommand`` itself."""
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
+    on it under zero actions) and appends it to the observation (its terminal
+    observations and restarts: the next test)."""
     from apam_gym.integrations.sb3 import PressureRateVecEnv, make_sb3_vec_env
 
     venv = PressureRateVecEnv(make_sb3_vec_env("apam_gym/Single-v0", num_envs=2, max_episode_steps=30),
@@ -148,34 +144,16 @@ def test_pressure_rate_vec_env_holds_observes_and_restarts_its_commands():
     pressures = observation[:, 6:8]  # the observation's chamber rows (the env's docstring), in action units
     np.testing.assert_allclose(pressures, command, atol=1e-4)
 
-    lengths = (5, 8)
-    venv = PressureRateVecEnv(DummyVecEnv([lambda n=n: gym.make("apam_gym/Single-v0", max_episode_steps=n)
-                                           for n in lengths]), rate=1500.0, gap_rate=0.4)
-    venv.seed(1)
-    observation = venv.reset()
-    rng = np.random.default_rng(0)
-    expected = np.repeat(venv.layer.start[None], 2, axis=0)
-    ends = np.zeros(2, dtype=int)
-    for step in range(1, 18):
-        actions = rng.uniform(-1.0, 1.0, size=(2, 2))
-        expected = venv.layer.advance(expected, actions)
-        observation, _, done, infos = venv.step(actions)
-        for k in range(2):
-            if done[k]:
-                ends[k] += 1
-                assert step % lengths[k] == 0
-                np.testing.assert_allclose(infos[k]["terminal_observation"][inner:], expected[k], rtol=1e-6)
-                expected[k] = venv.layer.start
-            np.testing.assert_allclose(observation[k, inner:], expected[k], rtol=1e-6)
-    assert ends.tolist() == [3, 2]
 
-
-def test_pressure_rate_layer_integrates_the_target_error_and_restarts_it():
-    """With ``error_decay`` the layer appends ``I_t = decay I_(t-1) + e_t`` after the
-    command, e the apex's target error over POSITION_SCALE (found here in the env's own
-    ``info``, not in the observation), ``I`` starting at the episode's first ``e``: in
-    ``PressureRateVecEnv``'s observations and terminal observations, restarting where an
-    episode ends; the command entries are as without the integral; bad decays raise."""
+@pytest.mark.parametrize("decay", [None, 0.9])
+def test_pressure_rate_vec_env_restarts_its_commands_and_error_integral(decay):
+    """``PressureRateVecEnv`` appends its command to the observation and to the terminal
+    observation (the command of the last step) and restarts an ended episode, and only
+    that one, at the starting command: two envs whose episodes end on different steps,
+    random actions throughout, the commands followed by ``PressureRateCommand`` itself.
+    With ``error_decay`` it appends after the command ``I_t = decay I_(t-1) + e_t``, e the
+    apex's target error over POSITION_SCALE (found here in the env's own ``info``, not in
+    the observation), ``I`` starting at each episode's first ``e``; bad decays raise."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from apam_gym.envs.observation import POSITION_SCALE
@@ -184,7 +162,6 @@ def test_pressure_rate_layer_integrates_the_target_error_and_restarts_it():
     def error(info):
         return (info["target"] - info["apex_position"]) / POSITION_SCALE
 
-    decay = 0.9
     lengths = (5, 8)
     venv = PressureRateVecEnv(DummyVecEnv([lambda n=n: gym.make("apam_gym/Single-v0", max_episode_steps=n)
                                            for n in lengths]), rate=1500.0, gap_rate=0.4, error_decay=decay)
@@ -192,29 +169,34 @@ def test_pressure_rate_layer_integrates_the_target_error_and_restarts_it():
     observation = venv.reset()
     infos = venv.venv.reset_infos  # the DummyVecEnv's: the wrapper keeps none of its own
     inner = venv.venv.observation_space.shape[0]
-    assert observation.shape == (2, inner + 4) and venv.observation_space.shape == (inner + 4,)
+    appended = 2 if decay is None else 4
+    assert observation.shape == (2, inner + appended) and venv.observation_space.shape == (inner + appended,)
     expected = np.array([error(info) for info in infos])
-    np.testing.assert_allclose(observation[:, inner + 2:], expected, rtol=1e-5, atol=1e-6)
+    if decay is not None:
+        np.testing.assert_allclose(observation[:, inner + 2:], expected, rtol=1e-5, atol=1e-6)
     commands = np.repeat(venv.layer.start[None], 2, axis=0)
     rng = np.random.default_rng(0)
     ends = np.zeros(2, dtype=int)
-    for _ in range(17):
+    for step in range(1, 18):
         actions = rng.uniform(-1.0, 1.0, size=(2, 2))
         commands = venv.layer.advance(commands, actions)
         observation, _, done, infos = venv.step(actions)
         for k in range(2):
             if done[k]:
                 ends[k] += 1
+                assert step % lengths[k] == 0
                 terminal = infos[k]["terminal_observation"]
-                last = decay * expected[k] + error(infos[k])  # the last step's info
                 np.testing.assert_allclose(terminal[inner:inner + 2], commands[k], rtol=1e-6)
-                np.testing.assert_allclose(terminal[inner + 2:], last, rtol=1e-5, atol=1e-6)
+                if decay is not None:
+                    last = decay * expected[k] + error(infos[k])  # the last step's info
+                    np.testing.assert_allclose(terminal[inner + 2:], last, rtol=1e-5, atol=1e-6)
                 expected[k] = error(venv.venv.reset_infos[k])  # the next episode's first
                 commands[k] = venv.layer.start
             else:
-                expected[k] = decay * expected[k] + error(infos[k])
+                expected[k] = (0.0 if decay is None else decay) * expected[k] + error(infos[k])
             np.testing.assert_allclose(observation[k, inner:inner + 2], commands[k], rtol=1e-6)
-            np.testing.assert_allclose(observation[k, inner + 2:], expected[k], rtol=1e-5, atol=1e-6)
+            if decay is not None:
+                np.testing.assert_allclose(observation[k, inner + 2:], expected[k], rtol=1e-5, atol=1e-6)
     assert ends.tolist() == [3, 2]
 
     pneumatics = gym.make("apam_gym/Single-v0").unwrapped.pneumatics
