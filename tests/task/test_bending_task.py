@@ -18,7 +18,9 @@ def test_random_target_commands_avoid_the_gap_around_zero_and_cover_the_range():
     one outer side pressurised, uniform over [0, 20] kPa (its mean 10 kPa to 4 sigma)."""
     config = BenderConfig.from_kwargs(load="none")
     task = config.new_task()
-    task.settled_tip = lambda command, tip_load=None: np.zeros(3)  # (the draw alone: no statics)
+    # the draw alone: no statics (reset settles the target's poses; 0.4 s a draw)
+    rest = np.zeros_like(task.target_poses)
+    task.settled_poses = lambda command, tip_load=None, start=None: rest
     rng = np.random.default_rng(0)
     commands = []
     for _ in range(400):

@@ -4,12 +4,15 @@ engine (``run_episode``'s checks, harness.py)."""
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import apam_gym  # noqa: F401  (registers the ids)
 from apam_gym.model.actuator import VACUUM_PA
+from apam_gym.sim.stability import BATCH_STABILITY, default_substeps
 from tests.sim.stress.harness import IDS, LENGTH_TOLERANCE, actions_for, bang_bang, constant, make, run_episode
 
 
@@ -36,23 +39,26 @@ def test_bang_bang_1000_steps(env_id):
     _soak(env)
 
 
-# The batch engine's soak holds the energy ledger at this multiple of its default substeps:
-# at the default count, a step in which a tripod member leaves its taut limit creates up to
-# 3x the ledger's allowance (the leapfrog's bounded error at h omega near 1.8, the Python
-# World at the same count the same; docs/numerics.md), at 4x the worst step over the four
-# soaks used 0.17 of it.
-BATCH_LEDGER_MULTIPLE = 4
+# The batch engine's soak holds the energy ledger at substeps of h omega_scene at most
+# LEDGER_H_OMEGA, a quarter of BATCH_STABILITY's 1.8: at the default count, a step in which
+# a tripod member leaves its taut limit creates up to 3x the ledger's allowance (the
+# leapfrog's bounded error at h omega near 1.8, the Python World at the same count the
+# same; docs/numerics.md), at a quarter the worst step over the four soaks used 0.17 of it.
+# A scene with rigid members (the tower) already runs at RIGID_BATCH_STABILITY's 0.5, near
+# it: its soak takes 1.12x its default count, not 4x.
+LEDGER_H_OMEGA = BATCH_STABILITY / 4
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("env_id", IDS)
 def test_bang_bang_1000_steps_on_the_batch_engine(env_id):
     """The 1,000-step bang-bang soak on the batch engine (gym.make's default), every step's
-    energy balance checked by the ledger at ``BATCH_LEDGER_MULTIPLE`` times its default
-    substeps, with the lengths and the ground; violent as the adaptive soak: both limits
-    reached, the ground met."""
+    energy balance checked by the ledger at substeps of h omega_scene <= ``LEDGER_H_OMEGA``,
+    with the lengths and the ground; violent as the adaptive soak: both limits reached, the
+    ground met."""
     default = make(env_id, "batch")
-    count = BATCH_LEDGER_MULTIPLE * default.world.substeps_per_step()
+    substeps, margin = default_substeps(default.world.batch.tables, default.world.batch.taut_margin)
+    count = math.ceil(substeps * margin / LEDGER_H_OMEGA)
     env = make(env_id, "batch", substeps=count, max_substeps=max(count, default.scene.max_substeps))
     _soak(env)
 
