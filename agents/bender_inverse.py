@@ -10,9 +10,10 @@ as the paper's Fig. 14 drives the device; with ``angle_goal`` over all three com
 for the tip's position and angle, and with ``stiffness_goal`` over all three for its
 position and its lateral stiffness (the model's, ``BendingWorld.tip_stiffness`` of the
 settled shape: a world of the config's device held as the model, never stepped). Of the
-two sides' solutions (scipy's bounded least squares from a few starts each) it keeps the
-one whose tip lies nearest the target; each solve tries the last solution first (a new
-load on the same target is a small change of it: within a micron, the solve stops there).
+two sides' solutions (scipy's bounded least squares from a few starts each, the side the
+target lies toward first: chamber 0 bends the device toward -x) it keeps the one whose tip
+lies nearest the target, and stops at the first within a micron; each solve tries the last
+solution first (a new load on the same target is a small change of it).
 The commands are then held; the chambers reach them in a few time constants.
 """
 
@@ -84,7 +85,9 @@ class BenderInverseController:
         lateral stiffness ``stiffness_goal``, N/m, if given)."""
         best, best_cost = None, np.inf
         both = target_angle is not None or stiffness_goal is not None
-        sides = ((1, 2),) if both else ((1,), (2,))
+        # chamber 0 bends the device toward -x, chambers 1 and 2 toward +x: the side the
+        # target lies toward first (the other side's starts then mostly go untried)
+        sides = ((1, 2),) if both else ((1,), (2,)) if target[0] < self.tip_start[0] else ((2,), (1,))
         candidates = []  # (free commands, first guess): the last solution's first
         if self._previous is not None and (len(self._previous[0]) == 3) == both:
             candidates.append(self._previous)
