@@ -503,7 +503,7 @@ def test_bender_inverse_controller_holds_the_tip_in_95_percent_of_nominal_episod
     """The issue's figure for apam_gym/Bender-v0: the model-based inverse controller ends
     within 2 mm of the target in >= 95 % of seeded nominal episodes of the default task
     (random reachable targets, random tip loads up to 0.05 N held 1 s, gravity): here all
-    of 10 (a minute; ``python -m agents.compare --env apam_gym/Bender-v0`` runs 20, seeds 0
+    of 10 (90 s; ``python -m agents.compare --env apam_gym/Bender-v0`` runs 20, seeds 0
     to 19, and met 20; seeds 100 to 119 met 20 with final errors 0.001 to 0.3 mm), without
     a numerical failure."""
     from agents.bender_inverse import BenderInverseController
