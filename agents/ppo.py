@@ -262,9 +262,8 @@ class PPOPolicy:
             started |= np.asarray(episode_start, dtype=bool).reshape(-1)
         command[started] = self.layer.start
         if integrating:  # an episode's first observation starts its integral
-            fresh = self.layer.integrate(None, batch)
-            integral = fresh if integral is None else np.where(started[:, None], fresh,
-                                                                 self.layer.integrate(integral, batch))
+            integral = self.layer.integrate(None if integral is None else np.where(started[:, None], 0.0, integral),
+                                            batch)
         layered = self.layer.observe(batch, command, integral)
         action, _ = self.model.predict(self.statistics.normalize_obs(layered), deterministic=deterministic)
         command = self.layer.advance(command, action)
