@@ -438,30 +438,13 @@ def test_shipped_ppo_models_beat_the_zero_action(directory):
     assert sum(record.success for record in ppo.records) >= 3
 
 
-def _tiny_integrating_model(directory):
-    """A PPO model trained 256 steps inside a pressure-rate layer with an error integral
-    (configs/ppo/robust.yml's Single-v0 entry, but for the steps, trusses and layer)."""
-    import yaml
-
-    from agents.ppo import train
-
-    entry = {"n_envs": 4, "n_timesteps": 256, "policy": "MlpPolicy", "n_steps": 32, "batch_size": 64,
-             "n_epochs": 1, "normalize": "{'norm_obs': True, 'norm_reward': True}",
-             "vec_env_wrapper": [{"apam_gym.integrations.sb3.PressureRateVecEnv":
-                                  {"rate": 1000.0, "gap_rate": 0.5, "error_decay": 0.9}}]}
-    config = directory / "config.yml"
-    config.write_text(yaml.safe_dump({"apam_gym/Single-v0": entry}))
-    train("apam_gym/Single-v0", timesteps=256, out=directory, eval_freq=10_000, config=config)
-    return directory
-
-
-@pytest.mark.parametrize("model", ["Triangle-v0", "tiny integrating"])
-def test_ppo_policy_applies_the_models_command_layer(model, tmp_path):
+@pytest.mark.parametrize("model", ["Triangle-v0", "Single-v0-robust"])
+def test_ppo_policy_applies_the_models_command_layer(model):
     """``PPOPolicy`` on a model trained inside ``PressureRateVecEnv`` commands what the
     training stack (VecNormalize over the layer, the model's action) applies, step by
     step on the same observations and across an episode's end (the command, and the
     error integral of a layer with one, restart at ``episode_start``); the state handed in
-    is not changed. The shipped Triangle model, and a tiny one with an error integral."""
+    is not changed. The shipped Triangle model, and the robust single with an error integral."""
     import json
 
     from stable_baselines3.common.vec_env import VecNormalize
@@ -469,7 +452,7 @@ def test_ppo_policy_applies_the_models_command_layer(model, tmp_path):
     from agents.ppo import MODELS, PPOPolicy, wrap_vec_env
     from apam_gym.integrations.sb3 import make_sb3_vec_env
 
-    directory = MODELS / model if model == "Triangle-v0" else _tiny_integrating_model(tmp_path)
+    directory = MODELS / model
     facts = json.loads((directory / "training.json").read_text())
     env_id = facts["env_id"]
     policy = PPOPolicy(directory)
