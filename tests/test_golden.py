@@ -17,6 +17,11 @@ World's Python force callbacks and contact shapes. Its runs take the recorded su
 exactly and agree with the recording to rounding: measured at most 7e-12 of each array's
 scale (Tower's observation; positions 5e-13, pressures 4e-16), checked to 1e-10, which a
 changed force law, substep choice or limit (1e-3 or more) cannot pass.
+
+Rewritten since (``python -m tests.golden --write``, the physics meant to change): the
+tower's four runs, when its rigid chord became second order (``truss.RIGID_ERROR_BIAS``,
+``substep_kernels._rigid_tensions``: its observations moved by up to 0.02 of their scale);
+every other run was reproduced bit for bit before the rewrite.
 """
 
 from __future__ import annotations

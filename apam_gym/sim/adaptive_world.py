@@ -48,7 +48,10 @@ ADAPTIVE_CHUNKS = 4
 # pymunk's constraint iterations per substep (the batch's default count takes
 # BATCH_SOLVER_ITERATIONS = 7): coupled limits and rigid members need more to converge at
 # the adaptive substeps' accuracy. On the accuracy bench's trajectory the tower's RMS apex
-# error was 0.286 mm at 7, 0.152 at 10 and 0.045 at 20 (the triangle's 0.0085 at all three).
+# error was 0.286 mm at 7, 0.152 at 10 and 0.045 at 20 (the triangle's 0.0085 at all three)
+# with its rigid chord first order; second order (truss.RIGID_ERROR_BIAS) it is 0.21 at 7,
+# 0.35 at 10 and 0.160 at 20, 30 and 50: its rocking on the taut limits, whose impacts move
+# it, and no longer the iterations.
 ADAPTIVE_SOLVER_ITERATIONS = 20
 
 

@@ -26,8 +26,11 @@ constraints: read from the last substep's kick), the damping tensions
 rates ``exp(-h W c) r + h phi(h W c) s``: the exact solution of ``r' = s - W c r``. The
 leapfrog stays second order (``python -m apam_gym.reports.bench convergence``), and a node
 with ``c h / m >> 1`` creeps at ``F / c``. The constraints themselves (rigid members,
-guides, limits) are pymunk's joints, solved at the velocity level: a truss with a rigid
-member converges at first order.
+guides, limits) are pymunk's joints, solved at the velocity level. A rigid member's pin
+corrects its whole length error in the next substep (``truss.RIGID_ERROR_BIAS``), and its
+tension is in the free accelerations against which the damping tells a kick from an
+impact (``substep_kernels._rigid_tensions``): a truss with one converges at second order
+too (the tower, orders 2.1 to 2.2).
 
 Substeps: ``step`` takes ``substeps_per_step`` equal substeps (the scene's fixed count, or
 the default from ``stability.default_substeps``); ``advance`` takes any count over any
@@ -189,8 +192,7 @@ class BatchWorld:
         self._damping = t.damping
         self._damped = bool(np.any(self._damping > 0))
         self._root_damping = np.sqrt(self._damping)
-        a, b = self.members[:, 0], self.members[:, 1]
-        self._w_diagonal = w[a] + w[b]
+        self._w_diagonal = w[self.members[:, 0]] + w[self.members[:, 1]]
         pairs = [(i, j, weight) for i, j, weight in t.couplings]
         self._pair_i = np.array([p[0] for p in pairs], dtype=int)
         self._pair_j = np.array([p[1] for p in pairs], dtype=int)
@@ -213,15 +215,16 @@ class BatchWorld:
         free_of = np.full(len(self.start_positions), -1, dtype=np.int64)  # a node's index among the free ones
         free_of[self.free] = np.arange(len(self.free))
         self._force_arguments = ForceArguments(
-            self.origins, self.free, c.member_a, c.member_b, c.member_group, c.model_scalars,
-            c.model_values, c.model_tangents, self._apex_free, self._low_slack, self._high_slack,
-            self._ground_slack, c.has_ground, self._damped, self._damping, self._root_damping,
-            self._w_diagonal, self._pair_i, self._pair_j, self._pair_weight, IMPACT_RATIO, IMPACT_FLOOR,
-            SERIES_NORM, c.limit_a, c.limit_b, c.limit_low, c.limit_high, c.limit_precision, t.inverse_masses,
-            c.guides, c.guided, c.ground_nodes, c.ground_heights, c.ground_precision, PROJECTION_ITERATIONS,
-            self._fresh, self._frozen, self._previous_velocities, self._previous_damping, self.positions,
-            self.velocities, self._write_forces, self._overshoot, self._write_positions, self._landed,
-            free_of, np.empty((11, n)), np.empty(len(self._pair_i)), np.empty((len(self.start_positions), 2)))
+            self.origins, self.free, c.member_a, c.member_b, c.member_group, c.model_scalars, c.model_values,
+            c.model_tangents, self._apex_free, self._low_slack, self._high_slack, self._ground_slack,
+            c.has_ground, self._damped, self._damping, self._root_damping, self._w_diagonal, self._pair_i,
+            self._pair_j, self._pair_weight, *c.rigid_tensions, np.zeros((4 + len(c.rigid_a), len(c.rigid_a))),
+            IMPACT_RATIO, IMPACT_FLOOR, SERIES_NORM, c.limit_a, c.limit_b, c.limit_low, c.limit_high,
+            c.limit_precision, t.inverse_masses, c.guides, c.guided, c.ground_nodes, c.ground_heights,
+            c.ground_precision, PROJECTION_ITERATIONS, self._fresh, self._frozen, self._previous_velocities,
+            self._previous_damping, self.positions, self.velocities, self._write_forces, self._overshoot,
+            self._write_positions, self._landed, free_of, np.empty((11, n)), np.empty(len(self._pair_i)),
+            np.empty((len(self.start_positions), 2)))
 
     def _build_space(self) -> None:
         space = pymunk.Space()

@@ -13,7 +13,7 @@ import pymunk
 
 from apam_gym.sim.chipmunk import layout as chipmunk
 from apam_gym.sim.chipmunk import state as pymunk_state
-from apam_gym.sim.truss import GROUND_SLOP, JOINT_ERROR_BIAS, TrussTables
+from apam_gym.sim.truss import GROUND_SLOP, JOINT_ERROR_BIAS, RIGID_ERROR_BIAS, TrussTables
 
 __all__ = ["GROUND_ANCHOR_DEPTH", "IDLE_MARGIN", "LimitJoints", "ground_joint", "limit_joints", "truss_joints"]
 
@@ -37,7 +37,8 @@ def truss_joints(space: pymunk.Space, tables: TrussTables, origin: np.ndarray
     """One truss of ``tables`` added to ``space`` with its origin at ``origin`` (m): its free
     nodes' bodies (point masses, in ``tables.free``'s order), its joints (a ``SlideJoint``
     per APAM member between its length limits, a ``PinJoint`` per rigid member, a
-    ``GrooveJoint`` per guide, in that order, each at ``JOINT_ERROR_BIAS``) and its ground
+    ``GrooveJoint`` per guide, in that order, each at ``JOINT_ERROR_BIAS``, the pins at
+    ``RIGID_ERROR_BIAS``) and its ground
     joints (``ground_joint``, one per free node; none without a ground), added ground
     first, as pymunk solves its contacts before its joints. A fixed node is a point of the
     space's static body."""
@@ -67,7 +68,7 @@ def truss_joints(space: pymunk.Space, tables: TrussTables, origin: np.ndarray
         joints.append(pymunk.GrooveJoint(static, bodies[i], tuple(start[i] - 10 * direction),
                                          tuple(start[i] + 10 * direction), (0.0, 0.0)))
     for joint in joints:
-        joint.error_bias = JOINT_ERROR_BIAS
+        joint.error_bias = RIGID_ERROR_BIAS if isinstance(joint, pymunk.PinJoint) else JOINT_ERROR_BIAS
     space.add(*ground, *joints)
     return list(bodies.values()), joints, ground
 

@@ -43,13 +43,16 @@ MOTION_FRACTION = 2e-4
 
 # h * omega_scene of the batch's default substeps (the leapfrog is stable below 2, and
 # omega_scene bounds the frequency of every state, so every truss stays below 1.8), and of
-# a scene with rigid members, whose pin joints make the scheme first order. On the accuracy
-# bench's trajectory (python -m apam_gym.reports.bench accuracy, the "vector env" rows), RMS apex
+# a scene with rigid members, whose count its accuracy sets. On the accuracy bench's
+# trajectory (python -m apam_gym.reports.bench accuracy, the "vector env" rows), RMS apex
 # error: 1.8 gives single 0.018, triangle 0.041, tripod 0.056 mm at 19, 24 and 23 substeps
 # (1.5: 0.019, 0.028, 0.020 at 22, 29, 27; 1.95: 0.026, 0.048, 0.074; 1.0: 0.008, 0.013,
-# 0.015 at 1.5x the substeps of 1.5), against the bound of 0.5 mm; the tower's
-# contact-rich rocking took 0.52 mm at 1.0 and 8.6 mm at 0.75 but 0.13 to 0.24 mm at every
-# margin from 0.45 to 0.6 (0.10 at 0.5).
+# 0.015 at 1.5x the substeps of 1.5), against the bound of 0.5 mm. The tower's rigid chord
+# is second order on a smooth trajectory (truss.RIGID_ERROR_BIAS), but its rocking on its
+# taut limits, hundreds of impacts in the reference, is not resolved at fewer substeps:
+# at margins 0.45, 0.5, 0.55, 0.6, 0.75 and 1.0 (270 to 122 substeps) its RMS apex error
+# is 0.048, 0.147, 0.37, 0.36, 0.32 and 2.5 mm (max 0.21 to 15 mm), and with the chord
+# first order it was 0.13 to 0.24 mm from 0.45 to 0.6 (0.10 at 0.5), 8.6 at 0.75.
 BATCH_STABILITY = 1.8
 RIGID_BATCH_STABILITY = 0.5
 # the default substeps per (scene, taut margin): scene_omega_bound takes milliseconds, and

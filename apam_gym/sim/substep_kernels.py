@@ -52,7 +52,8 @@ MODEL_FIELDS = ("radius", "membrane_length", "u0", "du", "intervals", "taut_cell
 ForceArguments = namedtuple("ForceArguments", [
     "origins", "free_nodes", "member_a", "member_b", "member_group", "model_scalars", "model_values",
     "model_tangents", "apex_free", "low_slack", "high_slack", "ground_slack", "has_ground", "damped",
-    "damping", "root_damping", "w_diagonal", "pair_i", "pair_j", "pair_weight", "impact_ratio", "impact_floor",
+    "damping", "root_damping", "w_diagonal", "pair_i", "pair_j", "pair_weight", "rigid_a", "rigid_b", "rigid_pair_r",
+    "rigid_pair_i", "rigid_pair_weight", "rigid_weights", "rigid_work", "impact_ratio", "impact_floor",
     "series_norm", "limit_a", "limit_b", "limit_low", "limit_high", "limit_precision", "inverse_masses",
     "guides", "guided", "ground_nodes", "ground_heights", "ground_precision", "projection_iterations", "fresh",
     "frozen", "previous_velocities", "previous_damping", "positions", "velocities", "forces", "overshoot",
@@ -165,7 +166,8 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
     (nodes, 2) are scratch, allocated once by the caller: this runs every substep."""
     (origins, free_nodes, member_a, member_b, member_group, model_scalars, model_values, model_tangents,
      apex_free, low_slack, high_slack, ground_slack, has_ground, damped, damping, root_damping, w_diagonal, pair_i,
-     pair_j, pair_weight, impact_ratio, impact_floor, series_norm, limit_a, limit_b, limit_low, limit_high,
+     pair_j, pair_weight, rigid_a, rigid_b, rigid_pair_r, rigid_pair_i, rigid_pair_weight, rigid_weights, rigid_work,
+     impact_ratio, impact_floor, series_norm, limit_a, limit_b, limit_low, limit_high,
      limit_precision, inverse_masses, guides, guided, ground_nodes, ground_heights, ground_precision,
      projection_iterations, fresh, frozen, previous_velocities, previous_damping, positions, velocities, forces,
      overshoot, projected, landed, free_of, work, W, X) = arguments
@@ -247,6 +249,15 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
                 i, m = pair_i[p], pair_j[p]
                 accelerations[i] -= W[p] * T[m]
                 accelerations[m] -= W[p] * T[i]
+            if rigid_a.shape[0]:
+                # the rigid members' tensions, which act in every state: against the model tensions
+                # and the last substep's damping tensions, whose effect through them the measured
+                # kicks carry too (the exact damping's matrix S has the members alone)
+                for i in range(n):
+                    out[i] = T[i] + (previous_damping[k, i] if has_previous else 0.0)
+                _rigid_tensions(positions[k], velocities[k], external[k], out, rigid_a, rigid_b, ux, uy,
+                                rigid_pair_r, rigid_pair_i, rigid_pair_weight, rigid_weights, rigid_work,
+                                accelerations)
             if has_previous:
                 # out: the measured elongation accelerations
                 for i in range(n):
@@ -345,6 +356,50 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
         r = k * F + apex_free
         forces[r, 0] += load[k, 0]
         forces[r, 1] += load[k, 1]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _rigid_tensions(X, V, external, T, rigid_a, rigid_b, ux, uy, pair_r, pair_i, pair_weight, weights, work,
+                    accelerations):
+    """The rigid members' part of one truss's free elongation ``accelerations`` (n,): the
+    tensions ``lam`` (r,) that hold every rigid member at its length (its length's second
+    derivative zero) at positions ``X`` and velocities ``V`` (nodes, 2) under the
+    ``external`` accelerations and the member tensions ``T`` (n,), from ``A lam = b``:
+    ``A_rs = (u_r . u_s) weights_rs``, ``b_r`` the rigid member's elongation acceleration
+    from ``external`` and ``T`` (through the couplings ``pair_*``: the shared nodes'
+    inverse masses times ``u_r . u_i``) plus ``|v_perp|^2 / L``; each ``lam`` then enters
+    the members' accelerations as a member's tension does. A rigid member acts in every
+    state, so a kick it gives is no impact: left out, the damping's impact test
+    (``member_forces``) rejects the measured kicks of the members it joins and their
+    damping falls back to free accelerations that lack it, first order. ``work`` (4 + r, r)
+    is scratch."""
+    R = rigid_a.shape[0]
+    rx, ry, b = work[0], work[1], work[2]
+    for r in range(R):
+        a, c = rigid_a[r], rigid_b[r]
+        dx, dy = X[c, 0] - X[a, 0], X[c, 1] - X[a, 1]
+        L = math.sqrt(dx * dx + dy * dy)
+        inverse = 1.0 / L if L > 0 else 1.0
+        rx[r], ry[r] = dx * inverse, dy * inverse
+        vx, vy = V[c, 0] - V[a, 0], V[c, 1] - V[a, 1]
+        across = vx * -ry[r] + vy * rx[r]
+        b[r] = rx[r] * (external[c, 0] - external[a, 0]) + ry[r] * (external[c, 1] - external[a, 1]) + (
+            across * across * inverse)
+    for p in range(pair_r.shape[0]):
+        r, i = pair_r[p], pair_i[p]
+        b[r] -= (rx[r] * ux[i] + ry[r] * uy[i]) * pair_weight[p] * T[i]
+    lam = work[3]
+    if R == 1:
+        lam[0] = b[0] / weights[0, 0] if weights[0, 0] > 0 else 0.0  # (0: both its ends fixed)
+    else:
+        A = work[4:4 + R]
+        for r in range(R):
+            for s in range(R):
+                A[r, s] = (rx[r] * rx[s] + ry[r] * ry[s]) * weights[r, s]
+        lam[:] = np.linalg.solve(A, b.copy())
+    for p in range(pair_r.shape[0]):
+        r, i = pair_r[p], pair_i[p]
+        accelerations[i] -= (rx[r] * ux[i] + ry[r] * uy[i]) * pair_weight[p] * lam[r]
 
 
 @njit(cache=True, error_model="numpy")

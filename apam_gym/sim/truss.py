@@ -16,8 +16,8 @@ from apam_gym.scene import Scene
 from apam_gym.sim.substep_kernels import MODEL_FIELDS
 
 __all__ = ["GROUND_SLOP", "IMPACT_FLOOR", "IMPACT_RATIO", "JOINT_ERROR_BIAS", "PROJECTION_ITERATIONS",
-           "PROJECTION_PRECISION", "PROJECTION_SLACK", "SERIES_NORM", "KernelTables", "TrussTables", "kernel_tables",
-           "truss_tables"]
+           "PROJECTION_PRECISION", "PROJECTION_SLACK", "RIGID_ERROR_BIAS", "SERIES_NORM", "KernelTables",
+           "TrussTables", "kernel_tables", "truss_tables"]
 
 # The simulation constants both integrators (World, BatchWorld) share.
 # Fraction of a joint's position error left after one second. pymunk corrects a joint's
@@ -27,6 +27,13 @@ __all__ = ["GROUND_SLOP", "IMPACT_FLOOR", "IMPACT_RATIO", "JOINT_ERROR_BIAS", "P
 # contact into an elastic bounce. A rate of 50/s corrects within ~20 ms and adds a
 # restitution of only 50/s * h to a contact (0.05 at h = 1 ms).
 JOINT_ERROR_BIAS = math.exp(-50.0)
+# A rigid member's pin joint corrects all of its length error in the next substep (its
+# bias velocity -error / h): it is never a contact, and a pin at JOINT_ERROR_BIAS keeps a
+# length error that decays at 50/s, which made the tower's scheme first order (the
+# convergence bench: orders 1.02 to 1.10; at 0, with the rigid members' tensions in the
+# damping's free accelerations, 2.09 to 2.22). Its error is then the linearised
+# constraint's, (h v_perp)^2 / 2 L a substep.
+RIGID_ERROR_BIAS = 0.0
 # The damping's elongation acceleration comes from the last substep's measured kick unless
 # that kick differs from the free forces' acceleration by more than IMPACT_RATIO times it
 # plus IMPACT_FLOOR (m/s^2): then it was an impact at a length limit, not a force.
@@ -82,6 +89,11 @@ class TrussTables:
     guide_of: dict[int, tuple[float, float]]  # the same, by node
     damped: bool  # any member damping
     couplings: tuple[tuple[int, int, float], ...]  # (i, j, W_ij / (n_i . n_j)) of members sharing a free node
+    # the same (r, i, weight) of a rigid member r and an APAM i, and (r, s) of two rigid members
+    # (of one: its ends' inverse masses summed): the rigid members' tensions in the damping's
+    # free accelerations (substep_kernels._rigid_tensions)
+    rigid_couplings: tuple[tuple[int, int, float], ...]
+    rigid_weights: np.ndarray  # (r, r)
     member_table: tuple[tuple, ...]  # per APAM (a, b, model, damping, sqrt(damping), W_ii)
     limit_table: tuple[tuple[int, int, float, float], ...]  # per APAM (a, b, low, high) widened by the slack
     projected: tuple[tuple[int, int, float, float, float], ...]  # (a, b, low, high, precision): APAMs, rigid
@@ -131,6 +143,12 @@ def truss_tables(scene: Scene, taut_margin: float = TAUT_MARGIN,
             weight = sum(ends[i][q] * ends[j][q] * w[q] for q in ends[i] if q in ends[j])
             if weight != 0.0:
                 couplings.append((i, j, weight))
+    rigid_ends: list[dict[int, float]] = [{a: -1.0, b: 1.0} for a, b in rigid.tolist()]
+    rigid_couplings = tuple((r, i, weight) for r in range(len(rigid_ends)) for i in range(len(ends))
+                            for weight in [sum(rigid_ends[r][q] * ends[i][q] * w[q]
+                                               for q in rigid_ends[r] if q in ends[i])] if weight != 0.0)
+    rigid_weights = np.array([[sum(e[q] * f[q] * w[q] for q in e if q in f) for f in rigid_ends]
+                              for e in rigid_ends], dtype=float).reshape(len(rigid_ends), len(rigid_ends))
     member_table = tuple((a, b, model, c, math.sqrt(c), w[a] + w[b])
                          for (a, b), model, c in zip(member_nodes, member_models, damping.tolist(), strict=True))
     # the projection's: per APAM its limits widened by the slack that triggers it, and per
@@ -164,7 +182,8 @@ def truss_tables(scene: Scene, taut_margin: float = TAUT_MARGIN,
         member_models=member_models, min_lengths=min_lengths, max_lengths=max_lengths, damping=damping,
         masses=masses, inverse_masses=inverse_masses, inverse_mass_list=tuple(w), guides=guides,
         guide_of={i: (float(d[0]), float(d[1])) for i, d in guides}, damped=bool(np.any(damping > 0)),
-        couplings=tuple(couplings), member_table=member_table, limit_table=limit_table, projected=projected,
+        couplings=tuple(couplings), rigid_couplings=rigid_couplings, rigid_weights=rigid_weights,
+        member_table=member_table, limit_table=limit_table, projected=projected,
         ground_scale=ground_scale, ground_table=ground_table, ground_projected=ground_projected)
 
 
@@ -190,6 +209,9 @@ class KernelTables:
     ground_precision: np.ndarray
     rigid_a: np.ndarray  # (rigid,) end nodes of every rigid member
     rigid_b: np.ndarray
+    # _rigid_tensions' tables: rigid_a, rigid_b, the couplings' rigid members, APAMs and
+    # weights (TrussTables.rigid_couplings), the rigid members' weights (r, r)
+    rigid_tensions: tuple[np.ndarray, ...]
     guide_nodes: np.ndarray  # (guides,) in TrussTables.guides' order
     guide_directions: np.ndarray  # (guides, 2) their unit directions
     weights: np.ndarray  # (F, 2) every free node's weight (N)
@@ -218,6 +240,7 @@ def kernel_tables(tables: TrussTables) -> KernelTables:
     for node, direction in world.guide_of.items():
         guides[node], guided[node] = direction, True
     ground = np.array(world.ground_projected, dtype=float).reshape(-1, 3)
+    rigid_a, rigid_b = world.rigid[:, 0].astype(np.int64), world.rigid[:, 1].astype(np.int64)
     return KernelTables(
         member_a=world.members[:, 0].astype(np.int64), member_b=world.members[:, 1].astype(np.int64),
         member_group=member_group, model_scalars=np.array(scalars, dtype=float),
@@ -226,8 +249,10 @@ def kernel_tables(tables: TrussTables) -> KernelTables:
         limit_a=limits[:, 0].copy(), limit_b=limits[:, 1].copy(), limit_low=bounds[:, 0].copy(),
         limit_high=bounds[:, 1].copy(), limit_precision=bounds[:, 2].copy(), guides=guides, guided=guided,
         ground_nodes=ground[:, 0].astype(np.int64), ground_heights=ground[:, 1].copy(),
-        ground_precision=ground[:, 2].copy(), rigid_a=world.rigid[:, 0].astype(np.int64),
-        rigid_b=world.rigid[:, 1].astype(np.int64),
+        ground_precision=ground[:, 2].copy(), rigid_a=rigid_a, rigid_b=rigid_b,
+        rigid_tensions=(rigid_a, rigid_b, *(np.array([p[column] for p in world.rigid_couplings], dtype=kind)
+                                            for column, kind in ((0, np.int64), (1, np.int64), (2, float))),
+                        world.rigid_weights),
         guide_nodes=np.array([node for node, _ in world.guides], dtype=np.int64),
         guide_directions=np.array([direction for _, direction in world.guides], dtype=float).reshape(-1, 2),
         weights=world.gravity_forces()[np.asarray(world.free, dtype=int)], has_ground=world.scene.ground is not None,

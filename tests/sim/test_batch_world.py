@@ -210,3 +210,75 @@ def test_batched_world_answers_about_its_state_as_independent_computations(scene
         assert mine == expected if np.isinf(expected) else abs(mine - expected) <= 1e-9 * abs(expected)
     world.pressures = env.pneumatics.lower.copy()
     assert np.array_equal(world.batch.pressures[0], env.pneumatics.lower)
+
+
+@pytest.mark.parametrize("rigid", [1, 2])
+def test_rigid_tensions_hold_the_rigid_members_at_their_lengths(rigid):
+    """``substep_kernels._rigid_tensions`` against node accelerations summed by hand: the
+    tower's members at random tensions, its nodes moving and pulled by random external
+    accelerations; with the rigid members' tensions the kernel returns, each rigid
+    member's length has zero second derivative (``u . (a_b - a_a) + |v_perp|^2 / L``, to
+    1e-9 of the largest acceleration), and the members' elongation accelerations the kernel
+    leaves are those of the summed node accelerations. A tension without its centripetal
+    part (|v_perp|^2 / L, 0.02 m/s^2 here against accelerations up to 40) fails both. With
+    two rigid members (the tower's lower diagonal made rigid too) their tensions are one
+    linear system."""
+    import dataclasses
+
+    from apam_gym.scene import RigidMember
+    from apam_gym.sim.substep_kernels import _rigid_tensions
+    from apam_gym.sim.truss import truss_tables
+
+    scene = ApamEnv("tower").scene
+    if rigid == 2:
+        diagonal = scene.apams[2]
+        scene = dataclasses.replace(scene, apams=scene.apams[:2] + scene.apams[3:],
+                                    rigid_members=(*scene.rigid_members, RigidMember(diagonal.nodes)))
+    tables = truss_tables(scene)
+    assert len(tables.rigid) == rigid
+    rng = np.random.default_rng(3)
+    members = tables.members
+    X = np.array([node.position for node in tables.scene.nodes]) + rng.normal(0, 0.005, (len(tables.masses), 2))
+    fixed = tables.inverse_masses == 0
+    X[fixed] = [node.position for node, f in zip(tables.scene.nodes, fixed, strict=True) if f]
+    V = np.where(fixed[:, None], 0.0, rng.normal(0, 0.3, X.shape))
+    external = np.where(fixed[:, None], 0.0, rng.normal(0, 10.0, X.shape))
+    T = rng.normal(0, 2.0, len(members))
+    d = X[members[:, 1]] - X[members[:, 0]]
+    u = d / np.linalg.norm(d, axis=1)[:, None]
+    w = tables.inverse_masses
+    free = [sum(e * (external[q] @ u[i]) for q, e in ((members[i, 1], 1), (members[i, 0], -1)))
+            for i in range(len(members))]  # the members' elongation accelerations from external alone
+    accelerations = np.array(free, dtype=float)
+    for i in range(len(members)):  # and from the members' tensions
+        for j in range(len(members)):
+            for q, e in ((members[i, 1], 1), (members[i, 0], -1)):
+                for q2, e2 in ((members[j, 1], 1), (members[j, 0], -1)):
+                    if q == q2:
+                        accelerations[i] -= e * e2 * w[q] * (u[i] @ u[j]) * T[j]
+    pairs = np.array(tables.rigid_couplings, dtype=float).reshape(-1, 3)
+    work = np.zeros((4 + rigid, rigid))
+    _rigid_tensions(X, V, external, T, tables.rigid[:, 0].astype(np.int64), tables.rigid[:, 1].astype(np.int64),
+                    u[:, 0].copy(), u[:, 1].copy(), pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64),
+                    pairs[:, 2].copy(), tables.rigid_weights, work, accelerations)
+    # the node accelerations by hand: external, every member's tension and the rigid
+    # members', the kernel's (work[3])
+    node_force = np.zeros_like(X)
+    for i, (p, q) in enumerate(members):
+        node_force[p] += T[i] * u[i]
+        node_force[q] -= T[i] * u[i]
+    directions = []
+    for s, (a, b) in enumerate(tables.rigid.tolist()):
+        direction = (X[b] - X[a]) / np.linalg.norm(X[b] - X[a])
+        directions.append(direction)
+        node_force[a] += work[3, s] * direction
+        node_force[b] -= work[3, s] * direction
+    A = external + w[:, None] * node_force
+    for (a, b), direction in zip(tables.rigid.tolist(), directions, strict=True):
+        relative = V[b] - V[a]
+        across = relative - (relative @ direction) * direction
+        centripetal = across @ across / np.linalg.norm(X[b] - X[a])
+        second = direction @ (A[b] - A[a]) + centripetal
+        assert abs(second) < 1e-9 * np.abs(A).max(), (second, centripetal)
+    expected = np.array([u[i] @ (A[q] - A[p]) for i, (p, q) in enumerate(members)])
+    np.testing.assert_allclose(accelerations, expected, rtol=1e-10, atol=1e-10 * np.abs(A).max())

@@ -66,7 +66,7 @@ def test_reference_conserves_energy_without_damping():
     assert np.max(np.abs(energy - energy[0])) < 1e-7 * swing
 
 
-@pytest.mark.parametrize("scene_name", ["single", "triangle", "tripod"])
+@pytest.mark.parametrize("scene_name", ["single", "triangle", "tripod", "tower"])
 def test_simulator_is_second_order_on_a_smooth_trajectory(scene_name):
     """Pressure changes away from the limits, damping on (``bench.convergence_rows``): the
     pymunk simulator's largest apex error against the reference falls 4x per doubling of
@@ -75,8 +75,11 @@ def test_simulator_is_second_order_on_a_smooth_trajectory(scene_name):
     applies, made the scheme first order (2.9e-4 m at 10 substeps, halving per doubling);
     so does a force evaluated at the wrong time. Where members meet their length limits
     the contact instants move with the substep and the error is not a clean power of it
-    (the accuracy bench's tables); the tower's rigid chord, a pymunk joint outside the
-    exact damping, leaves it near first order too (``python -m apam_gym.reports.bench convergence``)."""
+    (the accuracy bench's tables). The tower's rigid chord (orders 2.22, 2.18, 2.09 to
+    1.5e-6 m at 80) was first order (orders 1.02 to 1.10, 3.7e-5 m at 80) while its pin
+    joint kept a length error that decayed at pymunk's bias rate (``RIGID_ERROR_BIAS``),
+    and again, at orders 1.0 to 1.5, while the damping's free accelerations left out the
+    chord's tension (``substep_kernels._rigid_tensions``)."""
     rows = convergence_rows(scene_name)
     assert all(row.failure is None for row in rows)
     orders = [row.order for row in rows[1:]]
@@ -96,15 +99,21 @@ def test_scripted_trajectory_visits_the_extremes():
 
 # Adaptive RMS apex error on the bench's trajectory (python -m apam_gym.reports.bench accuracy),
 # measured with its ground contacts: single 0.0115, triangle 0.0084, tripod 0.0079, tower
-# 0.045 mm (the README's tables; with the Gershgorin frequency bound, at about 5 % more
-# substeps: 0.0054, 0.0032, 0.0030, 0.10). The project's bound is 1 % of the RMS
+# 0.160 mm (docs/benchmarks/accuracy.md; with the Gershgorin frequency bound, at about 5 %
+# more substeps: 0.0054, 0.0032, 0.0030, 0.10). The project's bound is 1 % of the RMS
 # displacement and 0.5 mm; each scene is also held to 3x its measured error, so a
-# regression by an order of magnitude fails long before the bound.
-ADAPTIVE_ERROR_BOUND_MM = {"single": 0.035, "triangle": 0.025, "tripod": 0.024, "tower": 0.14}
+# regression by an order of magnitude fails long before the bound. The tower's error is
+# its rocking on its taut limits (hundreds of impacts) and moves by up to 4x with any
+# change of the integrator that leaves its order alone: its second-order rigid chord
+# (RIGID_ERROR_BIAS, the chord's tension in the damping) took it from 0.045 to 0.160 mm
+# (0.135 and 0.175 with each of its two parts alone) where the smooth trajectory's error
+# fell 25x (tests' test_simulator_is_second_order_on_a_smooth_trajectory); it is held to
+# the project's bound.
+ADAPTIVE_ERROR_BOUND_MM = {"single": 0.035, "triangle": 0.025, "tripod": 0.024, "tower": 0.5}
 # The vector env's world at its default (one substep length per scene, BatchWorld) on the
-# same trajectory: single 0.019, triangle 0.028, tripod 0.020, tower 0.099 mm; held to 3x,
-# and to the project's bound.
-VECTOR_ERROR_BOUND_MM = {"single": 0.057, "triangle": 0.084, "tripod": 0.06, "tower": 0.3}
+# same trajectory: single 0.019, triangle 0.028, tripod 0.020, tower 0.147 mm (0.104 with
+# the first-order chord); held to 3x, and to the project's bound.
+VECTOR_ERROR_BOUND_MM = {"single": 0.057, "triangle": 0.084, "tripod": 0.06, "tower": 0.44}
 
 
 @pytest.mark.parametrize("scene_name", sorted(ADAPTIVE_ERROR_BOUND_MM))
@@ -121,7 +130,7 @@ def test_adaptive_mode_and_the_vector_env_meet_the_accuracy_target(scene_name):
     assert vector.rms_error <= 0.5e-3
     assert vector.rms_error <= VECTOR_ERROR_BOUND_MM[scene_name] * 1e-3
     # the vector env at fractions of its count: rows of their own; the tower's count is
-    # set by its accuracy, which half of it does not keep (2.3 mm measured, against the
+    # set by its accuracy, which half of it does not keep (2.5 mm measured, against the
     # bound of 0.5 mm)
     fewer = [row for row in rows if row.setting.startswith("vector env at ")]
     counts = [round(fraction * vector.substeps_per_step) for fraction in VECTOR_FRACTIONS]
