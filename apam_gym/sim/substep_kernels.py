@@ -145,8 +145,9 @@ def member_forces(records, pressures, load, external, h, previous_h, has_previou
     forces left zero. Per member: the model tension at ``pressures`` (N, n, 2), plus, where the scene
     is damped, the exactly integrated damping tension over the substep ``h`` (its
     elongation acceleration measured from the last substep's kick, ``previous_*``, unless
-    the kick departs from the free one by more than ``impact_ratio`` times it plus
-    ``impact_floor``, or the truss is ``fresh``); ``S = h c^1/2 W c^1/2`` enters
+    the kick departs from the free one, the rigid members' tensions in it
+    (``_rigid_tensions``), by more than ``impact_ratio`` times it plus ``impact_floor``, or
+    the truss is ``fresh``); ``S = h c^1/2 W c^1/2`` enters
     elementwise without member pairs, by its series to S^2 where every row sum is at most
     ``series_norm``, else by its eigen-decomposition. Writes every free node's force
     (tensions, the apex ``load``; zero on a frozen truss) into ``forces`` (bodies, 2),
