@@ -218,7 +218,7 @@ class BatchWorld:
             self.origins, self.free, c.member_a, c.member_b, c.member_group, c.model_scalars, c.model_values,
             c.model_tangents, self._apex_free, self._low_slack, self._high_slack, self._ground_slack,
             c.has_ground, self._damped, self._damping, self._root_damping, self._w_diagonal, self._pair_i,
-            self._pair_j, self._pair_weight, *c.rigid_tensions, np.zeros((4 + len(c.rigid_a), len(c.rigid_a))),
+            self._pair_j, self._pair_weight, *c.rigid_tension_tables, np.zeros((4 + len(c.rigid_a), len(c.rigid_a))),
             IMPACT_RATIO, IMPACT_FLOOR, SERIES_NORM, c.limit_a, c.limit_b, c.limit_low, c.limit_high,
             c.limit_precision, t.inverse_masses, c.guides, c.guided, c.ground_nodes, c.ground_heights,
             c.ground_precision, PROJECTION_ITERATIONS, self._fresh, self._frozen, self._previous_velocities,

@@ -137,18 +137,17 @@ def truss_tables(scene: Scene, taut_margin: float = TAUT_MARGIN,
     # the exact damping's constants: per member pair sharing a free node W_ij / (n_i . n_j)
     # (the shared nodes' inverse masses, signed + when the node is the same end of both)
     ends: list[dict[int, float]] = [{a: -1.0, b: 1.0} for a, b in member_nodes]
-    couplings = []
-    for i in range(len(ends)):
-        for j in range(i + 1, len(ends)):
-            weight = sum(ends[i][q] * ends[j][q] * w[q] for q in ends[i] if q in ends[j])
-            if weight != 0.0:
-                couplings.append((i, j, weight))
     rigid_ends: list[dict[int, float]] = [{a: -1.0, b: 1.0} for a, b in rigid.tolist()]
+
+    def shared(e: dict[int, float], f: dict[int, float]) -> float:
+        return sum(e[q] * f[q] * w[q] for q in e if q in f)
+
+    couplings = [(i, j, weight) for i in range(len(ends)) for j in range(i + 1, len(ends))
+                 for weight in [shared(ends[i], ends[j])] if weight != 0.0]
     rigid_couplings = tuple((r, i, weight) for r in range(len(rigid_ends)) for i in range(len(ends))
-                            for weight in [sum(rigid_ends[r][q] * ends[i][q] * w[q]
-                                               for q in rigid_ends[r] if q in ends[i])] if weight != 0.0)
-    rigid_weights = np.array([[sum(e[q] * f[q] * w[q] for q in e if q in f) for f in rigid_ends]
-                              for e in rigid_ends], dtype=float).reshape(len(rigid_ends), len(rigid_ends))
+                            for weight in [shared(rigid_ends[r], ends[i])] if weight != 0.0)
+    rigid_weights = np.array([[shared(e, f) for f in rigid_ends] for e in rigid_ends],
+                             dtype=float).reshape(len(rigid_ends), len(rigid_ends))
     member_table = tuple((a, b, model, c, math.sqrt(c), w[a] + w[b])
                          for (a, b), model, c in zip(member_nodes, member_models, damping.tolist(), strict=True))
     # the projection's: per APAM its limits widened by the slack that triggers it, and per
@@ -209,14 +208,21 @@ class KernelTables:
     ground_precision: np.ndarray
     rigid_a: np.ndarray  # (rigid,) end nodes of every rigid member
     rigid_b: np.ndarray
-    # _rigid_tensions' tables: rigid_a, rigid_b, the couplings' rigid members, APAMs and
-    # weights (TrussTables.rigid_couplings), the rigid members' weights (r, r)
-    rigid_tensions: tuple[np.ndarray, ...]
+    rigid_pair_r: np.ndarray  # (couplings,) TrussTables.rigid_couplings' rigid members,
+    rigid_pair_i: np.ndarray  # APAMs
+    rigid_pair_weight: np.ndarray  # and weights
+    rigid_weights: np.ndarray  # (rigid, rigid) TrussTables.rigid_weights
     guide_nodes: np.ndarray  # (guides,) in TrussTables.guides' order
     guide_directions: np.ndarray  # (guides, 2) their unit directions
     weights: np.ndarray  # (F, 2) every free node's weight (N)
     has_ground: bool
     ground_height: float  # (m; 0 without a ground)
+
+    @property
+    def rigid_tension_tables(self) -> tuple[np.ndarray, ...]:
+        """The tables ``substep_kernels._rigid_tensions`` reads, in ``ForceArguments``' order."""
+        return (self.rigid_a, self.rigid_b, self.rigid_pair_r, self.rigid_pair_i, self.rigid_pair_weight,
+                self.rigid_weights)
 
 
 def kernel_tables(tables: TrussTables) -> KernelTables:
@@ -240,7 +246,7 @@ def kernel_tables(tables: TrussTables) -> KernelTables:
     for node, direction in world.guide_of.items():
         guides[node], guided[node] = direction, True
     ground = np.array(world.ground_projected, dtype=float).reshape(-1, 3)
-    rigid_a, rigid_b = world.rigid[:, 0].astype(np.int64), world.rigid[:, 1].astype(np.int64)
+    pairs = np.array(world.rigid_couplings, dtype=float).reshape(-1, 3)
     return KernelTables(
         member_a=world.members[:, 0].astype(np.int64), member_b=world.members[:, 1].astype(np.int64),
         member_group=member_group, model_scalars=np.array(scalars, dtype=float),
@@ -249,10 +255,10 @@ def kernel_tables(tables: TrussTables) -> KernelTables:
         limit_a=limits[:, 0].copy(), limit_b=limits[:, 1].copy(), limit_low=bounds[:, 0].copy(),
         limit_high=bounds[:, 1].copy(), limit_precision=bounds[:, 2].copy(), guides=guides, guided=guided,
         ground_nodes=ground[:, 0].astype(np.int64), ground_heights=ground[:, 1].copy(),
-        ground_precision=ground[:, 2].copy(), rigid_a=rigid_a, rigid_b=rigid_b,
-        rigid_tensions=(rigid_a, rigid_b, *(np.array([p[column] for p in world.rigid_couplings], dtype=kind)
-                                            for column, kind in ((0, np.int64), (1, np.int64), (2, float))),
-                        world.rigid_weights),
+        ground_precision=ground[:, 2].copy(), rigid_a=world.rigid[:, 0].astype(np.int64),
+        rigid_b=world.rigid[:, 1].astype(np.int64), rigid_pair_r=pairs[:, 0].astype(np.int64),
+        rigid_pair_i=pairs[:, 1].astype(np.int64), rigid_pair_weight=pairs[:, 2].copy(),
+        rigid_weights=world.rigid_weights,
         guide_nodes=np.array([node for node, _ in world.guides], dtype=np.int64),
         guide_directions=np.array([direction for _, direction in world.guides], dtype=float).reshape(-1, 2),
         weights=world.gravity_forces()[np.asarray(world.free, dtype=int)], has_ground=world.scene.ground is not None,

@@ -227,7 +227,7 @@ def test_rigid_tensions_hold_the_rigid_members_at_their_lengths(rigid):
 
     from apam_gym.scene import RigidMember
     from apam_gym.sim.substep_kernels import _rigid_tensions
-    from apam_gym.sim.truss import truss_tables
+    from apam_gym.sim.truss import kernel_tables, truss_tables
 
     scene = ApamEnv("tower").scene
     if rigid == 2:
@@ -256,11 +256,10 @@ def test_rigid_tensions_hold_the_rigid_members_at_their_lengths(rigid):
                 for q2, e2 in ((members[j, 1], 1), (members[j, 0], -1)):
                     if q == q2:
                         accelerations[i] -= e * e2 * w[q] * (u[i] @ u[j]) * T[j]
-    pairs = np.array(tables.rigid_couplings, dtype=float).reshape(-1, 3)
+    c = kernel_tables(tables)
     work = np.zeros((4 + rigid, rigid))
-    _rigid_tensions(X, V, external, T, tables.rigid[:, 0].astype(np.int64), tables.rigid[:, 1].astype(np.int64),
-                    u[:, 0].copy(), u[:, 1].copy(), pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64),
-                    pairs[:, 2].copy(), tables.rigid_weights, work, accelerations)
+    _rigid_tensions(X, V, external, T, c.rigid_a, c.rigid_b, u[:, 0].copy(), u[:, 1].copy(), c.rigid_pair_r,
+                    c.rigid_pair_i, c.rigid_pair_weight, c.rigid_weights, work, accelerations)
     # the node accelerations by hand: external, every member's tension and the rigid
     # members', the kernel's (work[3])
     node_force = np.zeros_like(X)
