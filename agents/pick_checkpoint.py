@@ -17,6 +17,8 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
+import torch
+
 import apam_gym  # noqa: F401  (registers the ids)
 from agents.ppo import CHECKPOINT_PREFIX, PPOPolicy, checkpoint_statistics
 from apam_gym.evaluate import evaluate
@@ -63,6 +65,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--first-seed", type=int, default=0)
     args = parser.parse_args(argv)
+    # one torch thread: a policy's forward on one observation gains nothing from more, and two
+    # picks side by side on two cores oversubscribe them (a recurrent model's took over 10x longer)
+    torch.set_num_threads(1)
     seeds = range(args.first_seed, args.first_seed + args.episodes)
     print(f"| checkpoint (steps) | {' | '.join(CONDITIONS)} | worst |\n|---|{'---:|' * (len(CONDITIONS) + 1)}")
     for name, rates in checkpoint_rows(args.run, args.env, seeds, first=args.first):

@@ -29,7 +29,9 @@ episodes; docs/controllers.md has the results, CHANGELOG.md the history):
 - a training stiffness weight of 3 (the config's ``env_kwargs``; evaluation keeps the
   task's 0.5). Under the task's weight the policy holds the truss too stiff, the cheap
   way to resist the loads.
-Training uses one torch thread: a fixed float order makes a seed's model repeatable.
+Training uses one torch thread: a fixed float order makes a seed's model repeatable. A
+config whose ``policy`` is ``MlpLstmPolicy`` trains sb3-contrib's RecurrentPPO instead
+(configs/ppo/robust_lstm.yml).
 
 ``PPOPolicy(directory)`` loads a trained model with its normalisation statistics as a
 policy for ``apam_gym.evaluate`` (with its command layer, when ``training.json`` names
@@ -65,6 +67,8 @@ __all__ = ["CONFIG", "PPOPolicy", "config_callbacks", "load_hyperparameters", "m
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "ppo" / "apam_gym.yml"
 MODELS = Path(__file__).resolve().parent / "models"
 CHECKPOINT_PREFIX = "ppo"
+# a config's recurrent policy (sb3-contrib's RecurrentPPO) by its policy name
+RECURRENT_POLICIES = {"MlpLstmPolicy"}
 # keys of the zoo's layout that are not PPO's own arguments
 ZOO_KEYS = {"n_envs", "n_timesteps", "policy", "normalize", "env_kwargs", "callback", "vec_env_wrapper"}
 
@@ -132,6 +136,20 @@ def wrap_vec_env(venv: VecEnv, wrappers: Any) -> VecEnv:
     return venv
 
 
+def algorithm_class(name: str) -> type:
+    """SB3's ``PPO``, or sb3-contrib's ``RecurrentPPO`` (``name`` ``"RecurrentPPO"``: the
+    algorithm of a config whose policy is in ``RECURRENT_POLICIES``)."""
+    if name == "PPO":
+        return PPO
+    if name == "RecurrentPPO":
+        try:
+            from sb3_contrib import RecurrentPPO
+        except ImportError as error:
+            raise ImportError("a recurrent policy needs sb3-contrib: pip install 'apam_gym[train]'") from error
+        return RecurrentPPO
+    raise ValueError(f"algorithm must be 'PPO' or 'RecurrentPPO', got {name!r}")
+
+
 def checkpoint_statistics(checkpoint: Path) -> Path:
     """The normalisation statistics CheckpointCallback saved with ``checkpoint``
     (``ppo_<n>_steps.zip`` -> ``ppo_vecnormalize_<n>_steps.pkl``); a resumed model needs
@@ -181,13 +199,14 @@ def train(env_id: str, seed: int = 0, timesteps: int | None = None, out: Path | 
     eval_env = wrap_vec_env(VecMonitor(make_sb3_vec_env(env_id, num_envs=min(n_envs, 8))), wrappers)
     eval_env.seed(seed + 10_000)
     kwargs = {k: v for k, v in entry.items() if k not in ZOO_KEYS}
+    algorithm = "RecurrentPPO" if entry["policy"] in RECURRENT_POLICIES else "PPO"
     if resume is not None:
         stats = checkpoint_statistics(Path(resume))
         train_env = VecNormalize.load(str(stats), train_env)
-        model = PPO.load(str(resume), env=train_env, device="cpu")
+        model = algorithm_class(algorithm).load(str(resume), env=train_env, device="cpu")
     else:
         train_env = VecNormalize(train_env, gamma=kwargs.get("gamma", 0.99), **normalize)
-        model = PPO(entry["policy"], train_env, seed=seed, device="cpu", verbose=verbose,
+        model = algorithm_class(algorithm)(entry["policy"], train_env, seed=seed, device="cpu", verbose=verbose,
                     tensorboard_log=tensorboard, **kwargs)
     eval_env = VecNormalize(eval_env, training=False, norm_reward=False)
     callbacks = [
@@ -206,7 +225,8 @@ def train(env_id: str, seed: int = 0, timesteps: int | None = None, out: Path | 
     facts = {
         "command": "python -m agents.ppo " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("ppo.py")
         else f"agents.ppo.train({env_id!r}, seed={seed}, timesteps={timesteps})",
-        "env_id": env_id, "seed": seed, "timesteps": timesteps, "n_envs": n_envs, "torch_threads": threads,
+        "env_id": env_id, "algorithm": algorithm, "seed": seed, "timesteps": timesteps, "n_envs": n_envs,
+        "torch_threads": threads,
         "vec_env_wrapper": wrappers,
         "wall_seconds": round(wall, 1), "steps_per_second": round(timesteps / wall, 1),
         "machine": f"{platform.machine()}, {platform.python_version()}",
@@ -226,17 +246,21 @@ class PPOPolicy:
     restarts it at each ``episode_start`` and returns it as the env's action. Callers
     must pass the returned state back in, as SB3's recurrent policies require; a
     directory without ``training.json`` has no layer. A layer with ``error_decay`` keeps
-    its error integral in the state too (a pair: the command, the integral)."""
+    its error integral in the state too (a pair: the command, the integral). A recurrent
+    model (RecurrentPPO: ``training.json``'s ``algorithm``) adds its LSTM state, restarted
+    at ``episode_start`` as the command is (the state is then the pair of the layer's state
+    and the LSTM's)."""
 
     def __init__(self, directory: str | Path) -> None:
         directory = Path(directory)
-        self.model = PPO.load(str(directory / "model.zip"), device="cpu")
         import pickle
 
         with open(directory / "vecnormalize.pkl", "rb") as stream:
             self.statistics = pickle.load(stream)  # a VecNormalize without its venv
         facts_file = directory / "training.json"
         facts = json.loads(facts_file.read_text()) if facts_file.exists() else {}
+        self.recurrent = facts.get("algorithm", "PPO") == "RecurrentPPO"
+        self.model = algorithm_class(facts.get("algorithm", "PPO")).load(str(directory / "model.zip"), device="cpu")
         self.layer: PressureRateCommand | None = None
         for cls, kwargs in _named_classes(facts.get("vec_env_wrapper"), "vec_env_wrapper"):
             if cls is not PressureRateVecEnv:
@@ -253,9 +277,12 @@ class PPOPolicy:
                                       deterministic=deterministic)
         batch = observation.reshape(-1, observation.shape[-1])
         integrating = self.layer.error_decay is not None
+        memory = None  # a recurrent policy's LSTM state
         if state is None:
             command, integral = np.repeat(self.layer.start[None], len(batch), axis=0), None
         else:
+            if self.recurrent:
+                state, memory = state
             command, integral = (np.array(state[0]), np.array(state[1])) if integrating else (np.array(state), None)
         started = np.full(len(batch), state is None)
         if episode_start is not None:
@@ -265,9 +292,12 @@ class PPOPolicy:
             integral = self.layer.integrate(None if integral is None else np.where(started[:, None], 0.0, integral),
                                             batch)
         layered = self.layer.observe(batch, command, integral)
-        action, _ = self.model.predict(self.statistics.normalize_obs(layered), deterministic=deterministic)
+        action, memory = self.model.predict(self.statistics.normalize_obs(layered), state=memory,
+                                            episode_start=started, deterministic=deterministic)
         command = self.layer.advance(command, action)
         state = (command, integral) if integrating else command
+        if self.recurrent:
+            state = (state, memory)
         return command.reshape(*observation.shape[:-1], -1).copy(), state
 
 

@@ -481,6 +481,46 @@ def test_ppo_policy_applies_the_models_command_layer(model):
     assert ends == 1
 
 
+def test_ppo_policy_carries_a_recurrent_models_memory(tmp_path):
+    """A recurrent model (configs/ppo/robust_lstm.yml: sb3-contrib's RecurrentPPO, trained
+    here for 2,048 steps) through ``PPOPolicy`` commands what the training stack applies
+    when the model's LSTM state is carried from step to step and restarted at
+    ``episode_start``, across an episode's end. Fails if PPOPolicy drops the memory: the
+    model's action without it differs (checked below on the same observations)."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.ppo import PPOPolicy, train, wrap_vec_env
+    from apam_gym.integrations.sb3 import make_sb3_vec_env
+
+    config = Path(__file__).resolve().parents[1] / "configs" / "ppo" / "robust_lstm.yml"
+    facts = train("apam_gym/Triangle-v0", seed=0, timesteps=2048, out=tmp_path, eval_freq=4096, config=config)
+    assert facts["algorithm"] == "RecurrentPPO"
+    policy = PPOPolicy(tmp_path)
+    assert policy.recurrent
+    layered = wrap_vec_env(make_sb3_vec_env(facts["env_id"], num_envs=1, max_episode_steps=4), facts["vec_env_wrapper"])
+    stack = VecNormalize.load(str(tmp_path / "vecnormalize.pkl"), layered)
+    stack.training, stack.norm_reward = False, False
+    stack.seed(5)
+    normalised = stack.reset()
+    inner = layered.venv.observation_space.shape[0]
+    state, memory, start, ends, forgetful = None, None, True, 0, 0
+    for _ in range(7):
+        starts = np.array([start])
+        action, memory = policy.model.predict(normalised, state=memory, episode_start=starts, deterministic=True)
+        if not start:  # the same observation without the memory: another action
+            alone, _ = policy.model.predict(normalised, state=None, episode_start=starts, deterministic=True)
+            forgetful += int(not np.allclose(alone, action, rtol=1e-6, atol=1e-6))
+        raw = stack.get_original_obs()[0, :inner]
+        command, state = policy.predict(raw, state=state, episode_start=starts)
+        stack.step_async(action)
+        applied = layered.commands[0].copy()
+        normalised, _, done, _ = stack.step_wait()
+        np.testing.assert_allclose(command, applied, rtol=1e-12, atol=1e-12)
+        start = bool(done[0])
+        ends += int(done[0])
+    assert ends == 1 and forgetful >= 4
+
+
 @pytest.mark.slow
 def test_bender_inverse_controller_holds_the_tip_in_95_percent_of_nominal_episodes():
     """The issue's figure for apam_gym/Bender-v0: the model-based inverse controller ends

@@ -207,7 +207,9 @@ class ApamVectorEnv(VectorEnv):
         restarting = np.flatnonzero(self._done) if next_step else np.zeros(0, dtype=int)
         self._update_loads()
         commands = self._delay.push(commands)
-        substeps, reasons = self.world.step(commands, self._loads, self.pneumatics)
+        # (shards on threads take the apex statics with the step: BatchShards.step)
+        measuring = {"directions": self._directions} if isinstance(self.world, BatchShards) else {}
+        substeps, reasons = self.world.step(commands, self._loads, self.pneumatics, **measuring)
         failed = (np.zeros(self.num_envs, dtype=bool) if reasons.count(None) == self.num_envs
                   else np.array([reason is not None for reason in reasons], dtype=bool))
         if failed.any():  # their state is their step's start, as the single env restores it

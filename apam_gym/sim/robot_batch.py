@@ -100,6 +100,7 @@ class RobotBatch(BatchShards):
 
     def set_robots(self, trusses: np.ndarray, draws: list[RobotDraw]) -> None:
         """Give trusses ``trusses`` the robots ``draws`` (new one-truss batches)."""
+        self._measured = None  # (their statics are their new robots')
         for k, draw in zip(np.asarray(trusses, dtype=int).tolist(), draws, strict=True):
             if draw != self.draws[k] or draw != NOMINAL:
                 self.worlds[k] = self._world(self.tables, draw)

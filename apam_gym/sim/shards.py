@@ -9,7 +9,9 @@ eighth of it); pymunk's spaces are independent and the loop calls chipmunk's ste
 so one thread per shard steps the shards side by side. The small compiled calls around
 them keep the GIL: released and taken again around every one, the threads would queue
 for it at every call. The shards of a step are run by the calling thread (the first
-group) and a pool's threads (the others), then joined.
+group) and a pool's threads (the others), then joined. A step hands its shards over once:
+each thread also takes its shard's apex statics after the step (``step``'s
+``directions``), since every hand-over costs a pool round trip and a thread's wake-up.
 
 Independence: no truss of a batch acts on another (separate bodies and joints, no shapes;
 the joints' shared static body has infinite mass), and every batch of a scene takes the
@@ -108,6 +110,9 @@ class BatchShards:
         self.num_threads = num_threads
         self._set_slices()
         self.load = np.zeros((N, 2))
+        # the apex stiffnesses step took with it (directions, loads, stiffnesses), None
+        # once a state moves (apex_stiffness)
+        self._measured: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._pool: ThreadPoolExecutor | None = None
         self._pool_pid = os.getpid()
         self._gather()
@@ -185,6 +190,7 @@ class BatchShards:
                   pressures: np.ndarray) -> None:
         """``BatchWorld.set_state`` of trusses ``trusses`` (indices), each in its shard."""
         trusses = np.asarray(trusses, dtype=int).reshape(-1)
+        self._measured = None
         shards = self._shard_of[trusses]
         for j in np.unique(shards).tolist():
             rows = np.flatnonzero(shards == j)
@@ -196,19 +202,30 @@ class BatchShards:
         """The pneumatics shard ``shard`` steps with (a ``RobotBatch``'s: its robot's)."""
         return pneumatics
 
-    def step(self, command: np.ndarray, load: np.ndarray, pneumatics: Pneumatics) -> tuple[int, list[str | None]]:
+    def step(self, command: np.ndarray, load: np.ndarray, pneumatics: Pneumatics,
+             directions: np.ndarray | None = None) -> tuple[int, list[str | None]]:
         """``BatchWorld.step`` of every shard toward its rows of ``command`` (N, n, 2) Pa
         under its rows of ``load`` (N, 2) N (each shard's batch clips its rows to its
-        pneumatics' limits); the substeps taken and every truss's reason (or None)."""
-        self.load = np.array(load, dtype=float).reshape(self.num_trusses, 2)
+        pneumatics' limits); the substeps taken and every truss's reason (or None).
 
-        def work(j: int) -> tuple[int, list[str | None]]:
-            rows = self._slices[j]
-            return self.worlds[j].step(command[rows], self.load[rows], self._pneumatics(j, pneumatics))
+        With ``directions`` (N, 2), each shard's thread also takes its trusses' apex
+        stiffness along them after its step, which ``apex_stiffness`` then returns while
+        the state, the loads and the directions are the step's: one hand-over to the
+        threads per env step instead of two."""
+        self.load = np.array(load, dtype=float).reshape(self.num_trusses, 2)
+        self._measured = None
+
+        def work(j: int) -> tuple[int, list[str | None], np.ndarray | None]:
+            rows, world = self._slices[j], self.worlds[j]
+            substeps, reasons = world.step(command[rows], self.load[rows], self._pneumatics(j, pneumatics))
+            return substeps, reasons, None if directions is None else world.apex_stiffness(directions[rows])
 
         results = self._run(work)
         self._gather()
-        return results[0][0], [reason for _, reasons in results for reason in reasons]
+        if directions is not None:
+            self._measured = (np.array(directions, dtype=float), self.load.copy(),
+                              np.concatenate([stiffness for _, _, stiffness in results]))
+        return results[0][0], [reason for _, reasons, _ in results for reason in reasons]
 
     @property
     def step_start(self) -> tuple[np.ndarray, np.ndarray]:
@@ -235,7 +252,14 @@ class BatchShards:
         return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
     def apex_stiffness(self, directions: np.ndarray) -> np.ndarray:
-        """(N,) every truss's apex stiffness (N/m) along its direction, under its ``load``."""
+        """(N,) every truss's apex stiffness (N/m) along its direction, under its ``load``:
+        the one ``step`` took with its ``directions`` where nothing has moved since (no
+        ``set_state``, the same loads and directions; a truss's stiffness is a function of
+        its own state, so it is the same bits), else taken again."""
+        measured = self._measured
+        if measured is not None and np.array_equal(measured[0], directions) and np.array_equal(measured[1], self.load):
+            return measured[2].copy()
+
         def work(j: int) -> np.ndarray:
             rows, world = self._slices[j], self.worlds[j]
             world.load = self.load[rows].copy()

@@ -45,12 +45,15 @@ def _same_bits(a: list[np.ndarray], b: list[np.ndarray]) -> bool:
     ("apam_gym/Single-v0", {"autoreset_mode": "SameStep"}),  # a guide; resets within the ending step
     ("apam_gym/Tower-v0", {}),  # the rigid chord, five APAMs
     ("apam_gym/Triangle-v0", {"randomization": {"geometry": (0.8, 1.2), "apex_mass": (0.8, 1.2)}}),  # drawn robots
+    # a reset keeps the loads and directions of the step: its apex statics are taken anew
+    ("apam_gym/Triangle-v0", {"load": "constant", "load_force": (0.5, -2.0)}),
 ])
 def test_trajectories_do_not_depend_on_the_threads(env_id, kwargs):
     """The same seed and actions give the same observations, rewards, ends and info at 1,
     2 and 3 threads. Fails if a shard's trusses sit elsewhere in their space than in one
     batch (a rounding-level drift, seen at 1e-13 after one step), if the shards' rows are
-    gathered out of order, or if a thread reads another's loads."""
+    gathered out of order, if a thread reads another's loads, or if the apex statics a
+    threaded step takes are kept past a reset (the constant load's case)."""
     steps = 60 if "Tower" in env_id else STEPS
     one = _trajectory(env_id, 1, steps, **kwargs)
     for threads in (2, 3):
