@@ -259,8 +259,9 @@ class PPOPolicy:
             self.statistics = pickle.load(stream)  # a VecNormalize without its venv
         facts_file = directory / "training.json"
         facts = json.loads(facts_file.read_text()) if facts_file.exists() else {}
-        self.recurrent = facts.get("algorithm", "PPO") == "RecurrentPPO"
-        self.model = algorithm_class(facts.get("algorithm", "PPO")).load(str(directory / "model.zip"), device="cpu")
+        algorithm = facts.get("algorithm", "PPO")  # (runs before it was recorded: PPO)
+        self.recurrent = algorithm == "RecurrentPPO"
+        self.model = algorithm_class(algorithm).load(str(directory / "model.zip"), device="cpu")
         self.layer: PressureRateCommand | None = None
         for cls, kwargs in _named_classes(facts.get("vec_env_wrapper"), "vec_env_wrapper"):
             if cls is not PressureRateVecEnv:

@@ -438,6 +438,56 @@ def test_shipped_ppo_models_beat_the_zero_action(directory):
     assert sum(record.success for record in ppo.records) >= 3
 
 
+def _leaves(state) -> list[np.ndarray]:
+    """Copies of the arrays of a policy state (nested tuples of arrays, or None)."""
+    if state is None:
+        return []
+    if isinstance(state, tuple):
+        return [leaf for part in state for leaf in _leaves(part)]
+    return [np.array(state)]
+
+
+def _replay_through_training_stack(directory: Path, facts: dict) -> int:
+    """Seven steps of ``PPOPolicy(directory)`` beside the training stack it was trained in
+    (VecNormalize over the command layer, the model's own action; a recurrent model's LSTM
+    state carried and restarted at each episode start), across the end of a 4-step
+    episode: the commands must be the ones the stack applies, and the state handed in
+    must not change. Returns, for a recurrent model, the steps after an episode's first
+    where the model's action without its memory differs (0 otherwise)."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.ppo import PPOPolicy, wrap_vec_env
+    from apam_gym.integrations.sb3 import make_sb3_vec_env
+
+    policy = PPOPolicy(directory)
+    layered = wrap_vec_env(make_sb3_vec_env(facts["env_id"], num_envs=1, max_episode_steps=4), facts["vec_env_wrapper"])
+    stack = VecNormalize.load(str(directory / "vecnormalize.pkl"), layered)
+    stack.training, stack.norm_reward = False, False
+    stack.seed(5)
+    normalised = stack.reset()
+    inner = layered.venv.observation_space.shape[0]
+    state, memory, start, ends, forgetful = None, None, True, 0, 0
+    for _ in range(7):
+        starts = np.array([start])
+        action, memory = policy.model.predict(normalised, state=memory, episode_start=starts, deterministic=True)
+        if policy.recurrent and not start:  # the same observation without the memory
+            alone, _ = policy.model.predict(normalised, state=None, episode_start=starts, deterministic=True)
+            forgetful += int(not np.allclose(alone, action, rtol=1e-6, atol=1e-6))
+        raw = stack.get_original_obs()[0, :inner]
+        handed = _leaves(state)
+        command, state_out = policy.predict(raw, state=state, episode_start=starts)
+        for part, copy in zip(_leaves(state), handed, strict=True):
+            np.testing.assert_array_equal(part, copy)
+        stack.step_async(action)
+        applied = layered.commands[0].copy()
+        normalised, _, done, _ = stack.step_wait()
+        np.testing.assert_allclose(command, applied, rtol=1e-12, atol=1e-12)
+        state, start = state_out, bool(done[0])
+        ends += int(done[0])
+    assert ends == 1
+    return forgetful
+
+
 @pytest.mark.parametrize("model", ["Triangle-v0", "Single-v0-robust"])
 def test_ppo_policy_applies_the_models_command_layer(model):
     """``PPOPolicy`` on a model trained inside ``PressureRateVecEnv`` commands what the
@@ -447,78 +497,28 @@ def test_ppo_policy_applies_the_models_command_layer(model):
     is not changed. The shipped Triangle model, and the robust single with an error integral."""
     import json
 
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    from agents.ppo import MODELS, PPOPolicy, wrap_vec_env
-    from apam_gym.integrations.sb3 import make_sb3_vec_env
+    from agents.ppo import MODELS, PPOPolicy
 
     directory = MODELS / model
-    facts = json.loads((directory / "training.json").read_text())
-    env_id = facts["env_id"]
     policy = PPOPolicy(directory)
     assert policy.layer is not None and (policy.layer.error_decay is None) == (model == "Triangle-v0")
-    layered = wrap_vec_env(make_sb3_vec_env(env_id, num_envs=1, max_episode_steps=4), facts["vec_env_wrapper"])
-    stack = VecNormalize.load(str(directory / "vecnormalize.pkl"), layered)
-    stack.training, stack.norm_reward = False, False
-    stack.seed(5)
-    normalised = stack.reset()
-    inner = layered.venv.observation_space.shape[0]
-    state, start, ends = None, True, 0
-    for _ in range(7):
-        action, _ = policy.model.predict(normalised, deterministic=True)
-        raw = stack.get_original_obs()[0, :inner]
-        parts = () if state is None else state if isinstance(state, tuple) else (state,)
-        handed = [np.array(part) for part in parts]
-        command, state_out = policy.predict(raw, state=state, episode_start=np.array([start]))
-        for part, copy in zip(parts, handed, strict=True):
-            np.testing.assert_array_equal(part, copy)
-        stack.step_async(action)
-        applied = layered.commands[0].copy()
-        normalised, _, done, _ = stack.step_wait()
-        np.testing.assert_allclose(command, applied, rtol=1e-12, atol=1e-12)
-        state, start = state_out, bool(done[0])
-        ends += int(done[0])
-    assert ends == 1
+    assert _replay_through_training_stack(directory, json.loads((directory / "training.json").read_text())) == 0
 
 
 def test_ppo_policy_carries_a_recurrent_models_memory(tmp_path):
     """A recurrent model (configs/ppo/robust_lstm.yml: sb3-contrib's RecurrentPPO, trained
     here for 2,048 steps) through ``PPOPolicy`` commands what the training stack applies
     when the model's LSTM state is carried from step to step and restarted at
-    ``episode_start``, across an episode's end. Fails if PPOPolicy drops the memory: the
-    model's action without it differs (checked below on the same observations)."""
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    from agents.ppo import PPOPolicy, train, wrap_vec_env
-    from apam_gym.integrations.sb3 import make_sb3_vec_env
+    ``episode_start``, across an episode's end, and leaves the state handed in unchanged.
+    Fails if PPOPolicy drops the memory: the model's action without it differs on most
+    steps (counted on the same observations)."""
+    from agents.ppo import PPOPolicy, train
 
     config = Path(__file__).resolve().parents[1] / "configs" / "ppo" / "robust_lstm.yml"
     facts = train("apam_gym/Triangle-v0", seed=0, timesteps=2048, out=tmp_path, eval_freq=4096, config=config)
     assert facts["algorithm"] == "RecurrentPPO"
-    policy = PPOPolicy(tmp_path)
-    assert policy.recurrent
-    layered = wrap_vec_env(make_sb3_vec_env(facts["env_id"], num_envs=1, max_episode_steps=4), facts["vec_env_wrapper"])
-    stack = VecNormalize.load(str(tmp_path / "vecnormalize.pkl"), layered)
-    stack.training, stack.norm_reward = False, False
-    stack.seed(5)
-    normalised = stack.reset()
-    inner = layered.venv.observation_space.shape[0]
-    state, memory, start, ends, forgetful = None, None, True, 0, 0
-    for _ in range(7):
-        starts = np.array([start])
-        action, memory = policy.model.predict(normalised, state=memory, episode_start=starts, deterministic=True)
-        if not start:  # the same observation without the memory: another action
-            alone, _ = policy.model.predict(normalised, state=None, episode_start=starts, deterministic=True)
-            forgetful += int(not np.allclose(alone, action, rtol=1e-6, atol=1e-6))
-        raw = stack.get_original_obs()[0, :inner]
-        command, state = policy.predict(raw, state=state, episode_start=starts)
-        stack.step_async(action)
-        applied = layered.commands[0].copy()
-        normalised, _, done, _ = stack.step_wait()
-        np.testing.assert_allclose(command, applied, rtol=1e-12, atol=1e-12)
-        start = bool(done[0])
-        ends += int(done[0])
-    assert ends == 1 and forgetful >= 4
+    assert PPOPolicy(tmp_path).recurrent
+    assert _replay_through_training_stack(tmp_path, facts) >= 4
 
 
 @pytest.mark.slow
