@@ -593,3 +593,22 @@ def test_pick_checkpoint_scores_every_checkpoint_as_evaluate_does(tmp_path):
     expected = [s.success_rate for s in evaluate(PPOPolicy(shipped), "apam_gym/Triangle-v0", [101],
                                                  ["nominal", "mismatch -20%"]).summaries]
     assert rows == [("200", expected), ("final", expected)]
+
+
+def test_pick_checkpoint_command_scores_a_shipped_model_on_the_conditions_named(capsys):
+    """``--conditions`` picks the columns (a shipped model's directory: its one row, the
+    rates evaluate gives); a name evaluate does not know is refused, naming the known ones."""
+    from agents.pick_checkpoint import main
+    from agents.ppo import MODELS, PPOPolicy
+
+    shipped = MODELS / "Triangle-v0-robust"
+    main([str(shipped), "--env", "apam_gym/Triangle-v0", "--first-seed", "101", "--episodes", "2",
+          "--conditions", "mismatch -20%,nominal"])
+    header, _, row = capsys.readouterr().out.strip().splitlines()
+    expected = [100 * s.success_rate for s in evaluate(PPOPolicy(shipped), "apam_gym/Triangle-v0", [101, 102],
+                                                       ["mismatch -20%", "nominal"]).summaries]
+    assert header == "| checkpoint (steps) | mismatch -20% | nominal | worst |"
+    assert row == f"| final | {expected[0]:.3g} % | {expected[1]:.3g} % | {min(expected):.3g} % |"
+    with pytest.raises(SystemExit):
+        main([str(shipped), "--env", "apam_gym/Triangle-v0", "--conditions", "mismatch -30%"])
+    assert "mismatch -30%" in capsys.readouterr().err

@@ -29,7 +29,8 @@ the bending device against its scipy reference (``apam_gym.reports.bender_accura
 ``python -m apam_gym.reports.bench randomization`` prints the cost of domain randomisation: a
 reset and a step with drawn robots, and with noise and delay, against none.
 ``python -m apam_gym.reports.bench threads`` prints the native vector env's steps per second
-at 64 and 256 trusses on 1 to all cores' threads, against one thread timed beside it
+at 64 and 256 trusses on 1 to all cores' threads, against one thread timed beside it, and
+what as many processes with an env of their own reach together against one alone
 (``apam_gym.reports.threads``).
 
 Every command takes ``--docs [PAGE]``: after printing, it writes what it printed into its
@@ -643,8 +644,10 @@ def _run(args: argparse.Namespace) -> None:
         from apam_gym import ENVIRONMENTS
         from apam_gym.reports.threads import (
             THREAD_SIZES,
+            format_process_table,
             format_thread_table,
             format_training_thread_table,
+            process_row,
             thread_counts,
             thread_rows,
             training_thread_rows,
@@ -653,6 +656,10 @@ def _run(args: argparse.Namespace) -> None:
         print(format_thread_table([row for name in ENVIRONMENTS for size in THREAD_SIZES
                                    for row in thread_rows(f"apam_gym/{name}-v0", size, thread_counts(), args.steps,
                                                           args.repeats)]), end="\n\n", flush=True)
+        # the machine's ceiling: as many processes as the threads' largest count, 256 trusses each
+        print(format_process_table([process_row(f"apam_gym/{name}-v0", THREAD_SIZES[-1], max(thread_counts()),
+                                                args.steps, 2 * args.repeats) for name in ENVIRONMENTS]),
+              end="\n\n", flush=True)
         print(format_training_thread_table(training_thread_rows()), flush=True)
     if args.command == "randomization":
         from apam_gym.reports.randomization_cost import RANDOMIZATIONS, format_randomization_table, randomization_row

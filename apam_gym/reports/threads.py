@@ -1,13 +1,16 @@
 """The native vector env on several threads (``apam_gym.sim.shards``) against one
 (``python -m apam_gym.reports.bench threads``): env steps per second of the same
 seeded random actions at 1 to the available cores' threads, timed in turn in every
-repeat, and each rate's median ratio to one thread's; and the env's time in an SB3 PPO
-run (``speed.training_share``) on 1 and 2 threads, with torch on one thread and on its
-default (one per core), where torch's idle threads compete for the cores.
+repeat, and each rate's median ratio to one thread's; the machine's own ceiling for
+workers (``process_row``: processes that share nothing, together against one alone); and
+the env's time in an SB3 PPO run (``speed.training_share``) on 1 and 2 threads, with torch
+on one thread and on its default (one per core), where torch's idle threads compete for
+the cores.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import statistics
 import time
 from collections.abc import Sequence
@@ -18,8 +21,9 @@ import gymnasium as gym
 from apam_gym.reports.speed import _action_pool, training_share
 from apam_gym.sim.shards import available_cores
 
-__all__ = ["THREAD_SIZES", "ThreadRow", "TrainingThreadRow", "format_thread_table", "format_training_thread_table",
-           "thread_counts", "thread_rows", "training_thread_rows"]
+__all__ = ["THREAD_SIZES", "ProcessRow", "ThreadRow", "TrainingThreadRow", "format_process_table",
+           "format_thread_table", "format_training_thread_table", "process_row", "thread_counts", "thread_rows",
+           "training_thread_rows"]
 
 
 # the batch sizes and thread counts of the threaded rows (``thread_rows``): PPO's 64 and the
@@ -76,6 +80,85 @@ def format_thread_table(rows: Sequence[ThreadRow]) -> str:
     ]
     for row in rows:
         lines.append(f"| `{row.env_id}` | {row.num_envs} | {row.num_threads} | {row.steps_per_second:,.0f} | "
+                     f"{row.speedup:.2f}x |")
+    return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class ProcessRow:
+    """``processes`` processes, each stepping a one-thread vector env of ``num_envs``
+    trusses of its own, together against one of them alone (``process_row``): workers
+    that share nothing (no GIL, no serial part, no hand-over), so their ratio is the
+    most any worker scheme can reach on this machine."""
+
+    env_id: str
+    num_envs: int
+    processes: int
+    steps_per_second: float  # the processes' env steps per second together, the median
+    speedup: float  # the median over rounds of that rate over one process's alone, timed beside it
+
+
+def _process_worker(env_id: str, num_envs: int, steps: int, seed: int, connection) -> None:
+    """A ``process_row`` worker: its env warmed up, then ``steps`` timed vector steps
+    (the rate sent back) each time it is told to go on, until told to stop."""
+    import apam_gym  # noqa: F401  (registers the ids in a spawned process)
+
+    env = gym.make_vec(env_id, num_envs=num_envs, num_threads=1)
+    pool = _action_pool(env.action_space, seed)
+    env.reset(seed=seed)
+    for _ in range(5):
+        env.step(next(pool))
+    connection.send(None)
+    while connection.recv():
+        start = time.perf_counter()
+        for _ in range(steps):
+            env.step(next(pool))
+        connection.send(steps * num_envs / (time.perf_counter() - start))
+    env.close()
+
+
+def process_row(env_id: str, num_envs: int, processes: int = 2, steps: int = 100, rounds: int = 15,
+                seed: int = 0) -> ProcessRow:
+    """``processes`` spawned processes (``_process_worker``), each with its own vector env
+    and seeded actions; every round times one of them alone (in turn), then all together:
+    interleaved, so that the machine's phases move both rates, not their ratio."""
+    if processes < 2:
+        raise ValueError(f"processes must be at least 2 (to compare with one alone), got {processes!r}")
+    context = multiprocessing.get_context("spawn")  # (a fork would copy the caller's threads and state)
+    pipes = [context.Pipe() for _ in range(processes)]
+    workers = [context.Process(target=_process_worker, args=(env_id, num_envs, steps, seed + j, child), daemon=True)
+               for j, (_, child) in enumerate(pipes)]
+    for worker in workers:
+        worker.start()
+    together: list[float] = []
+    ratios: list[float] = []
+    try:
+        for parent, _ in pipes:
+            parent.recv()  # (built and warmed up)
+        for r in range(rounds):
+            alone = pipes[r % processes][0]
+            alone.send(True)
+            rate = alone.recv()
+            for parent, _ in pipes:
+                parent.send(True)
+            together.append(sum(parent.recv() for parent, _ in pipes))
+            ratios.append(together[-1] / rate)
+    finally:
+        for (parent, _), worker in zip(pipes, workers, strict=True):
+            if worker.is_alive():
+                parent.send(False)
+            worker.join(timeout=60)
+            if worker.is_alive():
+                worker.terminate()
+    return ProcessRow(env_id, num_envs, processes, statistics.median(together), statistics.median(ratios))
+
+
+def format_process_table(rows: Sequence[ProcessRow]) -> str:
+    lines = ["| env id | trusses a process | processes | env steps/s together | "
+             f"against 1 alone (cores: {available_cores()}) |",
+             "|---|---:|---:|---:|---:|"]
+    for row in rows:
+        lines.append(f"| `{row.env_id}` | {row.num_envs} | {row.processes} | {row.steps_per_second:,.0f} | "
                      f"{row.speedup:.2f}x |")
     return "\n".join(lines)
 

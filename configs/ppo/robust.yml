@@ -6,11 +6,12 @@
 # mismatches (the single's and the tripod's ranges below). The evaluation env
 # (EvalCallback) is the nominal task. The shipped models are checkpoints of these runs,
 # chosen by their worst success over the nominal task, the four fixed mismatches and the
-# paper's 7.5 N load (python -m agents.pick_checkpoint: on seeds 0 to 39 for the triangle
-# and the single, 0 to 19 for the tripod; each model's training.json names its seed and
-# checkpoint; docs/controllers.md has what else was tried: larger training loads, a
-# sharper position term, a heavier apex, a decaying learning rate, wider ranges, other seeds).
-#   python -m agents.ppo --env apam_gym/Triangle-v0 --conf-file configs/ppo/robust.yml --seed 1 --out agents/models/Triangle-v0-robust
+# paper's 7.5 N load (python -m agents.pick_checkpoint: the triangle's over six seeds'
+# checkpoints on seeds 0 to 199, the single's on 0 to 39, the tripod's on 0 to 19; each
+# model's training.json names its seed and checkpoint; docs/controllers.md has how, and what
+# else was tried: larger training loads, a sharper position term, a heavier apex, a
+# decaying learning rate, wider ranges, other seeds, a recurrent policy, a larger network).
+#   python -m agents.ppo --env apam_gym/Triangle-v0 --conf-file configs/ppo/robust.yml --out agents/models/Triangle-v0-robust
 #   python -m agents.ppo --env apam_gym/Single-v0 --conf-file configs/ppo/robust.yml --out agents/models/Single-v0-robust
 #   python -m agents.ppo --env apam_gym/Tripod-v0 --conf-file configs/ppo/robust.yml --out agents/models/Tripod-v0-robust
 
@@ -41,8 +42,9 @@ apam_gym/Tripod-v0: &defaults
 # the triangle and the single: the position term twice the task's (training only), the
 # error integral in the rate layer (error_decay: a steady position error grows it, a load's
 # transient passes) and the observation clipped at 3 standard deviations of training's (the
-# paper's 7.5 N load, 2.5 times training's largest, is 7 of them); the triangle's seed 1
-# (seed 0: 60 % under the load or at -20 %): chosen over the settings docs/controllers.md lists
+# paper's 7.5 N load, 2.5 times training's largest, is 7 of them); the triangle's seed 0 at
+# 1,549,504 steps, the best worst case of seeds 0 to 5 on 200 episodes a condition: chosen
+# over the settings docs/controllers.md lists
 apam_gym/Triangle-v0: &integrating
   <<: *defaults
   normalize: "{'norm_obs': True, 'norm_reward': True, 'clip_obs': 3.0}"
