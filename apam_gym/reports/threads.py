@@ -48,25 +48,36 @@ class ThreadRow:
     speedup: float  # the median over repeats of the rate over one thread's, timed beside it
 
 
+def _warmed_env(env_id: str, num_envs: int, num_threads: int, seed: int):
+    """``gym.make_vec(env_id, num_envs, num_threads=...)`` reset at ``seed`` and stepped 5
+    times, with its seeded random actions (``speed._action_pool``): ready to be timed."""
+    env = gym.make_vec(env_id, num_envs=num_envs, num_threads=num_threads)
+    pool = _action_pool(env.action_space, seed)
+    env.reset(seed=seed)
+    for _ in range(5):
+        env.step(next(pool))
+    return env, pool
+
+
+def _env_steps_per_second(env: gym.vector.VectorEnv, pool, steps: int) -> float:
+    """Env steps (trusses x vector steps) per second of ``steps`` vector steps of ``pool``'s actions."""
+    start = time.perf_counter()
+    for _ in range(steps):
+        env.step(next(pool))
+    return steps * env.num_envs / (time.perf_counter() - start)
+
+
 def thread_rows(env_id: str, num_envs: int, counts: Sequence[int], steps: int = 100, repeats: int = 5,
                 seed: int = 0) -> list[ThreadRow]:
     """``gym.make_vec(env_id, num_envs, num_threads=k)`` for every k of ``counts``, the same
     seeded random actions, timed in turn in every repeat (interleaved: the machine's
     phases move every rate, not the ratios)."""
-    envs = {k: gym.make_vec(env_id, num_envs=num_envs, num_threads=k) for k in counts}
-    pools = {k: _action_pool(env.action_space, seed) for k, env in envs.items()}
-    for k, env in envs.items():
-        env.reset(seed=seed)
-        for _ in range(5):
-            env.step(next(pools[k]))
+    warmed = {k: _warmed_env(env_id, num_envs, k, seed) for k in counts}
     rates: dict[int, list[float]] = {k: [] for k in counts}
     for _ in range(repeats):
-        for k, env in envs.items():
-            start = time.perf_counter()
-            for _ in range(steps):
-                env.step(next(pools[k]))
-            rates[k].append(steps * num_envs / (time.perf_counter() - start))
-    for env in envs.values():
+        for k, (env, pool) in warmed.items():
+            rates[k].append(_env_steps_per_second(env, pool, steps))
+    for env, _ in warmed.values():
         env.close()
     base = rates[counts[0]]
     return [ThreadRow(env_id, num_envs, k, statistics.median(rates[k]),
@@ -103,17 +114,10 @@ def _process_worker(env_id: str, num_envs: int, steps: int, seed: int, connectio
     (the rate sent back) each time it is told to go on, until told to stop."""
     import apam_gym  # noqa: F401  (registers the ids in a spawned process)
 
-    env = gym.make_vec(env_id, num_envs=num_envs, num_threads=1)
-    pool = _action_pool(env.action_space, seed)
-    env.reset(seed=seed)
-    for _ in range(5):
-        env.step(next(pool))
+    env, pool = _warmed_env(env_id, num_envs, 1, seed)
     connection.send(None)
     while connection.recv():
-        start = time.perf_counter()
-        for _ in range(steps):
-            env.step(next(pool))
-        connection.send(steps * num_envs / (time.perf_counter() - start))
+        connection.send(_env_steps_per_second(env, pool, steps))
     env.close()
 
 
